@@ -1,0 +1,121 @@
+#include "fragflow/src/chem/cpp/bridge.h"
+
+#include <DataStructs/ExplicitBitVect.h>
+#include <GraphMol/Fingerprints/MorganFingerprints.h>
+#include <GraphMol/GraphMol.h>
+#include <GraphMol/MolDraw2D/MolDraw2DSVG.h>
+#include <GraphMol/MolDraw2D/MolDraw2DUtils.h>
+#include <GraphMol/MolOps.h>
+#include <GraphMol/SmilesParse/SmilesParse.h>
+#include <RDGeneral/RDLog.h>
+
+#include <stdexcept>
+
+#include "fragflow/src/chem/ffi.rs.h"
+
+namespace fragflow {
+
+void disable_rdkit_logging() {
+  boost::logging::disable_logs("rdApp.error");
+  boost::logging::disable_logs("rdApp.warning");
+}
+
+rust::Vec<AtomInfo> atoms(const ROMol &mol) {
+  rust::Vec<AtomInfo> out;
+  out.reserve(mol.getNumAtoms());
+  for (const auto atom : mol.atoms()) {
+    AtomInfo info;
+    info.atomic_num = static_cast<uint8_t>(atom->getAtomicNum());
+    info.formal_charge = static_cast<int8_t>(atom->getFormalCharge());
+    info.aromatic = atom->getIsAromatic();
+    info.hybridization = static_cast<uint8_t>(atom->getHybridization());
+    info.total_hs = static_cast<uint8_t>(atom->getTotalNumHs(true));
+    info.explicit_hs = static_cast<uint8_t>(atom->getNumExplicitHs());
+    info.degree = static_cast<uint8_t>(atom->getDegree());
+    out.push_back(info);
+  }
+  return out;
+}
+
+rust::Vec<BondInfo> bonds(const ROMol &mol) {
+  rust::Vec<BondInfo> out;
+  out.reserve(mol.getNumBonds());
+  for (const auto bond : mol.bonds()) {
+    BondInfo info;
+    info.begin = bond->getBeginAtomIdx();
+    info.end = bond->getEndAtomIdx();
+    info.order = static_cast<uint8_t>(bond->getBondType());
+    out.push_back(info);
+  }
+  return out;
+}
+
+std::unique_ptr<FragmentTemplates> new_fragment_templates() { return std::make_unique<FragmentTemplates>(); }
+
+void push_fragment(FragmentTemplates &templates, rust::Str smiles) {
+  std::shared_ptr<ROMol> mol(RDKit::SmilesToMol(std::string(smiles)));
+  if (!mol) {
+    throw std::invalid_argument("fragment SMILES does not parse: " + std::string(smiles));
+  }
+  templates.mols.push_back(std::move(mol));
+}
+
+std::shared_ptr<ROMol> assemble(const FragmentTemplates &templates, rust::Slice<const uint32_t> fragments,
+                                rust::Slice<const uint32_t> bond_begin, rust::Slice<const uint32_t> bond_end) {
+  if (bond_begin.size() != bond_end.size()) {
+    throw std::invalid_argument("bond_begin and bond_end differ in length");
+  }
+  auto mol = std::make_unique<RDKit::RWMol>();
+  for (auto f : fragments) {
+    if (f >= templates.mols.size()) {
+      throw std::out_of_range("fragment index " + std::to_string(f) + " is not in the library");
+    }
+    mol->insertMol(*templates.mols[f]);
+  }
+  const unsigned int n = mol->getNumAtoms();
+  for (size_t i = 0; i < bond_begin.size(); ++i) {
+    if (bond_begin[i] >= n || bond_end[i] >= n) {
+      throw std::out_of_range("bond atom index out of range");
+    }
+    mol->addBond(bond_begin[i], bond_end[i], RDKit::Bond::SINGLE);
+  }
+  for (size_t i = 0; i < bond_begin.size(); ++i) {
+    for (auto idx : {bond_begin[i], bond_end[i]}) {
+      RDKit::Atom *atom = mol->getAtomWithIdx(idx);
+      if (atom->getNumExplicitHs() > 0) {
+        atom->setNumExplicitHs(atom->getNumExplicitHs() - 1);
+      }
+    }
+  }
+  RDKit::MolOps::sanitizeMol(*mol);
+  return std::shared_ptr<ROMol>(mol.release());
+}
+
+rust::Vec<uint64_t> morgan_bits(const ROMol &mol, uint32_t radius, uint32_t n_bits) {
+  std::unique_ptr<ExplicitBitVect> fp(RDKit::MorganFingerprints::getFingerprintAsBitVect(mol, radius, n_bits));
+  rust::Vec<uint64_t> blocks;
+  for (uint32_t i = 0; i < (n_bits + 63) / 64; ++i) {
+    blocks.push_back(0);
+  }
+  for (uint32_t i = 0; i < n_bits; ++i) {
+    if (fp->getBit(i)) {
+      blocks[i / 64] |= uint64_t(1) << (i % 64);
+    }
+  }
+  return blocks;
+}
+
+rust::Vec<uint8_t> mol_to_svg(const ROMol &mol, uint32_t width, uint32_t height) {
+  RDKit::MolDraw2DSVG drawer(static_cast<int>(width), static_cast<int>(height));
+  RDKit::MolDraw2DUtils::prepareAndDrawMolecule(drawer, mol);
+  drawer.finishDrawing();
+  const std::string text = drawer.getDrawingText();
+  rust::Vec<uint8_t> bytes;
+  bytes.reserve(text.size());
+  for (char c : text) {
+    bytes.push_back(static_cast<uint8_t>(c));
+  }
+  return bytes;
+}
+
+}  // namespace fragflow

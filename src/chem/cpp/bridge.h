@@ -1,0 +1,48 @@
+// fragflow's own bridge to RDKit, for what rdkit-sys 0.3 does not expose: per-atom perception, molecule
+// assembly from fragments, Morgan bits and SVG depiction. Only src/chem talks to RDKit.
+#pragma once
+
+#include <memory>
+#include <string>
+#include <vector>
+
+#include <GraphMol/ROMol.h>
+
+#include "rust/cxx.h"
+
+namespace fragflow {
+
+using RDKit::ROMol;
+
+struct AtomInfo;
+struct BondInfo;
+
+// Silences RDKit's error/warning log on stderr; fragflow reports failures through its own typed errors.
+void disable_rdkit_logging();
+
+rust::Vec<AtomInfo> atoms(const ROMol &mol);
+rust::Vec<BondInfo> bonds(const ROMol &mol);
+
+// The fragments a tree is made of, parsed once and reused for every assembly.
+class FragmentTemplates {
+ public:
+  std::vector<std::shared_ptr<ROMol>> mols;
+};
+
+std::unique_ptr<FragmentTemplates> new_fragment_templates();
+// Adds one fragment (parsed and sanitised); throws with RDKit's message if it does not parse.
+void push_fragment(FragmentTemplates &templates, rust::Str smiles);
+
+// Combines `fragments` (indices into the templates) in order into one molecule, adds a single bond per
+// (bond_begin[i], bond_end[i]) pair of global atom indices, removes one explicit H from each bond endpoint
+// that has any, and sanitises. Throws with RDKit's message if sanitisation fails.
+std::shared_ptr<ROMol> assemble(const FragmentTemplates &templates, rust::Slice<const uint32_t> fragments,
+                                rust::Slice<const uint32_t> bond_begin, rust::Slice<const uint32_t> bond_end);
+
+// Morgan (circular) fingerprint folded to n_bits, as 64-bit blocks (bit i is block i / 64, bit i % 64).
+rust::Vec<uint64_t> morgan_bits(const ROMol &mol, uint32_t radius, uint32_t n_bits);
+
+// An SVG picture of the molecule (2D coordinates computed by RDKit's depictor).
+rust::Vec<uint8_t> mol_to_svg(const ROMol &mol, uint32_t width, uint32_t height);
+
+}  // namespace fragflow

@@ -1,0 +1,18 @@
+use thiserror::Error;
+
+/// Why a molecule could not be made.
+#[derive(Debug, Error, Clone, PartialEq, Eq)]
+pub enum ChemError {
+    #[error("empty SMILES")]
+    EmptySmiles,
+    #[error("invalid SMILES {smiles:?}: the syntax does not parse")]
+    SmilesSyntax { smiles: String },
+    #[error("invalid SMILES {smiles:?}: {reason}")]
+    Sanitization { smiles: String, reason: String },
+    #[error("the assembled molecule does not sanitize: {reason}")]
+    Assembly { reason: String },
+    #[error("the canonical SMILES {smiles:?} of the assembled molecule does not parse back")]
+    RoundTrip { smiles: String },
+    #[error("fragment {index} ({smiles:?}) does not parse: {reason}")]
+    Fragment { index: usize, smiles: String, reason: String },
+}

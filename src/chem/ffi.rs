@@ -1,0 +1,49 @@
+//! The project's own cxx bridge over Debian's RDKit, for what `rdkit-sys` 0.3 does not expose.
+//! It shares `rdkit-sys`'s `ROMol` type, so molecules move freely between the two bridges.
+
+#[cxx::bridge(namespace = "fragflow")]
+pub(crate) mod bridge {
+    /// One atom as RDKit perceives it after sanitisation.
+    #[derive(Debug, Clone, Copy, PartialEq, Eq)]
+    struct AtomInfo {
+        atomic_num: u8,
+        formal_charge: i8,
+        aromatic: bool,
+        /// RDKit's `Atom::HybridizationType` as an integer (see [`super::Hybridization`]).
+        hybridization: u8,
+        /// `GetTotalNumHs(includeNeighbors = true)`.
+        total_hs: u8,
+        explicit_hs: u8,
+        degree: u8,
+    }
+
+    /// One bond: its two atom indices and RDKit's `Bond::BondType` as an integer.
+    #[derive(Debug, Clone, Copy, PartialEq, Eq)]
+    struct BondInfo {
+        begin: u32,
+        end: u32,
+        order: u8,
+    }
+
+    unsafe extern "C++" {
+        include!("fragflow/src/chem/cpp/bridge.h");
+
+        #[namespace = "RDKit"]
+        type ROMol = rdkit_sys::ro_mol_ffi::ROMol;
+        type FragmentTemplates;
+
+        fn disable_rdkit_logging();
+        fn atoms(mol: &ROMol) -> Vec<AtomInfo>;
+        fn bonds(mol: &ROMol) -> Vec<BondInfo>;
+        fn new_fragment_templates() -> UniquePtr<FragmentTemplates>;
+        fn push_fragment(templates: Pin<&mut FragmentTemplates>, smiles: &str) -> Result<()>;
+        fn assemble(
+            templates: &FragmentTemplates,
+            fragments: &[u32],
+            bond_begin: &[u32],
+            bond_end: &[u32],
+        ) -> Result<SharedPtr<ROMol>>;
+        fn morgan_bits(mol: &ROMol, radius: u32, n_bits: u32) -> Vec<u64>;
+        fn mol_to_svg(mol: &ROMol, width: u32, height: u32) -> Vec<u8>;
+    }
+}

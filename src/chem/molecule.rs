@@ -1,0 +1,241 @@
+use cxx::{let_cxx_string, SharedPtr};
+use rdkit_sys::{fingerprint_ffi, ro_mol_ffi};
+
+use super::ffi::bridge;
+use super::{silence_rdkit, ChemError, Fingerprint};
+
+/// Atom hybridisation as RDKit perceives it (RDKit's `Atom::HybridizationType`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum Hybridization {
+    Unspecified,
+    S,
+    Sp,
+    Sp2,
+    Sp3,
+    Sp2d,
+    Sp3d,
+    Sp3d2,
+    Other,
+}
+
+impl Hybridization {
+    fn from_rdkit(code: u8) -> Self {
+        match code {
+            0 => Self::Unspecified,
+            1 => Self::S,
+            2 => Self::Sp,
+            3 => Self::Sp2,
+            4 => Self::Sp3,
+            5 => Self::Sp2d,
+            6 => Self::Sp3d,
+            7 => Self::Sp3d2,
+            _ => Self::Other,
+        }
+    }
+
+    /// The name RDKit prints (`SP2`, `SP3`, ...), used in the fragment atom table.
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Unspecified => "UNSPECIFIED",
+            Self::S => "S",
+            Self::Sp => "SP",
+            Self::Sp2 => "SP2",
+            Self::Sp3 => "SP3",
+            Self::Sp2d => "SP2D",
+            Self::Sp3d => "SP3D",
+            Self::Sp3d2 => "SP3D2",
+            Self::Other => "OTHER",
+        }
+    }
+}
+
+/// Bond type as RDKit perceives it after sanitisation (aromatic bonds are `Aromatic`, not kekulised).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum BondType {
+    Single,
+    Double,
+    Triple,
+    Aromatic,
+    /// Any other RDKit bond type (dative, ionic, ...), with RDKit's code.
+    Other(u8),
+}
+
+impl BondType {
+    fn from_rdkit(code: u8) -> Self {
+        match code {
+            1 => Self::Single,
+            2 => Self::Double,
+            3 => Self::Triple,
+            12 => Self::Aromatic,
+            other => Self::Other(other),
+        }
+    }
+}
+
+/// One atom of a sanitised molecule.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Atom {
+    pub atomic_num: u8,
+    pub formal_charge: i8,
+    pub aromatic: bool,
+    pub hybridization: Hybridization,
+    /// Total hydrogens, implicit and explicit (`GetTotalNumHs(includeNeighbors = true)`).
+    pub total_hs: u8,
+    /// Hydrogens written explicitly in the SMILES (`[nH]`, `[NH2+]`, ...).
+    pub explicit_hs: u8,
+    /// Number of heavy-atom neighbours.
+    pub degree: u8,
+}
+
+/// One bond of a sanitised molecule.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Bond {
+    pub begin: usize,
+    pub end: usize,
+    pub kind: BondType,
+}
+
+/// A sanitised RDKit molecule.
+pub struct Molecule {
+    mol: SharedPtr<ro_mol_ffi::ROMol>,
+}
+
+impl Molecule {
+    /// Parses and sanitises a SMILES string (RDKit's `MolFromSmiles`).
+    pub fn from_smiles(smiles: &str) -> Result<Self, ChemError> {
+        silence_rdkit();
+        if smiles.trim().is_empty() {
+            return Err(ChemError::EmptySmiles);
+        }
+        let_cxx_string!(cxx_smiles = smiles);
+        let mol = ro_mol_ffi::smiles_to_mol(&cxx_smiles).map_err(|e| ChemError::Sanitization {
+            smiles: smiles.to_owned(),
+            reason: e.what().to_owned(),
+        })?;
+        if mol.is_null() {
+            return Err(ChemError::SmilesSyntax {
+                smiles: smiles.to_owned(),
+            });
+        }
+        Ok(Molecule { mol })
+    }
+
+    /// Wraps a molecule produced by the bridge; `None` if RDKit returned nothing.
+    pub(crate) fn from_ptr(mol: SharedPtr<ro_mol_ffi::ROMol>) -> Option<Self> {
+        (!mol.is_null()).then_some(Molecule { mol })
+    }
+
+    fn rd(&self) -> &ro_mol_ffi::ROMol {
+        self.mol
+            .as_ref()
+            .expect("Molecule always holds a non-null RDKit molecule")
+    }
+
+    /// RDKit canonical SMILES (`MolToSmiles` with default options: isomeric, canonical).
+    pub fn canonical_smiles(&self) -> String {
+        ro_mol_ffi::mol_to_smiles(self.mol.clone())
+    }
+
+    /// Number of heavy atoms (hydrogens are implicit).
+    pub fn num_atoms(&self) -> usize {
+        self.atoms().len()
+    }
+
+    /// The atoms in RDKit order, as perceived after sanitisation.
+    pub fn atoms(&self) -> Vec<Atom> {
+        bridge::atoms(self.rd())
+            .into_iter()
+            .map(|a| Atom {
+                atomic_num: a.atomic_num,
+                formal_charge: a.formal_charge,
+                aromatic: a.aromatic,
+                hybridization: Hybridization::from_rdkit(a.hybridization),
+                total_hs: a.total_hs,
+                explicit_hs: a.explicit_hs,
+                degree: a.degree,
+            })
+            .collect()
+    }
+
+    /// The bonds in RDKit order.
+    pub fn bonds(&self) -> Vec<Bond> {
+        bridge::bonds(self.rd())
+            .into_iter()
+            .map(|b| Bond {
+                begin: b.begin as usize,
+                end: b.end as usize,
+                kind: BondType::from_rdkit(b.order),
+            })
+            .collect()
+    }
+
+    /// RDKit's topological fingerprint `RDKFingerprint` with its defaults (minPath 1, maxPath 7,
+    /// 2048 bits, 2 bits per hash, branched paths, bond orders): the fingerprint of the mode metric.
+    pub fn rdkit_fingerprint(&self) -> Fingerprint {
+        const RDKIT_FP_BITS: usize = 2048;
+        let fp = fingerprint_ffi::fingerprint_mol(self.mol.clone());
+        let blocks = fingerprint_ffi::explicit_bit_vect_to_u64_vec(fp);
+        Fingerprint::from_blocks(blocks.iter().copied().collect(), RDKIT_FP_BITS)
+    }
+
+    /// Morgan (ECFP-like) bit fingerprint of the given radius folded to `n_bits`.
+    pub fn morgan_fingerprint(&self, radius: u32, n_bits: u32) -> Fingerprint {
+        let blocks = bridge::morgan_bits(self.rd(), radius, n_bits);
+        Fingerprint::from_blocks(blocks, n_bits as usize)
+    }
+
+    /// An SVG depiction of the molecule.
+    pub fn to_svg(&self, width: u32, height: u32) -> String {
+        String::from_utf8_lossy(&bridge::mol_to_svg(self.rd(), width, height)).into_owned()
+    }
+}
+
+impl std::fmt::Debug for Molecule {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_tuple("Molecule").field(&self.canonical_smiles()).finish()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn parses_and_canonicalises() {
+        let mol = Molecule::from_smiles("C1=CC=CC=C1O").unwrap();
+        assert_eq!(mol.canonical_smiles(), "Oc1ccccc1");
+        assert_eq!(mol.num_atoms(), 7);
+        let atoms = mol.atoms();
+        assert!(atoms[0].aromatic && atoms[0].hybridization == Hybridization::Sp2);
+        assert_eq!(atoms[6].atomic_num, 8);
+        assert_eq!(atoms[6].total_hs, 1);
+        assert_eq!(mol.bonds().iter().filter(|b| b.kind == BondType::Aromatic).count(), 6);
+    }
+
+    #[test]
+    fn bad_smiles_are_typed_errors() {
+        assert_eq!(Molecule::from_smiles("  ").unwrap_err(), ChemError::EmptySmiles);
+        assert!(matches!(
+            Molecule::from_smiles("C1CC(").unwrap_err(),
+            ChemError::SmilesSyntax { .. }
+        ));
+        let err = Molecule::from_smiles("C[N](C)(C)(C)C").unwrap_err();
+        assert!(
+            matches!(&err, ChemError::Sanitization { reason, .. } if reason.contains("valence")),
+            "{err}"
+        );
+    }
+
+    #[test]
+    fn fingerprints_and_depiction() {
+        let mol = Molecule::from_smiles("OC1CCN(c2ccccc2)CC1").unwrap();
+        let fp = mol.rdkit_fingerprint();
+        assert_eq!(fp.len(), 2048);
+        assert!(fp.count_ones() > 100);
+        let morgan = mol.morgan_fingerprint(2, 1024);
+        assert_eq!(morgan.len(), 1024);
+        assert!(morgan.count_ones() > 10);
+        let svg = mol.to_svg(200, 150);
+        assert!(svg.contains("<svg") && svg.contains("</svg>"));
+    }
+}

@@ -1,0 +1,6 @@
+//! fragflow: fragment-based molecule generation, comparing GFlowNet trajectory balance with
+//! path-consistency soft Q-learning under the decoupled temperature τ / max(1, ln |A(s)|).
+//!
+//! See ARCHITECTURE.md for a map of the modules.
+
+pub mod chem;
