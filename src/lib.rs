@@ -4,3 +4,4 @@
 //! See ARCHITECTURE.md for a map of the modules.
 
 pub mod chem;
+pub mod env;

@@ -47,6 +47,23 @@ impl Hybridization {
             Self::Other => "OTHER",
         }
     }
+
+    /// The inverse of [`Hybridization::name`].
+    pub fn from_name(name: &str) -> Option<Self> {
+        [
+            Self::Unspecified,
+            Self::S,
+            Self::Sp,
+            Self::Sp2,
+            Self::Sp3,
+            Self::Sp2d,
+            Self::Sp3d,
+            Self::Sp3d2,
+            Self::Other,
+        ]
+        .into_iter()
+        .find(|h| h.name() == name)
+    }
 }
 
 /// Bond type as RDKit perceives it after sanitisation (aromatic bonds are `Aromatic`, not kekulised).
@@ -69,6 +86,24 @@ impl BondType {
             12 => Self::Aromatic,
             other => Self::Other(other),
         }
+    }
+
+    /// RDKit's name of the bond type (`SINGLE`, ..., or `OTHER` for any other type).
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Single => "SINGLE",
+            Self::Double => "DOUBLE",
+            Self::Triple => "TRIPLE",
+            Self::Aromatic => "AROMATIC",
+            Self::Other(_) => "OTHER",
+        }
+    }
+
+    /// The inverse of [`BondType::name`] for the four bond types fragments have.
+    pub fn from_name(name: &str) -> Option<Self> {
+        [Self::Single, Self::Double, Self::Triple, Self::Aromatic]
+            .into_iter()
+            .find(|b| b.name() == name)
     }
 }
 

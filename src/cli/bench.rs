@@ -1,0 +1,70 @@
+use std::time::{Duration, Instant};
+
+use fragflow::env::{random_trajectory, FragmentMdp, MoleculeBuilder, State};
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use rayon::prelude::*;
+
+#[derive(Debug, clap::Subcommand)]
+pub enum Target {
+    /// Random-rollout states/s and tree → canonical SMILES molecules/s, on one thread and on all.
+    Env {
+        /// Seconds to spend on each measurement.
+        #[arg(long, default_value_t = 3.0)]
+        seconds: f64,
+    },
+}
+
+pub fn run(target: Target) -> anyhow::Result<()> {
+    match target {
+        Target::Env { seconds } => bench_env(Duration::from_secs_f64(seconds)),
+    }
+}
+
+fn bench_env(budget: Duration) -> anyhow::Result<()> {
+    let mdp = FragmentMdp::bengio2021();
+    let threads = rayon::current_num_threads();
+    println!("fragflow bench env ({threads} threads available, {:.1} s per figure)", budget.as_secs_f64());
+
+    let rollouts = |seed: u64| {
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        let start = Instant::now();
+        let (mut states, mut terminals) = (0usize, Vec::new());
+        while start.elapsed() < budget {
+            let traj = random_trajectory(&mdp, &mut rng);
+            states += traj.states.len();
+            terminals.push(traj.terminal().clone());
+        }
+        (states, terminals, start.elapsed())
+    };
+    let (states, terminals, took) = rollouts(0);
+    let one = states as f64 / took.as_secs_f64();
+    println!("random rollout, 1 thread      {one:>12.0} states/s  ({} trajectories)", terminals.len());
+    let runs: Vec<_> = (0..threads as u64).into_par_iter().map(rollouts).collect();
+    let all: f64 = runs.iter().map(|(s, _, t)| *s as f64 / t.as_secs_f64()).sum();
+    println!("random rollout, {threads} threads     {all:>12.0} states/s  ({:.2}x)", all / one);
+
+    let builder = MoleculeBuilder::new(mdp.library())?;
+    let assemble = |builder: &MoleculeBuilder, trees: &[State]| {
+        let start = Instant::now();
+        let mut done = 0usize;
+        for tree in trees.iter().cycle() {
+            if start.elapsed() >= budget {
+                break;
+            }
+            builder.canonical_smiles(tree)?;
+            done += 1;
+        }
+        anyhow::Ok(done as f64 / start.elapsed().as_secs_f64())
+    };
+    let one = assemble(&builder, &terminals)?;
+    println!("assemble + canonical SMILES, 1 thread  {one:>8.0} molecules/s");
+    let all: f64 = (0..threads)
+        .into_par_iter()
+        .map(|_| assemble(&MoleculeBuilder::new(mdp.library())?, &terminals))
+        .collect::<anyhow::Result<Vec<f64>>>()?
+        .iter()
+        .sum();
+    println!("assemble + canonical SMILES, {threads} threads {all:>8.0} molecules/s  ({:.2}x)", all / one);
+    Ok(())
+}

@@ -1,0 +1,53 @@
+//! Subcommands of the `fragflow` binary; each file holds one, and each is a thin layer over the library.
+
+mod assemble;
+mod bench;
+mod fragments;
+mod random;
+
+use clap::{Parser, Subcommand};
+
+/// Fragment-based molecule generation: GFlowNet trajectory balance vs decoupled PCL-SQL.
+#[derive(Debug, Parser)]
+#[command(name = "fragflow", version, about)]
+pub struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Debug, Subcommand)]
+enum Command {
+    /// Sample molecules with the uniform random policy of the fragment MDP, as JSONL.
+    Random(random::Args),
+    /// Build molecules from JSONL trees (`frags` + `edges`) or action lists (`actions`).
+    Assemble(assemble::Args),
+    /// Measure the speed of parts of fragflow.
+    #[command(subcommand)]
+    Bench(bench::Target),
+    /// Re-derive the fragment atom and bond tables with RDKit (data/fragments).
+    Fragments(fragments::Args),
+}
+
+impl Cli {
+    pub fn run(self) -> anyhow::Result<()> {
+        match self.command {
+            Command::Random(args) => random::run(args),
+            Command::Assemble(args) => assemble::run(args),
+            Command::Bench(target) => bench::run(target),
+            Command::Fragments(args) => fragments::run(args),
+        }
+    }
+}
+
+/// A progress bar on stderr (hidden when stderr is not a terminal).
+fn progress_bar(len: u64, what: &str) -> indicatif::ProgressBar {
+    let bar = indicatif::ProgressBar::new(len);
+    bar.set_style(
+        indicatif::ProgressStyle::with_template(&format!(
+            "{{elapsed_precise}} [{{bar:40}}] {{pos}}/{{len}} {what} ({{per_sec}}, eta {{eta}})"
+        ))
+        .expect("the progress template is valid")
+        .progress_chars("=> "),
+    );
+    bar
+}

@@ -1,0 +1,115 @@
+use super::{FragmentMdp, State, MAX_STEMS, NUM_FRAGMENTS};
+
+/// Node feature width: one-hot fragment (72) plus the empty-tree dummy slot.
+pub const NODE_FEATURES: usize = NUM_FRAGMENTS + 1;
+/// Edge feature width: one-hot (stem + 1) of the source side, then of the target side (0 = unset).
+pub const EDGE_FEATURES: usize = 2 * (MAX_STEMS + 1);
+/// Conditioning width; all zeros for the paper's constant β (policy-network.md §1).
+pub const COND_DIM: usize = 32;
+
+/// Many states laid out for the policy network (policy-network.md §1), as flat row-major arrays.
+///
+/// Graph b's node rows are `node_offsets[b]..node_offsets[b + 1]` (one dummy row for an empty tree);
+/// its undirected edges are `edge_offsets[b]..edge_offsets[b + 1]`, undirected edge i becoming directed
+/// columns 2i (u→v) and 2i + 1 (v→u) of `edge_index`, whose node indices are global.
+#[derive(Debug, Clone, PartialEq)]
+pub struct PolicyBatch {
+    pub num_graphs: usize,
+    /// (N, 73) node features.
+    pub x: Vec<f32>,
+    /// (2, 2E) directed edges: sources in the first half, targets in the second.
+    pub edge_index: Vec<i64>,
+    /// (2E, 14) directed edge features.
+    pub edge_attr: Vec<f32>,
+    /// (N,) graph of each node row.
+    pub batch: Vec<i64>,
+    /// (B, 32) conditioning.
+    pub cond: Vec<f32>,
+    /// (B,) Stop mask.
+    pub stop_mask: Vec<f32>,
+    /// (N, 72) AddNode mask.
+    pub add_node_mask: Vec<f32>,
+    /// (E, 12) SetEdgeAttr mask.
+    pub set_edge_attr_mask: Vec<f32>,
+    /// (B,) |A(s)| of each state.
+    pub num_actions: Vec<usize>,
+    pub node_offsets: Vec<usize>,
+    pub edge_offsets: Vec<usize>,
+}
+
+impl PolicyBatch {
+    pub fn num_nodes(&self) -> usize {
+        self.batch.len()
+    }
+
+    /// Number of undirected edges.
+    pub fn num_edges(&self) -> usize {
+        *self.edge_offsets.last().unwrap_or(&0)
+    }
+
+    pub fn new(mdp: &FragmentMdp, states: &[State]) -> Self {
+        let mut node_offsets = vec![0];
+        let mut edge_offsets = vec![0];
+        for s in states {
+            node_offsets.push(node_offsets.last().unwrap_or(&0) + s.num_nodes().max(1));
+            edge_offsets.push(edge_offsets.last().unwrap_or(&0) + s.edges().len());
+        }
+        let n = *node_offsets.last().unwrap_or(&0);
+        let e = *edge_offsets.last().unwrap_or(&0);
+        let mut x = vec![0.0; n * NODE_FEATURES];
+        let mut batch = vec![0; n];
+        let mut sources = Vec::with_capacity(2 * e);
+        let mut targets = Vec::with_capacity(2 * e);
+        let mut edge_attr = vec![0.0; 2 * e * EDGE_FEATURES];
+        let mut stop_mask = Vec::with_capacity(states.len());
+        let mut add_node_mask = Vec::with_capacity(n * NUM_FRAGMENTS);
+        let mut set_edge_attr_mask = Vec::with_capacity(e * 2 * MAX_STEMS);
+        let mut num_actions = Vec::with_capacity(states.len());
+        let one_hot = |attach: Option<u8>| attach.map_or(0, |k| usize::from(k) + 1);
+        for (b, s) in states.iter().enumerate() {
+            let first = node_offsets[b];
+            batch[first..node_offsets[b + 1]].fill(b as i64);
+            if s.is_empty() {
+                x[first * NODE_FEATURES + NUM_FRAGMENTS] = 1.0;
+            }
+            for (i, &f) in s.frags().iter().enumerate() {
+                x[(first + i) * NODE_FEATURES + usize::from(f)] = 1.0;
+            }
+            for (i, edge) in s.edges().iter().enumerate() {
+                let (u, v) = ((first + usize::from(edge.u)) as i64, (first + usize::from(edge.v)) as i64);
+                sources.extend([u, v]);
+                targets.extend([v, u]);
+                let col = 2 * (edge_offsets[b] + i);
+                let (au, av) = (one_hot(edge.u_attach), one_hot(edge.v_attach));
+                edge_attr[col * EDGE_FEATURES + au] = 1.0;
+                edge_attr[col * EDGE_FEATURES + MAX_STEMS + 1 + av] = 1.0;
+                edge_attr[(col + 1) * EDGE_FEATURES + av] = 1.0;
+                edge_attr[(col + 1) * EDGE_FEATURES + MAX_STEMS + 1 + au] = 1.0;
+            }
+            let masks = mdp.masks(s);
+            stop_mask.push(f32::from(u8::from(masks.stop)));
+            for row in &masks.add_node {
+                add_node_mask.extend(row.iter().map(|&m| f32::from(u8::from(m))));
+            }
+            for row in &masks.set_edge_attr {
+                set_edge_attr_mask.extend(row.iter().map(|&m| f32::from(u8::from(m))));
+            }
+            num_actions.push(masks.count());
+        }
+        sources.extend(targets);
+        PolicyBatch {
+            num_graphs: states.len(),
+            x,
+            edge_index: sources,
+            edge_attr,
+            batch,
+            cond: vec![0.0; states.len() * COND_DIM],
+            stop_mask,
+            add_node_mask,
+            set_edge_attr_mask,
+            num_actions,
+            node_offsets,
+            edge_offsets,
+        }
+    }
+}

@@ -1,0 +1,45 @@
+use rand::Rng;
+
+use super::{num_parents, Action, FragmentMdp, State};
+
+/// A finished episode: the states s0..s_T and the action taken in each (the last is Stop).
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Trajectory {
+    pub states: Vec<State>,
+    pub actions: Vec<Action>,
+}
+
+impl Trajectory {
+    /// The terminal object s_T, the state on which Stop was taken.
+    pub fn terminal(&self) -> &State {
+        self.states.last().expect("a trajectory has at least s0")
+    }
+
+    /// log P_B(τ) = Σ_t −ln max(1, n_back(s_{t+1})) under the uniform backward policy (Stop adds 0).
+    pub fn log_backward_probability(&self) -> f64 {
+        self.states[1..]
+            .iter()
+            .map(|s| -(num_parents(s).max(1) as f64).ln())
+            .sum()
+    }
+}
+
+/// Samples an episode from s0 with the uniform random policy: each step picks one of the |A(s)| legal
+/// actions with probability 1 / |A(s)|, until Stop.
+pub fn random_trajectory(mdp: &FragmentMdp, rng: &mut impl Rng) -> Trajectory {
+    let mut states = vec![State::empty()];
+    let mut actions = Vec::new();
+    loop {
+        let state = states.last().expect("states is never empty");
+        let legal = mdp.legal_actions(state);
+        let action = legal[rng.gen_range(0..legal.len())];
+        actions.push(action);
+        if action == Action::Stop {
+            return Trajectory { states, actions };
+        }
+        let next = mdp
+            .step(state, action)
+            .expect("an action drawn from legal_actions is legal");
+        states.push(next);
+    }
+}
