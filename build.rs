@@ -23,7 +23,11 @@ fn main() {
     ] {
         println!("cargo:rustc-link-lib=dylib=RDKit{lib}");
     }
-    for path in ["src/chem/ffi.rs", "src/chem/cpp/bridge.cc", "src/chem/cpp/bridge.h"] {
+    for path in [
+        "src/chem/ffi.rs",
+        "src/chem/cpp/bridge.cc",
+        "src/chem/cpp/bridge.h",
+    ] {
         println!("cargo:rerun-if-changed={path}");
     }
 }

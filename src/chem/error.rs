@@ -14,5 +14,9 @@ pub enum ChemError {
     #[error("the canonical SMILES {smiles:?} of the assembled molecule does not parse back")]
     RoundTrip { smiles: String },
     #[error("fragment {index} ({smiles:?}) does not parse: {reason}")]
-    Fragment { index: usize, smiles: String, reason: String },
+    Fragment {
+        index: usize,
+        smiles: String,
+        reason: String,
+    },
 }

@@ -227,7 +227,9 @@ impl Molecule {
 
 impl std::fmt::Debug for Molecule {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.debug_tuple("Molecule").field(&self.canonical_smiles()).finish()
+        f.debug_tuple("Molecule")
+            .field(&self.canonical_smiles())
+            .finish()
     }
 }
 
@@ -244,12 +246,21 @@ mod tests {
         assert!(atoms[0].aromatic && atoms[0].hybridization == Hybridization::Sp2);
         assert_eq!(atoms[6].atomic_num, 8);
         assert_eq!(atoms[6].total_hs, 1);
-        assert_eq!(mol.bonds().iter().filter(|b| b.kind == BondType::Aromatic).count(), 6);
+        assert_eq!(
+            mol.bonds()
+                .iter()
+                .filter(|b| b.kind == BondType::Aromatic)
+                .count(),
+            6
+        );
     }
 
     #[test]
     fn bad_smiles_are_typed_errors() {
-        assert_eq!(Molecule::from_smiles("  ").unwrap_err(), ChemError::EmptySmiles);
+        assert_eq!(
+            Molecule::from_smiles("  ").unwrap_err(),
+            ChemError::EmptySmiles
+        );
         assert!(matches!(
             Molecule::from_smiles("C1CC(").unwrap_err(),
             ChemError::SmilesSyntax { .. }

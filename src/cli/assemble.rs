@@ -32,7 +32,11 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         let mut chunk = Vec::with_capacity(CHUNK);
         while chunk.len() < CHUNK {
             let mut bytes = Vec::new();
-            if reader.read_until(b'\n', &mut bytes).context("reading the input")? == 0 {
+            if reader
+                .read_until(b'\n', &mut bytes)
+                .context("reading the input")?
+                == 0
+            {
                 break;
             }
             line_no += 1;
@@ -67,7 +71,11 @@ pub fn run(args: Args) -> anyhow::Result<()> {
 
 /// One input line to its output object: the input plus `smiles`, `num_atoms` and, when `actions` are
 /// given, `num_actions` (|A(s_t)| of the state each action is taken in).
-fn assemble_line(mdp: &FragmentMdp, builder: &MoleculeBuilder, bytes: &[u8]) -> Result<Value, String> {
+fn assemble_line(
+    mdp: &FragmentMdp,
+    builder: &MoleculeBuilder,
+    bytes: &[u8],
+) -> Result<Value, String> {
     let text = std::str::from_utf8(bytes).map_err(|_| "the line is not valid UTF-8".to_owned())?;
     let text = text.trim_end_matches(['\n', '\r']);
     if text.trim().is_empty() {
@@ -80,8 +88,10 @@ fn assemble_line(mdp: &FragmentMdp, builder: &MoleculeBuilder, bytes: &[u8]) -> 
     };
     let tree = match object.get("frags") {
         Some(frags) => {
-            let record = json!({"frags": frags, "edges": object.get("edges").unwrap_or(&json!([]))});
-            let record: TreeRecord = serde_json::from_value(record).map_err(|e| format!("invalid tree: {e}"))?;
+            let record =
+                json!({"frags": frags, "edges": object.get("edges").unwrap_or(&json!([]))});
+            let record: TreeRecord =
+                serde_json::from_value(record).map_err(|e| format!("invalid tree: {e}"))?;
             Some(record.to_state(mdp).map_err(|e| e.to_string())?)
         }
         None if object.contains_key("edges") => return Err("`edges` given without `frags`".into()),
@@ -90,13 +100,15 @@ fn assemble_line(mdp: &FragmentMdp, builder: &MoleculeBuilder, bytes: &[u8]) -> 
     let replay = match object.get("actions") {
         Some(Value::Null) | None => None,
         Some(actions) => {
-            let records: Vec<ActionRecord> =
-                serde_json::from_value(actions.clone()).map_err(|e| format!("invalid actions: {e}"))?;
+            let records: Vec<ActionRecord> = serde_json::from_value(actions.clone())
+                .map_err(|e| format!("invalid actions: {e}"))?;
             Some(mdp.replay(&records).map_err(|e| e.to_string())?)
         }
     };
     let state = match (tree, &replay) {
-        (Some(tree), Some((_, last))) if &tree != last => return Err(EnvError::ActionsDisagree.to_string()),
+        (Some(tree), Some((_, last))) if &tree != last => {
+            return Err(EnvError::ActionsDisagree.to_string())
+        }
         (Some(tree), _) => tree,
         (None, Some((_, last))) => last.clone(),
         (None, None) => return Err("a line needs `frags` and `edges`, or `actions`".into()),
@@ -110,7 +122,9 @@ fn assemble_line(mdp: &FragmentMdp, builder: &MoleculeBuilder, bytes: &[u8]) -> 
         }
         .to_string());
     }
-    let (mol, smiles) = builder.canonical_smiles(&state).map_err(|e| e.to_string())?;
+    let (mol, smiles) = builder
+        .canonical_smiles(&state)
+        .map_err(|e| e.to_string())?;
     object.insert("smiles".into(), json!(smiles));
     object.insert("num_atoms".into(), json!(mol.num_atoms()));
     if let Some((states, _)) = replay {

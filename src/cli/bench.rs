@@ -24,7 +24,10 @@ pub fn run(target: Target) -> anyhow::Result<()> {
 fn bench_env(budget: Duration) -> anyhow::Result<()> {
     let mdp = FragmentMdp::bengio2021();
     let threads = rayon::current_num_threads();
-    println!("fragflow bench env ({threads} threads available, {:.1} s per figure)", budget.as_secs_f64());
+    println!(
+        "fragflow bench env ({threads} threads available, {:.1} s per figure)",
+        budget.as_secs_f64()
+    );
 
     let rollouts = |seed: u64| {
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
@@ -39,10 +42,19 @@ fn bench_env(budget: Duration) -> anyhow::Result<()> {
     };
     let (states, terminals, took) = rollouts(0);
     let one = states as f64 / took.as_secs_f64();
-    println!("random rollout, 1 thread      {one:>12.0} states/s  ({} trajectories)", terminals.len());
+    println!(
+        "random rollout, 1 thread      {one:>12.0} states/s  ({} trajectories)",
+        terminals.len()
+    );
     let runs: Vec<_> = (0..threads as u64).into_par_iter().map(rollouts).collect();
-    let all: f64 = runs.iter().map(|(s, _, t)| *s as f64 / t.as_secs_f64()).sum();
-    println!("random rollout, {threads} threads     {all:>12.0} states/s  ({:.2}x)", all / one);
+    let all: f64 = runs
+        .iter()
+        .map(|(s, _, t)| *s as f64 / t.as_secs_f64())
+        .sum();
+    println!(
+        "random rollout, {threads} threads     {all:>12.0} states/s  ({:.2}x)",
+        all / one
+    );
 
     let builder = MoleculeBuilder::new(mdp.library())?;
     let assemble = |builder: &MoleculeBuilder, trees: &[State]| {
@@ -65,6 +77,9 @@ fn bench_env(budget: Duration) -> anyhow::Result<()> {
         .collect::<anyhow::Result<Vec<f64>>>()?
         .iter()
         .sum();
-    println!("assemble + canonical SMILES, {threads} threads {all:>8.0} molecules/s  ({:.2}x)", all / one);
+    println!(
+        "assemble + canonical SMILES, {threads} threads {all:>8.0} molecules/s  ({:.2}x)",
+        all / one
+    );
     Ok(())
 }

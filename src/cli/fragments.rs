@@ -15,7 +15,9 @@ pub struct Args {
 
 pub fn run(args: Args) -> anyhow::Result<()> {
     let text = match &args.fragments {
-        Some(path) => std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?,
+        Some(path) => {
+            std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?
+        }
         None => BENGIO2021_FRAGMENTS.to_owned(),
     };
     let (atoms, bonds) = derive_tables(&text)?;
@@ -23,7 +25,8 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         Some(dir) => {
             for (name, table) in [("atoms.tsv", &atoms), ("bonds.tsv", &bonds)] {
                 let path = dir.join(name);
-                std::fs::write(&path, table).with_context(|| format!("writing {}", path.display()))?;
+                std::fs::write(&path, table)
+                    .with_context(|| format!("writing {}", path.display()))?;
                 eprintln!("wrote {}", path.display());
             }
         }

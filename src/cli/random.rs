@@ -1,7 +1,9 @@
 use std::io::{BufWriter, Write};
 
 use anyhow::Context;
-use fragflow::env::{random_trajectory, ActionRecord, FragmentMdp, MoleculeBuilder, TreeRecord, MAX_FRAGS};
+use fragflow::env::{
+    random_trajectory, ActionRecord, FragmentMdp, MoleculeBuilder, TreeRecord, MAX_FRAGS,
+};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use rayon::prelude::*;
@@ -46,7 +48,8 @@ pub fn run(args: Args) -> anyhow::Result<()> {
                         .zip(&traj.actions)
                         .map(|(s, &a)| ActionRecord::from_action(s, a))
                         .collect();
-                    let mut line = json!({"frags": tree.frags, "edges": tree.edges, "actions": actions});
+                    let mut line =
+                        json!({"frags": tree.frags, "edges": tree.edges, "actions": actions});
                     match builder.canonical_smiles(traj.terminal()) {
                         Ok((mol, smiles)) => {
                             line["smiles"] = json!(smiles);

@@ -16,7 +16,11 @@ pub enum Action {
     /// the first node).
     AddNode { source: usize, fragment: usize },
     /// Set the attachment of one side of edge row `edge` to stem `stem` of that side's fragment.
-    SetEdgeAttr { edge: usize, side: Side, stem: usize },
+    SetEdgeAttr {
+        edge: usize,
+        side: Side,
+        stem: usize,
+    },
 }
 
 /// The three logit tensors of the policy, in the reference's type order.
@@ -67,11 +71,17 @@ impl Action {
                 source: row,
                 fragment: col,
             }),
-            ActionType::SetEdgeAttr => (col < 2 * super::MAX_STEMS).then(|| Action::SetEdgeAttr {
-                edge: row,
-                side: if col < super::MAX_STEMS { Side::U } else { Side::V },
-                stem: col % super::MAX_STEMS,
-            }),
+            ActionType::SetEdgeAttr => {
+                (col < 2 * super::MAX_STEMS).then_some(Action::SetEdgeAttr {
+                    edge: row,
+                    side: if col < super::MAX_STEMS {
+                        Side::U
+                    } else {
+                        Side::V
+                    },
+                    stem: col % super::MAX_STEMS,
+                })
+            }
         }
     }
 }

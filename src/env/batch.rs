@@ -76,7 +76,10 @@ impl PolicyBatch {
                 x[(first + i) * NODE_FEATURES + usize::from(f)] = 1.0;
             }
             for (i, edge) in s.edges().iter().enumerate() {
-                let (u, v) = ((first + usize::from(edge.u)) as i64, (first + usize::from(edge.v)) as i64);
+                let (u, v) = (
+                    (first + usize::from(edge.u)) as i64,
+                    (first + usize::from(edge.v)) as i64,
+                );
                 sources.extend([u, v]);
                 targets.extend([v, u]);
                 let col = 2 * (edge_offsets[b] + i);

@@ -19,9 +19,18 @@ pub enum EnvError {
     #[error("unknown fragment index {index} (the library has {len} fragments)")]
     UnknownFragment { index: usize, len: usize },
     #[error("fragment {fragment} has {stems} stems, so stem {stem} does not exist")]
-    NoSuchStem { fragment: usize, stem: usize, stems: usize },
+    NoSuchStem {
+        fragment: usize,
+        stem: usize,
+        stems: usize,
+    },
     #[error("edge ({a}, {b}) refers to node {node}, but the tree has {num_nodes} nodes")]
-    NoSuchNode { a: usize, b: usize, node: usize, num_nodes: usize },
+    NoSuchNode {
+        a: usize,
+        b: usize,
+        node: usize,
+        num_nodes: usize,
+    },
     #[error("not a tree: {0}")]
     NotATree(String),
     #[error("node {node} uses stem {stem} on two edges")]
@@ -42,12 +51,18 @@ pub enum EnvError {
     BadActionRecord { record: String, reason: String },
     #[error("Stop is action {index} of {len}; it must be the last")]
     StopNotLast { index: usize, len: usize },
-    #[error("edge ({a}, {b}) has no stem set on node {node}'s side; a molecule needs every attachment")]
+    #[error(
+        "edge ({a}, {b}) has no stem set on node {node}'s side; a molecule needs every attachment"
+    )]
     Incomplete { a: usize, b: usize, node: usize },
     #[error("the tree built by the actions differs from the given frags and edges")]
     ActionsDisagree,
     #[error("fragment table {table}, line {line}: {reason}")]
-    BadLibrary { table: &'static str, line: usize, reason: String },
+    BadLibrary {
+        table: &'static str,
+        line: usize,
+        reason: String,
+    },
     #[error(transparent)]
     Chem(#[from] ChemError),
 }

@@ -284,8 +284,14 @@ mod tests {
     #[test]
     fn derived_tables_match_rdkit() {
         let (atoms, bonds) = derive_tables(FRAGMENTS_TSV).unwrap();
-        assert_eq!(atoms, ATOMS_TSV, "data/fragments/atoms.tsv differs from RDKit's perception");
-        assert_eq!(bonds, BONDS_TSV, "data/fragments/bonds.tsv differs from RDKit's perception");
+        assert_eq!(
+            atoms, ATOMS_TSV,
+            "data/fragments/atoms.tsv differs from RDKit's perception"
+        );
+        assert_eq!(
+            bonds, BONDS_TSV,
+            "data/fragments/bonds.tsv differs from RDKit's perception"
+        );
     }
 
     #[test]
@@ -307,7 +313,8 @@ mod tests {
 
     #[test]
     fn bad_tables_are_reported_with_their_line() {
-        let err = FragmentLibrary::from_tables("index\tsmiles\tstems\n0\tC\tx\n", "", "").unwrap_err();
+        let err =
+            FragmentLibrary::from_tables("index\tsmiles\tstems\n0\tC\tx\n", "", "").unwrap_err();
         assert!(err.to_string().contains("line 2"), "{err}");
         let err = FragmentLibrary::from_tables("nope\n", "", "").unwrap_err();
         assert!(err.to_string().contains("header"), "{err}");

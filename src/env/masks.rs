@@ -71,7 +71,8 @@ impl FragmentMdp {
             .edges()
             .iter()
             .map(|e| {
-                e.u_attach.map_or_else(|| free(e.u), |_| 0) + e.v_attach.map_or_else(|| free(e.v), |_| 0)
+                e.u_attach.map_or_else(|| free(e.u), |_| 0)
+                    + e.v_attach.map_or_else(|| free(e.v), |_| 0)
             })
             .sum();
         usize::from(self.can_stop(state)) + NUM_FRAGMENTS * growable + pending

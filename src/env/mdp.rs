@@ -1,8 +1,6 @@
 use std::sync::Arc;
 
-use super::{
-    Action, Edge, EnvError, FragmentLibrary, IllegalAction, Side, State, MAX_FRAGS,
-};
+use super::{Action, Edge, EnvError, FragmentLibrary, IllegalAction, Side, State, MAX_FRAGS};
 
 /// The fragment-tree MDP: a fragment library and a maximum number of fragments per molecule.
 ///
@@ -161,10 +159,16 @@ impl FragmentMdp {
         if self.can_stop(state) {
             out.push(Action::Stop);
         }
-        let rows = if state.is_empty() { 1 } else { state.num_nodes() };
+        let rows = if state.is_empty() {
+            1
+        } else {
+            state.num_nodes()
+        };
         for source in 0..rows {
             if state.is_empty() || self.can_grow(state, source) {
-                out.extend((0..self.library.len()).map(|fragment| Action::AddNode { source, fragment }));
+                out.extend(
+                    (0..self.library.len()).map(|fragment| Action::AddNode { source, fragment }),
+                );
             }
         }
         for (edge, e) in state.edges.iter().enumerate() {

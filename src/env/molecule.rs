@@ -17,12 +17,14 @@ impl MoleculeBuilder {
         let shapes = library
             .fragments()
             .iter()
-            .map(|f| (f.num_atoms() as u32, f.stems.iter().map(|&s| u32::from(s)).collect()))
+            .map(|f| {
+                (
+                    f.num_atoms() as u32,
+                    f.stems.iter().map(|&s| u32::from(s)).collect(),
+                )
+            })
             .collect();
-        Ok(MoleculeBuilder {
-            templates,
-            shapes,
-        })
+        Ok(MoleculeBuilder { templates, shapes })
     }
 
     /// The single bonds that join the fragments, as global atom indices of the combined molecule:
@@ -59,10 +61,9 @@ impl MoleculeBuilder {
     pub fn canonical_smiles(&self, state: &State) -> Result<(Molecule, String), EnvError> {
         let mol = self.molecule(state)?;
         let smiles = mol.canonical_smiles();
-        Molecule::from_smiles(&smiles)
-            .map_err(|_| ChemError::RoundTrip {
-                smiles: smiles.clone(),
-            })?;
+        Molecule::from_smiles(&smiles).map_err(|_| ChemError::RoundTrip {
+            smiles: smiles.clone(),
+        })?;
         Ok((mol, smiles))
     }
 }

@@ -37,7 +37,10 @@ impl TreeRecord {
         let lib = mdp.library();
         let atom = |node: u8, stem: Option<u8>| {
             stem.map(|k| {
-                usize::from(lib.fragments()[usize::from(state.frags()[usize::from(node)])].stems[usize::from(k)])
+                usize::from(
+                    lib.fragments()[usize::from(state.frags()[usize::from(node)])].stems
+                        [usize::from(k)],
+                )
             })
         };
         TreeRecord {
@@ -67,7 +70,10 @@ impl TreeRecord {
         let state = mdp.tree(&self.frags, &edges)?;
         let lib = mdp.library();
         for e in &self.edges {
-            for (field, node, stem, atom) in [("a_atom", e.a, e.a_stem, e.a_atom), ("b_atom", e.b, e.b_stem, e.b_atom)] {
+            for (field, node, stem, atom) in [
+                ("a_atom", e.a, e.a_stem, e.a_atom),
+                ("b_atom", e.b, e.b_stem, e.b_atom),
+            ] {
                 if let (Some(stem), Some(given)) = (stem, atom) {
                     let fragment = self.frags[node];
                     let actual = usize::from(lib.fragments()[fragment].stems[stem]);
@@ -94,8 +100,16 @@ impl TreeRecord {
 #[serde(try_from = "Value", into = "Value")]
 pub enum ActionRecord {
     Stop,
-    AddNode { source: usize, frag: usize },
-    SetEdgeAttr { a: usize, b: usize, node: usize, stem: usize },
+    AddNode {
+        source: usize,
+        frag: usize,
+    },
+    SetEdgeAttr {
+        a: usize,
+        b: usize,
+        node: usize,
+        stem: usize,
+    },
 }
 
 impl ActionRecord {
@@ -154,7 +168,9 @@ impl From<ActionRecord> for Value {
         match record {
             ActionRecord::Stop => json!(["Stop"]),
             ActionRecord::AddNode { source, frag } => json!(["AddNode", source, frag]),
-            ActionRecord::SetEdgeAttr { a, b, node, stem } => json!(["SetEdgeAttr", a, b, node, stem]),
+            ActionRecord::SetEdgeAttr { a, b, node, stem } => {
+                json!(["SetEdgeAttr", a, b, node, stem])
+            }
         }
     }
 }
@@ -175,7 +191,9 @@ impl TryFrom<Value> for ActionRecord {
         match (name, numbers.as_slice()) {
             ("Stop", []) => Ok(ActionRecord::Stop),
             ("AddNode", &[source, frag]) => Ok(ActionRecord::AddNode { source, frag }),
-            ("SetEdgeAttr", &[a, b, node, stem]) => Ok(ActionRecord::SetEdgeAttr { a, b, node, stem }),
+            ("SetEdgeAttr", &[a, b, node, stem]) => {
+                Ok(ActionRecord::SetEdgeAttr { a, b, node, stem })
+            }
             _ => Err(format!(
                 "unknown action {value}: expected [\"Stop\"], [\"AddNode\", source, frag] or \
                  [\"SetEdgeAttr\", a, b, node, stem]"
@@ -211,11 +229,21 @@ mod tests {
 
     #[test]
     fn action_records_parse_and_print() {
-        for text in [r#"["Stop"]"#, r#"["AddNode",0,65]"#, r#"["SetEdgeAttr",0,1,1,2]"#] {
+        for text in [
+            r#"["Stop"]"#,
+            r#"["AddNode",0,65]"#,
+            r#"["SetEdgeAttr",0,1,1,2]"#,
+        ] {
             let record: ActionRecord = serde_json::from_str(text).unwrap();
             assert_eq!(serde_json::to_string(&record).unwrap(), text);
         }
-        for bad in [r#"["Jump"]"#, r#"["AddNode",0]"#, r#"["AddNode",-1,3]"#, r#"{"AddNode":1}"#, "[]"] {
+        for bad in [
+            r#"["Jump"]"#,
+            r#"["AddNode",0]"#,
+            r#"["AddNode",-1,3]"#,
+            r#"{"AddNode":1}"#,
+            "[]",
+        ] {
             assert!(serde_json::from_str::<ActionRecord>(bad).is_err(), "{bad}");
         }
     }

@@ -1,0 +1,149 @@
+//! The `fragflow` binary end to end: `random` piped into `assemble`, and bad input line by line.
+
+use std::io::Write;
+use std::process::{Command, Stdio};
+
+use serde_json::{json, Value};
+
+fn fragflow(args: &[&str], stdin: &str) -> (String, String, bool) {
+    let mut child = Command::new(env!("CARGO_BIN_EXE_fragflow"))
+        .args(args)
+        .stdin(Stdio::piped())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("the fragflow binary runs");
+    child
+        .stdin
+        .take()
+        .unwrap()
+        .write_all(stdin.as_bytes())
+        .unwrap();
+    let out = child.wait_with_output().unwrap();
+    (
+        String::from_utf8(out.stdout).unwrap(),
+        String::from_utf8(out.stderr).unwrap(),
+        out.status.success(),
+    )
+}
+
+fn lines(text: &str) -> Vec<Value> {
+    text.lines()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect()
+}
+
+#[test]
+fn random_is_reproducible_and_assembles_back() {
+    let (first, _, ok) = fragflow(
+        &["random", "-n", "200", "--seed", "5", "--max-frags", "6"],
+        "",
+    );
+    assert!(ok);
+    let (second, _, _) = fragflow(
+        &["random", "-n", "200", "--seed", "5", "--max-frags", "6"],
+        "",
+    );
+    assert_eq!(first, second, "same seed, same molecules");
+    let molecules = lines(&first);
+    assert_eq!(molecules.len(), 200);
+    assert!(molecules
+        .iter()
+        .all(|m| m["frags"].as_array().unwrap().len() <= 6));
+
+    // From the actions alone, and from the tree alone, assemble gives back the same SMILES.
+    let from_actions: String = molecules
+        .iter()
+        .map(|m| format!("{}\n", json!({"actions": m["actions"]})))
+        .collect();
+    let from_trees: String = molecules
+        .iter()
+        .map(|m| format!("{}\n", json!({"frags": m["frags"], "edges": m["edges"]})))
+        .collect();
+    for input in [from_actions, from_trees] {
+        let (out, _, ok) = fragflow(&["assemble"], &input);
+        assert!(ok);
+        let out = lines(&out);
+        assert_eq!(out.len(), molecules.len());
+        for (m, o) in molecules.iter().zip(&out) {
+            assert_eq!(o["smiles"], m["smiles"], "{o}");
+            assert_eq!(o["num_atoms"], m["num_atoms"]);
+        }
+    }
+}
+
+#[test]
+fn assemble_reports_every_bad_line_and_keeps_the_others() {
+    let good = json!({"id": "phenylpiperidinol", "frags": [65, 9, 43], "edges": [
+        {"a": 0, "b": 1, "a_stem": 0, "b_stem": 2}, {"a": 1, "b": 2, "a_stem": 0, "b_stem": 0}]});
+    let actions = json!({"actions": [["AddNode", 0, 65], ["AddNode", 0, 9], ["SetEdgeAttr", 0, 1, 0, 0],
+        ["SetEdgeAttr", 0, 1, 1, 2], ["AddNode", 1, 43], ["SetEdgeAttr", 1, 2, 2, 0],
+        ["SetEdgeAttr", 1, 2, 1, 0], ["Stop"]]});
+    let cases: Vec<(String, Option<&str>)> = vec![
+        (good.to_string(), None),
+        ("{\"frags\": [65, ".into(), Some("malformed JSON")),
+        (json!({"frags": [65, 72], "edges": [{"a": 0, "b": 1, "a_stem": 0, "b_stem": 0}]}).to_string(),
+            Some("unknown fragment index 72")),
+        (json!({"frags": [65, 9], "edges": [{"a": 0, "b": 1, "a_stem": 0, "b_stem": 3}]}).to_string(),
+            Some("stem 3 does not exist")),
+        (json!({"frags": [65, 9], "edges": [{"a": 0, "b": 2, "a_stem": 0, "b_stem": 0}]}).to_string(),
+            Some("refers to node 2")),
+        (json!({"actions": [["AddNode", 0, 65], ["SetEdgeAttr", 0, 1, 0, 0]]}).to_string(),
+            Some("no edge (0, 1)")),
+        (json!({"actions": [["AddNode", 0, 43], ["AddNode", 0, 43], ["AddNode", 0, 43]]}).to_string(),
+            Some("already has as many edges as stems")),
+        (json!({"actions": [["Fly", 0]]}).to_string(), Some("unknown action")),
+        (json!({"actions": [["AddNode", 0, 65], ["Stop"], ["AddNode", 0, 1]]}).to_string(),
+            Some("must be the last")),
+        (json!({"frags": [65, 9], "edges": [{"a": 0, "b": 1, "a_stem": 0}]}).to_string(),
+            Some("no stem set")),
+        (json!({"frags": [65, 9], "edges": [{"a": 0, "b": 1, "a_stem": 0, "b_stem": 0, "a_atom": 3}]})
+            .to_string(), Some("a_atom is 3")),
+        ("[1, 2]".into(), Some("expected a JSON object")),
+        ("".into(), Some("empty line")),
+        (json!({"smiles": "CCO"}).to_string(), Some("needs `frags`")),
+        (actions.to_string(), None),
+    ];
+    let input: String = cases.iter().map(|(l, _)| format!("{l}\n")).collect();
+    let (out, _, ok) = fragflow(&["assemble"], &input);
+    assert!(ok, "assemble never fails on bad lines");
+    let out = lines(&out);
+    assert_eq!(out.len(), cases.len(), "one output line per input line");
+    for (k, ((_, expected), got)) in cases.iter().zip(&out).enumerate() {
+        match expected {
+            None => {
+                assert_eq!(
+                    got["smiles"],
+                    "OC1CCN(c2ccccc2)CC1",
+                    "line {}: {got}",
+                    k + 1
+                );
+                assert_eq!(got["num_atoms"], 13);
+            }
+            Some(needle) => {
+                assert_eq!(got["line"], k + 1, "{got}");
+                let error = got["error"].as_str().unwrap();
+                assert!(
+                    error.contains(needle),
+                    "line {}: {error:?} lacks {needle:?}",
+                    k + 1
+                );
+            }
+        }
+    }
+    assert_eq!(out[0]["id"], "phenylpiperidinol", "input fields are kept");
+    assert_eq!(
+        out[14]["num_actions"],
+        json!([72, 73, 153, 147, 145, 147, 146, 145])
+    );
+}
+
+#[test]
+fn bad_arguments_fail_with_a_message() {
+    let (_, err, ok) = fragflow(&["random", "-n", "1", "--max-frags", "12"], "");
+    assert!(!ok);
+    assert!(err.contains("max-frags"), "{err}");
+    let (_, err, ok) = fragflow(&["assemble", "--input", "/nonexistent/file.jsonl"], "");
+    assert!(!ok);
+    assert!(err.contains("/nonexistent/file.jsonl"), "{err}");
+}

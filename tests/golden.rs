@@ -1,0 +1,150 @@
+//! The environment and chemistry against the reference implementation's outputs (shared/golden).
+
+mod common;
+
+use fragflow::chem::{tanimoto, Molecule};
+use fragflow::env::{
+    num_parents, temperature_factor_f32, ActionRecord, FragmentMdp, MoleculeBuilder, TreeRecord,
+};
+use serde_json::Value;
+
+#[test]
+fn every_golden_tree_assembles_to_its_smiles_and_replays() {
+    let Some(dir) = common::golden_dir() else {
+        return;
+    };
+    let mdp = FragmentMdp::bengio2021();
+    let builder = MoleculeBuilder::new(mdp.library()).unwrap();
+    let rows = common::read_jsonl(&dir, "seh_proxy_sample.jsonl");
+    assert_eq!(rows.len(), 350);
+    let mut replayed = 0;
+    for row in &rows {
+        let id = &row["id"];
+        let tree: TreeRecord = serde_json::from_value(row.clone()).unwrap();
+        let state = tree
+            .to_state(&mdp)
+            .unwrap_or_else(|e| panic!("row {id}: {e}"));
+        let (mol, smiles) = builder.canonical_smiles(&state).unwrap();
+        assert_eq!(smiles, row["smiles"].as_str().unwrap(), "row {id}");
+        assert_eq!(
+            mol.num_atoms() as u64,
+            row["num_atoms"].as_u64().unwrap(),
+            "row {id}"
+        );
+        let fp = Molecule::from_smiles(&smiles).unwrap().rdkit_fingerprint();
+        assert_eq!(
+            u64::from(fp.count_ones()),
+            row["rdkfp_num_on_bits"].as_u64().unwrap(),
+            "row {id}"
+        );
+        if let Value::Array(_) = &row["actions"] {
+            let actions: Vec<ActionRecord> =
+                serde_json::from_value(row["actions"].clone()).unwrap();
+            let (_, last) = mdp
+                .replay(&actions)
+                .unwrap_or_else(|e| panic!("row {id}: {e}"));
+            assert_eq!(
+                last, state,
+                "row {id}: replaying the actions gives another tree"
+            );
+            assert_eq!(TreeRecord::from_state(&mdp, &last), tree, "row {id}");
+            replayed += 1;
+        }
+    }
+    assert_eq!(replayed, 292);
+}
+
+#[test]
+fn action_counts_temperatures_and_parents_match_the_reference() {
+    let Some(dir) = common::golden_dir() else {
+        return;
+    };
+    let mdp = FragmentMdp::bengio2021();
+    let trees: Vec<Value> = common::read_jsonl(&dir, "seh_proxy_sample.jsonl")
+        .into_iter()
+        .filter(|r| r["actions"].is_array())
+        .collect();
+    let counts = common::read_jsonl(&dir, "action_counts_sample.jsonl");
+    assert_eq!(counts.len(), trees.len());
+    let mut checked = 0;
+    for (tree, row) in trees.iter().zip(&counts) {
+        let id = &row["id"];
+        assert_eq!(&tree["id"], id);
+        let actions: Vec<ActionRecord> = serde_json::from_value(tree["actions"].clone()).unwrap();
+        let (states, _) = mdp.replay(&actions).unwrap();
+        let n_actions = row["n_actions"].as_array().unwrap();
+        let factors = row["temp_factor"].as_array().unwrap();
+        let parents = row["n_parents"].as_array().unwrap();
+        assert_eq!(n_actions.len(), states.len(), "row {id}");
+        for (t, state) in states.iter().enumerate() {
+            let expected = n_actions[t].as_u64().unwrap() as usize;
+            assert_eq!(mdp.num_actions(state), expected, "row {id}, state {t}");
+            assert_eq!(mdp.masks(state).count(), expected, "row {id}, state {t}");
+            let factor = temperature_factor_f32(expected);
+            assert_eq!(
+                f64::from(factor),
+                factors[t].as_f64().unwrap(),
+                "row {id}, state {t}: temperature factor"
+            );
+            match parents[t].as_u64() {
+                Some(p) => assert_eq!(num_parents(&states[t + 1]) as u64, p, "row {id}, state {t}"),
+                None => assert_eq!(
+                    t + 1,
+                    states.len(),
+                    "row {id}: only the Stop step has no parents"
+                ),
+            }
+            checked += 1;
+        }
+    }
+    assert!(checked > 4000, "{checked} states checked");
+}
+
+/// The greedy mode procedure of modes_sample.json: candidates with reward ≥ threshold by reward
+/// descending (ties by id), accepted when their RDKit-fingerprint Tanimoto to every mode is < 0.7.
+#[test]
+fn fingerprints_and_tanimoto_reproduce_the_golden_modes() {
+    let Some(dir) = common::golden_dir() else {
+        return;
+    };
+    let rows = common::read_jsonl(&dir, "seh_proxy_sample.jsonl");
+    let modes: Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("modes_sample.json")).unwrap())
+            .unwrap();
+    let modes = modes["modes_on_this_sample"].as_object().unwrap();
+    assert!(modes.len() >= 4);
+    for (threshold, expected) in modes {
+        let threshold: f64 = threshold.parse().unwrap();
+        let mut candidates: Vec<(f64, u64, &str)> = rows
+            .iter()
+            .map(|r| {
+                (
+                    r["reward"].as_f64().unwrap(),
+                    r["id"].as_u64().unwrap(),
+                    r["smiles"].as_str().unwrap(),
+                )
+            })
+            .filter(|&(reward, _, _)| reward >= threshold)
+            .collect();
+        candidates.sort_by(|a, b| b.0.total_cmp(&a.0).then(a.1.cmp(&b.1)));
+        assert_eq!(
+            candidates.len() as u64,
+            expected["num_candidates"].as_u64().unwrap()
+        );
+        let mut accepted: Vec<(u64, fragflow::chem::Fingerprint)> = Vec::new();
+        for (_, id, smiles) in candidates {
+            let fp = Molecule::from_smiles(smiles).unwrap().rdkit_fingerprint();
+            if accepted.iter().all(|(_, mode)| tanimoto(&fp, mode) < 0.7) {
+                accepted.push((id, fp));
+            }
+        }
+        let ids: Vec<u64> = accepted.iter().map(|(id, _)| *id).collect();
+        let expected: Vec<u64> = expected["mode_ids"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|v| v.as_u64().unwrap())
+            .collect();
+        assert_eq!(ids, expected, "threshold {threshold}");
+    }
+}
