@@ -148,3 +148,78 @@ fn fingerprints_and_tanimoto_reproduce_the_golden_modes() {
         assert_eq!(ids, expected, "threshold {threshold}");
     }
 }
+
+/// RDKit's per-atom perception of assembled molecules (element, aromaticity, hybridisation, total H,
+/// bond types) against the proxy input features of the reference (features_sample.jsonl).
+#[test]
+fn atom_perception_of_assembled_molecules_matches_the_reference_features() {
+    use fragflow::chem::{BondType, Hybridization};
+    let Some(dir) = common::golden_dir() else {
+        return;
+    };
+    let mdp = FragmentMdp::bengio2021();
+    let builder = MoleculeBuilder::new(mdp.library()).unwrap();
+    let trees = common::read_jsonl(&dir, "seh_proxy_sample.jsonl");
+    let features = common::read_jsonl(&dir, "features_sample.jsonl");
+    assert!(!features.is_empty());
+    for row in &features {
+        let id = &row["id"];
+        let tree = trees.iter().find(|t| &t["id"] == id).unwrap();
+        let tree: TreeRecord = serde_json::from_value(tree.clone()).unwrap();
+        let mol = builder.molecule(&tree.to_state(&mdp).unwrap()).unwrap();
+        let x = row["x_nonzero"].as_array().unwrap();
+        let atoms = mol.atoms();
+        assert_eq!(atoms.len(), x.len(), "row {id}");
+        for (i, (atom, cols)) in atoms.iter().zip(x).enumerate() {
+            let col = |c: usize| {
+                cols.get(c.to_string())
+                    .and_then(Value::as_f64)
+                    .unwrap_or(0.0)
+            };
+            assert_eq!(
+                col(13 + usize::from(atom.atomic_num)),
+                1.0,
+                "row {id} atom {i}: element"
+            );
+            assert_eq!(col(9) == 1.0, atom.aromatic, "row {id} atom {i}: aromatic");
+            let hybrid = [Hybridization::Sp, Hybridization::Sp2, Hybridization::Sp3];
+            for (c, h) in (10..13).zip(hybrid) {
+                assert_eq!(
+                    col(c) == 1.0,
+                    atom.hybridization == h,
+                    "row {id} atom {i}: hybridization"
+                );
+            }
+            assert_eq!(
+                col(13),
+                f64::from(atom.total_hs),
+                "row {id} atom {i}: hydrogens"
+            );
+        }
+        let mut directed: Vec<(u64, u64, i64)> = Vec::new();
+        for b in mol.bonds() {
+            let class = match b.kind {
+                BondType::Single => 0,
+                BondType::Double => 1,
+                BondType::Triple => 2,
+                BondType::Aromatic => 3,
+                BondType::Other(_) => -1,
+            };
+            directed.push((b.begin as u64, b.end as u64, class));
+            directed.push((b.end as u64, b.begin as u64, class));
+        }
+        directed.sort();
+        let index = row["edge_index"].as_array().unwrap();
+        let classes = row["edge_attr_argmax"].as_array().unwrap();
+        let expected: Vec<(u64, u64, i64)> = (0..classes.len())
+            .map(|k| {
+                (
+                    index[0][k].as_u64().unwrap(),
+                    index[1][k].as_u64().unwrap(),
+                    classes[k].as_i64().unwrap(),
+                )
+            })
+            .collect();
+        assert_eq!(directed, expected, "row {id}: bonds");
+    }
+}

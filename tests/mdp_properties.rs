@@ -78,6 +78,13 @@ fn thousands_of_terminal_states_assemble() {
     let mut rng = ChaCha8Rng::seed_from_u64(7);
     for i in 0..3000 {
         let traj = random_trajectory(&mdp, &mut rng);
+        if i < 300 {
+            // States that may not stop still build (unset attachments count as stem 0) or fail with a
+            // typed error; they never panic.
+            for state in &traj.states {
+                let _ = builder.molecule(state);
+            }
+        }
         let terminal = traj.terminal();
         assert!(mdp.can_stop(terminal));
         if let Err(e) = builder.canonical_smiles(terminal) {
