@@ -8,7 +8,7 @@ use std::fmt::Write as _;
 use std::sync::OnceLock;
 
 use super::EnvError;
-use crate::chem::{BondType, Hybridization, Molecule};
+use crate::chem::{Atom, BondType, Hybridization, Molecule};
 
 const FRAGMENTS_TSV: &str = include_str!("../../data/fragments/fragments.tsv");
 const ATOMS_TSV: &str = include_str!("../../data/fragments/atoms.tsv");
@@ -21,13 +21,7 @@ const BONDS_HEADER: &str = "fragment\tbegin\tend\ttype";
 /// One atom of a fragment, as RDKit perceives the fragment parsed alone.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct FragmentAtom {
-    pub atomic_num: u8,
-    pub formal_charge: i8,
-    pub aromatic: bool,
-    pub hybridization: Hybridization,
-    pub total_hs: u8,
-    pub explicit_hs: u8,
-    pub degree: u8,
+    pub atom: Atom,
     /// The stem index of this atom, if it is an attachment point.
     pub stem: Option<u8>,
 }
@@ -80,11 +74,7 @@ impl FragmentLibrary {
     pub fn from_tables(fragments: &str, atoms: &str, bonds: &str) -> Result<Self, EnvError> {
         let mut frags = parse_fragment_list(fragments)?;
         for (line, cols) in rows(atoms, "atoms.tsv", ATOMS_HEADER, 10)? {
-            let bad = |reason: String| EnvError::BadLibrary {
-                table: "atoms.tsv",
-                line,
-                reason,
-            };
+            let bad = table_error("atoms.tsv", line);
             let f: usize = parse(cols[0], "fragment").map_err(bad)?;
             let atom: usize = parse(cols[1], "atom").map_err(bad)?;
             let frag = frags
@@ -95,23 +85,21 @@ impl FragmentLibrary {
             }
             let stem: i16 = parse(cols[9], "stem").map_err(bad)?;
             frag.atoms.push(FragmentAtom {
-                atomic_num: parse(cols[2], "atomic_num").map_err(bad)?,
-                formal_charge: parse(cols[3], "formal_charge").map_err(bad)?,
-                aromatic: parse::<u8>(cols[4], "aromatic").map_err(bad)? == 1,
-                hybridization: Hybridization::from_name(cols[5])
-                    .ok_or_else(|| bad(format!("unknown hybridization {:?}", cols[5])))?,
-                total_hs: parse(cols[6], "total_hs").map_err(bad)?,
-                explicit_hs: parse(cols[7], "explicit_hs").map_err(bad)?,
-                degree: parse(cols[8], "degree").map_err(bad)?,
+                atom: Atom {
+                    atomic_num: parse(cols[2], "atomic_num").map_err(bad)?,
+                    formal_charge: parse(cols[3], "formal_charge").map_err(bad)?,
+                    aromatic: parse::<u8>(cols[4], "aromatic").map_err(bad)? == 1,
+                    hybridization: Hybridization::from_name(cols[5])
+                        .ok_or_else(|| bad(format!("unknown hybridization {:?}", cols[5])))?,
+                    total_hs: parse(cols[6], "total_hs").map_err(bad)?,
+                    explicit_hs: parse(cols[7], "explicit_hs").map_err(bad)?,
+                    degree: parse(cols[8], "degree").map_err(bad)?,
+                },
                 stem: u8::try_from(stem).ok(),
             });
         }
         for (line, cols) in rows(bonds, "bonds.tsv", BONDS_HEADER, 4)? {
-            let bad = |reason: String| EnvError::BadLibrary {
-                table: "bonds.tsv",
-                line,
-                reason,
-            };
+            let bad = table_error("bonds.tsv", line);
             let f: usize = parse(cols[0], "fragment").map_err(bad)?;
             let frag = frags
                 .get_mut(f)
@@ -173,11 +161,7 @@ impl FragmentLibrary {
 fn parse_fragment_list(text: &str) -> Result<Vec<Fragment>, EnvError> {
     let mut frags = Vec::new();
     for (line, cols) in rows(text, "fragments.tsv", "index\tsmiles\tstems", 3)? {
-        let bad = |reason: String| EnvError::BadLibrary {
-            table: "fragments.tsv",
-            line,
-            reason,
-        };
+        let bad = table_error("fragments.tsv", line);
         let index: usize = parse(cols[0], "index").map_err(bad)?;
         if index != frags.len() {
             return Err(bad(format!("index {index}, expected {}", frags.len())));
@@ -231,6 +215,15 @@ pub fn derive_tables(fragments_tsv: &str) -> Result<(String, String), EnvError> 
         }
     }
     Ok((atoms, bonds))
+}
+
+/// A constructor of the error for one line of a table.
+fn table_error(table: &'static str, line: usize) -> impl Fn(String) -> EnvError + Copy {
+    move |reason| EnvError::BadLibrary {
+        table,
+        line,
+        reason,
+    }
 }
 
 /// The data rows of a table, skipping `#` comments and checking the header and column count.
@@ -306,9 +299,9 @@ mod tests {
         assert_eq!(lib.get(58).unwrap().num_atoms(), 16);
         assert_eq!(lib.get(58).unwrap().stems, vec![8, 4, 7]);
         let f14 = lib.get(14).unwrap();
-        assert_eq!(f14.atoms[5].explicit_hs, 2);
-        assert_eq!(f14.atoms[5].formal_charge, 1);
-        assert!(lib.get(65).unwrap().atoms.iter().all(|a| a.aromatic));
+        assert_eq!(f14.atoms[5].atom.explicit_hs, 2);
+        assert_eq!(f14.atoms[5].atom.formal_charge, 1);
+        assert!(lib.get(65).unwrap().atoms.iter().all(|a| a.atom.aromatic));
     }
 
     #[test]
