@@ -47,6 +47,8 @@ pub enum EnvError {
     },
     #[error("the tree has {num_nodes} fragments, more than the maximum of {max}")]
     TooManyFragments { num_nodes: usize, max: usize },
+    #[error("the maximum number of fragments must be 1 to {max}, got {given}")]
+    BadMaxFrags { given: usize, max: usize },
     #[error("invalid action record {record}: {reason}")]
     BadActionRecord { record: String, reason: String },
     #[error("Stop is action {index} of {len}; it must be the last")]

@@ -25,8 +25,8 @@ impl FragmentMdp {
     /// The same MDP with at most `max_frags` fragments (1..=9; the network layout assumes at most 9).
     pub fn with_max_frags(mut self, max_frags: usize) -> Result<Self, EnvError> {
         if !(1..=MAX_FRAGS).contains(&max_frags) {
-            return Err(EnvError::TooManyFragments {
-                num_nodes: max_frags,
+            return Err(EnvError::BadMaxFrags {
+                given: max_frags,
                 max: MAX_FRAGS,
             });
         }
