@@ -1,7 +1,39 @@
-//! Builds fragflow's own RDKit bridge (src/chem) against the system RDKit (Debian's librdkit-dev).
-//! `rdkit-sys` links the core RDKit libraries; this adds the ones the bridge needs on top.
+//! Builds fragflow's own RDKit bridge (src/chem) against the system RDKit (Debian's librdkit-dev),
+//! and makes the binaries find libtorch at run time.
+//!
+//! `rdkit-sys` links the core RDKit libraries; this adds the ones the bridge needs on top. `torch-sys`
+//! passes libtorch's rpath only to its own wrapper library, so the final binaries would not find
+//! libtorch without the rpath emitted here.
+
+use std::path::PathBuf;
 
 fn main() {
+    link_rdkit();
+    link_libtorch();
+}
+
+/// An rpath to libtorch's lib directory (LIBTORCH, set by .cargo/config.toml); where the CUDA runtime
+/// libraries are installed beside it, also link libtorch_cuda, which the linker would otherwise drop
+/// because no symbol of it is referenced directly.
+fn link_libtorch() {
+    println!("cargo:rerun-if-env-changed=LIBTORCH");
+    let Some(root) = std::env::var_os("LIBTORCH") else {
+        println!("cargo:warning=LIBTORCH is not set; run scripts/bootstrap.sh");
+        return;
+    };
+    let root = PathBuf::from(root);
+    let root = root.canonicalize().unwrap_or(root);
+    let lib = root.join("lib");
+    println!("cargo:rustc-link-arg=-Wl,-rpath,{}", lib.display());
+    let cuda_installed = root
+        .parent()
+        .is_some_and(|site| site.join("nvidia/cublas").is_dir());
+    if cuda_installed && lib.join("libtorch_cuda.so").is_file() {
+        println!("cargo:rustc-link-arg=-Wl,--no-as-needed,-ltorch_cuda,--as-needed");
+    }
+}
+
+fn link_rdkit() {
     let include_dirs = ["/usr/include/rdkit", "/usr/local/include/rdkit"];
     cxx_build::bridge("src/chem/ffi.rs")
         .file("src/chem/cpp/bridge.cc")

@@ -5,3 +5,4 @@
 
 pub mod chem;
 pub mod env;
+pub mod models;

@@ -35,3 +35,30 @@ pub fn read_jsonl(dir: &std::path::Path, name: &str) -> Vec<serde_json::Value> {
         .map(|l| serde_json::from_str(l).unwrap_or_else(|e| panic!("{name}: {e}")))
         .collect()
 }
+
+/// The proxy weights directory: `FRAGFLOW_PROXY`, else `../shared/proxy`; same rules as `golden_dir`.
+pub fn proxy_dir() -> Option<PathBuf> {
+    let from_env = std::env::var_os("FRAGFLOW_PROXY").map(PathBuf::from);
+    let dir = from_env
+        .clone()
+        .unwrap_or_else(|| PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../shared/proxy"));
+    let dir = if dir.is_file() {
+        dir.parent()?.to_owned()
+    } else {
+        dir
+    };
+    if dir.join("bengio2021flow_proxy.safetensors").is_file() {
+        return Some(dir);
+    }
+    if from_env.is_some() || std::env::var_os("CI").is_some() {
+        panic!(
+            "proxy weights {} are missing; set FRAGFLOW_PROXY to shared/proxy",
+            dir.display()
+        );
+    }
+    eprintln!(
+        "\n!!!!!!!! SKIPPED: no proxy weights at {} — set FRAGFLOW_PROXY to run the proxy tests !!!!!!!!\n",
+        dir.display()
+    );
+    None
+}

@@ -1,0 +1,50 @@
+//! Neural models on tch (libtorch). So far: the sEH proxy reward model and what it needs.
+
+mod numpy_pickle;
+mod proxy_features;
+mod proxy_weights;
+mod seh_proxy;
+
+pub use numpy_pickle::{read_array_list, NpArray};
+pub use proxy_features::{ProxyGraph, ATOM_FEATURES, BOND_CLASSES, NO_BOND};
+pub use proxy_weights::{
+    default_cache_path, locate_weights, read_weights, ProxySource, ORIGINAL_SHA256, ORIGINAL_URL,
+};
+pub use seh_proxy::{flat_reward, SehProxy, PARAMETERS};
+
+use std::path::PathBuf;
+
+use thiserror::Error;
+
+/// Why the proxy could not be loaded.
+#[derive(Debug, Error)]
+pub enum ProxyError {
+    #[error(
+        "sEH proxy weights not found at {path}: pass --proxy PATH (bengio2021flow_proxy.safetensors, or the \
+         original best_params.pkl.gz) or set FRAGFLOW_PROXY"
+    )]
+    NotFound { path: PathBuf },
+    #[error(
+        "no sEH proxy weights given, and downloading the original file from {url} failed: {reason}. Pass \
+         --proxy PATH (bengio2021flow_proxy.safetensors, or the original best_params.pkl.gz) or set \
+         FRAGFLOW_PROXY"
+    )]
+    Download { url: String, reason: String },
+    #[error(
+        "the downloaded proxy weights have SHA-256 {actual}, expected {expected}; not using them"
+    )]
+    Checksum { expected: String, actual: String },
+    #[error("reading proxy weights {path}: {reason}")]
+    Read { path: PathBuf, reason: String },
+    #[error("invalid proxy weights: {0}")]
+    BadWeights(String),
+}
+
+#[cfg(test)]
+mod tests {
+    #[test]
+    fn libtorch_runs() {
+        let t = tch::Tensor::from_slice(&[1.0f32, 2.0, 3.0]);
+        assert_eq!(t.sum(tch::Kind::Float).double_value(&[]), 6.0);
+    }
+}

@@ -1,0 +1,172 @@
+//! Where the sEH proxy weights come from: a file given by the user (`--proxy` or `FRAGFLOW_PROXY`),
+//! either the safetensors conversion or the original `best_params.pkl.gz`; else the original file as
+//! published by Bengio et al., downloaded once into the user's cache and checked by SHA-256.
+
+use std::io::Read;
+use std::path::{Path, PathBuf};
+
+use sha2::{Digest, Sha256};
+use tch::Tensor;
+
+use super::{read_array_list, ProxyError, PARAMETERS};
+
+/// Where the authors of Bengio et al. 2021 publish the trained proxy (GFNOrg/gflownet).
+pub const ORIGINAL_URL: &str =
+    "https://github.com/GFNOrg/gflownet/raw/master/mols/data/pretrained_proxy/best_params.pkl.gz";
+/// SHA-256 of the original `best_params.pkl.gz`.
+pub const ORIGINAL_SHA256: &str =
+    "f76ab480b62e23dda04fd45fefe0e7ae2374b3f8c3f18fb7e00651cad05b9e1f";
+/// Largest download accepted (the real file is about 2.3 MB).
+const MAX_DOWNLOAD_BYTES: u64 = 64 << 20;
+
+/// The pickle index of each proxy parameter in the original file (seh-proxy.md §5).
+const PICKLE_INDEX: [usize; 18] = [0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 16, 17, 18, 19, 20, 21];
+
+/// How the weights were found, for messages.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum ProxySource {
+    Given(PathBuf),
+    Cached(PathBuf),
+    Downloaded(PathBuf),
+}
+
+impl ProxySource {
+    pub fn path(&self) -> &Path {
+        match self {
+            ProxySource::Given(p) | ProxySource::Cached(p) | ProxySource::Downloaded(p) => p,
+        }
+    }
+}
+
+/// `$XDG_CACHE_HOME/fragflow/proxy/best_params.pkl.gz` (or under `~/.cache`).
+pub fn default_cache_path() -> PathBuf {
+    let cache = std::env::var_os("XDG_CACHE_HOME")
+        .map(PathBuf::from)
+        .or_else(|| std::env::var_os("HOME").map(|h| PathBuf::from(h).join(".cache")))
+        .unwrap_or_else(std::env::temp_dir);
+    cache.join("fragflow/proxy/best_params.pkl.gz")
+}
+
+/// Finds the weights: `given` (a file, or a directory holding `bengio2021flow_proxy.safetensors` or a
+/// `.pkl.gz`); else the cached original; else downloads the original from `url` into `cache`.
+pub fn locate_weights(
+    given: Option<&Path>,
+    cache: &Path,
+    url: &str,
+) -> Result<ProxySource, ProxyError> {
+    if let Some(path) = given {
+        let file = if path.is_dir() {
+            [
+                "bengio2021flow_proxy.safetensors",
+                "best_params.pkl.gz",
+                "bengio2021flow_proxy.pkl.gz",
+            ]
+            .iter()
+            .map(|name| path.join(name))
+            .find(|p| p.is_file())
+            .ok_or_else(|| ProxyError::NotFound {
+                path: path.to_owned(),
+            })?
+        } else if path.is_file() {
+            path.to_owned()
+        } else {
+            return Err(ProxyError::NotFound {
+                path: path.to_owned(),
+            });
+        };
+        return Ok(ProxySource::Given(file));
+    }
+    if cache.is_file() && sha256_of(cache).is_ok_and(|h| h == ORIGINAL_SHA256) {
+        return Ok(ProxySource::Cached(cache.to_owned()));
+    }
+    download(url, cache)?;
+    Ok(ProxySource::Downloaded(cache.to_owned()))
+}
+
+fn download(url: &str, dest: &Path) -> Result<(), ProxyError> {
+    let failed = |reason: String| ProxyError::Download {
+        url: url.to_owned(),
+        reason,
+    };
+    let response = ureq::get(url)
+        .timeout(std::time::Duration::from_secs(60))
+        .call()
+        .map_err(|e| failed(e.to_string()))?;
+    let mut bytes = Vec::new();
+    response
+        .into_reader()
+        .take(MAX_DOWNLOAD_BYTES)
+        .read_to_end(&mut bytes)
+        .map_err(|e| failed(e.to_string()))?;
+    let actual = hex(&Sha256::digest(&bytes));
+    if actual != ORIGINAL_SHA256 {
+        return Err(ProxyError::Checksum {
+            expected: ORIGINAL_SHA256.to_owned(),
+            actual,
+        });
+    }
+    let dir = dest.parent().unwrap_or(Path::new("."));
+    std::fs::create_dir_all(dir).map_err(|e| failed(format!("creating {}: {e}", dir.display())))?;
+    // Write beside, then rename: a killed download never leaves a partial file under the final name.
+    let partial = dest.with_extension("partial");
+    std::fs::write(&partial, &bytes)
+        .and_then(|()| std::fs::rename(&partial, dest))
+        .map_err(|e| failed(format!("writing {}: {e}", dest.display())))
+}
+
+fn sha256_of(path: &Path) -> std::io::Result<String> {
+    Ok(hex(&Sha256::digest(std::fs::read(path)?)))
+}
+
+fn hex(bytes: &[u8]) -> String {
+    bytes.iter().map(|b| format!("{b:02x}")).collect()
+}
+
+/// Reads the 18 proxy tensors from a safetensors file or from the original pickle (`.pkl`, `.pkl.gz`).
+pub fn read_weights(path: &Path) -> Result<Vec<(String, Tensor)>, ProxyError> {
+    let read_error = |reason: String| ProxyError::Read {
+        path: path.to_owned(),
+        reason,
+    };
+    let name = path
+        .file_name()
+        .and_then(|n| n.to_str())
+        .unwrap_or_default();
+    if name.ends_with(".safetensors") {
+        return Tensor::read_safetensors(path).map_err(|e| read_error(e.to_string()));
+    }
+    if !(name.ends_with(".pkl.gz") || name.ends_with(".pkl")) {
+        return Err(read_error(
+            "expected a .safetensors file or the original .pkl.gz".into(),
+        ));
+    }
+    let raw = std::fs::read(path).map_err(|e| read_error(e.to_string()))?;
+    let bytes = if name.ends_with(".gz") {
+        let mut out = Vec::new();
+        flate2::read::GzDecoder::new(raw.as_slice())
+            .read_to_end(&mut out)
+            .map_err(|e| read_error(format!("gunzip: {e}")))?;
+        out
+    } else {
+        raw
+    };
+    let arrays = read_array_list(&bytes).map_err(read_error)?;
+    if arrays.len() != 22 {
+        return Err(read_error(format!(
+            "{} arrays, expected the original 22",
+            arrays.len()
+        )));
+    }
+    Ok(PARAMETERS
+        .iter()
+        .zip(PICKLE_INDEX)
+        .map(|(&(name, _), i)| {
+            let a = &arrays[i];
+            let shape: Vec<i64> = a.shape.iter().map(|&d| d as i64).collect();
+            (
+                name.to_owned(),
+                Tensor::from_slice(&a.data).view(shape.as_slice()),
+            )
+        })
+        .collect())
+}
