@@ -1,4 +1,6 @@
 //! Shared by the integration tests: where the golden reference files are.
+// Each test crate includes this module and uses only part of it.
+#![allow(dead_code)]
 
 use std::path::PathBuf;
 
