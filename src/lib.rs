@@ -6,3 +6,4 @@
 pub mod chem;
 pub mod env;
 pub mod models;
+pub mod scoring;

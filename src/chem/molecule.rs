@@ -144,12 +144,12 @@ impl Molecule {
         }
         let_cxx_string!(cxx_smiles = smiles);
         let mol = ro_mol_ffi::smiles_to_mol(&cxx_smiles).map_err(|e| ChemError::Sanitization {
-            smiles: smiles.to_owned(),
+            smiles: abbreviate(smiles),
             reason: e.what().to_owned(),
         })?;
         if mol.is_null() {
             return Err(ChemError::SmilesSyntax {
-                smiles: smiles.to_owned(),
+                smiles: abbreviate(smiles),
             });
         }
         Ok(Molecule { mol })
@@ -225,6 +225,20 @@ impl Molecule {
     }
 }
 
+/// The input as error messages quote it: whole up to 80 characters, else its start and its length (a
+/// 100 kB garbage line must not come back as a 100 kB error).
+fn abbreviate(smiles: &str) -> String {
+    const SHOWN: usize = 80;
+    match smiles.char_indices().nth(SHOWN) {
+        None => smiles.to_owned(),
+        Some((cut, _)) => format!(
+            "{}… ({} characters)",
+            &smiles[..cut],
+            smiles.chars().count()
+        ),
+    }
+}
+
 impl std::fmt::Debug for Molecule {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         f.debug_tuple("Molecule")
@@ -265,6 +279,12 @@ mod tests {
             Molecule::from_smiles("C1CC(").unwrap_err(),
             ChemError::SmilesSyntax { .. }
         ));
+        let garbage = "x".repeat(100_000);
+        let err = Molecule::from_smiles(&garbage).unwrap_err().to_string();
+        assert!(
+            err.len() < 200 && err.contains("100000 characters"),
+            "{err}"
+        );
         let err = Molecule::from_smiles("C[N](C)(C)(C)C").unwrap_err();
         assert!(
             matches!(&err, ChemError::Sanitization { reason, .. } if reason.contains("valence")),

@@ -1,4 +1,4 @@
-use std::io::{BufRead, BufReader, BufWriter, Read, Write};
+use std::io::{BufWriter, Write};
 use std::path::PathBuf;
 
 use anyhow::Context;
@@ -17,31 +17,13 @@ pub struct Args {
 const CHUNK: usize = 4096;
 
 pub fn run(args: Args) -> anyhow::Result<()> {
-    let input: Box<dyn Read> = match &args.input {
-        Some(path) => Box::new(
-            std::fs::File::open(path).with_context(|| format!("opening {}", path.display()))?,
-        ),
-        None => Box::new(std::io::stdin()),
-    };
-    let mut reader = BufReader::new(input);
+    let (mut reader, _) = super::lines::open_input(args.input.as_deref())?;
     let mdp = FragmentMdp::bengio2021();
     let stdout = std::io::stdout();
     let mut out = BufWriter::new(stdout.lock());
-    let mut line_no = 0usize;
+    let (mut line_no, mut bytes_read) = (0, 0);
     loop {
-        let mut chunk = Vec::with_capacity(CHUNK);
-        while chunk.len() < CHUNK {
-            let mut bytes = Vec::new();
-            if reader
-                .read_until(b'\n', &mut bytes)
-                .context("reading the input")?
-                == 0
-            {
-                break;
-            }
-            line_no += 1;
-            chunk.push((line_no, bytes));
-        }
+        let chunk = super::lines::read_chunk(&mut reader, CHUNK, &mut line_no, &mut bytes_read)?;
         if chunk.is_empty() {
             break;
         }
@@ -49,11 +31,11 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             .into_par_iter()
             .map_init(
                 || MoleculeBuilder::new(mdp.library()).map_err(|e| e.to_string()),
-                |builder, (k, bytes)| {
+                |builder, (k, text)| {
                     let result = builder
                         .as_ref()
                         .map_err(Clone::clone)
-                        .and_then(|b| assemble_line(&mdp, b, &bytes));
+                        .and_then(|b| text.and_then(|t| assemble_line(&mdp, b, &t)));
                     match result {
                         Ok(value) => value.to_string(),
                         Err(error) => json!({"line": k, "error": error}).to_string(),
@@ -74,10 +56,8 @@ pub fn run(args: Args) -> anyhow::Result<()> {
 fn assemble_line(
     mdp: &FragmentMdp,
     builder: &MoleculeBuilder,
-    bytes: &[u8],
+    text: &str,
 ) -> Result<Value, String> {
-    let text = std::str::from_utf8(bytes).map_err(|_| "the line is not valid UTF-8".to_owned())?;
-    let text = text.trim_end_matches(['\n', '\r']);
     if text.trim().is_empty() {
         return Err("empty line".into());
     }

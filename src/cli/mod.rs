@@ -3,7 +3,10 @@
 mod assemble;
 mod bench;
 mod fragments;
+mod lines;
+mod proxy;
 mod random;
+mod score;
 
 use clap::{Parser, Subcommand};
 
@@ -21,6 +24,8 @@ enum Command {
     Random(random::Args),
     /// Build molecules from JSONL trees (`frags` + `edges`) or action lists (`actions`).
     Assemble(assemble::Args),
+    /// Score molecules with the sEH proxy: canonical SMILES, raw proxy value and reward per line.
+    Score(score::Args),
     /// Measure the speed of parts of fragflow.
     #[command(subcommand)]
     Bench(bench::Target),
@@ -33,6 +38,7 @@ impl Cli {
         match self.command {
             Command::Random(args) => random::run(args),
             Command::Assemble(args) => assemble::run(args),
+            Command::Score(args) => score::run(args),
             Command::Bench(target) => bench::run(target),
             Command::Fragments(args) => fragments::run(args),
         }

@@ -7,6 +7,10 @@
 //!              untransposed copy of the original `root`)
 //!   y = lin3(Set2Set_3(out))
 //!
+//! Set2Set's attention is PyG's segment softmax, exp(e − max_graph e) / (Σ_graph exp(…) + 1e-16); the
+//! per-graph maximum is taken over a dense (graphs × atoms) copy of e, because libtorch's segment
+//! reductions are still beta and warn on every use.
+//!
 //! The edge network W_e = reshape(nn2(LReLU(nn0(e))), 64 × 64) only ever sees the 4 one-hot bond types
 //! and the all-zero self-loop feature, so its 5 outputs are computed once at load time. The mean
 //! messages then become one matrix product per step: with S[i, k] = Σ_{j→i of class k} out_j / deg(i),
@@ -127,14 +131,18 @@ impl SehProxy {
         let dev = self.device;
         let n: usize = graphs.iter().map(|g| g.num_atoms).sum();
         let b = graphs.len() as i64;
+        let max_atoms = graphs.iter().map(|g| g.num_atoms).max().unwrap_or(0);
         let mut x = Vec::with_capacity(n * ATOM_FEATURES);
         let mut batch = Vec::with_capacity(n);
+        // Slot of each atom in a dense (graphs × max_atoms) layout, for the per-graph maximum.
+        let mut dense_slot = Vec::with_capacity(n);
         let (mut src, mut slot) = (Vec::new(), Vec::new());
         let mut in_degree = vec![0f32; n];
         let mut offset = 0usize;
         for (gi, g) in graphs.iter().enumerate() {
             x.extend_from_slice(&g.x);
             batch.extend(std::iter::repeat_n(gi as i64, g.num_atoms));
+            dense_slot.extend((0..g.num_atoms).map(|a| (gi * max_atoms + a) as i64));
             for &(s, t, class) in &g.edges {
                 let (s, t) = (offset + s as usize, offset + t as usize);
                 src.push(s as i64);
@@ -148,6 +156,7 @@ impl SehProxy {
             .to_device(dev)
             .view([n, ATOM_FEATURES as i64]);
         let batch = Tensor::from_slice(&batch).to_device(dev);
+        let dense_slot = Tensor::from_slice(&dense_slot).to_device(dev);
         let src = Tensor::from_slice(&src).to_device(dev);
         let slot = Tensor::from_slice(&slot).to_device(dev);
         let inv_degree = Tensor::from_slice(&in_degree)
@@ -181,8 +190,14 @@ impl SehProxy {
             state = q_star.lstm_cell(&[&state.0, &state.1], l_ih, l_hh, Some(lb_ih), Some(lb_hh));
             let q = &state.0;
             let e = (&h * q.index_select(0, &batch)).sum_dim_intlist(-1, false, Kind::Float);
-            let e_max = Tensor::full([b], f64::NEG_INFINITY, (Kind::Float, dev))
-                .index_reduce(0, &batch, &e, "amax", true);
+            let e_max = Tensor::full(
+                [b * max_atoms as i64],
+                f64::NEG_INFINITY,
+                (Kind::Float, dev),
+            )
+            .index_copy(0, &dense_slot, &e)
+            .view([b, max_atoms as i64])
+            .amax([1], false);
             let e_exp = (e - e_max.index_select(0, &batch)).exp();
             let e_sum = Tensor::zeros([b], (Kind::Float, dev)).index_add(0, &batch, &e_exp) + 1e-16;
             let a = e_exp / e_sum.index_select(0, &batch);

@@ -1,0 +1,39 @@
+//! The options every command that scores molecules shares: where the proxy weights are, and threads.
+
+use std::path::PathBuf;
+
+use anyhow::Context;
+use fragflow::models::{default_cache_path, locate_weights, ProxySource, SehProxy, ORIGINAL_URL};
+use tch::Device;
+
+#[derive(Debug, Clone, clap::Args)]
+pub struct ProxyArgs {
+    /// sEH proxy weights: bengio2021flow_proxy.safetensors, the original best_params.pkl.gz, or a
+    /// directory holding one. Without it, the original file is downloaded once into the user's cache.
+    #[arg(long, env = "FRAGFLOW_PROXY")]
+    pub proxy: Option<PathBuf>,
+    /// libtorch intra-op threads (1 avoids spin-waiting threads collapsing on a loaded machine).
+    #[arg(long, default_value_t = 1)]
+    pub threads: usize,
+    /// Run the proxy on CUDA when a GPU is available.
+    #[arg(long)]
+    pub cuda: bool,
+}
+
+impl ProxyArgs {
+    pub fn load(&self) -> anyhow::Result<SehProxy> {
+        tch::set_num_threads(self.threads.max(1) as i32);
+        let url = std::env::var("FRAGFLOW_PROXY_URL").unwrap_or_else(|_| ORIGINAL_URL.to_owned());
+        let source = locate_weights(self.proxy.as_deref(), &default_cache_path(), &url)?;
+        if let ProxySource::Downloaded(path) = &source {
+            eprintln!("downloaded the sEH proxy weights to {}", path.display());
+        }
+        let device = if self.cuda {
+            Device::cuda_if_available()
+        } else {
+            Device::Cpu
+        };
+        SehProxy::load(source.path(), device)
+            .with_context(|| format!("loading the sEH proxy from {}", source.path().display()))
+    }
+}
