@@ -21,13 +21,16 @@ fn link_libtorch() {
         println!("cargo:warning=LIBTORCH is not set; run scripts/bootstrap.sh");
         return;
     };
+    // The rpath keeps the path as given (the .libtorch symlink), so that re-installing libtorch
+    // elsewhere only needs the link updated, not a rebuild.
     let root = PathBuf::from(root);
-    let root = root.canonicalize().unwrap_or(root);
     let lib = root.join("lib");
     println!("cargo:rustc-link-arg=-Wl,-rpath,{}", lib.display());
-    let cuda_installed = root
-        .parent()
-        .is_some_and(|site| site.join("nvidia/cublas").is_dir());
+    let site_packages = root
+        .canonicalize()
+        .ok()
+        .and_then(|r| r.parent().map(PathBuf::from));
+    let cuda_installed = site_packages.is_some_and(|site| site.join("nvidia/cublas").is_dir());
     if cuda_installed && lib.join("libtorch_cuda.so").is_file() {
         println!("cargo:rustc-link-arg=-Wl,--no-as-needed,-ltorch_cuda,--as-needed");
     }

@@ -5,9 +5,16 @@
 #   System packages: RDKit (librdkit-dev, 2022.09) and the Boost headers its headers include, a C++
 #   compiler for the cxx bridge.
 #   Rust: an existing toolchain with rustfmt and clippy (https://rustup.rs if missing).
+#   libtorch 2.13 (for tch 0.26): the PyPI torch wheel, installed once into a virtual environment in
+#   the user's cache and linked into the checkout as .libtorch (read by .cargo/config.toml). With a
+#   GPU (nvidia-smi present) the full CUDA wheel is installed; otherwise only the CPU part and the two
+#   CUDA runtime libraries that libtorch_cpu.so itself links against (1.2 GB instead of 4.7 GB).
 set -euo pipefail
+cd "$(dirname "$0")/.."
 
-APT_PACKAGES=(librdkit-dev libboost-dev libboost-serialization-dev g++ pkg-config)
+APT_PACKAGES=(librdkit-dev libboost-dev libboost-serialization-dev g++ pkg-config python3 python3-venv)
+TORCH_VERSION=2.13.0
+TORCH_VENV="${XDG_CACHE_HOME:-$HOME/.cache}/fragflow/libtorch-$TORCH_VERSION"
 
 missing=()
 for pkg in "${APT_PACKAGES[@]}"; do
@@ -42,3 +49,20 @@ for tool in rustfmt clippy; do
         fi
     fi
 done
+
+# libtorch from the torch wheel.
+site_packages() { "$TORCH_VENV/bin/python" -c 'import sysconfig; print(sysconfig.get_paths()["purelib"])'; }
+if [[ ! -x "$TORCH_VENV/bin/python" ]] || [[ ! -f "$(site_packages)/torch/lib/libtorch_cpu.so" ]]; then
+    echo "bootstrap: installing libtorch $TORCH_VERSION (PyPI torch wheel) into $TORCH_VENV" >&2
+    python3 -m venv "$TORCH_VENV"
+    if command -v nvidia-smi >/dev/null 2>&1; then
+        "$TORCH_VENV/bin/pip" install -q "torch==$TORCH_VERSION"
+    else
+        "$TORCH_VENV/bin/pip" install -q --no-deps "torch==$TORCH_VERSION" \
+            nvidia-cuda-runtime==13.0.96 nvidia-cuda-cupti==13.0.85
+    fi
+fi
+torch_dir="$(site_packages)/torch"
+if [[ "$(readlink .libtorch 2>/dev/null)" != "$torch_dir" ]]; then
+    ln -sfn "$torch_dir" .libtorch
+fi

@@ -1,5 +1,7 @@
 //! The `fragflow` binary end to end: `random` piped into `assemble`, and bad input line by line.
 
+mod common;
+
 use std::io::Write;
 use std::process::{Command, Stdio};
 
@@ -146,4 +148,59 @@ fn bad_arguments_fail_with_a_message() {
     let (_, err, ok) = fragflow(&["assemble", "--input", "/nonexistent/file.jsonl"], "");
     assert!(!ok);
     assert!(err.contains("/nonexistent/file.jsonl"), "{err}");
+}
+
+#[test]
+fn score_writes_one_record_per_line_in_order() {
+    let Some(proxy) = common::proxy_dir() else {
+        return;
+    };
+    let garbage = "Q".repeat(100_000);
+    let input = format!(
+        "CCO\nC1CC(\n\nc1ccccc1 benzene\n{garbage}\n{}\n{}\nOC1CCN(c2ccccc2)CC1\n",
+        json!({"smiles": "OC1CCN(c2ccccc2)CC1", "id": 7}),
+        json!({"line": 3, "error": "from assemble"}),
+    );
+    let proxy = proxy.to_str().unwrap();
+    let (out, err, ok) = fragflow(&["score", "--proxy", proxy, "--batch", "2"], &input);
+    assert!(ok, "{err}");
+    let out = lines(&out);
+    assert_eq!(out.len(), 8, "one record per input line");
+    for (k, record) in out.iter().enumerate() {
+        assert_eq!(record["line"], k + 1);
+    }
+    assert_eq!(out[0]["smiles"], "CCO");
+    assert!((out[0]["proxy_raw"].as_f64().unwrap() - 0.02731).abs() < 1e-4);
+    assert!(out[1]["error"].as_str().unwrap().contains("does not parse"));
+    assert_eq!(out[2]["error"], "empty line");
+    assert!((out[3]["proxy_raw"].as_f64().unwrap() - 0.92876).abs() < 1e-4);
+    let long = out[4]["error"].as_str().unwrap();
+    assert!(
+        long.len() < 300 && long.contains("100000 characters"),
+        "{long}"
+    );
+    assert_eq!(out[5]["smiles"], "OC1CCN(c2ccccc2)CC1");
+    assert!((out[5]["reward"].as_f64().unwrap() - 0.328888).abs() < 1e-5);
+    assert!(out[6]["error"].as_str().unwrap().contains("error record"));
+    assert_eq!(out[7]["proxy_raw"], out[5]["proxy_raw"]);
+
+    let (csv, _, ok) = fragflow(
+        &["score", "--proxy", proxy, "--format", "csv"],
+        "CCO\nC1CC(\n",
+    );
+    assert!(ok);
+    let rows: Vec<&str> = csv.lines().collect();
+    assert_eq!(rows[0], "line,smiles,proxy_raw,reward,error");
+    assert!(rows[1].starts_with("1,CCO,0.0273"));
+    assert!(rows[2].starts_with("2,,,,") && rows[2].contains("does not parse"));
+}
+
+#[test]
+fn score_without_weights_fails_and_says_what_to_pass() {
+    let (_, err, ok) = fragflow(&["score", "--proxy", "/no/such/proxy.safetensors"], "CCO\n");
+    assert!(!ok);
+    assert!(
+        err.contains("/no/such/proxy.safetensors") && err.contains("--proxy PATH"),
+        "{err}"
+    );
 }
