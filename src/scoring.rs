@@ -51,14 +51,21 @@ pub fn score_smiles(
     smiles: &[String],
     batch: usize,
 ) -> Vec<Result<Scored, String>> {
-    let prepared: Vec<Result<(String, ProxyGraph), String>> = smiles
-        .par_iter()
-        .map(|s| {
-            let mol = Molecule::from_smiles(s).map_err(|e| e.to_string())?;
-            Ok((mol.canonical_smiles(), ProxyGraph::from_molecule(&mol)))
-        })
-        .collect();
+    let prepared = map_parallel(smiles, |s| {
+        let mol = Molecule::from_smiles(s).map_err(|e| e.to_string())?;
+        Ok((mol.canonical_smiles(), ProxyGraph::from_molecule(&mol)))
+    });
     score_prepared(proxy, prepared, batch)
+}
+
+/// `items.map(f)` on rayon's threads, or inline when rayon has a single thread (a one-thread pool adds
+/// only a hand-off to another thread, and another core's cold cache, to every call).
+pub fn map_parallel<T: Sync, U: Send>(items: &[T], f: impl Fn(&T) -> U + Sync + Send) -> Vec<U> {
+    if rayon::current_num_threads() <= 1 {
+        items.iter().map(f).collect()
+    } else {
+        items.par_iter().map(f).collect()
+    }
 }
 
 /// Scores molecules already featurised (e.g. built from fragment trees), `batch` per forward pass.

@@ -7,6 +7,8 @@ use rayon::prelude::*;
 
 #[derive(Debug, clap::Subcommand)]
 pub enum Target {
+    /// sEH proxy molecules/s in batches, with and without featurisation, and one-molecule latency.
+    Proxy(super::bench_proxy::Args),
     /// Random-rollout states/s and tree → canonical SMILES molecules/s, on one thread and on all.
     Env {
         /// Seconds to spend on each measurement.
@@ -18,6 +20,7 @@ pub enum Target {
 pub fn run(target: Target) -> anyhow::Result<()> {
     match target {
         Target::Env { seconds } => bench_env(Duration::from_secs_f64(seconds)),
+        Target::Proxy(args) => super::bench_proxy::run(args),
     }
 }
 

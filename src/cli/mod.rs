@@ -2,6 +2,7 @@
 
 mod assemble;
 mod bench;
+mod bench_proxy;
 mod fragments;
 mod lines;
 mod proxy;
