@@ -18,7 +18,10 @@
 //!   mean_{j→i} out_j · W_e(j→i) = Σ_k S_ik · W_k,   S_ik = Σ_{j→i of class k} out_j / deg(i),
 //!
 //! with one 64 × 64 product per (atom, class) pair that occurs — usually one or two per atom — instead
-//! of one per edge, or one per class for every atom.
+//! of one per edge, or one per class for every atom. Both segment sums of a step (edges into pairs,
+//! pairs into atoms) are `embedding_bag` calls; the two products of h (root weight and the GRU's
+//! hidden side) are one matrix product; the GRU's gates are updated in place. On a CPU the
+//! element-wise passes cost about as much as the matrix products, so fewer temporaries matter.
 
 use tch::{Device, Kind, Tensor};
 
@@ -221,9 +224,7 @@ impl SehProxy {
             .to_device(Device::Cpu);
         Vec::<f32>::try_from(&y).expect("the proxy output is a float32 vector")
     }
-}
 
-impl SehProxy {
     /// One step of PyTorch's GRU (gates r, z, n) given the hidden-side products gh = h · W_hhᵀ + b_hh:
     /// r, z = σ(m W_irᵀ + b_ir + gh_r), σ(… + gh_z);  n = tanh(m W_inᵀ + b_in + r ⊙ gh_n);
     /// h' = (1 − z) ⊙ n + z ⊙ h = n + z ⊙ (h − n).
