@@ -183,7 +183,10 @@ fn score_writes_one_record_per_line_in_order() {
     assert!((out[5]["reward"].as_f64().unwrap() - 0.328888).abs() < 1e-5);
     assert!(out[6]["error"].as_str().unwrap().contains("error record"));
     // The same molecule in another batch: equal up to float summation order.
-    let (a, b) = (out[7]["proxy_raw"].as_f64().unwrap(), out[5]["proxy_raw"].as_f64().unwrap());
+    let (a, b) = (
+        out[7]["proxy_raw"].as_f64().unwrap(),
+        out[5]["proxy_raw"].as_f64().unwrap(),
+    );
     assert!((a - b).abs() <= 1e-5, "{a} vs {b}");
 
     let (csv, _, ok) = fragflow(
