@@ -1,8 +1,10 @@
-//! Neural models on tch (libtorch). So far: the sEH proxy reward model and what it needs.
+//! Models: the sEH proxy reward model on tch (libtorch) and what it needs, and the regularisers of the
+//! policy simplex with their decoupled forms (plain f64, no tensors).
 
 mod numpy_pickle;
 mod proxy_features;
 mod proxy_weights;
+pub mod regularizers;
 mod seh_proxy;
 
 pub use numpy_pickle::{read_array_list, NpArray};
