@@ -7,3 +7,4 @@ pub mod chem;
 pub mod env;
 pub mod models;
 pub mod scoring;
+pub mod tabular;
