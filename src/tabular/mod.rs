@@ -5,6 +5,7 @@
 //! Decoupling needs no flag here: solving with `Decoupled(r)` instead of `r` gives every state the
 //! temperature τ / L(Ω, A(s)) (the exact range, e.g. τ / ln |A(s)| for entropy).
 
+pub mod hypergrid;
 mod mdp;
 mod q_learning;
 pub mod toy;
