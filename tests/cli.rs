@@ -209,3 +209,28 @@ fn score_without_weights_fails_and_says_what_to_pass() {
         "{err}"
     );
 }
+
+#[test]
+fn hypergrid_writes_csv_png_and_table() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().to_str().unwrap();
+    let (table, err, ok) = fragflow(&["hypergrid", "--dims", "2..4", "--out", out], "");
+    assert!(ok, "{err}");
+    assert!(
+        table.contains("6.7333") && table.contains("6.1962"),
+        "{table}"
+    );
+    let csv = std::fs::read_to_string(dir.path().join("hypergrid.csv")).unwrap();
+    let rows: Vec<&str> = csv.lines().collect();
+    assert_eq!(rows[0], "n,method,expected_length,iterations,converged");
+    assert_eq!(rows.len(), 1 + 3 * 3);
+    assert!(rows.contains(&"2,shortest_path,6.000000,0,true"), "{csv}");
+    assert!(
+        rows.iter().any(|r| r.starts_with("4,decoupled_sql,12.130")),
+        "{csv}"
+    );
+    let png = std::fs::read(dir.path().join("hypergrid.png")).unwrap();
+    assert_eq!(&png[1..4], b"PNG");
+    let (_, err, ok) = fragflow(&["hypergrid", "--dims", "5..2"], "");
+    assert!(!ok && err.contains("A <= B"), "{err}");
+}

@@ -4,6 +4,7 @@ mod assemble;
 mod bench;
 mod bench_proxy;
 mod fragments;
+mod hypergrid;
 mod lines;
 mod proxy;
 mod random;
@@ -30,6 +31,8 @@ enum Command {
     /// Measure the speed of parts of fragflow.
     #[command(subcommand)]
     Bench(bench::Target),
+    /// The paper's hypergrid experiment: SQL vs decoupled SQL vs the shortest path (CSV, PNG, table).
+    Hypergrid(hypergrid::Args),
     /// Re-derive the fragment atom and bond tables with RDKit (data/fragments).
     Fragments(fragments::Args),
 }
@@ -41,6 +44,7 @@ impl Cli {
             Command::Assemble(args) => assemble::run(args),
             Command::Score(args) => score::run(args),
             Command::Bench(target) => bench::run(target),
+            Command::Hypergrid(args) => hypergrid::run(args),
             Command::Fragments(args) => fragments::run(args),
         }
     }
