@@ -88,6 +88,33 @@ mod tests {
         }
     }
 
+    /// KL to uniform (mellowmax) and Tsallis (q = 2, k = 1/2) on toy MDP 1. Mellowmax of n equal
+    /// values is that value, so V(s2) = 0 and π(a0) = 1/2 for every n. Tsallis: V(s2) = τ (1 − 1/n) / 2,
+    /// and sparsemax of a gap d < 1 gives π(a0) = (1 − d) / 2 = (1 + 1/n) / 4; decoupled, V(s2) = τ and
+    /// τ1 = τ / L(2) = 4τ give π(a0) = 3/8 for every n.
+    #[test]
+    fn paths_with_kl_and_tsallis() {
+        use crate::models::regularizers::{KlUniform, Tsallis2};
+        let (r, tau) = (0.7, 0.5);
+        for n in 2..=50 {
+            let mdp = paths(n, r);
+            for reg in [&KlUniform as &dyn Regularizer, &Decoupled(KlUniform)] {
+                let s = soft_value_iteration(&mdp, reg, opts(tau));
+                assert!(s.v[1].abs() < 1e-12 && (s.v[0] - r).abs() < 1e-12, "n={n}");
+                assert!((reg.policy(&s.q[0], tau)[0] - 0.5).abs() < 1e-12);
+            }
+            let ts = Tsallis2::default();
+            let s = soft_value_iteration(&mdp, &ts, opts(tau));
+            let inv = 1.0 / n as f64;
+            assert!((s.v[1] - tau * (1.0 - inv) / 2.0).abs() < 1e-12, "n={n}");
+            assert!((ts.policy(&s.q[0], tau)[0] - (1.0 + inv) / 4.0).abs() < 1e-12, "n={n}");
+            let dec = Decoupled(ts);
+            let s = soft_value_iteration(&mdp, &dec, opts(tau));
+            assert!((s.v[1] - tau).abs() < 1e-12, "n={n}");
+            assert!((dec.policy(&s.q[0], tau)[0] - 3.0 / 8.0).abs() < 1e-12, "n={n}");
+        }
+    }
+
     #[test]
     fn self_loops_match_the_closed_forms_and_diverge_where_they_should() {
         let (r, tau) = (-1.0, 0.4);
