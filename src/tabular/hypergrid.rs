@@ -174,51 +174,39 @@ impl Problem {
         }
     }
 
-    /// Soft value iteration; returns the last Q, its iterations and whether it converged.
+    /// Soft value iteration Q_{k+1}(s, a) = −1 + γ t ln Σ_a' exp(Q_k(s', a') / t); returns the last Q,
+    /// its iterations and whether it converged.
     fn value_iteration(&self, t: f64, gamma: f64) -> (Vec<Vec<f64>>, usize, bool) {
-        let mut q: Vec<Vec<f64>> = self.kinds.iter().map(|k| vec![0.0; k.len()]).collect();
-        for iteration in 1..=MAX_ITERATIONS {
-            let v: Vec<f64> = q
-                .par_iter()
-                .zip(&self.kinds)
-                .map(|(row, k)| soft_value(row, k, t))
-                .collect();
-            let next: Vec<Vec<f64>> = self
-                .kinds
-                .par_iter()
-                .enumerate()
-                .map(|(s, k)| {
-                    if s == self.goal {
-                        vec![0.0; k.len()]
-                    } else {
-                        k.iter().map(|&(to, _)| -1.0 + gamma * v[to]).collect()
-                    }
-                })
-                .collect();
-            let change = self.distance(&next, &q);
-            q = next;
-            if change < TOLERANCE {
-                return (q, iteration, true);
-            }
-        }
-        (q, MAX_ITERATIONS, false)
+        self.iterate(-1.0, gamma, |s, q| soft_value(q, &self.kinds[s], t))
     }
 
-    /// Policy evaluation of the expected number of steps to the goal.
+    /// Policy evaluation of the expected number of steps to the goal,
+    /// L_{k+1}(s, a) = 1 + Σ_a' π(a'|s') L_k(s', a').
     fn evaluate(&self, policy: &[Vec<f64>]) -> (Vec<Vec<f64>>, usize, bool) {
-        let mut l: Vec<Vec<f64>> = self.kinds.iter().map(|k| vec![0.0; k.len()]).collect();
+        self.iterate(1.0, 1.0, |s, l| {
+            l.iter()
+                .zip(&policy[s])
+                .zip(&self.kinds[s])
+                .map(|((l, p), (_, m))| m * p * l)
+                .sum()
+        })
+    }
+
+    /// The fixed-point iteration both share: T_{k+1}(s, a) = c + f · x_k(next(s, a)) with
+    /// x_k(s) = `summary`(s, T_k(s, ·)), the goal row held at 0, from T = 0 until
+    /// ‖T_{k+1} − T_k‖_F < 1e-6 or the iteration cap.
+    fn iterate(
+        &self,
+        c: f64,
+        f: f64,
+        summary: impl Fn(usize, &[f64]) -> f64 + Sync,
+    ) -> (Vec<Vec<f64>>, usize, bool) {
+        let mut table: Vec<Vec<f64>> = self.kinds.iter().map(|k| vec![0.0; k.len()]).collect();
         for iteration in 1..=MAX_ITERATIONS {
-            let state: Vec<f64> = l
+            let x: Vec<f64> = table
                 .par_iter()
-                .zip(policy)
-                .zip(&self.kinds)
-                .map(|((l, p), k)| {
-                    l.iter()
-                        .zip(p)
-                        .zip(k)
-                        .map(|((l, p), (_, m))| m * p * l)
-                        .sum()
-                })
+                .enumerate()
+                .map(|(s, row)| summary(s, row))
                 .collect();
             let next: Vec<Vec<f64>> = self
                 .kinds
@@ -228,17 +216,17 @@ impl Problem {
                     if s == self.goal {
                         vec![0.0; k.len()]
                     } else {
-                        k.iter().map(|&(to, _)| 1.0 + state[to]).collect()
+                        k.iter().map(|&(to, _)| c + f * x[to]).collect()
                     }
                 })
                 .collect();
-            let change = self.distance(&next, &l);
-            l = next;
+            let change = self.distance(&next, &table);
+            table = next;
             if change < TOLERANCE {
-                return (l, iteration, true);
+                return (table, iteration, true);
             }
         }
-        (l, MAX_ITERATIONS, false)
+        (table, MAX_ITERATIONS, false)
     }
 
     /// ‖a − b‖_F over the full grid table.

@@ -107,11 +107,17 @@ mod tests {
             let s = soft_value_iteration(&mdp, &ts, opts(tau));
             let inv = 1.0 / n as f64;
             assert!((s.v[1] - tau * (1.0 - inv) / 2.0).abs() < 1e-12, "n={n}");
-            assert!((ts.policy(&s.q[0], tau)[0] - (1.0 + inv) / 4.0).abs() < 1e-12, "n={n}");
+            assert!(
+                (ts.policy(&s.q[0], tau)[0] - (1.0 + inv) / 4.0).abs() < 1e-12,
+                "n={n}"
+            );
             let dec = Decoupled(ts);
             let s = soft_value_iteration(&mdp, &dec, opts(tau));
             assert!((s.v[1] - tau).abs() < 1e-12, "n={n}");
-            assert!((dec.policy(&s.q[0], tau)[0] - 3.0 / 8.0).abs() < 1e-12, "n={n}");
+            assert!(
+                (dec.policy(&s.q[0], tau)[0] - 3.0 / 8.0).abs() < 1e-12,
+                "n={n}"
+            );
         }
     }
 
