@@ -1,12 +1,16 @@
 //! Models: the sEH proxy reward model on tch (libtorch) and what it needs, and the regularisers of the
 //! policy simplex with their decoupled forms (plain f64, no tensors).
 
+mod action_categorical;
+mod graph_transformer;
 mod numpy_pickle;
 mod proxy_features;
 mod proxy_weights;
 pub mod regularizers;
 mod seh_proxy;
 
+pub use action_categorical::{ActionCategorical, MASKED_LOGIT};
+pub use graph_transformer::{GraphTransformerGfn, PolicyOutput, NUM_EMB, NUM_HEADS, NUM_LAYERS};
 pub use numpy_pickle::{read_array_list, NpArray};
 pub use proxy_features::{ProxyGraph, ATOM_FEATURES, BOND_CLASSES, NO_BOND};
 pub use proxy_weights::{
