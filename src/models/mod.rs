@@ -4,6 +4,7 @@
 mod action_categorical;
 mod graph_transformer;
 mod numpy_pickle;
+pub mod objectives;
 mod proxy_features;
 mod proxy_weights;
 pub mod regularizers;

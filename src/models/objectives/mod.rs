@@ -1,0 +1,207 @@
+//! Training objectives on batches of complete trajectories (objectives.md §1-3): trajectory balance
+//! for the GFlowNet, and path consistency (trajectory soft-Q) for SQL and decoupled SQL.
+
+mod pcl;
+mod trajectory_balance;
+
+pub use pcl::path_consistency_loss;
+pub use trajectory_balance::{trajectory_balance_loss, TB_LOG_REWARD_CLAMP};
+
+use tch::Tensor;
+
+use crate::env::{num_parents, Action, State, Trajectory};
+
+/// The log-reward of an invalid trajectory (fragment-mdp.md §9).
+pub const ILLEGAL_LOG_REWARD: f32 = -75.0;
+
+/// Complete trajectories concatenated in order: every (state, action) pair, with what the losses need.
+#[derive(Debug, Clone)]
+pub struct TrajectoryBatch {
+    pub states: Vec<State>,
+    pub actions: Vec<Action>,
+    /// Number of (state, action) pairs of each trajectory.
+    pub traj_lens: Vec<usize>,
+    /// ln P_B of each step: −ln max(1, n_back(s_{t+1})), 0 for the Stop step.
+    pub log_pb: Vec<f32>,
+    /// ℓ_k = β ln r_k per trajectory (−75 for invalid ones).
+    pub log_rewards: Vec<f32>,
+}
+
+impl TrajectoryBatch {
+    /// Concatenates trajectories (each ending with Stop) with their log-rewards.
+    pub fn new(trajectories: &[Trajectory], log_rewards: Vec<f32>) -> Self {
+        let mut states = Vec::new();
+        let mut actions = Vec::new();
+        let mut log_pb = Vec::new();
+        for t in trajectories {
+            for (i, (s, &a)) in t.states.iter().zip(&t.actions).enumerate() {
+                states.push(s.clone());
+                actions.push(a);
+                log_pb.push(match t.states.get(i + 1) {
+                    Some(next) if a != Action::Stop => -(num_parents(next).max(1) as f32).ln(),
+                    _ => 0.0,
+                });
+            }
+        }
+        TrajectoryBatch {
+            states,
+            actions,
+            traj_lens: trajectories.iter().map(|t| t.actions.len()).collect(),
+            log_pb,
+            log_rewards,
+        }
+    }
+
+    pub fn num_trajectories(&self) -> usize {
+        self.traj_lens.len()
+    }
+
+    /// Index of the first state of each trajectory (its s0) in `states`.
+    pub fn first_states(&self) -> Vec<i64> {
+        let mut at = 0;
+        self.traj_lens
+            .iter()
+            .map(|&len| {
+                let first = at as i64;
+                at += len;
+                first
+            })
+            .collect()
+    }
+
+    /// Trajectory of each step, for per-trajectory sums.
+    pub(crate) fn step_trajectory(&self) -> Vec<i64> {
+        self.traj_lens
+            .iter()
+            .enumerate()
+            .flat_map(|(k, &len)| std::iter::repeat_n(k as i64, len))
+            .collect()
+    }
+
+    /// Σ over each trajectory's steps of a per-step tensor (S,) → (K,).
+    pub(crate) fn per_trajectory_sum(&self, per_step: &Tensor) -> Tensor {
+        let index = Tensor::from_slice(&self.step_trajectory()).to_device(per_step.device());
+        Tensor::zeros(
+            [self.num_trajectories() as i64],
+            (per_step.kind(), per_step.device()),
+        )
+        .index_add(0, &index, per_step)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::env::{random_trajectory, FragmentMdp, PolicyBatch};
+    use crate::models::{ActionCategorical, GraphTransformerGfn};
+    use rand::SeedableRng;
+    use tch::{nn, nn::OptimizerConfig, Device, Kind};
+
+    fn setup() -> (
+        nn::VarStore,
+        GraphTransformerGfn,
+        FragmentMdp,
+        TrajectoryBatch,
+    ) {
+        tch::manual_seed(2);
+        let vs = nn::VarStore::new(Device::Cpu);
+        let net = GraphTransformerGfn::new(&vs.root());
+        let mdp = FragmentMdp::bengio2021().with_max_frags(3).unwrap();
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(9);
+        let trajs: Vec<Trajectory> = (0..4).map(|_| random_trajectory(&mdp, &mut rng)).collect();
+        let batch = TrajectoryBatch::new(&trajs, vec![-35.6, -80.0, -5.0, -294.7]);
+        (vs, net, mdp, batch)
+    }
+
+    /// Per-trajectory Σ ln π(a_t|s_t) and Σ T ln π, recomputed entry by entry from the log-softmax.
+    fn sums(policy: &ActionCategorical, batch: &TrajectoryBatch) -> Vec<(f64, f64)> {
+        let lp = policy.log_prob(&batch.actions);
+        let mut out = vec![(0.0, 0.0); batch.num_trajectories()];
+        for (i, &k) in batch.step_trajectory().iter().enumerate() {
+            let l = lp.double_value(&[i as i64]);
+            out[k as usize].0 += l;
+            out[k as usize].1 += l * policy.temperature.double_value(&[i as i64]);
+        }
+        out
+    }
+
+    #[test]
+    fn trajectory_balance_is_its_formula_and_zero_at_balance() {
+        let (_vs, net, mdp, batch) = setup();
+        let pb = PolicyBatch::new(&mdp, &batch.states);
+        let out = net.forward(&pb);
+        let policy = ActionCategorical::new(&out, &pb, false);
+        let loss = trajectory_balance_loss(&policy, &out.log_z, &batch).double_value(&[]);
+        let log_z = out.log_z.double_value(&[0, 0]);
+        let mut expected = 0.0;
+        let mut at = 0;
+        for (k, (lpf, _)) in sums(&policy, &batch).into_iter().enumerate() {
+            let lpb: f64 = batch.log_pb[at..at + batch.traj_lens[k]]
+                .iter()
+                .map(|&x| f64::from(x))
+                .sum();
+            at += batch.traj_lens[k];
+            let lr = f64::from(batch.log_rewards[k].max(TB_LOG_REWARD_CLAMP));
+            expected += (log_z + lpf - lr - lpb).powi(2) / batch.num_trajectories() as f64;
+        }
+        assert!(
+            (loss - expected).abs() < 1e-3 * expected.max(1.0),
+            "{loss} vs {expected}"
+        );
+        // One trajectory whose log Z balances it exactly has zero loss.
+        let single = TrajectoryBatch::new(
+            &[Trajectory {
+                states: batch.states[..batch.traj_lens[0]].to_vec(),
+                actions: batch.actions[..batch.traj_lens[0]].to_vec(),
+            }],
+            vec![batch.log_rewards[0]],
+        );
+        let pb1 = PolicyBatch::new(&mdp, &single.states);
+        let out1 = net.forward(&pb1);
+        let pol1 = ActionCategorical::new(&out1, &pb1, false);
+        let (lpf, _) = sums(&pol1, &single)[0];
+        let lpb: f64 = single.log_pb.iter().map(|&x| f64::from(x)).sum();
+        let balanced = f64::from(single.log_rewards[0].max(TB_LOG_REWARD_CLAMP)) + lpb - lpf;
+        let z = Tensor::full(
+            [single.states.len() as i64, 1],
+            balanced,
+            (Kind::Float, Device::Cpu),
+        );
+        assert!(trajectory_balance_loss(&pol1, &z, &single).double_value(&[]) < 1e-6);
+    }
+
+    #[test]
+    fn path_consistency_is_its_formula_and_learns() {
+        let (vs, net, mdp, batch) = setup();
+        let alpha = 0.5;
+        let pb = PolicyBatch::new(&mdp, &batch.states);
+        let out = net.forward(&pb);
+        let policy = ActionCategorical::new(&out, &pb, true);
+        let loss = path_consistency_loss(&policy, &out.log_z, &batch, alpha).double_value(&[]);
+        let v0 = out.log_z.double_value(&[0, 0]);
+        let expected: f64 = sums(&policy, &batch)
+            .iter()
+            .zip(&batch.log_rewards)
+            .map(|((_, soft), &l)| (v0 + soft - f64::from(l) / alpha).powi(2))
+            .sum::<f64>()
+            / batch.num_trajectories() as f64;
+        assert!(
+            (loss - expected).abs() < 1e-3 * expected.max(1.0),
+            "{loss} vs {expected}"
+        );
+
+        // A few Adam steps on the same batch lower the loss: gradients reach V0 and the trunk.
+        let mut opt = nn::Adam::default().build(&vs, 1e-3).unwrap();
+        let mut first = None;
+        let mut last = 0.0;
+        for _ in 0..30 {
+            let out = net.forward(&pb);
+            let policy = ActionCategorical::new(&out, &pb, true);
+            let loss = path_consistency_loss(&policy, &out.log_z, &batch, alpha);
+            opt.backward_step(&loss);
+            last = loss.double_value(&[]);
+            first.get_or_insert(last);
+        }
+        assert!(last < 0.5 * first.unwrap(), "{first:?} -> {last}");
+    }
+}
