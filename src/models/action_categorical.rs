@@ -207,6 +207,78 @@ impl ActionCategorical {
         flat.index_select(0, &Tensor::from_slice(&index).to_device(flat.device()))
     }
 
+    /// The masked logit Q(s_b, a_b) of one action per graph.
+    pub fn taken(&self, actions: &[Action]) -> Tensor {
+        self.flat_logits()
+            .index_select(0, &self.flat_indices(actions))
+    }
+
+    /// A copy whose entries (s_b, a_b) are replaced by `values` (one per graph), for n-step backups.
+    pub fn with_taken(&self, actions: &[Action], values: &Tensor) -> Self {
+        let flat = self
+            .flat_logits()
+            .index_copy(0, &self.flat_indices(actions), values);
+        let (b, n, e) = (
+            self.stop.size()[0],
+            self.add_node.size()[0],
+            self.set_edge_attr.size()[0],
+        );
+        let parts = flat.split_with_sizes([b, n * ADD_COLS as i64, e * SET_COLS as i64], 0);
+        ActionCategorical {
+            stop: parts[0].view([b, 1]),
+            add_node: parts[1].view([n, ADD_COLS as i64]),
+            set_edge_attr: parts[2].view([e, SET_COLS as i64]),
+            ..self.shallow_copy()
+        }
+    }
+
+    /// The same categorical with its logits cut from the autograd graph.
+    pub fn detach(&self) -> Self {
+        ActionCategorical {
+            stop: self.stop.detach(),
+            add_node: self.add_node.detach(),
+            set_edge_attr: self.set_edge_attr.detach(),
+            ..self.shallow_copy()
+        }
+    }
+
+    fn shallow_copy(&self) -> Self {
+        ActionCategorical {
+            stop: self.stop.shallow_clone(),
+            add_node: self.add_node.shallow_clone(),
+            set_edge_attr: self.set_edge_attr.shallow_clone(),
+            temperature: self.temperature.shallow_clone(),
+            node_offsets: self.node_offsets.clone(),
+            edge_offsets: self.edge_offsets.clone(),
+            node_graph: self.node_graph.shallow_clone(),
+            edge_graph: self.edge_graph.shallow_clone(),
+            node_slot: self.node_slot.shallow_clone(),
+            edge_slot: self.edge_slot.shallow_clone(),
+            max_nodes: self.max_nodes,
+            max_edges: self.max_edges,
+        }
+    }
+
+    fn flat_logits(&self) -> Tensor {
+        Tensor::cat(
+            &[
+                self.stop.flatten(0, -1),
+                self.add_node.flatten(0, -1),
+                self.set_edge_attr.flatten(0, -1),
+            ],
+            0,
+        )
+    }
+
+    fn flat_indices(&self, actions: &[Action]) -> Tensor {
+        let index: Vec<i64> = actions
+            .iter()
+            .enumerate()
+            .map(|(b, &a)| self.flat_index(b, a))
+            .collect();
+        Tensor::from_slice(&index).to_device(self.stop.device())
+    }
+
     /// Position of graph b's action in the concatenation of the flattened Stop, AddNode, SetEdgeAttr.
     fn flat_index(&self, b: usize, action: Action) -> i64 {
         let (graphs, nodes) = (

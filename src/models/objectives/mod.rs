@@ -1,9 +1,12 @@
-//! Training objectives on batches of complete trajectories (objectives.md §1-3): trajectory balance
-//! for the GFlowNet, and path consistency (trajectory soft-Q) for SQL and decoupled SQL.
+//! Training objectives on batches of complete trajectories (objectives.md §1-4): trajectory balance
+//! for the GFlowNet, path consistency (trajectory soft-Q) for SQL and decoupled SQL, and the
+//! reference's one-step SQL with an n-step soft backup.
 
+mod one_step_sql;
 mod pcl;
 mod trajectory_balance;
 
+pub use one_step_sql::{one_step_sql_loss, SqlConfig};
 pub use pcl::path_consistency_loss;
 pub use trajectory_balance::{trajectory_balance_loss, TB_LOG_REWARD_CLAMP};
 
@@ -168,6 +171,54 @@ mod tests {
             (Kind::Float, Device::Cpu),
         );
         assert!(trajectory_balance_loss(&pol1, &z, &single).double_value(&[]) < 1e-6);
+    }
+
+    /// With n sweeps, a trajectory of length ≤ n backs its terminal target up the whole path through
+    /// the taken entries: at convergence of the sweeps, y_t = γ V(s_{t+1}) of the modified Q.
+    #[test]
+    fn one_step_sql_targets() {
+        let (_vs, net, mdp, batch) = setup();
+        let pb = PolicyBatch::new(&mdp, &batch.states);
+        let out = tch::no_grad(|| net.forward(&pb));
+        let policy = ActionCategorical::new(&out, &pb, true);
+        let valid = vec![true, false, true, true];
+        let config = SqlConfig {
+            alpha: 2.0,
+            nstep: 0,
+            ..SqlConfig::default()
+        };
+        // n = 0: one-step targets; check the loss by hand.
+        let loss = one_step_sql_loss(&policy, &batch, &valid, config).double_value(&[]);
+        let q = policy.taken(&batch.actions);
+        let v = policy.soft_value();
+        let mut expected = 0.0;
+        let mut at = 0;
+        for (k, &len) in batch.traj_lens.iter().enumerate() {
+            for t in 0..len {
+                let y = if t + 1 == len {
+                    f64::from(batch.log_rewards[k]) / 2.0 + if valid[k] { 0.0 } else { -10.0 }
+                } else {
+                    v.double_value(&[(at + 1) as i64])
+                };
+                expected += (q.double_value(&[at as i64]) - y).powi(2);
+                at += 1;
+            }
+        }
+        expected /= batch.actions.len() as f64;
+        assert!(
+            (loss - expected).abs() < 1e-3 * expected.max(1.0),
+            "{loss} vs {expected}"
+        );
+        // Many sweeps: the taken entries become a fixed point of the backup.
+        let deep = SqlConfig {
+            alpha: 2.0,
+            nstep: 30,
+            ..SqlConfig::default()
+        };
+        let l30 = one_step_sql_loss(&policy, &batch, &valid, deep).double_value(&[]);
+        let l31 = one_step_sql_loss(&policy, &batch, &valid, SqlConfig { nstep: 31, ..deep })
+            .double_value(&[]);
+        assert!((l30 - l31).abs() < 1e-3 * l30.max(1.0));
     }
 
     #[test]
