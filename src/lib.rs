@@ -8,3 +8,4 @@ pub mod env;
 pub mod models;
 pub mod scoring;
 pub mod tabular;
+pub mod train;

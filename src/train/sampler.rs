@@ -1,0 +1,81 @@
+use crate::env::{Action, FragmentMdp, PolicyBatch, State, Trajectory};
+use crate::models::{ActionCategorical, GraphTransformerGfn};
+
+/// Samples `n` complete trajectories from s0 with `net` (the sampling model), all unfinished
+/// trajectories advancing together: each step encodes their current states as one batch, runs the
+/// network once, and draws one action per state by Gumbel-max at temperature 1 or, when `decoupled`,
+/// 1 / max(1, ln |A(s)|) (fragment-mdp.md §6). Masks make every sampled action legal, so every
+/// trajectory ends with Stop in at most 26 steps.
+pub fn sample_trajectories(
+    net: &GraphTransformerGfn,
+    mdp: &FragmentMdp,
+    n: usize,
+    decoupled: bool,
+) -> Vec<Trajectory> {
+    let mut trajectories: Vec<Trajectory> = (0..n)
+        .map(|_| Trajectory {
+            states: vec![State::empty()],
+            actions: Vec::new(),
+        })
+        .collect();
+    let mut active: Vec<usize> = (0..n).collect();
+    while !active.is_empty() {
+        let states: Vec<State> = active
+            .iter()
+            .map(|&i| {
+                trajectories[i]
+                    .states
+                    .last()
+                    .expect("a trajectory has s0")
+                    .clone()
+            })
+            .collect();
+        let batch = PolicyBatch::new(mdp, &states);
+        let actions = tch::no_grad(|| {
+            let out = net.forward(&batch);
+            ActionCategorical::new(&out, &batch, decoupled).sample()
+        });
+        let mut still = Vec::with_capacity(active.len());
+        for ((&i, state), action) in active.iter().zip(&states).zip(actions) {
+            let t = &mut trajectories[i];
+            t.actions.push(action);
+            if action == Action::Stop {
+                continue;
+            }
+            let next = mdp
+                .step(state, action)
+                .expect("the masks allow only legal actions");
+            t.states.push(next);
+            still.push(i);
+        }
+        active = still;
+    }
+    trajectories
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use tch::{nn::VarStore, Device};
+
+    #[test]
+    fn sampled_trajectories_are_complete_and_legal() {
+        tch::manual_seed(4);
+        let vs = VarStore::new(Device::Cpu);
+        let net = GraphTransformerGfn::new(&vs.root());
+        let mdp = FragmentMdp::bengio2021();
+        for decoupled in [false, true] {
+            let trajs = sample_trajectories(&net, &mdp, 16, decoupled);
+            assert_eq!(trajs.len(), 16);
+            for t in &trajs {
+                assert_eq!(t.states.len(), t.actions.len());
+                assert!(t.actions.len() <= 26);
+                assert_eq!(*t.actions.last().unwrap(), Action::Stop);
+                assert!(mdp.can_stop(t.terminal()));
+                for (s, a) in t.states.iter().zip(&t.actions) {
+                    assert!(mdp.check(s, *a).is_ok());
+                }
+            }
+        }
+    }
+}
