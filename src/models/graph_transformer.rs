@@ -20,6 +20,9 @@ pub const NUM_EMB: i64 = 128;
 pub const NUM_LAYERS: usize = 4;
 pub const NUM_HEADS: i64 = 2;
 
+/// The optimiser group of the logZ / V0 head (its own learning rate, no weight decay); the rest is 0.
+pub const LOG_Z_GROUP: usize = 1;
+
 /// LeakyReLU slope of every MLP.
 const LRELU: f64 = 0.01;
 
@@ -149,7 +152,10 @@ impl GraphTransformerGfn {
             add_node: lin(p / "add_node", d, NUM_FRAGMENTS as i64),
             set_edge_attr: lin(p / "set_edge_attr", 2 * d, 2 * MAX_STEMS as i64),
             graph_out: lin(p / "graph_out", 2 * d, 1),
-            log_z: Mlp::new(p / "log_z", &[COND_DIM as i64, 2 * d, 2 * d, 1]),
+            log_z: Mlp::new(
+                p.set_group(LOG_Z_GROUP) / "log_z",
+                &[COND_DIM as i64, 2 * d, 2 * d, 1],
+            ),
             device: p.device(),
         }
     }

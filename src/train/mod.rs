@@ -1,5 +1,13 @@
-//! Training the generator (objectives.md §5). So far: batched on-policy sampling of trajectories.
+//! Training the generator (objectives.md §5): per iteration, sample a batch of trajectories with the
+//! EMA sampling model, score them with the sEH proxy, take one Adam step of TB, PCL or SQL on the
+//! online model, and update the sampling model.
 
+mod config;
+mod modes;
 mod sampler;
+mod trainer;
 
+pub use config::{Algo, TrainConfig};
+pub use modes::ModeTracker;
 pub use sampler::sample_trajectories;
+pub use trainer::{IterationMetrics, Sample, TrainError, Trainer, EXTRA_MODE_THRESHOLDS};

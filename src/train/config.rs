@@ -1,0 +1,103 @@
+use serde::{Deserialize, Serialize};
+
+/// Which objective trains the network.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
+#[serde(rename_all = "lowercase")]
+pub enum Algo {
+    /// GFlowNet trajectory balance.
+    Tb,
+    /// Path consistency (trajectory soft-Q): the paper's SQL, decoupled with `decoupled`.
+    Pcl,
+    /// One-step soft Q-learning with an n-step soft backup.
+    Sql,
+}
+
+/// Every hyperparameter of a run (objectives.md §5); the defaults are the reference's.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct TrainConfig {
+    pub algo: Algo,
+    /// Temperature τ / max(1, ln |A(s)|) per state (PCL and SQL).
+    pub decoupled: bool,
+    /// α = sql_alpha, the paper's τ: rewards ℓ / α (PCL and SQL).
+    pub alpha: f64,
+    pub steps: usize,
+    pub seed: u64,
+    pub batch_size: usize,
+    /// Reward exponent: ℓ = β ln r.
+    pub beta: f64,
+    pub max_frags: usize,
+    pub lr: f64,
+    pub z_lr: f64,
+    pub weight_decay: f64,
+    /// Both learning rates halve every `lr_decay` updates.
+    pub lr_decay: f64,
+    /// Per-tensor gradient L2-norm bound.
+    pub clip_grad: f64,
+    /// θ_sample ← ema · θ_sample + (1 − ema) · θ.
+    pub sampling_ema: f64,
+    /// One-step SQL: discount, invalid-trajectory penalty, backup sweeps.
+    pub sql_gamma: f64,
+    pub sql_penalty: f64,
+    pub nstep: usize,
+    /// Flat-reward threshold of the primary mode count (7.5 / 8: raw proxy ≥ 7.5).
+    pub mode_threshold: f64,
+    /// Tanimoto similarity below which a molecule is a new mode.
+    pub mode_similarity: f64,
+    /// libtorch intra-op threads.
+    pub threads: usize,
+}
+
+impl Default for TrainConfig {
+    fn default() -> Self {
+        TrainConfig {
+            algo: Algo::Tb,
+            decoupled: false,
+            alpha: 0.01,
+            steps: 1000,
+            seed: 0,
+            batch_size: 64,
+            beta: 32.0,
+            max_frags: 9,
+            lr: 1e-4,
+            z_lr: 1e-4,
+            weight_decay: 1e-8,
+            lr_decay: 20_000.0,
+            clip_grad: 10.0,
+            sampling_ema: 0.99,
+            sql_gamma: 1.0,
+            sql_penalty: -10.0,
+            nstep: 1,
+            mode_threshold: 0.9375,
+            mode_similarity: 0.7,
+            threads: 1,
+        }
+    }
+}
+
+impl TrainConfig {
+    /// Reads a TOML config; absent keys keep their defaults, unknown keys are errors.
+    pub fn from_toml(text: &str) -> Result<Self, toml::de::Error> {
+        toml::from_str(text)
+    }
+
+    pub fn to_toml(&self) -> String {
+        toml::to_string(self).expect("the config serialises")
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn toml_round_trip_and_unknown_keys() {
+        let c = TrainConfig::from_toml("algo = \"pcl\"\ndecoupled = true\nalpha = 0.3\n").unwrap();
+        assert_eq!(
+            (c.algo, c.decoupled, c.alpha, c.batch_size),
+            (Algo::Pcl, true, 0.3, 64)
+        );
+        assert_eq!(TrainConfig::from_toml(&c.to_toml()).unwrap(), c);
+        assert!(TrainConfig::from_toml("alhpa = 1").is_err());
+    }
+}

@@ -1,0 +1,310 @@
+use std::collections::HashSet;
+use std::time::Instant;
+
+use serde::Serialize;
+use tch::nn::{self, OptimizerConfig};
+use tch::Device;
+
+use super::{sample_trajectories, Algo, ModeTracker, TrainConfig};
+use crate::env::{EnvError, FragmentMdp, MoleculeBuilder, PolicyBatch, Trajectory};
+use crate::models::objectives::{
+    one_step_sql_loss, path_consistency_loss, trajectory_balance_loss, SqlConfig, TrajectoryBatch,
+    ILLEGAL_LOG_REWARD,
+};
+use crate::models::{ActionCategorical, GraphTransformerGfn, ProxyGraph, SehProxy, LOG_Z_GROUP};
+
+/// Flat-reward thresholds whose mode counts are reported besides the configured one: raw proxy
+/// ≥ 7 and ≥ 8.
+pub const EXTRA_MODE_THRESHOLDS: [f64; 2] = [0.875, 1.0];
+
+/// Why training stopped.
+#[derive(Debug, thiserror::Error)]
+pub enum TrainError {
+    #[error("the loss is not finite at step {step}: {loss}")]
+    NonFiniteLoss { step: usize, loss: f64 },
+    #[error("invalid configuration: {0}")]
+    Config(String),
+    #[error(transparent)]
+    Env(#[from] EnvError),
+    #[error(transparent)]
+    Torch(#[from] tch::TchError),
+}
+
+/// One sampled molecule of a training batch.
+#[derive(Debug, Clone, Serialize)]
+pub struct Sample {
+    pub step: usize,
+    /// Canonical SMILES ("" if the tree did not make a valid molecule).
+    pub smiles: String,
+    pub reward: f64,
+    pub proxy_raw: f64,
+    pub num_frags: usize,
+    pub traj_len: usize,
+}
+
+/// What one iteration measured (metrics.md §1, §3).
+#[derive(Debug, Clone, Serialize)]
+pub struct IterationMetrics {
+    pub step: usize,
+    pub loss: f64,
+    pub log_z: f64,
+    /// The batch's upper median flat reward (index ⌊B/2⌋ of the sorted rewards), mean and max.
+    pub reward_median: f64,
+    pub reward_mean: f64,
+    pub reward_max: f64,
+    pub mean_frags: f64,
+    pub sample_len: f64,
+    pub trajectories: usize,
+    pub unique_molecules: usize,
+    pub modes: usize,
+    pub modes_0875: usize,
+    pub modes_1: usize,
+    pub sample_s: f64,
+    pub reward_s: f64,
+    pub learn_s: f64,
+}
+
+/// The online network, its EMA sampling copy, the optimiser and the running metrics.
+pub struct Trainer {
+    pub config: TrainConfig,
+    mdp: FragmentMdp,
+    vars: nn::VarStore,
+    net: GraphTransformerGfn,
+    sampling_vars: nn::VarStore,
+    sampling_net: GraphTransformerGfn,
+    optimizer: nn::Optimizer,
+    proxy: SehProxy,
+    builder: MoleculeBuilder,
+    step: usize,
+    seen: HashSet<String>,
+    trajectories: usize,
+    modes: [ModeTracker; 3],
+}
+
+impl Trainer {
+    pub fn new(config: TrainConfig, proxy: SehProxy, device: Device) -> Result<Self, TrainError> {
+        if config.batch_size == 0 || config.alpha <= 0.0 {
+            return Err(TrainError::Config(
+                "batch_size and alpha must be positive".into(),
+            ));
+        }
+        if config.algo == Algo::Tb && config.decoupled {
+            return Err(TrainError::Config(
+                "trajectory balance has no temperature to decouple".into(),
+            ));
+        }
+        tch::manual_seed(config.seed as i64);
+        tch::set_num_threads(config.threads.max(1) as i32);
+        let mdp = FragmentMdp::bengio2021().with_max_frags(config.max_frags)?;
+        let vars = nn::VarStore::new(device);
+        let net = GraphTransformerGfn::new(&vars.root());
+        let mut sampling_vars = nn::VarStore::new(device);
+        let sampling_net = GraphTransformerGfn::new(&sampling_vars.root());
+        sampling_vars.copy(&vars)?;
+        let mut optimizer = nn::Adam::default().build(&vars, config.lr)?;
+        optimizer.set_weight_decay_group(0, config.weight_decay);
+        optimizer.set_lr_group(LOG_Z_GROUP, config.z_lr);
+        optimizer.set_weight_decay_group(LOG_Z_GROUP, 0.0);
+        let builder = MoleculeBuilder::new(mdp.library()).map_err(EnvError::from)?;
+        let modes = [
+            ModeTracker::new(config.mode_threshold, config.mode_similarity),
+            ModeTracker::new(EXTRA_MODE_THRESHOLDS[0], config.mode_similarity),
+            ModeTracker::new(EXTRA_MODE_THRESHOLDS[1], config.mode_similarity),
+        ];
+        Ok(Trainer {
+            config,
+            mdp,
+            vars,
+            net,
+            sampling_vars,
+            sampling_net,
+            optimizer,
+            proxy,
+            builder,
+            step: 0,
+            seen: HashSet::new(),
+            trajectories: 0,
+            modes,
+        })
+    }
+
+    /// Completed iterations.
+    pub fn step(&self) -> usize {
+        self.step
+    }
+
+    /// One iteration: sample with the EMA model, score, learn on the online model, update the EMA.
+    pub fn iterate(&mut self) -> Result<(IterationMetrics, Vec<Sample>), TrainError> {
+        let c = self.config.clone();
+        let t0 = Instant::now();
+        let decoupled = c.decoupled && c.algo != Algo::Tb;
+        let trajs = sample_trajectories(&self.sampling_net, &self.mdp, c.batch_size, decoupled);
+        let t1 = Instant::now();
+        let samples = self.score(&trajs);
+        let log_rewards: Vec<f32> = samples
+            .iter()
+            .map(|s| {
+                if s.smiles.is_empty() {
+                    ILLEGAL_LOG_REWARD
+                } else {
+                    (c.beta * s.reward.max(1e-30).ln()) as f32
+                }
+            })
+            .collect();
+        let valid: Vec<bool> = samples.iter().map(|s| !s.smiles.is_empty()).collect();
+        let t2 = Instant::now();
+        let batch = TrajectoryBatch::new(&trajs, log_rewards);
+        let pb = PolicyBatch::new(&self.mdp, &batch.states);
+        let out = self.net.forward(&pb);
+        let policy = ActionCategorical::new(&out, &pb, decoupled);
+        let loss = match c.algo {
+            Algo::Tb => trajectory_balance_loss(&policy, &out.log_z, &batch),
+            Algo::Pcl => path_consistency_loss(&policy, &out.log_z, &batch, c.alpha),
+            Algo::Sql => one_step_sql_loss(
+                &policy,
+                &batch,
+                &valid,
+                SqlConfig {
+                    alpha: c.alpha,
+                    gamma: c.sql_gamma,
+                    penalty: c.sql_penalty,
+                    nstep: c.nstep,
+                },
+            ),
+        };
+        let loss_value = loss.double_value(&[]);
+        if !loss_value.is_finite() {
+            return Err(TrainError::NonFiniteLoss {
+                step: self.step + 1,
+                loss: loss_value,
+            });
+        }
+        self.optimizer.zero_grad();
+        loss.backward();
+        self.clip_gradients();
+        self.optimizer.step();
+        self.optimizer.zero_grad();
+        self.step += 1;
+        // lr_k = lr_0 · 2^(−k / lr_decay), k = completed updates.
+        let decay = 2f64.powf(-(self.step as f64) / c.lr_decay);
+        self.optimizer.set_lr_group(0, c.lr * decay);
+        self.optimizer.set_lr_group(LOG_Z_GROUP, c.z_lr * decay);
+        self.update_sampling_model();
+        let t3 = Instant::now();
+
+        let mut rewards: Vec<f64> = samples.iter().map(|s| s.reward).collect();
+        rewards.sort_by(f64::total_cmp);
+        let n = rewards.len();
+        let metrics = IterationMetrics {
+            step: self.step,
+            loss: loss_value,
+            log_z: out.log_z.double_value(&[0, 0]),
+            reward_median: rewards[(n / 2).min(n - 1)],
+            reward_mean: rewards.iter().sum::<f64>() / n as f64,
+            reward_max: rewards[n - 1],
+            mean_frags: samples.iter().map(|s| s.num_frags as f64).sum::<f64>() / n as f64,
+            sample_len: samples.iter().map(|s| s.traj_len as f64).sum::<f64>() / n as f64,
+            trajectories: self.trajectories,
+            unique_molecules: self.seen.len(),
+            modes: self.modes[0].len(),
+            modes_0875: self.modes[1].len(),
+            modes_1: self.modes[2].len(),
+            sample_s: (t1 - t0).as_secs_f64(),
+            reward_s: (t2 - t1).as_secs_f64(),
+            learn_s: (t3 - t2).as_secs_f64(),
+        };
+        Ok((metrics, samples))
+    }
+
+    /// Rewards of the terminal molecules (flat reward 0 for a tree that is not a valid molecule), and
+    /// the running unique-molecule and mode counts.
+    fn score(&mut self, trajs: &[Trajectory]) -> Vec<Sample> {
+        let built: Vec<Option<(String, ProxyGraph, crate::chem::Fingerprint)>> = trajs
+            .iter()
+            .map(|t| {
+                self.builder
+                    .canonical_smiles(t.terminal())
+                    .ok()
+                    .map(|(mol, smiles)| {
+                        (
+                            smiles,
+                            ProxyGraph::from_molecule(&mol),
+                            mol.rdkit_fingerprint(),
+                        )
+                    })
+            })
+            .collect();
+        let graphs: Vec<&ProxyGraph> = built.iter().flatten().map(|(_, g, _)| g).collect();
+        let mut raw = self.proxy.predict(&graphs).into_iter();
+        let step = self.step + 1;
+        trajs
+            .iter()
+            .zip(&built)
+            .map(|(t, b)| {
+                self.trajectories += 1;
+                let (smiles, proxy_raw, reward) = match b {
+                    Some((smiles, _, fp)) => {
+                        let y = raw.next().expect("one value per molecule");
+                        let r = f64::from(crate::models::flat_reward(y));
+                        self.seen.insert(smiles.clone());
+                        for m in &mut self.modes {
+                            m.offer(r, fp);
+                        }
+                        (smiles.clone(), f64::from(y), r)
+                    }
+                    None => (String::new(), f64::NAN, 0.0),
+                };
+                Sample {
+                    step,
+                    smiles,
+                    reward,
+                    proxy_raw,
+                    num_frags: t.terminal().num_nodes(),
+                    traj_len: t.actions.len(),
+                }
+            })
+            .collect()
+    }
+
+    /// g ← g · min(1, c / (‖g‖ + 1e-6)) for each parameter tensor separately.
+    fn clip_gradients(&self) {
+        tch::no_grad(|| {
+            for v in self.vars.trainable_variables() {
+                let mut g = v.grad();
+                if g.defined() {
+                    let norm = g.norm().double_value(&[]);
+                    let scale = (self.config.clip_grad / (norm + 1e-6)).min(1.0);
+                    let _ = g.g_mul_scalar_(scale);
+                }
+            }
+        });
+    }
+
+    /// θ_sample ← ema · θ_sample + (1 − ema) · θ.
+    fn update_sampling_model(&mut self) {
+        let ema = self.config.sampling_ema;
+        let online = self.vars.variables();
+        tch::no_grad(|| {
+            for (name, mut t) in self.sampling_vars.variables() {
+                let _ = t.g_mul_scalar_(ema).g_add_(&(&online[&name] * (1.0 - ema)));
+            }
+        });
+    }
+
+    /// Saves the online and sampling weights (safetensors) into `dir`.
+    pub fn save(&self, dir: &std::path::Path) -> Result<(), TrainError> {
+        self.vars.save(dir.join("model.safetensors"))?;
+        self.sampling_vars
+            .save(dir.join("sampling_model.safetensors"))?;
+        Ok(())
+    }
+
+    /// The number of trainable parameters (2,242,391 for the paper's network).
+    pub fn num_parameters(&self) -> i64 {
+        self.vars
+            .trainable_variables()
+            .iter()
+            .map(|t| t.numel() as i64)
+            .sum()
+    }
+}
