@@ -234,3 +234,51 @@ fn hypergrid_writes_csv_png_and_table() {
     let (_, err, ok) = fragflow(&["hypergrid", "--dims", "5..2"], "");
     assert!(!ok && err.contains("A <= B"), "{err}");
 }
+
+#[test]
+fn train_writes_a_run_directory() {
+    let Some(proxy) = common::proxy_dir() else {
+        return;
+    };
+    let dir = tempfile::tempdir().unwrap();
+    let config = dir.path().join("c.toml");
+    std::fs::write(&config, "max_frags = 3\nbatch_size = 3\n").unwrap();
+    let out = dir.path().join("run");
+    let args = [
+        "train",
+        "--config",
+        config.to_str().unwrap(),
+        "--algo",
+        "pcl",
+        "--decoupled",
+        "--alpha",
+        "1",
+        "--steps",
+        "2",
+        "--out",
+        out.to_str().unwrap(),
+        "--proxy",
+        proxy.to_str().unwrap(),
+    ];
+    let (_, err, ok) = fragflow(&args, "");
+    assert!(ok, "{err}");
+    let metrics = lines(&std::fs::read_to_string(out.join("metrics.jsonl")).unwrap());
+    assert_eq!(metrics.len(), 2);
+    assert_eq!(metrics[1]["step"], 2);
+    assert_eq!(metrics[1]["trajectories"], 6);
+    let samples = lines(&std::fs::read_to_string(out.join("samples.jsonl")).unwrap());
+    assert_eq!(samples.len(), 6);
+    assert!(samples
+        .iter()
+        .all(|s| s["num_frags"].as_u64().unwrap() <= 3));
+    let resolved = std::fs::read_to_string(out.join("config.toml")).unwrap();
+    assert!(
+        resolved.contains("algo = \"pcl\"") && resolved.contains("decoupled = true"),
+        "{resolved}"
+    );
+    assert!(
+        out.join("model.safetensors").is_file() && out.join("sampling_model.safetensors").is_file()
+    );
+    let (_, err, ok) = fragflow(&["train", "--config", "/no/such.toml"], "");
+    assert!(!ok && err.contains("/no/such.toml"), "{err}");
+}

@@ -9,6 +9,7 @@ mod lines;
 mod proxy;
 mod random;
 mod score;
+mod train;
 
 use clap::{Parser, Subcommand};
 
@@ -26,6 +27,8 @@ enum Command {
     Random(random::Args),
     /// Build molecules from JSONL trees (`frags` + `edges`) or action lists (`actions`).
     Assemble(assemble::Args),
+    /// Train the generator with trajectory balance, PCL (SQL, decoupled SQL) or one-step SQL.
+    Train(train::Args),
     /// Score molecules with the sEH proxy: canonical SMILES, raw proxy value and reward per line.
     Score(score::Args),
     /// Measure the speed of parts of fragflow.
@@ -42,6 +45,7 @@ impl Cli {
         match self.command {
             Command::Random(args) => random::run(args),
             Command::Assemble(args) => assemble::run(args),
+            Command::Train(args) => train::run(args),
             Command::Score(args) => score::run(args),
             Command::Bench(target) => bench::run(target),
             Command::Hypergrid(args) => hypergrid::run(args),
@@ -55,7 +59,7 @@ fn progress_bar(len: u64, what: &str) -> indicatif::ProgressBar {
     let bar = indicatif::ProgressBar::new(len);
     bar.set_style(
         indicatif::ProgressStyle::with_template(&format!(
-            "{{elapsed_precise}} [{{bar:40}}] {{pos}}/{{len}} {what} ({{per_sec}}, eta {{eta}})"
+            "{{elapsed_precise}} [{{bar:40}}] {{pos}}/{{len}} {what} ({{per_sec}}, eta {{eta}}) {{msg}}"
         ))
         .expect("the progress template is valid")
         .progress_chars("=> "),
