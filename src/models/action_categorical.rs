@@ -317,30 +317,29 @@ impl ActionCategorical {
                         best = (v, a);
                     }
                 };
-                for (row, r) in (self.node_offsets[b]..self.node_offsets[b + 1]).enumerate() {
-                    for col in 0..ADD_COLS {
-                        consider(
-                            scored[1][r * ADD_COLS + col],
-                            Action::from_index(ActionIndex {
-                                kind: ActionType::AddNode,
-                                row,
-                                col,
-                            })
-                            .expect("valid column"),
-                        );
-                    }
-                }
-                for (row, r) in (self.edge_offsets[b]..self.edge_offsets[b + 1]).enumerate() {
-                    for col in 0..SET_COLS {
-                        consider(
-                            scored[2][r * SET_COLS + col],
-                            Action::from_index(ActionIndex {
-                                kind: ActionType::SetEdgeAttr,
-                                row,
-                                col,
-                            })
-                            .expect("valid column"),
-                        );
+                let per_row = [
+                    (
+                        ActionType::AddNode,
+                        &self.node_offsets,
+                        ADD_COLS,
+                        &scored[1],
+                    ),
+                    (
+                        ActionType::SetEdgeAttr,
+                        &self.edge_offsets,
+                        SET_COLS,
+                        &scored[2],
+                    ),
+                ];
+                for (kind, offsets, cols, scores) in per_row {
+                    for (row, r) in (offsets[b]..offsets[b + 1]).enumerate() {
+                        for col in 0..cols {
+                            let action = Action::from_index(ActionIndex { kind, row, col });
+                            consider(
+                                scores[r * cols + col],
+                                action.expect("a column of this type"),
+                            );
+                        }
                     }
                 }
                 best.1
