@@ -282,3 +282,45 @@ fn train_writes_a_run_directory() {
     let (_, err, ok) = fragflow(&["train", "--config", "/no/such.toml"], "");
     assert!(!ok && err.contains("/no/such.toml"), "{err}");
 }
+
+#[test]
+fn modes_of_the_golden_sample() {
+    let Some(dir) = common::golden_dir() else {
+        return;
+    };
+    let input = dir.join("seh_proxy_sample.jsonl");
+    let golden: Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("modes_sample.json")).unwrap())
+            .unwrap();
+    for (threshold, expected) in golden["modes_on_this_sample"].as_object().unwrap() {
+        let (out, err, ok) = fragflow(
+            &[
+                "modes",
+                "--input",
+                input.to_str().unwrap(),
+                "--threshold",
+                threshold,
+            ],
+            "",
+        );
+        assert!(ok, "{err}");
+        let report: Value = serde_json::from_str(&out).unwrap();
+        assert_eq!(
+            report["num_candidates"], expected["num_candidates"],
+            "threshold {threshold}"
+        );
+        assert_eq!(
+            report["num_modes"], expected["num_modes"],
+            "threshold {threshold}"
+        );
+        assert_eq!(report["skipped"], json!([]));
+    }
+    let (out, _, ok) = fragflow(
+        &["modes"],
+        "{\"smiles\": \"CCO\", \"reward\": 0.95}\nnot json\n",
+    );
+    assert!(ok);
+    let report: Value = serde_json::from_str(&out).unwrap();
+    assert_eq!(report["num_modes"], 1);
+    assert_eq!(report["skipped"][0]["line"], 2);
+}

@@ -2,10 +2,11 @@
 
 mod common;
 
-use fragflow::chem::{tanimoto, Molecule};
+use fragflow::chem::Molecule;
 use fragflow::env::{
     num_parents, temperature_factor_f32, ActionRecord, FragmentMdp, MoleculeBuilder, TreeRecord,
 };
+use fragflow::train::{diverse_modes, Mode};
 use serde_json::Value;
 
 #[test]
@@ -100,45 +101,40 @@ fn action_counts_temperatures_and_parents_match_the_reference() {
     assert!(checked > 4000, "{checked} states checked");
 }
 
-/// The greedy mode procedure of modes_sample.json: candidates with reward ≥ threshold by reward
-/// descending (ties by id), accepted when their RDKit-fingerprint Tanimoto to every mode is < 0.7.
+/// The greedy mode procedure of modes_sample.json (`train::diverse_modes`, behind `fragflow modes`):
+/// candidates with reward ≥ threshold by reward descending (ties by id = input order), accepted when
+/// their RDKit-fingerprint Tanimoto to every mode is < 0.7.
 #[test]
 fn fingerprints_and_tanimoto_reproduce_the_golden_modes() {
     let Some(dir) = common::golden_dir() else {
         return;
     };
-    let rows = common::read_jsonl(&dir, "seh_proxy_sample.jsonl");
+    let mut rows = common::read_jsonl(&dir, "seh_proxy_sample.jsonl");
+    rows.sort_by_key(|r| r["id"].as_u64().unwrap());
+    let molecules: Vec<Mode> = rows
+        .iter()
+        .map(|r| Mode {
+            smiles: r["smiles"].as_str().unwrap().to_owned(),
+            reward: r["reward"].as_f64().unwrap(),
+        })
+        .collect();
+    let id_of = |smiles: &str| {
+        rows.iter().find(|r| r["smiles"] == smiles).unwrap()["id"]
+            .as_u64()
+            .unwrap()
+    };
     let modes: Value =
         serde_json::from_str(&std::fs::read_to_string(dir.join("modes_sample.json")).unwrap())
             .unwrap();
     let modes = modes["modes_on_this_sample"].as_object().unwrap();
     assert!(modes.len() >= 4);
     for (threshold, expected) in modes {
-        let threshold: f64 = threshold.parse().unwrap();
-        let mut candidates: Vec<(f64, u64, &str)> = rows
-            .iter()
-            .map(|r| {
-                (
-                    r["reward"].as_f64().unwrap(),
-                    r["id"].as_u64().unwrap(),
-                    r["smiles"].as_str().unwrap(),
-                )
-            })
-            .filter(|&(reward, _, _)| reward >= threshold)
-            .collect();
-        candidates.sort_by(|a, b| b.0.total_cmp(&a.0).then(a.1.cmp(&b.1)));
+        let report = diverse_modes(&molecules, threshold.parse().unwrap(), 0.7).unwrap();
         assert_eq!(
-            candidates.len() as u64,
+            report.num_candidates as u64,
             expected["num_candidates"].as_u64().unwrap()
         );
-        let mut accepted: Vec<(u64, fragflow::chem::Fingerprint)> = Vec::new();
-        for (_, id, smiles) in candidates {
-            let fp = Molecule::from_smiles(smiles).unwrap().rdkit_fingerprint();
-            if accepted.iter().all(|(_, mode)| tanimoto(&fp, mode) < 0.7) {
-                accepted.push((id, fp));
-            }
-        }
-        let ids: Vec<u64> = accepted.iter().map(|(id, _)| *id).collect();
+        let ids: Vec<u64> = report.modes.iter().map(|m| id_of(&m.smiles)).collect();
         let expected: Vec<u64> = expected["mode_ids"]
             .as_array()
             .unwrap()

@@ -6,6 +6,7 @@ mod bench_proxy;
 mod fragments;
 mod hypergrid;
 mod lines;
+mod modes;
 mod proxy;
 mod random;
 mod score;
@@ -31,6 +32,8 @@ enum Command {
     Train(train::Args),
     /// Score molecules with the sEH proxy: canonical SMILES, raw proxy value and reward per line.
     Score(score::Args),
+    /// The diverse high-reward modes (RDKit fingerprint, Tanimoto) of a JSONL file of molecules.
+    Modes(modes::Args),
     /// Measure the speed of parts of fragflow.
     #[command(subcommand)]
     Bench(bench::Target),
@@ -47,6 +50,7 @@ impl Cli {
             Command::Assemble(args) => assemble::run(args),
             Command::Train(args) => train::run(args),
             Command::Score(args) => score::run(args),
+            Command::Modes(args) => modes::run(args),
             Command::Bench(target) => bench::run(target),
             Command::Hypergrid(args) => hypergrid::run(args),
             Command::Fragments(args) => fragments::run(args),

@@ -8,6 +8,6 @@ mod sampler;
 mod trainer;
 
 pub use config::{Algo, TrainConfig};
-pub use modes::ModeTracker;
+pub use modes::{diverse_modes, Mode, ModeTracker, ModesReport};
 pub use sampler::sample_trajectories;
 pub use trainer::{IterationMetrics, Sample, TrainError, Trainer, EXTRA_MODE_THRESHOLDS};

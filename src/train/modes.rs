@@ -1,4 +1,6 @@
-use crate::chem::{tanimoto, Fingerprint};
+use serde::Serialize;
+
+use crate::chem::{tanimoto, ChemError, Fingerprint, Molecule};
 
 /// Modes found so far (metrics.md §3): in generation order, a molecule whose reward reaches the
 /// threshold is a new mode iff its RDKit-fingerprint Tanimoto similarity to every mode is below the
@@ -40,6 +42,50 @@ impl ModeTracker {
     pub fn is_empty(&self) -> bool {
         self.modes.is_empty()
     }
+}
+
+/// One accepted mode.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Mode {
+    pub smiles: String,
+    pub reward: f64,
+}
+
+/// The diverse modes of a set of molecules (`fragflow modes`).
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct ModesReport {
+    pub threshold: f64,
+    pub similarity: f64,
+    pub num_candidates: usize,
+    pub num_modes: usize,
+    pub modes: Vec<Mode>,
+}
+
+/// Candidates are the molecules with reward ≥ `threshold`, sorted by reward descending (ties keep
+/// their input order); each is accepted when its RDKit-fingerprint Tanimoto similarity to every
+/// accepted mode is below `similarity` (the procedure of modes_sample.json).
+pub fn diverse_modes(
+    molecules: &[Mode],
+    threshold: f64,
+    similarity: f64,
+) -> Result<ModesReport, ChemError> {
+    let mut candidates: Vec<&Mode> = molecules.iter().filter(|m| m.reward >= threshold).collect();
+    candidates.sort_by(|a, b| b.reward.total_cmp(&a.reward));
+    let mut tracker = ModeTracker::new(threshold, similarity);
+    let mut modes = Vec::new();
+    for m in &candidates {
+        let fp = Molecule::from_smiles(&m.smiles)?.rdkit_fingerprint();
+        if tracker.offer(m.reward, &fp) {
+            modes.push((*m).clone());
+        }
+    }
+    Ok(ModesReport {
+        threshold,
+        similarity,
+        num_candidates: candidates.len(),
+        num_modes: modes.len(),
+        modes,
+    })
 }
 
 #[cfg(test)]
