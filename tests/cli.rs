@@ -281,6 +281,21 @@ fn train_writes_a_run_directory() {
     );
     let (_, err, ok) = fragflow(&["train", "--config", "/no/such.toml"], "");
     assert!(!ok && err.contains("/no/such.toml"), "{err}");
+    // Bad values are refused before any work (no proxy is even looked for).
+    for (flags, needle) in [
+        (&["--alpha", "-1"][..], "alpha must be positive"),
+        (&["--batch-size", "0"][..], "batch_size"),
+        (&["--algo", "ppo"][..], "invalid value 'ppo'"),
+    ] {
+        let mut args = vec!["train", "--proxy", "/nonexistent"];
+        args.extend_from_slice(flags);
+        let (_, err, ok) = fragflow(&args, "");
+        assert!(!ok && err.contains(needle), "{flags:?}: {err}");
+    }
+    assert!(
+        samples[0]["tree"]["frags"].is_array(),
+        "samples carry their tree"
+    );
 }
 
 #[test]

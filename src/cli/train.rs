@@ -19,7 +19,7 @@ pub struct Args {
     #[arg(long)]
     decoupled: bool,
     /// Reward scale α, the paper's temperature (PCL, SQL).
-    #[arg(long)]
+    #[arg(long, allow_hyphen_values = true)]
     alpha: Option<f64>,
     #[arg(long)]
     steps: Option<usize>,
@@ -55,6 +55,9 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     config.seed = args.seed.unwrap_or(config.seed);
     config.batch_size = args.batch_size.unwrap_or(config.batch_size);
     config.threads = args.proxy.threads;
+    config
+        .validate()
+        .map_err(|e| anyhow::anyhow!("invalid configuration: {e}"))?;
 
     std::fs::create_dir_all(&args.out)
         .with_context(|| format!("creating {}", args.out.display()))?;

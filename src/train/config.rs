@@ -81,6 +81,61 @@ impl TrainConfig {
         toml::from_str(text)
     }
 
+    /// Refuses values no run can use, naming each offending field.
+    pub fn validate(&self) -> Result<(), String> {
+        let positive = |name: &str, v: f64| {
+            (v > 0.0 && v.is_finite())
+                .then_some(())
+                .ok_or(format!("{name} must be positive, got {v}"))
+        };
+        positive("alpha", self.alpha)?;
+        positive("beta", self.beta)?;
+        positive("lr", self.lr)?;
+        positive("z_lr", self.z_lr)?;
+        positive("lr_decay", self.lr_decay)?;
+        positive("clip_grad", self.clip_grad)?;
+        if self.batch_size == 0 {
+            return Err("batch_size must be at least 1".into());
+        }
+        if !(1..=crate::env::MAX_FRAGS).contains(&self.max_frags) {
+            return Err(format!(
+                "max_frags must be 1 to {}, got {}",
+                crate::env::MAX_FRAGS,
+                self.max_frags
+            ));
+        }
+        if !(self.weight_decay >= 0.0 && self.weight_decay.is_finite()) {
+            return Err(format!(
+                "weight_decay must be >= 0, got {}",
+                self.weight_decay
+            ));
+        }
+        if !(0.0..=1.0).contains(&self.sampling_ema) {
+            return Err(format!(
+                "sampling_ema must be in [0, 1], got {}",
+                self.sampling_ema
+            ));
+        }
+        if !(self.mode_similarity > 0.0 && self.mode_similarity <= 1.0) {
+            return Err(format!(
+                "mode_similarity must be in (0, 1], got {}",
+                self.mode_similarity
+            ));
+        }
+        if !self.mode_threshold.is_finite()
+            || !self.sql_gamma.is_finite()
+            || !self.sql_penalty.is_finite()
+        {
+            return Err("mode_threshold, sql_gamma and sql_penalty must be finite numbers".into());
+        }
+        if self.algo == Algo::Tb && self.decoupled {
+            return Err(
+                "trajectory balance has no temperature to decouple; use --algo pcl or sql".into(),
+            );
+        }
+        Ok(())
+    }
+
     pub fn to_toml(&self) -> String {
         toml::to_string(self).expect("the config serialises")
     }
@@ -99,5 +154,47 @@ mod tests {
         );
         assert_eq!(TrainConfig::from_toml(&c.to_toml()).unwrap(), c);
         assert!(TrainConfig::from_toml("alhpa = 1").is_err());
+        assert!(TrainConfig::from_toml("algo = \"ppo\"").is_err());
+        assert!(TrainConfig::default().validate().is_ok());
+        for (bad, field) in [
+            (
+                TrainConfig {
+                    alpha: -1.0,
+                    ..TrainConfig::default()
+                },
+                "alpha",
+            ),
+            (
+                TrainConfig {
+                    batch_size: 0,
+                    ..TrainConfig::default()
+                },
+                "batch_size",
+            ),
+            (
+                TrainConfig {
+                    max_frags: 10,
+                    ..TrainConfig::default()
+                },
+                "max_frags",
+            ),
+            (
+                TrainConfig {
+                    sampling_ema: 1.5,
+                    ..TrainConfig::default()
+                },
+                "sampling_ema",
+            ),
+            (
+                TrainConfig {
+                    decoupled: true,
+                    ..TrainConfig::default()
+                },
+                "decouple",
+            ),
+        ] {
+            let err = bad.validate().unwrap_err();
+            assert!(err.contains(field), "{err}");
+        }
     }
 }

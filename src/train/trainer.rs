@@ -6,7 +6,7 @@ use tch::nn::{self, OptimizerConfig};
 use tch::Device;
 
 use super::{sample_trajectories, Algo, ModeTracker, TrainConfig};
-use crate::env::{EnvError, FragmentMdp, MoleculeBuilder, PolicyBatch, Trajectory};
+use crate::env::{EnvError, FragmentMdp, MoleculeBuilder, PolicyBatch, Trajectory, TreeRecord};
 use crate::models::objectives::{
     one_step_sql_loss, path_consistency_loss, trajectory_balance_loss, SqlConfig, TrajectoryBatch,
     ILLEGAL_LOG_REWARD,
@@ -40,6 +40,8 @@ pub struct Sample {
     pub proxy_raw: f64,
     pub num_frags: usize,
     pub traj_len: usize,
+    /// The terminal tree (`frags`, `edges` in the golden format).
+    pub tree: TreeRecord,
 }
 
 /// What one iteration measured (metrics.md §1, §3).
@@ -261,6 +263,7 @@ impl Trainer {
                     proxy_raw,
                     num_frags: t.terminal().num_nodes(),
                     traj_len: t.actions.len(),
+                    tree: TreeRecord::from_state(&self.mdp, t.terminal()),
                 }
             })
             .collect()
