@@ -2,7 +2,7 @@
 //! (GraphActionCategorical, policy-network.md §3-4): masking, the per-state temperature, log-softmax,
 //! Gumbel-max sampling, log-probabilities of actions, the soft value and the entropy.
 
-use tch::{Device, Kind, Tensor};
+use tch::{Device, Tensor};
 
 use super::PolicyOutput;
 use crate::env::{
@@ -78,7 +78,10 @@ impl ActionCategorical {
             stop: mask(&out.stop, &batch.stop_mask, 1),
             add_node: mask(&out.add_node, &batch.add_node_mask, ADD_COLS),
             set_edge_attr: mask(&out.set_edge_attr, &batch.set_edge_attr_mask, SET_COLS),
-            temperature: Tensor::from_slice(&factors).to_device(dev).view([b as i64]),
+            temperature: Tensor::from_slice(&factors)
+                .to_device(dev)
+                .to_kind(out.stop.kind())
+                .view([b as i64]),
             node_offsets: batch.node_offsets.clone(),
             edge_offsets: batch.edge_offsets.clone(),
             node_graph: t(&node_graph),
@@ -112,9 +115,9 @@ impl ActionCategorical {
         let b = self.num_graphs();
         let dense_max = |rows: &Tensor, slot: &Tensor, width: i64| {
             if rows.size()[0] == 0 {
-                return Tensor::full([b], f64::NEG_INFINITY, (Kind::Float, rows.device()));
+                return Tensor::full([b], f64::NEG_INFINITY, (rows.kind(), rows.device()));
             }
-            Tensor::full([b * width], f64::NEG_INFINITY, (Kind::Float, rows.device()))
+            Tensor::full([b * width], f64::NEG_INFINITY, (rows.kind(), rows.device()))
                 .index_copy(0, slot, &rows.amax([1], false))
                 .view([b, width])
                 .amax([1], false)
@@ -131,10 +134,10 @@ impl ActionCategorical {
         };
         let b = self.num_graphs();
         let per = |rows: &Tensor, graph: &Tensor| {
-            Tensor::zeros([b], (Kind::Float, rows.device())).index_add(
+            Tensor::zeros([b], (rows.kind(), rows.device())).index_add(
                 0,
                 graph,
-                &rows.sum_dim_intlist(1, false, Kind::Float),
+                &rows.sum_dim_intlist(1, false, rows.kind()),
             )
         };
         stop.view([b]) + per(add, &self.node_graph) + per(set, &self.edge_graph)

@@ -221,6 +221,114 @@ mod tests {
         assert!((l30 - l31).abs() < 1e-3 * l30.max(1.0));
     }
 
+    /// Autograd gradients of TB and PCL with respect to the network's outputs (logits and log Z, as
+    /// float64 leaves) against central finite differences; SQL's against its stop-gradient form.
+    #[test]
+    fn gradients_match_finite_differences() {
+        use crate::models::PolicyOutput;
+        let (_vs, _net, mdp, batch) = setup();
+        let pb = PolicyBatch::new(&mdp, &batch.states);
+        let (b, n, e) = (
+            batch.states.len() as i64,
+            pb.num_nodes() as i64,
+            pb.num_edges() as i64,
+        );
+        let shapes = [[b, 1], [n, 72], [e, 12], [b, 1]];
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(11);
+        let data: Vec<Vec<f64>> = shapes
+            .iter()
+            .map(|s| {
+                (0..s[0] * s[1])
+                    .map(|_| rand::Rng::gen_range(&mut rng, -2.0..2.0))
+                    .collect()
+            })
+            .collect();
+        let tensors = |d: &[Vec<f64>], grad: bool| -> Vec<Tensor> {
+            d.iter()
+                .zip(&shapes)
+                .map(|(v, s)| {
+                    Tensor::from_slice(v)
+                        .view([s[0], s[1]])
+                        .set_requires_grad(grad)
+                })
+                .collect()
+        };
+        let output = |t: &[Tensor]| PolicyOutput {
+            stop: t[0].shallow_clone(),
+            add_node: t[1].shallow_clone(),
+            set_edge_attr: t[2].shallow_clone(),
+            log_z: t[3].shallow_clone(),
+            graph_out: t[3].zeros_like(),
+        };
+        type Loss = fn(&ActionCategorical, &Tensor, &TrajectoryBatch) -> Tensor;
+        let losses: [(&str, bool, Loss); 3] = [
+            ("tb", false, |p, z, b| trajectory_balance_loss(p, z, b)),
+            ("pcl", false, |p, z, b| path_consistency_loss(p, z, b, 0.7)),
+            ("decoupled pcl", true, |p, z, b| {
+                path_consistency_loss(p, z, b, 0.7)
+            }),
+        ];
+        for (name, decoupled, loss) in losses {
+            let value = |d: &[Vec<f64>]| {
+                let t = tensors(d, false);
+                let out = output(&t);
+                loss(
+                    &ActionCategorical::new(&out, &pb, decoupled),
+                    &out.log_z,
+                    &batch,
+                )
+                .double_value(&[])
+            };
+            let leaves = tensors(&data, true);
+            let out = output(&leaves);
+            loss(
+                &ActionCategorical::new(&out, &pb, decoupled),
+                &out.log_z,
+                &batch,
+            )
+            .backward();
+            for (k, leaf) in leaves.iter().enumerate() {
+                let grad = Vec::<f64>::try_from(leaf.grad().flatten(0, -1)).unwrap();
+                for i in (0..grad.len()).step_by((grad.len() / 7).max(1)) {
+                    let h = 1e-6;
+                    let (mut up, mut down) = (data.clone(), data.clone());
+                    up[k][i] += h;
+                    down[k][i] -= h;
+                    let numeric = (value(&up) - value(&down)) / (2.0 * h);
+                    assert!(
+                        (numeric - grad[i]).abs() < 1e-4 * (1.0 + numeric.abs()),
+                        "{name}, leaf {k}[{i}]: {numeric} vs {}",
+                        grad[i]
+                    );
+                }
+            }
+        }
+        // SQL: the targets are constants (stop-gradient), so only the taken entries get a gradient.
+        let leaves = tensors(&data, true);
+        let out = output(&leaves);
+        let policy = ActionCategorical::new(&out, &pb, true);
+        let config = SqlConfig {
+            alpha: 0.7,
+            nstep: 2,
+            ..SqlConfig::default()
+        };
+        let valid = vec![true; batch.num_trajectories()];
+        one_step_sql_loss(&policy, &batch, &valid, config).backward();
+        let g_stop = leaves[0].grad();
+        // Stop is taken only at the last state of each trajectory, so ∂loss/∂Q(s, Stop) is nonzero
+        // exactly there; elsewhere Q(s, Stop) enters only the detached soft-value targets.
+        let mut last = std::collections::HashSet::new();
+        let mut at = 0;
+        for &len in &batch.traj_lens {
+            at += len;
+            last.insert(at - 1);
+        }
+        for s in 0..batch.states.len() {
+            let g = g_stop.double_value(&[s as i64, 0]);
+            assert_eq!(g != 0.0, last.contains(&s), "state {s}: {g}");
+        }
+    }
+
     #[test]
     fn path_consistency_is_its_formula_and_learns() {
         let (vs, net, mdp, batch) = setup();

@@ -1,4 +1,4 @@
-use tch::{Kind, Tensor};
+use tch::Tensor;
 
 use super::TrajectoryBatch;
 use crate::models::ActionCategorical;
@@ -54,7 +54,7 @@ pub fn one_step_sql_loss(
     let next = Tensor::from_slice(&next).to_device(dev);
     let terminal = Tensor::from_slice(&terminal)
         .to_device(dev)
-        .to_kind(Kind::Float);
+        .to_kind(policy.stop.kind());
     let is_last = terminal.isnan().logical_not();
     let targets = |q: &ActionCategorical| {
         let bootstrap = q.soft_value().index_select(0, &next) * config.gamma;
@@ -70,5 +70,5 @@ pub fn one_step_sql_loss(
     }
     (policy.taken(&batch.actions) - y.detach())
         .square()
-        .mean(Kind::Float)
+        .mean(policy.stop.kind())
 }

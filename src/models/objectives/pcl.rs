@@ -1,4 +1,4 @@
-use tch::{Kind, Tensor};
+use tch::Tensor;
 
 use super::TrajectoryBatch;
 use crate::models::ActionCategorical;
@@ -23,7 +23,7 @@ pub fn path_consistency_loss(
     let v0 = log_z.view([-1]).index_select(0, &first);
     let target = Tensor::from_slice(&batch.log_rewards)
         .to_device(dev)
-        .to_kind(Kind::Float)
+        .to_kind(log_z.kind())
         / alpha;
-    (v0 + path - target).square().mean(Kind::Float)
+    (v0 + path - target).square().mean(log_z.kind())
 }

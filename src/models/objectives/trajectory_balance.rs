@@ -15,9 +15,13 @@ pub fn trajectory_balance_loss(
     log_z: &Tensor,
     batch: &TrajectoryBatch,
 ) -> Tensor {
-    let dev = log_z.device();
+    let (dev, kind) = (log_z.device(), log_z.kind());
     let log_pf = batch.per_trajectory_sum(&policy.log_prob(&batch.actions));
-    let log_pb = batch.per_trajectory_sum(&Tensor::from_slice(&batch.log_pb).to_device(dev));
+    let log_pb = batch.per_trajectory_sum(
+        &Tensor::from_slice(&batch.log_pb)
+            .to_device(dev)
+            .to_kind(kind),
+    );
     let first = Tensor::from_slice(&batch.first_states()).to_device(dev);
     let log_z = log_z.view([-1]).index_select(0, &first);
     let clamped: Vec<f32> = batch
@@ -25,8 +29,6 @@ pub fn trajectory_balance_loss(
         .iter()
         .map(|&l| l.max(TB_LOG_REWARD_CLAMP))
         .collect();
-    let log_r = Tensor::from_slice(&clamped).to_device(dev);
-    (log_z + log_pf - log_r - log_pb)
-        .square()
-        .mean(tch::Kind::Float)
+    let log_r = Tensor::from_slice(&clamped).to_device(dev).to_kind(kind);
+    (log_z + log_pf - log_r - log_pb).square().mean(kind)
 }
