@@ -339,3 +339,87 @@ fn modes_of_the_golden_sample() {
     assert_eq!(report["num_modes"], 1);
     assert_eq!(report["skipped"][0]["line"], 2);
 }
+
+/// Killing a run after a checkpoint and resuming it gives the same iterations as a straight run.
+#[test]
+fn resume_continues_exactly() {
+    let Some(proxy) = common::proxy_dir() else {
+        return;
+    };
+    let proxy = proxy.to_str().unwrap();
+    let dir = tempfile::tempdir().unwrap();
+    let config = dir.path().join("c.toml");
+    std::fs::write(
+        &config,
+        "algo = \"pcl\"\ndecoupled = true\nalpha = 1.0\nmax_frags = 3\nbatch_size = 3\nseed = 5\n",
+    )
+    .unwrap();
+    let train = |extra: &[&str]| {
+        let mut args = vec!["train", "--proxy", proxy, "--checkpoint-every", "2"];
+        args.extend_from_slice(extra);
+        let (_, err, ok) = fragflow(&args, "");
+        assert!(ok, "{err}");
+    };
+    let (straight, split) = (dir.path().join("straight"), dir.path().join("split"));
+    let c = config.to_str().unwrap();
+    train(&[
+        "--config",
+        c,
+        "--steps",
+        "5",
+        "--out",
+        straight.to_str().unwrap(),
+    ]);
+    train(&[
+        "--config",
+        c,
+        "--steps",
+        "2",
+        "--out",
+        split.to_str().unwrap(),
+    ]);
+    // As if killed during step 3: its lines are written, its checkpoint is not.
+    for name in ["metrics.jsonl", "samples.jsonl"] {
+        let mut f = std::fs::OpenOptions::new()
+            .append(true)
+            .open(split.join(name))
+            .unwrap();
+        writeln!(f, "{}", json!({"step": 3, "smiles": "CCO", "reward": 0.5})).unwrap();
+    }
+    let (_, err, ok) = fragflow(
+        &[
+            "train",
+            "--proxy",
+            proxy,
+            "--steps",
+            "2",
+            "--out",
+            split.to_str().unwrap(),
+        ],
+        "",
+    );
+    assert!(
+        !ok && err.contains("--resume"),
+        "a new run must not overwrite a run: {err}"
+    );
+    train(&["--resume", split.to_str().unwrap(), "--steps", "5"]);
+    let strip = |path: std::path::PathBuf| -> Vec<Value> {
+        lines(&std::fs::read_to_string(path).unwrap())
+            .into_iter()
+            .map(|mut v| {
+                for key in ["sample_s", "reward_s", "learn_s"] {
+                    v.as_object_mut().unwrap().remove(key);
+                }
+                v
+            })
+            .collect()
+    };
+    assert_eq!(
+        strip(split.join("metrics.jsonl")),
+        strip(straight.join("metrics.jsonl"))
+    );
+    assert_eq!(
+        strip(split.join("samples.jsonl")),
+        strip(straight.join("samples.jsonl"))
+    );
+}

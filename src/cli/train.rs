@@ -30,6 +30,10 @@ pub struct Args {
     /// Run directory: config.toml, metrics.jsonl, samples.jsonl, checkpoints.
     #[arg(long, default_value = "runs/train")]
     out: PathBuf,
+    /// Continue the run in this directory from its last checkpoint (its config.toml; --steps may
+    /// raise the total).
+    #[arg(long, conflicts_with_all = ["config", "algo", "decoupled", "alpha", "seed", "batch_size"])]
+    resume: Option<PathBuf>,
     /// Save a checkpoint every this many steps (and at the end).
     #[arg(long, default_value_t = 100)]
     checkpoint_every: usize,
@@ -38,6 +42,97 @@ pub struct Args {
 }
 
 pub fn run(args: Args) -> anyhow::Result<()> {
+    let (config, out) = match &args.resume {
+        Some(dir) => {
+            let path = dir.join("config.toml");
+            let text = std::fs::read_to_string(&path)
+                .with_context(|| format!("reading {}", path.display()))?;
+            let mut config = TrainConfig::from_toml(&text)
+                .with_context(|| format!("parsing {}", path.display()))?;
+            config.steps = args.steps.unwrap_or(config.steps);
+            (config, dir.clone())
+        }
+        None => (configure(&args)?, args.out.clone()),
+    };
+    config
+        .validate()
+        .map_err(|e| anyhow::anyhow!("invalid configuration: {e}"))?;
+    if args.resume.is_none() && Trainer::checkpoint_step(&out).is_some() {
+        anyhow::bail!(
+            "{} already holds a run; continue it with --resume {0} or choose another --out",
+            out.display()
+        );
+    }
+    std::fs::create_dir_all(&out).with_context(|| format!("creating {}", out.display()))?;
+    std::fs::write(out.join("config.toml"), config.to_toml()).context("writing config.toml")?;
+    let proxy = args.proxy.load()?;
+    let device = proxy.device();
+    let steps = config.steps;
+    let mut trainer = Trainer::new(config, proxy, device)?;
+    if args.resume.is_some() {
+        let step = Trainer::checkpoint_step(&out)
+            .with_context(|| format!("{} has no checkpoint to resume from", out.display()))?;
+        // Lines written after the checkpoint belong to iterations that will be redone.
+        let samples = keep_up_to(&out.join("samples.jsonl"), step)?;
+        keep_up_to(&out.join("metrics.jsonl"), step)?;
+        let molecules: Vec<(String, f64)> = samples
+            .iter()
+            .map(|v| {
+                (
+                    v["smiles"].as_str().unwrap_or_default().to_owned(),
+                    v["reward"].as_f64().unwrap_or(0.0),
+                )
+            })
+            .collect();
+        trainer
+            .restore(&out, &molecules)
+            .context("restoring the checkpoint")?;
+        eprintln!("resuming {} at step {step}", out.display());
+    }
+    let open = |name: &str| -> anyhow::Result<BufWriter<std::fs::File>> {
+        let path = out.join(name);
+        // A resumed run appends; a new one starts the files afresh.
+        let resuming = args.resume.is_some();
+        let file = std::fs::OpenOptions::new()
+            .create(true)
+            .write(true)
+            .append(resuming)
+            .truncate(!resuming)
+            .open(&path);
+        Ok(BufWriter::new(
+            file.with_context(|| format!("opening {}", path.display()))?,
+        ))
+    };
+    let (mut metrics_out, mut samples_out) = (open("metrics.jsonl")?, open("samples.jsonl")?);
+    let bar = super::progress_bar(steps as u64, "steps");
+    bar.set_position(trainer.step() as u64);
+    while trainer.step() < steps {
+        let (m, samples) = trainer.iterate()?;
+        writeln!(metrics_out, "{}", serde_json::to_string(&m)?)?;
+        for s in &samples {
+            writeln!(samples_out, "{}", serde_json::to_string(s)?)?;
+        }
+        bar.set_message(format!(
+            "loss {:.3}  median reward {:.3}  modes {}  unique {}",
+            m.loss, m.reward_median, m.modes, m.unique_molecules
+        ));
+        bar.inc(1);
+        if m.step % args.checkpoint_every.max(1) == 0 || m.step == steps {
+            // Samples and metrics reach the disk before the checkpoint that covers them.
+            metrics_out.flush()?;
+            samples_out.flush()?;
+            trainer.save(&out).context("saving the checkpoint")?;
+        }
+    }
+    bar.finish();
+    metrics_out.flush()?;
+    samples_out.flush()?;
+    eprintln!("run written to {}", out.display());
+    Ok(())
+}
+
+/// Defaults, then the TOML file, then the flags.
+fn configure(args: &Args) -> anyhow::Result<TrainConfig> {
     let mut config = match &args.config {
         Some(path) => {
             let text = std::fs::read_to_string(path)
@@ -55,46 +150,29 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     config.seed = args.seed.unwrap_or(config.seed);
     config.batch_size = args.batch_size.unwrap_or(config.batch_size);
     config.threads = args.proxy.threads;
-    config
-        .validate()
-        .map_err(|e| anyhow::anyhow!("invalid configuration: {e}"))?;
+    Ok(config)
+}
 
-    std::fs::create_dir_all(&args.out)
-        .with_context(|| format!("creating {}", args.out.display()))?;
-    std::fs::write(args.out.join("config.toml"), config.to_toml())
-        .context("writing config.toml")?;
-    let proxy = args.proxy.load()?;
-    let device = proxy.device();
-    let steps = config.steps;
-    let mut trainer = Trainer::new(config, proxy, device)?;
-    let open = |name: &str| -> anyhow::Result<BufWriter<std::fs::File>> {
-        let path = args.out.join(name);
-        Ok(BufWriter::new(
-            std::fs::File::create(&path).with_context(|| format!("creating {}", path.display()))?,
-        ))
+/// Keeps the JSONL lines of `path` whose `step` is at most `step` (rewriting the file), and returns
+/// them parsed. A missing file counts as empty.
+fn keep_up_to(path: &std::path::Path, step: usize) -> anyhow::Result<Vec<serde_json::Value>> {
+    let text = match std::fs::read_to_string(path) {
+        Ok(t) => t,
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => String::new(),
+        Err(e) => return Err(e).with_context(|| format!("reading {}", path.display())),
     };
-    let (mut metrics_out, mut samples_out) = (open("metrics.jsonl")?, open("samples.jsonl")?);
-    let bar = super::progress_bar(steps as u64, "steps");
-    for _ in 0..steps {
-        let (m, samples) = trainer.iterate()?;
-        writeln!(metrics_out, "{}", serde_json::to_string(&m)?)?;
-        for s in &samples {
-            writeln!(samples_out, "{}", serde_json::to_string(s)?)?;
-        }
-        bar.set_message(format!(
-            "loss {:.3}  median reward {:.3}  modes {}  unique {}",
-            m.loss, m.reward_median, m.modes, m.unique_molecules
-        ));
-        bar.inc(1);
-        if m.step % args.checkpoint_every.max(1) == 0 || m.step == steps {
-            metrics_out.flush()?;
-            samples_out.flush()?;
-            trainer.save(&args.out).context("saving the checkpoint")?;
+    let mut kept = Vec::new();
+    let mut out = String::new();
+    for line in text.lines() {
+        let Ok(v) = serde_json::from_str::<serde_json::Value>(line) else {
+            continue;
+        };
+        if v["step"].as_u64().is_some_and(|s| s as usize <= step) {
+            out.push_str(line);
+            out.push('\n');
+            kept.push(v);
         }
     }
-    bar.finish();
-    metrics_out.flush()?;
-    samples_out.flush()?;
-    eprintln!("run written to {}", args.out.display());
-    Ok(())
+    std::fs::write(path, out).with_context(|| format!("rewriting {}", path.display()))?;
+    Ok(kept)
 }

@@ -1,10 +1,12 @@
 use std::collections::HashSet;
+use std::path::Path;
 use std::time::Instant;
 
 use serde::Serialize;
-use tch::nn::{self, OptimizerConfig};
+use tch::nn;
 use tch::Device;
 
+use super::adam::{Adam, GroupConfig};
 use super::{sample_trajectories, Algo, ModeTracker, TrainConfig};
 use crate::env::{EnvError, FragmentMdp, MoleculeBuilder, PolicyBatch, Trajectory, TreeRecord};
 use crate::models::objectives::{
@@ -28,6 +30,8 @@ pub enum TrainError {
     Env(#[from] EnvError),
     #[error(transparent)]
     Torch(#[from] tch::TchError),
+    #[error("checkpoint: {0}")]
+    Io(String),
 }
 
 /// One sampled molecule of a training batch.
@@ -74,7 +78,7 @@ pub struct Trainer {
     net: GraphTransformerGfn,
     sampling_vars: nn::VarStore,
     sampling_net: GraphTransformerGfn,
-    optimizer: nn::Optimizer,
+    optimizer: Adam,
     proxy: SehProxy,
     builder: MoleculeBuilder,
     step: usize,
@@ -103,10 +107,23 @@ impl Trainer {
         let mut sampling_vars = nn::VarStore::new(device);
         let sampling_net = GraphTransformerGfn::new(&sampling_vars.root());
         sampling_vars.copy(&vars)?;
-        let mut optimizer = nn::Adam::default().build(&vars, config.lr)?;
-        optimizer.set_weight_decay_group(0, config.weight_decay);
-        optimizer.set_lr_group(LOG_Z_GROUP, config.z_lr);
-        optimizer.set_weight_decay_group(LOG_Z_GROUP, 0.0);
+        let groups = vec![
+            GroupConfig {
+                lr: config.lr,
+                weight_decay: config.weight_decay,
+            },
+            GroupConfig {
+                lr: config.z_lr,
+                weight_decay: 0.0,
+            },
+        ];
+        let optimizer = Adam::new(&vars, groups, |name| {
+            if name.starts_with("log_z") {
+                LOG_Z_GROUP
+            } else {
+                0
+            }
+        });
         let builder = MoleculeBuilder::new(mdp.library()).map_err(EnvError::from)?;
         let modes = [
             ModeTracker::new(config.mode_threshold, config.mode_similarity),
@@ -139,6 +156,13 @@ impl Trainer {
     pub fn iterate(&mut self) -> Result<(IterationMetrics, Vec<Sample>), TrainError> {
         let c = self.config.clone();
         let t0 = Instant::now();
+        // Each iteration's random stream depends only on (seed, step): a resumed run samples exactly
+        // what an uninterrupted one would.
+        tch::manual_seed(
+            c.seed
+                .wrapping_mul(1_000_003)
+                .wrapping_add(self.step as u64) as i64,
+        );
         let decoupled = c.decoupled && c.algo != Algo::Tb;
         let trajs = sample_trajectories(&self.sampling_net, &self.mdp, c.batch_size, decoupled);
         let t1 = Instant::now();
@@ -188,9 +212,7 @@ impl Trainer {
         self.optimizer.zero_grad();
         self.step += 1;
         // lr_k = lr_0 · 2^(−k / lr_decay), k = completed updates.
-        let decay = 2f64.powf(-(self.step as f64) / c.lr_decay);
-        self.optimizer.set_lr_group(0, c.lr * decay);
-        self.optimizer.set_lr_group(LOG_Z_GROUP, c.z_lr * decay);
+        self.set_learning_rates();
         self.update_sampling_model();
         let t3 = Instant::now();
 
@@ -269,6 +291,13 @@ impl Trainer {
             .collect()
     }
 
+    /// lr_k = lr_0 · 2^(−k / lr_decay) for both groups, k = completed updates.
+    fn set_learning_rates(&mut self) {
+        let decay = 2f64.powf(-(self.step as f64) / self.config.lr_decay);
+        self.optimizer.groups[0].lr = self.config.lr * decay;
+        self.optimizer.groups[LOG_Z_GROUP].lr = self.config.z_lr * decay;
+    }
+
     /// g ← g · min(1, c / (‖g‖ + 1e-6)) for each parameter tensor separately.
     fn clip_gradients(&self) {
         tch::no_grad(|| {
@@ -294,11 +323,59 @@ impl Trainer {
         });
     }
 
-    /// Saves the online and sampling weights (safetensors) into `dir`.
-    pub fn save(&self, dir: &std::path::Path) -> Result<(), TrainError> {
-        self.vars.save(dir.join("model.safetensors"))?;
+    /// Writes a checkpoint into `dir`: the online and sampling weights, the optimiser state, then
+    /// `checkpoint.json` with the step. Each file is written beside and renamed into place, and
+    /// `checkpoint.json` last, so a run killed while saving keeps its previous checkpoint whole.
+    pub fn save(&self, dir: &Path) -> Result<(), TrainError> {
+        let put = |name: &str,
+                   write: &dyn Fn(&Path) -> Result<(), TrainError>|
+         -> Result<(), TrainError> {
+            // The temporary name keeps the extension, which selects the file format.
+            let tmp = dir.join(format!("partial.{name}"));
+            write(&tmp)?;
+            std::fs::rename(&tmp, dir.join(name))
+                .map_err(|e| TrainError::Io(format!("{name}: {e}")))
+        };
+        put("model.safetensors", &|p| Ok(self.vars.save(p)?))?;
+        put("sampling_model.safetensors", &|p| {
+            Ok(self.sampling_vars.save(p)?)
+        })?;
+        put("optimizer.safetensors", &|p| Ok(self.optimizer.save(p)?))?;
+        put("checkpoint.json", &|p| {
+            std::fs::write(p, serde_json::json!({"step": self.step}).to_string())
+                .map_err(|e| TrainError::Io(e.to_string()))
+        })
+    }
+
+    /// The step of the checkpoint in `dir`, if there is one.
+    pub fn checkpoint_step(dir: &Path) -> Option<usize> {
+        let text = std::fs::read_to_string(dir.join("checkpoint.json")).ok()?;
+        let value: serde_json::Value = serde_json::from_str(&text).ok()?;
+        value["step"].as_u64().map(|s| s as usize)
+    }
+
+    /// Loads the checkpoint in `dir` and the molecules sampled up to it (SMILES and reward, in
+    /// generation order; "" for invalid ones), from which the unique-molecule and mode counts are
+    /// rebuilt.
+    pub fn restore(&mut self, dir: &Path, samples: &[(String, f64)]) -> Result<(), TrainError> {
+        let step = Self::checkpoint_step(dir)
+            .ok_or_else(|| TrainError::Io(format!("no checkpoint in {}", dir.display())))?;
+        self.vars.load(dir.join("model.safetensors"))?;
         self.sampling_vars
-            .save(dir.join("sampling_model.safetensors"))?;
+            .load(dir.join("sampling_model.safetensors"))?;
+        self.optimizer.load(&dir.join("optimizer.safetensors"))?;
+        self.step = step;
+        self.set_learning_rates();
+        self.trajectories = samples.len();
+        for (smiles, reward) in samples.iter().filter(|(s, _)| !s.is_empty()) {
+            self.seen.insert(smiles.clone());
+            let fp = crate::chem::Molecule::from_smiles(smiles)
+                .map_err(EnvError::from)?
+                .rdkit_fingerprint();
+            for m in &mut self.modes {
+                m.offer(*reward, &fp);
+            }
+        }
         Ok(())
     }
 
