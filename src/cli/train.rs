@@ -112,21 +112,19 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         for s in &samples {
             writeln!(samples_out, "{}", serde_json::to_string(s)?)?;
         }
+        // On disk every iteration: a killed run loses at most the iteration in progress.
+        metrics_out.flush()?;
+        samples_out.flush()?;
         bar.set_message(format!(
             "loss {:.3}  median reward {:.3}  modes {}  unique {}",
             m.loss, m.reward_median, m.modes, m.unique_molecules
         ));
         bar.inc(1);
         if m.step % args.checkpoint_every.max(1) == 0 || m.step == steps {
-            // Samples and metrics reach the disk before the checkpoint that covers them.
-            metrics_out.flush()?;
-            samples_out.flush()?;
             trainer.save(&out).context("saving the checkpoint")?;
         }
     }
     bar.finish();
-    metrics_out.flush()?;
-    samples_out.flush()?;
     eprintln!("run written to {}", out.display());
     Ok(())
 }
