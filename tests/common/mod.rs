@@ -1,32 +1,53 @@
-//! Shared by the integration tests: where the golden reference files are.
+//! Shared by the integration tests: where the golden reference files and the proxy weights are.
 // Each test crate includes this module and uses only part of it.
 #![allow(dead_code)]
 
 use std::path::PathBuf;
 
-/// The golden directory: `FRAGFLOW_GOLDEN_DIR`, else `../shared/golden` beside the checkout.
+/// A directory of ../shared: `$variable`, else `../shared/<default>` beside the checkout, accepted when
+/// it holds `marker` (a file given in the variable stands for its directory).
 ///
-/// Returns `None` (and says so loudly) only when neither exists and we are not in CI; in CI, or when
-/// the variable names a missing directory, a missing golden directory fails the test.
-pub fn golden_dir() -> Option<PathBuf> {
-    let from_env = std::env::var_os("FRAGFLOW_GOLDEN_DIR").map(PathBuf::from);
-    let dir = from_env
-        .clone()
-        .unwrap_or_else(|| PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../shared/golden"));
-    if dir.join("seh_proxy_sample.jsonl").is_file() {
+/// Returns `None` (and says so loudly) only when it is missing and we are not in CI; in CI, or when
+/// the variable names a missing directory, a missing directory fails the test.
+fn shared_dir(variable: &str, default: &str, marker: &str) -> Option<PathBuf> {
+    let from_env = std::env::var_os(variable).map(PathBuf::from);
+    let dir = from_env.clone().unwrap_or_else(|| {
+        PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+            .join("../shared")
+            .join(default)
+    });
+    let dir = match dir.parent() {
+        Some(parent) if dir.is_file() => parent.to_owned(),
+        _ => dir,
+    };
+    if dir.join(marker).is_file() {
         return Some(dir);
     }
     if from_env.is_some() || std::env::var_os("CI").is_some() {
         panic!(
-            "golden directory {} is missing or incomplete; set FRAGFLOW_GOLDEN_DIR to shared/golden",
+            "{} is missing or incomplete; set {variable} to shared/{default}",
             dir.display()
         );
     }
     eprintln!(
-        "\n!!!!!!!! SKIPPED: no golden files at {} — set FRAGFLOW_GOLDEN_DIR to run the golden tests !!!!!!!!\n",
+        "\n!!!!!!!! SKIPPED: nothing at {} — set {variable} to run these tests !!!!!!!!\n",
         dir.display()
     );
     None
+}
+
+/// The golden directory: `FRAGFLOW_GOLDEN_DIR`, else `../shared/golden`.
+pub fn golden_dir() -> Option<PathBuf> {
+    shared_dir("FRAGFLOW_GOLDEN_DIR", "golden", "seh_proxy_sample.jsonl")
+}
+
+/// The proxy weights directory: `FRAGFLOW_PROXY`, else `../shared/proxy`.
+pub fn proxy_dir() -> Option<PathBuf> {
+    shared_dir(
+        "FRAGFLOW_PROXY",
+        "proxy",
+        "bengio2021flow_proxy.safetensors",
+    )
 }
 
 /// The lines of a golden JSONL file, parsed.
@@ -36,31 +57,4 @@ pub fn read_jsonl(dir: &std::path::Path, name: &str) -> Vec<serde_json::Value> {
     text.lines()
         .map(|l| serde_json::from_str(l).unwrap_or_else(|e| panic!("{name}: {e}")))
         .collect()
-}
-
-/// The proxy weights directory: `FRAGFLOW_PROXY`, else `../shared/proxy`; same rules as `golden_dir`.
-pub fn proxy_dir() -> Option<PathBuf> {
-    let from_env = std::env::var_os("FRAGFLOW_PROXY").map(PathBuf::from);
-    let dir = from_env
-        .clone()
-        .unwrap_or_else(|| PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../shared/proxy"));
-    let dir = if dir.is_file() {
-        dir.parent()?.to_owned()
-    } else {
-        dir
-    };
-    if dir.join("bengio2021flow_proxy.safetensors").is_file() {
-        return Some(dir);
-    }
-    if from_env.is_some() || std::env::var_os("CI").is_some() {
-        panic!(
-            "proxy weights {} are missing; set FRAGFLOW_PROXY to shared/proxy",
-            dir.display()
-        );
-    }
-    eprintln!(
-        "\n!!!!!!!! SKIPPED: no proxy weights at {} — set FRAGFLOW_PROXY to run the proxy tests !!!!!!!!\n",
-        dir.display()
-    );
-    None
 }
