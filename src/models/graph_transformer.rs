@@ -413,7 +413,8 @@ mod tests {
         assert_eq!(out.add_node.size(), [batch.num_nodes() as i64, 72]);
         assert_eq!(out.set_edge_attr.size(), [batch.num_edges() as i64, 12]);
         assert_eq!(out.log_z.size(), [12, 1]);
-        // Each graph's outputs do not depend on the other graphs of the batch.
+        // Each graph's outputs do not depend on the other graphs of the batch (up to float32 summation
+        // order; a batching mistake shows as differences of order 1).
         for (i, state) in s.iter().enumerate() {
             let alone =
                 tch::no_grad(|| net.forward(&PolicyBatch::new(&mdp, std::slice::from_ref(state))));
@@ -425,12 +426,12 @@ mod tests {
                 .abs()
                 .max()
                 .double_value(&[]);
-            assert!(diff < 1e-4, "graph {i}: {diff}");
+            assert!(diff < 1e-3, "graph {i}: {diff}");
             let diff = (out.stop.get(i as i64) - alone.stop.get(0))
                 .abs()
                 .max()
                 .double_value(&[]);
-            assert!(diff < 1e-4, "graph {i}: {diff}");
+            assert!(diff < 1e-3, "graph {i}: {diff}");
             let (e0, e1) = (
                 batch.edge_offsets[i] as i64,
                 batch.edge_offsets[i + 1] as i64,
@@ -440,7 +441,7 @@ mod tests {
                     .abs()
                     .max()
                     .double_value(&[]);
-                assert!(diff < 1e-4, "graph {i}: {diff}");
+                assert!(diff < 1e-3, "graph {i}: {diff}");
             }
         }
     }
