@@ -6,6 +6,7 @@ use fragflow::chem::Molecule;
 use fragflow::env::{
     num_parents, temperature_factor_f32, ActionRecord, FragmentMdp, MoleculeBuilder, TreeRecord,
 };
+use fragflow::models::{ProxyGraph, ATOM_FEATURES, NO_BOND};
 use fragflow::train::{diverse_modes, Mode};
 use serde_json::Value;
 
@@ -147,9 +148,10 @@ fn fingerprints_and_tanimoto_reproduce_the_golden_modes() {
 
 /// RDKit's per-atom perception of assembled molecules (element, aromaticity, hybridisation, total H,
 /// bond types) against the proxy input features of the reference (features_sample.jsonl).
+/// RDKit's perception of assembled molecules, as the proxy sees it (all 71 feature columns and the
+/// typed directed edges), against the reference's input features (features_sample.jsonl).
 #[test]
 fn atom_perception_of_assembled_molecules_matches_the_reference_features() {
-    use fragflow::chem::{BondType, Hybridization};
     let Some(dir) = common::golden_dir() else {
         return;
     };
@@ -163,48 +165,18 @@ fn atom_perception_of_assembled_molecules_matches_the_reference_features() {
         let tree = trees.iter().find(|t| &t["id"] == id).unwrap();
         let tree: TreeRecord = serde_json::from_value(tree.clone()).unwrap();
         let mol = builder.molecule(&tree.to_state(&mdp).unwrap()).unwrap();
+        let graph = ProxyGraph::from_molecule(&mol);
         let x = row["x_nonzero"].as_array().unwrap();
-        let atoms = mol.atoms();
-        assert_eq!(atoms.len(), x.len(), "row {id}");
-        for (i, (atom, cols)) in atoms.iter().zip(x).enumerate() {
-            let col = |c: usize| {
-                cols.get(c.to_string())
+        assert_eq!(graph.num_atoms, x.len(), "row {id}");
+        for (i, (features, cols)) in graph.x.chunks_exact(ATOM_FEATURES).zip(x).enumerate() {
+            for (c, &value) in features.iter().enumerate() {
+                let expected = cols
+                    .get(c.to_string())
                     .and_then(Value::as_f64)
-                    .unwrap_or(0.0)
-            };
-            assert_eq!(
-                col(13 + usize::from(atom.atomic_num)),
-                1.0,
-                "row {id} atom {i}: element"
-            );
-            assert_eq!(col(9) == 1.0, atom.aromatic, "row {id} atom {i}: aromatic");
-            let hybrid = [Hybridization::Sp, Hybridization::Sp2, Hybridization::Sp3];
-            for (c, h) in (10..13).zip(hybrid) {
-                assert_eq!(
-                    col(c) == 1.0,
-                    atom.hybridization == h,
-                    "row {id} atom {i}: hybridization"
-                );
+                    .unwrap_or(0.0);
+                assert_eq!(f64::from(value), expected, "row {id} atom {i} column {c}");
             }
-            assert_eq!(
-                col(13),
-                f64::from(atom.total_hs),
-                "row {id} atom {i}: hydrogens"
-            );
         }
-        let mut directed: Vec<(u64, u64, i64)> = Vec::new();
-        for b in mol.bonds() {
-            let class = match b.kind {
-                BondType::Single => 0,
-                BondType::Double => 1,
-                BondType::Triple => 2,
-                BondType::Aromatic => 3,
-                BondType::Other(_) => -1,
-            };
-            directed.push((b.begin as u64, b.end as u64, class));
-            directed.push((b.end as u64, b.begin as u64, class));
-        }
-        directed.sort();
         let index = row["edge_index"].as_array().unwrap();
         let classes = row["edge_attr_argmax"].as_array().unwrap();
         let expected: Vec<(u64, u64, i64)> = (0..classes.len())
@@ -216,6 +188,22 @@ fn atom_perception_of_assembled_molecules_matches_the_reference_features() {
                 )
             })
             .collect();
-        assert_eq!(directed, expected, "row {id}: bonds");
+        // The golden argmax of an all-zero bond feature (the bondless self-loop) is −1.
+        let got: Vec<(u64, u64, i64)> = graph
+            .edges
+            .iter()
+            .map(|&(a, b, class)| {
+                (
+                    u64::from(a),
+                    u64::from(b),
+                    if class == NO_BOND {
+                        -1
+                    } else {
+                        i64::from(class)
+                    },
+                )
+            })
+            .collect();
+        assert_eq!(got, expected, "row {id}: bonds");
     }
 }
