@@ -37,28 +37,34 @@ pub fn one_step_sql_loss(
     config: SqlConfig,
 ) -> Tensor {
     let dev = policy.stop.device();
-    // Per step: the next step's index (or −1 at a trajectory's end) and the terminal target.
-    let mut next = Vec::with_capacity(batch.actions.len());
-    let mut terminal = Vec::with_capacity(batch.actions.len());
+    // Per step: the next step's index (the step itself at a trajectory's end, where it is unused),
+    // whether it is the last step, and its terminal target R̃_k + (1 − valid_k) · penalty.
+    let steps = batch.actions.len();
+    let (mut next, mut last, mut terminal) = (
+        Vec::with_capacity(steps),
+        Vec::with_capacity(steps),
+        Vec::with_capacity(steps),
+    );
     let mut at = 0usize;
     for (k, &len) in batch.traj_lens.iter().enumerate() {
+        let reward = f64::from(batch.log_rewards[k]) / config.alpha
+            + if valid[k] { 0.0 } else { config.penalty };
         for t in 0..len {
-            let last = t + 1 == len;
-            next.push(if last { at as i64 } else { (at + 1) as i64 });
-            let reward = f64::from(batch.log_rewards[k]) / config.alpha
-                + if valid[k] { 0.0 } else { config.penalty };
-            terminal.push(if last { reward } else { f64::NAN });
+            let is_last = t + 1 == len;
+            next.push(if is_last { at } else { at + 1 } as i64);
+            last.push(is_last);
+            terminal.push(reward);
             at += 1;
         }
     }
     let next = Tensor::from_slice(&next).to_device(dev);
+    let bootstraps = Tensor::from_slice(&last).to_device(dev).logical_not();
     let terminal = Tensor::from_slice(&terminal)
         .to_device(dev)
         .to_kind(policy.stop.kind());
-    let is_last = terminal.isnan().logical_not();
     let targets = |q: &ActionCategorical| {
         let bootstrap = q.soft_value().index_select(0, &next) * config.gamma;
-        bootstrap.where_self(&is_last.logical_not(), &terminal)
+        bootstrap.where_self(&bootstraps, &terminal)
     };
     let frozen = policy.detach();
     let mut y = targets(&frozen);
