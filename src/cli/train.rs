@@ -44,11 +44,7 @@ pub struct Args {
 pub fn run(args: Args) -> anyhow::Result<()> {
     let (config, out) = match &args.resume {
         Some(dir) => {
-            let path = dir.join("config.toml");
-            let text = std::fs::read_to_string(&path)
-                .with_context(|| format!("reading {}", path.display()))?;
-            let mut config = TrainConfig::from_toml(&text)
-                .with_context(|| format!("parsing {}", path.display()))?;
+            let mut config = read_config(&dir.join("config.toml"))?;
             config.steps = args.steps.unwrap_or(config.steps);
             (config, dir.clone())
         }
@@ -129,14 +125,17 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     Ok(())
 }
 
+/// A TOML run configuration from a file.
+fn read_config(path: &std::path::Path) -> anyhow::Result<TrainConfig> {
+    let text =
+        std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
+    TrainConfig::from_toml(&text).with_context(|| format!("parsing {}", path.display()))
+}
+
 /// Defaults, then the TOML file, then the flags.
 fn configure(args: &Args) -> anyhow::Result<TrainConfig> {
     let mut config = match &args.config {
-        Some(path) => {
-            let text = std::fs::read_to_string(path)
-                .with_context(|| format!("reading {}", path.display()))?;
-            TrainConfig::from_toml(&text).with_context(|| format!("parsing {}", path.display()))?
-        }
+        Some(path) => read_config(path)?,
         None => TrainConfig::default(),
     };
     if let Some(a) = args.algo {
