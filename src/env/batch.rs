@@ -21,6 +21,9 @@ pub struct PolicyBatch {
     pub edge_index: Vec<i64>,
     /// (2E, 14) directed edge features.
     pub edge_attr: Vec<f32>,
+    /// (2E,) the same features as one index, (source slot) · 7 + (target slot): a directed edge's
+    /// attributes take only these 49 values, so its embedding can be computed once per class.
+    pub edge_class: Vec<i64>,
     /// (N,) graph of each node row.
     pub batch: Vec<i64>,
     /// (B, 32) conditioning.
@@ -61,6 +64,7 @@ impl PolicyBatch {
         let mut sources = Vec::with_capacity(2 * e);
         let mut targets = Vec::with_capacity(2 * e);
         let mut edge_attr = vec![0.0; 2 * e * EDGE_FEATURES];
+        let mut edge_class = vec![0; 2 * e];
         let mut stop_mask = Vec::with_capacity(states.len());
         let mut add_node_mask = Vec::with_capacity(n * NUM_FRAGMENTS);
         let mut set_edge_attr_mask = Vec::with_capacity(e * 2 * MAX_STEMS);
@@ -88,6 +92,8 @@ impl PolicyBatch {
                 edge_attr[col * EDGE_FEATURES + MAX_STEMS + 1 + av] = 1.0;
                 edge_attr[(col + 1) * EDGE_FEATURES + av] = 1.0;
                 edge_attr[(col + 1) * EDGE_FEATURES + MAX_STEMS + 1 + au] = 1.0;
+                edge_class[col] = (au * (MAX_STEMS + 1) + av) as i64;
+                edge_class[col + 1] = (av * (MAX_STEMS + 1) + au) as i64;
             }
             let masks = mdp.masks(s);
             stop_mask.push(f32::from(u8::from(masks.stop)));
@@ -105,6 +111,7 @@ impl PolicyBatch {
             x,
             edge_index: sources,
             edge_attr,
+            edge_class,
             batch,
             cond: vec![0.0; states.len() * COND_DIM],
             stop_mask,

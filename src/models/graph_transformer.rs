@@ -8,7 +8,9 @@
 //!   o ← o + L(t) ⊙ scale + shift   with (scale, shift) = S(c) of the graph's conditioning embedding
 //!   o ← o + FF(GLN(o))
 //! Segment softmaxes run on a dense (nodes × largest in-degree) copy of the scores, which is exact and
-//! avoids libtorch's beta segment reductions.
+//! avoids libtorch's beta segment reductions. Attention works on each graph's nodes densely and on
+//! edge classes instead of edges (see `attention`): the same function, without per-edge copies of
+//! width H·C, which were most of the time of a training step.
 
 use tch::nn::{self, Module};
 use tch::{Device, Kind, Tensor};
@@ -22,9 +24,6 @@ pub const NUM_HEADS: i64 = 2;
 
 /// The optimiser group of the logZ / V0 head (its own learning rate, no weight decay); the rest is 0.
 pub const LOG_Z_GROUP: usize = 1;
-
-/// LeakyReLU slope of every MLP.
-const LRELU: f64 = 0.01;
 
 /// MLP_k(a, h, o): k + 1 linear layers with LeakyReLU between them.
 #[derive(Debug)]
@@ -49,22 +48,13 @@ impl Mlp {
             .enumerate()
             .fold(x.shallow_clone(), |x, (i, l)| {
                 let y = l.forward(&x);
+                // libtorch's default negative slope is the spec's 0.01.
                 if i < last {
-                    y.leaky_relu_with_slope(LRELU)
+                    y.leaky_relu()
                 } else {
                     y
                 }
             })
-    }
-}
-
-trait LeakyExt {
-    fn leaky_relu_with_slope(&self, slope: f64) -> Tensor;
-}
-
-impl LeakyExt for Tensor {
-    fn leaky_relu_with_slope(&self, slope: f64) -> Tensor {
-        self.maximum(&(self * slope))
     }
 }
 
@@ -173,37 +163,27 @@ impl GraphTransformerGfn {
             .view([b, COND_DIM as i64]);
         let c = self.c_mlp.forward(&cond);
         let mut o = Tensor::cat(&[self.x_mlp.forward(&x), c.shallow_clone()], 0);
-        let tree_edges = if g.num_tree_edges > 0 {
-            let attr = Tensor::from_slice(&batch.edge_attr)
-                .to_device(dev)
-                .view([g.num_tree_edges, EDGE_FEATURES as i64]);
-            self.e_mlp.forward(&attr)
-        } else {
-            Tensor::zeros([0, d], (Kind::Float, dev))
-        };
-        // The 2N virtual edges carry e_p = (1, 0, …, 0) in the embedded space; self-loops the mean of
-        // their node's incoming edge features.
-        let e_p = Tensor::zeros([2 * n, d], (Kind::Float, dev)).index_fill(
-            1,
-            &Tensor::from_slice(&[0i64]).to_device(dev),
-            1.0,
-        );
-        let e_aug = Tensor::cat(&[tree_edges, e_p], 0);
-        let loops = Tensor::zeros([n + b, d], (Kind::Float, dev)).index_add(0, &g.dst_aug, &e_aug)
-            * &g.inv_in_degree_aug;
-        let e = Tensor::cat(&[e_aug, loops], 0);
-        let film_c = c.index_select(0, &g.aug_batch);
-        for layer in &self.layers {
+        let e_table = self.edge_table(dev);
+        let e_pairs = e_table.index_select(0, &g.class);
+        let e_loops = g.loop_mix.matmul(&e_table);
+        // FiLM reads only the graph's conditioning embedding: computed per graph, then per node.
+        let films: Vec<Tensor> = self
+            .layers
+            .iter()
+            .map(|layer| layer.film.forward(&c).index_select(0, &g.aug_batch))
+            .collect();
+        for (layer, s) in self.layers.iter().zip(&films) {
             let h = g.layer_norm(&o);
-            let messages = (h.index_select(0, &g.src) + &e).relu() + 1e-7;
-            let a = layer.gen.forward(
-                &(&h + Tensor::zeros([n + b, d], (Kind::Float, dev))
-                    .index_add(0, &g.dst, &messages)),
-            );
+            // Σ_{j→k} [ReLU(h_j + e_jk) + 1e-7], the self-loop (j = k) without a gather.
+            let messages = (h.index_select(0, &g.src) + &e_pairs).relu();
+            let aggregated = Tensor::zeros([n + b, d], (Kind::Float, dev))
+                .index_add(0, &g.dst, &messages)
+                + (&h + &e_loops).relu()
+                + &g.message_eps;
+            let a = layer.gen.forward(&(&h + aggregated));
             let z = Tensor::cat(&[h, a], 1);
-            let t = self.attention(layer, &z, &e, &g);
+            let t = self.attention(layer, &z, &e_table, &g);
             let l = layer.out.forward(&t);
-            let s = layer.film.forward(&film_c);
             o = o + l * s.narrow(1, 0, d) + s.narrow(1, d, d);
             o = &o + layer.ff.forward(&g.layer_norm(&o));
         }
@@ -227,41 +207,122 @@ impl GraphTransformerGfn {
         }
     }
 
+    /// The embedding of every edge class (EDGE_CLASSES, D): the edge MLP of each of the 49 one-hot
+    /// stem-slot pairs, then e_p = (1, 0, …, 0) of the virtual edges (fixed in the embedded space).
+    /// An edge's embedding is its class's row, a self-loop's the mean of its in-edges' rows.
+    fn edge_table(&self, dev: Device) -> Tensor {
+        let slots = (MAX_STEMS + 1) as i64;
+        let pairs = Tensor::arange(slots * slots, (Kind::Int64, dev));
+        let one_hot = Tensor::cat(
+            &[
+                pairs.divide_scalar_mode(slots, "floor").one_hot(slots),
+                pairs.remainder(slots).one_hot(slots),
+            ],
+            1,
+        )
+        .to_kind(Kind::Float);
+        let e_p = Tensor::zeros([1, NUM_EMB], (Kind::Float, dev)).index_fill(
+            1,
+            &Tensor::from_slice(&[0i64]).to_device(dev),
+            1.0,
+        );
+        Tensor::cat(&[self.e_mlp.forward(&one_hot), e_p], 0)
+    }
+
     /// TransformerConv(2D → 2 × D, edge_dim D, concat, root weight): per head,
-    /// α_jk = softmax_j ⟨q_k, key_j + ê_jk⟩ / √C, out_k = Σ_j α_jk (val_j + ê_jk), plus the skip W_s z_k + b_s.
-    fn attention(&self, layer: &Layer, z: &Tensor, e: &Tensor, g: &Graph) -> Tensor {
+    /// α_kj = softmax_j ⟨q_k, key_j + ê_kj⟩ / √C, out_k = Σ_j α_kj (val_j + ê_kj), plus the skip W_s z_k + b_s.
+    ///
+    /// The node terms ⟨q_k, key_j⟩ and Σ_j α_kj val_j are dense products within each graph (at most
+    /// 10 nodes); the edge terms use that ê_kj = W_e e_kj is a mixture of the class rows ê_g (one class,
+    /// or a self-loop's mean of classes): ⟨q_k, ê_kj⟩ = Σ_g w_kjg ⟨q_k, ê_g⟩ and
+    /// Σ_j α_kj ê_kj = Σ_g (Σ_j α_kj w_kjg) ê_g. Nothing of width H·C is gathered per edge, and the
+    /// attention tensors are head-major, (H, …), so that every product is a plain batched GEMM.
+    fn attention(&self, layer: &Layer, z: &Tensor, e_table: &Tensor, g: &Graph) -> Tensor {
         let (h, c) = (NUM_HEADS, NUM_EMB);
-        let rows = z.size()[0];
-        let q = layer.q.forward(z).view([rows, h, c]);
-        let k = layer.k.forward(z).view([rows, h, c]);
-        let v = layer.v.forward(z).view([rows, h, c]);
-        let ee = layer.edge.forward(e).view([-1, h, c]);
-        let key = k.index_select(0, &g.src) + &ee;
-        let score = (q.index_select(0, &g.dst) * key).sum_dim_intlist(-1, false, Kind::Float)
-            / (c as f64).sqrt();
-        let alpha = g.segment_softmax(&score);
-        let value = (v.index_select(0, &g.src) + ee) * alpha.unsqueeze(-1);
-        let out =
-            Tensor::zeros([rows, h, c], (Kind::Float, z.device())).index_add(0, &g.dst, &value);
-        out.view([rows, h * c]) + layer.skip.forward(z)
+        let (b, s, rows) = (g.num_graphs, g.slots, g.num_nodes + g.num_graphs);
+        let dev = z.device();
+        let heads = |t: Tensor| t.view([rows, h, c]).transpose(0, 1);
+        let q = heads(layer.q.forward(z));
+        // (H · B, S, C): each graph's rows in its slots, zeros elsewhere.
+        let dense = |t: &Tensor| {
+            Tensor::zeros([h, b * s, c], (Kind::Float, dev))
+                .index_copy(1, &g.slot, t)
+                .view([h * b, s, c])
+        };
+        let (qd, kd, vd) = (
+            dense(&q),
+            dense(&heads(layer.k.forward(z))),
+            dense(&heads(layer.v.forward(z))),
+        );
+        // ê_g per head: (H, G, C).
+        let e_hat = layer
+            .edge
+            .forward(e_table)
+            .view([EDGE_CLASSES, h, c])
+            .transpose(0, 1)
+            .contiguous();
+        let scale = 1.0 / (c as f64).sqrt();
+        let qk = qd.bmm(&kd.transpose(1, 2)).view([h, -1]);
+        let qe = q.bmm(&e_hat.transpose(1, 2));
+        let pair_score = (qk.index_select(1, &g.pair)
+            + qe.reshape([h, -1]).index_select(1, &g.dst_class))
+            * scale;
+        let loop_score = (qk.index_select(1, &g.loop_pair)
+            + (&qe * &g.loop_mix).sum_dim_intlist(2, false, Kind::Float))
+            * scale;
+        let (pair_alpha, loop_alpha) = g.segment_softmax(&pair_score, &loop_score);
+        let alpha = Tensor::zeros([h, b * s * s], (Kind::Float, dev))
+            .index_copy(
+                1,
+                &g.pair_and_loop,
+                &Tensor::cat(&[&pair_alpha, &loop_alpha], 1),
+            )
+            .view([h * b, s, s]);
+        let node_part = alpha.bmm(&vd).view([h, b * s, c]).index_select(1, &g.slot);
+        let mix = Tensor::zeros([h, rows * EDGE_CLASSES], (Kind::Float, dev))
+            .index_add(1, &g.dst_class, &pair_alpha)
+            .view([h, rows, EDGE_CLASSES])
+            + loop_alpha.unsqueeze(2) * &g.loop_mix;
+        let edge_part = mix.bmm(&e_hat);
+        (node_part + edge_part)
+            .transpose(0, 1)
+            .reshape([rows, h * c])
+            + layer.skip.forward(z)
     }
 }
 
-/// The augmented graph of a batch as index tensors: real nodes 0..N, virtual nodes N..N+B; edges: the
-/// tree's directed edges, real → virtual, virtual → real, then one self-loop per node.
+/// Edge classes: the 7 × 7 (source slot, target slot) pairs of tree edges, then the virtual edges.
+const EDGE_CLASSES: i64 = ((MAX_STEMS + 1) * (MAX_STEMS + 1) + 1) as i64;
+const VIRTUAL_CLASS: i64 = EDGE_CLASSES - 1;
+
+/// The augmented graph of a batch as index tensors. Rows: real nodes 0..N, then the virtual nodes
+/// N..N+B. Edges ("pairs", self-loops apart): the tree's directed edges, real → virtual, virtual → real;
+/// each row also has a self-loop. Each graph's rows also have a slot in a dense (B, S) layout,
+/// virtual node last, S = the largest graph's row count.
 struct Graph {
     num_nodes: i64,
     num_graphs: i64,
-    num_tree_edges: i64,
+    slots: i64,
     batch: Tensor,
     aug_batch: Tensor,
+    /// Each row's dense slot b · S + i.
+    slot: Tensor,
+    /// Per pair j → k: j, k, the class, k · EDGE_CLASSES + class, and (slot_k) · S + i_j.
     src: Tensor,
     dst: Tensor,
-    /// Targets of the edges before the self-loops, and 1 / their count per node (for the loop mean).
-    dst_aug: Tensor,
-    inv_in_degree_aug: Tensor,
-    /// Slot of each edge in a dense (nodes × max in-degree) layout, and that layout's width.
-    slot: Tensor,
+    class: Tensor,
+    dst_class: Tensor,
+    pair: Tensor,
+    /// Per row k: (slot_k) · S + i_k, the self-loop's position in the dense pair layout; and `pair`
+    /// followed by `loop_pair`.
+    loop_pair: Tensor,
+    pair_and_loop: Tensor,
+    /// Per row, the class histogram of its in-edges over their count: the self-loop's mixture.
+    loop_mix: Tensor,
+    /// 1e-7 · (in-degree + 1) per row: GENConv's ε on every message, self-loop included.
+    message_eps: Tensor,
+    /// Each pair's slot in a dense (rows × max in-degree) layout, and that width.
+    in_slot: Tensor,
     max_in: i64,
     /// 1 / (number of real nodes) per graph, (B, 1); 1 / (nodes · D) of each augmented graph, (B, 1).
     inv_graph_size: Tensor,
@@ -275,40 +336,64 @@ impl Graph {
     fn new(batch: &PolicyBatch, dev: Device) -> Self {
         let n = batch.num_nodes();
         let b = batch.num_graphs;
+        let rows = n + b;
         let e2 = batch.edge_index.len() / 2;
         let (tree_src, tree_dst) = batch.edge_index.split_at(e2);
+        let virtual_of = |i: usize| (n as i64) + batch.batch[i];
         let mut src: Vec<i64> = tree_src.to_vec();
         let mut dst: Vec<i64> = tree_dst.to_vec();
-        src.extend((0..n as i64).chain(batch.batch.iter().map(|&g| n as i64 + g)));
-        dst.extend(batch.batch.iter().map(|&g| n as i64 + g).chain(0..n as i64));
-        let dst_aug = dst.clone();
-        let mut in_degree = vec![0f32; n + b];
-        for &t in &dst_aug {
-            in_degree[t as usize] += 1.0;
+        src.extend((0..n as i64).chain((0..n).map(virtual_of)));
+        dst.extend((0..n).map(virtual_of).chain(0..n as i64));
+        let mut class = batch.edge_class.clone();
+        class.resize(src.len(), VIRTUAL_CLASS);
+
+        let mut graph_size = vec![0i64; b];
+        let mut slot = Vec::with_capacity(rows);
+        for (i, &gi) in batch.batch.iter().enumerate() {
+            slot.push((gi, (i - batch.node_offsets[gi as usize]) as i64));
+            graph_size[gi as usize] += 1;
         }
-        let inv_in_degree: Vec<f32> = in_degree.iter().map(|&c| 1.0 / c.max(1.0)).collect();
-        src.extend(0..(n + b) as i64);
-        dst.extend(0..(n + b) as i64);
-        let mut filled = vec![0i64; n + b];
-        let max_in = in_degree.iter().map(|&c| c as i64 + 1).max().unwrap_or(1);
-        let slot: Vec<i64> = dst
+        slot.extend((0..b as i64).map(|gi| (gi, graph_size[gi as usize])));
+        let s = graph_size.iter().max().copied().unwrap_or(0) + 1;
+        let flat_slot: Vec<i64> = slot.iter().map(|&(gi, i)| gi * s + i).collect();
+
+        let mut in_degree = vec![0usize; rows];
+        let mut histogram = vec![0f32; rows * EDGE_CLASSES as usize];
+        let mut in_slot = Vec::with_capacity(dst.len());
+        for (&t, &cl) in dst.iter().zip(&class) {
+            in_slot.push(in_degree[t as usize]);
+            in_degree[t as usize] += 1;
+            histogram[t as usize * EDGE_CLASSES as usize + cl as usize] += 1.0;
+        }
+        for (k, row) in histogram.chunks_mut(EDGE_CLASSES as usize).enumerate() {
+            let inv = 1.0 / in_degree[k].max(1) as f32;
+            row.iter_mut().for_each(|w| *w *= inv);
+        }
+        let max_in = in_degree.iter().max().copied().unwrap_or(0).max(1) as i64;
+        let in_slot: Vec<i64> = dst
             .iter()
-            .map(|&t| {
-                let s = t * max_in + filled[t as usize];
-                filled[t as usize] += 1;
-                s
-            })
+            .zip(&in_slot)
+            .map(|(&t, &p)| t * max_in + p as i64)
             .collect();
+        let pair: Vec<i64> = src
+            .iter()
+            .zip(&dst)
+            .map(|(&j, &k)| flat_slot[k as usize] * s + slot[j as usize].1)
+            .collect();
+        let loop_pair: Vec<i64> = (0..rows).map(|k| flat_slot[k] * s + slot[k].1).collect();
+        let dst_class: Vec<i64> = dst
+            .iter()
+            .zip(&class)
+            .map(|(&k, &cl)| k * EDGE_CLASSES + cl)
+            .collect();
+        let message_eps: Vec<f32> = in_degree.iter().map(|&d| 1e-7 * (d + 1) as f32).collect();
+
         let mut aug_batch = batch.batch.clone();
         aug_batch.extend(0..b as i64);
-        let mut graph_size = vec![0f32; b];
-        for &g in &batch.batch {
-            graph_size[g as usize] += 1.0;
-        }
-        let inv_graph_size: Vec<f32> = graph_size.iter().map(|&s| 1.0 / s).collect();
+        let inv_graph_size: Vec<f32> = graph_size.iter().map(|&s| 1.0 / s as f32).collect();
         let inv_ln_count: Vec<f32> = graph_size
             .iter()
-            .map(|&s| 1.0 / ((s + 1.0) * NUM_EMB as f32))
+            .map(|&s| 1.0 / ((s + 1) as f32 * NUM_EMB as f32))
             .collect();
         let edge_u: Vec<i64> = tree_src.iter().step_by(2).copied().collect();
         let edge_v: Vec<i64> = tree_dst.iter().step_by(2).copied().collect();
@@ -317,14 +402,22 @@ impl Graph {
         Graph {
             num_nodes: n as i64,
             num_graphs: b as i64,
-            num_tree_edges: e2 as i64,
+            slots: s,
             batch: t(&batch.batch),
             aug_batch: t(&aug_batch),
+            slot: t(&flat_slot),
             src: t(&src),
             dst: t(&dst),
-            dst_aug: t(&dst_aug),
-            inv_in_degree_aug: f(&inv_in_degree),
-            slot: t(&slot),
+            class: t(&class),
+            dst_class: t(&dst_class),
+            pair: t(&pair),
+            loop_pair: t(&loop_pair),
+            pair_and_loop: t(&[pair.as_slice(), loop_pair.as_slice()].concat()),
+            loop_mix: Tensor::from_slice(&histogram)
+                .to_device(dev)
+                .view([rows as i64, EDGE_CLASSES]),
+            message_eps: f(&message_eps),
+            in_slot: t(&in_slot),
             max_in,
             inv_graph_size: f(&inv_graph_size),
             inv_ln_count: f(&inv_ln_count),
@@ -349,20 +442,24 @@ impl Graph {
         centred / (var + 1e-5).sqrt().index_select(0, &self.aug_batch)
     }
 
-    /// Softmax of per-edge scores (E, H) over the incoming edges of each target node.
-    fn segment_softmax(&self, score: &Tensor) -> Tensor {
-        let rows = (self.num_nodes + self.num_graphs) * self.max_in;
-        let heads = score.size()[1];
+    /// Softmax over the incoming edges of each row, self-loop included: pair scores (H, P) and loop
+    /// scores (H, rows) in, their weights out.
+    fn segment_softmax(&self, pairs: &Tensor, loops: &Tensor) -> (Tensor, Tensor) {
+        let rows = self.num_nodes + self.num_graphs;
+        let heads = pairs.size()[0];
         let dense = Tensor::full(
-            [rows, heads],
+            [heads, rows * self.max_in],
             f64::NEG_INFINITY,
-            (Kind::Float, score.device()),
+            (Kind::Float, pairs.device()),
         )
-        .index_copy(0, &self.slot, score)
-        .view([-1, self.max_in, heads])
-        .softmax(1, Kind::Float)
-        .view([rows, heads]);
-        dense.index_select(0, &self.slot)
+        .index_copy(1, &self.in_slot, pairs)
+        .view([heads, rows, self.max_in]);
+        let weights = Tensor::cat(&[loops.unsqueeze(2), dense], 2).softmax(2, Kind::Float);
+        let pair_weights = weights
+            .narrow(2, 1, self.max_in)
+            .reshape([heads, rows * self.max_in])
+            .index_select(1, &self.in_slot);
+        (pair_weights, weights.select(2, 0))
     }
 }
 
@@ -398,6 +495,171 @@ mod tests {
         }
         out.truncate(n);
         out
+    }
+
+    /// policy-network.md §2-3 edge by edge over the augmented edge list, the way PyG computes it: the
+    /// oracle of the dense, edge-class forward pass.
+    fn spec_forward(net: &GraphTransformerGfn, batch: &PolicyBatch) -> PolicyOutput {
+        let (n, b, d) = (batch.num_nodes() as i64, batch.num_graphs as i64, NUM_EMB);
+        let (h, c) = (NUM_HEADS, NUM_EMB);
+        let long = |v: &[i64]| Tensor::from_slice(v);
+        let x = Tensor::from_slice(&batch.x).view([n, NODE_FEATURES as i64]);
+        let cond = Tensor::from_slice(&batch.cond).view([b, COND_DIM as i64]);
+        let c_emb = net.c_mlp.forward(&cond);
+        let mut o = Tensor::cat(&[net.x_mlp.forward(&x), c_emb.shallow_clone()], 0);
+        let e2 = batch.edge_index.len() / 2;
+        let tree = if e2 > 0 {
+            net.e_mlp
+                .forward(&Tensor::from_slice(&batch.edge_attr).view([e2 as i64, -1]))
+        } else {
+            Tensor::zeros([0, d], (Kind::Float, Device::Cpu))
+        };
+        let (mut src, mut dst) = (
+            batch.edge_index[..e2].to_vec(),
+            batch.edge_index[e2..].to_vec(),
+        );
+        let virt: Vec<i64> = batch.batch.iter().map(|&g| n + g).collect();
+        src.extend((0..n).chain(virt.iter().copied()));
+        dst.extend(virt.iter().copied().chain(0..n));
+        let mut e_p = vec![0f32; (2 * n * d) as usize];
+        e_p.iter_mut().step_by(d as usize).for_each(|v| *v = 1.0);
+        let e_aug = Tensor::cat(&[tree, Tensor::from_slice(&e_p).view([2 * n, d])], 0);
+        let dst_aug = long(&dst);
+        let degree = Tensor::zeros([n + b], (Kind::Float, Device::Cpu)).index_add(
+            0,
+            &dst_aug,
+            &Tensor::ones([dst.len() as i64], (Kind::Float, Device::Cpu)),
+        );
+        let loops = Tensor::zeros([n + b, d], (Kind::Float, Device::Cpu))
+            .index_add(0, &dst_aug, &e_aug)
+            / degree.clamp_min(1.0).unsqueeze(1);
+        let e = Tensor::cat(&[e_aug, loops], 0);
+        src.extend(0..n + b);
+        dst.extend(0..n + b);
+        let dst_list = dst.clone();
+        let (src, dst) = (long(&src), long(&dst));
+        // Rows of each augmented graph: its nodes, then its virtual node.
+        let members: Vec<Tensor> = (0..b as usize)
+            .map(|g| {
+                let mut rows: Vec<i64> =
+                    (batch.node_offsets[g] as i64..batch.node_offsets[g + 1] as i64).collect();
+                rows.push(n + g as i64);
+                long(&rows)
+            })
+            .collect();
+        let layer_norm = |o: &Tensor| {
+            let mut out = o.zeros_like();
+            for rows in &members {
+                let part = o.index_select(0, rows);
+                let mean = part.mean(Kind::Float);
+                let var = (&part - &mean).square().mean(Kind::Float);
+                out = out.index_copy(0, rows, &((&part - mean) / (var + 1e-5).sqrt()));
+            }
+            out
+        };
+        let mut aug_batch = batch.batch.clone();
+        aug_batch.extend(0..b);
+        let film_c = c_emb.index_select(0, &long(&aug_batch));
+        for layer in &net.layers {
+            let hn = layer_norm(&o);
+            let messages = (hn.index_select(0, &src) + &e).relu() + 1e-7;
+            let a = layer
+                .gen
+                .forward(&(&hn + hn.zeros_like().index_add(0, &dst, &messages)));
+            let z = Tensor::cat(&[hn, a], 1);
+            let rows = n + b;
+            let q = layer.q.forward(&z).view([rows, h, c]);
+            let k = layer.k.forward(&z).view([rows, h, c]);
+            let v = layer.v.forward(&z).view([rows, h, c]);
+            let ee = layer.edge.forward(&e).view([-1, h, c]);
+            let score = (q.index_select(0, &dst) * (k.index_select(0, &src) + &ee))
+                .sum_dim_intlist(-1, false, Kind::Float)
+                / (c as f64).sqrt();
+            // Softmax per target and head, shifted by the target's maximum.
+            let flat = Vec::<f32>::try_from(score.detach().flatten(0, -1)).unwrap();
+            let mut max = vec![f32::NEG_INFINITY; (rows * h) as usize];
+            for (i, &t) in dst_list.iter().enumerate() {
+                for k in 0..h as usize {
+                    let m = &mut max[t as usize * h as usize + k];
+                    *m = m.max(flat[i * h as usize + k]);
+                }
+            }
+            let max = Tensor::from_slice(&max).view([rows, h]);
+            let w = (&score - max.index_select(0, &dst)).exp();
+            let alpha = &w
+                / Tensor::zeros([rows, h], (Kind::Float, Device::Cpu))
+                    .index_add(0, &dst, &w)
+                    .index_select(0, &dst);
+            let t = Tensor::zeros([rows, h, c], (Kind::Float, Device::Cpu))
+                .index_add(
+                    0,
+                    &dst,
+                    &((v.index_select(0, &src) + ee) * alpha.unsqueeze(-1)),
+                )
+                .view([rows, h * c])
+                + layer.skip.forward(&z);
+            let s = layer.film.forward(&film_c);
+            o = o + layer.out.forward(&t) * s.narrow(1, 0, d) + s.narrow(1, d, d);
+            o = &o + layer.ff.forward(&layer_norm(&o));
+        }
+        let n_emb = o.narrow(0, 0, n);
+        let node_mean = Tensor::stack(
+            &(0..b as usize)
+                .map(|g| {
+                    let (from, to) = (
+                        batch.node_offsets[g] as i64,
+                        batch.node_offsets[g + 1] as i64,
+                    );
+                    n_emb
+                        .narrow(0, from, to - from)
+                        .mean_dim(0, false, Kind::Float)
+                })
+                .collect::<Vec<_>>(),
+            0,
+        );
+        let g_emb = Tensor::cat(&[node_mean, o.narrow(0, n, b)], 1);
+        let u: Vec<i64> = batch.edge_index[..e2].iter().step_by(2).copied().collect();
+        let v: Vec<i64> = batch.edge_index[e2..].iter().step_by(2).copied().collect();
+        let edge_emb = Tensor::cat(
+            &[
+                n_emb.index_select(0, &long(&u)),
+                n_emb.index_select(0, &long(&v)),
+            ],
+            1,
+        );
+        PolicyOutput {
+            stop: net.stop.forward(&g_emb),
+            add_node: net.add_node.forward(&n_emb),
+            set_edge_attr: net.set_edge_attr.forward(&edge_emb),
+            log_z: net.log_z.forward(&cond),
+            graph_out: net.graph_out.forward(&g_emb),
+        }
+    }
+
+    #[test]
+    fn forward_is_the_spec_s_edge_by_edge_computation() {
+        tch::manual_seed(5);
+        let vs = nn::VarStore::new(Device::Cpu);
+        let net = GraphTransformerGfn::new(&vs.root());
+        let mdp = FragmentMdp::bengio2021();
+        // From the empty tree to 9 fragments with stems set on both sides.
+        let batch = PolicyBatch::new(&mdp, &states(40));
+        let (fast, spec) = tch::no_grad(|| (net.forward(&batch), spec_forward(&net, &batch)));
+        for (name, a, b) in [
+            ("stop", &fast.stop, &spec.stop),
+            ("add_node", &fast.add_node, &spec.add_node),
+            ("set_edge_attr", &fast.set_edge_attr, &spec.set_edge_attr),
+            ("log_z", &fast.log_z, &spec.log_z),
+            ("graph_out", &fast.graph_out, &spec.graph_out),
+        ] {
+            assert_eq!(a.size(), b.size(), "{name}");
+            let diff = (a - b).abs().max().double_value(&[]);
+            let scale = b.abs().max().double_value(&[]);
+            assert!(
+                diff < 1e-4 * scale.max(1.0),
+                "{name}: {diff} (scale {scale})"
+            );
+        }
     }
 
     #[test]
