@@ -33,7 +33,8 @@ fn each_objective_trains_a_few_iterations() {
         assert_eq!(trainer.num_parameters(), 2_242_391);
         let mut log_z = Vec::new();
         for step in 1..=3 {
-            let (m, samples) = trainer.iterate().unwrap();
+            let it = trainer.iterate().unwrap();
+            let (m, samples) = (it.metrics, it.samples);
             assert_eq!(m.step, step);
             assert_eq!(m.trajectories, 4 * step);
             assert_eq!(samples.len(), 4);

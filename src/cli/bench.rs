@@ -9,6 +9,8 @@ use rayon::prelude::*;
 pub enum Target {
     /// sEH proxy molecules/s in batches, with and without featurisation, and one-molecule latency.
     Proxy(super::bench_proxy::Args),
+    /// Seconds per training iteration (sample / reward / learn) and trajectories/s.
+    Train(super::bench_train::Args),
     /// Random-rollout states/s and tree → canonical SMILES molecules/s, on one thread and on all.
     Env {
         /// Seconds to spend on each measurement.
@@ -21,6 +23,7 @@ pub fn run(target: Target) -> anyhow::Result<()> {
     match target {
         Target::Env { seconds } => bench_env(Duration::from_secs_f64(seconds)),
         Target::Proxy(args) => super::bench_proxy::run(args),
+        Target::Train(args) => super::bench_train::run(args),
     }
 }
 

@@ -159,7 +159,7 @@ fn run_reference(
         );
     }
     let python = String::from_utf8(python.stdout)?.trim().to_owned();
-    let weights = original_pickle(args)?;
+    let weights = original_pickle(&args.proxy)?;
     let dir = tempfile::tempdir()?;
     let input = dir.path().join("smiles.txt");
     std::fs::write(&input, smiles.join("\n"))?;
@@ -212,8 +212,8 @@ fn run_reference(
 
 /// The original pickle for the reference (which loads it as the paper's code does): beside the given
 /// weights, or the cached or downloaded original.
-fn original_pickle(args: &Args) -> anyhow::Result<PathBuf> {
-    if let Some(given) = &args.proxy.proxy {
+pub(super) fn original_pickle(args: &ProxyArgs) -> anyhow::Result<PathBuf> {
+    if let Some(given) = &args.proxy {
         let dir = if given.is_dir() {
             given.clone()
         } else {

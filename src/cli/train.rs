@@ -27,12 +27,16 @@ pub struct Args {
     seed: Option<u64>,
     #[arg(long)]
     batch_size: Option<usize>,
+    /// Sample the next batch on a second thread while the current one is learned (one update
+    /// staler; off by default).
+    #[arg(long)]
+    pipeline: bool,
     /// Run directory: config.toml, metrics.jsonl, samples.jsonl, checkpoints.
     #[arg(long, default_value = "runs/train")]
     out: PathBuf,
     /// Continue the run in this directory from its last checkpoint (its config.toml; --steps may
     /// raise the total).
-    #[arg(long, conflicts_with_all = ["config", "algo", "decoupled", "alpha", "seed", "batch_size"])]
+    #[arg(long, conflicts_with_all = ["config", "algo", "decoupled", "alpha", "seed", "batch_size", "pipeline"])]
     resume: Option<PathBuf>,
     /// Save a checkpoint every this many steps (and at the end).
     #[arg(long, default_value_t = 100)]
@@ -103,9 +107,10 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let bar = super::progress_bar(steps as u64, "steps");
     bar.set_position(trainer.step() as u64);
     while trainer.step() < steps {
-        let (m, samples) = trainer.iterate()?;
-        writeln!(metrics_out, "{}", serde_json::to_string(&m)?)?;
-        for s in &samples {
+        let it = trainer.iterate()?;
+        let m = &it.metrics;
+        writeln!(metrics_out, "{}", serde_json::to_string(m)?)?;
+        for s in &it.samples {
             writeln!(samples_out, "{}", serde_json::to_string(s)?)?;
         }
         // On disk every iteration: a killed run loses at most the iteration in progress.
@@ -142,6 +147,7 @@ fn configure(args: &Args) -> anyhow::Result<TrainConfig> {
         config.algo = a;
     }
     config.decoupled |= args.decoupled;
+    config.pipeline |= args.pipeline;
     config.alpha = args.alpha.unwrap_or(config.alpha);
     config.steps = args.steps.unwrap_or(config.steps);
     config.seed = args.seed.unwrap_or(config.seed);

@@ -15,6 +15,7 @@
 use tch::nn::{self, Module};
 use tch::{Device, Kind, Tensor};
 
+use super::scatter::{place_into, sum_into};
 use crate::env::{PolicyBatch, COND_DIM, EDGE_FEATURES, MAX_STEMS, NODE_FEATURES, NUM_FRAGMENTS};
 
 /// Embedding width D, layers, heads.
@@ -48,9 +49,11 @@ impl Mlp {
             .enumerate()
             .fold(x.shallow_clone(), |x, (i, l)| {
                 let y = l.forward(&x);
-                // libtorch's default negative slope is the spec's 0.01.
+                // libtorch's default negative slope is the spec's 0.01; in place, since the
+                // linear layer's backward does not need its output.
                 if i < last {
-                    y.leaky_relu()
+                    let mut y = y;
+                    y.leaky_relu_()
                 } else {
                     y
                 }
@@ -176,8 +179,7 @@ impl GraphTransformerGfn {
             let h = g.layer_norm(&o);
             // Σ_{j→k} [ReLU(h_j + e_jk) + 1e-7], the self-loop (j = k) without a gather.
             let messages = (h.index_select(0, &g.src) + &e_pairs).relu();
-            let aggregated = Tensor::zeros([n + b, d], (Kind::Float, dev))
-                .index_add(0, &g.dst, &messages)
+            let aggregated = sum_into(&[n + b, d], 0, &g.dst, &messages)
                 + (&h + &e_loops).relu()
                 + &g.message_eps;
             let a = layer.gen.forward(&(&h + aggregated));
@@ -188,8 +190,7 @@ impl GraphTransformerGfn {
             o = &o + layer.ff.forward(&g.layer_norm(&o));
         }
         let n_emb = o.narrow(0, 0, n);
-        let node_mean = Tensor::zeros([b, d], (Kind::Float, dev)).index_add(0, &g.batch, &n_emb)
-            * &g.inv_graph_size;
+        let node_mean = sum_into(&[b, d], 0, &g.batch, &n_emb) * &g.inv_graph_size;
         let g_emb = Tensor::cat(&[node_mean, o.narrow(0, n, b)], 1);
         let edge_emb = Tensor::cat(
             &[
@@ -240,15 +241,10 @@ impl GraphTransformerGfn {
     fn attention(&self, layer: &Layer, z: &Tensor, e_table: &Tensor, g: &Graph) -> Tensor {
         let (h, c) = (NUM_HEADS, NUM_EMB);
         let (b, s, rows) = (g.num_graphs, g.slots, g.num_nodes + g.num_graphs);
-        let dev = z.device();
         let heads = |t: Tensor| t.view([rows, h, c]).transpose(0, 1);
         let q = heads(layer.q.forward(z));
         // (H · B, S, C): each graph's rows in its slots, zeros elsewhere.
-        let dense = |t: &Tensor| {
-            Tensor::zeros([h, b * s, c], (Kind::Float, dev))
-                .index_copy(1, &g.slot, t)
-                .view([h * b, s, c])
-        };
+        let dense = |t: &Tensor| place_into(0.0, &[h, b * s, c], 1, &g.slot, t).view([h * b, s, c]);
         let (qd, kd, vd) = (
             dense(&q),
             dense(&heads(layer.k.forward(z))),
@@ -271,18 +267,20 @@ impl GraphTransformerGfn {
             + (&qe * &g.loop_mix).sum_dim_intlist(2, false, Kind::Float))
             * scale;
         let (pair_alpha, loop_alpha) = g.segment_softmax(&pair_score, &loop_score);
-        let alpha = Tensor::zeros([h, b * s * s], (Kind::Float, dev))
-            .index_copy(
-                1,
-                &g.pair_and_loop,
-                &Tensor::cat(&[&pair_alpha, &loop_alpha], 1),
-            )
-            .view([h * b, s, s]);
+        let alpha = place_into(
+            0.0,
+            &[h, b * s * s],
+            1,
+            &g.pair_and_loop,
+            &Tensor::cat(&[&pair_alpha, &loop_alpha], 1),
+        )
+        .view([h * b, s, s]);
         let node_part = alpha.bmm(&vd).view([h, b * s, c]).index_select(1, &g.slot);
-        let mix = Tensor::zeros([h, rows * EDGE_CLASSES], (Kind::Float, dev))
-            .index_add(1, &g.dst_class, &pair_alpha)
-            .view([h, rows, EDGE_CLASSES])
-            + loop_alpha.unsqueeze(2) * &g.loop_mix;
+        let mix = sum_into(&[h, rows * EDGE_CLASSES], 1, &g.dst_class, &pair_alpha).view([
+            h,
+            rows,
+            EDGE_CLASSES,
+        ]) + loop_alpha.unsqueeze(2) * &g.loop_mix;
         let edge_part = mix.bmm(&e_hat);
         (node_part + edge_part)
             .transpose(0, 1)
@@ -431,7 +429,8 @@ impl Graph {
     fn layer_norm(&self, o: &Tensor) -> Tensor {
         let b = self.num_graphs;
         let per_graph = |t: &Tensor| {
-            Tensor::zeros([b, 1], (Kind::Float, o.device())).index_add(
+            sum_into(
+                &[b, 1],
                 0,
                 &self.aug_batch,
                 &t.sum_dim_intlist(-1, true, Kind::Float),
@@ -447,12 +446,13 @@ impl Graph {
     fn segment_softmax(&self, pairs: &Tensor, loops: &Tensor) -> (Tensor, Tensor) {
         let rows = self.num_nodes + self.num_graphs;
         let heads = pairs.size()[0];
-        let dense = Tensor::full(
-            [heads, rows * self.max_in],
+        let dense = place_into(
             f64::NEG_INFINITY,
-            (Kind::Float, pairs.device()),
+            &[heads, rows * self.max_in],
+            1,
+            &self.in_slot,
+            pairs,
         )
-        .index_copy(1, &self.in_slot, pairs)
         .view([heads, rows, self.max_in]);
         let weights = Tensor::cat(&[loops.unsqueeze(2), dense], 2).softmax(2, Kind::Float);
         let pair_weights = weights
@@ -659,6 +659,65 @@ mod tests {
                 diff < 1e-4 * scale.max(1.0),
                 "{name}: {diff} (scale {scale})"
             );
+        }
+    }
+
+    /// The backward pass of the fast forward (in-place activations, scatters into fresh tensors,
+    /// dense products) equals that of the plain edge-by-edge one: the gradients of a random
+    /// functional of all outputs with respect to every parameter.
+    #[test]
+    fn gradients_are_the_spec_s() {
+        tch::manual_seed(6);
+        let vs = nn::VarStore::new(Device::Cpu);
+        let net = GraphTransformerGfn::new(&vs.root());
+        let mdp = FragmentMdp::bengio2021();
+        let batch = PolicyBatch::new(&mdp, &states(24));
+        // Weights from a local generator: libtorch's is shared with the tests running beside this one.
+        let functional = |out: &PolicyOutput| {
+            let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(100);
+            [&out.stop, &out.add_node, &out.set_edge_attr, &out.log_z]
+                .iter()
+                .map(|t| {
+                    let w: Vec<f32> = (0..t.numel())
+                        .map(|_| rand::Rng::gen_range(&mut rng, -1.0..1.0))
+                        .collect();
+                    (*t * Tensor::from_slice(&w).view(t.size().as_slice())).sum(Kind::Float)
+                })
+                .fold(Tensor::zeros([], (Kind::Float, Device::Cpu)), |a, b| a + b)
+        };
+        let gradients = |out: PolicyOutput| {
+            for v in vs.trainable_variables() {
+                let mut g = v.grad();
+                if g.defined() {
+                    let _ = g.zero_();
+                }
+            }
+            functional(&out).backward();
+            let mut grads: Vec<(String, Tensor)> = vs
+                .variables()
+                .into_iter()
+                .map(|(k, v)| {
+                    let g = v.grad();
+                    (
+                        k,
+                        if g.defined() {
+                            g.copy()
+                        } else {
+                            v.zeros_like()
+                        },
+                    )
+                })
+                .collect();
+            grads.sort_by(|a, b| a.0.cmp(&b.0));
+            grads
+        };
+        let fast = gradients(net.forward(&batch));
+        let spec = gradients(spec_forward(&net, &batch));
+        for ((name, a), (_, b)) in fast.iter().zip(&spec) {
+            // Keys' biases have a zero gradient (softmax is shift-invariant): float noise there.
+            let scale = b.abs().max().double_value(&[]).max(0.1);
+            let diff = (a - b).abs().max().double_value(&[]);
+            assert!(diff < 1e-3 * scale, "{name}: {diff} (scale {scale})");
         }
     }
 

@@ -8,6 +8,7 @@ pub mod objectives;
 mod proxy_features;
 mod proxy_weights;
 pub mod regularizers;
+pub(crate) mod scatter;
 mod seh_proxy;
 
 pub use action_categorical::{ActionCategorical, MASKED_LOGIT};

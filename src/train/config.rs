@@ -46,6 +46,9 @@ pub struct TrainConfig {
     pub mode_similarity: f64,
     /// libtorch intra-op threads.
     pub threads: usize,
+    /// Sample the next batch on a second thread while the current one is learned (samples one
+    /// update staler). Resuming such a run is not bit-identical to running it through.
+    pub pipeline: bool,
 }
 
 impl Default for TrainConfig {
@@ -71,6 +74,7 @@ impl Default for TrainConfig {
             mode_threshold: 0.9375,
             mode_similarity: 0.7,
             threads: 1,
+            pipeline: false,
         }
     }
 }

@@ -5,10 +5,13 @@
 mod adam;
 mod config;
 mod modes;
+mod pipeline;
 mod sampler;
 mod trainer;
 
 pub use config::{Algo, TrainConfig};
 pub use modes::{diverse_modes, Mode, ModeTracker, ModesReport};
 pub use sampler::sample_trajectories;
-pub use trainer::{IterationMetrics, Sample, TrainError, Trainer, EXTRA_MODE_THRESHOLDS};
+pub use trainer::{
+    Iteration, IterationMetrics, Sample, TrainError, Trainer, EXTRA_MODE_THRESHOLDS,
+};

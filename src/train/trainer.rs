@@ -7,6 +7,7 @@ use tch::nn;
 use tch::Device;
 
 use super::adam::{Adam, GroupConfig};
+use super::pipeline::BackgroundSampler;
 use super::{sample_trajectories, Algo, ModeTracker, TrainConfig};
 use crate::env::{EnvError, FragmentMdp, MoleculeBuilder, PolicyBatch, Trajectory, TreeRecord};
 use crate::models::objectives::{
@@ -32,6 +33,8 @@ pub enum TrainError {
     Torch(#[from] tch::TchError),
     #[error("checkpoint: {0}")]
     Io(String),
+    #[error("the pipeline's sampler thread stopped (it panicked; see above)")]
+    SamplerStopped,
 }
 
 /// One sampled molecule of a training batch.
@@ -65,9 +68,20 @@ pub struct IterationMetrics {
     pub modes: usize,
     pub modes_0875: usize,
     pub modes_1: usize,
+    /// (state, action) pairs learned from: the batch's total trajectory length.
+    pub states: usize,
+    /// Seconds sampling (with `pipeline`, waiting for the sampler thread), scoring, learning.
     pub sample_s: f64,
     pub reward_s: f64,
     pub learn_s: f64,
+}
+
+/// What one iteration produced.
+#[derive(Debug)]
+pub struct Iteration {
+    pub metrics: IterationMetrics,
+    pub samples: Vec<Sample>,
+    pub trajectories: Vec<Trajectory>,
 }
 
 /// The online network, its EMA sampling copy, the optimiser and the running metrics.
@@ -85,6 +99,8 @@ pub struct Trainer {
     seen: HashSet<String>,
     trajectories: usize,
     modes: [ModeTracker; 3],
+    /// With `pipeline`, the thread sampling the next batch.
+    pipeline: Option<BackgroundSampler>,
 }
 
 impl Trainer {
@@ -144,6 +160,7 @@ impl Trainer {
             seen: HashSet::new(),
             trajectories: 0,
             modes,
+            pipeline: None,
         })
     }
 
@@ -152,19 +169,60 @@ impl Trainer {
         self.step
     }
 
+    /// The seed of libtorch's generator for sampling the batch of step `step + 1`: each iteration's
+    /// random stream depends only on (seed, step), so a resumed run samples exactly what an
+    /// uninterrupted one would.
+    fn sampling_seed(&self, step: usize) -> i64 {
+        self.config
+            .seed
+            .wrapping_mul(1_000_003)
+            .wrapping_add(step as u64) as i64
+    }
+
+    fn decoupled(&self) -> bool {
+        self.config.decoupled && self.config.algo != Algo::Tb
+    }
+
+    /// The batch of this iteration: sampled now with the EMA model, or, with `pipeline`, the one the
+    /// sampler thread made while the previous batch was learned (and the next is requested).
+    fn next_batch(&mut self) -> Result<Vec<Trajectory>, TrainError> {
+        let (n, decoupled) = (self.config.batch_size, self.decoupled());
+        if !self.config.pipeline {
+            tch::manual_seed(self.sampling_seed(self.step));
+            return Ok(sample_trajectories(
+                &self.sampling_net,
+                &self.mdp,
+                n,
+                decoupled,
+            ));
+        }
+        if self.pipeline.is_none() {
+            let sampler = BackgroundSampler::start(self.mdp.clone(), self.vars.device());
+            sampler.request(
+                &self.sampling_vars,
+                self.sampling_seed(self.step),
+                n,
+                decoupled,
+            )?;
+            self.pipeline = Some(sampler);
+        }
+        let sampler = self.pipeline.as_ref().expect("started above");
+        let (trajectories, _) = sampler.receive()?;
+        sampler.request(
+            &self.sampling_vars,
+            self.sampling_seed(self.step + 1),
+            n,
+            decoupled,
+        )?;
+        Ok(trajectories)
+    }
+
     /// One iteration: sample with the EMA model, score, learn on the online model, update the EMA.
-    pub fn iterate(&mut self) -> Result<(IterationMetrics, Vec<Sample>), TrainError> {
+    pub fn iterate(&mut self) -> Result<Iteration, TrainError> {
         let c = self.config.clone();
         let t0 = Instant::now();
-        // Each iteration's random stream depends only on (seed, step): a resumed run samples exactly
-        // what an uninterrupted one would.
-        tch::manual_seed(
-            c.seed
-                .wrapping_mul(1_000_003)
-                .wrapping_add(self.step as u64) as i64,
-        );
-        let decoupled = c.decoupled && c.algo != Algo::Tb;
-        let trajs = sample_trajectories(&self.sampling_net, &self.mdp, c.batch_size, decoupled);
+        let decoupled = self.decoupled();
+        let trajs = self.next_batch()?;
         let t1 = Instant::now();
         let samples = self.score(&trajs);
         let log_rewards: Vec<f32> = samples
@@ -233,11 +291,16 @@ impl Trainer {
             modes: self.modes[0].len(),
             modes_0875: self.modes[1].len(),
             modes_1: self.modes[2].len(),
+            states: batch.states.len(),
             sample_s: (t1 - t0).as_secs_f64(),
             reward_s: (t2 - t1).as_secs_f64(),
             learn_s: (t3 - t2).as_secs_f64(),
         };
-        Ok((metrics, samples))
+        Ok(Iteration {
+            metrics,
+            samples,
+            trajectories: trajs,
+        })
     }
 
     /// Rewards of the terminal molecules (flat reward 0 for a tree that is not a valid molecule), and

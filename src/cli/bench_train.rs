@@ -1,0 +1,338 @@
+//! `fragflow bench train`: seconds per training iteration, split into sampling, reward and learning,
+//! and trajectories/s; optionally the same batches replayed the reference's way
+//! (bench/reference_train.py: PyTorch Geometric, eager PyTorch) in the same run, with the ratio.
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+use anyhow::{bail, Context};
+use fragflow::env::{FragmentMdp, PolicyBatch, State, Trajectory};
+use fragflow::models::objectives::{TrajectoryBatch, ILLEGAL_LOG_REWARD};
+use fragflow::models::{ActionCategorical, GraphTransformerGfn};
+use fragflow::train::{Algo, Iteration, TrainConfig, Trainer};
+use serde_json::{json, Value};
+use tch::nn::VarStore;
+
+use super::bench_proxy::original_pickle;
+use super::proxy::ProxyArgs;
+
+#[derive(Debug, clap::Args)]
+pub struct Args {
+    #[arg(long, value_enum, default_value_t = Algo::Tb)]
+    algo: Algo,
+    /// Decoupled temperature (PCL, SQL).
+    #[arg(long)]
+    decoupled: bool,
+    #[arg(long, default_value_t = 1.0)]
+    alpha: f64,
+    /// Timed iterations, after the untimed warm-up ones.
+    #[arg(long, default_value_t = 3)]
+    iterations: usize,
+    #[arg(long, default_value_t = 1)]
+    warmup: usize,
+    #[arg(long, default_value_t = 64)]
+    batch_size: usize,
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// Sample the next batch while learning the current one (a second thread).
+    #[arg(long)]
+    pipeline: bool,
+    /// Replay the timed batches with bench/reference_train.py, check that it computes the same
+    /// log-probabilities, and print both and the ratio.
+    #[arg(long)]
+    vs_reference: bool,
+    /// The reference script (default: bench/reference_train.py of this checkout).
+    #[arg(long)]
+    reference_script: Option<PathBuf>,
+    #[command(flatten)]
+    proxy: ProxyArgs,
+}
+
+/// The split of one iteration, in seconds.
+#[derive(Debug, Clone, Copy, Default)]
+struct Split {
+    sample: f64,
+    reward: f64,
+    batching: f64,
+    learn: f64,
+    states: f64,
+}
+
+impl Split {
+    fn total(&self) -> f64 {
+        self.sample + self.reward + self.batching + self.learn
+    }
+
+    fn mean(splits: &[Split]) -> Split {
+        let n = splits.len().max(1) as f64;
+        let sum = |f: fn(&Split) -> f64| splits.iter().map(f).sum::<f64>() / n;
+        Split {
+            sample: sum(|s| s.sample),
+            reward: sum(|s| s.reward),
+            batching: sum(|s| s.batching),
+            learn: sum(|s| s.learn),
+            states: sum(|s| s.states),
+        }
+    }
+
+    fn print(&self, who: &str, batch: usize) {
+        println!(
+            "{who:<10} {:>7.0} {:>9.3} {:>9.3} {:>9.3} {:>9.3} {:>9.3} {:>12.1}",
+            self.states,
+            self.sample,
+            self.reward,
+            self.batching,
+            self.learn,
+            self.total(),
+            batch as f64 / self.total()
+        );
+    }
+}
+
+pub fn run(args: Args) -> anyhow::Result<()> {
+    let threads = args.proxy.threads.max(1);
+    let config = TrainConfig {
+        algo: args.algo,
+        decoupled: args.decoupled,
+        alpha: args.alpha,
+        batch_size: args.batch_size,
+        seed: args.seed,
+        threads,
+        pipeline: args.pipeline,
+        ..TrainConfig::default()
+    };
+    config
+        .validate()
+        .map_err(|e| anyhow::anyhow!("invalid configuration: {e}"))?;
+    anyhow::ensure!(args.iterations >= 1, "--iterations must be at least 1");
+    let proxy = args.proxy.load()?;
+    let device = proxy.device();
+    let mut trainer = Trainer::new(config.clone(), proxy, device)?;
+    let initial = tempfile::tempdir()?;
+    trainer.save(initial.path())?;
+    println!(
+        "fragflow bench train: {:?}{}, batch {}, {threads} thread(s){}, {} warm-up + {} timed iterations",
+        args.algo,
+        if args.decoupled { " decoupled" } else { "" },
+        args.batch_size,
+        if args.pipeline { ", pipelined" } else { "" },
+        args.warmup,
+        args.iterations
+    );
+    let mut timed: Vec<Iteration> = Vec::new();
+    let bar = super::progress_bar((args.warmup + args.iterations) as u64, "iterations");
+    for i in 0..args.warmup + args.iterations {
+        let it = trainer.iterate()?;
+        bar.inc(1);
+        if i >= args.warmup {
+            timed.push(it);
+        }
+    }
+    bar.finish_and_clear();
+    let ours: Vec<Split> = timed
+        .iter()
+        .map(|it| Split {
+            sample: it.metrics.sample_s,
+            reward: it.metrics.reward_s,
+            batching: 0.0,
+            learn: it.metrics.learn_s,
+            states: it.metrics.states as f64,
+        })
+        .collect();
+    println!(
+        "{:<10} {:>7} {:>9} {:>9} {:>9} {:>9} {:>9} {:>12}",
+        "seconds", "states", "sample", "reward", "batching", "learn", "total", "traj/s"
+    );
+    for (i, s) in ours.iter().enumerate() {
+        s.print(&format!("iter {}", i + 1), args.batch_size);
+    }
+    let mean = Split::mean(&ours);
+    mean.print("fragflow", args.batch_size);
+    println!(
+        "(fragflow batches states while sampling and learning; peak memory {:.0} MiB)",
+        peak_memory_mib().unwrap_or(f64::NAN)
+    );
+
+    if args.vs_reference {
+        let reference = run_reference(&args, &config, &timed, initial.path(), threads)?;
+        for (i, s) in reference.iter().enumerate() {
+            s.print(&format!("ref {}", i + 1), args.batch_size);
+        }
+        let theirs = Split::mean(&reference);
+        theirs.print("reference", args.batch_size);
+        println!(
+            "ratio fragflow / reference trajectories/s: {:.1}x (per state: {:.1}x)",
+            theirs.total() / mean.total(),
+            (theirs.total() / theirs.states) / (mean.total() / mean.states)
+        );
+    }
+    Ok(())
+}
+
+/// This process's peak resident memory (VmHWM), in MiB.
+fn peak_memory_mib() -> Option<f64> {
+    let status = std::fs::read_to_string("/proc/self/status").ok()?;
+    let line = status.lines().find(|l| l.starts_with("VmHWM:"))?;
+    let kib: f64 = line.split_whitespace().nth(1)?.parse().ok()?;
+    Some(kib / 1024.0)
+}
+
+/// One state as the reference script builds its `Data`: fragments, edges (u, v, stem of u, stem of
+/// v; −1 unset) and the masks.
+fn state_json(mdp: &FragmentMdp, s: &State) -> Value {
+    let masks = mdp.masks(s);
+    let bits = |rows: &[bool]| rows.iter().map(|&b| u8::from(b)).collect::<Vec<u8>>();
+    let stem = |a: Option<u8>| a.map_or(-1, i32::from);
+    json!({
+        "frags": s.frags(),
+        "edges": s.edges().iter().map(|e| [i32::from(e.u), i32::from(e.v), stem(e.u_attach), stem(e.v_attach)]).collect::<Vec<_>>(),
+        "stop": u8::from(masks.stop),
+        "add_node": bits(&masks.add_node.concat()),
+        "set_edge_attr": bits(&masks.set_edge_attr.concat()),
+        "num_actions": masks.count(),
+    })
+}
+
+fn trajectory_json(mdp: &FragmentMdp, t: &Trajectory, smiles: &str, log_reward: f32) -> Value {
+    let batch = TrajectoryBatch::new(std::slice::from_ref(t), vec![log_reward]);
+    json!({
+        "states": t.states.iter().map(|s| state_json(mdp, s)).collect::<Vec<_>>(),
+        "actions": t.actions.iter().map(|a| { let i = a.index(); [i.kind as usize, i.row, i.col] }).collect::<Vec<_>>(),
+        "log_pb": batch.log_pb,
+        "smiles": smiles,
+        "log_reward": log_reward,
+    })
+}
+
+/// Log-probabilities of the first timed batch's actions under the initial weights, for the
+/// reference's cross-check.
+fn initial_log_probs(
+    config: &TrainConfig,
+    mdp: &FragmentMdp,
+    weights: &Path,
+    trajectories: &[Trajectory],
+) -> anyhow::Result<(Vec<f32>, f64)> {
+    let mut vars = VarStore::new(tch::Device::Cpu);
+    let net = GraphTransformerGfn::new(&vars.root());
+    vars.load(weights)?;
+    let batch = TrajectoryBatch::new(trajectories, vec![0.0; trajectories.len()]);
+    let pb = PolicyBatch::new(mdp, &batch.states);
+    let decoupled = config.decoupled && config.algo != Algo::Tb;
+    let (log_p, log_z) = tch::no_grad(|| {
+        let out = net.forward(&pb);
+        let policy = ActionCategorical::new(&out, &pb, decoupled);
+        (
+            policy.log_prob(&batch.actions),
+            out.log_z.double_value(&[0, 0]),
+        )
+    });
+    Ok((Vec::<f32>::try_from(log_p)?, log_z))
+}
+
+/// Writes the timed batches for bench/reference_train.py, runs it, and returns its splits.
+fn run_reference(
+    args: &Args,
+    config: &TrainConfig,
+    timed: &[Iteration],
+    initial: &Path,
+    threads: usize,
+) -> anyhow::Result<Vec<Split>> {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+    let script = args
+        .reference_script
+        .clone()
+        .unwrap_or_else(|| root.join("bench/reference_train.py"));
+    let setup = script.with_file_name("setup_reference.sh");
+    let python = Command::new(&setup)
+        .output()
+        .with_context(|| format!("running {}", setup.display()))?;
+    if !python.status.success() {
+        bail!(
+            "{} failed:\n{}",
+            setup.display(),
+            String::from_utf8_lossy(&python.stderr)
+        );
+    }
+    let python = String::from_utf8(python.stdout)?.trim().to_owned();
+    let mdp = FragmentMdp::bengio2021().with_max_frags(config.max_frags)?;
+    let iterations: Vec<Value> = timed
+        .iter()
+        .map(|it| {
+            let trajectories: Vec<Value> = it
+                .trajectories
+                .iter()
+                .zip(&it.samples)
+                .map(|(t, s)| {
+                    let log_reward = if s.smiles.is_empty() {
+                        ILLEGAL_LOG_REWARD
+                    } else {
+                        (config.beta * s.reward.max(1e-30).ln()) as f32
+                    };
+                    trajectory_json(&mdp, t, &s.smiles, log_reward)
+                })
+                .collect();
+            json!({ "trajectories": trajectories })
+        })
+        .collect();
+    let (log_probs, log_z) = initial_log_probs(
+        config,
+        &mdp,
+        &initial.join("model.safetensors"),
+        &timed[0].trajectories,
+    )?;
+    let dump = json!({
+        "algo": config.algo,
+        "decoupled": config.decoupled,
+        "alpha": config.alpha,
+        "iterations": iterations,
+        "check": {
+            "weights": initial.join("model.safetensors"),
+            "log_probs": log_probs,
+            "log_z": log_z,
+        },
+    });
+    let dir = tempfile::tempdir()?;
+    let batches = dir.path().join("batches.json");
+    std::fs::write(&batches, serde_json::to_vec(&dump)?)?;
+    let out = Command::new(&python)
+        .arg(&script)
+        .arg("--batches")
+        .arg(&batches)
+        .arg("--proxy")
+        .arg(original_pickle(&args.proxy)?)
+        .args(["--threads", &threads.to_string()])
+        .output()
+        .with_context(|| format!("running {python} {}", script.display()))?;
+    if !out.status.success() {
+        bail!(
+            "the reference script failed:\n{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+    }
+    let report: Value =
+        serde_json::from_slice(&out.stdout).context("reading the reference's report")?;
+    let check = &report["check"];
+    println!(
+        "reference (torch {}, PyG) on the same {} states with fragflow's initial weights: largest |Δ log π| = {:.2e}, |Δ log Z| = {:.2e}",
+        report["torch"].as_str().unwrap_or("?"),
+        check["states"],
+        check["max_abs_log_prob_diff"].as_f64().unwrap_or(f64::NAN),
+        check["log_z_diff"].as_f64().unwrap_or(f64::NAN),
+    );
+    let splits = report["iterations"]
+        .as_array()
+        .context("the reference reported no iterations")?;
+    Ok(splits
+        .iter()
+        .map(|s| {
+            let f = |k: &str| s[k].as_f64().unwrap_or(f64::NAN);
+            Split {
+                sample: f("sample_s"),
+                reward: f("reward_s"),
+                batching: f("batching_s"),
+                learn: f("learn_s"),
+                states: f("states"),
+            }
+        })
+        .collect())
+}
