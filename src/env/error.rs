@@ -49,6 +49,12 @@ pub enum EnvError {
     TooManyFragments { num_nodes: usize, max: usize },
     #[error("the maximum number of fragments must be 1 to {max}, got {given}")]
     BadMaxFrags { given: usize, max: usize },
+    #[error(
+        "a fragment subset must list distinct fragments of the library's {len}, got {given:?}"
+    )]
+    BadFragmentSubset { given: Vec<usize>, len: usize },
+    #[error("fragment {index} is not in this MDP's fragment subset")]
+    FragmentOutsideSubset { index: usize },
     #[error("invalid action record {record}: {reason}")]
     BadActionRecord { record: String, reason: String },
     #[error("Stop is action {index} of {len}; it must be the last")]

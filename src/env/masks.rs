@@ -24,10 +24,16 @@ impl FragmentMdp {
     /// The forward masks of `state`.
     pub fn masks(&self, state: &State) -> Masks {
         let add_node = if state.is_empty() {
-            vec![[true; NUM_FRAGMENTS]]
+            vec![self.allowed_row()]
         } else {
             (0..state.num_nodes())
-                .map(|i| [self.can_grow(state, i); NUM_FRAGMENTS])
+                .map(|i| {
+                    if self.can_grow(state, i) {
+                        self.allowed_row()
+                    } else {
+                        [false; NUM_FRAGMENTS]
+                    }
+                })
                 .collect()
         };
         let set_edge_attr = state
@@ -55,10 +61,12 @@ impl FragmentMdp {
     }
 
     /// |A(s)| by the closed form of fragment-mdp.md §5, without building the masks:
-    /// [Stop legal] + 72 · #{i : degree(i) < stems(v(i))} + Σ_edges Σ_unset sides #free stems.
+    /// [Stop legal] + F · #{i : degree(i) < stems(v(i))} + Σ_edges Σ_unset sides #free stems, with
+    /// F = 72 the fragments AddNode may add.
     pub fn num_actions(&self, state: &State) -> usize {
+        let f = self.num_allowed();
         if state.is_empty() {
-            return NUM_FRAGMENTS;
+            return f;
         }
         let growable = (0..state.num_nodes())
             .filter(|&i| self.can_grow(state, i))
@@ -75,7 +83,7 @@ impl FragmentMdp {
                     + e.v_attach.map_or_else(|| free(e.v), |_| 0)
             })
             .sum();
-        usize::from(self.can_stop(state)) + NUM_FRAGMENTS * growable + pending
+        usize::from(self.can_stop(state)) + f * growable + pending
     }
 }
 

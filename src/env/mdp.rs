@@ -1,6 +1,8 @@
 use std::sync::Arc;
 
-use super::{Action, Edge, EnvError, FragmentLibrary, IllegalAction, Side, State, MAX_FRAGS};
+use super::{
+    Action, Edge, EnvError, FragmentLibrary, IllegalAction, Side, State, MAX_FRAGS, NUM_FRAGMENTS,
+};
 
 /// The fragment-tree MDP: a fragment library and a maximum number of fragments per molecule.
 ///
@@ -11,6 +13,9 @@ use super::{Action, Edge, EnvError, FragmentLibrary, IllegalAction, Side, State,
 pub struct FragmentMdp {
     library: Arc<FragmentLibrary>,
     max_frags: usize,
+    /// The fragments AddNode may add: all of the library, or a subset (small MDPs whose states can
+    /// be enumerated). The action space keeps its 72 columns; the others are masked.
+    allowed: [bool; NUM_FRAGMENTS],
 }
 
 impl FragmentMdp {
@@ -19,7 +24,45 @@ impl FragmentMdp {
         FragmentMdp {
             library: Arc::new(FragmentLibrary::bengio2021().clone()),
             max_frags: MAX_FRAGS,
+            allowed: [true; NUM_FRAGMENTS],
         }
+    }
+
+    /// The same MDP restricted to the given fragments (distinct library indices).
+    pub fn with_fragments(mut self, fragments: &[usize]) -> Result<Self, EnvError> {
+        let mut allowed = [false; NUM_FRAGMENTS];
+        for &f in fragments {
+            if f >= self.library.len() || allowed[f] {
+                return Err(EnvError::BadFragmentSubset {
+                    given: fragments.to_vec(),
+                    len: self.library.len(),
+                });
+            }
+            allowed[f] = true;
+        }
+        if fragments.is_empty() {
+            return Err(EnvError::BadFragmentSubset {
+                given: Vec::new(),
+                len: self.library.len(),
+            });
+        }
+        self.allowed = allowed;
+        Ok(self)
+    }
+
+    /// Whether AddNode may add `fragment`.
+    pub fn allows(&self, fragment: usize) -> bool {
+        self.allowed.get(fragment).copied().unwrap_or(false)
+    }
+
+    /// The number of fragments AddNode may add (72 for the paper's MDP).
+    pub fn num_allowed(&self) -> usize {
+        self.allowed.iter().filter(|&&a| a).count()
+    }
+
+    /// The AddNode mask row of a node that can grow.
+    pub(crate) fn allowed_row(&self) -> [bool; NUM_FRAGMENTS] {
+        self.allowed
     }
 
     /// The same MDP with at most `max_frags` fragments (1..=9; the network layout assumes at most 9).
@@ -75,6 +118,11 @@ impl FragmentMdp {
                     return illegal(format!(
                         "fragment {fragment} is not in the library of {}",
                         self.library.len()
+                    ));
+                }
+                if !self.allows(fragment) {
+                    return illegal(format!(
+                        "fragment {fragment} is not in this MDP's fragment subset"
                     ));
                 }
                 if n == 0 {
@@ -167,7 +215,9 @@ impl FragmentMdp {
         for source in 0..rows {
             if state.is_empty() || self.can_grow(state, source) {
                 out.extend(
-                    (0..self.library.len()).map(|fragment| Action::AddNode { source, fragment }),
+                    (0..self.library.len())
+                        .filter(|&f| self.allows(f))
+                        .map(|fragment| Action::AddNode { source, fragment }),
                 );
             }
         }
@@ -209,6 +259,9 @@ impl FragmentMdp {
                     index: f,
                     len: self.library.len(),
                 });
+            }
+            if !self.allows(f) {
+                return Err(EnvError::FragmentOutsideSubset { index: f });
             }
         }
         let mut state = State {

@@ -193,6 +193,12 @@ impl ActionCategorical {
 
     /// log π(a_b | s_b) of one action per graph (rows relative to the graph).
     pub fn log_prob(&self, actions: &[Action]) -> Tensor {
+        let pairs: Vec<(usize, Action)> = actions.iter().copied().enumerate().collect();
+        self.log_probs_of(&pairs)
+    }
+
+    /// log π(a | s_b) of any (graph b, action) pairs, e.g. every legal action of every state.
+    pub fn log_probs_of(&self, pairs: &[(usize, Action)]) -> Tensor {
         let lp = self.log_softmax();
         let flat = Tensor::cat(
             &[
@@ -202,11 +208,7 @@ impl ActionCategorical {
             ],
             0,
         );
-        let index: Vec<i64> = actions
-            .iter()
-            .enumerate()
-            .map(|(b, &a)| self.flat_index(b, a))
-            .collect();
+        let index: Vec<i64> = pairs.iter().map(|&(b, a)| self.flat_index(b, a)).collect();
         flat.index_select(0, &Tensor::from_slice(&index).to_device(flat.device()))
     }
 

@@ -13,7 +13,8 @@ mod seh_proxy;
 
 pub use action_categorical::{ActionCategorical, MASKED_LOGIT};
 pub use graph_transformer::{
-    GraphTransformerGfn, PolicyOutput, LOG_Z_GROUP, NUM_EMB, NUM_HEADS, NUM_LAYERS,
+    GraphTransformerConfig, GraphTransformerGfn, PolicyOutput, LOG_Z_GROUP, NUM_EMB, NUM_HEADS,
+    NUM_LAYERS,
 };
 pub use numpy_pickle::{read_array_list, NpArray};
 pub use proxy_features::{ProxyGraph, ATOM_FEATURES, BOND_CLASSES, NO_BOND};

@@ -46,6 +46,9 @@ pub struct TrainConfig {
     pub mode_similarity: f64,
     /// libtorch intra-op threads.
     pub threads: usize,
+    /// Learning runs forward and backward on chunks of at most this many states (whole
+    /// trajectories), accumulating the gradient: the same update with bounded memory.
+    pub learn_chunk_states: usize,
     /// Sample the next batch on a second thread while the current one is learned (samples one
     /// update staler). Resuming such a run is not bit-identical to running it through.
     pub pipeline: bool,
@@ -75,6 +78,7 @@ impl Default for TrainConfig {
             mode_similarity: 0.7,
             threads: 1,
             pipeline: false,
+            learn_chunk_states: 512,
         }
     }
 }
@@ -100,6 +104,9 @@ impl TrainConfig {
         positive("clip_grad", self.clip_grad)?;
         if self.batch_size == 0 {
             return Err("batch_size must be at least 1".into());
+        }
+        if self.learn_chunk_states == 0 {
+            return Err("learn_chunk_states must be at least 1".into());
         }
         if !(1..=crate::env::MAX_FRAGS).contains(&self.max_frags) {
             return Err(format!(

@@ -4,6 +4,7 @@
 
 mod adam;
 mod config;
+pub mod exact;
 mod modes;
 mod pipeline;
 mod sampler;

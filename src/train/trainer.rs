@@ -221,7 +221,6 @@ impl Trainer {
     pub fn iterate(&mut self) -> Result<Iteration, TrainError> {
         let c = self.config.clone();
         let t0 = Instant::now();
-        let decoupled = self.decoupled();
         let trajs = self.next_batch()?;
         let t1 = Instant::now();
         let samples = self.score(&trajs);
@@ -237,34 +236,8 @@ impl Trainer {
             .collect();
         let valid: Vec<bool> = samples.iter().map(|s| !s.smiles.is_empty()).collect();
         let t2 = Instant::now();
-        let batch = TrajectoryBatch::new(&trajs, log_rewards);
-        let pb = PolicyBatch::new(&self.mdp, &batch.states);
-        let out = self.net.forward(&pb);
-        let policy = ActionCategorical::new(&out, &pb, decoupled);
-        let loss = match c.algo {
-            Algo::Tb => trajectory_balance_loss(&policy, &out.log_z, &batch),
-            Algo::Pcl => path_consistency_loss(&policy, &out.log_z, &batch, c.alpha),
-            Algo::Sql => one_step_sql_loss(
-                &policy,
-                &batch,
-                &valid,
-                SqlConfig {
-                    alpha: c.alpha,
-                    gamma: c.sql_gamma,
-                    penalty: c.sql_penalty,
-                    nstep: c.nstep,
-                },
-            ),
-        };
-        let loss_value = loss.double_value(&[]);
-        if !loss_value.is_finite() {
-            return Err(TrainError::NonFiniteLoss {
-                step: self.step + 1,
-                loss: loss_value,
-            });
-        }
-        self.optimizer.zero_grad();
-        loss.backward();
+        let (loss_value, log_z, states) =
+            self.accumulate_gradients(&trajs, &log_rewards, &valid)?;
         self.clip_gradients();
         self.optimizer.step();
         self.optimizer.zero_grad();
@@ -280,7 +253,7 @@ impl Trainer {
         let metrics = IterationMetrics {
             step: self.step,
             loss: loss_value,
-            log_z: out.log_z.double_value(&[0, 0]),
+            log_z,
             reward_median: rewards[(n / 2).min(n - 1)],
             reward_mean: rewards.iter().sum::<f64>() / n as f64,
             reward_max: rewards[n - 1],
@@ -291,7 +264,7 @@ impl Trainer {
             modes: self.modes[0].len(),
             modes_0875: self.modes[1].len(),
             modes_1: self.modes[2].len(),
-            states: batch.states.len(),
+            states,
             sample_s: (t1 - t0).as_secs_f64(),
             reward_s: (t2 - t1).as_secs_f64(),
             learn_s: (t3 - t2).as_secs_f64(),
@@ -301,6 +274,79 @@ impl Trainer {
             samples,
             trajectories: trajs,
         })
+    }
+
+    /// Backpropagates the loss of the batch into the online model's gradients, in chunks of whole
+    /// trajectories of at most `learn_chunk_states` states (one trajectory at least), so that memory
+    /// does not grow with the batch. The losses are means over trajectories (TB, PCL) or steps (SQL),
+    /// so chunk c is weighted by its share of them: the gradient is the whole batch's. Returns the
+    /// loss, log Z (V0) and the number of states.
+    fn accumulate_gradients(
+        &mut self,
+        trajs: &[Trajectory],
+        log_rewards: &[f32],
+        valid: &[bool],
+    ) -> Result<(f64, f64, usize), TrainError> {
+        let c = &self.config;
+        let decoupled = self.decoupled();
+        let total_states: usize = trajs.iter().map(|t| t.actions.len()).sum();
+        let mut chunks: Vec<std::ops::Range<usize>> = Vec::new();
+        let (mut from, mut states) = (0, 0);
+        for (k, t) in trajs.iter().enumerate() {
+            if k > from && states + t.actions.len() > c.learn_chunk_states.max(1) {
+                chunks.push(from..k);
+                (from, states) = (k, 0);
+            }
+            states += t.actions.len();
+        }
+        chunks.push(from..trajs.len());
+        self.optimizer.zero_grad();
+        let (mut loss_value, mut log_z) = (0.0, f64::NAN);
+        for range in chunks {
+            let batch =
+                TrajectoryBatch::new(&trajs[range.clone()], log_rewards[range.clone()].to_vec());
+            let pb = PolicyBatch::new(&self.mdp, &batch.states);
+            let out = self.net.forward(&pb);
+            let policy = ActionCategorical::new(&out, &pb, decoupled);
+            let (loss, share) = match c.algo {
+                Algo::Tb => (
+                    trajectory_balance_loss(&policy, &out.log_z, &batch),
+                    range.len() as f64 / trajs.len() as f64,
+                ),
+                Algo::Pcl => (
+                    path_consistency_loss(&policy, &out.log_z, &batch, c.alpha),
+                    range.len() as f64 / trajs.len() as f64,
+                ),
+                Algo::Sql => (
+                    one_step_sql_loss(
+                        &policy,
+                        &batch,
+                        &valid[range.clone()],
+                        SqlConfig {
+                            alpha: c.alpha,
+                            gamma: c.sql_gamma,
+                            penalty: c.sql_penalty,
+                            nstep: c.nstep,
+                        },
+                    ),
+                    batch.states.len() as f64 / total_states as f64,
+                ),
+            };
+            let loss = loss * share;
+            let value = loss.double_value(&[]);
+            if !value.is_finite() {
+                return Err(TrainError::NonFiniteLoss {
+                    step: self.step + 1,
+                    loss: value,
+                });
+            }
+            loss.backward();
+            loss_value += value;
+            if log_z.is_nan() {
+                log_z = out.log_z.double_value(&[0, 0]);
+            }
+        }
+        Ok((loss_value, log_z, total_states))
     }
 
     /// Rewards of the terminal molecules (flat reward 0 for a tree that is not a valid molecule), and
