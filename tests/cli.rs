@@ -279,6 +279,46 @@ fn train_writes_a_run_directory() {
     assert!(
         out.join("model.safetensors").is_file() && out.join("sampling_model.safetensors").is_file()
     );
+    // Sampling from the run: n records with a molecule, its reward and its tree, reproducible.
+    let sample = |seed: &str| {
+        let (text, err, ok) = fragflow(
+            &[
+                "sample",
+                "--checkpoint",
+                out.to_str().unwrap(),
+                "-n",
+                "5",
+                "--seed",
+                seed,
+                "--proxy",
+                proxy.to_str().unwrap(),
+            ],
+            "",
+        );
+        assert!(ok, "{err}");
+        lines(&text)
+    };
+    let drawn = sample("1");
+    assert_eq!(drawn.len(), 5);
+    for s in &drawn {
+        assert_eq!(s["step"], 2);
+        assert!(s["num_frags"].as_u64().unwrap() <= 3);
+        assert!(s["tree"]["frags"].is_array());
+        let reward = s["reward"].as_f64().unwrap();
+        assert!(s["smiles"].as_str().unwrap().is_empty() || reward > 0.0);
+    }
+    assert_eq!(drawn, sample("1"));
+    let (_, err, ok) = fragflow(
+        &[
+            "sample",
+            "--checkpoint",
+            "/no/such/run",
+            "--proxy",
+            proxy.to_str().unwrap(),
+        ],
+        "",
+    );
+    assert!(!ok && err.contains("/no/such/run"), "{err}");
     let (_, err, ok) = fragflow(&["train", "--config", "/no/such.toml"], "");
     assert!(!ok && err.contains("/no/such.toml"), "{err}");
     // Bad values are refused before any work (no proxy is even looked for).

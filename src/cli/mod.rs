@@ -10,6 +10,7 @@ mod lines;
 mod modes;
 mod proxy;
 mod random;
+mod sample;
 mod score;
 mod train;
 
@@ -31,6 +32,8 @@ enum Command {
     Assemble(assemble::Args),
     /// Train the generator with trajectory balance, PCL (SQL, decoupled SQL) or one-step SQL.
     Train(train::Args),
+    /// Sample molecules from a training run's last checkpoint (JSONL: SMILES, reward, tree).
+    Sample(sample::Args),
     /// Score molecules with the sEH proxy: canonical SMILES, raw proxy value and reward per line.
     Score(score::Args),
     /// The diverse high-reward modes (RDKit fingerprint, Tanimoto) of a JSONL file of molecules.
@@ -50,6 +53,7 @@ impl Cli {
             Command::Random(args) => random::run(args),
             Command::Assemble(args) => assemble::run(args),
             Command::Train(args) => train::run(args),
+            Command::Sample(args) => sample::run(args),
             Command::Score(args) => score::run(args),
             Command::Modes(args) => modes::run(args),
             Command::Bench(target) => bench::run(target),

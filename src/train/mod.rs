@@ -5,12 +5,14 @@
 mod adam;
 mod config;
 pub mod exact;
+mod generator;
 mod modes;
 mod pipeline;
 mod sampler;
 mod trainer;
 
 pub use config::{Algo, TrainConfig};
+pub use generator::Generator;
 pub use modes::{diverse_modes, Mode, ModeTracker, ModesReport};
 pub use sampler::sample_trajectories;
 pub use trainer::{

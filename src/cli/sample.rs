@@ -1,0 +1,46 @@
+//! `fragflow sample`: molecules from a run's last checkpoint, as JSONL (SMILES, reward, tree).
+
+use std::io::{BufWriter, Write};
+use std::path::PathBuf;
+
+use anyhow::Context;
+use fragflow::train::Generator;
+
+use super::proxy::ProxyArgs;
+
+#[derive(Debug, clap::Args)]
+pub struct Args {
+    /// A run directory written by `fragflow train` (config.toml and a checkpoint).
+    #[arg(long)]
+    checkpoint: PathBuf,
+    /// Number of molecules.
+    #[arg(short, long, default_value_t = 64)]
+    n: usize,
+    #[arg(long, default_value_t = 0)]
+    seed: i64,
+    /// Output file (default: stdout).
+    #[arg(long)]
+    out: Option<PathBuf>,
+    #[command(flatten)]
+    proxy: ProxyArgs,
+}
+
+pub fn run(args: Args) -> anyhow::Result<()> {
+    anyhow::ensure!(args.n >= 1, "-n must be at least 1");
+    let proxy = args.proxy.load()?;
+    tch::set_num_threads(args.proxy.threads.max(1) as i32);
+    let generator = Generator::from_checkpoint(&args.checkpoint, proxy.device())
+        .with_context(|| format!("loading the run in {}", args.checkpoint.display()))?;
+    let samples = generator.generate(args.n, args.seed, &proxy);
+    let mut out: Box<dyn Write> = match &args.out {
+        Some(path) => Box::new(BufWriter::new(
+            std::fs::File::create(path).with_context(|| format!("creating {}", path.display()))?,
+        )),
+        None => Box::new(BufWriter::new(std::io::stdout().lock())),
+    };
+    for s in &samples {
+        writeln!(out, "{}", serde_json::to_string(s)?)?;
+    }
+    out.flush()?;
+    Ok(())
+}

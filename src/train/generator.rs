@@ -1,0 +1,90 @@
+//! Sampling molecules from a trained run: the EMA sampling model of a run directory's last
+//! checkpoint, at the run's temperature, scored with the proxy (`fragflow sample`, and the service's
+//! sample endpoint).
+
+use std::path::Path;
+
+use tch::nn::VarStore;
+use tch::Device;
+
+use super::{sample_trajectories, Algo, Sample, TrainConfig, TrainError, Trainer};
+use crate::env::{EnvError, FragmentMdp, MoleculeBuilder, TreeRecord};
+use crate::models::{flat_reward, GraphTransformerGfn, ProxyGraph, SehProxy};
+
+/// A run's sampling model, ready to generate.
+pub struct Generator {
+    pub config: TrainConfig,
+    /// The checkpoint's step (reported as each sample's `step`).
+    pub step: usize,
+    mdp: FragmentMdp,
+    _vars: VarStore,
+    net: GraphTransformerGfn,
+    builder: MoleculeBuilder,
+}
+
+impl Generator {
+    /// Loads `dir/config.toml` and the sampling model of its last checkpoint.
+    pub fn from_checkpoint(dir: &Path, device: Device) -> Result<Self, TrainError> {
+        let step = Trainer::checkpoint_step(dir)
+            .ok_or_else(|| TrainError::Io(format!("no checkpoint in {}", dir.display())))?;
+        let text = std::fs::read_to_string(dir.join("config.toml"))
+            .map_err(|e| TrainError::Io(format!("{}: {e}", dir.join("config.toml").display())))?;
+        let config = TrainConfig::from_toml(&text)
+            .map_err(|e| TrainError::Config(format!("config.toml: {e}")))?;
+        let mdp = FragmentMdp::bengio2021().with_max_frags(config.max_frags)?;
+        let mut vars = VarStore::new(device);
+        let net = GraphTransformerGfn::new(&vars.root());
+        vars.load(dir.join("sampling_model.safetensors"))?;
+        let builder = MoleculeBuilder::new(mdp.library()).map_err(EnvError::from)?;
+        Ok(Generator {
+            config,
+            step,
+            mdp,
+            _vars: vars,
+            net,
+            builder,
+        })
+    }
+
+    /// `n` molecules sampled in batches of the run's batch size with libtorch's generator seeded by
+    /// `seed`, scored with `proxy` (reward 0 and empty SMILES for a tree that is not a molecule).
+    pub fn generate(&self, n: usize, seed: i64, proxy: &SehProxy) -> Vec<Sample> {
+        tch::manual_seed(seed);
+        let decoupled = self.config.decoupled && self.config.algo != Algo::Tb;
+        let mut out = Vec::with_capacity(n);
+        while out.len() < n {
+            let batch = (n - out.len()).min(self.config.batch_size.max(1));
+            let trajectories = sample_trajectories(&self.net, &self.mdp, batch, decoupled);
+            let built: Vec<Option<(String, ProxyGraph)>> = trajectories
+                .iter()
+                .map(|t| {
+                    self.builder
+                        .canonical_smiles(t.terminal())
+                        .ok()
+                        .map(|(mol, smiles)| (smiles, ProxyGraph::from_molecule(&mol)))
+                })
+                .collect();
+            let graphs: Vec<&ProxyGraph> = built.iter().flatten().map(|(_, g)| g).collect();
+            let mut raw = proxy.predict(&graphs).into_iter();
+            for (t, b) in trajectories.iter().zip(built) {
+                let (smiles, proxy_raw, reward) = match b {
+                    Some((smiles, _)) => {
+                        let y = raw.next().expect("one value per molecule");
+                        (smiles, f64::from(y), f64::from(flat_reward(y)))
+                    }
+                    None => (String::new(), f64::NAN, 0.0),
+                };
+                out.push(Sample {
+                    step: self.step,
+                    smiles,
+                    reward,
+                    proxy_raw,
+                    num_frags: t.terminal().num_nodes(),
+                    traj_len: t.actions.len(),
+                    tree: TreeRecord::from_state(&self.mdp, t.terminal()),
+                });
+            }
+        }
+        out
+    }
+}
