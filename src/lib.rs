@@ -7,5 +7,7 @@ pub mod chem;
 pub mod env;
 pub mod models;
 pub mod scoring;
+pub mod server;
+pub mod storage;
 pub mod tabular;
 pub mod train;

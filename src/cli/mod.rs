@@ -12,6 +12,7 @@ mod proxy;
 mod random;
 mod sample;
 mod score;
+mod serve;
 mod train;
 
 use clap::{Parser, Subcommand};
@@ -34,6 +35,8 @@ enum Command {
     Train(train::Args),
     /// Sample molecules from a training run's last checkpoint (JSONL: SMILES, reward, tree).
     Sample(sample::Args),
+    /// The REST service and its dashboard: training runs, live streams, sampling, batch jobs.
+    Serve(serve::Args),
     /// Score molecules with the sEH proxy: canonical SMILES, raw proxy value and reward per line.
     Score(score::Args),
     /// The diverse high-reward modes (RDKit fingerprint, Tanimoto) of a JSONL file of molecules.
@@ -55,6 +58,7 @@ impl Cli {
             Command::Train(args) => train::run(args),
             Command::Sample(args) => sample::run(args),
             Command::Score(args) => score::run(args),
+            Command::Serve(args) => serve::run(args),
             Command::Modes(args) => modes::run(args),
             Command::Bench(target) => bench::run(target),
             Command::Hypergrid(args) => hypergrid::run(args),

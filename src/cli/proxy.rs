@@ -21,19 +21,25 @@ pub struct ProxyArgs {
 }
 
 impl ProxyArgs {
-    pub fn load(&self) -> anyhow::Result<SehProxy> {
-        tch::set_num_threads(self.threads.max(1) as i32);
+    /// The weights file: given, cached, or downloaded now.
+    pub fn weights(&self) -> anyhow::Result<PathBuf> {
         let url = std::env::var("FRAGFLOW_PROXY_URL").unwrap_or_else(|_| ORIGINAL_URL.to_owned());
         let source = locate_weights(self.proxy.as_deref(), &default_cache_path(), &url)?;
         if let ProxySource::Downloaded(path) = &source {
             eprintln!("downloaded the sEH proxy weights to {}", path.display());
         }
+        Ok(source.path().to_owned())
+    }
+
+    pub fn load(&self) -> anyhow::Result<SehProxy> {
+        tch::set_num_threads(self.threads.max(1) as i32);
+        let path = self.weights()?;
         let device = if self.cuda {
             Device::cuda_if_available()
         } else {
             Device::Cpu
         };
-        SehProxy::load(source.path(), device)
-            .with_context(|| format!("loading the sEH proxy from {}", source.path().display()))
+        SehProxy::load(&path, device)
+            .with_context(|| format!("loading the sEH proxy from {}", path.display()))
     }
 }

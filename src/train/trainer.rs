@@ -82,6 +82,8 @@ pub struct Iteration {
     pub metrics: IterationMetrics,
     pub samples: Vec<Sample>,
     pub trajectories: Vec<Trajectory>,
+    /// Molecules of this batch that became modes: (threshold, SMILES, reward), per threshold.
+    pub new_modes: Vec<(f64, String, f64)>,
 }
 
 /// The online network, its EMA sampling copy, the optimiser and the running metrics.
@@ -223,7 +225,7 @@ impl Trainer {
         let t0 = Instant::now();
         let trajs = self.next_batch()?;
         let t1 = Instant::now();
-        let samples = self.score(&trajs);
+        let (samples, new_modes) = self.score(&trajs);
         let log_rewards: Vec<f32> = samples
             .iter()
             .map(|s| {
@@ -273,6 +275,7 @@ impl Trainer {
             metrics,
             samples,
             trajectories: trajs,
+            new_modes,
         })
     }
 
@@ -351,7 +354,8 @@ impl Trainer {
 
     /// Rewards of the terminal molecules (flat reward 0 for a tree that is not a valid molecule), and
     /// the running unique-molecule and mode counts.
-    fn score(&mut self, trajs: &[Trajectory]) -> Vec<Sample> {
+    #[allow(clippy::type_complexity)]
+    fn score(&mut self, trajs: &[Trajectory]) -> (Vec<Sample>, Vec<(f64, String, f64)>) {
         let built: Vec<Option<(String, ProxyGraph, crate::chem::Fingerprint)>> = trajs
             .iter()
             .map(|t| {
@@ -370,7 +374,8 @@ impl Trainer {
         let graphs: Vec<&ProxyGraph> = built.iter().flatten().map(|(_, g, _)| g).collect();
         let mut raw = self.proxy.predict(&graphs).into_iter();
         let step = self.step + 1;
-        trajs
+        let mut new_modes = Vec::new();
+        let samples = trajs
             .iter()
             .zip(&built)
             .map(|(t, b)| {
@@ -381,7 +386,9 @@ impl Trainer {
                         let r = f64::from(crate::models::flat_reward(y));
                         self.seen.insert(smiles.clone());
                         for m in &mut self.modes {
-                            m.offer(r, fp);
+                            if m.offer(r, fp) {
+                                new_modes.push((m.threshold, smiles.clone(), r));
+                            }
                         }
                         (smiles.clone(), f64::from(y), r)
                     }
@@ -397,7 +404,8 @@ impl Trainer {
                     tree: TreeRecord::from_state(&self.mdp, t.terminal()),
                 }
             })
-            .collect()
+            .collect();
+        (samples, new_modes)
     }
 
     /// lr_k = lr_0 · 2^(−k / lr_decay) for both groups, k = completed updates.

@@ -1,0 +1,276 @@
+//! Training runs and jobs on dedicated threads (libtorch and RDKit are blocking and not `Send`
+//! across awaits), at most K at a time; the rest wait for a permit in order of arrival.
+//!
+//! A run thread stores each iteration (metrics, molecules, new modes and their events) before
+//! announcing it, and checkpoints every `checkpoint_every` steps and when it stops. After a crash the
+//! run continues from its last checkpoint: the iterations since are recomputed exactly (sampling is
+//! seeded by step) and the database ignores what it already holds, so nothing acknowledged is lost
+//! or duplicated.
+
+use std::collections::HashMap;
+use std::path::PathBuf;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::{Arc, Mutex};
+use std::thread::JoinHandle;
+
+use serde_json::{json, Value};
+use tokio::runtime::Handle;
+use tokio::sync::{broadcast, Semaphore};
+
+use crate::models::SehProxy;
+use crate::scoring::score_smiles;
+use crate::storage::{IterationRecord, JobRow, JobStatus, MoleculeRow, RunRow, RunStatus, Store};
+use crate::train::{Generator, TrainConfig, Trainer};
+
+/// Why a run thread stops early.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Stop {
+    /// `POST /stop`: status `stopped`.
+    User,
+    /// Server shutdown: status `interrupted` (continued at the next start).
+    Shutdown,
+}
+
+/// What the executor threads need, shared.
+pub struct Executor {
+    store: Store,
+    handle: Handle,
+    permits: Arc<Semaphore>,
+    proxy: PathBuf,
+    checkpoint_every: usize,
+    /// New events of a run: its id (the SSE streams then read the database).
+    events: broadcast::Sender<i64>,
+    /// Stop requests of the runs that are queued or running.
+    active: Mutex<HashMap<i64, Arc<Mutex<Option<Stop>>>>>,
+    threads: Mutex<Vec<JoinHandle<()>>>,
+    shutting_down: AtomicBool,
+}
+
+impl Executor {
+    pub fn new(
+        store: Store,
+        max_concurrent: usize,
+        proxy: PathBuf,
+        checkpoint_every: usize,
+        events: broadcast::Sender<i64>,
+    ) -> Arc<Self> {
+        Arc::new(Executor {
+            store,
+            handle: Handle::current(),
+            permits: Arc::new(Semaphore::new(max_concurrent.max(1))),
+            proxy,
+            checkpoint_every: checkpoint_every.max(1),
+            events,
+            active: Mutex::new(HashMap::new()),
+            threads: Mutex::new(Vec::new()),
+            shutting_down: AtomicBool::new(false),
+        })
+    }
+
+    pub fn is_active(&self, run: i64) -> bool {
+        self.active.lock().expect("not poisoned").contains_key(&run)
+    }
+
+    /// Starts (or continues from its checkpoint) a run on its own thread.
+    pub fn launch(self: &Arc<Self>, run: RunRow) {
+        let stop = Arc::new(Mutex::new(None));
+        self.active
+            .lock()
+            .expect("not poisoned")
+            .insert(run.id, stop.clone());
+        let me = self.clone();
+        let thread = std::thread::spawn(move || {
+            let id = run.id;
+            let outcome = me.run_thread(run, &stop);
+            me.active.lock().expect("not poisoned").remove(&id);
+            let (status, error) = match outcome {
+                Ok(None) => (RunStatus::Finished, None),
+                Ok(Some(Stop::User)) => (RunStatus::Stopped, None),
+                Ok(Some(Stop::Shutdown)) => (RunStatus::Interrupted, None),
+                Err(e) => (RunStatus::Failed, Some(format!("{e:#}"))),
+            };
+            if let Err(e) =
+                me.handle
+                    .block_on(me.store.set_run_status(id, status, error.as_deref()))
+            {
+                tracing::error!("run {id}: could not store its final status: {e}");
+            }
+            let _ = me.events.send(id);
+        });
+        self.threads.lock().expect("not poisoned").push(thread);
+    }
+
+    /// Asks a queued or running run to stop after its current iteration; false if it is not active.
+    pub fn stop(&self, run: i64) -> bool {
+        match self.active.lock().expect("not poisoned").get(&run) {
+            Some(flag) => {
+                *flag.lock().expect("not poisoned") = Some(Stop::User);
+                true
+            }
+            None => false,
+        }
+    }
+
+    fn run_thread(&self, run: RunRow, stop: &Mutex<Option<Stop>>) -> anyhow::Result<Option<Stop>> {
+        let _permit = self
+            .handle
+            .block_on(self.permits.clone().acquire_owned())
+            .map_err(|_| anyhow::anyhow!("the executor is closed"))?;
+        if let Some(reason) = *stop.lock().expect("not poisoned") {
+            return Ok(Some(reason));
+        }
+        self.handle
+            .block_on(self.store.set_run_status(run.id, RunStatus::Running, None))?;
+        let _ = self.events.send(run.id);
+        let config: TrainConfig = serde_json::from_value(run.config.clone())?;
+        let steps = run.steps as usize;
+        let dir = PathBuf::from(&run.dir);
+        std::fs::create_dir_all(&dir)?;
+        std::fs::write(dir.join("config.toml"), config.to_toml())?;
+        let proxy = SehProxy::load(&self.proxy, tch::Device::Cpu)?;
+        let mut trainer = Trainer::new(config, proxy, tch::Device::Cpu)?;
+        if let Some(step) = Trainer::checkpoint_step(&dir) {
+            let molecules = self
+                .handle
+                .block_on(self.store.molecules_up_to(run.id, step as i64))?;
+            trainer.restore(&dir, &molecules)?;
+        }
+        while trainer.step() < steps {
+            if let Some(reason) = *stop.lock().expect("not poisoned") {
+                trainer.save(&dir)?;
+                return Ok(Some(reason));
+            }
+            let it = trainer.iterate()?;
+            let record = IterationRecord {
+                step: it.metrics.step as i64,
+                metrics: serde_json::to_value(&it.metrics)?,
+                molecules: it
+                    .samples
+                    .iter()
+                    .enumerate()
+                    .map(|(seq, s)| MoleculeRow {
+                        step: s.step as i64,
+                        seq: seq as i64,
+                        smiles: s.smiles.clone(),
+                        reward: s.reward,
+                        proxy_raw: s.proxy_raw.is_finite().then_some(s.proxy_raw),
+                        num_frags: s.num_frags as i64,
+                        tree: serde_json::to_value(&s.tree).unwrap_or(Value::Null),
+                    })
+                    .collect(),
+                modes: it.new_modes.clone(),
+            };
+            self.handle
+                .block_on(self.store.insert_iteration(run.id, &record))?;
+            let _ = self.events.send(run.id);
+            if trainer.step() % self.checkpoint_every == 0 {
+                trainer.save(&dir)?;
+            }
+        }
+        trainer.save(&dir)?;
+        Ok(None)
+    }
+
+    /// Starts a job on its own thread (continuing after the results it already has).
+    pub fn launch_job(self: &Arc<Self>, job: JobRow, data_dir: PathBuf) {
+        let me = self.clone();
+        let thread = std::thread::spawn(move || {
+            let id = job.id;
+            let result = me.job_thread(&job, &data_dir);
+            let (status, error) = match result {
+                Ok(()) => (JobStatus::Finished, None),
+                Err(e) => (JobStatus::Failed, Some(format!("{e:#}"))),
+            };
+            if me.shutting_down.load(Ordering::SeqCst) && status == JobStatus::Failed {
+                return;
+            }
+            if let Err(e) =
+                me.handle
+                    .block_on(me.store.set_job_status(id, status, error.as_deref()))
+            {
+                tracing::error!("job {id}: could not store its status: {e}");
+            }
+        });
+        self.threads.lock().expect("not poisoned").push(thread);
+    }
+
+    fn job_thread(&self, job: &JobRow, data_dir: &std::path::Path) -> anyhow::Result<()> {
+        let _permit = self
+            .handle
+            .block_on(self.permits.clone().acquire_owned())
+            .map_err(|_| anyhow::anyhow!("the executor is closed"))?;
+        self.handle
+            .block_on(self.store.set_job_status(job.id, JobStatus::Running, None))?;
+        let proxy = SehProxy::load(&self.proxy, tch::Device::Cpu)?;
+        let mut done = self.handle.block_on(self.store.job_done(job.id))? as usize;
+        let total = job.total as usize;
+        const CHUNK: usize = 64;
+        match job.kind.as_str() {
+            "score" => {
+                let smiles: Vec<String> = serde_json::from_value(job.input["smiles"].clone())?;
+                while done < total {
+                    anyhow::ensure!(!self.shutting_down.load(Ordering::SeqCst), "shutting down");
+                    let end = (done + CHUNK).min(total);
+                    let scored = score_smiles(&proxy, &smiles[done..end], CHUNK);
+                    let results: Vec<(i64, Value)> = scored
+                        .into_iter()
+                        .enumerate()
+                        .map(|(k, r)| {
+                            let i = done + k;
+                            let value = match r {
+                                Ok(s) => json!({"index": i, "input": smiles[i], "smiles": s.smiles, "proxy_raw": s.proxy_raw, "reward": s.reward}),
+                                Err(e) => json!({"index": i, "input": smiles[i], "error": e}),
+                            };
+                            (i as i64, value)
+                        })
+                        .collect();
+                    self.handle
+                        .block_on(self.store.insert_job_results(job.id, &results))?;
+                    done = end;
+                }
+            }
+            "evaluate" => {
+                let run = job.input["run"].as_i64().unwrap_or(0);
+                let dir = data_dir.join("runs").join(run.to_string());
+                let generator = Generator::from_checkpoint(&dir, tch::Device::Cpu)?;
+                while done < total {
+                    anyhow::ensure!(!self.shutting_down.load(Ordering::SeqCst), "shutting down");
+                    let n = CHUNK.min(total - done);
+                    // Each chunk's seed is its position, so a resumed job draws what it would have.
+                    let samples = generator.generate(n, done as i64, &proxy);
+                    let results: Vec<(i64, Value)> = samples
+                        .iter()
+                        .enumerate()
+                        .map(|(k, s)| {
+                            (
+                                (done + k) as i64,
+                                serde_json::to_value(s).unwrap_or(Value::Null),
+                            )
+                        })
+                        .collect();
+                    self.handle
+                        .block_on(self.store.insert_job_results(job.id, &results))?;
+                    done += n;
+                }
+            }
+            other => anyhow::bail!("unknown job kind {other}"),
+        }
+        Ok(())
+    }
+
+    /// Graceful shutdown: every run checkpoints and is marked `interrupted`; jobs stop after their
+    /// current chunk (their results so far are stored); waits for all threads.
+    pub fn shutdown(&self) {
+        self.shutting_down.store(true, Ordering::SeqCst);
+        for flag in self.active.lock().expect("not poisoned").values() {
+            flag.lock()
+                .expect("not poisoned")
+                .get_or_insert(Stop::Shutdown);
+        }
+        let threads: Vec<JoinHandle<()>> =
+            std::mem::take(&mut *self.threads.lock().expect("not poisoned"));
+        for t in threads {
+            let _ = t.join();
+        }
+    }
+}
