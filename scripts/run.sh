@@ -1,15 +1,12 @@
 #!/usr/bin/env bash
-# The main job (until the service lands): installs what is missing, builds fragflow, samples molecules
-# with the uniform random policy of the fragment MDP and assembles them back into canonical SMILES.
-#   scripts/run.sh [N]   (default 100 molecules; output: runs/random.jsonl and runs/assembled.jsonl)
+# The main job: installs what is missing, builds fragflow and starts the service with its dashboard
+# on embedded defaults: http://127.0.0.1:8080/, the SQLite database and run directories under
+# ./fragflow-data. The sEH proxy weights come from --proxy / FRAGFLOW_PROXY, else they are
+# downloaded once into the user's cache. Extra arguments go to `fragflow serve` (see --help).
+#   scripts/run.sh [--addr 127.0.0.1:8080] [--max-concurrent-runs K] [--token TOKEN] ...
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
 scripts/bootstrap.sh
 cargo build --release --locked
-n=${1:-100}
-mkdir -p runs
-target/release/fragflow random -n "$n" --seed 0 >runs/random.jsonl
-target/release/fragflow assemble --input runs/random.jsonl >runs/assembled.jsonl
-echo "sampled $n molecules: runs/random.jsonl; assembled: runs/assembled.jsonl" >&2
-head -n 5 runs/assembled.jsonl | cut -c1-160
+exec target/release/fragflow serve "$@"

@@ -7,13 +7,13 @@ use std::collections::VecDeque;
 use std::convert::Infallible;
 use std::time::Duration;
 
-use axum::extract::{Path, Query, State};
+use axum::extract::State;
 use axum::http::HeaderMap;
 use axum::response::sse::{Event, KeepAlive, Sse};
 use futures_util::stream::{self, Stream};
 use serde::Deserialize;
 
-use super::error::ApiError;
+use super::error::{ApiError, ApiPath, ApiQuery};
 use super::AppState;
 use crate::storage::EventRow;
 
@@ -37,8 +37,8 @@ struct Cursor {
     responses((status = 200, content_type = "text/event-stream"), (status = 400), (status = 404)))]
 pub async fn stream_events(
     State(s): State<AppState>,
-    Path(id): Path<i64>,
-    Query(q): Query<EventsQuery>,
+    ApiPath(id): ApiPath<i64>,
+    ApiQuery(q): ApiQuery<EventsQuery>,
     headers: HeaderMap,
 ) -> Result<Sse<impl Stream<Item = Result<Event, Infallible>>>, ApiError> {
     super::runs::find(&s, id).await?;

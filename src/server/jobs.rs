@@ -1,13 +1,13 @@
 //! `/api/jobs`: batch scoring of SMILES and evaluation of a run (sampling n molecules), run off the
 //! async runtime; results are stored as they come and a job interrupted by a crash continues.
 
-use axum::extract::{Path, Query, State};
+use axum::extract::State;
 use axum::http::{header, StatusCode};
 use axum::response::{IntoResponse, Response};
 use axum::Json;
 use serde::Deserialize;
 
-use super::error::{ApiError, ErrorBody, JsonBody};
+use super::error::{ApiError, ApiPath, ApiQuery, ErrorBody, JsonBody};
 use super::AppState;
 use crate::storage::JobRow;
 
@@ -64,7 +64,10 @@ pub async fn create(
 }
 
 #[utoipa::path(get, path = "/api/jobs/{id}", responses((status = 200, body = JobRow), (status = 404, body = ErrorBody)))]
-pub async fn get(State(s): State<AppState>, Path(id): Path<i64>) -> Result<Json<JobRow>, ApiError> {
+pub async fn get(
+    State(s): State<AppState>,
+    ApiPath(id): ApiPath<i64>,
+) -> Result<Json<JobRow>, ApiError> {
     Ok(Json(find(&s, id).await?))
 }
 
@@ -89,8 +92,8 @@ pub struct ResultsQuery {
     responses((status = 200, body = Vec<Object>), (status = 400, body = ErrorBody), (status = 404, body = ErrorBody)))]
 pub async fn results(
     State(s): State<AppState>,
-    Path(id): Path<i64>,
-    Query(q): Query<ResultsQuery>,
+    ApiPath(id): ApiPath<i64>,
+    ApiQuery(q): ApiQuery<ResultsQuery>,
 ) -> Result<Response, ApiError> {
     let page = super::runs::Page {
         limit: q.limit,

@@ -12,7 +12,7 @@ use std::net::SocketAddr;
 use std::path::PathBuf;
 use std::sync::Arc;
 
-use axum::extract::{DefaultBodyLimit, Query, Request, State};
+use axum::extract::{DefaultBodyLimit, Request, State};
 use axum::http::{header, Method};
 use axum::middleware::{self, Next};
 use axum::response::{Html, IntoResponse, Response};
@@ -23,6 +23,7 @@ use tokio::sync::broadcast;
 use utoipa::OpenApi;
 
 pub use error::ApiError;
+use error::ApiQuery;
 use executor::Executor;
 
 use crate::storage::{RunStatus, Store};
@@ -168,7 +169,7 @@ struct DepictQuery {
 }
 
 /// An RDKit SVG depiction of a molecule.
-async fn depict(Query(q): Query<DepictQuery>) -> Result<Response, ApiError> {
+async fn depict(ApiQuery(q): ApiQuery<DepictQuery>) -> Result<Response, ApiError> {
     if q.smiles.len() > 1000 {
         return Err(ApiError::bad_request("SMILES longer than 1000 characters"));
     }

@@ -1,13 +1,13 @@
 //! `/api/runs`: launch, list, inspect, stop, resume, sample, and the run's molecules, modes and
 //! metrics.
 
-use axum::extract::{Path, Query, State};
+use axum::extract::State;
 use axum::http::{header, StatusCode};
 use axum::response::IntoResponse;
 use axum::Json;
 use serde::Deserialize;
 
-use super::error::{ApiError, ErrorBody, JsonBody};
+use super::error::{ApiError, ApiPath, ApiQuery, ErrorBody, JsonBody};
 use super::AppState;
 use crate::storage::{ModeRow, MoleculeRow, RunRow};
 use crate::train::{Algo, Generator, Sample, TrainConfig};
@@ -116,7 +116,10 @@ pub(super) async fn find(s: &AppState, id: i64) -> Result<RunRow, ApiError> {
 }
 
 #[utoipa::path(get, path = "/api/runs/{id}", responses((status = 200, body = RunRow), (status = 404, body = ErrorBody)))]
-pub async fn get(State(s): State<AppState>, Path(id): Path<i64>) -> Result<Json<RunRow>, ApiError> {
+pub async fn get(
+    State(s): State<AppState>,
+    ApiPath(id): ApiPath<i64>,
+) -> Result<Json<RunRow>, ApiError> {
     Ok(Json(find(&s, id).await?))
 }
 
@@ -124,7 +127,7 @@ pub async fn get(State(s): State<AppState>, Path(id): Path<i64>) -> Result<Json<
 #[utoipa::path(post, path = "/api/runs/{id}/stop", responses((status = 202, body = RunRow), (status = 404, body = ErrorBody), (status = 409, body = ErrorBody)))]
 pub async fn stop(
     State(s): State<AppState>,
-    Path(id): Path<i64>,
+    ApiPath(id): ApiPath<i64>,
 ) -> Result<(StatusCode, Json<RunRow>), ApiError> {
     let run = find(&s, id).await?;
     if !s.executor.stop(id) {
@@ -149,7 +152,7 @@ pub struct ResumeRequest {
     responses((status = 202, body = RunRow), (status = 404, body = ErrorBody), (status = 409, body = ErrorBody)))]
 pub async fn resume(
     State(s): State<AppState>,
-    Path(id): Path<i64>,
+    ApiPath(id): ApiPath<i64>,
     body: axum::body::Bytes,
 ) -> Result<(StatusCode, Json<RunRow>), ApiError> {
     // The body is optional: empty means the run's own number of steps.
@@ -195,7 +198,7 @@ pub struct SampleRequest {
     responses((status = 200, body = Vec<Object>), (status = 400, body = ErrorBody), (status = 404, body = ErrorBody), (status = 409, body = ErrorBody)))]
 pub async fn sample(
     State(s): State<AppState>,
-    Path(id): Path<i64>,
+    ApiPath(id): ApiPath<i64>,
     JsonBody(req): JsonBody<SampleRequest>,
 ) -> Result<Json<Vec<Sample>>, ApiError> {
     if !(1..=MAX_SAMPLE).contains(&req.n) {
@@ -226,7 +229,7 @@ pub async fn sample(
 #[utoipa::path(get, path = "/api/runs/{id}/modes", responses((status = 200, body = Vec<ModeRow>), (status = 404, body = ErrorBody)))]
 pub async fn modes(
     State(s): State<AppState>,
-    Path(id): Path<i64>,
+    ApiPath(id): ApiPath<i64>,
 ) -> Result<Json<Vec<ModeRow>>, ApiError> {
     find(&s, id).await?;
     Ok(Json(s.store.modes(id).await?))
@@ -235,7 +238,7 @@ pub async fn modes(
 #[utoipa::path(get, path = "/api/runs/{id}/metrics", responses((status = 200, body = Vec<Object>), (status = 404, body = ErrorBody)))]
 pub async fn metrics(
     State(s): State<AppState>,
-    Path(id): Path<i64>,
+    ApiPath(id): ApiPath<i64>,
 ) -> Result<Json<Vec<serde_json::Value>>, ApiError> {
     find(&s, id).await?;
     Ok(Json(s.store.metrics(id).await?))
@@ -277,8 +280,8 @@ impl Page {
     responses((status = 200, body = Vec<MoleculeRow>), (status = 400, body = ErrorBody), (status = 404, body = ErrorBody)))]
 pub async fn molecules(
     State(s): State<AppState>,
-    Path(id): Path<i64>,
-    Query(page): Query<Page>,
+    ApiPath(id): ApiPath<i64>,
+    ApiQuery(page): ApiQuery<Page>,
 ) -> Result<Json<Vec<MoleculeRow>>, ApiError> {
     let (limit, offset) = page.bounds()?;
     find(&s, id).await?;
@@ -293,7 +296,7 @@ pub async fn molecules(
 #[utoipa::path(get, path = "/api/runs/{id}/molecules.csv", responses((status = 200, content_type = "text/csv"), (status = 404, body = ErrorBody)))]
 pub async fn molecules_csv(
     State(s): State<AppState>,
-    Path(id): Path<i64>,
+    ApiPath(id): ApiPath<i64>,
 ) -> Result<impl IntoResponse, ApiError> {
     find(&s, id).await?;
     let mut out = csv::Writer::from_writer(Vec::new());
