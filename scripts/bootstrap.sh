@@ -3,7 +3,8 @@
 # only checks and returns in well under a second.
 #
 #   System packages: RDKit (librdkit-dev, 2022.09) and the Boost headers its headers include, a C++
-#   compiler for the cxx bridge, fontconfig and a font for the plots.
+#   compiler for the cxx bridge, fontconfig and a font for the plots, Debian's Chromium and
+#   chromedriver for the dashboard's browser test (tests/dashboard.rs).
 #   Rust: an existing toolchain with rustfmt and clippy (https://rustup.rs if missing).
 #   libtorch 2.13 (for tch 0.26): the PyPI torch wheel, installed once into a virtual environment in
 #   the user's cache and linked into the checkout as .libtorch (read by .cargo/config.toml). With a
@@ -13,7 +14,7 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 
 APT_PACKAGES=(librdkit-dev libboost-dev libboost-serialization-dev g++ pkg-config python3 python3-venv
-    libfontconfig1-dev fonts-dejavu-core)
+    libfontconfig1-dev fonts-dejavu-core chromium chromium-driver)
 TORCH_VERSION=2.13.0
 TORCH_VENV="${XDG_CACHE_HOME:-$HOME/.cache}/fragflow/libtorch-$TORCH_VERSION"
 

@@ -2,7 +2,9 @@
 // Each test crate includes this module and uses only part of it.
 #![allow(dead_code)]
 
-use std::path::PathBuf;
+use std::io::{BufRead, BufReader};
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
 
 /// A directory of ../shared: `$variable`, else `../shared/<default>` beside the checkout, accepted when
 /// it holds `marker` (a file given in the variable stands for its directory).
@@ -57,4 +59,58 @@ pub fn read_jsonl(dir: &std::path::Path, name: &str) -> Vec<serde_json::Value> {
     text.lines()
         .map(|l| serde_json::from_str(l).unwrap_or_else(|e| panic!("{name}: {e}")))
         .collect()
+}
+
+/// `fragflow serve` on a free port of 127.0.0.1, killed when dropped.
+pub struct Server {
+    child: Child,
+    pub base: String,
+}
+
+impl Server {
+    /// Starts `fragflow serve` on a free port with this database and data directory.
+    pub fn start(dir: &Path, proxy: &Path, extra: &[&str]) -> Server {
+        let mut child = Command::new(env!("CARGO_BIN_EXE_fragflow"))
+            .args(["serve", "--addr", "127.0.0.1:0", "--checkpoint-every", "2"])
+            .arg("--db")
+            .arg(dir.join("db.sqlite"))
+            .arg("--data-dir")
+            .arg(dir.join("data"))
+            .arg("--proxy")
+            .arg(proxy)
+            .args(extra)
+            .env("RUST_BACKTRACE", "0")
+            .stderr(Stdio::piped())
+            .spawn()
+            .expect("the binary starts");
+        let mut lines = BufReader::new(child.stderr.take().unwrap()).lines();
+        let base = loop {
+            let line = lines
+                .next()
+                .expect("the server announces its address")
+                .unwrap();
+            if let Some(rest) = line.split("http://").nth(1) {
+                break format!("http://{}", rest.split('/').next().unwrap());
+            }
+        };
+        // Keep draining stderr so the server never blocks on a full pipe.
+        std::thread::spawn(move || for _ in lines {});
+        Server { child, base }
+    }
+
+    pub fn url(&self, path: &str) -> String {
+        format!("{}{path}", self.base)
+    }
+
+    pub fn kill(mut self) {
+        self.child.kill().unwrap();
+        self.child.wait().unwrap();
+    }
+}
+
+impl Drop for Server {
+    fn drop(&mut self) {
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
 }
