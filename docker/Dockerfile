@@ -1,9 +1,24 @@
-# A Debian 12 image with fragflow built and tested: docker build -f docker/Dockerfile ..
-FROM rust:1-bookworm
+# fragflow's service in a Debian 12 image, built with the same bootstrap as the README:
+#   docker build -f docker/Dockerfile -t fragflow .   (or: docker compose -f docker/compose.yaml up)
+# It serves on 0.0.0.0:8080, so FRAGFLOW_TOKEN must be set; the database and run directories live on
+# the /data volume, the proxy weights in /data/proxy (downloaded there on first start when absent).
+# Not built on the development machines (they have no Docker engine): kept thin over the tested
+# scripts/bootstrap.sh and `cargo build`.
+FROM rust:1-bookworm AS build
 WORKDIR /fragflow
 COPY scripts/bootstrap.sh scripts/bootstrap.sh
 RUN scripts/bootstrap.sh
 COPY . .
-RUN cargo build --release --locked
-ENTRYPOINT ["/fragflow/target/release/fragflow"]
-CMD ["--help"]
+RUN scripts/bootstrap.sh && cargo build --release --locked \
+    && mkdir -p /out/lib && cp -L .libtorch/lib/*.so* .libtorch/lib/../../nvidia/*/lib/*.so* /out/lib/ \
+    && cp target/release/fragflow /out/
+
+FROM debian:bookworm-slim
+RUN apt-get update -qq && apt-get install -y -qq --no-install-recommends librdkit1 libboost-serialization1.74.0 \
+        libfontconfig1 fonts-dejavu-core ca-certificates libgomp1 && rm -rf /var/lib/apt/lists/*
+COPY --from=build /out/lib /opt/fragflow/lib
+COPY --from=build /out/fragflow /opt/fragflow/fragflow
+ENV LD_LIBRARY_PATH=/opt/fragflow/lib XDG_CACHE_HOME=/data/cache
+VOLUME /data
+EXPOSE 8080
+ENTRYPOINT ["/opt/fragflow/fragflow", "serve", "--addr", "0.0.0.0:8080", "--db", "/data/fragflow.sqlite", "--data-dir", "/data"]

@@ -11,6 +11,8 @@ pub enum Target {
     Proxy(super::bench_proxy::Args),
     /// Seconds per training iteration (sample / reward / learn) and trajectories/s.
     Train(super::bench_train::Args),
+    /// The service under load: SSE clients on a streaming run plus molecule requests; latencies.
+    Serve(super::bench_serve::Args),
     /// Random-rollout states/s and tree → canonical SMILES molecules/s, on one thread and on all.
     Env {
         /// Seconds to spend on each measurement.
@@ -24,6 +26,7 @@ pub fn run(target: Target) -> anyhow::Result<()> {
         Target::Env { seconds } => bench_env(Duration::from_secs_f64(seconds)),
         Target::Proxy(args) => super::bench_proxy::run(args),
         Target::Train(args) => super::bench_train::run(args),
+        Target::Serve(args) => super::bench_serve::run(args),
     }
 }
 

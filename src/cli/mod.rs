@@ -3,6 +3,7 @@
 mod assemble;
 mod bench;
 mod bench_proxy;
+mod bench_serve;
 mod bench_train;
 mod fragments;
 mod hypergrid;

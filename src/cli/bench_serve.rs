@@ -1,0 +1,189 @@
+//! `fragflow bench serve`: the service under load on loopback. One run streams while `--clients` SSE
+//! clients follow it and `--rate` requests/s of `GET /api/runs/{id}/molecules` go on for `--seconds`;
+//! prints the latency percentiles and how many stream clients were dropped.
+
+use std::io::{BufRead, BufReader};
+use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant};
+
+use anyhow::Context;
+use fragflow::server::{serve, ServeConfig};
+
+use super::proxy::ProxyArgs;
+
+#[derive(Debug, clap::Args)]
+pub struct Args {
+    #[arg(long, default_value_t = 200)]
+    clients: usize,
+    /// Molecule-list requests per second.
+    #[arg(long, default_value_t = 50)]
+    rate: u32,
+    #[arg(long, default_value_t = 60)]
+    seconds: u64,
+    #[command(flatten)]
+    proxy: ProxyArgs,
+}
+
+pub fn run(args: Args) -> anyhow::Result<()> {
+    let dir = tempfile::tempdir()?;
+    let config = ServeConfig {
+        addr: "127.0.0.1:0".parse()?,
+        db: dir.path().join("db.sqlite"),
+        data_dir: dir.path().join("data"),
+        max_concurrent_runs: 1,
+        max_queued_runs: 4,
+        token: None,
+        proxy: args.proxy.weights()?,
+        checkpoint_every: 10,
+        max_body_bytes: 1 << 20,
+    };
+    let (tx, rx) = std::sync::mpsc::channel();
+    let runtime = tokio::runtime::Runtime::new()?;
+    runtime.spawn(async move {
+        if let Err(e) = serve(config, move |addr| {
+            let _ = tx.send(addr);
+        })
+        .await
+        {
+            eprintln!("server: {e:#}");
+        }
+    });
+    let addr = rx
+        .recv_timeout(Duration::from_secs(30))
+        .context("the server did not start")?;
+    let base = format!("http://{addr}");
+    let body = serde_json::json!({"algo": "pcl", "decoupled": true, "alpha": 1.0, "steps": 100000, "batch_size": 16, "max_frags": 5});
+    let run: serde_json::Value = serde_json::from_str(
+        &ureq::post(&format!("{base}/api/runs"))
+            .set("Content-Type", "application/json")
+            .send_string(&body.to_string())?
+            .into_string()?,
+    )?;
+    let id = run["id"].as_i64().context("no run id")?;
+    println!(
+        "fragflow bench serve: run {id} streaming, {} SSE clients, {} molecule requests/s, {} s, loopback",
+        args.clients, args.rate, args.seconds
+    );
+
+    let stop = Arc::new(AtomicBool::new(false));
+    let dropped = Arc::new(AtomicUsize::new(0));
+    let events = Arc::new(AtomicUsize::new(0));
+    let clients: Vec<_> = (0..args.clients)
+        .map(|_| {
+            let (url, stop, dropped, events) = (
+                format!("{base}/api/runs/{id}/events"),
+                stop.clone(),
+                dropped.clone(),
+                events.clone(),
+            );
+            std::thread::spawn(move || {
+                let Ok(resp) = ureq::get(&url).timeout(Duration::from_secs(3600)).call() else {
+                    dropped.fetch_add(1, Ordering::SeqCst);
+                    return;
+                };
+                let mut lines = BufReader::new(resp.into_reader()).lines();
+                while !stop.load(Ordering::SeqCst) {
+                    match lines.next() {
+                        Some(Ok(line)) => {
+                            if line.starts_with("id:") {
+                                events.fetch_add(1, Ordering::Relaxed);
+                            }
+                        }
+                        _ => {
+                            if !stop.load(Ordering::SeqCst) {
+                                dropped.fetch_add(1, Ordering::SeqCst);
+                            }
+                            return;
+                        }
+                    }
+                }
+            })
+        })
+        .collect();
+
+    let latencies = Arc::new(Mutex::new(Vec::new()));
+    let errors = Arc::new(AtomicUsize::new(0));
+    let start = Instant::now();
+    let period = Duration::from_secs_f64(1.0 / f64::from(args.rate.max(1)));
+    let mut requesters = Vec::new();
+    let mut k = 0u32;
+    while start.elapsed() < Duration::from_secs(args.seconds) {
+        let due = start + period * k;
+        if let Some(wait) = due.checked_duration_since(Instant::now()) {
+            std::thread::sleep(wait);
+        }
+        let (url, latencies, errors) = (
+            format!("{base}/api/runs/{id}/molecules?order=reward&limit=100"),
+            latencies.clone(),
+            errors.clone(),
+        );
+        // Open loop: each request on its own thread, so a slow answer does not delay the next.
+        requesters.push(std::thread::spawn(move || {
+            let t = Instant::now();
+            let answered = ureq::get(&url)
+                .call()
+                .ok()
+                .and_then(|r| r.into_string().ok())
+                .is_some();
+            if answered {
+                latencies.lock().expect("not poisoned").push(t.elapsed());
+            } else {
+                errors.fetch_add(1, Ordering::SeqCst);
+            }
+        }));
+        k += 1;
+    }
+    for r in requesters {
+        let _ = r.join();
+    }
+    let still_connected = args.clients - dropped.load(Ordering::SeqCst);
+    stop.store(true, Ordering::SeqCst);
+    let mut lat = latencies.lock().expect("not poisoned").clone();
+    lat.sort();
+    let pct = |p: f64| {
+        lat.get(((lat.len() as f64 * p) as usize).min(lat.len().saturating_sub(1)))
+            .map_or(f64::NAN, |d| d.as_secs_f64() * 1e3)
+    };
+    let step: serde_json::Value = serde_json::from_str(
+        &ureq::get(&format!("{base}/api/runs/{id}"))
+            .call()?
+            .into_string()?,
+    )?;
+    println!(
+        "molecule requests: {} answered, {} failed; latency p50 {:.1} ms, p90 {:.1} ms, p99 {:.1} ms, max {:.1} ms",
+        lat.len(),
+        errors.load(Ordering::SeqCst),
+        pct(0.5),
+        pct(0.9),
+        pct(0.99),
+        lat.last().map_or(f64::NAN, |d| d.as_secs_f64() * 1e3)
+    );
+    println!(
+        "SSE clients: {still_connected} of {} connected to the end, {} dropped; {} events delivered; the run reached step {}",
+        args.clients,
+        dropped.load(Ordering::SeqCst),
+        events.load(Ordering::Relaxed),
+        step["step"]
+    );
+    // Stop the run and wait for its thread to checkpoint and leave before the runtime goes.
+    let _ = ureq::post(&format!("{base}/api/runs/{id}/stop")).call();
+    let wait = Instant::now();
+    while wait.elapsed() < Duration::from_secs(120) {
+        let run: serde_json::Value = serde_json::from_str(
+            &ureq::get(&format!("{base}/api/runs/{id}"))
+                .call()?
+                .into_string()?,
+        )?;
+        if run["status"] == "stopped" {
+            break;
+        }
+        std::thread::sleep(Duration::from_millis(200));
+    }
+    // The stream clients end with their streams (after the final status).
+    for c in clients {
+        let _ = c.join();
+    }
+    runtime.shutdown_background();
+    Ok(())
+}
