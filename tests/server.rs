@@ -319,6 +319,76 @@ async fn nothing_acknowledged_is_lost_when_the_server_is_killed() {
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn sigterm_checkpoints_runs_as_interrupted_and_a_restart_continues_them() {
+    let Some(proxy) = common::proxy_dir() else {
+        return;
+    };
+    let dir = tempfile::tempdir().unwrap();
+    let client = reqwest::Client::new();
+    let server = Server::start(dir.path(), &proxy, &[]);
+    let run: Value = client
+        .post(server.url("/api/runs"))
+        .json(&small_run(30))
+        .send()
+        .await
+        .unwrap()
+        .json()
+        .await
+        .unwrap();
+    let id = run["id"].as_i64().unwrap();
+    wait_for(
+        async || {
+            let r: Value = client
+                .get(server.url(&format!("/api/runs/{id}")))
+                .send()
+                .await
+                .unwrap()
+                .json()
+                .await
+                .unwrap();
+            r["step"].as_i64().unwrap() >= 2
+        },
+        "two steps",
+    )
+    .await;
+    assert!(server.terminate(), "a clean exit after SIGTERM");
+    let server = Server::start(dir.path(), &proxy, &[]);
+    let run_url = server.url(&format!("/api/runs/{id}"));
+    wait_for(
+        async || {
+            let r: Value = client
+                .get(&run_url)
+                .send()
+                .await
+                .unwrap()
+                .json()
+                .await
+                .unwrap();
+            r["status"] == "finished"
+        },
+        "the continued run",
+    )
+    .await;
+    let events = read_events(
+        &client,
+        &server.url(&format!("/api/runs/{id}/events")),
+        None,
+        usize::MAX,
+    )
+    .await;
+    let statuses: Vec<&str> = events
+        .iter()
+        .filter(|e| e.1 == "status")
+        .map(|e| e.2["status"].as_str().unwrap())
+        .collect();
+    assert_eq!(
+        statuses,
+        ["queued", "running", "interrupted", "running", "finished"]
+    );
+    assert_eq!(all_molecules(&client, &server, id).await.len(), 30 * 4);
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn malformed_requests_get_json_errors_and_the_server_keeps_serving() {
     let Some(proxy) = common::proxy_dir() else {
         return;
