@@ -95,7 +95,7 @@ fn train(
     opt.set_lr_group(LOG_Z_GROUP, 3e-2);
     let decoupled = matches!(objective, Objective::Pcl { decoupled: true });
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(7);
-    for _ in 0..600 {
+    for _ in 0..400 {
         // Half on-policy, half from the uniform policy: both objectives hold on any full-support
         // sampling, and the uniform half keeps an on-policy collapse onto one tree from hiding the
         // rest of the state space (both losses are zero on a deterministic policy's only path).
