@@ -82,7 +82,7 @@ async fn a_run_streams_what_the_database_holds_and_streams_resume_without_gaps()
     let client = reqwest::Client::new();
     let run: Value = client
         .post(server.url("/api/runs"))
-        .json(&small_run(4))
+        .json(&small_run(8))
         .send()
         .await
         .unwrap()
@@ -92,7 +92,30 @@ async fn a_run_streams_what_the_database_holds_and_streams_resume_without_gaps()
     let id = run["id"].as_i64().unwrap();
     assert_eq!(run["status"], "queued");
     let events_url = server.url(&format!("/api/runs/{id}/events"));
+    // Mid-run: the first connection leaves after a few events, the second resumes from the last id
+    // it saw and follows the run to its end.
+    let first = read_events(&client, &events_url, None, 6).await;
+    let running: Value = client
+        .get(server.url(&format!("/api/runs/{id}")))
+        .send()
+        .await
+        .unwrap()
+        .json()
+        .await
+        .unwrap();
+    let second = read_events(
+        &client,
+        &events_url,
+        Some(first.last().unwrap().0),
+        usize::MAX,
+    )
+    .await;
     let events = read_events(&client, &events_url, None, usize::MAX).await;
+    assert_ne!(
+        running["status"], "finished",
+        "the reconnection happened mid-run"
+    );
+    assert_eq!([first, second].concat(), events, "no gap, no duplicate");
     let statuses: Vec<&str> = events
         .iter()
         .filter(|e| e.1 == "status")
@@ -100,7 +123,7 @@ async fn a_run_streams_what_the_database_holds_and_streams_resume_without_gaps()
         .collect();
     assert_eq!(statuses, ["queued", "running", "finished"]);
     assert!(events.windows(2).all(|w| w[0].0 < w[1].0), "ids increase");
-    assert_eq!(events.iter().filter(|e| e.1 == "metrics").count(), 4);
+    assert_eq!(events.iter().filter(|e| e.1 == "metrics").count(), 8);
     // Every streamed molecule is in the database and vice versa.
     let key = |v: &Value| {
         (
@@ -121,7 +144,7 @@ async fn a_run_streams_what_the_database_holds_and_streams_resume_without_gaps()
         .collect();
     streamed.sort();
     stored.sort();
-    assert_eq!(streamed.len(), 16);
+    assert_eq!(streamed.len(), 32);
     assert_eq!(streamed, stored);
     // Reconnecting after any event replays exactly the rest.
     for cut in [0, 5, events.len() / 2, events.len() - 2] {
@@ -146,7 +169,7 @@ async fn a_run_streams_what_the_database_holds_and_streams_resume_without_gaps()
     assert_eq!(samples.len(), 3);
     assert!(samples
         .iter()
-        .all(|s| s["tree"]["frags"].is_array() && s["step"] == 4));
+        .all(|s| s["tree"]["frags"].is_array() && s["step"] == 8));
     // A score job: one result per input, in order, errors included.
     let inputs = ["CCO", "not a molecule", "c1ccccc1O", "C1CC", "O=C=O"];
     let job: Value = client
