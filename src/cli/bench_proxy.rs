@@ -142,23 +142,8 @@ fn run_reference(
     smiles: &[String],
     threads: usize,
 ) -> anyhow::Result<f64> {
-    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
-    let script = args
-        .reference_script
-        .clone()
-        .unwrap_or_else(|| root.join("bench/reference_proxy.py"));
-    let setup = script.with_file_name("setup_reference.sh");
-    let python = Command::new(&setup)
-        .output()
-        .with_context(|| format!("running {}", setup.display()))?;
-    if !python.status.success() {
-        bail!(
-            "{} failed:\n{}",
-            setup.display(),
-            String::from_utf8_lossy(&python.stderr)
-        );
-    }
-    let python = String::from_utf8(python.stdout)?.trim().to_owned();
+    let (script, python) =
+        reference_python(args.reference_script.as_deref(), "reference_proxy.py")?;
     let weights = original_pickle(&args.proxy)?;
     let dir = tempfile::tempdir()?;
     let input = dir.path().join("smiles.txt");
@@ -208,6 +193,34 @@ fn run_reference(
     report["molecules_per_s"]
         .as_f64()
         .context("the reference reported no molecules/s")
+}
+
+/// The reference script (`given`, else bench/`default` of this checkout) and the python of its
+/// throwaway environment (bench/setup_reference.sh beside the script sets it up on first use).
+pub(super) fn reference_python(
+    given: Option<&Path>,
+    default: &str,
+) -> anyhow::Result<(PathBuf, String)> {
+    let script = given.map_or_else(
+        || {
+            Path::new(env!("CARGO_MANIFEST_DIR"))
+                .join("bench")
+                .join(default)
+        },
+        Path::to_owned,
+    );
+    let setup = script.with_file_name("setup_reference.sh");
+    let out = Command::new(&setup)
+        .output()
+        .with_context(|| format!("running {}", setup.display()))?;
+    if !out.status.success() {
+        bail!(
+            "{} failed:\n{}",
+            setup.display(),
+            String::from_utf8_lossy(&out.stderr)
+        );
+    }
+    Ok((script, String::from_utf8(out.stdout)?.trim().to_owned()))
 }
 
 /// The original pickle for the reference (which loads it as the paper's code does): beside the given

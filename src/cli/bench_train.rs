@@ -13,7 +13,7 @@ use fragflow::train::{Algo, Iteration, TrainConfig, Trainer};
 use serde_json::{json, Value};
 use tch::nn::VarStore;
 
-use super::bench_proxy::original_pickle;
+use super::bench_proxy::{original_pickle, reference_python};
 use super::proxy::ProxyArgs;
 
 #[derive(Debug, clap::Args)]
@@ -237,23 +237,8 @@ fn run_reference(
     initial: &Path,
     threads: usize,
 ) -> anyhow::Result<Vec<Split>> {
-    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
-    let script = args
-        .reference_script
-        .clone()
-        .unwrap_or_else(|| root.join("bench/reference_train.py"));
-    let setup = script.with_file_name("setup_reference.sh");
-    let python = Command::new(&setup)
-        .output()
-        .with_context(|| format!("running {}", setup.display()))?;
-    if !python.status.success() {
-        bail!(
-            "{} failed:\n{}",
-            setup.display(),
-            String::from_utf8_lossy(&python.stderr)
-        );
-    }
-    let python = String::from_utf8(python.stdout)?.trim().to_owned();
+    let (script, python) =
+        reference_python(args.reference_script.as_deref(), "reference_train.py")?;
     let mdp = FragmentMdp::bengio2021().with_max_frags(config.max_frags)?;
     let iterations: Vec<Value> = timed
         .iter()
