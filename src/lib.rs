@@ -9,5 +9,6 @@ pub mod models;
 pub mod scoring;
 pub mod server;
 pub mod storage;
+pub mod study;
 pub mod tabular;
 pub mod train;

@@ -11,9 +11,12 @@ mod lines;
 mod modes;
 mod proxy;
 mod random;
+mod report;
 mod sample;
 mod score;
 mod serve;
+mod stop;
+mod study;
 mod train;
 
 use clap::{Parser, Subcommand};
@@ -42,6 +45,11 @@ enum Command {
     Score(score::Args),
     /// The diverse high-reward modes (RDKit fingerprint, Tanimoto) of a JSONL file of molecules.
     Modes(modes::Args),
+    /// Run a study: a grid of training runs (methods × hyperparameters × seeds), J at a time;
+    /// re-running it continues where it stopped.
+    Study(study::Args),
+    /// A study's report: report.md with its tables and PNG figures, from the runs' own files.
+    Report(report::Args),
     /// Measure the speed of parts of fragflow.
     #[command(subcommand)]
     Bench(bench::Target),
@@ -61,6 +69,8 @@ impl Cli {
             Command::Score(args) => score::run(args),
             Command::Serve(args) => serve::run(args),
             Command::Modes(args) => modes::run(args),
+            Command::Study(args) => study::run(args),
+            Command::Report(args) => report::run(args),
             Command::Bench(target) => bench::run(target),
             Command::Hypergrid(args) => hypergrid::run(args),
             Command::Fragments(args) => fragments::run(args),

@@ -7,6 +7,7 @@ use anyhow::Context;
 use fragflow::train::{Algo, TrainConfig, Trainer};
 
 use super::proxy::ProxyArgs;
+use super::stop::StopFlag;
 
 #[derive(Debug, clap::Args)]
 pub struct Args {
@@ -31,7 +32,7 @@ pub struct Args {
     /// staler; off by default).
     #[arg(long)]
     pipeline: bool,
-    /// Run directory: config.toml, metrics.jsonl, samples.jsonl, checkpoints.
+    /// Run directory: config.toml, metrics.jsonl, samples.jsonl, modes.jsonl, checkpoints.
     #[arg(long, default_value = "runs/train")]
     out: PathBuf,
     /// Continue the run in this directory from its last checkpoint (its config.toml; --steps may
@@ -64,6 +65,8 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         );
     }
     std::fs::create_dir_all(&out).with_context(|| format!("creating {}", out.display()))?;
+    let _lock = lock_run_dir(&out)?;
+    let stop = StopFlag::install()?;
     std::fs::write(out.join("config.toml"), config.to_toml()).context("writing config.toml")?;
     let proxy = args.proxy.load()?;
     let device = proxy.device();
@@ -75,6 +78,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         // Lines written after the checkpoint belong to iterations that will be redone.
         let samples = keep_up_to(&out.join("samples.jsonl"), step)?;
         keep_up_to(&out.join("metrics.jsonl"), step)?;
+        keep_up_to(&out.join("modes.jsonl"), step)?;
         let molecules: Vec<(String, f64)> = samples
             .iter()
             .map(|v| {
@@ -104,6 +108,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         ))
     };
     let (mut metrics_out, mut samples_out) = (open("metrics.jsonl")?, open("samples.jsonl")?);
+    let mut modes_out = open("modes.jsonl")?;
     let bar = super::progress_bar(steps as u64, "steps");
     bar.set_position(trainer.step() as u64);
     while trainer.step() < steps {
@@ -113,21 +118,55 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         for s in &it.samples {
             writeln!(samples_out, "{}", serde_json::to_string(s)?)?;
         }
+        for (threshold, smiles, reward) in &it.new_modes {
+            let mode = serde_json::json!({
+                "step": m.step, "threshold": threshold, "smiles": smiles, "reward": reward,
+            });
+            writeln!(modes_out, "{mode}")?;
+        }
         // On disk every iteration: a killed run loses at most the iteration in progress.
         metrics_out.flush()?;
         samples_out.flush()?;
+        modes_out.flush()?;
         bar.set_message(format!(
             "loss {:.3}  median reward {:.3}  modes {}  unique {}",
             m.loss, m.reward_median, m.modes, m.unique_molecules
         ));
         bar.inc(1);
-        if m.step % args.checkpoint_every.max(1) == 0 || m.step == steps {
+        let stopping = stop.is_set();
+        if m.step % args.checkpoint_every.max(1) == 0 || m.step == steps || stopping {
             trainer.save(&out).context("saving the checkpoint")?;
+        }
+        if stopping {
+            bar.abandon();
+            anyhow::bail!(
+                "stopped by a signal at step {}, checkpoint saved; continue with --resume {}",
+                trainer.step(),
+                out.display()
+            );
         }
     }
     bar.finish();
     eprintln!("run written to {}", out.display());
     Ok(())
+}
+
+/// Holds `dir/lock` for as long as the returned file lives, so that two processes never write one
+/// run directory (the lock goes with the process, however it ends).
+fn lock_run_dir(dir: &std::path::Path) -> anyhow::Result<std::fs::File> {
+    let path = dir.join("lock");
+    let file =
+        std::fs::File::create(&path).with_context(|| format!("creating {}", path.display()))?;
+    match file.try_lock() {
+        Ok(()) => Ok(file),
+        Err(std::fs::TryLockError::WouldBlock) => anyhow::bail!(
+            "another fragflow process is training in {}; wait for it to stop or choose another --out",
+            dir.display()
+        ),
+        Err(std::fs::TryLockError::Error(e)) => {
+            Err(e).with_context(|| format!("locking {}", path.display()))
+        }
+    }
 }
 
 /// A TOML run configuration from a file.

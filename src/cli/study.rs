@@ -1,0 +1,404 @@
+//! `fragflow study`: the runs of a study file as separate `fragflow train` processes, J at a time.
+//!
+//! Re-running the same command continues: finished runs are skipped, stopped ones resume from their
+//! checkpoints. A stopped study (Ctrl-C, SIGTERM, or its process killed: the children get SIGTERM
+//! from the kernel when it dies) lets each child finish its iteration and checkpoint it, so no
+//! finished iteration is redone.
+
+use std::collections::VecDeque;
+use std::os::unix::process::CommandExt;
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+
+use anyhow::{bail, Context};
+use fragflow::study::{compatible, PlannedRun, RunStatus, Study, StudyRecord, StudyRun};
+use fragflow::train::{TrainConfig, Trainer};
+
+use super::proxy::ProxyArgs;
+use super::stop::StopFlag;
+
+#[derive(Debug, clap::Args)]
+pub struct Args {
+    /// The study file (see studies/*.toml).
+    #[arg(long)]
+    config: PathBuf,
+    /// Runs at a time (default: one per core, each with one intra-op thread).
+    #[arg(long)]
+    jobs: Option<usize>,
+    /// The study directory (default runs/studies/<name>).
+    #[arg(long)]
+    out: Option<PathBuf>,
+    #[command(flatten)]
+    proxy: ProxyArgs,
+}
+
+/// A run to start: fresh, or resumed from its checkpoint.
+struct Job {
+    index: usize,
+    resume: bool,
+}
+
+struct Running {
+    index: usize,
+    child: Child,
+}
+
+pub fn run(args: Args) -> anyhow::Result<()> {
+    let started = Instant::now();
+    let text = std::fs::read_to_string(&args.config)
+        .with_context(|| format!("reading {}", args.config.display()))?;
+    let study = Study::from_toml(&text).with_context(|| format!("in {}", args.config.display()))?;
+    let jobs = args
+        .jobs
+        .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
+    if jobs == 0 {
+        bail!("--jobs must be at least 1");
+    }
+    let out = args
+        .out
+        .clone()
+        .unwrap_or_else(|| PathBuf::from("runs/studies").join(&study.name));
+    std::fs::create_dir_all(&out).with_context(|| format!("creating {}", out.display()))?;
+    let _lock = lock_study_dir(&out)?;
+    // Resolve (and if need be download) the proxy once, not in every child.
+    let weights = args.proxy.weights()?;
+
+    let mut record = StudyRecord::read(&out)
+        .with_context(|| format!("reading {}", out.join(StudyRecord::FILE).display()))?;
+    if let Some(r) = &record {
+        if r.name != study.name {
+            bail!(
+                "{} holds study {:?}, not {:?}; choose another --out",
+                out.display(),
+                r.name,
+                study.name
+            );
+        }
+    }
+    let previous_elapsed = record.as_ref().map_or(0.0, |r| r.elapsed_s);
+    let mut queue = VecDeque::new();
+    let mut runs = Vec::new();
+    for (index, planned) in study.runs.iter().enumerate() {
+        let (status, step) = existing_state(&out.join(&planned.name), planned)?;
+        if status != RunStatus::Finished {
+            queue.push_back(Job {
+                index,
+                resume: step > 0,
+            });
+        }
+        runs.push(StudyRun {
+            name: planned.name.clone(),
+            group: planned.group.clone(),
+            status,
+            step,
+            steps: planned.config.steps,
+        });
+    }
+    let mut record = record.take().unwrap_or_else(|| StudyRecord {
+        name: study.name.clone(),
+        command: String::new(),
+        commit: String::new(),
+        machine: String::new(),
+        elapsed_s: 0.0,
+        runs: Vec::new(),
+    });
+    record.command = std::env::args().collect::<Vec<_>>().join(" ");
+    record.commit = commit();
+    record.machine = machine();
+    record.runs = runs;
+    record.write(&out).context("writing study.json")?;
+
+    let finished = record.runs.len() - queue.len();
+    eprintln!(
+        "study {}: {} runs ({finished} finished), {jobs} at a time, in {}",
+        study.name,
+        record.runs.len(),
+        out.display()
+    );
+    let multi = indicatif::MultiProgress::new();
+    let bars: Vec<indicatif::ProgressBar> = record
+        .runs
+        .iter()
+        .map(|run| {
+            let bar = multi.add(indicatif::ProgressBar::new(run.steps as u64));
+            bar.set_style(
+                indicatif::ProgressStyle::with_template(
+                    "{prefix:40} [{bar:30}] {pos:>5}/{len} {msg}",
+                )
+                .expect("the progress template is valid")
+                .progress_chars("=> "),
+            );
+            bar.set_prefix(run.name.clone());
+            bar.set_position(run.step as u64);
+            bar.set_message(format!("{:?}", run.status).to_lowercase());
+            bar
+        })
+        .collect();
+    let say = |line: String| {
+        if multi.is_hidden() {
+            eprintln!("{line}");
+        } else {
+            multi.suspend(|| eprintln!("{line}"));
+        }
+    };
+
+    let stop = StopFlag::install()?;
+    let mut running: Vec<Running> = Vec::new();
+    let mut last_write = Instant::now();
+    let mut forwarded = false;
+    loop {
+        if stop.is_set() && !forwarded {
+            // The children are in their own process groups (a Ctrl-C or a group-wide signal
+            // reaches only the study), so each gets exactly one SIGTERM, from here: a second one
+            // would make it exit at once, without its checkpoint.
+            for r in &running {
+                // SAFETY: kill has no memory effects; the pid is our own, not yet reaped child.
+                unsafe { libc::kill(r.child.id() as libc::pid_t, libc::SIGTERM) };
+            }
+            forwarded = true;
+        }
+        let mut changed = false;
+        while running.len() < jobs && !stop.is_set() {
+            let Some(job) = queue.pop_front() else { break };
+            let planned = &study.runs[job.index];
+            let child = spawn(&out, planned, job.resume, study.checkpoint_every, &weights)?;
+            say(format!(
+                "{} {} (log: {})",
+                if job.resume { "resuming" } else { "starting" },
+                planned.name,
+                out.join(&planned.name).join("train.log").display()
+            ));
+            record.runs[job.index].status = RunStatus::Running;
+            changed = true;
+            bars[job.index].set_message("running");
+            running.push(Running {
+                index: job.index,
+                child,
+            });
+        }
+        let mut still = Vec::new();
+        for mut r in running.drain(..) {
+            let run = &mut record.runs[r.index];
+            run.step = metrics_step(&out.join(&run.name));
+            bars[r.index].set_position(run.step as u64);
+            match r
+                .child
+                .try_wait()
+                .context("waiting for a training process")?
+            {
+                None => still.push(r),
+                Some(exit) => {
+                    changed = true;
+                    run.status = if exit.success() {
+                        RunStatus::Finished
+                    } else if stop.is_set() {
+                        RunStatus::Interrupted
+                    } else {
+                        RunStatus::Failed
+                    };
+                    bars[r.index].set_message(format!("{:?}", run.status).to_lowercase());
+                    if run.status == RunStatus::Failed {
+                        say(format!(
+                            "{} failed ({exit}); see {}",
+                            run.name,
+                            out.join(&run.name).join("train.log").display()
+                        ));
+                    }
+                }
+            }
+        }
+        running = still;
+        let done = running.is_empty() && (queue.is_empty() || stop.is_set());
+        // A status change is on disk at once; step counts every 10 s.
+        if done || changed || last_write.elapsed() > Duration::from_secs(10) {
+            record.elapsed_s = previous_elapsed + started.elapsed().as_secs_f64();
+            record.write(&out).context("writing study.json")?;
+            last_write = Instant::now();
+        }
+        if done {
+            break;
+        }
+        std::thread::sleep(Duration::from_millis(500));
+    }
+    for bar in &bars {
+        bar.abandon();
+    }
+    let failed: Vec<&str> = record
+        .runs
+        .iter()
+        .filter(|r| r.status == RunStatus::Failed)
+        .map(|r| r.name.as_str())
+        .collect();
+    if stop.is_set() {
+        bail!(
+            "study stopped; every run saved a checkpoint; run the same command again to continue"
+        );
+    }
+    if !failed.is_empty() {
+        bail!(
+            "runs failed: {}; their train.log says why",
+            failed.join(", ")
+        );
+    }
+    eprintln!(
+        "study {} finished; write its report with: fragflow report {}",
+        study.name,
+        out.display()
+    );
+    Ok(())
+}
+
+/// Where a run directory stands: its status and last step. Refuses a directory made with another
+/// configuration, which the study would otherwise silently mix in.
+fn existing_state(dir: &Path, planned: &PlannedRun) -> anyhow::Result<(RunStatus, usize)> {
+    let Some(step) = Trainer::checkpoint_step(dir) else {
+        return Ok((RunStatus::Pending, 0));
+    };
+    let path = dir.join("config.toml");
+    let text =
+        std::fs::read_to_string(&path).with_context(|| format!("reading {}", path.display()))?;
+    let existing =
+        TrainConfig::from_toml(&text).with_context(|| format!("parsing {}", path.display()))?;
+    if !compatible(&existing, &planned.config) {
+        bail!(
+            "{} was trained with another configuration than the study now asks for; \
+             move it away or use another --out",
+            dir.display()
+        );
+    }
+    if step >= planned.config.steps {
+        Ok((RunStatus::Finished, step))
+    } else {
+        Ok((RunStatus::Interrupted, step))
+    }
+}
+
+/// Starts `fragflow train` for one run, its stderr appended to the run's train.log.
+fn spawn(
+    out: &Path,
+    planned: &PlannedRun,
+    resume: bool,
+    checkpoint_every: usize,
+    weights: &Path,
+) -> anyhow::Result<Child> {
+    let dir = out.join(&planned.name);
+    std::fs::create_dir_all(&dir).with_context(|| format!("creating {}", dir.display()))?;
+    let mut command = Command::new(std::env::current_exe().context("finding the fragflow binary")?);
+    command.arg("train");
+    if resume {
+        command.arg("--resume").arg(&dir);
+        command.args(["--steps", &planned.config.steps.to_string()]);
+    } else {
+        let path = dir.join("study-config.toml");
+        std::fs::write(&path, planned.config.to_toml())
+            .with_context(|| format!("writing {}", path.display()))?;
+        command.arg("--config").arg(&path).arg("--out").arg(&dir);
+    }
+    command
+        .args(["--threads", &planned.config.threads.max(1).to_string()])
+        .args(["--checkpoint-every", &checkpoint_every.to_string()])
+        .arg("--proxy")
+        .arg(weights);
+    let log = std::fs::OpenOptions::new()
+        .create(true)
+        .append(true)
+        .open(dir.join("train.log"))
+        .with_context(|| format!("opening {}", dir.join("train.log").display()))?;
+    command
+        .stdin(Stdio::null())
+        .stdout(Stdio::null())
+        .stderr(log)
+        .process_group(0);
+    // SAFETY: prctl is async-signal-safe, and the closure touches nothing else of the parent.
+    unsafe {
+        command.pre_exec(|| {
+            // If the study process dies, however it dies, the run gets SIGTERM and checkpoints.
+            if libc::prctl(libc::PR_SET_PDEATHSIG, libc::SIGTERM) != 0 {
+                return Err(std::io::Error::last_os_error());
+            }
+            Ok(())
+        });
+    }
+    command
+        .spawn()
+        .with_context(|| format!("starting the training process of {}", planned.name))
+}
+
+/// The last step in a run's metrics.jsonl (0 when there is none).
+fn metrics_step(dir: &Path) -> usize {
+    let Ok(text) = std::fs::read_to_string(dir.join("metrics.jsonl")) else {
+        return 0;
+    };
+    text.lines()
+        .rev()
+        .find_map(|l| serde_json::from_str::<serde_json::Value>(l).ok())
+        .and_then(|v| v["step"].as_u64())
+        .map_or(0, |s| s as usize)
+}
+
+/// Holds `dir/study.lock` while the study runs: two study processes on one directory would
+/// train the same runs twice.
+fn lock_study_dir(dir: &Path) -> anyhow::Result<std::fs::File> {
+    let path = dir.join("study.lock");
+    let file =
+        std::fs::File::create(&path).with_context(|| format!("creating {}", path.display()))?;
+    match file.try_lock() {
+        Ok(()) => Ok(file),
+        Err(std::fs::TryLockError::WouldBlock) => bail!(
+            "another fragflow study is running in {}; wait for it or stop it first",
+            dir.display()
+        ),
+        Err(std::fs::TryLockError::Error(e)) => {
+            Err(e).with_context(|| format!("locking {}", path.display()))
+        }
+    }
+}
+
+/// The commit of the working tree, "-dirty" when it has local changes ("unknown" outside git).
+fn commit() -> String {
+    let git = |args: &[&str]| {
+        Command::new("git")
+            .args(args)
+            .output()
+            .ok()
+            .filter(|o| o.status.success())
+            .map(|o| String::from_utf8_lossy(&o.stdout).trim().to_owned())
+    };
+    match git(&["rev-parse", "--short=12", "HEAD"]) {
+        Some(hash) => {
+            let dirty = git(&["status", "--porcelain", "--untracked-files=no"])
+                .is_some_and(|s| !s.is_empty());
+            if dirty {
+                format!("{hash}-dirty")
+            } else {
+                hash
+            }
+        }
+        None => "unknown".into(),
+    }
+}
+
+/// "CPU model, N cores, M GiB": from /proc (Linux), what is known elsewhere.
+fn machine() -> String {
+    let cpu = std::fs::read_to_string("/proc/cpuinfo")
+        .ok()
+        .and_then(|t| {
+            t.lines()
+                .find(|l| l.starts_with("model name"))
+                .and_then(|l| l.split_once(':'))
+                .map(|(_, v)| v.trim().to_owned())
+        })
+        .unwrap_or_else(|| "unknown CPU".into());
+    let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
+    let memory = std::fs::read_to_string("/proc/meminfo")
+        .ok()
+        .and_then(|t| {
+            t.lines()
+                .find(|l| l.starts_with("MemTotal"))
+                .and_then(|l| l.split_whitespace().nth(1))
+                .and_then(|kb| kb.parse::<f64>().ok())
+        })
+        .map_or(String::new(), |kb| format!(", {:.0} GiB", kb / 1048576.0));
+    format!("{cpu}, {cores} cores{memory}")
+}

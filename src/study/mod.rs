@@ -1,0 +1,17 @@
+//! Studies: grids of training runs (methods × hyperparameters × seeds) and their report.
+//!
+//! `plan` expands a study file into runs; `record` is the study directory's own file (which runs,
+//! from which commit, on which machine, for how long); `summary` condenses a run's samples into
+//! the few numbers the report needs, so that the committed results stay small; `report`
+//! aggregates runs across seeds (interquartile mean and range) into tables; `plots` draws them.
+
+pub mod plan;
+pub mod plots;
+pub mod record;
+pub mod report;
+pub mod summary;
+
+pub use plan::{compatible, PlanError, PlannedRun, Study};
+pub use record::{RunStatus, StudyRecord, StudyRun};
+pub use report::{Report, StudyError};
+pub use summary::RunSummary;

@@ -1,0 +1,342 @@
+//! A study file (`studies/<name>.toml`) and the grid of training runs it stands for.
+//!
+//! ```toml
+//! name = "alpha-sweep"
+//! seeds = [0, 1, 2]
+//! [base]                 # TrainConfig keys shared by every run
+//! steps = 400
+//! [[methods]]
+//! name = "pcl"           # the method's label; the other keys are TrainConfig keys
+//! algo = "pcl"
+//! alpha = [1.0, 0.3]     # a list is an axis of the grid
+//! ```
+//!
+//! Every method expands to the product of its lists and of the seeds. A run is named
+//! `<method>[-<key><value>...]-seed<s>` (axes in key order), and runs that differ only in their seed
+//! form one *group*, which the report aggregates.
+
+use serde::Deserialize;
+
+use crate::train::TrainConfig;
+
+/// Why a study file cannot be run.
+#[derive(Debug, thiserror::Error)]
+pub enum PlanError {
+    #[error("{0}")]
+    Toml(#[from] toml::de::Error),
+    #[error("method {method:?}: {message}")]
+    Method { method: String, message: String },
+    #[error("run {run}: {message}")]
+    Run { run: String, message: String },
+    #[error("{0}")]
+    Study(String),
+}
+
+/// The study file as written.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct StudyFile {
+    name: String,
+    seeds: Vec<u64>,
+    /// Save a checkpoint every this many steps (a stopped run also saves one when it stops).
+    #[serde(default = "default_checkpoint_every")]
+    checkpoint_every: usize,
+    #[serde(default)]
+    base: toml::Table,
+    methods: Vec<toml::Table>,
+}
+
+fn default_checkpoint_every() -> usize {
+    25
+}
+
+/// One training run of a study.
+#[derive(Debug, Clone, PartialEq)]
+pub struct PlannedRun {
+    /// The directory name: `<group>-seed<s>`.
+    pub name: String,
+    /// The name without the seed: the runs the report aggregates across seeds.
+    pub group: String,
+    pub config: TrainConfig,
+}
+
+/// A parsed, expanded and validated study.
+#[derive(Debug, Clone)]
+pub struct Study {
+    pub name: String,
+    pub checkpoint_every: usize,
+    pub runs: Vec<PlannedRun>,
+}
+
+impl Study {
+    /// Parses a study file and expands its grid; every run's configuration is validated, so that
+    /// a bad value is refused before any work starts.
+    pub fn from_toml(text: &str) -> Result<Study, PlanError> {
+        let file: StudyFile = toml::from_str(text)?;
+        if file.name.is_empty() || !is_plain_name(&file.name) {
+            return Err(PlanError::Study(format!(
+                "name {:?} must be letters, digits, '-', '_' or '.'",
+                file.name
+            )));
+        }
+        if file.seeds.is_empty() || file.methods.is_empty() {
+            return Err(PlanError::Study(
+                "a study needs at least one seed and one method".into(),
+            ));
+        }
+        if file.checkpoint_every == 0 {
+            return Err(PlanError::Study(
+                "checkpoint_every must be at least 1".into(),
+            ));
+        }
+        if file.base.contains_key("seed") {
+            return Err(PlanError::Study(
+                "[base] must not set seed; the study's `seeds` list does".into(),
+            ));
+        }
+        let mut runs = Vec::new();
+        for method in &file.methods {
+            runs.extend(expand_method(&file.base, method, &file.seeds)?);
+        }
+        let mut names: Vec<&str> = runs.iter().map(|r| r.name.as_str()).collect();
+        names.sort_unstable();
+        if let Some(w) = names.windows(2).find(|w| w[0] == w[1]) {
+            return Err(PlanError::Study(format!(
+                "two runs would be named {}; give the methods distinct names",
+                w[0]
+            )));
+        }
+        Ok(Study {
+            name: file.name,
+            checkpoint_every: file.checkpoint_every,
+            runs,
+        })
+    }
+
+    /// The groups in the order of the study file.
+    pub fn groups(&self) -> Vec<&str> {
+        let mut groups: Vec<&str> = Vec::new();
+        for run in &self.runs {
+            if !groups.contains(&run.group.as_str()) {
+                groups.push(&run.group);
+            }
+        }
+        groups
+    }
+}
+
+fn is_plain_name(name: &str) -> bool {
+    name.chars()
+        .all(|c| c.is_ascii_alphanumeric() || matches!(c, '-' | '_' | '.'))
+}
+
+/// The runs of one `[[methods]]` table: the product of its list-valued keys, times the seeds.
+fn expand_method(
+    base: &toml::Table,
+    method: &toml::Table,
+    seeds: &[u64],
+) -> Result<Vec<PlannedRun>, PlanError> {
+    let label = match method.get("name") {
+        Some(toml::Value::String(s)) if is_plain_name(s) && !s.is_empty() => s.clone(),
+        _ => {
+            return Err(PlanError::Study(
+                "every [[methods]] needs a name of letters, digits, '-', '_' or '.'".into(),
+            ))
+        }
+    };
+    let error = |message: String| PlanError::Method {
+        method: label.clone(),
+        message,
+    };
+    let mut fixed = base.clone();
+    let mut axes: Vec<(&String, &Vec<toml::Value>)> = Vec::new();
+    for (key, value) in method.iter().filter(|(k, _)| *k != "name") {
+        if key == "seed" {
+            return Err(error(
+                "must not set seed; the study's `seeds` list does".into(),
+            ));
+        }
+        match value {
+            toml::Value::Array(values) if values.is_empty() => {
+                return Err(error(format!("{key} is an empty list")))
+            }
+            toml::Value::Array(values) => axes.push((key, values)),
+            other => {
+                fixed.insert(key.clone(), other.clone());
+            }
+        }
+    }
+    // Odometer over the axes: every combination once, the last axis fastest.
+    let mut combos: Vec<Vec<usize>> = vec![Vec::new()];
+    for (_, values) in &axes {
+        combos = combos
+            .into_iter()
+            .flat_map(|c| {
+                (0..values.len()).map(move |i| {
+                    let mut c = c.clone();
+                    c.push(i);
+                    c
+                })
+            })
+            .collect();
+    }
+    let mut runs = Vec::new();
+    for combo in combos {
+        let mut table = fixed.clone();
+        let mut group = label.clone();
+        for ((key, values), &i) in axes.iter().zip(&combo) {
+            table.insert((*key).clone(), values[i].clone());
+            group.push_str(&format!("-{key}{}", value_label(&values[i])));
+        }
+        for &seed in seeds {
+            let name = format!("{group}-seed{seed}");
+            let mut table = table.clone();
+            table.insert("seed".into(), toml::Value::Integer(seed as i64));
+            let config: TrainConfig =
+                table
+                    .clone()
+                    .try_into()
+                    .map_err(|e: toml::de::Error| PlanError::Run {
+                        run: name.clone(),
+                        message: e.message().to_owned(),
+                    })?;
+            config.validate().map_err(|message| PlanError::Run {
+                run: name.clone(),
+                message,
+            })?;
+            runs.push(PlannedRun {
+                name,
+                group: group.clone(),
+                config,
+            });
+        }
+    }
+    Ok(runs)
+}
+
+/// How a grid value appears in a run name: `0.3`, `1`, `true`, `tb`.
+fn value_label(value: &toml::Value) -> String {
+    match value {
+        toml::Value::String(s) => s.clone(),
+        toml::Value::Float(f) => format!("{f}"),
+        other => other.to_string(),
+    }
+}
+
+/// Whether a run directory made with `existing` may continue as `planned`: only the number of
+/// steps (and the thread count, which changes nothing but speed) may differ.
+pub fn compatible(existing: &TrainConfig, planned: &TrainConfig) -> bool {
+    let normalise = |c: &TrainConfig| TrainConfig {
+        steps: 0,
+        threads: 0,
+        ..c.clone()
+    };
+    normalise(existing) == normalise(planned)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::train::Algo;
+
+    const SWEEP: &str = r#"
+name = "sweep"
+seeds = [0, 1]
+[base]
+steps = 40
+[[methods]]
+name = "tb"
+algo = "tb"
+[[methods]]
+name = "pcl"
+algo = "pcl"
+decoupled = true
+alpha = [1.0, 0.3]
+batch_size = [8, 16]
+"#;
+
+    #[test]
+    fn grid_expands_to_every_combination_and_seed() {
+        let study = Study::from_toml(SWEEP).unwrap();
+        let names: Vec<&str> = study.runs.iter().map(|r| r.name.as_str()).collect();
+        assert_eq!(
+            names,
+            [
+                "tb-seed0",
+                "tb-seed1",
+                "pcl-alpha1-batch_size8-seed0",
+                "pcl-alpha1-batch_size8-seed1",
+                "pcl-alpha1-batch_size16-seed0",
+                "pcl-alpha1-batch_size16-seed1",
+                "pcl-alpha0.3-batch_size8-seed0",
+                "pcl-alpha0.3-batch_size8-seed1",
+                "pcl-alpha0.3-batch_size16-seed0",
+                "pcl-alpha0.3-batch_size16-seed1",
+            ]
+        );
+        let run = &study.runs[7];
+        assert_eq!(
+            (
+                run.config.algo,
+                run.config.decoupled,
+                run.config.alpha,
+                run.config.batch_size,
+                run.config.seed,
+                run.config.steps
+            ),
+            (Algo::Pcl, true, 0.3, 8, 1, 40)
+        );
+        assert_eq!(run.group, "pcl-alpha0.3-batch_size8");
+        assert_eq!(study.groups().len(), 5);
+        assert_eq!(study.checkpoint_every, 25);
+    }
+
+    #[test]
+    fn bad_studies_are_refused_with_the_reason() {
+        for (text, needle) in [
+            ("name = \"s\"\nseeds = []\n[[methods]]\nname = \"a\"\n", "at least one seed"),
+            ("name = \"s\"\nseeds = [0]\nmethods = []\n", "at least one seed and one method"),
+            (
+                "name = \"s\"\nseeds = [0]\n[[methods]]\nname = \"a\"\nalpha = -1.0\nalgo = \"pcl\"\n",
+                "alpha must be positive",
+            ),
+            (
+                "name = \"s\"\nseeds = [0]\n[[methods]]\nname = \"a\"\nalhpa = 1.0\n",
+                "unknown field",
+            ),
+            (
+                "name = \"s\"\nseeds = [0]\n[[methods]]\nname = \"a\"\nseed = 3\n",
+                "seeds",
+            ),
+            ("name = \"s\"\nseeds = [0]\n[[methods]]\nalgo = \"tb\"\n", "needs a name"),
+            (
+                "name = \"s\"\nseeds = [0]\n[[methods]]\nname = \"a\"\n[[methods]]\nname = \"a\"\n",
+                "two runs would be named a-seed0",
+            ),
+            (
+                "name = \"s\"\nseeds = [0]\n[[methods]]\nname = \"a\"\nalgo = \"tb\"\ndecoupled = true\n",
+                "no temperature",
+            ),
+            ("name = \"a b\"\nseeds = [0]\n[[methods]]\nname = \"a\"\n", "must be letters"),
+        ] {
+            let err = Study::from_toml(text).unwrap_err().to_string();
+            assert!(err.contains(needle), "{text}: {err}");
+        }
+    }
+
+    #[test]
+    fn only_steps_and_threads_may_change_between_invocations() {
+        let a = TrainConfig::default();
+        let longer = TrainConfig {
+            steps: 5000,
+            threads: 2,
+            ..a.clone()
+        };
+        let other = TrainConfig {
+            alpha: 0.5,
+            ..a.clone()
+        };
+        assert!(compatible(&a, &longer));
+        assert!(!compatible(&a, &other));
+    }
+}

@@ -1,0 +1,440 @@
+//! The study report: each run's metrics and summary, aggregated per group across seeds.
+//!
+//! Across seeds the report shows the interquartile mean (IQM: the mean of the values left after
+//! dropping ⌊n/4⌋ from each end, as `scipy.stats.trim_mean(x, 0.25)` and rliable) with the
+//! interquartile range (25th to 75th percentile, linear interpolation), the paper's presentation.
+//! With fewer than four seeds the IQM is the plain mean.
+
+use std::fmt::Write as _;
+use std::io::BufRead;
+use std::path::{Path, PathBuf};
+
+use serde::Deserialize;
+
+use super::{RunStatus, RunSummary, StudyRecord, StudyRun};
+use crate::train::TrainConfig;
+
+/// Why a study directory cannot be reported.
+#[derive(Debug, thiserror::Error)]
+pub enum StudyError {
+    #[error("{path}: {source}")]
+    Io {
+        path: PathBuf,
+        source: std::io::Error,
+    },
+    #[error("{path}: {message}")]
+    Invalid { path: PathBuf, message: String },
+    #[error("{0} has no study.json: is it the --out directory of `fragflow study`?")]
+    NotAStudy(PathBuf),
+}
+
+fn io_error(path: &Path) -> impl FnOnce(std::io::Error) -> StudyError + '_ {
+    move |source| StudyError::Io {
+        path: path.to_owned(),
+        source,
+    }
+}
+
+/// The fields of a `metrics.jsonl` line the report reads.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+pub struct MetricsRow {
+    pub step: usize,
+    pub trajectories: usize,
+    pub reward_median: f64,
+    pub mean_frags: f64,
+    pub unique_molecules: usize,
+    pub modes: usize,
+    pub modes_0875: usize,
+    pub sample_s: f64,
+    pub reward_s: f64,
+    pub learn_s: f64,
+}
+
+/// One run's data.
+#[derive(Debug, Clone)]
+pub struct RunData {
+    pub run: StudyRun,
+    pub config: TrainConfig,
+    pub metrics: Vec<MetricsRow>,
+    pub summary: RunSummary,
+}
+
+impl RunData {
+    /// Seconds spent in iterations (sampling, scoring, learning), summed over every invocation
+    /// that trained this run: its wall time without process start-up and checkpoints.
+    pub fn train_seconds(&self) -> f64 {
+        self.metrics
+            .iter()
+            .map(|m| m.sample_s + m.reward_s + m.learn_s)
+            .sum()
+    }
+
+    pub fn trajectories(&self) -> usize {
+        self.metrics.last().map_or(0, |m| m.trajectories)
+    }
+
+    /// The mean of the batch medians over the last tenth of the steps (at least one): the final
+    /// median reward, less noisy than one batch's.
+    pub fn final_median_reward(&self) -> f64 {
+        let k = (self.metrics.len() / 10).max(1).min(self.metrics.len());
+        let tail = &self.metrics[self.metrics.len() - k..];
+        tail.iter().map(|m| m.reward_median).sum::<f64>() / k.max(1) as f64
+    }
+}
+
+/// The runs of one group (the same configuration, several seeds).
+#[derive(Debug, Clone)]
+pub struct Group<'a> {
+    pub name: &'a str,
+    pub runs: Vec<&'a RunData>,
+}
+
+/// A curve across seeds: x, IQM, 25th and 75th percentile.
+pub type Band = Vec<(f64, f64, f64, f64)>;
+
+/// A loaded study directory.
+#[derive(Debug, Clone)]
+pub struct Report {
+    pub record: StudyRecord,
+    pub runs: Vec<RunData>,
+}
+
+impl Report {
+    /// Reads `dir/study.json` and every run in it that has metrics. A run's summary comes from its
+    /// `samples.jsonl` when that is there (and is then written to `summary.json`), else from
+    /// `summary.json`: so committed results without samples give the same report.
+    pub fn load(dir: &Path) -> Result<Report, StudyError> {
+        let record = StudyRecord::read(dir)
+            .map_err(io_error(&dir.join(StudyRecord::FILE)))?
+            .ok_or_else(|| StudyError::NotAStudy(dir.to_owned()))?;
+        let mut runs = Vec::new();
+        for run in &record.runs {
+            let run_dir = dir.join(&run.name);
+            let metrics_path = run_dir.join("metrics.jsonl");
+            if !metrics_path.is_file() {
+                continue;
+            }
+            let config_path = run_dir.join("config.toml");
+            let text = std::fs::read_to_string(&config_path).map_err(io_error(&config_path))?;
+            let config = TrainConfig::from_toml(&text).map_err(|e| StudyError::Invalid {
+                path: config_path.clone(),
+                message: e.to_string(),
+            })?;
+            let metrics = read_metrics(&metrics_path)?;
+            let samples = run_dir.join("samples.jsonl");
+            let summary = if samples.is_file() {
+                let summary = RunSummary::from_samples(&samples).map_err(io_error(&samples))?;
+                summary.write(&run_dir).map_err(io_error(&run_dir))?;
+                summary
+            } else {
+                RunSummary::read(&run_dir).map_err(io_error(&run_dir.join(RunSummary::FILE)))?
+            };
+            runs.push(RunData {
+                run: run.clone(),
+                config,
+                metrics,
+                summary,
+            });
+        }
+        Ok(Report { record, runs })
+    }
+
+    /// The groups, in the study's order.
+    pub fn groups(&self) -> Vec<Group<'_>> {
+        let mut groups: Vec<Group> = Vec::new();
+        for data in &self.runs {
+            match groups.iter_mut().find(|g| g.name == data.run.group) {
+                Some(g) => g.runs.push(data),
+                None => groups.push(Group {
+                    name: &data.run.group,
+                    runs: vec![data],
+                }),
+            }
+        }
+        groups
+    }
+
+    /// The markdown report: provenance, the figures, the final table per group and per run.
+    pub fn markdown(&self, figures: &[(&str, &str)]) -> String {
+        let r = &self.record;
+        let mut md = String::new();
+        let _ = writeln!(md, "# Study `{}`\n", r.name);
+        let _ = writeln!(md, "- command: `{}`", r.command);
+        let _ = writeln!(md, "- commit: `{}`", r.commit);
+        let _ = writeln!(md, "- machine: {}", r.machine);
+        let _ = writeln!(
+            md,
+            "- wall time of the study: {} (all invocations)",
+            format_duration(r.elapsed_s)
+        );
+        let finished = r
+            .runs
+            .iter()
+            .filter(|run| run.status == RunStatus::Finished)
+            .count();
+        let _ = writeln!(md, "- runs finished: {finished} of {}\n", r.runs.len());
+        let _ = writeln!(
+            md,
+            "Curves are the interquartile mean across seeds with the interquartile range shaded \
+             (the mean when there are fewer than four seeds); the median reward is the batch \
+             median smoothed over 10 iterations. Modes: distinct molecules (RDKit fingerprint \
+             Tanimoto < 0.7 to every earlier mode) with reward ≥ 0.875 (raw proxy 7) and \
+             ≥ 0.9375 (raw 7.5), in sampling order.\n"
+        );
+        for (file, caption) in figures {
+            let _ = writeln!(md, "![{caption}]({file})\n");
+        }
+        md.push_str(&self.group_table());
+        md.push('\n');
+        md.push_str(&self.run_table());
+        md.push('\n');
+        md.push_str(&self.top_molecules());
+        md
+    }
+
+    /// Final numbers per group: IQM across seeds, and the seeds' range when there are several.
+    pub fn group_table(&self) -> String {
+        let mut md = String::from(
+            "## Final numbers per method (IQM across seeds [min, max])\n\n\
+             | method | seeds | steps | modes ≥ 0.875 | modes ≥ 0.9375 | median reward (last 10%) \
+             | top-10 mean | top-100 mean | fragments (last 25%) | unique molecules | wall time per run \
+             | trajectories/s |\n\
+             |---|---|---|---|---|---|---|---|---|---|---|---|\n",
+        );
+        for g in self.groups() {
+            let col = |f: &dyn Fn(&RunData) -> f64, digits: usize| {
+                let v: Vec<f64> = g.runs.iter().map(|r| f(r)).collect();
+                spread(&v, digits)
+            };
+            let steps: Vec<usize> = g.runs.iter().map(|r| r.metrics.len()).collect();
+            let _ = writeln!(
+                md,
+                "| {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} |",
+                g.name,
+                g.runs.len(),
+                steps.iter().min().unwrap_or(&0),
+                col(&|r| last(r, |m| m.modes_0875 as f64), 0),
+                col(&|r| last(r, |m| m.modes as f64), 0),
+                col(&|r| r.final_median_reward(), 3),
+                col(&|r| r.summary.top10_mean, 3),
+                col(&|r| r.summary.top100_mean, 3),
+                col(&|r| r.summary.mean_frags_last_quarter(), 2),
+                col(&|r| last(r, |m| m.unique_molecules as f64), 0),
+                format_duration(mean(
+                    &g.runs.iter().map(|r| r.train_seconds()).collect::<Vec<_>>()
+                )),
+                col(
+                    &|r| r.trajectories() as f64 / r.train_seconds().max(1e-9),
+                    1
+                ),
+            );
+        }
+        md
+    }
+
+    /// Final numbers per run.
+    pub fn run_table(&self) -> String {
+        let mut md = String::from(
+            "## Final numbers per run\n\n\
+             | run | status | steps | modes ≥ 0.875 | modes ≥ 0.9375 | median reward (last 10%) \
+             | top-10 mean | top-100 mean | fragments (last 25%) | unique molecules | wall time \
+             | trajectories/s |\n\
+             |---|---|---|---|---|---|---|---|---|---|---|---|\n",
+        );
+        for r in &self.runs {
+            let seconds = r.train_seconds();
+            let _ = writeln!(
+                md,
+                "| {} | {:?} | {}/{} | {} | {} | {:.3} | {:.3} | {:.3} | {:.2} | {} | {} | {:.1} |",
+                r.run.name,
+                r.run.status,
+                r.metrics.len(),
+                r.run.steps,
+                last(r, |m| m.modes_0875 as f64),
+                last(r, |m| m.modes as f64),
+                r.final_median_reward(),
+                r.summary.top10_mean,
+                r.summary.top100_mean,
+                r.summary.mean_frags_last_quarter(),
+                last(r, |m| m.unique_molecules as f64),
+                format_duration(seconds),
+                r.trajectories() as f64 / seconds.max(1e-9),
+            );
+        }
+        md
+    }
+
+    /// The three best molecules of each group (best over its seeds).
+    fn top_molecules(&self) -> String {
+        let mut md = String::from(
+            "## Best molecules per method\n\n| method | SMILES | reward |\n|---|---|---|\n",
+        );
+        for g in self.groups() {
+            let mut top: Vec<&(String, f64)> = g.runs.iter().flat_map(|r| &r.summary.top).collect();
+            top.sort_by(|a, b| b.1.total_cmp(&a.1).then(a.0.cmp(&b.0)));
+            top.dedup_by(|a, b| a.0 == b.0);
+            for (smiles, reward) in top.into_iter().take(3) {
+                let _ = writeln!(md, "| {} | `{smiles}` | {reward:.3} |", g.name);
+            }
+        }
+        md
+    }
+}
+
+/// The group's curve of `value` against trajectories sampled: per step, the IQM and quartiles
+/// across its seeds, after a trailing moving average over `smooth` steps per seed. Steps beyond
+/// the shortest seed are left out.
+pub fn band(group: &Group, value: impl Fn(&MetricsRow) -> f64, smooth: usize) -> Band {
+    let len = group
+        .runs
+        .iter()
+        .map(|r| r.metrics.len())
+        .min()
+        .unwrap_or(0);
+    let series: Vec<Vec<f64>> = group
+        .runs
+        .iter()
+        .map(|r| {
+            moving_average(
+                &r.metrics[..len].iter().map(&value).collect::<Vec<_>>(),
+                smooth,
+            )
+        })
+        .collect();
+    (0..len)
+        .map(|i| {
+            let x = group.runs[0].metrics[i].trajectories as f64;
+            let v: Vec<f64> = series.iter().map(|s| s[i]).collect();
+            (x, iqm(&v), quantile(&v, 0.25), quantile(&v, 0.75))
+        })
+        .collect()
+}
+
+fn moving_average(values: &[f64], window: usize) -> Vec<f64> {
+    let window = window.max(1);
+    let mut sum = 0.0;
+    values
+        .iter()
+        .enumerate()
+        .map(|(i, &v)| {
+            sum += v;
+            if i >= window {
+                sum -= values[i - window];
+            }
+            sum / (i + 1).min(window) as f64
+        })
+        .collect()
+}
+
+fn last(run: &RunData, f: impl Fn(&MetricsRow) -> f64) -> f64 {
+    run.metrics.last().map_or(0.0, f)
+}
+
+fn mean(values: &[f64]) -> f64 {
+    if values.is_empty() {
+        return 0.0;
+    }
+    values.iter().sum::<f64>() / values.len() as f64
+}
+
+/// The interquartile mean: drop ⌊n/4⌋ values from each end, average the rest.
+pub fn iqm(values: &[f64]) -> f64 {
+    let mut v = values.to_vec();
+    v.sort_by(f64::total_cmp);
+    let cut = v.len() / 4;
+    mean(&v[cut..v.len() - cut])
+}
+
+/// The q-quantile with linear interpolation between order statistics (numpy's default).
+pub fn quantile(values: &[f64], q: f64) -> f64 {
+    let mut v = values.to_vec();
+    v.sort_by(f64::total_cmp);
+    match v.len() {
+        0 => 0.0,
+        n => {
+            let pos = q.clamp(0.0, 1.0) * (n - 1) as f64;
+            let (lo, hi) = (pos.floor() as usize, pos.ceil() as usize);
+            v[lo] + (v[hi] - v[lo]) * (pos - lo as f64)
+        }
+    }
+}
+
+/// "IQM [min, max]" for several values, the value alone for one. Counts (`digits` = 0) keep one
+/// decimal on their IQM, which need not be a whole number.
+fn spread(values: &[f64], digits: usize) -> String {
+    let lo = values.iter().copied().fold(f64::INFINITY, f64::min);
+    let hi = values.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+    let centre = digits.max(1);
+    match values.len() {
+        0 => "–".into(),
+        1 => format!("{:.digits$}", values[0]),
+        _ => format!("{:.centre$} [{lo:.digits$}, {hi:.digits$}]", iqm(values)),
+    }
+}
+
+fn format_duration(seconds: f64) -> String {
+    let s = seconds.round() as u64;
+    format!("{}h{:02}m{:02}s", s / 3600, s / 60 % 60, s % 60)
+}
+
+fn read_metrics(path: &Path) -> Result<Vec<MetricsRow>, StudyError> {
+    let file = std::fs::File::open(path).map_err(io_error(path))?;
+    let mut rows: Vec<MetricsRow> = Vec::new();
+    for (i, line) in std::io::BufReader::new(file).lines().enumerate() {
+        let line = line.map_err(io_error(path))?;
+        match serde_json::from_str::<MetricsRow>(&line) {
+            Ok(row) if row.step == rows.len() + 1 => rows.push(row),
+            Ok(row) => {
+                return Err(StudyError::Invalid {
+                    path: path.to_owned(),
+                    message: format!(
+                        "line {} is step {}, expected {}",
+                        i + 1,
+                        row.step,
+                        rows.len() + 1
+                    ),
+                })
+            }
+            // The torn last line of a run killed mid-write; the trainer drops it on resume.
+            Err(_) => break,
+        }
+    }
+    Ok(rows)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn iqm_and_quantiles_match_scipy_and_numpy() {
+        // scipy.stats.trim_mean([1, 2, 3, 4, 100], 0.25) = 3; numpy.quantile(..., 0.25) = 2.
+        let v = [4.0, 100.0, 1.0, 3.0, 2.0];
+        assert_eq!(iqm(&v), 3.0);
+        assert_eq!(quantile(&v, 0.25), 2.0);
+        assert_eq!(quantile(&v, 0.75), 4.0);
+        // Three seeds: nothing is trimmed; numpy.quantile([1, 2, 4], 0.25) = 1.5.
+        assert!((iqm(&[1.0, 2.0, 4.0]) - 7.0 / 3.0).abs() < 1e-12);
+        assert_eq!(quantile(&[4.0, 1.0, 2.0], 0.25), 1.5);
+        assert_eq!(quantile(&[4.0, 1.0, 2.0], 0.75), 3.0);
+        assert_eq!(iqm(&[5.0]), 5.0);
+    }
+
+    #[test]
+    fn moving_average_is_trailing() {
+        assert_eq!(
+            moving_average(&[1.0, 3.0, 5.0, 7.0], 2),
+            vec![1.0, 2.0, 4.0, 6.0]
+        );
+        assert_eq!(moving_average(&[1.0, 3.0], 1), vec![1.0, 3.0]);
+    }
+
+    #[test]
+    fn spreads_and_durations_read_well() {
+        assert_eq!(spread(&[2.0], 1), "2.0");
+        assert_eq!(spread(&[1.0, 2.0, 4.0], 1), "2.3 [1.0, 4.0]");
+        assert_eq!(spread(&[1.0, 2.0, 4.0], 0), "2.3 [1, 4]");
+        assert_eq!(spread(&[3.0], 0), "3");
+        assert_eq!(format_duration(3725.4), "1h02m05s");
+    }
+}

@@ -1,0 +1,172 @@
+//! `summary.json`: what the report needs from a run's samples, so that the committed results keep a
+//! few kilobytes per run instead of the full `samples.jsonl` (tens of megabytes).
+
+use std::collections::HashMap;
+use std::io::BufRead;
+use std::path::Path;
+
+use serde::{Deserialize, Serialize};
+
+use crate::env::MAX_FRAGS;
+
+/// The numbers of a run's samples the report uses.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct RunSummary {
+    /// The last step of the samples.
+    pub step: usize,
+    pub samples: usize,
+    /// Samples that made a valid molecule.
+    pub valid: usize,
+    pub unique_molecules: usize,
+    /// Mean reward of the 10 and the 100 best distinct molecules of the whole run.
+    pub top10_mean: f64,
+    pub top100_mean: f64,
+    /// The 10 best distinct molecules: (canonical SMILES, reward), best first.
+    pub top: Vec<(String, f64)>,
+    /// The first step of the run's last quarter: the last ⌊step / 4⌋ steps, at least one.
+    pub last_quarter_from: usize,
+    /// Molecules per number of fragments (index = fragments, 0 to 9) sampled in the last quarter of
+    /// the run: where the policy has settled.
+    pub frag_counts_last_quarter: Vec<usize>,
+}
+
+/// The fields of a `samples.jsonl` line the summary reads.
+#[derive(Deserialize)]
+struct SampleLine {
+    step: usize,
+    smiles: String,
+    reward: f64,
+    num_frags: usize,
+}
+
+impl RunSummary {
+    pub const FILE: &'static str = "summary.json";
+
+    /// Summarises `samples.jsonl`. A line that does not parse (the torn last line of a killed
+    /// run) is skipped: the trainer rewrites such a tail on resume anyway.
+    pub fn from_samples(path: &Path) -> std::io::Result<RunSummary> {
+        let file = std::io::BufReader::new(std::fs::File::open(path)?);
+        let mut lines = Vec::new();
+        for line in file.lines() {
+            if let Ok(sample) = serde_json::from_str::<SampleLine>(&line?) {
+                lines.push(sample);
+            }
+        }
+        Ok(Self::from_lines(&lines))
+    }
+
+    fn from_lines(lines: &[SampleLine]) -> RunSummary {
+        let step = lines.iter().map(|s| s.step).max().unwrap_or(0);
+        // The last ⌊step/4⌋ steps (at least one).
+        let last_quarter_from = (step + 1).saturating_sub((step / 4).max(1));
+        let mut best: HashMap<&str, f64> = HashMap::new();
+        let mut frag_counts = vec![0; MAX_FRAGS + 1];
+        let mut valid = 0;
+        for s in lines {
+            if s.step >= last_quarter_from {
+                frag_counts[s.num_frags.min(MAX_FRAGS)] += 1;
+            }
+            if s.smiles.is_empty() {
+                continue;
+            }
+            valid += 1;
+            let r = best.entry(&s.smiles).or_insert(s.reward);
+            *r = r.max(s.reward);
+        }
+        let mut ranked: Vec<(&str, f64)> = best.into_iter().collect();
+        // Best first; ties by SMILES, so that the summary does not depend on hashing.
+        ranked.sort_by(|a, b| b.1.total_cmp(&a.1).then(a.0.cmp(b.0)));
+        let top_mean = |k: usize| {
+            let top = &ranked[..k.min(ranked.len())];
+            if top.is_empty() {
+                0.0
+            } else {
+                top.iter().map(|(_, r)| r).sum::<f64>() / top.len() as f64
+            }
+        };
+        RunSummary {
+            step,
+            samples: lines.len(),
+            valid,
+            unique_molecules: ranked.len(),
+            top10_mean: top_mean(10),
+            top100_mean: top_mean(100),
+            top: ranked
+                .iter()
+                .take(10)
+                .map(|(s, r)| (s.to_string(), *r))
+                .collect(),
+            last_quarter_from,
+            frag_counts_last_quarter: frag_counts,
+        }
+    }
+
+    /// The mean number of fragments in the last quarter.
+    pub fn mean_frags_last_quarter(&self) -> f64 {
+        let n: usize = self.frag_counts_last_quarter.iter().sum();
+        let total: usize = self
+            .frag_counts_last_quarter
+            .iter()
+            .enumerate()
+            .map(|(k, c)| k * c)
+            .sum();
+        if n == 0 {
+            0.0
+        } else {
+            total as f64 / n as f64
+        }
+    }
+
+    pub fn read(dir: &Path) -> std::io::Result<RunSummary> {
+        let text = std::fs::read_to_string(dir.join(Self::FILE))?;
+        serde_json::from_str(&text)
+            .map_err(|e| std::io::Error::new(std::io::ErrorKind::InvalidData, e))
+    }
+
+    pub fn write(&self, dir: &Path) -> std::io::Result<()> {
+        let text = serde_json::to_string_pretty(self).map_err(std::io::Error::other)?;
+        std::fs::write(dir.join(Self::FILE), text + "\n")
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn line(step: usize, smiles: &str, reward: f64, num_frags: usize) -> SampleLine {
+        SampleLine {
+            step,
+            smiles: smiles.into(),
+            reward,
+            num_frags,
+        }
+    }
+
+    #[test]
+    fn top_k_are_distinct_molecules_and_the_histogram_is_the_last_quarter() {
+        let lines = vec![
+            line(1, "CC", 0.5, 2),
+            line(2, "CCO", 0.9, 3),
+            line(3, "", 0.0, 1),
+            line(4, "CC", 0.6, 2),
+            line(8, "CCN", 0.7, 5),
+            line(8, "CCO", 0.9, 3),
+        ];
+        let s = RunSummary::from_lines(&lines);
+        assert_eq!(
+            (s.step, s.samples, s.valid, s.unique_molecules),
+            (8, 6, 5, 3)
+        );
+        assert_eq!(
+            s.top,
+            vec![("CCO".into(), 0.9), ("CCN".into(), 0.7), ("CC".into(), 0.6)]
+        );
+        assert!((s.top10_mean - (0.9 + 0.7 + 0.6) / 3.0).abs() < 1e-12);
+        // Steps 7 and 8 are the last quarter of 8.
+        assert_eq!(s.last_quarter_from, 7);
+        assert_eq!(s.frag_counts_last_quarter[3], 1);
+        assert_eq!(s.frag_counts_last_quarter[5], 1);
+        assert_eq!(s.frag_counts_last_quarter.iter().sum::<usize>(), 2);
+        assert!((s.mean_frags_last_quarter() - 4.0).abs() < 1e-12);
+    }
+}

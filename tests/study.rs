@@ -1,0 +1,191 @@
+//! `fragflow study` on a tiny grid: killed mid-way (SIGKILL of the study process) and re-run with
+//! the same command, it continues without redoing a finished iteration; then `fragflow report`
+//! regenerates the same report from the committed-size summaries alone.
+
+mod common;
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Stdio};
+use std::time::{Duration, Instant};
+
+const TINY: &str = r#"
+name = "tiny"
+seeds = [0]
+checkpoint_every = 50
+
+[base]
+steps = 3
+batch_size = 4
+max_frags = 3
+
+[[methods]]
+name = "tb"
+algo = "tb"
+
+[[methods]]
+name = "pcl"
+algo = "pcl"
+alpha = 1.0
+steps = 100
+"#;
+
+fn study(config: &Path, out: &Path, proxy: &Path) -> Command {
+    let mut command = Command::new(env!("CARGO_BIN_EXE_fragflow"));
+    command
+        .arg("study")
+        .arg("--config")
+        .arg(config)
+        .arg("--out")
+        .arg(out)
+        .args(["--jobs", "1"])
+        .arg("--proxy")
+        .arg(proxy)
+        .env("RUST_BACKTRACE", "0")
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped());
+    command
+}
+
+fn read(path: PathBuf) -> String {
+    std::fs::read_to_string(&path).unwrap_or_else(|e| panic!("{}: {e}", path.display()))
+}
+
+fn steps(metrics: &str) -> Vec<u64> {
+    metrics
+        .lines()
+        .map(|l| {
+            serde_json::from_str::<serde_json::Value>(l).unwrap()["step"]
+                .as_u64()
+                .unwrap()
+        })
+        .collect()
+}
+
+fn wait_for(what: &str, timeout: Duration, mut done: impl FnMut() -> bool) {
+    let start = Instant::now();
+    while !done() {
+        assert!(start.elapsed() < timeout, "timed out waiting for {what}");
+        std::thread::sleep(Duration::from_millis(50));
+    }
+}
+
+#[test]
+fn a_killed_study_continues_where_it_stopped_and_its_report_regenerates() {
+    let Some(proxy) = common::proxy_dir() else {
+        return;
+    };
+    let tmp = tempfile::tempdir().unwrap();
+    let config = tmp.path().join("tiny.toml");
+    std::fs::write(&config, TINY).unwrap();
+    let out = tmp.path().join("study");
+    let (tb, pcl) = (out.join("tb-seed0"), out.join("pcl-seed0"));
+
+    // First invocation: tb finishes, pcl gets a few steps in; then the study is SIGKILLed.
+    let mut first = study(&config, &out, &proxy).spawn().unwrap();
+    let metric_lines = |dir: &Path| {
+        std::fs::read_to_string(dir.join("metrics.jsonl")).map_or(0, |t| t.lines().count())
+    };
+    wait_for("pcl's second step", Duration::from_secs(300), || {
+        metric_lines(&pcl) >= 2
+    });
+    first.kill().unwrap();
+    first.wait().unwrap();
+    // The kernel sends the orphaned run SIGTERM; it completes its iteration and checkpoints.
+    wait_for("pcl to stop", Duration::from_secs(120), || {
+        std::fs::read_to_string(pcl.join("train.log"))
+            .is_ok_and(|t| t.contains("stopped by a signal"))
+    });
+    let tb_metrics = read(tb.join("metrics.jsonl"));
+    let tb_modified = std::fs::metadata(tb.join("metrics.jsonl"))
+        .unwrap()
+        .modified()
+        .unwrap();
+    assert_eq!(steps(&tb_metrics), [1, 2, 3]);
+    let pcl_before = read(pcl.join("metrics.jsonl"));
+    let k = steps(&pcl_before).len() as u64;
+    assert!((2..100).contains(&k), "pcl stopped after {k} steps");
+    let checkpoint: serde_json::Value =
+        serde_json::from_str(&read(pcl.join("checkpoint.json"))).unwrap();
+    assert_eq!(
+        checkpoint["step"], k,
+        "every finished iteration is in the checkpoint"
+    );
+    let record: serde_json::Value = serde_json::from_str(&read(out.join("study.json"))).unwrap();
+    assert_eq!(record["runs"][0]["status"], "finished");
+
+    // The same command again: tb is skipped, pcl resumes at step k and finishes.
+    let second = study(&config, &out, &proxy).output().unwrap();
+    let stderr = String::from_utf8_lossy(&second.stderr);
+    assert!(second.status.success(), "{stderr}");
+    assert!(stderr.contains("2 runs (1 finished)"), "{stderr}");
+    assert!(stderr.contains("resuming pcl-seed0"), "{stderr}");
+    assert!(
+        !stderr.contains("tb-seed0 (log"),
+        "tb was started again: {stderr}"
+    );
+    assert_eq!(read(tb.join("metrics.jsonl")), tb_metrics);
+    assert_eq!(
+        std::fs::metadata(tb.join("metrics.jsonl"))
+            .unwrap()
+            .modified()
+            .unwrap(),
+        tb_modified
+    );
+    let log = read(pcl.join("train.log"));
+    assert!(log.contains(&format!("at step {k}\n")), "{log}");
+    let pcl_after = read(pcl.join("metrics.jsonl"));
+    assert_eq!(steps(&pcl_after), (1..=100).collect::<Vec<_>>());
+    assert!(
+        pcl_after.starts_with(&pcl_before),
+        "the steps before the kill were rewritten"
+    );
+    let record: serde_json::Value = serde_json::from_str(&read(out.join("study.json"))).unwrap();
+    assert!(record["runs"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .all(|r| r["status"] == "finished"));
+
+    // A third invocation has nothing to do.
+    let third = study(&config, &out, &proxy).output().unwrap();
+    assert!(third.status.success());
+    assert!(String::from_utf8_lossy(&third.stderr).contains("2 runs (2 finished)"));
+
+    // The report from the full runs, then from the copied summaries alone: the same report.
+    let report = |dir: &Path, to: &Path| {
+        let output = Command::new(env!("CARGO_BIN_EXE_fragflow"))
+            .arg("report")
+            .arg(dir)
+            .arg("--out")
+            .arg(to)
+            .output()
+            .unwrap();
+        assert!(
+            output.status.success(),
+            "{}",
+            String::from_utf8_lossy(&output.stderr)
+        );
+    };
+    let (summaries, again) = (tmp.path().join("summaries"), tmp.path().join("again"));
+    report(&out, &summaries);
+    assert!(!summaries.join("pcl-seed0/samples.jsonl").exists());
+    report(&summaries, &again);
+    let md = read(summaries.join("report.md"));
+    assert_eq!(read(again.join("report.md")), md);
+    for needle in [
+        "| tb | 1 | 3 |",
+        "| pcl | 1 | 100 |",
+        "| pcl-seed0 | Finished | 100/100 |",
+    ] {
+        assert!(md.contains(needle), "{needle} not in\n{md}");
+    }
+    for png in [
+        "median_reward.png",
+        "modes_0875.png",
+        "modes_09375.png",
+        "fragments.png",
+    ] {
+        let bytes = std::fs::read(again.join(png)).unwrap();
+        assert!(bytes.starts_with(b"\x89PNG") && bytes.len() > 5000, "{png}");
+    }
+}
