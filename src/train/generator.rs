@@ -7,9 +7,10 @@ use std::path::Path;
 use tch::nn::VarStore;
 use tch::Device;
 
+use super::score::score_trajectories;
 use super::{sample_trajectories, Algo, Sample, TrainConfig, TrainError, Trainer};
-use crate::env::{EnvError, FragmentMdp, MoleculeBuilder, TreeRecord};
-use crate::models::{flat_reward, GraphTransformerGfn, ProxyGraph, SehProxy};
+use crate::env::{EnvError, FragmentMdp, MoleculeBuilder};
+use crate::models::{GraphTransformerGfn, SehProxy};
 
 /// A run's sampling model, ready to generate.
 pub struct Generator {
@@ -55,35 +56,9 @@ impl Generator {
         while out.len() < n {
             let batch = (n - out.len()).min(self.config.batch_size.max(1));
             let trajectories = sample_trajectories(&self.net, &self.mdp, batch, decoupled);
-            let built: Vec<Option<(String, ProxyGraph)>> = trajectories
-                .iter()
-                .map(|t| {
-                    self.builder
-                        .canonical_smiles(t.terminal())
-                        .ok()
-                        .map(|(mol, smiles)| (smiles, ProxyGraph::from_molecule(&mol)))
-                })
-                .collect();
-            let graphs: Vec<&ProxyGraph> = built.iter().flatten().map(|(_, g)| g).collect();
-            let mut raw = proxy.predict(&graphs).into_iter();
-            for (t, b) in trajectories.iter().zip(built) {
-                let (smiles, proxy_raw, reward) = match b {
-                    Some((smiles, _)) => {
-                        let y = raw.next().expect("one value per molecule");
-                        (smiles, f64::from(y), f64::from(flat_reward(y)))
-                    }
-                    None => (String::new(), f64::NAN, 0.0),
-                };
-                out.push(Sample {
-                    step: self.step,
-                    smiles,
-                    reward,
-                    proxy_raw,
-                    num_frags: t.terminal().num_nodes(),
-                    traj_len: t.actions.len(),
-                    tree: TreeRecord::from_state(&self.mdp, t.terminal()),
-                });
-            }
+            let scored =
+                score_trajectories(&self.mdp, &self.builder, proxy, &trajectories, self.step);
+            out.extend(scored.into_iter().map(|(sample, _)| sample));
         }
         out
     }

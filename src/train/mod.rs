@@ -9,6 +9,7 @@ mod generator;
 mod modes;
 mod pipeline;
 mod sampler;
+mod score;
 mod trainer;
 
 pub use config::{Algo, TrainConfig};

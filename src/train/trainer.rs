@@ -8,13 +8,14 @@ use tch::Device;
 
 use super::adam::{Adam, GroupConfig};
 use super::pipeline::BackgroundSampler;
+use super::score::score_trajectories;
 use super::{sample_trajectories, Algo, ModeTracker, TrainConfig};
 use crate::env::{EnvError, FragmentMdp, MoleculeBuilder, PolicyBatch, Trajectory, TreeRecord};
 use crate::models::objectives::{
     one_step_sql_loss, path_consistency_loss, trajectory_balance_loss, SqlConfig, TrajectoryBatch,
     ILLEGAL_LOG_REWARD,
 };
-use crate::models::{ActionCategorical, GraphTransformerGfn, ProxyGraph, SehProxy, LOG_Z_GROUP};
+use crate::models::{ActionCategorical, GraphTransformerGfn, SehProxy, LOG_Z_GROUP};
 
 /// Flat-reward thresholds whose mode counts are reported besides the configured one: raw proxy
 /// ≥ 7 and ≥ 8.
@@ -354,57 +355,23 @@ impl Trainer {
 
     /// Rewards of the terminal molecules (flat reward 0 for a tree that is not a valid molecule), and
     /// the running unique-molecule and mode counts.
-    #[allow(clippy::type_complexity)]
     fn score(&mut self, trajs: &[Trajectory]) -> (Vec<Sample>, Vec<(f64, String, f64)>) {
-        let built: Vec<Option<(String, ProxyGraph, crate::chem::Fingerprint)>> = trajs
-            .iter()
-            .map(|t| {
-                self.builder
-                    .canonical_smiles(t.terminal())
-                    .ok()
-                    .map(|(mol, smiles)| {
-                        (
-                            smiles,
-                            ProxyGraph::from_molecule(&mol),
-                            mol.rdkit_fingerprint(),
-                        )
-                    })
-            })
-            .collect();
-        let graphs: Vec<&ProxyGraph> = built.iter().flatten().map(|(_, g, _)| g).collect();
-        let mut raw = self.proxy.predict(&graphs).into_iter();
-        let step = self.step + 1;
+        let scored =
+            score_trajectories(&self.mdp, &self.builder, &self.proxy, trajs, self.step + 1);
         let mut new_modes = Vec::new();
-        let samples = trajs
-            .iter()
-            .zip(&built)
-            .map(|(t, b)| {
-                self.trajectories += 1;
-                let (smiles, proxy_raw, reward) = match b {
-                    Some((smiles, _, fp)) => {
-                        let y = raw.next().expect("one value per molecule");
-                        let r = f64::from(crate::models::flat_reward(y));
-                        self.seen.insert(smiles.clone());
-                        for m in &mut self.modes {
-                            if m.offer(r, fp) {
-                                new_modes.push((m.threshold, smiles.clone(), r));
-                            }
-                        }
-                        (smiles.clone(), f64::from(y), r)
+        let mut samples = Vec::with_capacity(scored.len());
+        for (sample, fingerprint) in scored {
+            self.trajectories += 1;
+            if let Some(fp) = &fingerprint {
+                self.seen.insert(sample.smiles.clone());
+                for m in &mut self.modes {
+                    if m.offer(sample.reward, fp) {
+                        new_modes.push((m.threshold, sample.smiles.clone(), sample.reward));
                     }
-                    None => (String::new(), f64::NAN, 0.0),
-                };
-                Sample {
-                    step,
-                    smiles,
-                    reward,
-                    proxy_raw,
-                    num_frags: t.terminal().num_nodes(),
-                    traj_len: t.actions.len(),
-                    tree: TreeRecord::from_state(&self.mdp, t.terminal()),
                 }
-            })
-            .collect();
+            }
+            samples.push(sample);
+        }
         (samples, new_modes)
     }
 
