@@ -180,7 +180,15 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         let mut still = Vec::new();
         for mut r in running.drain(..) {
             let run = &mut record.runs[r.index];
-            run.step = metrics_step(&out.join(&run.name));
+            if let Some(last) = last_metrics(&out.join(&run.name)) {
+                run.step = last["step"].as_u64().map_or(run.step, |s| s as usize);
+                bars[r.index].set_message(format!(
+                    "median reward {:.3}  modes ≥0.875 {}  ≥0.9375 {}",
+                    last["reward_median"].as_f64().unwrap_or(0.0),
+                    last["modes_0875"],
+                    last["modes"]
+                ));
+            }
             bars[r.index].set_position(run.step as u64);
             match r
                 .child
@@ -230,7 +238,8 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         .filter(|r| r.status == RunStatus::Failed)
         .map(|r| r.name.as_str())
         .collect();
-    if stop.is_set() {
+    let unfinished = record.runs.iter().any(|r| r.status != RunStatus::Finished);
+    if stop.is_set() && unfinished {
         bail!(
             "study stopped; every run saved a checkpoint; run the same command again to continue"
         );
@@ -325,16 +334,12 @@ fn spawn(
         .with_context(|| format!("starting the training process of {}", planned.name))
 }
 
-/// The last step in a run's metrics.jsonl (0 when there is none).
-fn metrics_step(dir: &Path) -> usize {
-    let Ok(text) = std::fs::read_to_string(dir.join("metrics.jsonl")) else {
-        return 0;
-    };
+/// The last complete line of a run's metrics.jsonl.
+fn last_metrics(dir: &Path) -> Option<serde_json::Value> {
+    let text = std::fs::read_to_string(dir.join("metrics.jsonl")).ok()?;
     text.lines()
         .rev()
         .find_map(|l| serde_json::from_str::<serde_json::Value>(l).ok())
-        .and_then(|v| v["step"].as_u64())
-        .map_or(0, |s| s as usize)
 }
 
 /// Holds `dir/study.lock` while the study runs: two study processes on one directory would
