@@ -189,3 +189,36 @@ fn a_killed_study_continues_where_it_stopped_and_its_report_regenerates() {
         assert!(bytes.starts_with(b"\x89PNG") && bytes.len() > 5000, "{png}");
     }
 }
+
+/// Every committed study report (docs/results/<study>/) is what `fragflow report` makes of the
+/// committed run summaries beside it.
+#[test]
+fn committed_reports_regenerate_from_their_summaries() {
+    let results = Path::new(env!("CARGO_MANIFEST_DIR")).join("docs/results");
+    for entry in std::fs::read_dir(&results).unwrap() {
+        let dir = entry.unwrap().path();
+        if !dir.join("study.json").is_file() {
+            continue;
+        }
+        let tmp = tempfile::tempdir().unwrap();
+        let output = Command::new(env!("CARGO_BIN_EXE_fragflow"))
+            .arg("report")
+            .arg(&dir)
+            .arg("--out")
+            .arg(tmp.path())
+            .output()
+            .unwrap();
+        assert!(
+            output.status.success(),
+            "{}: {}",
+            dir.display(),
+            String::from_utf8_lossy(&output.stderr)
+        );
+        assert_eq!(
+            read(tmp.path().join("report.md")),
+            read(dir.join("report.md")),
+            "{} does not regenerate",
+            dir.display()
+        );
+    }
+}
