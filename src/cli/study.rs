@@ -12,7 +12,9 @@ use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
 use anyhow::{bail, Context};
-use fragflow::study::{compatible, PlannedRun, RunStatus, Study, StudyRecord, StudyRun};
+use fragflow::study::{
+    compatible, Invocation, PlannedRun, RunStatus, Study, StudyRecord, StudyRun,
+};
 use fragflow::train::{TrainConfig, Trainer};
 
 use super::proxy::ProxyArgs;
@@ -76,7 +78,6 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             );
         }
     }
-    let previous_elapsed = record.as_ref().map_or(0.0, |r| r.elapsed_s);
     let mut queue = VecDeque::new();
     let mut runs = Vec::new();
     for (index, planned) in study.runs.iter().enumerate() {
@@ -97,15 +98,15 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     }
     let mut record = record.take().unwrap_or_else(|| StudyRecord {
         name: study.name.clone(),
-        command: String::new(),
-        commit: String::new(),
-        machine: String::new(),
-        elapsed_s: 0.0,
+        invocations: Vec::new(),
         runs: Vec::new(),
     });
-    record.command = std::env::args().collect::<Vec<_>>().join(" ");
-    record.commit = commit();
-    record.machine = machine();
+    record.invocations.push(Invocation {
+        command: std::env::args().collect::<Vec<_>>().join(" "),
+        commit: commit(),
+        machine: machine(),
+        elapsed_s: 0.0,
+    });
     record.runs = runs;
     record.write(&out).context("writing study.json")?;
 
@@ -220,7 +221,9 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         let done = running.is_empty() && (queue.is_empty() || stop.is_set());
         // A status change is on disk at once; step counts every 10 s.
         if done || changed || last_write.elapsed() > Duration::from_secs(10) {
-            record.elapsed_s = previous_elapsed + started.elapsed().as_secs_f64();
+            if let Some(now) = record.invocations.last_mut() {
+                now.elapsed_s = started.elapsed().as_secs_f64();
+            }
             record.write(&out).context("writing study.json")?;
             last_write = Instant::now();
         }

@@ -12,6 +12,6 @@ pub mod report;
 pub mod summary;
 
 pub use plan::{compatible, PlanError, PlannedRun, Study};
-pub use record::{RunStatus, StudyRecord, StudyRun};
+pub use record::{Invocation, RunStatus, StudyRecord, StudyRun};
 pub use report::{Report, StudyError};
 pub use summary::RunSummary;

@@ -12,7 +12,7 @@
 //! ```
 //!
 //! Every method expands to the product of its lists and of the seeds. A run is named
-//! `<method>[-<key><value>...]-seed<s>` (axes in key order), and runs that differ only in their seed
+//! `<method>[-<key><value>...]-seed<s>` (axes in alphabetical order of their keys), and runs that differ only in their seed
 //! form one *group*, which the report aggregates.
 
 use serde::Deserialize;
@@ -88,6 +88,11 @@ impl Study {
             return Err(PlanError::Study(
                 "checkpoint_every must be at least 1".into(),
             ));
+        }
+        if let Some((key, _)) = file.base.iter().find(|(_, v)| v.is_array()) {
+            return Err(PlanError::Study(format!(
+                "[base] {key} is a list; grid axes belong in a [[methods]] table"
+            )));
         }
         if file.base.contains_key("seed") {
             return Err(PlanError::Study(
@@ -318,6 +323,10 @@ batch_size = [8, 16]
                 "no temperature",
             ),
             ("name = \"a b\"\nseeds = [0]\n[[methods]]\nname = \"a\"\n", "must be letters"),
+            (
+                "name = \"s\"\nseeds = [0]\n[base]\nalpha = [1.0]\n[[methods]]\nname = \"a\"\n",
+                "[base] alpha is a list",
+            ),
         ] {
             let err = Study::from_toml(text).unwrap_err().to_string();
             assert!(err.contains(needle), "{text}: {err}");

@@ -26,23 +26,35 @@ pub struct StudyRun {
     pub steps: usize,
 }
 
+/// One invocation of `fragflow study` on the directory: a study that runs across sessions has
+/// several, possibly from different commits.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Invocation {
+    pub command: String,
+    /// The commit of the working tree ("-dirty" with local changes to tracked files).
+    pub commit: String,
+    /// CPU model, cores and memory.
+    pub machine: String,
+    /// Wall-clock seconds this invocation ran (kept current while it runs).
+    pub elapsed_s: f64,
+}
+
 /// The study directory's `study.json`.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct StudyRecord {
     pub name: String,
-    /// The command line of the latest invocation.
-    pub command: String,
-    /// `git describe`-style commit of the latest invocation ("-dirty" with local changes).
-    pub commit: String,
-    /// CPU model, cores and memory of the machine of the latest invocation.
-    pub machine: String,
-    /// Wall-clock seconds the study processes have run, summed over invocations.
-    pub elapsed_s: f64,
+    /// Every invocation so far, oldest first.
+    pub invocations: Vec<Invocation>,
     pub runs: Vec<StudyRun>,
 }
 
 impl StudyRecord {
     pub const FILE: &'static str = "study.json";
+
+    /// Wall-clock seconds of all invocations together.
+    pub fn elapsed_s(&self) -> f64 {
+        self.invocations.iter().map(|i| i.elapsed_s).sum()
+    }
 
     /// The record in `dir`, if there is one.
     pub fn read(dir: &Path) -> std::io::Result<Option<StudyRecord>> {

@@ -159,14 +159,22 @@ impl Report {
         let r = &self.record;
         let mut md = String::new();
         let _ = writeln!(md, "# Study `{}`\n", r.name);
-        let _ = writeln!(md, "- command: `{}`", r.command);
-        let _ = writeln!(md, "- commit: `{}`", r.commit);
-        let _ = writeln!(md, "- machine: {}", r.machine);
         let _ = writeln!(
             md,
-            "- wall time of the study: {} (all invocations)",
-            format_duration(r.elapsed_s)
+            "- wall time of the study: {} over {} invocation(s):",
+            format_duration(r.elapsed_s()),
+            r.invocations.len()
         );
+        for i in &r.invocations {
+            let _ = writeln!(
+                md,
+                "  - `{}` at commit `{}` on {}: {}",
+                i.command,
+                i.commit,
+                i.machine,
+                format_duration(i.elapsed_s)
+            );
+        }
         let finished = r
             .runs
             .iter()
