@@ -62,7 +62,7 @@ pub fn curves(
     let mut chart = ChartBuilder::on(&root)
         .caption(title, ("sans-serif", 22))
         .margin(16)
-        .x_label_area_size(44)
+        .x_label_area_size(56)
         .y_label_area_size(64)
         .build_cartesian_2d(0.0..x_max, y_min..y_max)
         .map_err(|e| err(&e))?;
@@ -134,7 +134,7 @@ pub fn fragment_counts(
     let mut chart = ChartBuilder::on(&root)
         .caption(title, ("sans-serif", 22))
         .margin(16)
-        .x_label_area_size(44)
+        .x_label_area_size(56)
         .y_label_area_size(64)
         .build_cartesian_2d(0.5..k_max as f64 + 0.5, 0.0..y_max)
         .map_err(|e| err(&e))?;
