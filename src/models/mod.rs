@@ -2,6 +2,7 @@
 //! policy simplex with their decoupled forms (plain f64, no tensors).
 
 mod action_categorical;
+mod denormals;
 mod graph_transformer;
 mod numpy_pickle;
 pub mod objectives;
@@ -12,6 +13,7 @@ pub(crate) mod scatter;
 mod seh_proxy;
 
 pub use action_categorical::{ActionCategorical, MASKED_LOGIT};
+pub use denormals::flush_denormals;
 pub use graph_transformer::{
     GraphTransformerConfig, GraphTransformerGfn, PolicyOutput, LOG_Z_GROUP, NUM_EMB, NUM_HEADS,
     NUM_LAYERS,

@@ -50,6 +50,7 @@ impl Generator {
     /// `n` molecules sampled in batches of the run's batch size with libtorch's generator seeded by
     /// `seed`, scored with `proxy` (reward 0 and empty SMILES for a tree that is not a molecule).
     pub fn generate(&self, n: usize, seed: i64, proxy: &SehProxy) -> Vec<Sample> {
+        crate::models::flush_denormals();
         tch::manual_seed(seed);
         let decoupled = self.config.decoupled && self.config.algo != Algo::Tb;
         let mut out = Vec::with_capacity(n);

@@ -42,6 +42,7 @@ impl BackgroundSampler {
         let (requests, inbox) = channel::<Request>();
         let (outbox, results) = channel::<Batch>();
         let thread = std::thread::spawn(move || {
+            crate::models::flush_denormals();
             let vars = VarStore::new(device);
             let net = GraphTransformerGfn::new(&vars.root());
             // Shallow handles on the network's own storage.

@@ -222,6 +222,8 @@ impl Trainer {
 
     /// One iteration: sample with the EMA model, score, learn on the online model, update the EMA.
     pub fn iterate(&mut self) -> Result<Iteration, TrainError> {
+        // Per call, not once: the trainer may move between threads (the service's executor).
+        crate::models::flush_denormals();
         let c = self.config.clone();
         let t0 = Instant::now();
         let trajs = self.next_batch()?;
