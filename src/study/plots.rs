@@ -71,6 +71,14 @@ pub fn curves(
         .x_desc("trajectories sampled")
         .y_desc(y_desc)
         .x_label_formatter(&|x| format!("{x:.0}"))
+        .y_label_formatter(&|y| {
+            // Counts read as counts; rewards keep two decimals.
+            if y_max - y_min > 5.0 {
+                format!("{y:.0}")
+            } else {
+                format!("{y:.2}")
+            }
+        })
         .draw()
         .map_err(|e| err(&e))?;
     for (i, (name, band)) in groups.iter().enumerate() {
