@@ -108,16 +108,7 @@ pub struct Trainer {
 
 impl Trainer {
     pub fn new(config: TrainConfig, proxy: SehProxy, device: Device) -> Result<Self, TrainError> {
-        if config.batch_size == 0 || config.alpha <= 0.0 {
-            return Err(TrainError::Config(
-                "batch_size and alpha must be positive".into(),
-            ));
-        }
-        if config.algo == Algo::Tb && config.decoupled {
-            return Err(TrainError::Config(
-                "trajectory balance has no temperature to decouple".into(),
-            ));
-        }
+        config.validate().map_err(TrainError::Config)?;
         tch::manual_seed(config.seed as i64);
         tch::set_num_threads(config.threads.max(1) as i32);
         let mdp = FragmentMdp::bengio2021().with_max_frags(config.max_frags)?;
