@@ -8,6 +8,7 @@ mod bench_train;
 mod fragments;
 mod hypergrid;
 mod lines;
+mod lock;
 mod modes;
 mod proxy;
 mod random;

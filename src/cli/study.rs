@@ -17,6 +17,7 @@ use fragflow::study::{
 };
 use fragflow::train::{TrainConfig, Trainer};
 
+use super::lock::lock_file;
 use super::proxy::ProxyArgs;
 use super::stop::StopFlag;
 
@@ -62,7 +63,13 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         .clone()
         .unwrap_or_else(|| PathBuf::from("runs/studies").join(&study.name));
     std::fs::create_dir_all(&out).with_context(|| format!("creating {}", out.display()))?;
-    let _lock = lock_study_dir(&out)?;
+    // Two study processes on one directory would train the same runs twice.
+    let _lock = lock_file(&out.join("study.lock"), || {
+        format!(
+            "another fragflow study is running in {}; wait for it or stop it first",
+            out.display()
+        )
+    })?;
     // Resolve (and if need be download) the proxy once, not in every child.
     let weights = args.proxy.weights()?;
 
@@ -343,24 +350,6 @@ fn last_metrics(dir: &Path) -> Option<serde_json::Value> {
     text.lines()
         .rev()
         .find_map(|l| serde_json::from_str::<serde_json::Value>(l).ok())
-}
-
-/// Holds `dir/study.lock` while the study runs: two study processes on one directory would
-/// train the same runs twice.
-fn lock_study_dir(dir: &Path) -> anyhow::Result<std::fs::File> {
-    let path = dir.join("study.lock");
-    let file =
-        std::fs::File::create(&path).with_context(|| format!("creating {}", path.display()))?;
-    match file.try_lock() {
-        Ok(()) => Ok(file),
-        Err(std::fs::TryLockError::WouldBlock) => bail!(
-            "another fragflow study is running in {}; wait for it or stop it first",
-            dir.display()
-        ),
-        Err(std::fs::TryLockError::Error(e)) => {
-            Err(e).with_context(|| format!("locking {}", path.display()))
-        }
-    }
 }
 
 /// The commit of the working tree, "-dirty" when it has local changes ("unknown" outside git).

@@ -6,6 +6,7 @@ use std::path::PathBuf;
 use anyhow::Context;
 use fragflow::train::{Algo, TrainConfig, Trainer};
 
+use super::lock::lock_file;
 use super::proxy::ProxyArgs;
 use super::stop::StopFlag;
 
@@ -65,7 +66,12 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         );
     }
     std::fs::create_dir_all(&out).with_context(|| format!("creating {}", out.display()))?;
-    let _lock = lock_run_dir(&out)?;
+    let _lock = lock_file(&out.join("lock"), || {
+        format!(
+            "another fragflow process is training in {}; wait for it to stop or choose another --out",
+            out.display()
+        )
+    })?;
     let stop = StopFlag::install()?;
     std::fs::write(out.join("config.toml"), config.to_toml()).context("writing config.toml")?;
     let proxy = args.proxy.load()?;
@@ -149,24 +155,6 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     bar.finish();
     eprintln!("run written to {}", out.display());
     Ok(())
-}
-
-/// Holds `dir/lock` for as long as the returned file lives, so that two processes never write one
-/// run directory (the lock goes with the process, however it ends).
-fn lock_run_dir(dir: &std::path::Path) -> anyhow::Result<std::fs::File> {
-    let path = dir.join("lock");
-    let file =
-        std::fs::File::create(&path).with_context(|| format!("creating {}", path.display()))?;
-    match file.try_lock() {
-        Ok(()) => Ok(file),
-        Err(std::fs::TryLockError::WouldBlock) => anyhow::bail!(
-            "another fragflow process is training in {}; wait for it to stop or choose another --out",
-            dir.display()
-        ),
-        Err(std::fs::TryLockError::Error(e)) => {
-            Err(e).with_context(|| format!("locking {}", path.display()))
-        }
-    }
 }
 
 /// A TOML run configuration from a file.
