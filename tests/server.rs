@@ -67,9 +67,17 @@ fn small_run(steps: u64) -> Value {
     json!({"algo": "pcl", "decoupled": true, "alpha": 1.0, "steps": steps, "batch_size": 4, "max_frags": 3, "seed": 3})
 }
 
+/// GET `url` and its JSON body (any failure fails the test).
+async fn get_json<T: serde::de::DeserializeOwned>(
+    client: &reqwest::Client,
+    url: impl reqwest::IntoUrl,
+) -> T {
+    client.get(url).send().await.unwrap().json().await.unwrap()
+}
+
 async fn all_molecules(client: &reqwest::Client, server: &Server, run: i64) -> Vec<Value> {
     let url = server.url(&format!("/api/runs/{run}/molecules?limit=1000"));
-    client.get(url).send().await.unwrap().json().await.unwrap()
+    get_json(client, url).await
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
@@ -95,14 +103,7 @@ async fn a_run_streams_what_the_database_holds_and_streams_resume_without_gaps()
     // Mid-run: the first connection leaves after a few events, the second resumes from the last id
     // it saw and follows the run to its end.
     let first = read_events(&client, &events_url, None, 6).await;
-    let running: Value = client
-        .get(server.url(&format!("/api/runs/{id}")))
-        .send()
-        .await
-        .unwrap()
-        .json()
-        .await
-        .unwrap();
+    let running: Value = get_json(&client, server.url(&format!("/api/runs/{id}"))).await;
     let second = read_events(
         &client,
         &events_url,
@@ -184,27 +185,13 @@ async fn a_run_streams_what_the_database_holds_and_streams_resume_without_gaps()
     let job_url = server.url(&format!("/api/jobs/{}", job["id"]));
     wait_for(
         async || {
-            let j: Value = client
-                .get(&job_url)
-                .send()
-                .await
-                .unwrap()
-                .json()
-                .await
-                .unwrap();
+            let j: Value = get_json(&client, &job_url).await;
             j["status"] == "finished"
         },
         "the score job",
     )
     .await;
-    let results: Vec<Value> = client
-        .get(format!("{job_url}/results"))
-        .send()
-        .await
-        .unwrap()
-        .json()
-        .await
-        .unwrap();
+    let results: Vec<Value> = get_json(&client, format!("{job_url}/results")).await;
     assert_eq!(results.len(), inputs.len());
     for (i, (r, input)) in results.iter().zip(inputs).enumerate() {
         assert_eq!(
@@ -236,14 +223,7 @@ async fn nothing_acknowledged_is_lost_when_the_server_is_killed() {
     let run_url = server.url(&format!("/api/runs/{id}"));
     wait_for(
         async || {
-            let r: Value = client
-                .get(&run_url)
-                .send()
-                .await
-                .unwrap()
-                .json()
-                .await
-                .unwrap();
+            let r: Value = get_json(&client, &run_url).await;
             r["step"].as_i64().unwrap() >= 3
         },
         "three steps",
@@ -268,49 +248,25 @@ async fn nothing_acknowledged_is_lost_when_the_server_is_killed() {
     let job_path = format!("/api/jobs/{}", job["id"]);
     wait_for(
         async || {
-            let j: Value = client
-                .get(server.url(&job_path))
-                .send()
-                .await
-                .unwrap()
-                .json()
-                .await
-                .unwrap();
+            let j: Value = get_json(&client, server.url(&job_path)).await;
             j["done"].as_i64().unwrap() >= 64
         },
         "the first results",
     )
     .await;
-    let partial: Vec<Value> = client
-        .get(server.url(&format!("{job_path}/results?limit=1000")))
-        .send()
-        .await
-        .unwrap()
-        .json()
-        .await
-        .unwrap();
+    let partial: Vec<Value> = get_json(
+        &client,
+        server.url(&format!("{job_path}/results?limit=1000")),
+    )
+    .await;
     server.kill();
     assert!(partial.len() < 3000, "the job was still going when killed");
 
     let server = Server::start(dir.path(), &proxy, &[]);
     wait_for(
         async || {
-            let r: Value = client
-                .get(server.url(&format!("/api/runs/{id}")))
-                .send()
-                .await
-                .unwrap()
-                .json()
-                .await
-                .unwrap();
-            let j: Value = client
-                .get(server.url(&job_path))
-                .send()
-                .await
-                .unwrap()
-                .json()
-                .await
-                .unwrap();
+            let r: Value = get_json(&client, server.url(&format!("/api/runs/{id}"))).await;
+            let j: Value = get_json(&client, server.url(&job_path)).await;
             r["status"] == "finished" && j["status"] == "finished"
         },
         "the run and the job to finish after the restart",
@@ -323,14 +279,11 @@ async fn nothing_acknowledged_is_lost_when_the_server_is_killed() {
     }
     let mut results = Vec::new();
     for offset in (0..3000).step_by(1000) {
-        let page: Vec<Value> = client
-            .get(server.url(&format!("{job_path}/results?limit=1000&offset={offset}")))
-            .send()
-            .await
-            .unwrap()
-            .json()
-            .await
-            .unwrap();
+        let page: Vec<Value> = get_json(
+            &client,
+            server.url(&format!("{job_path}/results?limit=1000&offset={offset}")),
+        )
+        .await;
         results.extend(page);
     }
     assert_eq!(results.len(), 3000);
@@ -361,14 +314,7 @@ async fn sigterm_checkpoints_runs_as_interrupted_and_a_restart_continues_them() 
     let id = run["id"].as_i64().unwrap();
     wait_for(
         async || {
-            let r: Value = client
-                .get(server.url(&format!("/api/runs/{id}")))
-                .send()
-                .await
-                .unwrap()
-                .json()
-                .await
-                .unwrap();
+            let r: Value = get_json(&client, server.url(&format!("/api/runs/{id}"))).await;
             r["step"].as_i64().unwrap() >= 2
         },
         "two steps",
@@ -379,14 +325,7 @@ async fn sigterm_checkpoints_runs_as_interrupted_and_a_restart_continues_them() 
     let run_url = server.url(&format!("/api/runs/{id}"));
     wait_for(
         async || {
-            let r: Value = client
-                .get(&run_url)
-                .send()
-                .await
-                .unwrap()
-                .json()
-                .await
-                .unwrap();
+            let r: Value = get_json(&client, &run_url).await;
             r["status"] == "finished"
         },
         "the continued run",
@@ -613,13 +552,6 @@ async fn malformed_requests_get_json_errors_and_the_server_keeps_serving() {
         .await
         .unwrap();
     assert_eq!(ok.status(), 201);
-    let runs: Vec<Value> = client
-        .get(server.url("/api/runs"))
-        .send()
-        .await
-        .unwrap()
-        .json()
-        .await
-        .unwrap();
+    let runs: Vec<Value> = get_json(&client, server.url("/api/runs")).await;
     assert_eq!(runs.len(), 1);
 }
