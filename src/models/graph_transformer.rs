@@ -526,21 +526,24 @@ mod tests {
     }
 
     /// policy-network.md §2-3 edge by edge over the augmented edge list, the way PyG computes it: the
-    /// oracle of the dense, edge-class forward pass.
+    /// oracle of the dense, edge-class forward pass. It computes in the precision of the network's
+    /// weights, so a float64 copy of the network gives a reference for float32 rounding.
     fn spec_forward(net: &GraphTransformerGfn, batch: &PolicyBatch) -> PolicyOutput {
         let (n, b, d) = (batch.num_nodes() as i64, batch.num_graphs as i64, NUM_EMB);
         let (h, c) = (NUM_HEADS, NUM_EMB);
+        let kind = net.log_z.layers[0].ws.kind();
         let long = |v: &[i64]| Tensor::from_slice(v);
-        let x = Tensor::from_slice(&batch.x).view([n, NODE_FEATURES as i64]);
-        let cond = Tensor::from_slice(&batch.cond).view([b, COND_DIM as i64]);
+        let real = |v: &[f32]| Tensor::from_slice(v).to_kind(kind);
+        let x = real(&batch.x).view([n, NODE_FEATURES as i64]);
+        let cond = real(&batch.cond).view([b, COND_DIM as i64]);
         let c_emb = net.c_mlp.forward(&cond);
         let mut o = Tensor::cat(&[net.x_mlp.forward(&x), c_emb.shallow_clone()], 0);
         let e2 = batch.edge_index.len() / 2;
         let tree = if e2 > 0 {
             net.e_mlp
-                .forward(&Tensor::from_slice(&batch.edge_attr).view([e2 as i64, -1]))
+                .forward(&real(&batch.edge_attr).view([e2 as i64, -1]))
         } else {
-            Tensor::zeros([0, d], (Kind::Float, Device::Cpu))
+            Tensor::zeros([0, d], (kind, Device::Cpu))
         };
         let (mut src, mut dst) = (
             batch.edge_index[..e2].to_vec(),
@@ -551,15 +554,14 @@ mod tests {
         dst.extend(virt.iter().copied().chain(0..n));
         let mut e_p = vec![0f32; (2 * n * d) as usize];
         e_p.iter_mut().step_by(d as usize).for_each(|v| *v = 1.0);
-        let e_aug = Tensor::cat(&[tree, Tensor::from_slice(&e_p).view([2 * n, d])], 0);
+        let e_aug = Tensor::cat(&[tree, real(&e_p).view([2 * n, d])], 0);
         let dst_aug = long(&dst);
-        let degree = Tensor::zeros([n + b], (Kind::Float, Device::Cpu)).index_add(
+        let degree = Tensor::zeros([n + b], (kind, Device::Cpu)).index_add(
             0,
             &dst_aug,
-            &Tensor::ones([dst.len() as i64], (Kind::Float, Device::Cpu)),
+            &Tensor::ones([dst.len() as i64], (kind, Device::Cpu)),
         );
-        let loops = Tensor::zeros([n + b, d], (Kind::Float, Device::Cpu))
-            .index_add(0, &dst_aug, &e_aug)
+        let loops = Tensor::zeros([n + b, d], (kind, Device::Cpu)).index_add(0, &dst_aug, &e_aug)
             / degree.clamp_min(1.0).unsqueeze(1);
         let e = Tensor::cat(&[e_aug, loops], 0);
         src.extend(0..n + b);
@@ -579,8 +581,8 @@ mod tests {
             let mut out = o.zeros_like();
             for rows in &members {
                 let part = o.index_select(0, rows);
-                let mean = part.mean(Kind::Float);
-                let var = (&part - &mean).square().mean(Kind::Float);
+                let mean = part.mean(kind);
+                let var = (&part - &mean).square().mean(kind);
                 out = out.index_copy(0, rows, &((&part - mean) / (var + 1e-5).sqrt()));
             }
             out
@@ -601,24 +603,25 @@ mod tests {
             let v = layer.v.forward(&z).view([rows, h, c]);
             let ee = layer.edge.forward(&e).view([-1, h, c]);
             let score = (q.index_select(0, &dst) * (k.index_select(0, &src) + &ee))
-                .sum_dim_intlist(-1, false, Kind::Float)
+                .sum_dim_intlist(-1, false, kind)
                 / (c as f64).sqrt();
             // Softmax per target and head, shifted by the target's maximum.
-            let flat = Vec::<f32>::try_from(score.detach().flatten(0, -1)).unwrap();
-            let mut max = vec![f32::NEG_INFINITY; (rows * h) as usize];
+            let flat =
+                Vec::<f64>::try_from(score.detach().to_kind(Kind::Double).flatten(0, -1)).unwrap();
+            let mut max = vec![f64::NEG_INFINITY; (rows * h) as usize];
             for (i, &t) in dst_list.iter().enumerate() {
                 for k in 0..h as usize {
                     let m = &mut max[t as usize * h as usize + k];
                     *m = m.max(flat[i * h as usize + k]);
                 }
             }
-            let max = Tensor::from_slice(&max).view([rows, h]);
+            let max = Tensor::from_slice(&max).to_kind(kind).view([rows, h]);
             let w = (&score - max.index_select(0, &dst)).exp();
             let alpha = &w
-                / Tensor::zeros([rows, h], (Kind::Float, Device::Cpu))
+                / Tensor::zeros([rows, h], (kind, Device::Cpu))
                     .index_add(0, &dst, &w)
                     .index_select(0, &dst);
-            let t = Tensor::zeros([rows, h, c], (Kind::Float, Device::Cpu))
+            let t = Tensor::zeros([rows, h, c], (kind, Device::Cpu))
                 .index_add(
                     0,
                     &dst,
@@ -638,9 +641,7 @@ mod tests {
                         batch.node_offsets[g] as i64,
                         batch.node_offsets[g + 1] as i64,
                     );
-                    n_emb
-                        .narrow(0, from, to - from)
-                        .mean_dim(0, false, Kind::Float)
+                    n_emb.narrow(0, from, to - from).mean_dim(0, false, kind)
                 })
                 .collect::<Vec<_>>(),
             0,
@@ -692,12 +693,19 @@ mod tests {
 
     /// The backward pass of the fast forward (in-place activations, scatters into fresh tensors,
     /// dense products) equals that of the plain edge-by-edge one: the gradients of a random
-    /// functional of all outputs with respect to every parameter.
+    /// functional of all outputs with respect to every parameter. Both are float32 sums over
+    /// thousands of edges with cancellation, so they are held to the plain computation's own rounding:
+    /// against the edge-by-edge pass in float64, the fast pass's error (L2, per parameter) is at most a
+    /// few times that of the edge-by-edge pass in float32 (at most 3.4 times over 16 seeds).
     #[test]
     fn gradients_are_the_spec_s() {
         tch::manual_seed(6);
         let vs = nn::VarStore::new(Device::Cpu);
         let net = GraphTransformerGfn::new(&vs.root());
+        let mut vs64 = nn::VarStore::new(Device::Cpu);
+        let net64 = GraphTransformerGfn::new(&vs64.root());
+        vs64.copy(&vs).unwrap();
+        vs64.double();
         let mdp = FragmentMdp::bengio2021();
         let batch = PolicyBatch::new(&mdp, &states(24));
         // Weights from a local generator: libtorch's is shared with the tests running beside this one.
@@ -709,44 +717,51 @@ mod tests {
                     let w: Vec<f32> = (0..t.numel())
                         .map(|_| rand::Rng::gen_range(&mut rng, -1.0..1.0))
                         .collect();
-                    (*t * Tensor::from_slice(&w).view(t.size().as_slice())).sum(Kind::Float)
+                    let w = Tensor::from_slice(&w).to_kind(t.kind());
+                    (*t * w.view(t.size().as_slice())).sum(Kind::Double)
                 })
-                .fold(Tensor::zeros([], (Kind::Float, Device::Cpu)), |a, b| a + b)
+                .fold(Tensor::zeros([], (Kind::Double, Device::Cpu)), |a, b| a + b)
         };
-        let gradients = |out: PolicyOutput| {
-            for v in vs.trainable_variables() {
-                let mut g = v.grad();
-                if g.defined() {
-                    let _ = g.zero_();
-                }
-            }
+        let gradients = |vs: &nn::VarStore, out: PolicyOutput| {
             functional(&out).backward();
             let mut grads: Vec<(String, Tensor)> = vs
                 .variables()
                 .into_iter()
                 .map(|(k, v)| {
-                    let g = v.grad();
-                    (
-                        k,
-                        if g.defined() {
-                            g.copy()
-                        } else {
-                            v.zeros_like()
-                        },
-                    )
+                    let mut g = v.grad();
+                    if !g.defined() {
+                        return (k, v.zeros_like().to_kind(Kind::Double));
+                    }
+                    let taken = g.copy().to_kind(Kind::Double);
+                    let _ = g.zero_();
+                    (k, taken)
                 })
                 .collect();
             grads.sort_by(|a, b| a.0.cmp(&b.0));
             grads
         };
-        let fast = gradients(net.forward(&batch));
-        let spec = gradients(spec_forward(&net, &batch));
-        for ((name, a), (_, b)) in fast.iter().zip(&spec) {
-            // Keys' biases have a zero gradient (softmax is shift-invariant): float noise there.
-            let scale = b.abs().max().double_value(&[]).max(1.0);
-            let diff = (a - b).abs().max().double_value(&[]);
-            assert!(diff < 1e-3 * scale, "{name}: {diff} (scale {scale})");
+        let fast = gradients(&vs, net.forward(&batch));
+        let spec = gradients(&vs, spec_forward(&net, &batch));
+        let exact = gradients(&vs64, spec_forward(&net64, &batch));
+        // A parameter whose exact gradient is zero (the keys' biases: softmax is shift-invariant)
+        // gets float noise from both passes: errors are counted from float32's resolution of the
+        // largest gradient up.
+        let largest = exact
+            .iter()
+            .map(|(_, g)| g.abs().max().double_value(&[]))
+            .fold(0f64, f64::max);
+        let mut worst = 0f64;
+        for ((name, fast), ((_, spec), (_, exact))) in fast.iter().zip(spec.iter().zip(&exact)) {
+            let err = |g: &Tensor| (g - exact).norm().double_value(&[]);
+            let floor = 1e-7 * largest * (exact.numel() as f64).sqrt();
+            let (fast_err, spec_err) = (err(fast), err(spec).max(floor));
+            assert!(
+                fast_err < 8.0 * spec_err,
+                "{name}: fast pass off by {fast_err} (L2), edge-by-edge float32 by {spec_err}"
+            );
+            worst = worst.max(fast_err / spec_err);
         }
+        eprintln!("worst ratio of the fast pass's rounding error to the plain pass's: {worst:.2}");
     }
 
     #[test]
