@@ -180,21 +180,29 @@ impl GraphTransformerGfn {
         }
     }
 
-    /// The logits of every state of the batch.
+    /// The precision of the weights, which the forward pass computes in.
+    fn kind(&self) -> Kind {
+        self.x_mlp.layers[0].ws.kind()
+    }
+
+    /// The logits of every state of the batch, in the precision of the network's weights (float32
+    /// unless the variables were converted).
     pub fn forward(&self, batch: &PolicyBatch) -> PolicyOutput {
-        let dev = self.device;
+        let (dev, kind) = (self.device, self.kind());
         let d = self.num_emb;
-        let g = Graph::new(batch, d, dev);
+        let g = Graph::new(batch, d, (kind, dev));
         let (n, b) = (g.num_nodes, g.num_graphs);
         let x = Tensor::from_slice(&batch.x)
             .to_device(dev)
+            .to_kind(kind)
             .view([n, NODE_FEATURES as i64]);
         let cond = Tensor::from_slice(&batch.cond)
             .to_device(dev)
+            .to_kind(kind)
             .view([b, COND_DIM as i64]);
         let c = self.c_mlp.forward(&cond);
         let mut o = Tensor::cat(&[self.x_mlp.forward(&x), c.shallow_clone()], 0);
-        let e_table = self.edge_table(dev);
+        let e_table = self.edge_table((kind, dev));
         let e_pairs = e_table.index_select(0, &g.class);
         let e_loops = g.loop_mix.matmul(&e_table);
         // FiLM reads only the graph's conditioning embedding: computed per graph, then per node.
@@ -239,7 +247,7 @@ impl GraphTransformerGfn {
     /// The embedding of every edge class (EDGE_CLASSES, D): the edge MLP of each of the 49 one-hot
     /// stem-slot pairs, then e_p = (1, 0, …, 0) of the virtual edges (fixed in the embedded space).
     /// An edge's embedding is its class's row, a self-loop's the mean of its in-edges' rows.
-    fn edge_table(&self, dev: Device) -> Tensor {
+    fn edge_table(&self, (kind, dev): (Kind, Device)) -> Tensor {
         let slots = (MAX_STEMS + 1) as i64;
         let pairs = Tensor::arange(slots * slots, (Kind::Int64, dev));
         let one_hot = Tensor::cat(
@@ -249,8 +257,8 @@ impl GraphTransformerGfn {
             ],
             1,
         )
-        .to_kind(Kind::Float);
-        let e_p = Tensor::zeros([1, self.num_emb], (Kind::Float, dev)).index_fill(
+        .to_kind(kind);
+        let e_p = Tensor::zeros([1, self.num_emb], (kind, dev)).index_fill(
             1,
             &Tensor::from_slice(&[0i64]).to_device(dev),
             1.0,
@@ -292,7 +300,7 @@ impl GraphTransformerGfn {
             + qe.reshape([h, -1]).index_select(1, &g.dst_class))
             * scale;
         let loop_score = (qk.index_select(1, &g.loop_pair)
-            + (&qe * &g.loop_mix).sum_dim_intlist(2, false, Kind::Float))
+            + (&qe * &g.loop_mix).sum_dim_intlist(2, false, qe.kind()))
             * scale;
         let (pair_alpha, loop_alpha) = g.segment_softmax(&pair_score, &loop_score);
         let alpha = place_into(
@@ -359,7 +367,7 @@ struct Graph {
 }
 
 impl Graph {
-    fn new(batch: &PolicyBatch, num_emb: i64, dev: Device) -> Self {
+    fn new(batch: &PolicyBatch, num_emb: i64, (kind, dev): (Kind, Device)) -> Self {
         let n = batch.num_nodes();
         let b = batch.num_graphs;
         let rows = n + b;
@@ -384,7 +392,8 @@ impl Graph {
         let flat_slot: Vec<i64> = slot.iter().map(|&(gi, i)| gi * s + i).collect();
 
         let mut in_degree = vec![0usize; rows];
-        let mut histogram = vec![0f32; rows * EDGE_CLASSES as usize];
+        // Constants in float64, then in the network's precision.
+        let mut histogram = vec![0f64; rows * EDGE_CLASSES as usize];
         let mut in_slot = Vec::with_capacity(dst.len());
         for (&t, &cl) in dst.iter().zip(&class) {
             in_slot.push(in_degree[t as usize]);
@@ -392,8 +401,8 @@ impl Graph {
             histogram[t as usize * EDGE_CLASSES as usize + cl as usize] += 1.0;
         }
         for (k, row) in histogram.chunks_mut(EDGE_CLASSES as usize).enumerate() {
-            let inv = 1.0 / in_degree[k].max(1) as f32;
-            row.iter_mut().for_each(|w| *w *= inv);
+            let count = in_degree[k].max(1) as f64;
+            row.iter_mut().for_each(|w| *w /= count);
         }
         let max_in = in_degree.iter().max().copied().unwrap_or(0).max(1) as i64;
         let in_slot: Vec<i64> = dst
@@ -412,19 +421,24 @@ impl Graph {
             .zip(&class)
             .map(|(&k, &cl)| k * EDGE_CLASSES + cl)
             .collect();
-        let message_eps: Vec<f32> = in_degree.iter().map(|&d| 1e-7 * (d + 1) as f32).collect();
+        let message_eps: Vec<f64> = in_degree.iter().map(|&d| 1e-7 * (d + 1) as f64).collect();
 
         let mut aug_batch = batch.batch.clone();
         aug_batch.extend(0..b as i64);
-        let inv_graph_size: Vec<f32> = graph_size.iter().map(|&s| 1.0 / s as f32).collect();
-        let inv_ln_count: Vec<f32> = graph_size
+        let inv_graph_size: Vec<f64> = graph_size.iter().map(|&s| 1.0 / s as f64).collect();
+        let inv_ln_count: Vec<f64> = graph_size
             .iter()
-            .map(|&s| 1.0 / ((s + 1) as f32 * num_emb as f32))
+            .map(|&s| 1.0 / ((s + 1) as f64 * num_emb as f64))
             .collect();
         let edge_u: Vec<i64> = tree_src.iter().step_by(2).copied().collect();
         let edge_v: Vec<i64> = tree_dst.iter().step_by(2).copied().collect();
         let t = |v: &[i64]| Tensor::from_slice(v).to_device(dev);
-        let f = |v: &[f32]| Tensor::from_slice(v).to_device(dev).view([-1, 1]);
+        let f = |v: &[f64]| {
+            Tensor::from_slice(v)
+                .to_device(dev)
+                .to_kind(kind)
+                .view([-1, 1])
+        };
         Graph {
             num_nodes: n as i64,
             num_graphs: b as i64,
@@ -441,6 +455,7 @@ impl Graph {
             pair_and_loop: t(&[pair.as_slice(), loop_pair.as_slice()].concat()),
             loop_mix: Tensor::from_slice(&histogram)
                 .to_device(dev)
+                .to_kind(kind)
                 .view([rows as i64, EDGE_CLASSES]),
             message_eps: f(&message_eps),
             in_slot: t(&in_slot),
@@ -461,7 +476,7 @@ impl Graph {
                 &[b, 1],
                 0,
                 &self.aug_batch,
-                &t.sum_dim_intlist(-1, true, Kind::Float),
+                &t.sum_dim_intlist(-1, true, t.kind()),
             ) * &self.inv_ln_count
         };
         let centred = o - per_graph(o).index_select(0, &self.aug_batch);
@@ -482,7 +497,7 @@ impl Graph {
             pairs,
         )
         .view([heads, rows, self.max_in]);
-        let weights = Tensor::cat(&[loops.unsqueeze(2), dense], 2).softmax(2, Kind::Float);
+        let weights = Tensor::cat(&[loops.unsqueeze(2), dense], 2).softmax(2, pairs.kind());
         let pair_weights = weights
             .narrow(2, 1, self.max_in)
             .reshape([heads, rows * self.max_in])
@@ -693,19 +708,16 @@ mod tests {
 
     /// The backward pass of the fast forward (in-place activations, scatters into fresh tensors,
     /// dense products) equals that of the plain edge-by-edge one: the gradients of a random
-    /// functional of all outputs with respect to every parameter. Both are float32 sums over
-    /// thousands of edges with cancellation, so they are held to the plain computation's own rounding:
-    /// against the edge-by-edge pass in float64, the fast pass's error (L2, per parameter) is at most a
-    /// few times that of the edge-by-edge pass in float32 (at most 3.4 times over 16 seeds).
+    /// functional of all outputs with respect to every parameter. In float64: in float32 both are sums
+    /// over thousands of rows with cancellation, whose rounding depends on the summation order (a
+    /// parameter's two float32 gradients differed by up to 1.5e-3 of its largest entry, or more
+    /// when the network is initialised differently), which says nothing about the algebra.
     #[test]
     fn gradients_are_the_spec_s() {
         tch::manual_seed(6);
-        let vs = nn::VarStore::new(Device::Cpu);
+        let mut vs = nn::VarStore::new(Device::Cpu);
         let net = GraphTransformerGfn::new(&vs.root());
-        let mut vs64 = nn::VarStore::new(Device::Cpu);
-        let net64 = GraphTransformerGfn::new(&vs64.root());
-        vs64.copy(&vs).unwrap();
-        vs64.double();
+        vs.double();
         let mdp = FragmentMdp::bengio2021();
         let batch = PolicyBatch::new(&mdp, &states(24));
         // Weights from a local generator: libtorch's is shared with the tests running beside this one.
@@ -714,15 +726,14 @@ mod tests {
             [&out.stop, &out.add_node, &out.set_edge_attr, &out.log_z]
                 .iter()
                 .map(|t| {
-                    let w: Vec<f32> = (0..t.numel())
+                    let w: Vec<f64> = (0..t.numel())
                         .map(|_| rand::Rng::gen_range(&mut rng, -1.0..1.0))
                         .collect();
-                    let w = Tensor::from_slice(&w).to_kind(t.kind());
-                    (*t * w.view(t.size().as_slice())).sum(Kind::Double)
+                    (*t * Tensor::from_slice(&w).view(t.size().as_slice())).sum(Kind::Double)
                 })
                 .fold(Tensor::zeros([], (Kind::Double, Device::Cpu)), |a, b| a + b)
         };
-        let gradients = |vs: &nn::VarStore, out: PolicyOutput| {
+        let gradients = |out: PolicyOutput| {
             functional(&out).backward();
             let mut grads: Vec<(String, Tensor)> = vs
                 .variables()
@@ -730,9 +741,9 @@ mod tests {
                 .map(|(k, v)| {
                     let mut g = v.grad();
                     if !g.defined() {
-                        return (k, v.zeros_like().to_kind(Kind::Double));
+                        return (k, v.zeros_like());
                     }
-                    let taken = g.copy().to_kind(Kind::Double);
+                    let taken = g.copy();
                     let _ = g.zero_();
                     (k, taken)
                 })
@@ -740,28 +751,23 @@ mod tests {
             grads.sort_by(|a, b| a.0.cmp(&b.0));
             grads
         };
-        let fast = gradients(&vs, net.forward(&batch));
-        let spec = gradients(&vs, spec_forward(&net, &batch));
-        let exact = gradients(&vs64, spec_forward(&net64, &batch));
-        // A parameter whose exact gradient is zero (the keys' biases: softmax is shift-invariant)
-        // gets float noise from both passes: errors are counted from float32's resolution of the
-        // largest gradient up.
-        let largest = exact
-            .iter()
-            .map(|(_, g)| g.abs().max().double_value(&[]))
-            .fold(0f64, f64::max);
+        let fast = gradients(net.forward(&batch));
+        let spec = gradients(spec_forward(&net, &batch));
+        let norm = |t: &Tensor| t.norm().double_value(&[]);
+        // Keys' biases have a zero gradient (softmax is shift-invariant): rounding noise there, so
+        // errors count from float64's resolution of the largest gradient up.
+        let largest = spec.iter().map(|(_, g)| norm(g)).fold(0f64, f64::max);
         let mut worst = 0f64;
-        for ((name, fast), ((_, spec), (_, exact))) in fast.iter().zip(spec.iter().zip(&exact)) {
-            let err = |g: &Tensor| (g - exact).norm().double_value(&[]);
-            let floor = 1e-7 * largest * (exact.numel() as f64).sqrt();
-            let (fast_err, spec_err) = (err(fast), err(spec).max(floor));
+        for ((name, a), (_, b)) in fast.iter().zip(&spec) {
+            let err = norm(&(a - b));
             assert!(
-                fast_err < 8.0 * spec_err,
-                "{name}: fast pass off by {fast_err} (L2), edge-by-edge float32 by {spec_err}"
+                err < 1e-9 * norm(b) + 1e-12 * largest,
+                "{name}: off by {err} (L2) of {}",
+                norm(b)
             );
-            worst = worst.max(fast_err / spec_err);
+            worst = worst.max(err / norm(b).max(1e-3 * largest));
         }
-        eprintln!("worst ratio of the fast pass's rounding error to the plain pass's: {worst:.2}");
+        eprintln!("largest relative difference of the gradients: {worst:.1e}");
     }
 
     #[test]
