@@ -24,7 +24,7 @@ pub enum Action {
 }
 
 /// The three logit tensors of the policy, in the reference's type order.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord)]
 pub enum ActionType {
     Stop = 0,
     AddNode = 1,
@@ -32,7 +32,7 @@ pub enum ActionType {
 }
 
 /// An action as (type, row, col) into the policy's logit tensors (fragment-mdp.md §3).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord)]
 pub struct ActionIndex {
     pub kind: ActionType,
     pub row: usize,

@@ -122,4 +122,80 @@ impl PolicyBatch {
             edge_offsets,
         }
     }
+
+    /// The batch of graphs `graphs` of this one, in that order: what `new` gives for those states,
+    /// without recomputing their features and masks.
+    pub fn select(&self, graphs: &[usize]) -> PolicyBatch {
+        let (nf, ef, cf) = (NODE_FEATURES, EDGE_FEATURES, COND_DIM);
+        let (an, se) = (NUM_FRAGMENTS, 2 * MAX_STEMS);
+        let e2 = self.edge_index.len() / 2;
+        let (all_sources, all_targets) = self.edge_index.split_at(e2);
+        let mut out = PolicyBatch {
+            num_graphs: graphs.len(),
+            x: Vec::new(),
+            edge_index: Vec::new(),
+            edge_attr: Vec::new(),
+            edge_class: Vec::new(),
+            batch: Vec::new(),
+            cond: Vec::new(),
+            stop_mask: Vec::new(),
+            add_node_mask: Vec::new(),
+            set_edge_attr_mask: Vec::new(),
+            num_actions: Vec::new(),
+            node_offsets: vec![0],
+            edge_offsets: vec![0],
+        };
+        let mut targets = Vec::new();
+        for (b, &g) in graphs.iter().enumerate() {
+            let nodes = self.node_offsets[g]..self.node_offsets[g + 1];
+            let edges = self.edge_offsets[g]..self.edge_offsets[g + 1];
+            let directed = 2 * edges.start..2 * edges.end;
+            let shift = out.batch.len() as i64 - nodes.start as i64;
+            out.x
+                .extend_from_slice(&self.x[nodes.start * nf..nodes.end * nf]);
+            out.batch.extend(nodes.clone().map(|_| b as i64));
+            out.add_node_mask
+                .extend_from_slice(&self.add_node_mask[nodes.start * an..nodes.end * an]);
+            out.edge_index
+                .extend(all_sources[directed.clone()].iter().map(|&u| u + shift));
+            targets.extend(all_targets[directed.clone()].iter().map(|&v| v + shift));
+            out.edge_attr
+                .extend_from_slice(&self.edge_attr[directed.start * ef..directed.end * ef]);
+            out.edge_class
+                .extend_from_slice(&self.edge_class[directed.clone()]);
+            out.set_edge_attr_mask
+                .extend_from_slice(&self.set_edge_attr_mask[edges.start * se..edges.end * se]);
+            out.cond.extend_from_slice(&self.cond[g * cf..(g + 1) * cf]);
+            out.stop_mask.push(self.stop_mask[g]);
+            out.num_actions.push(self.num_actions[g]);
+            out.node_offsets.push(out.batch.len());
+            out.edge_offsets.push(out.edge_offsets[b] + edges.len());
+        }
+        out.edge_index.extend(targets);
+        out
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::env::random_trajectory;
+    use rand::SeedableRng;
+
+    #[test]
+    fn selected_graphs_are_the_batch_of_their_states() {
+        let mdp = FragmentMdp::bengio2021();
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(1);
+        let states: Vec<State> = (0..6)
+            .flat_map(|_| random_trajectory(&mdp, &mut rng).states)
+            .step_by(2)
+            .collect();
+        let batch = PolicyBatch::new(&mdp, &states);
+        let picked = [5, 0, 5, states.len() - 1, 3, 1];
+        let chosen: Vec<State> = picked.iter().map(|&g| states[g].clone()).collect();
+        assert!(chosen.iter().any(|s| s.edges().len() > 1) && chosen[1].is_empty());
+        assert_eq!(batch.select(&picked), PolicyBatch::new(&mdp, &chosen));
+        let all: Vec<usize> = (0..states.len()).collect();
+        assert_eq!(batch.select(&all), batch);
+    }
 }

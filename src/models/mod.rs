@@ -3,6 +3,7 @@
 
 mod action_categorical;
 mod denormals;
+mod distinct_states;
 mod graph_transformer;
 mod numpy_pickle;
 pub mod objectives;

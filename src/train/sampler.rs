@@ -3,7 +3,7 @@ use crate::models::{ActionCategorical, GraphTransformerGfn};
 
 /// Samples `n` complete trajectories from s0 with `net` (the sampling model), all unfinished
 /// trajectories advancing together: each step encodes their current states as one batch, runs the
-/// network once, and draws one action per state by Gumbel-max at temperature 1 or, when `decoupled`,
+/// network once on its distinct states, and draws one action per state by Gumbel-max at temperature 1 or, when `decoupled`,
 /// 1 / max(1, ln |A(s)|) (fragment-mdp.md §6). Masks make every sampled action legal, so every
 /// trajectory ends with Stop in at most 26 steps.
 pub fn sample_trajectories(
@@ -32,7 +32,7 @@ pub fn sample_trajectories(
             .collect();
         let batch = PolicyBatch::new(mdp, &states);
         let actions = tch::no_grad(|| {
-            let out = net.forward(&batch);
+            let out = net.forward_distinct(&states, &batch);
             ActionCategorical::new(&out, &batch, decoupled).sample()
         });
         let mut still = Vec::with_capacity(active.len());

@@ -287,6 +287,19 @@ impl Trainer {
         let c = &self.config;
         let decoupled = self.decoupled();
         let total_states: usize = trajs.iter().map(|t| t.actions.len()).sum();
+        // Trajectories with a common prefix share its states; in one chunk, the network computes
+        // them once (forward_distinct). The loss is a sum over trajectories: any order is the same.
+        let mut order: Vec<usize> = (0..trajs.len()).collect();
+        order.sort_by_cached_key(|&k| {
+            trajs[k]
+                .actions
+                .iter()
+                .map(|a| a.index())
+                .collect::<Vec<_>>()
+        });
+        let trajs: Vec<Trajectory> = order.iter().map(|&k| trajs[k].clone()).collect();
+        let log_rewards: Vec<f32> = order.iter().map(|&k| log_rewards[k]).collect();
+        let valid: Vec<bool> = order.iter().map(|&k| valid[k]).collect();
         let mut chunks: Vec<std::ops::Range<usize>> = Vec::new();
         let (mut from, mut states) = (0, 0);
         for (k, t) in trajs.iter().enumerate() {
@@ -303,7 +316,7 @@ impl Trainer {
             let batch =
                 TrajectoryBatch::new(&trajs[range.clone()], log_rewards[range.clone()].to_vec());
             let pb = PolicyBatch::new(&self.mdp, &batch.states);
-            let out = self.net.forward(&pb);
+            let out = self.net.forward_distinct(&batch.states, &pb);
             let policy = ActionCategorical::new(&out, &pb, decoupled);
             let (loss, share) = match c.algo {
                 Algo::Tb => (
