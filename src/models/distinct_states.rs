@@ -65,8 +65,9 @@ impl GraphTransformerGfn {
 mod tests {
     use super::*;
     use crate::env::{random_trajectory, FragmentMdp};
+    use crate::models::gradient_check::{assert_same_gradients, random_functional, take_gradients};
     use rand::SeedableRng;
-    use tch::{nn, Device, Kind};
+    use tch::{nn, Device};
 
     /// The same outputs and parameter gradients as the pass over every copy, on a batch whose
     /// states repeat (s0 once per trajectory, some trajectories twice). In float64, so that the
@@ -97,27 +98,8 @@ mod tests {
             .map(|t| t.shallow_clone())
         };
         let gradients = |out: &PolicyOutput| {
-            let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(9);
-            let functional = outputs(out)
-                .iter()
-                .map(|t| {
-                    let w: Vec<f64> = (0..t.numel())
-                        .map(|_| rand::Rng::gen_range(&mut rng, -1.0..1.0))
-                        .collect();
-                    (t * Tensor::from_slice(&w).view(t.size().as_slice())).sum(Kind::Double)
-                })
-                .fold(Tensor::zeros([], (Kind::Double, Device::Cpu)), |a, b| a + b);
-            functional.backward();
-            let mut grads: Vec<(String, Tensor)> = Vec::new();
-            for (name, v) in vs.variables() {
-                let mut g = v.grad();
-                if g.defined() {
-                    grads.push((name, g.copy()));
-                    let _ = g.zero_();
-                }
-            }
-            grads.sort_by(|a, b| a.0.cmp(&b.0));
-            grads
+            random_functional(&outputs(out).each_ref(), 9).backward();
+            take_gradients(&vs)
         };
         let every = net.forward(&batch);
         let once = net.forward_distinct(&states, &batch);
@@ -126,19 +108,6 @@ mod tests {
             let scale = b.abs().max().double_value(&[]).max(1.0);
             assert!((a - b).abs().max().double_value(&[]) < 1e-12 * scale);
         }
-        let (once, every) = (gradients(&once), gradients(&every));
-        assert_eq!(once.len(), every.len());
-        // The keys' biases have a zero gradient (softmax is shift-invariant): rounding noise there,
-        // so errors count from float64's resolution of the largest gradient up.
-        let norm = |t: &Tensor| t.norm().double_value(&[]);
-        let largest = every.iter().map(|(_, g)| norm(g)).fold(0f64, f64::max);
-        for ((name, a), (_, b)) in once.iter().zip(&every) {
-            let err = norm(&(a - b));
-            assert!(
-                err < 1e-9 * norm(b) + 1e-12 * largest,
-                "{name}: {err} of {}",
-                norm(b)
-            );
-        }
+        assert_same_gradients(&gradients(&once), &gradients(&every));
     }
 }

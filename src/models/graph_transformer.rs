@@ -510,6 +510,7 @@ impl Graph {
 mod tests {
     use super::*;
     use crate::env::{random_trajectory, FragmentMdp, State};
+    use crate::models::gradient_check::{assert_same_gradients, random_functional, take_gradients};
     use rand::SeedableRng;
 
     fn count(vs: &nn::VarStore, prefix: &str) -> i64 {
@@ -542,11 +543,11 @@ mod tests {
 
     /// policy-network.md §2-3 edge by edge over the augmented edge list, the way PyG computes it: the
     /// oracle of the dense, edge-class forward pass. It computes in the precision of the network's
-    /// weights, so a float64 copy of the network gives a reference for float32 rounding.
+    /// weights, as the fast pass does, so the gradient test can run both in float64.
     fn spec_forward(net: &GraphTransformerGfn, batch: &PolicyBatch) -> PolicyOutput {
         let (n, b, d) = (batch.num_nodes() as i64, batch.num_graphs as i64, NUM_EMB);
         let (h, c) = (NUM_HEADS, NUM_EMB);
-        let kind = net.log_z.layers[0].ws.kind();
+        let kind = net.kind();
         let long = |v: &[i64]| Tensor::from_slice(v);
         let real = |v: &[f32]| Tensor::from_slice(v).to_kind(kind);
         let x = real(&batch.x).view([n, NODE_FEATURES as i64]);
@@ -720,53 +721,17 @@ mod tests {
         vs.double();
         let mdp = FragmentMdp::bengio2021();
         let batch = PolicyBatch::new(&mdp, &states(24));
-        // Weights from a local generator: libtorch's is shared with the tests running beside this one.
-        let functional = |out: &PolicyOutput| {
-            let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(100);
-            [&out.stop, &out.add_node, &out.set_edge_attr, &out.log_z]
-                .iter()
-                .map(|t| {
-                    let w: Vec<f64> = (0..t.numel())
-                        .map(|_| rand::Rng::gen_range(&mut rng, -1.0..1.0))
-                        .collect();
-                    (*t * Tensor::from_slice(&w).view(t.size().as_slice())).sum(Kind::Double)
-                })
-                .fold(Tensor::zeros([], (Kind::Double, Device::Cpu)), |a, b| a + b)
-        };
         let gradients = |out: PolicyOutput| {
-            functional(&out).backward();
-            let mut grads: Vec<(String, Tensor)> = vs
-                .variables()
-                .into_iter()
-                .map(|(k, v)| {
-                    let mut g = v.grad();
-                    if !g.defined() {
-                        return (k, v.zeros_like());
-                    }
-                    let taken = g.copy();
-                    let _ = g.zero_();
-                    (k, taken)
-                })
-                .collect();
-            grads.sort_by(|a, b| a.0.cmp(&b.0));
-            grads
+            random_functional(
+                &[&out.stop, &out.add_node, &out.set_edge_attr, &out.log_z],
+                100,
+            )
+            .backward();
+            take_gradients(&vs)
         };
         let fast = gradients(net.forward(&batch));
         let spec = gradients(spec_forward(&net, &batch));
-        let norm = |t: &Tensor| t.norm().double_value(&[]);
-        // Keys' biases have a zero gradient (softmax is shift-invariant): rounding noise there, so
-        // errors count from float64's resolution of the largest gradient up.
-        let largest = spec.iter().map(|(_, g)| norm(g)).fold(0f64, f64::max);
-        let mut worst = 0f64;
-        for ((name, a), (_, b)) in fast.iter().zip(&spec) {
-            let err = norm(&(a - b));
-            assert!(
-                err < 1e-9 * norm(b) + 1e-12 * largest,
-                "{name}: off by {err} (L2) of {}",
-                norm(b)
-            );
-            worst = worst.max(err / norm(b).max(1e-3 * largest));
-        }
+        let worst = assert_same_gradients(&fast, &spec);
         eprintln!("largest relative difference of the gradients: {worst:.1e}");
     }
 

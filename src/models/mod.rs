@@ -4,6 +4,8 @@
 mod action_categorical;
 mod denormals;
 mod distinct_states;
+#[cfg(test)]
+mod gradient_check;
 mod graph_transformer;
 mod numpy_pickle;
 pub mod objectives;
