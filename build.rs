@@ -1,15 +1,78 @@
 //! Builds fragflow's own RDKit bridge (src/chem) against the system RDKit (Debian's librdkit-dev),
 //! and makes the binaries find libtorch at run time.
 //!
+//! It also embeds the commit the binary is built from (`FRAGFLOW_BUILD_COMMIT`), which studies record.
+//!
 //! `rdkit-sys` links the core RDKit libraries; this adds the ones the bridge needs on top. `torch-sys`
 //! passes libtorch's rpath only to its own wrapper library, so the final binaries would not find
 //! libtorch without the rpath emitted here.
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
+use std::process::Command;
 
 fn main() {
     link_rdkit();
     link_libtorch();
+    embed_commit();
+}
+
+/// FRAGFLOW_BUILD_COMMIT: the commit of the checkout the binary is built from, "-dirty" when its
+/// tracked files differ from it, "unknown" outside git. Asking git at run time instead would name
+/// whatever the checkout holds then, not the code that is running. The script reruns when the code
+/// or the checkout's HEAD, branch or index changes.
+fn embed_commit() {
+    let git = |args: &[&str]| {
+        Command::new("git")
+            .args(args)
+            .output()
+            .ok()
+            .filter(|o| o.status.success())
+            .map(|o| String::from_utf8_lossy(&o.stdout).trim().to_owned())
+    };
+    for path in [
+        "src",
+        "assets",
+        "data",
+        "migrations",
+        "Cargo.toml",
+        "Cargo.lock",
+        "build.rs",
+    ] {
+        println!("cargo:rerun-if-changed={path}");
+    }
+    let branch = git(&["symbolic-ref", "-q", "HEAD"]);
+    let watched = ["HEAD", "index", "packed-refs"]
+        .into_iter()
+        .map(str::to_owned)
+        .chain(branch);
+    for name in watched {
+        // A path that does not exist would make cargo rerun the script on every build.
+        if let Some(path) =
+            git(&["rev-parse", "--git-path", &name]).filter(|p| Path::new(p).exists())
+        {
+            println!("cargo:rerun-if-changed={path}");
+        }
+    }
+    let commit = match git(&["rev-parse", "--short=12", "HEAD"]) {
+        Some(hash) => {
+            // Without optional locks, status does not refresh the index, which would make the
+            // next build rerun this script.
+            let dirty = git(&[
+                "--no-optional-locks",
+                "status",
+                "--porcelain",
+                "--untracked-files=no",
+            ])
+            .is_some_and(|s| !s.is_empty());
+            if dirty {
+                format!("{hash}-dirty")
+            } else {
+                hash
+            }
+        }
+        None => "unknown".into(),
+    };
+    println!("cargo:rustc-env=FRAGFLOW_BUILD_COMMIT={commit}");
 }
 
 /// An rpath to libtorch's lib directory (LIBTORCH, set by .cargo/config.toml); where the CUDA runtime

@@ -145,6 +145,12 @@ fn a_killed_study_continues_where_it_stopped_and_its_report_regenerates() {
         .unwrap()
         .iter()
         .all(|r| r["status"] == "finished"));
+    // Each invocation names the commit its binary was built from, not the checkout's HEAD now.
+    let invocations = record["invocations"].as_array().unwrap();
+    assert_eq!(invocations.len(), 2);
+    assert!(invocations
+        .iter()
+        .all(|i| i["commit"] == env!("FRAGFLOW_BUILD_COMMIT")));
 
     // A third invocation has nothing to do.
     let third = study(&config, &out, &proxy).output().unwrap();

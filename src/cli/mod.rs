@@ -24,7 +24,11 @@ use clap::{Parser, Subcommand};
 
 /// Fragment-based molecule generation: GFlowNet trajectory balance vs decoupled PCL-SQL.
 #[derive(Debug, Parser)]
-#[command(name = "fragflow", version, about)]
+#[command(
+    name = "fragflow",
+    version = concat!(env!("CARGO_PKG_VERSION"), " (", env!("FRAGFLOW_BUILD_COMMIT"), ")"),
+    about
+)]
 pub struct Cli {
     #[command(subcommand)]
     command: Command,

@@ -110,7 +110,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     });
     record.invocations.push(Invocation {
         command: std::env::args().collect::<Vec<_>>().join(" "),
-        commit: commit(),
+        commit: env!("FRAGFLOW_BUILD_COMMIT").into(),
         machine: machine(),
         elapsed_s: 0.0,
     });
@@ -350,30 +350,6 @@ fn last_metrics(dir: &Path) -> Option<serde_json::Value> {
     text.lines()
         .rev()
         .find_map(|l| serde_json::from_str::<serde_json::Value>(l).ok())
-}
-
-/// The commit of the working tree, "-dirty" when it has local changes ("unknown" outside git).
-fn commit() -> String {
-    let git = |args: &[&str]| {
-        Command::new("git")
-            .args(args)
-            .output()
-            .ok()
-            .filter(|o| o.status.success())
-            .map(|o| String::from_utf8_lossy(&o.stdout).trim().to_owned())
-    };
-    match git(&["rev-parse", "--short=12", "HEAD"]) {
-        Some(hash) => {
-            let dirty = git(&["status", "--porcelain", "--untracked-files=no"])
-                .is_some_and(|s| !s.is_empty());
-            if dirty {
-                format!("{hash}-dirty")
-            } else {
-                hash
-            }
-        }
-        None => "unknown".into(),
-    }
 }
 
 /// "CPU model, N cores, M GiB": from /proc (Linux), what is known elsewhere.

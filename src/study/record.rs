@@ -31,7 +31,8 @@ pub struct StudyRun {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Invocation {
     pub command: String,
-    /// The commit of the working tree ("-dirty" with local changes to tracked files).
+    /// The commit the running binary was built from ("-dirty" when built with local changes to
+    /// tracked files).
     pub commit: String,
     /// CPU model, cores and memory.
     pub machine: String,
