@@ -55,7 +55,7 @@ impl Mlp {
         let layers = dims
             .windows(2)
             .enumerate()
-            .map(|(i, w)| nn::linear(&p / i.to_string(), w[0], w[1], Default::default()))
+            .map(|(i, w)| linear_layer(&p / i.to_string(), w[0], w[1], true))
             .collect();
         Mlp { layers }
     }
@@ -77,6 +77,28 @@ impl Mlp {
                 }
             })
     }
+}
+
+/// Lin(i, o) initialised as PyTorch's and PyG's linear layers are (policy-network.md §5): weights
+/// and biases U(±1/√i), Kaiming-uniform with a = √5. tch's default weights are Kaiming-uniform for
+/// ReLU, U(±√(6/i)), √6 times wider: logits that large make the initial policy far more peaked than
+/// the reference's, and a decoupled temperature 1 / ln |A(s)| sharpens it further.
+fn linear_layer(p: nn::Path, i: i64, o: i64, bias: bool) -> nn::Linear {
+    let bound = 1.0 / (i as f64).sqrt();
+    let init = nn::Init::Uniform {
+        lo: -bound,
+        up: bound,
+    };
+    nn::linear(
+        p,
+        i,
+        o,
+        nn::LinearConfig {
+            ws_init: init,
+            bs_init: Some(init),
+            bias,
+        },
+    )
 }
 
 /// One trunk layer.
@@ -135,7 +157,7 @@ impl GraphTransformerGfn {
     /// The same architecture at another size.
     pub fn with_config(p: &nn::Path, config: GraphTransformerConfig) -> Self {
         let d = config.num_emb;
-        let lin = |p: nn::Path, i: i64, o: i64| nn::linear(p, i, o, Default::default());
+        let lin = |p: nn::Path, i: i64, o: i64| linear_layer(p, i, o, true);
         let layers = (0..config.num_layers)
             .map(|l| {
                 let p = p / "layers" / l.to_string();
@@ -145,15 +167,7 @@ impl GraphTransformerGfn {
                     q: lin(&p / "q", 2 * d, hc),
                     k: lin(&p / "k", 2 * d, hc),
                     v: lin(&p / "v", 2 * d, hc),
-                    edge: nn::linear(
-                        &p / "edge",
-                        d,
-                        hc,
-                        nn::LinearConfig {
-                            bias: false,
-                            ..Default::default()
-                        },
-                    ),
+                    edge: linear_layer(&p / "edge", d, hc, false),
                     skip: lin(&p / "skip", 2 * d, hc),
                     out: lin(&p / "out", hc, d),
                     ff: Mlp::new(&p / "ff", &[d, 4 * d, d]),
@@ -519,6 +533,40 @@ mod tests {
             .filter(|(k, _)| k.starts_with(prefix))
             .map(|(_, t)| t.numel() as i64)
             .sum()
+    }
+
+    /// Every weight and bias of a layer with fan-in i is U(±1/√i): all within the bound, with the
+    /// uniform's standard deviation bound/√3.
+    #[test]
+    fn initialisation_is_pytorch_s() {
+        tch::manual_seed(0);
+        let vs = nn::VarStore::new(Device::Cpu);
+        let _net = GraphTransformerGfn::new(&vs.root());
+        let variables = vs.variables();
+        let mut checked = 0;
+        for (name, t) in &variables {
+            let layer = name.rsplit_once('.').unwrap().0;
+            let fan_in = variables[&format!("{layer}.weight")].size()[1];
+            let bound = 1.0 / (fan_in as f64).sqrt();
+            let largest = t.abs().max().double_value(&[]);
+            assert!(
+                largest <= bound,
+                "{name}: |w| up to {largest} > 1/√{fan_in}"
+            );
+            if t.numel() >= 4096 {
+                let std = t.std(true).double_value(&[]);
+                let expected = bound / 3f64.sqrt();
+                assert!(
+                    (std / expected - 1.0).abs() < 0.05,
+                    "{name}: std {std}, U(±1/√{fan_in}) has {expected}"
+                );
+                checked += 1;
+            }
+        }
+        assert!(
+            checked >= 30,
+            "only {checked} tensors large enough to check"
+        );
     }
 
     #[test]
