@@ -4,8 +4,8 @@ use crate::models::{ActionCategorical, GraphTransformerGfn};
 /// Samples `n` complete trajectories from s0 with `net` (the sampling model), all unfinished
 /// trajectories advancing together: each step encodes their current states as one batch, runs the
 /// network once on its distinct states, and draws one action per state by Gumbel-max at
-/// temperature 1 or, when `decoupled`, 1 / max(1, ln |A(s)|) (fragment-mdp.md §6). Masks make every sampled action legal, so every
-/// trajectory ends with Stop in at most 26 steps.
+/// temperature 1 or, when `decoupled`, 1 / max(1, ln |A(s)|) (fragment-mdp.md §6). Masks make every
+/// sampled action legal, so every trajectory ends with Stop in at most 26 steps.
 pub fn sample_trajectories(
     net: &GraphTransformerGfn,
     mdp: &FragmentMdp,
