@@ -9,7 +9,7 @@ use plotters::prelude::*;
 
 use super::report::Band;
 
-/// Tableau's ten colours: distinct, and readable on white.
+/// Tableau's ten colours: distinct, and readable on white. Groups past the tenth reuse them dashed.
 const COLORS: [RGBColor; 10] = [
     RGBColor(31, 119, 180),
     RGBColor(255, 127, 14),
@@ -42,19 +42,94 @@ fn plot_error(path: &Path) -> impl Fn(&dyn std::fmt::Display) -> PlotError + '_ 
 type Chart<'a, 'b> =
     ChartContext<'a, BitMapBackend<'b>, Cartesian2d<RangedCoordf64, RangedCoordf64>>;
 
-/// The legend in the upper left, then the PNG written.
-fn legend_and_present<'a, 'b: 'a>(
+/// The plot's size in pixels; the legend panel is added on its right.
+const PLOT_SIZE: (u32, u32) = (900, 560);
+
+/// How group `i` is drawn: its colour, solid for the first ten groups, dashed for the next ten, and
+/// so on, so that every group of a large sweep has a look of its own.
+#[derive(Clone, Copy)]
+struct Look {
+    color: RGBColor,
+    dashed: bool,
+}
+
+impl Look {
+    fn of(i: usize) -> Look {
+        Look {
+            color: COLORS[i % COLORS.len()],
+            dashed: (i / COLORS.len()) % 2 == 1,
+        }
+    }
+
+    fn line(self) -> ShapeStyle {
+        self.color.stroke_width(2)
+    }
+}
+
+/// The whole image (plot and legend panel) and the part the chart is drawn on. The legend goes
+/// beside the plot, never over it: a sweep's legend is as tall as the curves it would hide.
+fn canvas<'b>(
+    path: &'b Path,
+    names: &[&str],
+) -> (
+    DrawingArea<BitMapBackend<'b>, Shift>,
+    DrawingArea<BitMapBackend<'b>, Shift>,
+) {
+    let longest = names.iter().map(|n| n.chars().count()).max().unwrap_or(0);
+    let legend_width = 60 + 8 * longest as u32;
+    let root =
+        BitMapBackend::new(path, (PLOT_SIZE.0 + legend_width, PLOT_SIZE.1)).into_drawing_area();
+    let (plot, _) = root.split_horizontally(PLOT_SIZE.0);
+    (root, plot)
+}
+
+/// A group's line through `points`, solid or dashed as its look says.
+fn draw_line<'a, 'b: 'a>(
     chart: &mut Chart<'a, 'b>,
-    root: &DrawingArea<BitMapBackend<'b>, Shift>,
+    points: Vec<(f64, f64)>,
+    look: Look,
     err: &dyn Fn(&dyn std::fmt::Display) -> PlotError,
 ) -> Result<(), PlotError> {
-    chart
-        .configure_series_labels()
-        .position(SeriesLabelPosition::UpperLeft)
-        .background_style(WHITE.mix(0.9))
-        .border_style(BLACK)
-        .draw()
-        .map_err(|e| err(&e))?;
+    if look.dashed {
+        chart
+            .draw_series(DashedLineSeries::new(points, 10, 6, look.line()))
+            .map_err(|e| err(&e))?;
+    } else {
+        chart
+            .draw_series(LineSeries::new(points, look.line()))
+            .map_err(|e| err(&e))?;
+    }
+    Ok(())
+}
+
+/// The legend in the panel right of the plot, one entry per group in order, then the PNG written.
+fn legend_and_present(
+    root: &DrawingArea<BitMapBackend<'_>, Shift>,
+    names: &[&str],
+    err: &dyn Fn(&dyn std::fmt::Display) -> PlotError,
+) -> Result<(), PlotError> {
+    let (_, panel) = root.split_horizontally(PLOT_SIZE.0);
+    for (i, name) in names.iter().enumerate() {
+        let look = Look::of(i);
+        let y = 48 + 22 * i as i32;
+        let segments: &[(i32, i32)] = if look.dashed {
+            &[(0, 10), (16, 26)]
+        } else {
+            &[(0, 26)]
+        };
+        for &(a, b) in segments {
+            panel
+                .draw(&PathElement::new(vec![(a, y), (b, y)], look.line()))
+                .map_err(|e| err(&e))?;
+        }
+        panel
+            .draw(&Text::new(
+                name.to_string(),
+                (34, y - 7),
+                ("sans-serif", 14).into_font(),
+            ))
+            .map_err(|e| err(&e))?;
+    }
     root.present().map_err(|e| err(&e))
 }
 
@@ -79,9 +154,10 @@ pub fn curves(
     } else {
         (0.0, 1.0)
     };
-    let root = BitMapBackend::new(path, (900, 560)).into_drawing_area();
+    let names: Vec<&str> = groups.iter().map(|(name, _)| *name).collect();
+    let (root, plot) = canvas(path, &names);
     root.fill(&WHITE).map_err(|e| err(&e))?;
-    let mut chart = ChartBuilder::on(&root)
+    let mut chart = ChartBuilder::on(&plot)
         .caption(title, ("sans-serif", 22))
         .margin(16)
         .x_label_area_size(56)
@@ -103,8 +179,8 @@ pub fn curves(
         })
         .draw()
         .map_err(|e| err(&e))?;
-    for (i, (name, band)) in groups.iter().enumerate() {
-        let color = COLORS[i % COLORS.len()];
+    for (i, (_, band)) in groups.iter().enumerate() {
+        let look = Look::of(i);
         if band.is_empty() {
             continue;
         }
@@ -116,21 +192,17 @@ pub fn curves(
         chart
             .draw_series(std::iter::once(Polygon::new(
                 outline,
-                color.mix(0.18).filled(),
+                look.color.mix(0.18).filled(),
             )))
             .map_err(|e| err(&e))?;
-        chart
-            .draw_series(LineSeries::new(
-                band.iter().map(|p| (p.0, p.1)),
-                color.stroke_width(2),
-            ))
-            .map_err(|e| err(&e))?
-            .label(*name)
-            .legend(move |(x, y)| {
-                PathElement::new(vec![(x, y), (x + 20, y)], color.stroke_width(2))
-            });
+        draw_line(
+            &mut chart,
+            band.iter().map(|p| (p.0, p.1)).collect(),
+            look,
+            &err,
+        )?;
     }
-    legend_and_present(&mut chart, &root, &err)
+    legend_and_present(&root, &names, &err)
 }
 
 /// The fraction of molecules per number of fragments, one line per group.
@@ -152,9 +224,10 @@ pub fn fragment_counts(
         .flat_map(|(_, f)| f.iter().copied())
         .fold(0.05, f64::max)
         * 1.08;
-    let root = BitMapBackend::new(path, (900, 560)).into_drawing_area();
+    let names: Vec<&str> = groups.iter().map(|(name, _)| *name).collect();
+    let (root, plot) = canvas(path, &names);
     root.fill(&WHITE).map_err(|e| err(&e))?;
-    let mut chart = ChartBuilder::on(&root)
+    let mut chart = ChartBuilder::on(&plot)
         .caption(title, ("sans-serif", 22))
         .margin(16)
         .x_label_area_size(56)
@@ -169,24 +242,22 @@ pub fn fragment_counts(
         .x_label_formatter(&|x| format!("{x:.0}"))
         .draw()
         .map_err(|e| err(&e))?;
-    for (i, (name, fractions)) in groups.iter().enumerate() {
-        let color = COLORS[i % COLORS.len()];
+    for (i, (_, fractions)) in groups.iter().enumerate() {
+        let look = Look::of(i);
         let points: Vec<(f64, f64)> = fractions
             .iter()
             .enumerate()
             .skip(1)
             .map(|(k, &f)| (k as f64, f))
             .collect();
+        draw_line(&mut chart, points.clone(), look, &err)?;
         chart
-            .draw_series(LineSeries::new(points.clone(), color.stroke_width(2)))
-            .map_err(|e| err(&e))?
-            .label(*name)
-            .legend(move |(x, y)| {
-                PathElement::new(vec![(x, y), (x + 20, y)], color.stroke_width(2))
-            });
-        chart
-            .draw_series(points.iter().map(|&p| Circle::new(p, 4, color.filled())))
+            .draw_series(
+                points
+                    .iter()
+                    .map(|&p| Circle::new(p, 4, look.color.filled())),
+            )
             .map_err(|e| err(&e))?;
     }
-    legend_and_present(&mut chart, &root, &err)
+    legend_and_present(&root, &names, &err)
 }
