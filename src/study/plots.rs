@@ -45,8 +45,8 @@ type Chart<'a, 'b> =
 /// The plot's size in pixels; the legend panel is added on its right.
 const PLOT_SIZE: (u32, u32) = (900, 560);
 
-/// How group `i` is drawn: its colour, solid for the first ten groups, dashed for the next ten, and
-/// so on, so that every group of a large sweep has a look of its own.
+/// How group `i` is drawn: its colour, solid for the first ten groups, dashed for the next ten, then
+/// the same again: up to twenty groups, each has a look of its own.
 #[derive(Clone, Copy)]
 struct Look {
     color: RGBColor,
@@ -260,4 +260,50 @@ pub fn fragment_counts(
             .map_err(|e| err(&e))?;
     }
     legend_and_present(&root, &names, &err)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn twenty_groups_have_twenty_looks() {
+        let looks: Vec<(RGBColor, bool)> = (0..20)
+            .map(|i| {
+                let look = Look::of(i);
+                (look.color, look.dashed)
+            })
+            .collect();
+        for (i, a) in looks.iter().enumerate() {
+            assert!(
+                looks[..i].iter().all(|b| b != a),
+                "group {i} repeats a look"
+            );
+        }
+        assert!(!Look::of(9).dashed && Look::of(10).dashed);
+    }
+
+    #[test]
+    fn the_figures_are_written_with_a_legend_panel() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("curves.png");
+        let band: Band = vec![(0.0, 0.5, 0.4, 0.6), (64.0, 0.6, 0.5, 0.7)];
+        curves(
+            &path,
+            "t",
+            "y",
+            &[("tb", band.clone()), ("decoupled-pcl", band)],
+        )
+        .unwrap();
+        let (w, h) = image_size(&path);
+        // The plot, plus the panel sized for "decoupled-pcl".
+        assert_eq!((w, h), (PLOT_SIZE.0 + 60 + 8 * 13, PLOT_SIZE.1));
+    }
+
+    /// Width and height from the PNG's IHDR chunk.
+    fn image_size(path: &Path) -> (u32, u32) {
+        let bytes = std::fs::read(path).unwrap();
+        let be = |i: usize| u32::from_be_bytes(bytes[i..i + 4].try_into().unwrap());
+        (be(16), be(20))
+    }
 }
