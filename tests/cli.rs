@@ -380,6 +380,87 @@ fn modes_of_the_golden_sample() {
     assert_eq!(report["skipped"][0]["line"], 2);
 }
 
+/// `bench train --from-checkpoint` times the run's own configuration from its trained weights.
+#[test]
+fn bench_train_starts_from_a_checkpoint() {
+    let Some(proxy) = common::proxy_dir() else {
+        return;
+    };
+    let proxy = proxy.to_str().unwrap();
+    let dir = tempfile::tempdir().unwrap();
+    let config = dir.path().join("c.toml");
+    std::fs::write(
+        &config,
+        "algo = \"pcl\"\ndecoupled = true\nalpha = 3.0\nmax_frags = 3\nbatch_size = 5\nseed = 2\n",
+    )
+    .unwrap();
+    let run = dir.path().join("run");
+    let run = run.to_str().unwrap();
+    let (_, err, ok) = fragflow(
+        &[
+            "train",
+            "--proxy",
+            proxy,
+            "--config",
+            config.to_str().unwrap(),
+            "--steps",
+            "2",
+            "--out",
+            run,
+        ],
+        "",
+    );
+    assert!(ok, "{err}");
+    let (out, err, ok) = fragflow(
+        &[
+            "bench",
+            "train",
+            "--proxy",
+            proxy,
+            "--from-checkpoint",
+            run,
+            "--warmup",
+            "0",
+            "--iterations",
+            "1",
+        ],
+        "",
+    );
+    assert!(ok, "{err}");
+    assert!(
+        out.starts_with(&format!(
+            "fragflow bench train: Pcl decoupled from {run} (step 2), batch 5,"
+        )),
+        "{out}"
+    );
+    // One timed iteration of the run's 5 trajectories: states, the split, 5 / total trajectories/s.
+    let row: Vec<f64> = out
+        .lines()
+        .filter(|l| l.starts_with("fragflow "))
+        .nth(1)
+        .unwrap()
+        .split_whitespace()
+        .skip(1)
+        .map(|x| x.parse().unwrap())
+        .collect();
+    assert!((5.0..=5.0 * 8.0).contains(&row[0]), "states: {out}");
+    assert!((row[6] - 5.0 / row[5]).abs() < 0.05 * row[6], "{out}");
+    let (_, err, ok) = fragflow(
+        &[
+            "bench",
+            "train",
+            "--proxy",
+            proxy,
+            "--from-checkpoint",
+            run,
+            "--alpha",
+            "1",
+        ],
+        "",
+    );
+    assert!(!ok && err.contains("--alpha"), "{err}");
+}
+
 /// Killing a run after a checkpoint and resuming it gives the same iterations as a straight run.
 #[test]
 fn resume_continues_exactly() {

@@ -44,6 +44,11 @@ pub struct Args {
     /// The reference script (default: bench/reference_train.py of this checkout).
     #[arg(long)]
     reference_script: Option<PathBuf>,
+    /// Start from a training run's checkpoint (its configuration and weights) instead of fresh
+    /// weights: the speed late in training, where trajectories reach the 26-step maximum and
+    /// hardly any state repeats.
+    #[arg(long, value_name = "RUN_DIR", conflicts_with_all = ["algo", "decoupled", "alpha", "batch_size"])]
+    from_checkpoint: Option<PathBuf>,
     #[command(flatten)]
     proxy: ProxyArgs,
 }
@@ -91,15 +96,23 @@ impl Split {
 
 pub fn run(args: Args) -> anyhow::Result<()> {
     let threads = args.proxy.threads.max(1);
-    let config = TrainConfig {
-        algo: args.algo,
-        decoupled: args.decoupled,
-        alpha: args.alpha,
-        batch_size: args.batch_size,
-        seed: args.seed,
-        threads,
-        pipeline: args.pipeline,
-        ..TrainConfig::default()
+    let config = match &args.from_checkpoint {
+        Some(dir) => TrainConfig {
+            seed: args.seed,
+            threads,
+            pipeline: args.pipeline,
+            ..super::train::read_config(&dir.join("config.toml"))?
+        },
+        None => TrainConfig {
+            algo: args.algo,
+            decoupled: args.decoupled,
+            alpha: args.alpha,
+            batch_size: args.batch_size,
+            seed: args.seed,
+            threads,
+            pipeline: args.pipeline,
+            ..TrainConfig::default()
+        },
     };
     config
         .validate()
@@ -108,13 +121,23 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let proxy = args.proxy.load()?;
     let device = proxy.device();
     let mut trainer = Trainer::new(config.clone(), proxy, device)?;
+    if let Some(dir) = &args.from_checkpoint {
+        // The molecules sampled so far only feed the run's mode and unique counts, not timed here.
+        trainer
+            .restore(dir, &[])
+            .with_context(|| format!("loading the checkpoint of {}", dir.display()))?;
+    }
     let initial = tempfile::tempdir()?;
     trainer.save(initial.path())?;
     println!(
-        "fragflow bench train: {:?}{}, batch {}, {threads} thread(s){}, {} warm-up + {} timed iterations",
-        args.algo,
-        if args.decoupled { " decoupled" } else { "" },
-        args.batch_size,
+        "fragflow bench train: {:?}{}{}, batch {}, {threads} thread(s){}, {} warm-up + {} timed iterations",
+        config.algo,
+        if config.decoupled { " decoupled" } else { "" },
+        match &args.from_checkpoint {
+            Some(dir) => format!(" from {} (step {})", dir.display(), trainer.step()),
+            None => String::new(),
+        },
+        config.batch_size,
         if args.pipeline { ", pipelined" } else { "" },
         args.warmup,
         args.iterations
@@ -144,10 +167,10 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         "seconds", "states", "sample", "reward", "batching", "learn", "total", "traj/s"
     );
     for (i, s) in ours.iter().enumerate() {
-        s.print(&format!("iter {}", i + 1), args.batch_size);
+        s.print(&format!("iter {}", i + 1), config.batch_size);
     }
     let mean = Split::mean(&ours);
-    mean.print("fragflow", args.batch_size);
+    mean.print("fragflow", config.batch_size);
     println!(
         "(fragflow batches states while sampling and learning; peak memory {:.0} MiB)",
         peak_memory_mib().unwrap_or(f64::NAN)
@@ -156,10 +179,10 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     if args.vs_reference {
         let reference = run_reference(&args, &config, &timed, initial.path(), threads)?;
         for (i, s) in reference.iter().enumerate() {
-            s.print(&format!("ref {}", i + 1), args.batch_size);
+            s.print(&format!("ref {}", i + 1), config.batch_size);
         }
         let theirs = Split::mean(&reference);
-        theirs.print("reference", args.batch_size);
+        theirs.print("reference", config.batch_size);
         println!(
             "ratio fragflow / reference trajectories/s: {:.1}x (per state: {:.1}x)",
             theirs.total() / mean.total(),

@@ -158,7 +158,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
 }
 
 /// A TOML run configuration from a file.
-fn read_config(path: &std::path::Path) -> anyhow::Result<TrainConfig> {
+pub(super) fn read_config(path: &std::path::Path) -> anyhow::Result<TrainConfig> {
     let text =
         std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
     TrainConfig::from_toml(&text).with_context(|| format!("parsing {}", path.display()))
