@@ -380,6 +380,24 @@ fn modes_of_the_golden_sample() {
     assert_eq!(report["skipped"][0]["line"], 2);
 }
 
+/// A decoupled-PCL configuration on the MDP of at most 3 fragments, written to `dir/c.toml`.
+fn tiny_decoupled_pcl(
+    dir: &std::path::Path,
+    alpha: f64,
+    batch_size: usize,
+    seed: u64,
+) -> std::path::PathBuf {
+    let config = dir.join("c.toml");
+    std::fs::write(
+        &config,
+        format!(
+            "algo = \"pcl\"\ndecoupled = true\nalpha = {alpha:?}\nmax_frags = 3\nbatch_size = {batch_size}\nseed = {seed}\n"
+        ),
+    )
+    .unwrap();
+    config
+}
+
 /// `bench train --from-checkpoint` times the run's own configuration from its trained weights.
 #[test]
 fn bench_train_starts_from_a_checkpoint() {
@@ -388,12 +406,7 @@ fn bench_train_starts_from_a_checkpoint() {
     };
     let proxy = proxy.to_str().unwrap();
     let dir = tempfile::tempdir().unwrap();
-    let config = dir.path().join("c.toml");
-    std::fs::write(
-        &config,
-        "algo = \"pcl\"\ndecoupled = true\nalpha = 3.0\nmax_frags = 3\nbatch_size = 5\nseed = 2\n",
-    )
-    .unwrap();
+    let config = tiny_decoupled_pcl(dir.path(), 3.0, 5, 2);
     let run = dir.path().join("run");
     let run = run.to_str().unwrap();
     let (_, err, ok) = fragflow(
@@ -469,12 +482,7 @@ fn resume_continues_exactly() {
     };
     let proxy = proxy.to_str().unwrap();
     let dir = tempfile::tempdir().unwrap();
-    let config = dir.path().join("c.toml");
-    std::fs::write(
-        &config,
-        "algo = \"pcl\"\ndecoupled = true\nalpha = 1.0\nmax_frags = 3\nbatch_size = 3\nseed = 5\n",
-    )
-    .unwrap();
+    let config = tiny_decoupled_pcl(dir.path(), 1.0, 3, 5);
     let train = |extra: &[&str]| {
         let mut args = vec!["train", "--proxy", proxy, "--checkpoint-every", "2"];
         args.extend_from_slice(extra);
