@@ -96,23 +96,21 @@ impl Split {
 
 pub fn run(args: Args) -> anyhow::Result<()> {
     let threads = args.proxy.threads.max(1);
-    let config = match &args.from_checkpoint {
-        Some(dir) => TrainConfig {
-            seed: args.seed,
-            threads,
-            pipeline: args.pipeline,
-            ..super::train::read_config(&dir.join("config.toml"))?
-        },
+    let base = match &args.from_checkpoint {
+        Some(dir) => super::train::read_config(&dir.join("config.toml"))?,
         None => TrainConfig {
             algo: args.algo,
             decoupled: args.decoupled,
             alpha: args.alpha,
             batch_size: args.batch_size,
-            seed: args.seed,
-            threads,
-            pipeline: args.pipeline,
             ..TrainConfig::default()
         },
+    };
+    let config = TrainConfig {
+        seed: args.seed,
+        threads,
+        pipeline: args.pipeline,
+        ..base
     };
     config
         .validate()

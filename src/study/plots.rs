@@ -66,12 +66,13 @@ impl Look {
     }
 }
 
-/// The whole image (plot and legend panel) and the part the chart is drawn on. The legend goes
-/// beside the plot, never over it: a sweep's legend is as tall as the curves it would hide.
+/// The whole image, the part the chart is drawn on, and the legend panel on its right. The legend
+/// goes beside the plot, never over it: a sweep's legend is as tall as the curves it would hide.
 fn canvas<'b>(
     path: &'b Path,
     names: &[&str],
 ) -> (
+    DrawingArea<BitMapBackend<'b>, Shift>,
     DrawingArea<BitMapBackend<'b>, Shift>,
     DrawingArea<BitMapBackend<'b>, Shift>,
 ) {
@@ -79,8 +80,8 @@ fn canvas<'b>(
     let legend_width = 60 + 8 * longest as u32;
     let root =
         BitMapBackend::new(path, (PLOT_SIZE.0 + legend_width, PLOT_SIZE.1)).into_drawing_area();
-    let (plot, _) = root.split_horizontally(PLOT_SIZE.0);
-    (root, plot)
+    let (plot, panel) = root.split_horizontally(PLOT_SIZE.0);
+    (root, plot, panel)
 }
 
 /// A group's line through `points`, solid or dashed as its look says.
@@ -102,13 +103,13 @@ fn draw_line<'a, 'b: 'a>(
     Ok(())
 }
 
-/// The legend in the panel right of the plot, one entry per group in order, then the PNG written.
+/// The legend in `panel`, one entry per group in order, then the PNG written.
 fn legend_and_present(
     root: &DrawingArea<BitMapBackend<'_>, Shift>,
+    panel: &DrawingArea<BitMapBackend<'_>, Shift>,
     names: &[&str],
     err: &dyn Fn(&dyn std::fmt::Display) -> PlotError,
 ) -> Result<(), PlotError> {
-    let (_, panel) = root.split_horizontally(PLOT_SIZE.0);
     for (i, name) in names.iter().enumerate() {
         let look = Look::of(i);
         let y = 48 + 22 * i as i32;
@@ -155,7 +156,7 @@ pub fn curves(
         (0.0, 1.0)
     };
     let names: Vec<&str> = groups.iter().map(|(name, _)| *name).collect();
-    let (root, plot) = canvas(path, &names);
+    let (root, plot, panel) = canvas(path, &names);
     root.fill(&WHITE).map_err(|e| err(&e))?;
     let mut chart = ChartBuilder::on(&plot)
         .caption(title, ("sans-serif", 22))
@@ -202,7 +203,7 @@ pub fn curves(
             &err,
         )?;
     }
-    legend_and_present(&root, &names, &err)
+    legend_and_present(&root, &panel, &names, &err)
 }
 
 /// The fraction of molecules per number of fragments, one line per group.
@@ -225,7 +226,7 @@ pub fn fragment_counts(
         .fold(0.05, f64::max)
         * 1.08;
     let names: Vec<&str> = groups.iter().map(|(name, _)| *name).collect();
-    let (root, plot) = canvas(path, &names);
+    let (root, plot, panel) = canvas(path, &names);
     root.fill(&WHITE).map_err(|e| err(&e))?;
     let mut chart = ChartBuilder::on(&plot)
         .caption(title, ("sans-serif", 22))
@@ -259,7 +260,7 @@ pub fn fragment_counts(
             )
             .map_err(|e| err(&e))?;
     }
-    legend_and_present(&root, &names, &err)
+    legend_and_present(&root, &panel, &names, &err)
 }
 
 #[cfg(test)]
