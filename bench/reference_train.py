@@ -45,13 +45,13 @@ def mlp(n_in, n_hid, n_out, n_layer):
 
 
 class GraphTransformer(nn.Module):
-    def __init__(self):
+    def __init__(self, genconv_bias):
         super().__init__()
         self.x2h = mlp(NUM_FRAGS + 1, D, D, 2)
         self.e2h = mlp(2 * (MAX_STEMS + 1), D, D, 2)
         self.c2h = mlp(COND, D, D, 2)
         self.graph2emb = nn.ModuleList(sum([[
-            gnn.GENConv(D, D, num_layers=1, aggr="add", norm=None, bias=True),
+            gnn.GENConv(D, D, num_layers=1, aggr="add", norm=None, bias=genconv_bias),
             gnn.TransformerConv(2 * D, D, edge_dim=D, heads=HEADS),
             nn.Linear(HEADS * D, D),
             gnn.LayerNorm(D, affine=False),
@@ -84,9 +84,9 @@ class GraphTransformer(nn.Module):
 
 
 class GraphTransformerGFN(nn.Module):
-    def __init__(self):
+    def __init__(self, genconv_bias=True):
         super().__init__()
-        self.transf = GraphTransformer()
+        self.transf = GraphTransformer(genconv_bias)
         self.emb2stop = nn.Linear(2 * D, 1)
         self.emb2add_node = nn.Linear(D, NUM_FRAGS)
         self.emb2set_edge_attr = nn.Linear(2 * D, 2 * MAX_STEMS)
@@ -294,7 +294,7 @@ def main():
     torch.set_num_threads(args_.threads)
     torch.manual_seed(0)
     dump = json.load(open(args_.batches))
-    model = GraphTransformerGFN()
+    model = GraphTransformerGFN(dump.get("genconv_bias", True))
     out = {"torch": torch.__version__, "threads": args_.threads}
     if "check" in dump:
         out["check"] = check(model, dump)

@@ -60,9 +60,40 @@ pub fn tanimoto(a: &Fingerprint, b: &Fingerprint) -> f64 {
     }
 }
 
+/// The mean Tanimoto similarity over all unordered pairs {i, j}, i ≠ j, of a set of fingerprints
+/// (2 / (n (n − 1)) Σ_{i<j} T(f_i, f_j)): how alike the molecules of one batch are, the diversity
+/// measure beside the mode count. A molecule sampled twice is a pair of similarity 1. None for
+/// fewer than two fingerprints.
+pub fn mean_pairwise_tanimoto(fingerprints: &[Fingerprint]) -> Option<f64> {
+    let n = fingerprints.len();
+    if n < 2 {
+        return None;
+    }
+    let sum: f64 = (0..n)
+        .flat_map(|i| (i + 1..n).map(move |j| (i, j)))
+        .map(|(i, j)| tanimoto(&fingerprints[i], &fingerprints[j]))
+        .sum();
+    Some(sum / (n * (n - 1) / 2) as f64)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn mean_pairwise_tanimoto_averages_the_pairs() {
+        let a = Fingerprint::from_blocks(vec![0b1011], 64);
+        let b = Fingerprint::from_blocks(vec![0b0011], 64);
+        let c = Fingerprint::from_blocks(vec![0b0100], 64);
+        // T(a, b) = 2/3, T(a, c) = 0, T(b, c) = 0.
+        assert_eq!(
+            mean_pairwise_tanimoto(&[a.clone(), b.clone(), c]),
+            Some(2.0 / 9.0)
+        );
+        assert_eq!(mean_pairwise_tanimoto(&[a.clone(), a.clone()]), Some(1.0));
+        assert_eq!(mean_pairwise_tanimoto(&[a]), None);
+        assert_eq!(mean_pairwise_tanimoto(&[]), None);
+    }
 
     #[test]
     fn tanimoto_counts_common_over_union() {

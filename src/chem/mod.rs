@@ -16,7 +16,7 @@ mod molecule;
 mod templates;
 
 pub use error::ChemError;
-pub use fingerprint::{tanimoto, Fingerprint};
+pub use fingerprint::{mean_pairwise_tanimoto, tanimoto, Fingerprint};
 pub use molecule::{Atom, Bond, BondType, Hybridization, Molecule};
 pub use templates::FragmentTemplates;
 

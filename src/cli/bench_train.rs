@@ -234,7 +234,7 @@ fn initial_log_probs(
     trajectories: &[Trajectory],
 ) -> anyhow::Result<(Vec<f32>, f64)> {
     let mut vars = VarStore::new(tch::Device::Cpu);
-    let net = GraphTransformerGfn::new(&vars.root());
+    let net = GraphTransformerGfn::with_config(&vars.root(), config.network());
     vars.load(weights)?;
     let batch = TrajectoryBatch::new(trajectories, vec![0.0; trajectories.len()]);
     let pb = PolicyBatch::new(mdp, &batch.states);
@@ -290,6 +290,7 @@ fn run_reference(
         "algo": config.algo,
         "decoupled": config.decoupled,
         "alpha": config.alpha,
+        "genconv_bias": config.genconv_bias,
         "iterations": iterations,
         "check": {
             "weights": initial.join("model.safetensors"),

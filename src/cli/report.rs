@@ -36,6 +36,12 @@ const FIGURES: [(&str, &str); 4] = [
     ),
 ];
 
+/// The figure of studies whose runs logged the batch similarity (older committed studies did not).
+const SIMILARITY_FIGURE: (&str, &str) = (
+    "batch_similarity.png",
+    "Mean pairwise Tanimoto similarity of a batch's molecules against trajectories sampled",
+);
+
 pub fn run(args: Args) -> anyhow::Result<()> {
     let report = Report::load(&args.dir)
         .with_context(|| format!("reading the study in {}", args.dir.display()))?;
@@ -95,11 +101,22 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         "Fragments per molecule, last quarter of training (all seeds)",
         &fractions,
     )?;
+    let mut figures = FIGURES.to_vec();
+    if report.has_batch_similarity() {
+        curve(
+            SIMILARITY_FIGURE.0,
+            "Similarity within a batch (mean pairwise Tanimoto)",
+            "mean pairwise Tanimoto (10-iteration mean)",
+            |m| m.batch_similarity.unwrap_or(f64::NAN),
+            10,
+        )?;
+        figures.push(SIMILARITY_FIGURE);
+    }
     let path = out.join("report.md");
-    std::fs::write(&path, report.markdown(&FIGURES))
+    std::fs::write(&path, report.markdown(&figures))
         .with_context(|| format!("writing {}", path.display()))?;
     println!("{}", report.group_table());
-    eprintln!("wrote {} and {} figures", path.display(), FIGURES.len());
+    eprintln!("wrote {} and {} figures", path.display(), figures.len());
     Ok(())
 }
 

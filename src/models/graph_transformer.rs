@@ -3,7 +3,7 @@
 //! GENConv + TransformerConv with FiLM conditioning, and the Stop / AddNode / SetEdgeAttr / logZ heads.
 //!
 //! Per layer ℓ, with graph LayerNorm GLN over all nodes and features of a graph:
-//!   h = GLN(o);  a = W_g (h_k + Σ_{j→k} [ReLU(h_j + e_jk) + 1e-7]) + b_g
+//!   h = GLN(o);  a = W_g (h_k + Σ_{j→k} [ReLU(h_j + e_jk) + 1e-7]) + b_g   (b_g optional)
 //!   t = TransformerConv([h, a]) (2 heads of 128, edge embedding added to keys and values, skip)
 //!   o ← o + L(t) ⊙ scale + shift   with (scale, shift) = S(c) of the graph's conditioning embedding
 //!   o ← o + FF(GLN(o))
@@ -29,6 +29,10 @@ pub struct GraphTransformerConfig {
     pub num_emb: i64,
     pub num_layers: usize,
     pub num_heads: i64,
+    /// Whether GENConv's linear layer has its bias b_g. PyG 2.0.3 (the reference's pinned
+    /// requirement, and the spec) builds it with one; PyG 2.3 (the release of the torch 1.13 its
+    /// run instructions name) without (`GENConv(bias=False)`): the paper's code has run with both.
+    pub genconv_bias: bool,
 }
 
 impl Default for GraphTransformerConfig {
@@ -37,6 +41,7 @@ impl Default for GraphTransformerConfig {
             num_emb: NUM_EMB,
             num_layers: NUM_LAYERS,
             num_heads: NUM_HEADS,
+            genconv_bias: true,
         }
     }
 }
@@ -163,7 +168,7 @@ impl GraphTransformerGfn {
                 let p = p / "layers" / l.to_string();
                 let hc = config.num_heads * d;
                 Layer {
-                    gen: lin(&p / "gen", d, d),
+                    gen: linear_layer(&p / "gen", d, d, config.genconv_bias),
                     q: lin(&p / "q", 2 * d, hc),
                     k: lin(&p / "k", 2 * d, hc),
                     v: lin(&p / "v", 2 * d, hc),
@@ -569,12 +574,36 @@ mod tests {
         );
     }
 
+    /// The paper's network of either GENConv variant.
+    fn network(vs: &nn::VarStore, genconv_bias: bool) -> GraphTransformerGfn {
+        let config = GraphTransformerConfig {
+            genconv_bias,
+            ..GraphTransformerConfig::default()
+        };
+        GraphTransformerGfn::with_config(&vs.root(), config)
+    }
+
+    /// policy-network.md §5: 2,242,391 with GENConv's bias (PyG 2.0.3); without it (PyG 2.3) each
+    /// of the 4 layers has 128 fewer, and no other tensor changes.
     #[test]
     fn parameter_count_is_the_spec_s() {
-        let vs = nn::VarStore::new(Device::Cpu);
-        let _net = GraphTransformerGfn::new(&vs.root());
-        assert_eq!(count(&vs, ""), 2_242_391);
-        assert_eq!(count(&vs, "log_z"), 74_497);
+        let with = nn::VarStore::new(Device::Cpu);
+        let _net = network(&with, true);
+        assert_eq!(count(&with, ""), 2_242_391);
+        assert_eq!(count(&with, "log_z"), 74_497);
+        let without = nn::VarStore::new(Device::Cpu);
+        let _net = network(&without, false);
+        assert_eq!(count(&without, ""), 2_242_391 - 4 * 128);
+        assert_eq!(count(&without, "log_z"), 74_497);
+        let (with, without) = (with.variables(), without.variables());
+        for (name, t) in &with {
+            let is_gen_bias = name.starts_with("layers.") && name.ends_with(".gen.bias");
+            match without.get(name) {
+                Some(u) => assert_eq!(u.size(), t.size(), "{name}"),
+                None => assert!(is_gen_bias, "{name} is missing without GENConv's bias"),
+            }
+        }
+        assert_eq!(without.len(), with.len() - 4);
     }
 
     fn states(n: usize) -> Vec<State> {
@@ -729,30 +758,80 @@ mod tests {
         }
     }
 
+    /// Both GENConv variants: the oracle's `layer.gen` is the same `nn::Linear`, with or without
+    /// b_g, so the fast pass must add the bias exactly where the oracle does.
     #[test]
     fn forward_is_the_spec_s_edge_by_edge_computation() {
-        tch::manual_seed(5);
-        let vs = nn::VarStore::new(Device::Cpu);
-        let net = GraphTransformerGfn::new(&vs.root());
         let mdp = FragmentMdp::bengio2021();
         // From the empty tree to 9 fragments with stems set on both sides.
         let batch = PolicyBatch::new(&mdp, &states(40));
-        let (fast, spec) = tch::no_grad(|| (net.forward(&batch), spec_forward(&net, &batch)));
-        for (name, a, b) in [
-            ("stop", &fast.stop, &spec.stop),
-            ("add_node", &fast.add_node, &spec.add_node),
-            ("set_edge_attr", &fast.set_edge_attr, &spec.set_edge_attr),
-            ("log_z", &fast.log_z, &spec.log_z),
-            ("graph_out", &fast.graph_out, &spec.graph_out),
-        ] {
-            assert_eq!(a.size(), b.size(), "{name}");
-            let diff = (a - b).abs().max().double_value(&[]);
-            let scale = b.abs().max().double_value(&[]);
-            assert!(
-                diff < 1e-4 * scale.max(1.0),
-                "{name}: {diff} (scale {scale})"
-            );
+        for genconv_bias in [true, false] {
+            tch::manual_seed(5);
+            let vs = nn::VarStore::new(Device::Cpu);
+            let net = network(&vs, genconv_bias);
+            if genconv_bias {
+                // A bias large enough that leaving it out (or adding it twice) shows.
+                tch::no_grad(|| {
+                    for layer in &net.layers {
+                        let _ = layer
+                            .gen
+                            .bs
+                            .as_ref()
+                            .expect("a bias")
+                            .shallow_clone()
+                            .fill_(0.5);
+                    }
+                });
+            }
+            let (fast, spec) = tch::no_grad(|| (net.forward(&batch), spec_forward(&net, &batch)));
+            for (name, a, b) in [
+                ("stop", &fast.stop, &spec.stop),
+                ("add_node", &fast.add_node, &spec.add_node),
+                ("set_edge_attr", &fast.set_edge_attr, &spec.set_edge_attr),
+                ("log_z", &fast.log_z, &spec.log_z),
+                ("graph_out", &fast.graph_out, &spec.graph_out),
+            ] {
+                assert_eq!(a.size(), b.size(), "{name}");
+                let diff = (a - b).abs().max().double_value(&[]);
+                let scale = b.abs().max().double_value(&[]);
+                assert!(
+                    diff < 1e-4 * scale.max(1.0),
+                    "genconv_bias = {genconv_bias}, {name}: {diff} (scale {scale})"
+                );
+            }
         }
+    }
+
+    /// The bias is part of the function: the same weights without it give other logits.
+    #[test]
+    fn genconv_bias_changes_the_output() {
+        let mdp = FragmentMdp::bengio2021();
+        let batch = PolicyBatch::new(&mdp, &states(12));
+        tch::manual_seed(7);
+        let with = nn::VarStore::new(Device::Cpu);
+        let net_with = network(&with, true);
+        let mut without = nn::VarStore::new(Device::Cpu);
+        let net_without = network(&without, false);
+        without
+            .copy(&with)
+            .expect("every tensor of the variant without bias is in the other");
+        let (a, b) = tch::no_grad(|| (net_with.forward(&batch), net_without.forward(&batch)));
+        let diff = (&a.add_node - &b.add_node).abs().max().double_value(&[]);
+        assert!(diff > 1e-3, "the bias changed nothing: {diff}");
+        tch::no_grad(|| {
+            for layer in &net_with.layers {
+                let _ = layer
+                    .gen
+                    .bs
+                    .as_ref()
+                    .expect("a bias")
+                    .shallow_clone()
+                    .zero_();
+            }
+        });
+        let a = tch::no_grad(|| net_with.forward(&batch));
+        let diff = (&a.add_node - &b.add_node).abs().max().double_value(&[]);
+        assert!(diff < 1e-5, "a zero bias is no bias: {diff}");
     }
 
     /// The backward pass of the fast forward (in-place activations, scatters into fresh tensors,

@@ -35,6 +35,9 @@ pub struct RunRequest {
     /// Flat-reward threshold of the primary mode count.
     pub threshold: Option<f64>,
     pub max_frags: Option<usize>,
+    /// GENConv's linear layer with its bias (PyG 2.0.3) or without (PyG 2.3); see the training
+    /// config's `genconv_bias`.
+    pub genconv_bias: Option<bool>,
 }
 
 impl RunRequest {
@@ -55,6 +58,7 @@ impl RunRequest {
             batch_size: self.batch_size.unwrap_or(d.batch_size),
             mode_threshold: self.threshold.unwrap_or(d.mode_threshold),
             max_frags: self.max_frags.unwrap_or(d.max_frags),
+            genconv_bias: self.genconv_bias.unwrap_or(d.genconv_bias),
             ..d
         };
         if config.batch_size > MAX_BATCH {

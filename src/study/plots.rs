@@ -142,6 +142,16 @@ pub fn curves(
     groups: &[(&str, Band)],
 ) -> Result<(), PlotError> {
     let err = plot_error(path);
+    // Steps where a metric is undefined (NaN) are left out of the line and the band.
+    let groups: Vec<(&str, Band)> = groups
+        .iter()
+        .map(|(name, band)| {
+            let finite = |p: &&(f64, f64, f64, f64)| {
+                p.0.is_finite() && p.1.is_finite() && p.2.is_finite() && p.3.is_finite()
+            };
+            (*name, band.iter().filter(finite).copied().collect())
+        })
+        .collect();
     let points = groups.iter().flat_map(|(_, b)| b.iter());
     let x_max = points.clone().map(|p| p.0).fold(1.0, f64::max);
     let y_max = points

@@ -45,6 +45,10 @@ pub struct MetricsRow {
     pub unique_molecules: usize,
     pub modes: usize,
     pub modes_0875: usize,
+    /// Absent from runs made before the metric existed (the committed alpha-sweep and paper-sEH
+    /// studies): the report then leaves its table and figure out instead of showing zeros.
+    #[serde(default)]
+    pub batch_similarity: Option<f64>,
     pub sample_s: f64,
     pub reward_s: f64,
     pub learn_s: f64,
@@ -79,6 +83,17 @@ impl RunData {
         let k = (self.metrics.len() / 10).max(1).min(self.metrics.len());
         let tail = &self.metrics[self.metrics.len() - k..];
         tail.iter().map(|m| m.reward_median).sum::<f64>() / k.max(1) as f64
+    }
+
+    /// The mean batch similarity over the last tenth of the steps (the batches that have one), or
+    /// None when the run has no such metric.
+    pub fn final_batch_similarity(&self) -> Option<f64> {
+        let k = (self.metrics.len() / 10).max(1).min(self.metrics.len());
+        let tail: Vec<f64> = self.metrics[self.metrics.len() - k..]
+            .iter()
+            .filter_map(|m| m.batch_similarity)
+            .collect();
+        (!tail.is_empty()).then(|| mean(&tail))
     }
 }
 
@@ -194,6 +209,10 @@ impl Report {
         }
         md.push_str(&self.group_table());
         md.push('\n');
+        if self.has_batch_similarity() {
+            md.push_str(&self.similarity_table());
+            md.push('\n');
+        }
         md.push_str(&self.run_table());
         md.push('\n');
         md.push_str(&self.top_molecules());
@@ -235,6 +254,49 @@ impl Report {
                     &|r| r.trajectories() as f64 / r.train_seconds().max(1e-9),
                     1
                 ),
+            );
+        }
+        md
+    }
+
+    /// Whether every run logged the batch similarity (runs made since the metric exists).
+    pub fn has_batch_similarity(&self) -> bool {
+        !self.runs.is_empty()
+            && self
+                .runs
+                .iter()
+                .all(|r| r.metrics.iter().any(|m| m.batch_similarity.is_some()))
+    }
+
+    /// Diversity within a batch per group: the mean pairwise Tanimoto similarity of a batch's
+    /// molecules, at the steps where a reader compares runs of different lengths (the tenth before
+    /// steps 200 and 400, as the reference-parity issue measured) and over the last tenth.
+    pub fn similarity_table(&self) -> String {
+        let mut md = String::from(
+            "## Diversity within a batch (mean pairwise Tanimoto, IQM across seeds [min, max])\n\n\
+             | method | steps 191–200 | steps 391–400 | last 10% |\n|---|---|---|---|\n",
+        );
+        let window = |r: &RunData, to: usize| {
+            let v: Vec<f64> = r
+                .metrics
+                .iter()
+                .filter(|m| m.step + 10 > to && m.step <= to)
+                .filter_map(|m| m.batch_similarity)
+                .collect();
+            (r.metrics.len() >= to && !v.is_empty()).then(|| mean(&v))
+        };
+        for g in self.groups() {
+            let col = |f: &dyn Fn(&RunData) -> Option<f64>| {
+                let v: Option<Vec<f64>> = g.runs.iter().map(|r| f(r)).collect();
+                v.map_or("–".into(), |v| spread(&v, 3))
+            };
+            let _ = writeln!(
+                md,
+                "| {} | {} | {} | {} |",
+                g.name,
+                col(&|r| window(r, 200)),
+                col(&|r| window(r, 400)),
+                col(&|r| r.final_batch_similarity()),
             );
         }
         md
@@ -318,18 +380,28 @@ pub fn band(group: &Group, value: impl Fn(&MetricsRow) -> f64, smooth: usize) ->
         .collect()
 }
 
+/// The trailing mean over `window` values, as a running sum; NaN values (a metric a batch did not
+/// have) are left out of the window, and a window of NaN only is NaN.
 fn moving_average(values: &[f64], window: usize) -> Vec<f64> {
     let window = window.max(1);
-    let mut sum = 0.0;
+    let (mut sum, mut count) = (0.0, 0usize);
     values
         .iter()
         .enumerate()
         .map(|(i, &v)| {
-            sum += v;
-            if i >= window {
-                sum -= values[i - window];
+            if !v.is_nan() {
+                sum += v;
+                count += 1;
             }
-            sum / (i + 1).min(window) as f64
+            if i >= window && !values[i - window].is_nan() {
+                sum -= values[i - window];
+                count -= 1;
+            }
+            if count == 0 {
+                f64::NAN
+            } else {
+                sum / count as f64
+            }
         })
         .collect()
 }
@@ -435,6 +507,9 @@ mod tests {
             vec![1.0, 2.0, 4.0, 6.0]
         );
         assert_eq!(moving_average(&[1.0, 3.0], 1), vec![1.0, 3.0]);
+        let gaps = moving_average(&[f64::NAN, 2.0, f64::NAN, 4.0, 6.0], 2);
+        assert!(gaps[0].is_nan());
+        assert_eq!(gaps[1..], [2.0, 2.0, 4.0, 5.0]);
     }
 
     #[test]

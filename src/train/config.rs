@@ -1,5 +1,7 @@
 use serde::{Deserialize, Serialize};
 
+use crate::models::GraphTransformerConfig;
+
 /// Which objective trains the network.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
 #[serde(rename_all = "lowercase")]
@@ -27,6 +29,9 @@ pub struct TrainConfig {
     /// Reward exponent: ℓ = β ln r.
     pub beta: f64,
     pub max_frags: usize,
+    /// GENConv's linear layer with its bias b_g (PyG 2.0.3, the spec) or without (PyG 2.3): the
+    /// two networks the paper's code has run as (`GraphTransformerConfig::genconv_bias`).
+    pub genconv_bias: bool,
     pub lr: f64,
     pub z_lr: f64,
     pub weight_decay: f64,
@@ -65,6 +70,7 @@ impl Default for TrainConfig {
             batch_size: 64,
             beta: 32.0,
             max_frags: 9,
+            genconv_bias: true,
             lr: 1e-4,
             z_lr: 1e-4,
             weight_decay: 1e-8,
@@ -145,6 +151,14 @@ impl TrainConfig {
             );
         }
         Ok(())
+    }
+
+    /// The policy network of this run: the paper's size, with or without GENConv's bias.
+    pub fn network(&self) -> GraphTransformerConfig {
+        GraphTransformerConfig {
+            genconv_bias: self.genconv_bias,
+            ..GraphTransformerConfig::default()
+        }
     }
 
     pub fn to_toml(&self) -> String {

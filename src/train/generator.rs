@@ -34,7 +34,7 @@ impl Generator {
             .map_err(|e| TrainError::Config(format!("config.toml: {e}")))?;
         let mdp = FragmentMdp::bengio2021().with_max_frags(config.max_frags)?;
         let mut vars = VarStore::new(device);
-        let net = GraphTransformerGfn::new(&vars.root());
+        let net = GraphTransformerGfn::with_config(&vars.root(), config.network());
         vars.load(dir.join("sampling_model.safetensors"))?;
         let builder = MoleculeBuilder::new(mdp.library()).map_err(EnvError::from)?;
         Ok(Generator {

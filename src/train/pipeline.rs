@@ -17,7 +17,7 @@ use tch::{Device, Tensor};
 
 use super::{sample_trajectories, TrainError};
 use crate::env::{FragmentMdp, Trajectory};
-use crate::models::GraphTransformerGfn;
+use crate::models::{GraphTransformerConfig, GraphTransformerGfn};
 
 /// What the sampler thread is asked for: `n` trajectories from these weights with this seed.
 struct Request {
@@ -38,13 +38,13 @@ pub struct BackgroundSampler {
 }
 
 impl BackgroundSampler {
-    pub fn start(mdp: FragmentMdp, device: Device) -> Self {
+    pub fn start(mdp: FragmentMdp, network: GraphTransformerConfig, device: Device) -> Self {
         let (requests, inbox) = channel::<Request>();
         let (outbox, results) = channel::<Batch>();
         let thread = std::thread::spawn(move || {
             crate::models::flush_denormals();
             let vars = VarStore::new(device);
-            let net = GraphTransformerGfn::new(&vars.root());
+            let net = GraphTransformerGfn::with_config(&vars.root(), network);
             // Shallow handles on the network's own storage.
             let mut own = vars.variables();
             for request in inbox {

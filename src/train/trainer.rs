@@ -10,6 +10,7 @@ use super::adam::{Adam, GroupConfig};
 use super::pipeline::BackgroundSampler;
 use super::score::score_trajectories;
 use super::{sample_trajectories, Algo, ModeTracker, TrainConfig};
+use crate::chem::mean_pairwise_tanimoto;
 use crate::env::{EnvError, FragmentMdp, MoleculeBuilder, PolicyBatch, Trajectory, TreeRecord};
 use crate::models::objectives::{
     one_step_sql_loss, path_consistency_loss, trajectory_balance_loss, SqlConfig, TrajectoryBatch,
@@ -69,6 +70,9 @@ pub struct IterationMetrics {
     pub modes: usize,
     pub modes_0875: usize,
     pub modes_1: usize,
+    /// The mean RDKit-fingerprint Tanimoto similarity over the pairs of the batch's valid molecules
+    /// (`mean_pairwise_tanimoto`); None (null) with fewer than two. Lower is more diverse.
+    pub batch_similarity: Option<f64>,
     /// (state, action) pairs learned from: the batch's total trajectory length.
     pub states: usize,
     /// Seconds sampling (with `pipeline`, waiting for the sampler thread), scoring, learning.
@@ -113,9 +117,10 @@ impl Trainer {
         tch::set_num_threads(config.threads.max(1) as i32);
         let mdp = FragmentMdp::bengio2021().with_max_frags(config.max_frags)?;
         let vars = nn::VarStore::new(device);
-        let net = GraphTransformerGfn::new(&vars.root());
+        let net = GraphTransformerGfn::with_config(&vars.root(), config.network());
         let mut sampling_vars = nn::VarStore::new(device);
-        let sampling_net = GraphTransformerGfn::new(&sampling_vars.root());
+        let sampling_net =
+            GraphTransformerGfn::with_config(&sampling_vars.root(), config.network());
         sampling_vars.copy(&vars)?;
         let groups = vec![
             GroupConfig {
@@ -191,7 +196,11 @@ impl Trainer {
             ));
         }
         if self.pipeline.is_none() {
-            let sampler = BackgroundSampler::start(self.mdp.clone(), self.vars.device());
+            let sampler = BackgroundSampler::start(
+                self.mdp.clone(),
+                self.config.network(),
+                self.vars.device(),
+            );
             sampler.request(
                 &self.sampling_vars,
                 self.sampling_seed(self.step),
@@ -219,7 +228,7 @@ impl Trainer {
         let t0 = Instant::now();
         let trajs = self.next_batch()?;
         let t1 = Instant::now();
-        let (samples, new_modes) = self.score(&trajs);
+        let (samples, new_modes, batch_similarity) = self.score(&trajs);
         let log_rewards: Vec<f32> = samples
             .iter()
             .map(|s| {
@@ -260,6 +269,7 @@ impl Trainer {
             modes: self.modes[0].len(),
             modes_0875: self.modes[1].len(),
             modes_1: self.modes[2].len(),
+            batch_similarity,
             states,
             sample_s: (t1 - t0).as_secs_f64(),
             reward_s: (t2 - t1).as_secs_f64(),
@@ -359,26 +369,31 @@ impl Trainer {
         Ok((loss_value, log_z, total_states))
     }
 
-    /// Rewards of the terminal molecules (flat reward 0 for a tree that is not a valid molecule), and
-    /// the running unique-molecule and mode counts.
-    fn score(&mut self, trajs: &[Trajectory]) -> (Vec<Sample>, Vec<(f64, String, f64)>) {
+    /// Rewards of the terminal molecules (flat reward 0 for a tree that is not a valid molecule),
+    /// the running unique-molecule and mode counts, and the batch's mean pairwise similarity.
+    fn score(
+        &mut self,
+        trajs: &[Trajectory],
+    ) -> (Vec<Sample>, Vec<(f64, String, f64)>, Option<f64>) {
         let scored =
             score_trajectories(&self.mdp, &self.builder, &self.proxy, trajs, self.step + 1);
         let mut new_modes = Vec::new();
         let mut samples = Vec::with_capacity(scored.len());
+        let mut fingerprints = Vec::with_capacity(scored.len());
         for (sample, fingerprint) in scored {
             self.trajectories += 1;
-            if let Some(fp) = &fingerprint {
+            if let Some(fp) = fingerprint {
                 self.seen.insert(sample.smiles.clone());
                 for m in &mut self.modes {
-                    if m.offer(sample.reward, fp) {
+                    if m.offer(sample.reward, &fp) {
                         new_modes.push((m.threshold, sample.smiles.clone(), sample.reward));
                     }
                 }
+                fingerprints.push(fp);
             }
             samples.push(sample);
         }
-        (samples, new_modes)
+        (samples, new_modes, mean_pairwise_tanimoto(&fingerprints))
     }
 
     /// lr_k = lr_0 · 2^(−k / lr_decay) for both groups, k = completed updates.
