@@ -21,26 +21,61 @@ pub struct Scored {
     pub reward: f32,
 }
 
-/// Reads the SMILES of one input line: a bare SMILES (the first whitespace-separated field, as in
-/// .smi files), or a JSON object with a `smiles` field (e.g. a line written by `fragflow assemble`).
-pub fn smiles_of_line(line: &str) -> Result<String, String> {
-    let line = line.trim();
-    if line.is_empty() {
+/// One input line's molecule: its SMILES, and the name a `SMILES name` line or a JSON `name` field
+/// gives it (returned with the score, never dropped).
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct InputLine {
+    pub smiles: String,
+    pub name: Option<String>,
+}
+
+/// Reads one input line, taken whole:
+/// * a JSON object (a line starting with `{`, e.g. written by `fragflow assemble`): its string field
+///   `smiles`, exactly as given, and its string field `name` if it has one;
+/// * otherwise the line is one SMILES, whole; with `names` (the SMILES file convention of `.smi`
+///   files) it is `SMILES<space or tab>name`: the SMILES ends at the first space or tab, and the
+///   rest after the separating spaces and tabs, spaces included, is the name.
+///
+/// Nothing is cut silently: without `names`, a line with a space or tab is an error that says so.
+pub fn smiles_of_line(line: &str, names: bool) -> Result<InputLine, String> {
+    if line.trim().is_empty() {
         return Err("empty line".into());
     }
-    if !line.starts_with('{') {
-        return Ok(line
-            .split_whitespace()
-            .next()
-            .unwrap_or_default()
-            .to_owned());
+    if line.trim_start().starts_with('{') {
+        let value: serde_json::Value =
+            serde_json::from_str(line).map_err(|e| format!("malformed JSON: {e}"))?;
+        let name = match value.get("name") {
+            None | Some(serde_json::Value::Null) => None,
+            Some(serde_json::Value::String(s)) => Some(s.clone()),
+            Some(other) => return Err(format!("the field `name` must be a string, got {other}")),
+        };
+        return match (value.get("smiles"), value.get("error")) {
+            (Some(serde_json::Value::String(s)), _) => Ok(InputLine {
+                smiles: s.clone(),
+                name,
+            }),
+            (_, Some(error)) => Err(format!("the input line is an error record: {error}")),
+            _ => Err("the JSON object has no string field `smiles`".into()),
+        };
     }
-    let value: serde_json::Value =
-        serde_json::from_str(line).map_err(|e| format!("malformed JSON: {e}"))?;
-    match (value.get("smiles"), value.get("error")) {
-        (Some(serde_json::Value::String(s)), _) => Ok(s.clone()),
-        (_, Some(error)) => Err(format!("the input line is an error record: {error}")),
-        _ => Err("the JSON object has no string field `smiles`".into()),
+    let separator = line.find([' ', '\t']);
+    match (separator, names) {
+        (None, _) => Ok(InputLine {
+            smiles: line.to_owned(),
+            name: None,
+        }),
+        (Some(at), false) => Err(format!(
+            "the line has a space or tab at character {}: a line is one SMILES; for \
+             `SMILES name` lines (a .smi file) pass --names",
+            line[..at].chars().count() + 1
+        )),
+        (Some(at), true) => {
+            let name = line[at..].trim_start_matches([' ', '\t']);
+            Ok(InputLine {
+                smiles: line[..at].to_owned(),
+                name: (!name.is_empty()).then(|| name.to_owned()),
+            })
+        }
     }
 }
 
@@ -103,17 +138,45 @@ mod tests {
 
     #[test]
     fn input_lines() {
-        assert_eq!(smiles_of_line("CCO ethanol\n").unwrap(), "CCO");
+        let line = |smiles: &str, name: Option<&str>| {
+            Ok(InputLine {
+                smiles: smiles.into(),
+                name: name.map(Into::into),
+            })
+        };
+        assert_eq!(smiles_of_line("CCO", false), line("CCO", None));
+        assert_eq!(smiles_of_line("CCO", true), line("CCO", None));
         assert_eq!(
-            smiles_of_line(r#"{"smiles": "c1ccccc1", "x": 1}"#).unwrap(),
-            "c1ccccc1"
+            smiles_of_line("CCO ethanol, 95 %", true),
+            line("CCO", Some("ethanol, 95 %"))
         );
-        assert!(smiles_of_line("   ").unwrap_err().contains("empty"));
-        assert!(smiles_of_line(r#"{"line": 3, "error": "bad"}"#)
+        assert_eq!(
+            smiles_of_line("CCO\t\tjunk", true),
+            line("CCO", Some("junk"))
+        );
+        assert_eq!(smiles_of_line("CCO ", true), line("CCO", None));
+        let err = smiles_of_line("CCO ethanol", false).unwrap_err();
+        assert!(
+            err.contains("character 4") && err.contains("--names"),
+            "{err}"
+        );
+        // Not a separator: left in the SMILES, which then fails to parse as a whole.
+        assert_eq!(smiles_of_line("CC\u{a0}O", true), line("CC\u{a0}O", None));
+        assert_eq!(
+            smiles_of_line(r#"{"smiles": "c1ccccc1", "x": 1}"#, false),
+            line("c1ccccc1", None)
+        );
+        assert_eq!(
+            smiles_of_line(r#"{"smiles": "CCO c1ccccc1", "name": "two"}"#, true),
+            line("CCO c1ccccc1", Some("two"))
+        );
+        assert!(smiles_of_line("   ", false).unwrap_err().contains("empty"));
+        assert!(smiles_of_line(r#"{"line": 3, "error": "bad"}"#, false)
             .unwrap_err()
             .contains("error record"));
-        assert!(smiles_of_line(r#"{"smiles": 3}"#).is_err());
-        assert!(smiles_of_line("{not json")
+        assert!(smiles_of_line(r#"{"smiles": 3}"#, false).is_err());
+        assert!(smiles_of_line(r#"{"smiles": "C", "name": 3}"#, false).is_err());
+        assert!(smiles_of_line("{not json", false)
             .unwrap_err()
             .contains("malformed JSON"));
     }

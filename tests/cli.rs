@@ -173,7 +173,11 @@ fn score_writes_one_record_per_line_in_order() {
     assert!((out[0]["proxy_raw"].as_f64().unwrap() - 0.02731).abs() < 1e-4);
     assert!(out[1]["error"].as_str().unwrap().contains("does not parse"));
     assert_eq!(out[2]["error"], "empty line");
-    assert!((out[3]["proxy_raw"].as_f64().unwrap() - 0.92876).abs() < 1e-4);
+    assert!(
+        out[3]["error"].as_str().unwrap().contains("--names"),
+        "a line is one SMILES unless --names: {}",
+        out[3]
+    );
     let long = out[4]["error"].as_str().unwrap();
     assert!(
         long.len() < 300 && long.contains("100000 characters"),
@@ -198,6 +202,71 @@ fn score_writes_one_record_per_line_in_order() {
     assert_eq!(rows[0], "line,smiles,proxy_raw,reward,error");
     assert!(rows[1].starts_with("1,CCO,0.0273"));
     assert!(rows[2].starts_with("2,,,,") && rows[2].contains("does not parse"));
+}
+
+/// Input that RDKit alone reads as a prefix (a NUL, non-ASCII characters, a space or a tab end its
+/// SMILES) is an error in its place, as text lines and as JSONL; `--names` reads `SMILES name`
+/// lines and returns the name.
+#[test]
+fn score_refuses_what_is_not_one_whole_smiles() {
+    let Some(proxy) = common::proxy_dir() else {
+        return;
+    };
+    let proxy = proxy.to_str().unwrap();
+    let inputs = [
+        "c1ccccc1\u{0}O",
+        "CCéO",
+        "CC\u{a0}O",
+        "CCO c1ccccc1",
+        "CCO\tjunk",
+        "CéC",
+    ];
+    let text: String = inputs.iter().map(|s| format!("{s}\n")).collect();
+    let jsonl: String = inputs
+        .iter()
+        .map(|s| format!("{}\n", json!({ "smiles": s })))
+        .collect();
+    for input in [text, jsonl] {
+        let (out, err, ok) = fragflow(&["score", "--proxy", proxy], &format!("{input}CCO\n"));
+        assert!(ok, "{err}");
+        let out = lines(&out);
+        assert_eq!(out.len(), inputs.len() + 1);
+        for (k, record) in out[..inputs.len()].iter().enumerate() {
+            assert_eq!(record["line"], k + 1);
+            assert!(
+                record["error"].is_string() && record.get("smiles").is_none(),
+                "{:?} was scored: {record}",
+                inputs[k]
+            );
+        }
+        assert_eq!(out[inputs.len()]["smiles"], "CCO");
+    }
+    let (out, err, ok) = fragflow(
+        &["score", "--proxy", proxy, "--names"],
+        "c1ccccc1 benzene\nCCO\tethanol, 95 %\nCéC name\nCCO\n",
+    );
+    assert!(ok, "{err}");
+    let out = lines(&out);
+    assert_eq!(
+        (&out[0]["smiles"], &out[0]["name"]),
+        (&json!("c1ccccc1"), &json!("benzene"))
+    );
+    assert!((out[0]["proxy_raw"].as_f64().unwrap() - 0.92876).abs() < 1e-4);
+    assert_eq!(out[1]["name"], "ethanol, 95 %");
+    assert!(out[2]["error"].as_str().unwrap().contains("U+00E9"));
+    assert_eq!(
+        out[2]["name"], "name",
+        "the name of a line in error is kept too"
+    );
+    assert!(out[3].get("name").is_none());
+    let (csv, _, ok) = fragflow(
+        &["score", "--proxy", proxy, "--names", "--format", "csv"],
+        "CCO ethanol\n",
+    );
+    assert!(ok);
+    let rows: Vec<&str> = csv.lines().collect();
+    assert_eq!(rows[0], "line,name,smiles,proxy_raw,reward,error");
+    assert!(rows[1].starts_with("1,ethanol,CCO,0.0273"), "{}", rows[1]);
 }
 
 #[test]

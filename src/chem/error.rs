@@ -5,6 +5,16 @@ use thiserror::Error;
 pub enum ChemError {
     #[error("empty SMILES")]
     EmptySmiles,
+    #[error(
+        "invalid SMILES {smiles:?}: {found} at character {position} is not part of a SMILES \
+         (a SMILES is printable ASCII without spaces); give one whole SMILES"
+    )]
+    NotOneSmiles {
+        smiles: String,
+        /// 1-based, in characters.
+        position: usize,
+        found: String,
+    },
     #[error("invalid SMILES {smiles:?}: the syntax does not parse")]
     SmilesSyntax { smiles: String },
     #[error("invalid SMILES {smiles:?}: {reason}")]

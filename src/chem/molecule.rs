@@ -137,10 +137,26 @@ pub struct Molecule {
 
 impl Molecule {
     /// Parses and sanitises a SMILES string (RDKit's `MolFromSmiles`).
+    ///
+    /// The string must be one whole SMILES: every character printable ASCII (`!` to `~`). RDKit's
+    /// parser stops at the first space, tab or NUL (the rest of a `.smi` line is the molecule's
+    /// name) and at some non-ASCII bytes, and would quietly return the molecule of a prefix:
+    /// `CCO c1ccccc1` as ethanol, `CCéO` as ethane. Such input is refused instead.
     pub fn from_smiles(smiles: &str) -> Result<Self, ChemError> {
         silence_rdkit();
         if smiles.trim().is_empty() {
             return Err(ChemError::EmptySmiles);
+        }
+        if let Some((position, c)) = smiles
+            .chars()
+            .enumerate()
+            .find(|(_, c)| !c.is_ascii_graphic())
+        {
+            return Err(ChemError::NotOneSmiles {
+                smiles: abbreviate(smiles),
+                position: position + 1,
+                found: describe_character(c),
+            });
         }
         let_cxx_string!(cxx_smiles = smiles);
         let mol = ro_mol_ffi::smiles_to_mol(&cxx_smiles).map_err(|e| ChemError::Sanitization {
@@ -227,6 +243,19 @@ impl Molecule {
 
 /// The input as error messages quote it: whole up to 80 characters, else its start and its length (a
 /// 100 kB garbage line must not come back as a 100 kB error).
+/// A character that cannot be in a SMILES, named so that an invisible one can be found.
+fn describe_character(c: char) -> String {
+    match c {
+        ' ' => "a space".into(),
+        '\t' => "a tab".into(),
+        '\n' | '\r' => "a line break".into(),
+        '\0' => "a NUL byte".into(),
+        c if c.is_control() => format!("control character U+{:04X}", c as u32),
+        c if c.is_whitespace() => format!("a non-ASCII space (U+{:04X})", c as u32),
+        c => format!("non-ASCII character {c:?} (U+{:04X})", c as u32),
+    }
+}
+
 fn abbreviate(smiles: &str) -> String {
     const SHOWN: usize = 80;
     match smiles.char_indices().nth(SHOWN) {
@@ -266,6 +295,42 @@ mod tests {
                 .filter(|b| b.kind == BondType::Aromatic)
                 .count(),
             6
+        );
+    }
+
+    /// What RDKit alone would read as a prefix (`c1ccccc1`, `CC`, `CC`, `CCO`, `CCO`, `C`) is an
+    /// error naming the offending character.
+    #[test]
+    fn only_one_whole_smiles_is_read() {
+        for (input, found, position) in [
+            ("c1ccccc1\u{0}O", "a NUL byte", 9),
+            ("CCéO", "non-ASCII character 'é' (U+00E9)", 3),
+            ("CC\u{a0}O", "a non-ASCII space (U+00A0)", 3),
+            ("CCO c1ccccc1", "a space", 4),
+            ("CCO\tjunk", "a tab", 4),
+            ("CéC", "non-ASCII character 'é' (U+00E9)", 2),
+            ("CCO\n", "a line break", 4),
+            (" CCO", "a space", 1),
+            ("C\u{7}C", "control character U+0007", 2),
+        ] {
+            let err = Molecule::from_smiles(input).unwrap_err();
+            assert_eq!(
+                err,
+                ChemError::NotOneSmiles {
+                    smiles: input.to_owned(),
+                    position,
+                    found: found.to_owned(),
+                },
+                "{input:?}"
+            );
+            assert!(err.to_string().contains(found), "{err}");
+        }
+        // Every printable ASCII character is left to RDKit's own grammar.
+        assert_eq!(
+            Molecule::from_smiles("[13CH3][C@@H](O)C(=O)[O-]")
+                .unwrap()
+                .canonical_smiles(),
+            "[13CH3][C@@H](O)C(=O)[O-]"
         );
     }
 

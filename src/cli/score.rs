@@ -2,7 +2,7 @@ use std::io::{BufWriter, Stdout, Write};
 use std::path::PathBuf;
 
 use anyhow::Context;
-use fragflow::scoring::{score_smiles, smiles_of_line, Scored, DEFAULT_BATCH};
+use fragflow::scoring::{score_smiles, smiles_of_line, InputLine, Scored, DEFAULT_BATCH};
 use serde_json::json;
 
 use super::proxy::ProxyArgs;
@@ -15,9 +15,14 @@ enum Format {
 
 #[derive(Debug, clap::Args)]
 pub struct Args {
-    /// Input: one SMILES per line, or JSONL with a `smiles` field (default: standard input).
+    /// Input: one SMILES per line, or JSONL with a `smiles` (and optional `name`) field (default:
+    /// standard input). A line is one whole SMILES; anything else on it is an error for that line.
     #[arg(long)]
     input: Option<PathBuf>,
+    /// Lines are `SMILES<space or tab>name`, as in .smi files: the SMILES ends at the first space
+    /// or tab, the rest of the line is the molecule's name, returned as `name` with its score.
+    #[arg(long)]
+    names: bool,
     #[arg(long, value_enum, default_value = "jsonl")]
     format: Format,
     /// Molecules per forward pass.
@@ -38,27 +43,26 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         Some(bytes) => super::progress_bar(bytes, "bytes"),
         None => indicatif::ProgressBar::new_spinner(),
     };
-    let mut out = Output::new(args.format)?;
+    let mut out = Output::new(args.format, args.names)?;
     let (mut line_no, mut bytes_read) = (0, 0);
     loop {
         let chunk = super::lines::read_chunk(&mut reader, CHUNK, &mut line_no, &mut bytes_read)?;
         if chunk.is_empty() {
             break;
         }
-        let inputs: Vec<(usize, Result<String, String>)> = chunk
+        let inputs: Vec<(usize, Result<InputLine, String>)> = chunk
             .into_iter()
-            .map(|(k, text)| (k, text.and_then(|t| smiles_of_line(&t))))
+            .map(|(k, text)| (k, text.and_then(|t| smiles_of_line(&t, args.names))))
             .collect();
         let smiles: Vec<String> = inputs
             .iter()
-            .filter_map(|(_, s)| s.as_ref().ok().cloned())
+            .filter_map(|(_, s)| s.as_ref().ok().map(|l| l.smiles.clone()))
             .collect();
         let mut scored = score_smiles(&proxy, &smiles, args.batch).into_iter();
         for (k, input) in inputs {
-            out.write(
-                k,
-                input.and_then(|_| scored.next().expect("one score per SMILES")),
-            )?;
+            let name = input.as_ref().ok().and_then(|l| l.name.clone());
+            let result = input.and_then(|_| scored.next().expect("one score per SMILES"));
+            out.write(k, name, result)?;
         }
         bar.set_position(bytes_read);
     }
@@ -66,46 +70,75 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     out.flush()
 }
 
-/// Records in the chosen format on standard output.
+/// Records in the chosen format on standard output; with `--names`, each carries its line's name.
 enum Output {
     Jsonl(BufWriter<Stdout>),
-    Csv(Box<csv::Writer<Stdout>>),
+    Csv {
+        writer: Box<csv::Writer<Stdout>>,
+        names: bool,
+    },
 }
 
 impl Output {
-    fn new(format: Format) -> anyhow::Result<Self> {
+    fn new(format: Format, names: bool) -> anyhow::Result<Self> {
         Ok(match format {
             Format::Jsonl => Output::Jsonl(BufWriter::new(std::io::stdout())),
             Format::Csv => {
-                let mut w = csv::Writer::from_writer(std::io::stdout());
-                w.write_record(["line", "smiles", "proxy_raw", "reward", "error"])?;
-                Output::Csv(Box::new(w))
+                let mut writer = csv::Writer::from_writer(std::io::stdout());
+                let mut header = vec!["line", "smiles", "proxy_raw", "reward", "error"];
+                if names {
+                    header.insert(1, "name");
+                }
+                writer.write_record(header)?;
+                Output::Csv {
+                    writer: Box::new(writer),
+                    names,
+                }
             }
         })
     }
 
-    fn write(&mut self, line: usize, result: Result<Scored, String>) -> anyhow::Result<()> {
-        match (self, result) {
-            (Output::Jsonl(w), Ok(s)) => writeln!(
-                w,
-                "{}",
-                json!({"line": line, "smiles": s.smiles, "proxy_raw": s.proxy_raw, "reward": s.reward})
-            )?,
-            (Output::Jsonl(w), Err(e)) => writeln!(w, "{}", json!({"line": line, "error": e}))?,
-            (Output::Csv(w), Ok(s)) => w.write_record([
-                line.to_string(),
-                s.smiles,
-                s.proxy_raw.to_string(),
-                s.reward.to_string(),
-                String::new(),
-            ])?,
-            (Output::Csv(w), Err(e)) => w.write_record([
-                line.to_string(),
-                String::new(),
-                String::new(),
-                String::new(),
-                e,
-            ])?,
+    fn write(
+        &mut self,
+        line: usize,
+        name: Option<String>,
+        result: Result<Scored, String>,
+    ) -> anyhow::Result<()> {
+        match self {
+            Output::Jsonl(w) => {
+                let mut record = match result {
+                    Ok(s) => {
+                        json!({"line": line, "smiles": s.smiles, "proxy_raw": s.proxy_raw, "reward": s.reward})
+                    }
+                    Err(e) => json!({"line": line, "error": e}),
+                };
+                if let Some(name) = name {
+                    record["name"] = name.into();
+                }
+                writeln!(w, "{record}")?;
+            }
+            Output::Csv { writer, names } => {
+                let mut row = match result {
+                    Ok(s) => vec![
+                        line.to_string(),
+                        s.smiles,
+                        s.proxy_raw.to_string(),
+                        s.reward.to_string(),
+                        String::new(),
+                    ],
+                    Err(e) => vec![
+                        line.to_string(),
+                        String::new(),
+                        String::new(),
+                        String::new(),
+                        e,
+                    ],
+                };
+                if *names {
+                    row.insert(1, name.unwrap_or_default());
+                }
+                writer.write_record(row)?;
+            }
         }
         Ok(())
     }
@@ -113,7 +146,7 @@ impl Output {
     fn flush(&mut self) -> anyhow::Result<()> {
         match self {
             Output::Jsonl(w) => w.flush(),
-            Output::Csv(w) => w.flush(),
+            Output::Csv { writer, .. } => writer.flush(),
         }
         .context("writing to stdout")
     }
