@@ -89,6 +89,7 @@ fn train(
         num_emb: 32,
         num_layers: 2,
         num_heads: 2,
+        ..GraphTransformerConfig::default()
     };
     let net = GraphTransformerGfn::with_config(&vs.root(), config);
     let mut opt = nn::Adam::default().build(&vs, 3e-3).unwrap();

@@ -7,7 +7,9 @@ use std::io::{Read, Write};
 use std::net::TcpListener;
 use std::path::Path;
 
-use fragflow::models::{locate_weights, ProxyError, ProxySource, SehProxy};
+use fragflow::models::{
+    install_weights, locate_weights, ProxyError, ProxySource, SehProxy, ORIGINAL_SHA256,
+};
 
 /// Serves `body` to the next `count` HTTP requests on a loopback port; returns the URL.
 fn serve(body: Vec<u8>, count: usize) -> String {
@@ -116,4 +118,45 @@ fn a_directory_or_a_file_can_be_given() {
         .unwrap_err()
         .to_string();
     assert!(err.contains(".safetensors"), "{err}");
+}
+
+/// `fragflow proxy install` and `POST /api/proxy`: either known file goes into the cache, where the
+/// lookup then finds it without a download; anything else is refused and nothing is written.
+#[test]
+fn known_files_install_into_the_cache_and_others_are_refused() {
+    let Some(dir) = common::proxy_dir() else {
+        return;
+    };
+    let unreachable = "http://127.0.0.1:1/never";
+    for name in [
+        "bengio2021flow_proxy.pkl.gz",
+        "bengio2021flow_proxy.safetensors",
+    ] {
+        let tmp = tempfile::tempdir().unwrap();
+        let cache = tmp.path().join("proxy/best_params.pkl.gz");
+        assert!(locate_weights(None, &cache, unreachable).is_err());
+        let installed = install_weights(&std::fs::read(dir.join(name)).unwrap(), &cache).unwrap();
+        assert!(matches!(installed, ProxySource::Installed(_)));
+        let found = locate_weights(None, &cache, unreachable).unwrap();
+        assert_eq!(found, ProxySource::Cached(installed.path().to_owned()));
+        SehProxy::load(found.path(), tch::Device::Cpu).unwrap();
+        let leftovers: Vec<_> = std::fs::read_dir(cache.parent().unwrap())
+            .unwrap()
+            .map(|e| e.unwrap().file_name())
+            .collect();
+        assert_eq!(leftovers.len(), 1, "{leftovers:?}");
+    }
+    let tmp = tempfile::tempdir().unwrap();
+    let cache = tmp.path().join("proxy/best_params.pkl.gz");
+    let mut tampered = std::fs::read(dir.join("bengio2021flow_proxy.pkl.gz")).unwrap();
+    tampered[100] ^= 1;
+    for bytes in [b"not the weights".to_vec(), tampered] {
+        let err = install_weights(&bytes, &cache).unwrap_err();
+        assert!(
+            matches!(err, ProxyError::UnknownFile { .. })
+                && err.to_string().contains(ORIGINAL_SHA256),
+            "{err}"
+        );
+    }
+    assert!(!tmp.path().join("proxy").exists(), "nothing written");
 }

@@ -8,6 +8,7 @@ use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
 use anyhow::Context;
+use fragflow::models::default_cache_path;
 use fragflow::server::{serve, ServeConfig};
 
 use super::proxy::ProxyArgs;
@@ -32,9 +33,11 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         db: dir.path().join("db.sqlite"),
         data_dir: dir.path().join("data"),
         max_concurrent_runs: 1,
+        max_concurrent_jobs: 1,
         max_queued_runs: 4,
         token: None,
-        proxy: args.proxy.weights()?,
+        proxy: Ok(args.proxy.weights()?),
+        proxy_cache: default_cache_path(),
         checkpoint_every: 10,
         max_body_bytes: 1 << 20,
     };

@@ -11,6 +11,7 @@ mod lines;
 mod lock;
 mod modes;
 mod proxy;
+mod proxy_install;
 mod random;
 mod report;
 mod sample;
@@ -62,6 +63,9 @@ enum Command {
     Hypergrid(hypergrid::Args),
     /// Re-derive the fragment atom and bond tables with RDKit (data/fragments).
     Fragments(fragments::Args),
+    /// The sEH proxy weights: install a copy into the cache (for machines without the download).
+    #[command(subcommand)]
+    Proxy(proxy_install::Command),
 }
 
 impl Cli {
@@ -79,6 +83,7 @@ impl Cli {
             Command::Bench(target) => bench::run(target),
             Command::Hypergrid(args) => hypergrid::run(args),
             Command::Fragments(args) => fragments::run(args),
+            Command::Proxy(command) => proxy_install::run(command),
         }
     }
 }

@@ -1,26 +1,31 @@
 //! `fragflow serve`: the REST service and dashboard.
 
-use std::net::SocketAddr;
+use std::net::{SocketAddr, ToSocketAddrs};
 use std::path::PathBuf;
 
 use anyhow::Context;
+use fragflow::models::default_cache_path;
 use fragflow::server::{serve, ServeConfig};
 
 use super::proxy::ProxyArgs;
 
 #[derive(Debug, clap::Args)]
 pub struct Args {
+    /// Where to listen: IP:PORT or HOST:PORT (e.g. localhost:8080).
     #[arg(long, default_value = "127.0.0.1:8080")]
-    addr: SocketAddr,
+    addr: String,
     /// SQLite database (created if missing).
     #[arg(long, default_value = "fragflow-data/fragflow.sqlite")]
     db: PathBuf,
     /// Where run directories (checkpoints) go.
     #[arg(long, default_value = "fragflow-data")]
     data_dir: PathBuf,
-    /// Training runs and jobs executing at once (the rest queue).
+    /// Training runs executing at once (the rest queue).
     #[arg(long, default_value_t = 1)]
     max_concurrent_runs: usize,
+    /// Score and evaluate jobs executing at once, beside the runs (the rest queue).
+    #[arg(long, default_value_t = 1)]
+    max_concurrent_jobs: usize,
     /// Runs queued or running at most.
     #[arg(long, default_value_t = 32)]
     max_queued_runs: usize,
@@ -37,8 +42,27 @@ pub struct Args {
     proxy: ProxyArgs,
 }
 
+/// The address to listen on: an IP address with its port, or a host name resolved now (the first
+/// address it resolves to).
+fn resolve(addr: &str) -> anyhow::Result<SocketAddr> {
+    if let Ok(a) = addr.parse() {
+        return Ok(a);
+    }
+    addr.to_socket_addrs()
+        .with_context(|| format!("--addr {addr}: expected IP:PORT or HOST:PORT"))?
+        .next()
+        .with_context(|| format!("--addr {addr}: the host name resolves to no address"))
+}
+
 pub fn run(args: Args) -> anyhow::Result<()> {
-    if !args.addr.ip().is_loopback() && args.token.as_deref().is_none_or(str::is_empty) {
+    let addr = resolve(&args.addr)?;
+    if let Some(token) = &args.token {
+        anyhow::ensure!(
+            !token.trim().is_empty() && token.trim() == token,
+            "--token (or FRAGFLOW_TOKEN) must be a non-empty token without surrounding whitespace"
+        );
+    }
+    if !addr.ip().is_loopback() && args.token.is_none() {
         anyhow::bail!(
             "--addr {} is reachable from other machines: give --token (or FRAGFLOW_TOKEN) so that \
              mutating requests need `Authorization: Bearer <token>`",
@@ -46,8 +70,8 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         );
     }
     anyhow::ensure!(
-        args.max_concurrent_runs >= 1,
-        "--max-concurrent-runs must be at least 1"
+        args.max_concurrent_runs >= 1 && args.max_concurrent_jobs >= 1,
+        "--max-concurrent-runs and --max-concurrent-jobs must be at least 1"
     );
     tracing_subscriber::fmt()
         .with_env_filter(
@@ -57,14 +81,18 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         .with_writer(std::io::stderr)
         .init();
     tch::set_num_threads(args.proxy.threads.max(1) as i32);
+    // Without weights the service still starts: it says what is missing and takes an upload.
+    let proxy = args.proxy.weights().map_err(|e| format!("{e:#}"));
     let config = ServeConfig {
-        addr: args.addr,
+        addr,
         db: args.db,
         data_dir: args.data_dir,
         max_concurrent_runs: args.max_concurrent_runs,
+        max_concurrent_jobs: args.max_concurrent_jobs,
         max_queued_runs: args.max_queued_runs,
         token: args.token,
-        proxy: args.proxy.weights()?,
+        proxy,
+        proxy_cache: default_cache_path(),
         checkpoint_every: args.checkpoint_every,
         max_body_bytes: args.max_body_bytes,
     };

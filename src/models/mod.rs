@@ -24,7 +24,8 @@ pub use graph_transformer::{
 pub use numpy_pickle::{read_array_list, NpArray};
 pub use proxy_features::{ProxyGraph, ATOM_FEATURES, BOND_CLASSES, NO_BOND};
 pub use proxy_weights::{
-    default_cache_path, locate_weights, read_weights, ProxySource, ORIGINAL_SHA256, ORIGINAL_URL,
+    default_cache_path, install_weights, locate_weights, read_weights, ProxySource,
+    CONVERSION_SHA256, ORIGINAL_SHA256, ORIGINAL_URL,
 };
 pub use seh_proxy::{flat_reward, SehProxy, PARAMETERS};
 
@@ -54,6 +55,14 @@ pub enum ProxyError {
     Read { path: PathBuf, reason: String },
     #[error("invalid proxy weights: {0}")]
     BadWeights(String),
+    #[error(
+        "the file has SHA-256 {actual}: it is neither the original best_params.pkl.gz (SHA-256 \
+         {ORIGINAL_SHA256}) nor its safetensors conversion bengio2021flow_proxy.safetensors \
+         (SHA-256 {CONVERSION_SHA256}); not installing it"
+    )]
+    UnknownFile { actual: String },
+    #[error("installing the proxy weights into {path}: {reason}")]
+    Install { path: PathBuf, reason: String },
 }
 
 #[cfg(test)]

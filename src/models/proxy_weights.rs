@@ -1,6 +1,8 @@
 //! Where the sEH proxy weights come from: a file given by the user (`--proxy` or `FRAGFLOW_PROXY`),
-//! either the safetensors conversion or the original `best_params.pkl.gz`; else the original file as
-//! published by Bengio et al., downloaded once into the user's cache and checked by SHA-256.
+//! either the safetensors conversion or the original `best_params.pkl.gz`; else the user's cache,
+//! holding the original file as published by Bengio et al. (downloaded once, checked by SHA-256) or
+//! either known file installed by hand (`fragflow proxy install`, `POST /api/proxy`) on a machine
+//! that cannot reach the download.
 
 use std::io::Read;
 use std::path::{Path, PathBuf};
@@ -16,6 +18,12 @@ pub const ORIGINAL_URL: &str =
 /// SHA-256 of the original `best_params.pkl.gz`.
 pub const ORIGINAL_SHA256: &str =
     "f76ab480b62e23dda04fd45fefe0e7ae2374b3f8c3f18fb7e00651cad05b9e1f";
+/// SHA-256 of `bengio2021flow_proxy.safetensors`, the 18 tensors of the original file converted
+/// unchanged (its sidecar `bengio2021flow_proxy.json` lists both checksums).
+pub const CONVERSION_SHA256: &str =
+    "84a2130c10d6dc0ee55aa03de579053bce7baadec224bc31f2379dd0e5f1daf2";
+/// The file name of the conversion in the cache, beside the original's.
+const CONVERSION_NAME: &str = "bengio2021flow_proxy.safetensors";
 /// Largest download accepted (the real file is about 2.3 MB).
 const MAX_DOWNLOAD_BYTES: u64 = 64 << 20;
 
@@ -28,12 +36,16 @@ pub enum ProxySource {
     Given(PathBuf),
     Cached(PathBuf),
     Downloaded(PathBuf),
+    Installed(PathBuf),
 }
 
 impl ProxySource {
     pub fn path(&self) -> &Path {
         match self {
-            ProxySource::Given(p) | ProxySource::Cached(p) | ProxySource::Downloaded(p) => p,
+            ProxySource::Given(p)
+            | ProxySource::Cached(p)
+            | ProxySource::Downloaded(p)
+            | ProxySource::Installed(p) => p,
         }
     }
 }
@@ -76,11 +88,51 @@ pub fn locate_weights(
         };
         return Ok(ProxySource::Given(file));
     }
-    if cache.is_file() && sha256_of(cache).is_ok_and(|h| h == ORIGINAL_SHA256) {
-        return Ok(ProxySource::Cached(cache.to_owned()));
+    for (path, sha256) in [
+        (cache.to_owned(), ORIGINAL_SHA256),
+        (cache.with_file_name(CONVERSION_NAME), CONVERSION_SHA256),
+    ] {
+        if path.is_file() && sha256_of(&path).is_ok_and(|h| h == sha256) {
+            return Ok(ProxySource::Cached(path));
+        }
     }
     download(url, cache)?;
     Ok(ProxySource::Downloaded(cache.to_owned()))
+}
+
+/// Installs weights received some other way (copied from another machine, uploaded) into the cache
+/// where [`locate_weights`] finds them, `cache` being the original's path there: the bytes must be
+/// the original `best_params.pkl.gz` or its safetensors conversion, byte for byte (SHA-256), and
+/// must read as the proxy's 18 tensors. Written beside and renamed into place.
+pub fn install_weights(bytes: &[u8], cache: &Path) -> Result<ProxySource, ProxyError> {
+    let actual = hex(&Sha256::digest(bytes));
+    let dest = if actual == ORIGINAL_SHA256 {
+        cache.to_owned()
+    } else if actual == CONVERSION_SHA256 {
+        cache.with_file_name(CONVERSION_NAME)
+    } else {
+        return Err(ProxyError::UnknownFile { actual });
+    };
+    let failed = |reason: String| ProxyError::Install {
+        path: dest.clone(),
+        reason,
+    };
+    let dir = dest.parent().unwrap_or(Path::new("."));
+    std::fs::create_dir_all(dir).map_err(|e| failed(e.to_string()))?;
+    // The partial file keeps the final name's extensions, which `read_weights` goes by.
+    let partial = dir.join(format!(
+        "partial.{}",
+        dest.file_name()
+            .and_then(|n| n.to_str())
+            .unwrap_or_default()
+    ));
+    std::fs::write(&partial, bytes).map_err(|e| failed(e.to_string()))?;
+    if let Err(e) = read_weights(&partial) {
+        let _ = std::fs::remove_file(&partial);
+        return Err(failed(e.to_string()));
+    }
+    std::fs::rename(&partial, &dest).map_err(|e| failed(e.to_string()))?;
+    Ok(ProxySource::Installed(dest))
 }
 
 fn download(url: &str, dest: &Path) -> Result<(), ProxyError> {

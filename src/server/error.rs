@@ -1,4 +1,5 @@
-//! JSON error bodies `{error, detail}` with the right status, for every failure a handler returns.
+//! JSON error bodies `{error, detail}` with the right status, for every failure a handler returns,
+//! and the extractors whose rejections are such errors.
 
 use axum::http::StatusCode;
 use axum::response::{IntoResponse, Response};
@@ -52,6 +53,32 @@ impl ApiError {
         }
     }
 
+    /// 429: a limit on concurrent work is reached; the client may retry later.
+    pub fn too_many_requests(error: &'static str, detail: impl Into<String>) -> Self {
+        ApiError {
+            status: StatusCode::TOO_MANY_REQUESTS,
+            error,
+            detail: detail.into(),
+        }
+    }
+
+    /// 503: the service cannot do this until an operator acts (e.g. installs the proxy weights).
+    pub fn unavailable(error: &'static str, detail: impl Into<String>) -> Self {
+        ApiError {
+            status: StatusCode::SERVICE_UNAVAILABLE,
+            error,
+            detail: detail.into(),
+        }
+    }
+
+    pub fn method_not_allowed() -> Self {
+        ApiError {
+            status: StatusCode::METHOD_NOT_ALLOWED,
+            error: "method_not_allowed",
+            detail: "this endpoint does not take this method; see /api/docs".into(),
+        }
+    }
+
     pub fn internal(detail: impl std::fmt::Display) -> Self {
         tracing::error!("internal error: {detail}");
         ApiError {
@@ -96,6 +123,7 @@ where
                 error: match rejection.status() {
                     StatusCode::PAYLOAD_TOO_LARGE => "payload_too_large",
                     StatusCode::UNSUPPORTED_MEDIA_TYPE => "unsupported_media_type",
+                    StatusCode::UNPROCESSABLE_ENTITY => "invalid_body",
                     _ => "bad_request",
                 },
                 detail: rejection.body_text(),
@@ -143,5 +171,81 @@ where
             .await
             .map(|axum::extract::Query(v)| ApiQuery(v))
             .map_err(|e| ApiError::bad_request(e.body_text()))
+    }
+}
+
+/// The query of an endpoint that takes no parameters: any parameter is refused (400), as unknown
+/// parameters are everywhere.
+#[derive(Debug, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct NoQuery {}
+
+/// Integers as JSON Schema counts them: `12` and `12.0` (a number whose value is whole) are the same
+/// integer; `12.5`, `-1` for an unsigned field and out-of-range values are refused, never rounded.
+pub mod whole {
+    use serde::{Deserialize, Deserializer};
+
+    fn integer<'de, D: Deserializer<'de>, T: TryFrom<i128>>(d: D) -> Result<T, D::Error> {
+        use serde::de::Error;
+        let n = serde_json::Number::deserialize(d)?;
+        let value: i128 = if let Some(v) = n.as_i64() {
+            v.into()
+        } else if let Some(v) = n.as_u64() {
+            v.into()
+        } else {
+            let f = n.as_f64().unwrap_or(f64::NAN);
+            // Whole and exactly representable: |f| < 2^63 holds every value i64 can take.
+            if f.fract() != 0.0 || !f.is_finite() || f.abs() >= 9.2e18 {
+                return Err(D::Error::custom(format!("expected an integer, got {n}")));
+            }
+            f as i128
+        };
+        T::try_from(value).map_err(|_| D::Error::custom(format!("integer {n} is out of range")))
+    }
+
+    pub fn required<'de, D: Deserializer<'de>, T: TryFrom<i128>>(d: D) -> Result<T, D::Error> {
+        integer(d)
+    }
+
+    /// For `Option` fields (with `#[serde(default)]`): null or absent is `None`.
+    pub fn optional<'de, D: Deserializer<'de>, T: TryFrom<i128>>(
+        d: D,
+    ) -> Result<Option<T>, D::Error> {
+        Option::<serde_json::Number>::deserialize(d)?
+            .map(|n| integer(n).map_err(serde::de::Error::custom))
+            .transpose()
+    }
+
+    #[cfg(test)]
+    mod tests {
+        #[derive(Debug, serde::Deserialize)]
+        struct Body {
+            #[serde(deserialize_with = "super::required")]
+            n: usize,
+            #[serde(default, deserialize_with = "super::optional")]
+            k: Option<u64>,
+        }
+
+        fn parse(json: &str) -> Result<Body, serde_json::Error> {
+            serde_json::from_str(json)
+        }
+
+        #[test]
+        fn whole_numbers_are_integers_and_nothing_else_is() {
+            let b = parse(r#"{"n": 12.0, "k": 3}"#).unwrap();
+            assert_eq!((b.n, b.k), (12, Some(3)));
+            assert_eq!(parse(r#"{"n": 12}"#).unwrap().k, None);
+            assert_eq!(parse(r#"{"n": 1, "k": null}"#).unwrap().k, None);
+            assert_eq!(parse(r#"{"n": 1e3}"#).unwrap().n, 1000);
+            for bad in [
+                r#"{"n": 12.5}"#,
+                r#"{"n": -1}"#,
+                r#"{"n": "12"}"#,
+                r#"{"n": 1e300}"#,
+                r#"{"n": 1, "k": -2.0}"#,
+            ] {
+                assert!(parse(bad).is_err(), "{bad}");
+            }
+        }
     }
 }

@@ -13,12 +13,13 @@ use axum::response::sse::{Event, KeepAlive, Sse};
 use futures_util::stream::{self, Stream};
 use serde::Deserialize;
 
-use super::error::{ApiError, ApiPath, ApiQuery};
+use super::error::{ApiError, ApiPath, ApiQuery, ErrorBody};
 use super::AppState;
-use crate::storage::EventRow;
+use crate::storage::{EventRow, RunStatus};
 
 #[derive(Debug, Deserialize, utoipa::IntoParams)]
 #[serde(deny_unknown_fields)]
+#[into_params(parameter_in = Query)]
 pub struct EventsQuery {
     /// Resume after this event id (as the `Last-Event-ID` header does).
     pub after: Option<i64>,
@@ -33,8 +34,15 @@ struct Cursor {
     updates: tokio::sync::broadcast::Receiver<i64>,
 }
 
-#[utoipa::path(get, path = "/api/runs/{id}/events", params(EventsQuery),
-    responses((status = 200, content_type = "text/event-stream"), (status = 400), (status = 404)))]
+/// The run's events as Server-Sent Events (`status`, `metrics`, `molecule`, `mode`), history first.
+/// Event ids are the database's, increasing and unique across all runs (so one run's ids have gaps).
+#[utoipa::path(get, path = "/api/runs/{id}/events", tag = "runs",
+    params(("id" = i64, Path, description = "The run's id"), EventsQuery,
+        ("Last-Event-ID" = Option<i64>, Header, description = "Resume after this event id")),
+    responses(
+        (status = 200, content_type = "text/event-stream", body = String, description = "The stream; it ends after a final status"),
+        (status = 400, body = ErrorBody, description = "Unknown parameter, or a bad id or Last-Event-ID"),
+        (status = 404, body = ErrorBody, description = "No such run")))]
 pub async fn stream_events(
     State(s): State<AppState>,
     ApiPath(id): ApiPath<i64>,
@@ -64,8 +72,8 @@ pub async fn stream_events(
             if let Some(e) = c.buffer.pop_front() {
                 c.last = e.id;
                 if e.kind == "status" {
-                    let status = e.data["status"].as_str().unwrap_or_default();
-                    c.ending = matches!(status, "finished" | "failed" | "stopped" | "interrupted");
+                    c.ending = serde_json::from_value::<RunStatus>(e.data["status"].clone())
+                        .is_ok_and(RunStatus::is_final);
                 }
                 let event = Event::default()
                     .id(e.id.to_string())

@@ -1,13 +1,14 @@
 //! Training runs and jobs on dedicated threads (libtorch and RDKit are blocking and not `Send`
-//! across awaits), at most K at a time; the rest wait for a permit in order of arrival.
+//! across awaits). Runs take one of K run slots and jobs one of J job slots (the rest wait in order
+//! of arrival), so a short score job never queues behind a long training run.
 //!
 //! A run thread stores each iteration (metrics, molecules, new modes and their events) before
 //! announcing it, and checkpoints every `checkpoint_every` steps and when it stops. After a crash the
 //! run continues from its last checkpoint: the iterations since are recomputed exactly (sampling is
-//! seeded by step) and the database ignores what it already holds, so nothing acknowledged is lost
-//! or duplicated.
+//! seeded by step, and libtorch's generator is held by one sampler at a time, `train::rng`) and
+//! the database ignores what it already holds, so nothing acknowledged is lost or duplicated.
 
-use std::collections::HashMap;
+use std::collections::{HashMap, HashSet};
 use std::path::PathBuf;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex};
@@ -17,6 +18,8 @@ use serde_json::{json, Value};
 use tokio::runtime::Handle;
 use tokio::sync::{broadcast, Semaphore};
 
+use super::jobs::JobRequest;
+use super::proxy::ProxyWeights;
 use crate::models::SehProxy;
 use crate::scoring::score_smiles;
 use crate::storage::{IterationRecord, JobRow, JobStatus, MoleculeRow, RunRow, RunStatus, Store};
@@ -35,33 +38,48 @@ enum Stop {
 pub struct Executor {
     store: Store,
     handle: Handle,
-    permits: Arc<Semaphore>,
-    proxy: PathBuf,
+    run_slots: Arc<Semaphore>,
+    job_slots: Arc<Semaphore>,
+    proxy: Arc<ProxyWeights>,
     checkpoint_every: usize,
     /// New events of a run: its id (the SSE streams then read the database).
     events: broadcast::Sender<i64>,
     /// Stop requests of the runs that are queued or running.
     active: Mutex<HashMap<i64, Arc<Mutex<Option<Stop>>>>>,
+    /// Jobs queued or running.
+    active_jobs: Mutex<HashSet<i64>>,
+    /// Evaluate jobs queued or running: job id -> the run they sample from.
+    evaluating: Mutex<HashMap<i64, i64>>,
     threads: Mutex<Vec<JoinHandle<()>>>,
     shutting_down: AtomicBool,
+}
+
+/// How many runs and jobs execute at once.
+#[derive(Debug, Clone, Copy)]
+pub struct Slots {
+    pub runs: usize,
+    pub jobs: usize,
 }
 
 impl Executor {
     pub fn new(
         store: Store,
-        max_concurrent: usize,
-        proxy: PathBuf,
+        slots: Slots,
+        proxy: Arc<ProxyWeights>,
         checkpoint_every: usize,
         events: broadcast::Sender<i64>,
     ) -> Arc<Self> {
         Arc::new(Executor {
             store,
             handle: Handle::current(),
-            permits: Arc::new(Semaphore::new(max_concurrent.max(1))),
+            run_slots: Arc::new(Semaphore::new(slots.runs.max(1))),
+            job_slots: Arc::new(Semaphore::new(slots.jobs.max(1))),
             proxy,
             checkpoint_every: checkpoint_every.max(1),
             events,
             active: Mutex::new(HashMap::new()),
+            active_jobs: Mutex::new(HashSet::new()),
+            evaluating: Mutex::new(HashMap::new()),
             threads: Mutex::new(Vec::new()),
             shutting_down: AtomicBool::new(false),
         })
@@ -71,18 +89,42 @@ impl Executor {
         self.active.lock().expect("not poisoned").contains_key(&run)
     }
 
-    /// Starts (or continues from its checkpoint) a run on its own thread.
-    pub fn launch(self: &Arc<Self>, run: RunRow) {
-        let stop = Arc::new(Mutex::new(None));
-        self.active
+    /// Runs queued or running.
+    pub fn active_runs(&self) -> usize {
+        self.active.lock().expect("not poisoned").len()
+    }
+
+    pub fn is_job_active(&self, job: i64) -> bool {
+        self.active_jobs
             .lock()
             .expect("not poisoned")
-            .insert(run.id, stop.clone());
+            .contains(&job)
+    }
+
+    /// Whether an evaluate job queued or running samples from `run`.
+    pub fn evaluating(&self, run: i64) -> bool {
+        self.evaluating
+            .lock()
+            .expect("not poisoned")
+            .values()
+            .any(|&r| r == run)
+    }
+
+    /// Starts (or continues from its checkpoint) a run on its own thread, unless it is active
+    /// already.
+    pub fn launch(self: &Arc<Self>, run: RunRow) {
+        let stop = Arc::new(Mutex::new(None));
+        {
+            let mut active = self.active.lock().expect("not poisoned");
+            if active.contains_key(&run.id) {
+                return;
+            }
+            active.insert(run.id, stop.clone());
+        }
         let me = self.clone();
         let thread = std::thread::spawn(move || {
             let id = run.id;
             let outcome = me.run_thread(run, &stop);
-            me.active.lock().expect("not poisoned").remove(&id);
             let (status, error) = match outcome {
                 Ok(None) => (RunStatus::Finished, None),
                 Ok(Some(Stop::User)) => (RunStatus::Stopped, None),
@@ -95,6 +137,8 @@ impl Executor {
             {
                 tracing::error!("run {id}: could not store its final status: {e}");
             }
+            // Inactive only once its status is stored: whoever waits for it sees the run at rest.
+            me.active.lock().expect("not poisoned").remove(&id);
             let _ = me.events.send(id);
         });
         self.threads.lock().expect("not poisoned").push(thread);
@@ -111,14 +155,23 @@ impl Executor {
         }
     }
 
+    /// Stops a run if it is active and waits (blocking) until its thread has stored its status.
+    pub fn stop_and_wait(&self, run: i64) {
+        self.stop(run);
+        while self.is_active(run) {
+            std::thread::sleep(std::time::Duration::from_millis(50));
+        }
+    }
+
     fn run_thread(&self, run: RunRow, stop: &Mutex<Option<Stop>>) -> anyhow::Result<Option<Stop>> {
         let _permit = self
             .handle
-            .block_on(self.permits.clone().acquire_owned())
+            .block_on(self.run_slots.clone().acquire_owned())
             .map_err(|_| anyhow::anyhow!("the executor is closed"))?;
         if let Some(reason) = *stop.lock().expect("not poisoned") {
             return Ok(Some(reason));
         }
+        let proxy_path = self.proxy.path().map_err(|e| anyhow::anyhow!(e.detail))?;
         self.handle
             .block_on(self.store.set_run_status(run.id, RunStatus::Running, None))?;
         let _ = self.events.send(run.id);
@@ -127,7 +180,7 @@ impl Executor {
         let dir = PathBuf::from(&run.dir);
         std::fs::create_dir_all(&dir)?;
         std::fs::write(dir.join("config.toml"), config.to_toml())?;
-        let proxy = SehProxy::load(&self.proxy, tch::Device::Cpu)?;
+        let proxy = SehProxy::load(&proxy_path, tch::Device::Cpu)?;
         let mut trainer = Trainer::new(config, proxy, tch::Device::Cpu)?;
         if let Some(step) = Trainer::checkpoint_step(&dir) {
             let molecules = self
@@ -172,42 +225,63 @@ impl Executor {
     }
 
     /// Starts a job on its own thread (continuing after the results it already has).
-    pub fn launch_job(self: &Arc<Self>, job: JobRow, data_dir: PathBuf) {
+    pub fn launch_job(self: &Arc<Self>, job: JobRow) {
+        if !self
+            .active_jobs
+            .lock()
+            .expect("not poisoned")
+            .insert(job.id)
+        {
+            return;
+        }
+        let request: Result<JobRequest, _> = serde_json::from_value(job.input.clone());
+        if let Ok(JobRequest::Evaluate { run, .. }) = &request {
+            self.evaluating
+                .lock()
+                .expect("not poisoned")
+                .insert(job.id, *run);
+        }
         let me = self.clone();
         let thread = std::thread::spawn(move || {
             let id = job.id;
-            let result = me.job_thread(&job, &data_dir);
+            let result = request
+                .map_err(|e| anyhow::anyhow!("the stored request does not parse: {e}"))
+                .and_then(|request| me.job_thread(&job, &request));
             let (status, error) = match result {
                 Ok(()) => (JobStatus::Finished, None),
                 Err(e) => (JobStatus::Failed, Some(format!("{e:#}"))),
             };
-            if me.shutting_down.load(Ordering::SeqCst) && status == JobStatus::Failed {
-                return;
+            // A job stopped by a shutdown stays unfinished and continues at the next start.
+            let interrupted =
+                me.shutting_down.load(Ordering::SeqCst) && status == JobStatus::Failed;
+            if !interrupted {
+                if let Err(e) =
+                    me.handle
+                        .block_on(me.store.set_job_status(id, status, error.as_deref()))
+                {
+                    tracing::error!("job {id}: could not store its status: {e}");
+                }
             }
-            if let Err(e) =
-                me.handle
-                    .block_on(me.store.set_job_status(id, status, error.as_deref()))
-            {
-                tracing::error!("job {id}: could not store its status: {e}");
-            }
+            me.evaluating.lock().expect("not poisoned").remove(&id);
+            me.active_jobs.lock().expect("not poisoned").remove(&id);
         });
         self.threads.lock().expect("not poisoned").push(thread);
     }
 
-    fn job_thread(&self, job: &JobRow, data_dir: &std::path::Path) -> anyhow::Result<()> {
+    fn job_thread(&self, job: &JobRow, request: &JobRequest) -> anyhow::Result<()> {
         let _permit = self
             .handle
-            .block_on(self.permits.clone().acquire_owned())
+            .block_on(self.job_slots.clone().acquire_owned())
             .map_err(|_| anyhow::anyhow!("the executor is closed"))?;
+        let proxy_path = self.proxy.path().map_err(|e| anyhow::anyhow!(e.detail))?;
         self.handle
             .block_on(self.store.set_job_status(job.id, JobStatus::Running, None))?;
-        let proxy = SehProxy::load(&self.proxy, tch::Device::Cpu)?;
+        let proxy = SehProxy::load(&proxy_path, tch::Device::Cpu)?;
         let mut done = self.handle.block_on(self.store.job_done(job.id))? as usize;
         let total = job.total as usize;
         const CHUNK: usize = 64;
-        match job.kind.as_str() {
-            "score" => {
-                let smiles: Vec<String> = serde_json::from_value(job.input["smiles"].clone())?;
+        match request {
+            JobRequest::Score { smiles } => {
                 while done < total {
                     anyhow::ensure!(!self.shutting_down.load(Ordering::SeqCst), "shutting down");
                     let end = (done + CHUNK).min(total);
@@ -218,8 +292,8 @@ impl Executor {
                         .map(|(k, r)| {
                             let i = done + k;
                             let value = match r {
-                                Ok(s) => json!({"index": i, "input": smiles[i], "smiles": s.smiles, "proxy_raw": s.proxy_raw, "reward": s.reward}),
-                                Err(e) => json!({"index": i, "input": smiles[i], "error": e}),
+                                Ok(s) => json!({"input": smiles[i], "smiles": s.smiles, "proxy_raw": s.proxy_raw, "reward": s.reward}),
+                                Err(e) => json!({"input": smiles[i], "error": e}),
                             };
                             (i as i64, value)
                         })
@@ -229,10 +303,13 @@ impl Executor {
                     done = end;
                 }
             }
-            "evaluate" => {
-                let run = job.input["run"].as_i64().unwrap_or(0);
-                let dir = data_dir.join("runs").join(run.to_string());
-                let generator = Generator::from_checkpoint(&dir, tch::Device::Cpu)?;
+            JobRequest::Evaluate { run, .. } => {
+                let run = self
+                    .handle
+                    .block_on(self.store.run(*run))?
+                    .ok_or_else(|| anyhow::anyhow!("run {run} was deleted"))?;
+                let generator =
+                    Generator::from_checkpoint(std::path::Path::new(&run.dir), tch::Device::Cpu)?;
                 while done < total {
                     anyhow::ensure!(!self.shutting_down.load(Ordering::SeqCst), "shutting down");
                     let n = CHUNK.min(total - done);
@@ -253,7 +330,6 @@ impl Executor {
                     done += n;
                 }
             }
-            other => anyhow::bail!("unknown job kind {other}"),
         }
         Ok(())
     }

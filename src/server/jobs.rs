@@ -1,34 +1,83 @@
 //! `/api/jobs`: batch scoring of SMILES and evaluation of a run (sampling n molecules), run off the
-//! async runtime; results are stored as they come and a job interrupted by a crash continues.
+//! async runtime on their own slots (never queued behind training runs); results are stored as they
+//! come and a job interrupted by a crash continues.
 
 use axum::extract::State;
 use axum::http::{header, StatusCode};
 use axum::response::{IntoResponse, Response};
 use axum::Json;
-use serde::Deserialize;
+use serde::{Deserialize, Serialize};
 
-use super::error::{ApiError, ApiPath, ApiQuery, ErrorBody, JsonBody};
+use super::error::{whole, ApiError, ApiPath, ApiQuery, ErrorBody, JsonBody, NoQuery};
+use super::export::{self, field, page, Window};
+use super::runs::{bounds, MAX_SAMPLE};
 use super::AppState;
-use crate::storage::JobRow;
+use crate::storage::{JobRow, JobStatus};
 
 /// Most SMILES per score job and most molecules per evaluate job.
 pub const MAX_JOB_ITEMS: usize = 10_000;
 
-/// A job: score these SMILES, or sample and score `n` molecules from a run.
-#[derive(Debug, Deserialize, utoipa::ToSchema)]
+/// A job: score these SMILES (each one whole SMILES; anything else is that item's error), or sample
+/// and score `n` molecules from a run's latest checkpoint. Stored as given.
+#[derive(Debug, Clone, Serialize, Deserialize, utoipa::ToSchema)]
 #[serde(tag = "kind", rename_all = "lowercase", deny_unknown_fields)]
 pub enum JobRequest {
-    Score { smiles: Vec<String> },
-    Evaluate { run: i64, n: usize },
+    Score {
+        #[schema(min_items = 1, max_items = 10_000)]
+        smiles: Vec<String>,
+    },
+    Evaluate {
+        #[serde(deserialize_with = "whole::required")]
+        run: i64,
+        #[serde(deserialize_with = "whole::required")]
+        #[schema(minimum = 1, maximum = 10_000)]
+        n: usize,
+    },
 }
 
-#[utoipa::path(post, path = "/api/jobs", request_body = JobRequest,
-    responses((status = 202, body = JobRow), (status = 400, body = ErrorBody), (status = 404, body = ErrorBody), (status = 409, body = ErrorBody)))]
+impl JobRequest {
+    pub fn kind(&self) -> &'static str {
+        match self {
+            JobRequest::Score { .. } => "score",
+            JobRequest::Evaluate { .. } => "evaluate",
+        }
+    }
+
+    /// The CSV columns of the job's results (the keys of each result object).
+    fn columns(kind: &str) -> &'static [&'static str] {
+        match kind {
+            "evaluate" => &[
+                "index",
+                "step",
+                "smiles",
+                "reward",
+                "proxy_raw",
+                "num_frags",
+                "traj_len",
+            ],
+            _ => &["index", "input", "smiles", "reward", "proxy_raw", "error"],
+        }
+    }
+}
+
+#[utoipa::path(post, path = "/api/jobs", tag = "jobs", request_body = JobRequest,
+    responses(
+        (status = 202, body = JobRow, description = "Queued; `Location` is the job",
+            headers(("location" = String, description = "/api/jobs/{id}"))),
+        (status = 400, body = ErrorBody, description = "Malformed JSON or too few or many items"),
+        (status = 401, body = ErrorBody, description = "No or wrong bearer token"),
+        (status = 404, body = ErrorBody, description = "Evaluate: no such run"),
+        (status = 409, body = ErrorBody, description = "Evaluate: the run has no checkpoint yet"),
+        (status = 413, body = ErrorBody, description = "Body too large"),
+        (status = 415, body = ErrorBody, description = "Not application/json"),
+        (status = 422, body = ErrorBody, description = "Wrong fields or types"),
+        (status = 503, body = ErrorBody, description = "The sEH proxy weights are not installed")))]
 pub async fn create(
     State(s): State<AppState>,
+    ApiQuery(_no_query): ApiQuery<NoQuery>,
     JsonBody(req): JsonBody<JobRequest>,
-) -> Result<(StatusCode, Json<JobRow>), ApiError> {
-    let (kind, input, total) = match &req {
+) -> Result<Response, ApiError> {
+    let total = match &req {
         JobRequest::Score { smiles } => {
             if smiles.is_empty() || smiles.len() > MAX_JOB_ITEMS {
                 return Err(ApiError::bad_request(format!(
@@ -36,11 +85,7 @@ pub async fn create(
                     smiles.len()
                 )));
             }
-            (
-                "score",
-                serde_json::json!({ "smiles": smiles }),
-                smiles.len(),
-            )
+            smiles.len()
         }
         JobRequest::Evaluate { run, n } => {
             if !(1..=MAX_JOB_ITEMS).contains(n) {
@@ -54,19 +99,59 @@ pub async fn create(
                     "run {run} has no checkpoint yet"
                 )));
             }
-            ("evaluate", serde_json::json!({ "run": run, "n": n }), *n)
+            *n
         }
     };
-    let job = s.store.create_job(kind, &input, total as i64).await?;
-    s.executor
-        .launch_job(job.clone(), s.config.data_dir.clone());
-    Ok((StatusCode::ACCEPTED, Json(job)))
+    s.proxy.path()?;
+    let input = serde_json::to_value(&req).map_err(ApiError::internal)?;
+    let job = s.store.create_job(req.kind(), &input, total as i64).await?;
+    s.executor.launch_job(job.clone());
+    let location = format!("/api/jobs/{}", job.id);
+    Ok((
+        StatusCode::ACCEPTED,
+        [(header::LOCATION, location)],
+        Json(job),
+    )
+        .into_response())
 }
 
-#[utoipa::path(get, path = "/api/jobs/{id}", responses((status = 200, body = JobRow), (status = 404, body = ErrorBody)))]
+#[derive(Debug, Deserialize, utoipa::IntoParams)]
+#[serde(deny_unknown_fields)]
+#[into_params(parameter_in = Query)]
+pub struct JobsQuery {
+    /// Only jobs with this status.
+    pub status: Option<JobStatus>,
+    /// At most this many jobs (1 to 1000, default 1000).
+    #[param(minimum = 1, maximum = 1000)]
+    pub limit: Option<i64>,
+    #[param(minimum = 0)]
+    pub offset: Option<i64>,
+}
+
+/// Jobs, oldest first; `X-Total-Count` is the number that pass the filter.
+#[utoipa::path(get, path = "/api/jobs", tag = "jobs", params(JobsQuery),
+    responses(
+        (status = 200, body = Vec<JobRow>, description = "A page of jobs",
+            headers(("x-total-count" = i64, description = "Jobs that pass the filter"))),
+        (status = 400, body = ErrorBody, description = "Unknown parameter or bad value")))]
+pub async fn list(
+    State(s): State<AppState>,
+    ApiQuery(q): ApiQuery<JobsQuery>,
+) -> Result<Response, ApiError> {
+    let (limit, offset) = bounds(q.limit, q.offset, 1000, 1000)?;
+    let jobs = s.store.jobs(q.status, limit, offset).await?;
+    Ok(page(jobs, s.store.count_jobs(q.status).await?))
+}
+
+#[utoipa::path(get, path = "/api/jobs/{id}", tag = "jobs", params(("id" = i64, Path, description = "The job's id")),
+    responses(
+        (status = 200, body = JobRow, description = "The job and its progress"),
+        (status = 400, body = ErrorBody, description = "Unknown parameter or bad id"),
+        (status = 404, body = ErrorBody, description = "No such job")))]
 pub async fn get(
     State(s): State<AppState>,
     ApiPath(id): ApiPath<i64>,
+    ApiQuery(_no_query): ApiQuery<NoQuery>,
 ) -> Result<Json<JobRow>, ApiError> {
     Ok(Json(find(&s, id).await?))
 }
@@ -80,52 +165,79 @@ async fn find(s: &AppState, id: i64) -> Result<JobRow, ApiError> {
 
 #[derive(Debug, Deserialize, utoipa::IntoParams)]
 #[serde(deny_unknown_fields)]
+#[into_params(parameter_in = Query)]
 pub struct ResultsQuery {
+    /// JSON: at most this many (1 to 1000, default 100). CSV: all unless given.
+    #[param(minimum = 1)]
     pub limit: Option<i64>,
+    #[param(minimum = 0)]
     pub offset: Option<i64>,
     /// `json` (default) or `csv`.
-    pub format: Option<String>,
+    pub format: Option<Format>,
 }
 
-/// A job's results in input order, paginated; `format=csv` for CSV.
-#[utoipa::path(get, path = "/api/jobs/{id}/results", params(ResultsQuery),
-    responses((status = 200, body = Vec<Object>), (status = 400, body = ErrorBody), (status = 404, body = ErrorBody)))]
+#[derive(Debug, Clone, Copy, Deserialize, utoipa::ToSchema)]
+#[serde(rename_all = "lowercase")]
+pub enum Format {
+    Json,
+    Csv,
+}
+
+/// A job's results in input order, each with its `index`. JSON is paginated (`X-Total-Count`: the
+/// results so far); `format=csv` is all of them (unless `limit` is given), with the job kind's
+/// columns: score `index,input,smiles,reward,proxy_raw,error`, evaluate
+/// `index,step,smiles,reward,proxy_raw,num_frags,traj_len`.
+#[utoipa::path(get, path = "/api/jobs/{id}/results", tag = "jobs",
+    params(("id" = i64, Path, description = "The job's id"), ResultsQuery),
+    responses(
+        (status = 200, body = Vec<Object>, description = "Results (JSON objects, or CSV with format=csv)",
+            headers(("x-total-count" = i64, description = "JSON: results stored so far"))),
+        (status = 400, body = ErrorBody, description = "Unknown parameter or bad value"),
+        (status = 404, body = ErrorBody, description = "No such job")))]
 pub async fn results(
     State(s): State<AppState>,
     ApiPath(id): ApiPath<i64>,
     ApiQuery(q): ApiQuery<ResultsQuery>,
 ) -> Result<Response, ApiError> {
-    let page = super::runs::Page {
-        limit: q.limit,
-        offset: q.offset,
-        order: None,
-    };
-    let (limit, offset) = page.bounds()?;
-    find(&s, id).await?;
-    let rows = s.store.job_results(id, limit, offset).await?;
-    match q.format.as_deref() {
-        None | Some("json") => Ok(Json(rows).into_response()),
-        Some("csv") => {
-            let mut out = csv::Writer::from_writer(Vec::new());
-            out.write_record(["index", "input", "smiles", "reward", "proxy_raw", "error"])
-                .map_err(ApiError::internal)?;
-            let field = |v: &serde_json::Value, k: &str| match &v[k] {
-                serde_json::Value::Null => String::new(),
-                serde_json::Value::String(s) => s.clone(),
-                other => other.to_string(),
-            };
-            for r in &rows {
-                out.write_record(
-                    ["index", "input", "smiles", "reward", "proxy_raw", "error"]
-                        .map(|k| field(r, k)),
-                )
-                .map_err(ApiError::internal)?;
-            }
-            let body = out.into_inner().map_err(ApiError::internal)?;
-            Ok(([(header::CONTENT_TYPE, "text/csv")], body).into_response())
+    let job = find(&s, id).await?;
+    let with_index = |(idx, mut value): (i64, serde_json::Value)| {
+        if let Some(object) = value.as_object_mut() {
+            object.shift_insert(0, "index".into(), idx.into());
         }
-        Some(other) => Err(ApiError::bad_request(format!(
-            "format must be `json` or `csv`, got `{other}`"
-        ))),
+        value
+    };
+    match q.format.unwrap_or(Format::Json) {
+        Format::Json => {
+            let (limit, offset) = bounds(q.limit, q.offset, 100, MAX_SAMPLE as i64)?;
+            let rows: Vec<serde_json::Value> = s
+                .store
+                .job_results(id, limit, offset)
+                .await?
+                .into_iter()
+                .map(with_index)
+                .collect();
+            Ok(page(rows, job.done))
+        }
+        Format::Csv => {
+            let window = Window::new(q.limit, q.offset)?;
+            let columns = JobRequest::columns(&job.kind);
+            let store = s.store.clone();
+            Ok(export::csv(
+                &format!("job-{id}-results.csv"),
+                columns,
+                window,
+                move |offset, limit| {
+                    let store = store.clone();
+                    async move {
+                        let rows = store.job_results(id, limit, offset).await?;
+                        Ok(rows
+                            .into_iter()
+                            .map(with_index)
+                            .map(|v| columns.iter().map(|c| field(v.get(*c))).collect())
+                            .collect())
+                    }
+                },
+            ))
+        }
     }
 }

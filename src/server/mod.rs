@@ -5,7 +5,11 @@
 mod error;
 mod events;
 mod executor;
+mod export;
 mod jobs;
+mod pages;
+mod proxy;
+mod run_data;
 mod runs;
 
 use std::net::SocketAddr;
@@ -13,18 +17,21 @@ use std::path::PathBuf;
 use std::sync::Arc;
 
 use axum::extract::{DefaultBodyLimit, Request, State};
-use axum::http::{header, Method};
+use axum::http::{header, HeaderValue, Method};
 use axum::middleware::{self, Next};
-use axum::response::{Html, IntoResponse, Response};
+use axum::response::{IntoResponse, Response};
 use axum::routing::{get, post};
 use axum::{Json, Router};
-use serde::Deserialize;
-use tokio::sync::broadcast;
+use serde::Serialize;
+use tokio::sync::{broadcast, Semaphore};
+use tower_http::set_header::SetResponseHeaderLayer;
 use utoipa::OpenApi;
 
 pub use error::ApiError;
-use error::ApiQuery;
-use executor::Executor;
+use error::{ApiQuery, NoQuery};
+use executor::{Executor, Slots};
+pub use proxy::ProxyStatus;
+use proxy::ProxyWeights;
 
 use crate::storage::{RunStatus, Store};
 
@@ -34,18 +41,27 @@ pub struct ServeConfig {
     pub addr: SocketAddr,
     pub db: PathBuf,
     pub data_dir: PathBuf,
-    /// Runs and jobs executing at once; the rest queue.
+    /// Training runs executing at once; the rest queue.
     pub max_concurrent_runs: usize,
+    /// Score and evaluate jobs executing at once, on slots of their own.
+    pub max_concurrent_jobs: usize,
     /// Runs queued or running at most (more are refused with 429).
     pub max_queued_runs: usize,
     /// Required as `Authorization: Bearer` on mutating requests when set.
     pub token: Option<String>,
-    /// The sEH proxy weights (resolved by the caller).
-    pub proxy: PathBuf,
+    /// The sEH proxy weights as found at start, or why none were.
+    pub proxy: Result<PathBuf, String>,
+    /// The original weights' path in the user's cache, where uploads are installed.
+    pub proxy_cache: PathBuf,
     pub checkpoint_every: usize,
-    /// Largest request body, bytes.
+    /// Largest request body, bytes (a weights upload may be larger: `MAX_UPLOAD_BYTES`).
     pub max_body_bytes: usize,
 }
+
+/// Largest weights upload (the original file is 2.6 MB, its safetensors conversion 2.5 MB).
+pub const MAX_UPLOAD_BYTES: usize = 16 << 20;
+/// `POST /api/runs/{id}/sample` requests served at once (more get 429).
+pub const MAX_CONCURRENT_SAMPLES: usize = 2;
 
 /// What every handler gets.
 #[derive(Clone)]
@@ -53,6 +69,9 @@ pub struct AppState {
     pub store: Store,
     pub config: Arc<ServeConfig>,
     executor: Arc<Executor>,
+    proxy: Arc<ProxyWeights>,
+    /// Permits of the sample requests in flight.
+    samplers: Arc<Semaphore>,
     /// Run ids with new events in the database.
     events: broadcast::Sender<i64>,
 }
@@ -61,23 +80,32 @@ pub struct AppState {
 #[openapi(
     info(
         title = "fragflow",
-        description = "Fragment-based molecule generation: trajectory balance vs decoupled PCL-SQL, as a service."
+        description = "Fragment-based molecule generation: trajectory balance vs decoupled PCL-SQL, as a service. \
+            Every error is a JSON `{error, detail}`. Mutating requests need `Authorization: Bearer <token>` \
+            when the server has a token."
     ),
     paths(
         runs::create,
         runs::list,
         runs::get,
+        runs::delete,
         runs::stop,
         runs::resume,
         runs::sample,
-        runs::modes,
-        runs::metrics,
-        runs::molecules,
-        runs::molecules_csv,
+        run_data::modes,
+        run_data::modes_csv,
+        run_data::metrics,
+        run_data::metrics_csv,
+        run_data::molecules,
+        run_data::molecules_csv,
         events::stream_events,
         jobs::create,
+        jobs::list,
         jobs::get,
         jobs::results,
+        proxy::status,
+        proxy::upload,
+        pages::depict,
         health
     ),
     components(schemas(
@@ -91,7 +119,11 @@ pub struct AppState {
         crate::storage::MoleculeRow,
         crate::storage::ModeRow,
         crate::storage::JobRow,
-        crate::storage::JobStatus
+        crate::storage::JobStatus,
+        crate::train::Sample,
+        crate::train::IterationMetrics,
+        ProxyStatus,
+        Health
     ))
 )]
 struct ApiDoc;
@@ -100,28 +132,54 @@ struct ApiDoc;
 pub fn router(state: AppState) -> Router {
     let limit = state.config.max_body_bytes;
     Router::new()
-        .route("/", get(dashboard))
+        .route("/", get(pages::dashboard))
+        .route("/assets/{file}", get(pages::asset))
+        .route("/api/docs", get(pages::docs))
         .route("/api/health", get(health))
         .route("/api/openapi.json", get(openapi))
-        .route("/api/docs", get(docs))
-        .route("/api/depict", get(depict))
+        .route("/api/depict", get(pages::depict))
+        .route(
+            "/api/proxy",
+            get(proxy::status)
+                .post(proxy::upload)
+                .layer(DefaultBodyLimit::max(MAX_UPLOAD_BYTES)),
+        )
         .route("/api/runs", post(runs::create).get(runs::list))
-        .route("/api/runs/{id}", get(runs::get))
+        .route("/api/runs/{id}", get(runs::get).delete(runs::delete))
         .route("/api/runs/{id}/stop", post(runs::stop))
         .route("/api/runs/{id}/resume", post(runs::resume))
         .route("/api/runs/{id}/sample", post(runs::sample))
         .route("/api/runs/{id}/events", get(events::stream_events))
-        .route("/api/runs/{id}/modes", get(runs::modes))
-        .route("/api/runs/{id}/metrics", get(runs::metrics))
-        .route("/api/runs/{id}/molecules", get(runs::molecules))
-        .route("/api/runs/{id}/molecules.csv", get(runs::molecules_csv))
-        .route("/api/jobs", post(jobs::create))
+        .route("/api/runs/{id}/modes", get(run_data::modes))
+        .route("/api/runs/{id}/modes.csv", get(run_data::modes_csv))
+        .route("/api/runs/{id}/metrics", get(run_data::metrics))
+        .route("/api/runs/{id}/metrics.csv", get(run_data::metrics_csv))
+        .route("/api/runs/{id}/molecules", get(run_data::molecules))
+        .route("/api/runs/{id}/molecules.csv", get(run_data::molecules_csv))
+        .route("/api/jobs", post(jobs::create).get(jobs::list))
         .route("/api/jobs/{id}", get(jobs::get))
         .route("/api/jobs/{id}/results", get(jobs::results))
         .fallback(|| async { ApiError::not_found("no such endpoint") })
+        .method_not_allowed_fallback(|| async { ApiError::method_not_allowed() })
         .layer(middleware::from_fn_with_state(state.clone(), authorize))
         .layer(DefaultBodyLimit::max(limit))
+        .layer(SetResponseHeaderLayer::if_not_present(
+            header::X_CONTENT_TYPE_OPTIONS,
+            HeaderValue::from_static("nosniff"),
+        ))
+        .layer(SetResponseHeaderLayer::if_not_present(
+            header::REFERRER_POLICY,
+            HeaderValue::from_static("no-referrer"),
+        ))
         .with_state(state)
+}
+
+/// The token of an `Authorization` header: the `Bearer` scheme, in any case (RFC 9110 §11.1).
+fn bearer(value: &str) -> Option<&str> {
+    let (scheme, token) = value.trim().split_once(' ')?;
+    scheme
+        .eq_ignore_ascii_case("bearer")
+        .then(|| token.trim_start())
 }
 
 /// Mutating requests need the bearer token when the server has one.
@@ -132,7 +190,7 @@ async fn authorize(State(s): State<AppState>, req: Request, next: Next) -> Respo
             .headers()
             .get(header::AUTHORIZATION)
             .and_then(|v| v.to_str().ok())
-            .and_then(|v| v.strip_prefix("Bearer "));
+            .and_then(bearer);
         if given != Some(token.as_str()) {
             return ApiError::unauthorized().into_response();
         }
@@ -140,46 +198,62 @@ async fn authorize(State(s): State<AppState>, req: Request, next: Next) -> Respo
     next.run(req).await
 }
 
-#[utoipa::path(get, path = "/api/health", responses((status = 200, body = Object)))]
-async fn health(State(s): State<AppState>) -> Result<Json<serde_json::Value>, ApiError> {
-    let runs = s.store.runs().await?.len();
-    Ok(Json(serde_json::json!({
-        "status": "ok",
-        "version": env!("CARGO_PKG_VERSION"),
-        "runs": runs,
-    })))
+/// `/api/health`: the service answers; how many runs it holds; whether it can score.
+#[derive(Debug, Serialize, utoipa::ToSchema)]
+pub struct Health {
+    /// Always `ok` when the service answers.
+    pub status: String,
+    pub version: String,
+    pub runs: i64,
+    /// The sEH proxy weights: ready, or missing with the reason and the fix.
+    pub proxy: ProxyStatus,
+}
+
+#[utoipa::path(get, path = "/api/health", tag = "service",
+    responses(
+        (status = 200, body = Health, description = "The service is up (see `proxy` for whether it can score)"),
+        (status = 400, body = error::ErrorBody, description = "Unknown parameter")))]
+async fn health(
+    State(s): State<AppState>,
+    ApiQuery(_no_query): ApiQuery<NoQuery>,
+) -> Result<Json<Health>, ApiError> {
+    Ok(Json(Health {
+        status: "ok".into(),
+        version: env!("CARGO_PKG_VERSION").into(),
+        runs: s.store.count_runs(&Default::default()).await?,
+        proxy: s.proxy.status(),
+    }))
 }
 
 async fn openapi() -> Json<utoipa::openapi::OpenApi> {
     Json(ApiDoc::openapi())
 }
 
-async fn docs() -> Html<&'static str> {
-    Html(include_str!("../../assets/docs.html"))
-}
-
-async fn dashboard() -> Html<&'static str> {
-    Html(include_str!("../../assets/dashboard.html"))
-}
-
-#[derive(Debug, Deserialize)]
-#[serde(deny_unknown_fields)]
-struct DepictQuery {
-    smiles: String,
-}
-
-/// An RDKit SVG depiction of a molecule.
-async fn depict(ApiQuery(q): ApiQuery<DepictQuery>) -> Result<Response, ApiError> {
-    if q.smiles.len() > 1000 {
-        return Err(ApiError::bad_request("SMILES longer than 1000 characters"));
+/// Continues what is unfinished: queued, running (a crash) and interrupted runs, queued and running
+/// jobs. Without proxy weights nothing can run; they wait, and this runs again when weights are
+/// installed.
+async fn continue_unfinished(s: &AppState) -> Result<(), ApiError> {
+    if s.proxy.path().is_err() {
+        tracing::warn!("no sEH proxy weights: unfinished runs and jobs wait for them");
+        return Ok(());
     }
-    let svg = tokio::task::spawn_blocking(move || {
-        crate::chem::Molecule::from_smiles(&q.smiles).map(|m| m.to_svg(240, 180))
-    })
-    .await
-    .map_err(ApiError::internal)?
-    .map_err(|e| ApiError::bad_request(e.to_string()))?;
-    Ok(([(header::CONTENT_TYPE, "image/svg+xml")], svg).into_response())
+    for run in s.store.runs().await? {
+        let unfinished = matches!(
+            run.status,
+            RunStatus::Queued | RunStatus::Running | RunStatus::Interrupted
+        );
+        if unfinished && !s.executor.is_active(run.id) {
+            tracing::info!("continuing run {} from step {}", run.id, run.step);
+            s.executor.launch(run);
+        }
+    }
+    for job in s.store.unfinished_jobs().await? {
+        if !s.executor.is_job_active(job.id) {
+            tracing::info!("continuing job {} ({}/{})", job.id, job.done, job.total);
+            s.executor.launch_job(job);
+        }
+    }
+    Ok(())
 }
 
 /// Opens the database, continues what a previous process left unfinished, and serves until SIGINT
@@ -195,26 +269,23 @@ pub async fn serve(config: ServeConfig, ready: impl FnOnce(SocketAddr)) -> anyho
         .await
         .with_context(|| format!("opening the database {}", config.db.display()))?;
     let (events, _) = broadcast::channel(1024);
+    let proxy = Arc::new(ProxyWeights::new(
+        config.proxy.clone(),
+        config.proxy_cache.clone(),
+    ));
+    if let ProxyStatus::Missing { reason, fix } = proxy.status() {
+        tracing::warn!("serving without the sEH proxy weights ({reason}); {fix}");
+    }
     let executor = Executor::new(
         store.clone(),
-        config.max_concurrent_runs,
-        config.proxy.clone(),
+        Slots {
+            runs: config.max_concurrent_runs,
+            jobs: config.max_concurrent_jobs,
+        },
+        proxy.clone(),
         config.checkpoint_every,
         events.clone(),
     );
-    for run in store.runs().await? {
-        if matches!(
-            run.status,
-            RunStatus::Queued | RunStatus::Running | RunStatus::Interrupted
-        ) {
-            tracing::info!("continuing run {} from step {}", run.id, run.step);
-            executor.launch(run);
-        }
-    }
-    for job in store.unfinished_jobs().await? {
-        tracing::info!("continuing job {} ({}/{})", job.id, job.done, job.total);
-        executor.launch_job(job, config.data_dir.clone());
-    }
     let listener = tokio::net::TcpListener::bind(config.addr)
         .await
         .with_context(|| format!("binding {}", config.addr))?;
@@ -223,8 +294,13 @@ pub async fn serve(config: ServeConfig, ready: impl FnOnce(SocketAddr)) -> anyho
         store,
         config: Arc::new(config),
         executor: executor.clone(),
+        proxy,
+        samplers: Arc::new(Semaphore::new(MAX_CONCURRENT_SAMPLES)),
         events,
     };
+    continue_unfinished(&state)
+        .await
+        .map_err(|e| anyhow::anyhow!("continuing unfinished work: {}", e.detail))?;
     ready(addr);
     axum::serve(listener, router(state))
         .with_graceful_shutdown(shutdown_signal())

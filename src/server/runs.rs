@@ -1,15 +1,15 @@
-//! `/api/runs`: launch, list, inspect, stop, resume, sample, and the run's molecules, modes and
-//! metrics.
+//! `/api/runs`: launch, list, inspect, stop, resume, delete and sample from training runs.
 
 use axum::extract::State;
 use axum::http::{header, StatusCode};
-use axum::response::IntoResponse;
+use axum::response::{IntoResponse, Response};
 use axum::Json;
 use serde::Deserialize;
 
-use super::error::{ApiError, ApiPath, ApiQuery, ErrorBody, JsonBody};
+use super::error::{whole, ApiError, ApiPath, ApiQuery, ErrorBody, JsonBody, NoQuery};
+use super::export::page;
 use super::AppState;
-use crate::storage::{ModeRow, MoleculeRow, RunRow};
+use crate::storage::{RunFilter, RunRow, RunStatus};
 use crate::train::{Algo, Generator, Sample, TrainConfig};
 
 /// Most steps a run may ask for, and most trajectories per batch.
@@ -17,28 +17,50 @@ pub const MAX_STEPS: usize = 100_000;
 pub const MAX_BATCH: usize = 256;
 /// Most molecules one sample request or one page returns.
 pub const MAX_SAMPLE: usize = 1000;
+/// Longest run name and tag, most tags per run.
+pub const MAX_NAME_CHARS: usize = 100;
+pub const MAX_TAG_CHARS: usize = 50;
+pub const MAX_TAGS: usize = 16;
 
-/// A training run to launch; absent fields take the spec's defaults.
+/// A training run to launch; absent fields take the training defaults (`fragflow train`'s).
 #[derive(Debug, Deserialize, utoipa::ToSchema)]
 #[serde(deny_unknown_fields)]
 pub struct RunRequest {
-    #[schema(value_type = String, example = "pcl")]
+    /// A name to show for the run (at most 100 characters, no control characters).
+    pub name: Option<String>,
+    /// Free-form labels (at most 16 of at most 50 characters each); `GET /api/runs?tag=` filters by one.
+    #[serde(default)]
+    pub tags: Vec<String>,
     pub algo: Algo,
+    /// Temperature α / max(1, ln |A(s)|) per state (PCL and SQL only).
     #[serde(default)]
     pub decoupled: bool,
-    /// The reward scale α (PCL, SQL).
+    /// The reward scale α (PCL, SQL); default 1.
+    #[schema(exclusive_minimum = 0.0)]
     pub alpha: Option<f64>,
+    #[serde(deserialize_with = "whole::required")]
+    #[schema(minimum = 1, maximum = 100_000)]
     pub steps: usize,
-    #[serde(default)]
+    #[serde(default, deserialize_with = "whole::required")]
+    #[schema(minimum = 0)]
     pub seed: u64,
+    #[serde(default, deserialize_with = "whole::optional")]
+    #[schema(minimum = 1, maximum = 256)]
     pub batch_size: Option<usize>,
-    /// Flat-reward threshold of the primary mode count.
-    pub threshold: Option<f64>,
+    /// Flat-reward threshold of the primary mode count (default 0.9375, raw proxy 7.5). `threshold`
+    /// is accepted for it too.
+    #[serde(alias = "threshold")]
+    pub mode_threshold: Option<f64>,
+    #[serde(default, deserialize_with = "whole::optional")]
+    #[schema(minimum = 1, maximum = 9)]
     pub max_frags: Option<usize>,
     /// GENConv's linear layer with its bias (PyG 2.0.3) or without (PyG 2.3); see the training
     /// config's `genconv_bias`.
     pub genconv_bias: Option<bool>,
 }
+
+/// The default α of a run launched through the service (PCL and SQL's reward scale).
+const DEFAULT_ALPHA: f64 = 1.0;
 
 impl RunRequest {
     fn config(&self) -> Result<TrainConfig, ApiError> {
@@ -52,11 +74,11 @@ impl RunRequest {
         let config = TrainConfig {
             algo: self.algo,
             decoupled: self.decoupled,
-            alpha: self.alpha.unwrap_or(1.0),
+            alpha: self.alpha.unwrap_or(DEFAULT_ALPHA),
             steps: self.steps,
             seed: self.seed,
             batch_size: self.batch_size.unwrap_or(d.batch_size),
-            mode_threshold: self.threshold.unwrap_or(d.mode_threshold),
+            mode_threshold: self.mode_threshold.unwrap_or(d.mode_threshold),
             max_frags: self.max_frags.unwrap_or(d.max_frags),
             genconv_bias: self.genconv_bias.unwrap_or(d.genconv_bias),
             ..d
@@ -70,46 +92,131 @@ impl RunRequest {
         config.validate().map_err(ApiError::bad_request)?;
         Ok(config)
     }
+
+    /// The name and tags, checked: shown as text, but still bounded and free of control characters.
+    fn labels(&self) -> Result<(Option<&str>, &[String]), ApiError> {
+        let plain = |what: &str, s: &str, max: usize| {
+            if s.trim().is_empty() || s.chars().count() > max || s.chars().any(char::is_control) {
+                Err(ApiError::bad_request(format!(
+                    "{what} must be 1 to {max} characters without control characters, got {s:?}"
+                )))
+            } else {
+                Ok(())
+            }
+        };
+        if let Some(name) = &self.name {
+            plain("name", name, MAX_NAME_CHARS)?;
+        }
+        if self.tags.len() > MAX_TAGS {
+            return Err(ApiError::bad_request(format!(
+                "at most {MAX_TAGS} tags, got {}",
+                self.tags.len()
+            )));
+        }
+        for tag in &self.tags {
+            plain("a tag", tag, MAX_TAG_CHARS)?;
+        }
+        Ok((self.name.as_deref(), &self.tags))
+    }
 }
 
 /// Launches a run (queued until a slot is free).
-#[utoipa::path(post, path = "/api/runs", request_body = RunRequest,
-    responses((status = 201, body = RunRow), (status = 400, body = ErrorBody), (status = 429, body = ErrorBody)))]
+#[utoipa::path(post, path = "/api/runs", tag = "runs", request_body = RunRequest,
+    responses(
+        (status = 201, body = RunRow, description = "Queued; `Location` is the run",
+            headers(("location" = String, description = "/api/runs/{id}"))),
+        (status = 400, body = ErrorBody, description = "Malformed JSON or a value no run can use"),
+        (status = 401, body = ErrorBody, description = "No or wrong bearer token"),
+        (status = 413, body = ErrorBody, description = "Body too large"),
+        (status = 415, body = ErrorBody, description = "Not application/json"),
+        (status = 422, body = ErrorBody, description = "Wrong fields or types"),
+        (status = 429, body = ErrorBody, description = "Too many runs queued or running"),
+        (status = 503, body = ErrorBody, description = "The sEH proxy weights are not installed")))]
 pub async fn create(
     State(s): State<AppState>,
+    ApiQuery(_no_query): ApiQuery<NoQuery>,
     JsonBody(req): JsonBody<RunRequest>,
-) -> Result<(StatusCode, Json<RunRow>), ApiError> {
+) -> Result<Response, ApiError> {
     let config = req.config()?;
-    let unfinished = s
-        .store
-        .runs()
-        .await?
-        .iter()
-        .filter(|r| s.executor.is_active(r.id))
-        .count();
+    let (name, tags) = req.labels()?;
+    s.proxy.path()?;
+    let unfinished = s.executor.active_runs();
     if unfinished >= s.config.max_queued_runs {
-        return Err(ApiError {
-            status: StatusCode::TOO_MANY_REQUESTS,
-            error: "too_many_runs",
-            detail: format!("{unfinished} runs are queued or running; stop one or wait"),
-        });
+        return Err(ApiError::too_many_requests(
+            "too_many_runs",
+            format!("{unfinished} runs are queued or running; stop one or wait"),
+        ));
     }
     let runs_dir = s.config.data_dir.join("runs");
     let run = s
         .store
         .create_run(
+            name,
+            tags,
             &serde_json::to_value(&config).map_err(ApiError::internal)?,
             config.steps as i64,
             |id| runs_dir.join(id.to_string()).display().to_string(),
         )
         .await?;
     s.executor.launch(run.clone());
-    Ok((StatusCode::CREATED, Json(run)))
+    let location = format!("/api/runs/{}", run.id);
+    Ok((
+        StatusCode::CREATED,
+        [(header::LOCATION, location)],
+        Json(run),
+    )
+        .into_response())
 }
 
-#[utoipa::path(get, path = "/api/runs", responses((status = 200, body = Vec<RunRow>)))]
-pub async fn list(State(s): State<AppState>) -> Result<Json<Vec<RunRow>>, ApiError> {
-    Ok(Json(s.store.runs().await?))
+#[derive(Debug, Deserialize, utoipa::IntoParams)]
+#[serde(deny_unknown_fields)]
+#[into_params(parameter_in = Query)]
+pub struct RunsQuery {
+    /// Only runs with this status.
+    pub status: Option<RunStatus>,
+    /// Only runs with this tag.
+    pub tag: Option<String>,
+    /// At most this many runs (1 to 1000, default 1000).
+    #[param(minimum = 1, maximum = 1000)]
+    pub limit: Option<i64>,
+    #[param(minimum = 0)]
+    pub offset: Option<i64>,
+}
+
+/// Runs, oldest first; `X-Total-Count` is the number of runs that pass the filters.
+#[utoipa::path(get, path = "/api/runs", tag = "runs", params(RunsQuery),
+    responses(
+        (status = 200, body = Vec<RunRow>, description = "A page of runs",
+            headers(("x-total-count" = i64, description = "Runs that pass the filters"))),
+        (status = 400, body = ErrorBody, description = "Unknown parameter or bad value")))]
+pub async fn list(
+    State(s): State<AppState>,
+    ApiQuery(q): ApiQuery<RunsQuery>,
+) -> Result<Response, ApiError> {
+    let (limit, offset) = bounds(q.limit, q.offset, 1000, 1000)?;
+    let filter = RunFilter {
+        status: q.status,
+        tag: q.tag,
+    };
+    let runs = s.store.runs_page(&filter, limit, offset).await?;
+    Ok(page(runs, s.store.count_runs(&filter).await?))
+}
+
+/// `limit` (1 to `max`, default `default`) and `offset` (at least 0) of a JSON listing.
+pub(super) fn bounds(
+    limit: Option<i64>,
+    offset: Option<i64>,
+    default: i64,
+    max: i64,
+) -> Result<(i64, i64), ApiError> {
+    let limit = limit.unwrap_or(default);
+    let offset = offset.unwrap_or(0);
+    if !(1..=max).contains(&limit) || offset < 0 {
+        return Err(ApiError::bad_request(format!(
+            "limit must be 1 to {max} and offset at least 0, got {limit} and {offset}"
+        )));
+    }
+    Ok((limit, offset))
 }
 
 pub(super) async fn find(s: &AppState, id: i64) -> Result<RunRow, ApiError> {
@@ -119,19 +226,31 @@ pub(super) async fn find(s: &AppState, id: i64) -> Result<RunRow, ApiError> {
         .ok_or_else(|| ApiError::not_found(format!("no run {id}")))
 }
 
-#[utoipa::path(get, path = "/api/runs/{id}", responses((status = 200, body = RunRow), (status = 404, body = ErrorBody)))]
+#[utoipa::path(get, path = "/api/runs/{id}", tag = "runs", params(("id" = i64, Path, description = "The run's id")),
+    responses(
+        (status = 200, body = RunRow, description = "The run"),
+        (status = 400, body = ErrorBody, description = "The id is not an integer"),
+        (status = 404, body = ErrorBody, description = "No such run")))]
 pub async fn get(
     State(s): State<AppState>,
     ApiPath(id): ApiPath<i64>,
+    ApiQuery(_no_query): ApiQuery<NoQuery>,
 ) -> Result<Json<RunRow>, ApiError> {
     Ok(Json(find(&s, id).await?))
 }
 
 /// Stops a queued or running run after its current iteration (it checkpoints first).
-#[utoipa::path(post, path = "/api/runs/{id}/stop", responses((status = 202, body = RunRow), (status = 404, body = ErrorBody), (status = 409, body = ErrorBody)))]
+#[utoipa::path(post, path = "/api/runs/{id}/stop", tag = "runs", params(("id" = i64, Path, description = "The run's id")),
+    responses(
+        (status = 202, body = RunRow, description = "It stops after its current iteration"),
+        (status = 400, body = ErrorBody, description = "The id is not an integer"),
+        (status = 401, body = ErrorBody, description = "No or wrong bearer token"),
+        (status = 404, body = ErrorBody, description = "No such run"),
+        (status = 409, body = ErrorBody, description = "Not queued or running")))]
 pub async fn stop(
     State(s): State<AppState>,
     ApiPath(id): ApiPath<i64>,
+    ApiQuery(_no_query): ApiQuery<NoQuery>,
 ) -> Result<(StatusCode, Json<RunRow>), ApiError> {
     let run = find(&s, id).await?;
     if !s.executor.stop(id) {
@@ -143,20 +262,72 @@ pub async fn stop(
     Ok((StatusCode::ACCEPTED, Json(run)))
 }
 
+/// Deletes a run: stops it if it is queued or running (it finishes its iteration), then removes its
+/// database rows (one transaction) and then its directory.
+#[utoipa::path(delete, path = "/api/runs/{id}", tag = "runs", params(("id" = i64, Path, description = "The run's id")),
+    responses(
+        (status = 204, description = "Deleted"),
+        (status = 400, body = ErrorBody, description = "The id is not an integer"),
+        (status = 401, body = ErrorBody, description = "No or wrong bearer token"),
+        (status = 404, body = ErrorBody, description = "No such run"),
+        (status = 409, body = ErrorBody, description = "A job is sampling from the run")))]
+pub async fn delete(
+    State(s): State<AppState>,
+    ApiPath(id): ApiPath<i64>,
+    ApiQuery(_no_query): ApiQuery<NoQuery>,
+) -> Result<StatusCode, ApiError> {
+    let run = find(&s, id).await?;
+    if s.executor.evaluating(id) {
+        return Err(ApiError::conflict(format!(
+            "an evaluate job is sampling from run {id}; wait for it to finish"
+        )));
+    }
+    let executor = s.executor.clone();
+    tokio::task::spawn_blocking(move || executor.stop_and_wait(id))
+        .await
+        .map_err(ApiError::internal)?;
+    if !s.store.delete_run(id).await? {
+        return Err(ApiError::not_found(format!("no run {id}")));
+    }
+    let dir = std::path::PathBuf::from(run.dir);
+    let removed = tokio::task::spawn_blocking(move || match std::fs::remove_dir_all(&dir) {
+        Err(e) if e.kind() != std::io::ErrorKind::NotFound => Err(e),
+        _ => Ok(()),
+    })
+    .await
+    .map_err(ApiError::internal)?;
+    removed.map_err(|e| {
+        ApiError::internal(format!(
+            "run {id}'s rows are deleted, its directory not: {e}"
+        ))
+    })?;
+    Ok(StatusCode::NO_CONTENT)
+}
+
 #[derive(Debug, Default, Deserialize, utoipa::ToSchema)]
 #[serde(deny_unknown_fields)]
 pub struct ResumeRequest {
     /// A new total number of steps (default: the run's).
+    #[serde(default, deserialize_with = "whole::optional")]
+    #[schema(minimum = 1, maximum = 100_000)]
     pub steps: Option<usize>,
 }
 
 /// Continues a stopped, interrupted or failed run (or a finished one to more steps) from its last
-/// checkpoint.
-#[utoipa::path(post, path = "/api/runs/{id}/resume", request_body = ResumeRequest,
-    responses((status = 202, body = RunRow), (status = 404, body = ErrorBody), (status = 409, body = ErrorBody)))]
+/// checkpoint. The body is optional.
+#[utoipa::path(post, path = "/api/runs/{id}/resume", tag = "runs", params(("id" = i64, Path, description = "The run's id")),
+    request_body(content = Option<ResumeRequest>, description = "Optional: a new total number of steps"),
+    responses(
+        (status = 202, body = RunRow, description = "Queued again"),
+        (status = 400, body = ErrorBody, description = "Malformed body or id"),
+        (status = 401, body = ErrorBody, description = "No or wrong bearer token"),
+        (status = 404, body = ErrorBody, description = "No such run"),
+        (status = 409, body = ErrorBody, description = "Already active, or no steps left"),
+        (status = 503, body = ErrorBody, description = "The sEH proxy weights are not installed")))]
 pub async fn resume(
     State(s): State<AppState>,
     ApiPath(id): ApiPath<i64>,
+    ApiQuery(_no_query): ApiQuery<NoQuery>,
     body: axum::body::Bytes,
 ) -> Result<(StatusCode, Json<RunRow>), ApiError> {
     // The body is optional: empty means the run's own number of steps.
@@ -179,10 +350,9 @@ pub async fn resume(
             run.step
         )));
     }
+    s.proxy.path()?;
     s.store.set_run_steps(id, steps as i64).await?;
-    s.store
-        .set_run_status(id, crate::storage::RunStatus::Queued, None)
-        .await?;
+    s.store.set_run_status(id, RunStatus::Queued, None).await?;
     let run = find(&s, id).await?;
     s.executor.launch(run.clone());
     let _ = s.events.send(id);
@@ -192,17 +362,34 @@ pub async fn resume(
 #[derive(Debug, Deserialize, utoipa::ToSchema)]
 #[serde(deny_unknown_fields)]
 pub struct SampleRequest {
+    /// Molecules to sample, 1 to 1000.
+    #[serde(deserialize_with = "whole::required")]
+    #[schema(minimum = 1, maximum = 1000)]
     pub n: usize,
-    #[serde(default)]
+    /// Seed of the sampler's random stream (the same seed gives the same molecules).
+    #[serde(default, deserialize_with = "whole::required")]
     pub seed: i64,
 }
 
-/// Molecules sampled from the run's latest checkpoint, scored.
-#[utoipa::path(post, path = "/api/runs/{id}/sample", request_body = SampleRequest,
-    responses((status = 200, body = Vec<Object>), (status = 400, body = ErrorBody), (status = 404, body = ErrorBody), (status = 409, body = ErrorBody)))]
+/// Molecules sampled from the run's latest checkpoint, scored. A few requests are served at a time;
+/// more are refused with 429.
+#[utoipa::path(post, path = "/api/runs/{id}/sample", tag = "runs", params(("id" = i64, Path, description = "The run's id")),
+    request_body = SampleRequest,
+    responses(
+        (status = 200, body = Vec<Sample>, description = "The molecules, in sampling order"),
+        (status = 400, body = ErrorBody, description = "Malformed JSON or n out of range"),
+        (status = 401, body = ErrorBody, description = "No or wrong bearer token"),
+        (status = 404, body = ErrorBody, description = "No such run"),
+        (status = 409, body = ErrorBody, description = "The run has no checkpoint yet"),
+        (status = 413, body = ErrorBody, description = "Body too large"),
+        (status = 415, body = ErrorBody, description = "Not application/json"),
+        (status = 422, body = ErrorBody, description = "Wrong fields or types"),
+        (status = 429, body = ErrorBody, description = "Too many sample requests at once"),
+        (status = 503, body = ErrorBody, description = "The sEH proxy weights are not installed")))]
 pub async fn sample(
     State(s): State<AppState>,
     ApiPath(id): ApiPath<i64>,
+    ApiQuery(_no_query): ApiQuery<NoQuery>,
     JsonBody(req): JsonBody<SampleRequest>,
 ) -> Result<Json<Vec<Sample>>, ApiError> {
     if !(1..=MAX_SAMPLE).contains(&req.n) {
@@ -218,8 +405,15 @@ pub async fn sample(
             "run {id} has no checkpoint yet"
         )));
     }
-    let proxy = s.config.proxy.clone();
+    let proxy = s.proxy.path()?;
+    let permit = s.samplers.clone().try_acquire_owned().map_err(|_| {
+        ApiError::too_many_requests(
+            "too_many_samples",
+            "as many sample requests as the server serves at once are running; retry shortly",
+        )
+    })?;
     let samples = tokio::task::spawn_blocking(move || -> anyhow::Result<Vec<Sample>> {
+        let _permit = permit;
         let proxy = crate::models::SehProxy::load(&proxy, tch::Device::Cpu)?;
         let generator = Generator::from_checkpoint(&dir, tch::Device::Cpu)?;
         Ok(generator.generate(req.n, req.seed, &proxy))
@@ -228,103 +422,4 @@ pub async fn sample(
     .map_err(ApiError::internal)?
     .map_err(ApiError::internal)?;
     Ok(Json(samples))
-}
-
-#[utoipa::path(get, path = "/api/runs/{id}/modes", responses((status = 200, body = Vec<ModeRow>), (status = 404, body = ErrorBody)))]
-pub async fn modes(
-    State(s): State<AppState>,
-    ApiPath(id): ApiPath<i64>,
-) -> Result<Json<Vec<ModeRow>>, ApiError> {
-    find(&s, id).await?;
-    Ok(Json(s.store.modes(id).await?))
-}
-
-#[utoipa::path(get, path = "/api/runs/{id}/metrics", responses((status = 200, body = Vec<Object>), (status = 404, body = ErrorBody)))]
-pub async fn metrics(
-    State(s): State<AppState>,
-    ApiPath(id): ApiPath<i64>,
-) -> Result<Json<Vec<serde_json::Value>>, ApiError> {
-    find(&s, id).await?;
-    Ok(Json(s.store.metrics(id).await?))
-}
-
-#[derive(Debug, Deserialize, utoipa::IntoParams)]
-#[serde(deny_unknown_fields)]
-pub struct Page {
-    pub limit: Option<i64>,
-    pub offset: Option<i64>,
-    /// `reward` (descending) or `step` (generation order, the default).
-    pub order: Option<String>,
-}
-
-impl Page {
-    pub(super) fn bounds(&self) -> Result<(i64, i64), ApiError> {
-        let limit = self.limit.unwrap_or(100);
-        let offset = self.offset.unwrap_or(0);
-        if !(1..=MAX_SAMPLE as i64).contains(&limit) || offset < 0 {
-            return Err(ApiError::bad_request(format!(
-                "limit must be 1 to {MAX_SAMPLE} and offset at least 0, got {limit} and {offset}"
-            )));
-        }
-        Ok((limit, offset))
-    }
-
-    fn by_reward(&self) -> Result<bool, ApiError> {
-        match self.order.as_deref() {
-            None | Some("step") => Ok(false),
-            Some("reward") => Ok(true),
-            Some(other) => Err(ApiError::bad_request(format!(
-                "order must be `reward` or `step`, got `{other}`"
-            ))),
-        }
-    }
-}
-
-#[utoipa::path(get, path = "/api/runs/{id}/molecules", params(Page),
-    responses((status = 200, body = Vec<MoleculeRow>), (status = 400, body = ErrorBody), (status = 404, body = ErrorBody)))]
-pub async fn molecules(
-    State(s): State<AppState>,
-    ApiPath(id): ApiPath<i64>,
-    ApiQuery(page): ApiQuery<Page>,
-) -> Result<Json<Vec<MoleculeRow>>, ApiError> {
-    let (limit, offset) = page.bounds()?;
-    find(&s, id).await?;
-    Ok(Json(
-        s.store
-            .molecules(id, page.by_reward()?, limit, offset)
-            .await?,
-    ))
-}
-
-/// Every molecule of the run as CSV (step, seq, smiles, reward, proxy_raw, num_frags).
-#[utoipa::path(get, path = "/api/runs/{id}/molecules.csv", responses((status = 200, content_type = "text/csv"), (status = 404, body = ErrorBody)))]
-pub async fn molecules_csv(
-    State(s): State<AppState>,
-    ApiPath(id): ApiPath<i64>,
-) -> Result<impl IntoResponse, ApiError> {
-    find(&s, id).await?;
-    let mut out = csv::Writer::from_writer(Vec::new());
-    out.write_record(["step", "seq", "smiles", "reward", "proxy_raw", "num_frags"])
-        .map_err(ApiError::internal)?;
-    let mut offset = 0;
-    loop {
-        let page = s.store.molecules(id, false, 10_000, offset).await?;
-        for m in &page {
-            out.write_record([
-                m.step.to_string(),
-                m.seq.to_string(),
-                m.smiles.clone(),
-                m.reward.to_string(),
-                m.proxy_raw.map(|p| p.to_string()).unwrap_or_default(),
-                m.num_frags.to_string(),
-            ])
-            .map_err(ApiError::internal)?;
-        }
-        if page.len() < 10_000 {
-            break;
-        }
-        offset += 10_000;
-    }
-    let body = out.into_inner().map_err(ApiError::internal)?;
-    Ok(([(header::CONTENT_TYPE, "text/csv")], body))
 }

@@ -74,6 +74,11 @@ impl RunStatus {
 #[derive(Debug, Clone, Serialize, utoipa::ToSchema)]
 pub struct RunRow {
     pub id: i64,
+    /// The name given at launch, if any.
+    pub name: Option<String>,
+    /// Free-form labels given at launch.
+    pub tags: Vec<String>,
+    /// The resolved training configuration (every key of `fragflow train --config`).
     #[schema(value_type = Object)]
     pub config: Value,
     pub status: RunStatus,
@@ -169,6 +174,39 @@ pub struct JobRow {
     pub updated_at: String,
 }
 
+/// Which runs a listing returns: all, or those with this status and/or this tag.
+#[derive(Debug, Clone, Default)]
+pub struct RunFilter {
+    pub status: Option<RunStatus>,
+    pub tag: Option<String>,
+}
+
+/// Which molecules of a run a listing returns: reward at least `min_reward`, step in
+/// `step_from..=step_to` (each bound optional).
+#[derive(Debug, Clone, Copy, Default)]
+pub struct MoleculeFilter {
+    pub min_reward: Option<f64>,
+    pub step_from: Option<i64>,
+    pub step_to: Option<i64>,
+}
+
+/// The order of a molecule listing.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum MoleculeOrder {
+    /// Generation order: step, then position in the batch.
+    #[default]
+    Step,
+    /// Reward descending (ties in generation order).
+    Reward,
+}
+
+const RUN_COLUMNS: &str =
+    "id, name, tags, config, status, step, steps, dir, error, created_at, updated_at";
+const RUN_FILTER: &str = "(?1 IS NULL OR status = ?1) AND \
+     (?2 IS NULL OR EXISTS (SELECT 1 FROM json_each(runs.tags) WHERE value = ?2))";
+const MOLECULE_FILTER: &str = "run_id = ?1 AND (?2 IS NULL OR reward >= ?2) \
+     AND (?3 IS NULL OR step >= ?3) AND (?4 IS NULL OR step <= ?4)";
+
 /// The database handle (cheap to clone).
 #[derive(Debug, Clone)]
 pub struct Store {
@@ -192,14 +230,19 @@ impl Store {
         Ok(Store { pool })
     }
 
+    /// Stores a new queued run (and its `queued` event); `dir_of` gives its directory from its id.
     pub async fn create_run(
         &self,
+        name: Option<&str>,
+        tags: &[String],
         config: &Value,
         steps: i64,
         dir_of: impl Fn(i64) -> String,
     ) -> Result<RunRow> {
         let mut tx = self.pool.begin().await?;
-        let id: i64 = sqlx::query("INSERT INTO runs (config, status, steps, dir) VALUES (?, 'queued', ?, '') RETURNING id")
+        let id: i64 = sqlx::query("INSERT INTO runs (name, tags, config, status, steps, dir) VALUES (?, ?, ?, 'queued', ?, '') RETURNING id")
+            .bind(name)
+            .bind(serde_json::to_string(tags)?)
             .bind(config.to_string())
             .bind(steps)
             .fetch_one(&mut *tx)
@@ -216,20 +259,69 @@ impl Store {
     }
 
     pub async fn run(&self, id: i64) -> Result<Option<RunRow>> {
-        let row = sqlx::query("SELECT id, config, status, step, steps, dir, error, created_at, updated_at FROM runs WHERE id = ?")
+        let row = sqlx::query(&format!("SELECT {RUN_COLUMNS} FROM runs WHERE id = ?"))
             .bind(id)
             .fetch_optional(&self.pool)
             .await?;
         row.map(run_of).transpose()
     }
 
+    /// Every run, oldest first.
     pub async fn runs(&self) -> Result<Vec<RunRow>> {
-        sqlx::query("SELECT id, config, status, step, steps, dir, error, created_at, updated_at FROM runs ORDER BY id")
-            .fetch_all(&self.pool)
+        self.runs_page(&RunFilter::default(), i64::MAX, 0).await
+    }
+
+    /// The runs that pass `filter`, oldest first, paginated.
+    pub async fn runs_page(
+        &self,
+        filter: &RunFilter,
+        limit: i64,
+        offset: i64,
+    ) -> Result<Vec<RunRow>> {
+        sqlx::query(&format!(
+            "SELECT {RUN_COLUMNS} FROM runs WHERE {RUN_FILTER} ORDER BY id LIMIT ?3 OFFSET ?4"
+        ))
+        .bind(filter.status.map(RunStatus::as_str))
+        .bind(filter.tag.as_deref())
+        .bind(limit)
+        .bind(offset)
+        .fetch_all(&self.pool)
+        .await?
+        .into_iter()
+        .map(run_of)
+        .collect()
+    }
+
+    /// How many runs pass `filter`.
+    pub async fn count_runs(&self, filter: &RunFilter) -> Result<i64> {
+        Ok(
+            sqlx::query(&format!("SELECT COUNT(*) FROM runs WHERE {RUN_FILTER}"))
+                .bind(filter.status.map(RunStatus::as_str))
+                .bind(filter.tag.as_deref())
+                .fetch_one(&self.pool)
+                .await?
+                .get(0),
+        )
+    }
+
+    /// Deletes a run and everything stored of it (events, metrics, molecules, modes) in one
+    /// transaction; false if there was no such run. The caller removes its directory afterwards.
+    pub async fn delete_run(&self, id: i64) -> Result<bool> {
+        let mut tx = self.pool.begin().await?;
+        for table in ["events", "metrics", "molecules", "modes"] {
+            sqlx::query(&format!("DELETE FROM {table} WHERE run_id = ?"))
+                .bind(id)
+                .execute(&mut *tx)
+                .await?;
+        }
+        let deleted = sqlx::query("DELETE FROM runs WHERE id = ?")
+            .bind(id)
+            .execute(&mut *tx)
             .await?
-            .into_iter()
-            .map(run_of)
-            .collect()
+            .rows_affected()
+            == 1;
+        tx.commit().await?;
+        Ok(deleted)
     }
 
     /// Sets a run's status (and error) and appends the `status` event, in one transaction.
@@ -252,13 +344,16 @@ impl Store {
         Ok(())
     }
 
-    /// Raises a run's target number of steps (resume to more steps).
+    /// Raises a run's target number of steps (resume to more steps), in its stored configuration
+    /// too: `steps` and `config.steps` never disagree.
     pub async fn set_run_steps(&self, id: i64, steps: i64) -> Result<()> {
-        sqlx::query("UPDATE runs SET steps = ? WHERE id = ?")
-            .bind(steps)
-            .bind(id)
-            .execute(&self.pool)
-            .await?;
+        sqlx::query(
+            "UPDATE runs SET steps = ?1, config = json_set(config, '$.steps', ?1) WHERE id = ?2",
+        )
+        .bind(steps)
+        .bind(id)
+        .execute(&self.pool)
+        .await?;
         Ok(())
     }
 
@@ -341,21 +436,24 @@ impl Store {
         .collect()
     }
 
-    /// Molecules of a run, by reward (descending) or generation order, paginated.
+    /// The molecules of a run that pass `filter`, in `order`, paginated.
     pub async fn molecules(
         &self,
         run: i64,
-        by_reward: bool,
+        filter: MoleculeFilter,
+        order: MoleculeOrder,
         limit: i64,
         offset: i64,
     ) -> Result<Vec<MoleculeRow>> {
-        let order = if by_reward {
-            "reward DESC, step, seq"
-        } else {
-            "step, seq"
+        let order = match order {
+            MoleculeOrder::Reward => "reward DESC, step, seq",
+            MoleculeOrder::Step => "step, seq",
         };
-        sqlx::query(&format!("SELECT step, seq, smiles, reward, proxy_raw, num_frags, tree FROM molecules WHERE run_id = ? ORDER BY {order} LIMIT ? OFFSET ?"))
+        sqlx::query(&format!("SELECT step, seq, smiles, reward, proxy_raw, num_frags, tree FROM molecules WHERE {MOLECULE_FILTER} ORDER BY {order} LIMIT ?5 OFFSET ?6"))
             .bind(run)
+            .bind(filter.min_reward)
+            .bind(filter.step_from)
+            .bind(filter.step_to)
             .bind(limit)
             .bind(offset)
             .fetch_all(&self.pool)
@@ -375,6 +473,20 @@ impl Store {
             .collect()
     }
 
+    /// How many molecules of a run pass `filter`.
+    pub async fn count_molecules(&self, run: i64, filter: MoleculeFilter) -> Result<i64> {
+        Ok(sqlx::query(&format!(
+            "SELECT COUNT(*) FROM molecules WHERE {MOLECULE_FILTER}"
+        ))
+        .bind(run)
+        .bind(filter.min_reward)
+        .bind(filter.step_from)
+        .bind(filter.step_to)
+        .fetch_one(&self.pool)
+        .await?
+        .get(0))
+    }
+
     /// (SMILES, reward) of a run's molecules up to `step`, in generation order (for resuming).
     pub async fn molecules_up_to(&self, run: i64, step: i64) -> Result<Vec<(String, f64)>> {
         Ok(sqlx::query("SELECT smiles, reward FROM molecules WHERE run_id = ? AND step <= ? ORDER BY step, seq")
@@ -387,9 +499,11 @@ impl Store {
             .collect())
     }
 
-    pub async fn modes(&self, run: i64) -> Result<Vec<ModeRow>> {
-        Ok(sqlx::query("SELECT threshold, smiles, reward, step FROM modes WHERE run_id = ? ORDER BY threshold, reward DESC")
+    /// A run's modes, of every threshold it counts or of one, by threshold and reward descending.
+    pub async fn modes(&self, run: i64, threshold: Option<f64>) -> Result<Vec<ModeRow>> {
+        Ok(sqlx::query("SELECT threshold, smiles, reward, step FROM modes WHERE run_id = ?1 AND (?2 IS NULL OR threshold = ?2) ORDER BY threshold, reward DESC, smiles")
             .bind(run)
+            .bind(threshold)
             .fetch_all(&self.pool)
             .await?
             .into_iter()
@@ -426,11 +540,42 @@ impl Store {
     }
 
     pub async fn job(&self, id: i64) -> Result<Option<JobRow>> {
-        let row = sqlx::query("SELECT j.id, j.kind, j.input, j.status, j.total, (SELECT COUNT(*) FROM job_results r WHERE r.job_id = j.id), j.error, j.created_at, j.updated_at FROM jobs j WHERE j.id = ?")
+        let row = sqlx::query(&format!("{JOB_SELECT} WHERE j.id = ?"))
             .bind(id)
             .fetch_optional(&self.pool)
             .await?;
         row.map(job_of).transpose()
+    }
+
+    /// Jobs, of one status or all, oldest first, paginated.
+    pub async fn jobs(
+        &self,
+        status: Option<JobStatus>,
+        limit: i64,
+        offset: i64,
+    ) -> Result<Vec<JobRow>> {
+        sqlx::query(&format!(
+            "{JOB_SELECT} WHERE (?1 IS NULL OR j.status = ?1) ORDER BY j.id LIMIT ?2 OFFSET ?3"
+        ))
+        .bind(status.map(JobStatus::as_str))
+        .bind(limit)
+        .bind(offset)
+        .fetch_all(&self.pool)
+        .await?
+        .into_iter()
+        .map(job_of)
+        .collect()
+    }
+
+    /// How many jobs have this status (or exist).
+    pub async fn count_jobs(&self, status: Option<JobStatus>) -> Result<i64> {
+        Ok(
+            sqlx::query("SELECT COUNT(*) FROM jobs WHERE (?1 IS NULL OR status = ?1)")
+                .bind(status.map(JobStatus::as_str))
+                .fetch_one(&self.pool)
+                .await?
+                .get(0),
+        )
     }
 
     /// Jobs not finished (queued or interrupted while running), oldest first.
@@ -479,16 +624,24 @@ impl Store {
         Ok(())
     }
 
-    pub async fn job_results(&self, job: i64, limit: i64, offset: i64) -> Result<Vec<Value>> {
-        sqlx::query("SELECT data FROM job_results WHERE job_id = ? ORDER BY idx LIMIT ? OFFSET ?")
-            .bind(job)
-            .bind(limit)
-            .bind(offset)
-            .fetch_all(&self.pool)
-            .await?
-            .into_iter()
-            .map(|r| Ok(serde_json::from_str(r.get::<&str, _>(0))?))
-            .collect()
+    /// A job's results as (index, stored value), in input order, paginated.
+    pub async fn job_results(
+        &self,
+        job: i64,
+        limit: i64,
+        offset: i64,
+    ) -> Result<Vec<(i64, Value)>> {
+        sqlx::query(
+            "SELECT idx, data FROM job_results WHERE job_id = ? ORDER BY idx LIMIT ? OFFSET ?",
+        )
+        .bind(job)
+        .bind(limit)
+        .bind(offset)
+        .fetch_all(&self.pool)
+        .await?
+        .into_iter()
+        .map(|r| Ok((r.get(0), serde_json::from_str(r.get::<&str, _>(1))?)))
+        .collect()
     }
 
     /// The number of results a job already has (where a resumed job continues).
@@ -547,19 +700,27 @@ async fn insert_status(
     .await
 }
 
+/// A `runs` row in the order of [`RUN_COLUMNS`].
 fn run_of(r: sqlx::sqlite::SqliteRow) -> Result<RunRow> {
     Ok(RunRow {
         id: r.get(0),
-        config: serde_json::from_str(r.get::<&str, _>(1))?,
-        status: RunStatus::parse(r.get::<&str, _>(2)),
-        step: r.get(3),
-        steps: r.get(4),
-        dir: r.get(5),
-        error: r.get(6),
-        created_at: r.get(7),
-        updated_at: r.get(8),
+        name: r.get(1),
+        tags: serde_json::from_str(r.get::<&str, _>(2))?,
+        config: serde_json::from_str(r.get::<&str, _>(3))?,
+        status: RunStatus::parse(r.get::<&str, _>(4)),
+        step: r.get(5),
+        steps: r.get(6),
+        dir: r.get(7),
+        error: r.get(8),
+        created_at: r.get(9),
+        updated_at: r.get(10),
     })
 }
+
+/// A job with its number of results (what `job_of` reads).
+const JOB_SELECT: &str = "SELECT j.id, j.kind, j.input, j.status, j.total, \
+     (SELECT COUNT(*) FROM job_results r WHERE r.job_id = j.id), j.error, j.created_at, \
+     j.updated_at FROM jobs j";
 
 fn job_of(r: sqlx::sqlite::SqliteRow) -> Result<JobRow> {
     Ok(JobRow {
@@ -584,7 +745,7 @@ mod tests {
         let dir = tempfile::tempdir().unwrap();
         let store = Store::open(&dir.path().join("db.sqlite")).await.unwrap();
         let run = store
-            .create_run(&serde_json::json!({"algo": "tb"}), 3, |id| {
+            .create_run(None, &[], &serde_json::json!({"algo": "tb"}), 3, |id| {
                 format!("runs/{id}")
             })
             .await
@@ -617,7 +778,22 @@ mod tests {
             .map(|e| e.kind)
             .collect();
         assert_eq!(kinds, ["status", "metrics", "molecule", "mode"]);
-        assert_eq!(store.molecules(run.id, true, 10, 0).await.unwrap().len(), 1);
+        let all = MoleculeFilter::default();
+        let page = |filter| store.molecules(run.id, filter, MoleculeOrder::Reward, 10, 0);
+        assert_eq!(page(all).await.unwrap().len(), 1);
+        let above = MoleculeFilter {
+            min_reward: Some(0.6),
+            ..all
+        };
+        assert!(page(above).await.unwrap().is_empty());
+        let later = MoleculeFilter {
+            step_from: Some(2),
+            ..all
+        };
+        assert_eq!(store.count_molecules(run.id, later).await.unwrap(), 0);
+        assert_eq!(store.count_molecules(run.id, all).await.unwrap(), 1);
+        assert_eq!(store.modes(run.id, Some(0.4)).await.unwrap().len(), 1);
+        assert!(store.modes(run.id, Some(0.9)).await.unwrap().is_empty());
         store
             .set_run_status(run.id, RunStatus::Running, None)
             .await
@@ -630,5 +806,70 @@ mod tests {
         assert_eq!(events.len(), 2);
         assert_eq!(events[1].data["status"], "finished");
         assert_eq!(store.run(run.id).await.unwrap().unwrap().step, 1);
+    }
+
+    #[tokio::test]
+    async fn runs_are_filtered_renamed_by_their_steps_and_deleted_whole() {
+        let dir = tempfile::tempdir().unwrap();
+        let store = Store::open(&dir.path().join("db.sqlite")).await.unwrap();
+        let config = serde_json::json!({"algo": "tb", "steps": 3});
+        let tags = ["sweep".to_owned(), "α=1".to_owned()];
+        let a = store
+            .create_run(Some("first"), &tags, &config, 3, |id| format!("runs/{id}"))
+            .await
+            .unwrap();
+        let b = store
+            .create_run(None, &[], &config, 3, |id| format!("runs/{id}"))
+            .await
+            .unwrap();
+        assert_eq!(
+            (a.name.as_deref(), a.tags.as_slice()),
+            (Some("first"), &tags[..])
+        );
+        store
+            .set_run_status(b.id, RunStatus::Finished, None)
+            .await
+            .unwrap();
+        let ids = |runs: Vec<RunRow>| runs.iter().map(|r| r.id).collect::<Vec<_>>();
+        let finished = RunFilter {
+            status: Some(RunStatus::Finished),
+            tag: None,
+        };
+        assert_eq!(
+            ids(store.runs_page(&finished, 10, 0).await.unwrap()),
+            [b.id]
+        );
+        let tagged = RunFilter {
+            status: None,
+            tag: Some("α=1".into()),
+        };
+        assert_eq!(ids(store.runs_page(&tagged, 10, 0).await.unwrap()), [a.id]);
+        assert_eq!(store.count_runs(&RunFilter::default()).await.unwrap(), 2);
+        assert_eq!(
+            ids(store.runs_page(&RunFilter::default(), 1, 1).await.unwrap()),
+            [b.id]
+        );
+
+        store.set_run_steps(a.id, 7).await.unwrap();
+        let a = store.run(a.id).await.unwrap().unwrap();
+        assert_eq!((a.steps, &a.config["steps"]), (7, &serde_json::json!(7)));
+
+        let it = IterationRecord {
+            step: 1,
+            metrics: serde_json::json!({"step": 1}),
+            molecules: vec![],
+            modes: vec![(0.4, "CC".into(), 0.5)],
+        };
+        store.insert_iteration(a.id, &it).await.unwrap();
+        assert!(store.delete_run(a.id).await.unwrap());
+        assert!(!store.delete_run(a.id).await.unwrap());
+        assert!(store.run(a.id).await.unwrap().is_none());
+        assert!(store.events_after(a.id, 0, 100).await.unwrap().is_empty());
+        assert!(store.modes(a.id, None).await.unwrap().is_empty());
+        assert!(store.metrics(a.id).await.unwrap().is_empty());
+        assert!(
+            store.run(b.id).await.unwrap().is_some(),
+            "the other run stays"
+        );
     }
 }

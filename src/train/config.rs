@@ -3,7 +3,9 @@ use serde::{Deserialize, Serialize};
 use crate::models::GraphTransformerConfig;
 
 /// Which objective trains the network.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
+#[derive(
+    Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum, utoipa::ToSchema,
+)]
 #[serde(rename_all = "lowercase")]
 pub enum Algo {
     /// GFlowNet trajectory balance.
@@ -147,7 +149,9 @@ impl TrainConfig {
         }
         if self.algo == Algo::Tb && self.decoupled {
             return Err(
-                "trajectory balance has no temperature to decouple; use --algo pcl or sql".into(),
+                "trajectory balance has no temperature to decouple: decoupled needs \
+                 algo pcl or sql"
+                    .into(),
             );
         }
         Ok(())

@@ -9,7 +9,7 @@ use tch::Device;
 
 use super::score::score_trajectories;
 use super::{sample_trajectories, Algo, Sample, TrainConfig, TrainError, Trainer};
-use crate::env::{EnvError, FragmentMdp, MoleculeBuilder};
+use crate::env::{EnvError, FragmentMdp, MoleculeBuilder, Trajectory};
 use crate::models::{GraphTransformerGfn, SehProxy};
 
 /// A run's sampling model, ready to generate.
@@ -51,16 +51,24 @@ impl Generator {
     /// `seed`, scored with `proxy` (reward 0 and empty SMILES for a tree that is not a molecule).
     pub fn generate(&self, n: usize, seed: i64, proxy: &SehProxy) -> Vec<Sample> {
         crate::models::flush_denormals();
-        tch::manual_seed(seed);
         let decoupled = self.config.decoupled && self.config.algo != Algo::Tb;
-        let mut out = Vec::with_capacity(n);
-        while out.len() < n {
-            let batch = (n - out.len()).min(self.config.batch_size.max(1));
-            let trajectories = sample_trajectories(&self.net, &self.mdp, batch, decoupled);
-            let scored =
-                score_trajectories(&self.mdp, &self.builder, proxy, &trajectories, self.step);
-            out.extend(scored.into_iter().map(|(sample, _)| sample));
-        }
-        out
+        // All batches are drawn first, in one turn at libtorch's generator; scoring needs none.
+        let batches: Vec<Vec<Trajectory>> = super::rng::with_seed(seed, || {
+            let mut batches = Vec::new();
+            let mut drawn = 0;
+            while drawn < n {
+                let batch = (n - drawn).min(self.config.batch_size.max(1));
+                batches.push(sample_trajectories(&self.net, &self.mdp, batch, decoupled));
+                drawn += batch;
+            }
+            batches
+        });
+        batches
+            .iter()
+            .flat_map(|trajectories| {
+                score_trajectories(&self.mdp, &self.builder, proxy, trajectories, self.step)
+            })
+            .map(|(sample, _)| sample)
+            .collect()
     }
 }

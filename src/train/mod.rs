@@ -8,6 +8,7 @@ pub mod exact;
 mod generator;
 mod modes;
 mod pipeline;
+pub mod rng;
 mod sampler;
 mod score;
 mod trainer;

@@ -56,8 +56,9 @@ impl BackgroundSampler {
                         }
                     }
                 });
-                tch::manual_seed(request.seed);
-                let trajectories = sample_trajectories(&net, &mdp, request.n, request.decoupled);
+                let trajectories = super::rng::with_seed(request.seed, || {
+                    sample_trajectories(&net, &mdp, request.n, request.decoupled)
+                });
                 if outbox
                     .send((trajectories, start.elapsed().as_secs_f64()))
                     .is_err()

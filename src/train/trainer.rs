@@ -40,24 +40,29 @@ pub enum TrainError {
 }
 
 /// One sampled molecule of a training batch.
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, Serialize, utoipa::ToSchema)]
 pub struct Sample {
     pub step: usize,
     /// Canonical SMILES ("" if the tree did not make a valid molecule).
     pub smiles: String,
     pub reward: f64,
+    /// The raw proxy value (null, NaN inside, for a tree that is not a valid molecule).
+    #[schema(value_type = Option<f64>)]
     pub proxy_raw: f64,
     pub num_frags: usize,
     pub traj_len: usize,
     /// The terminal tree (`frags`, `edges` in the golden format).
+    #[schema(value_type = Object)]
     pub tree: TreeRecord,
 }
 
 /// What one iteration measured (metrics.md §1, §3).
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, Serialize, utoipa::ToSchema)]
 pub struct IterationMetrics {
     pub step: usize,
     pub loss: f64,
+    /// log Z (TB) or V(s0) (PCL, SQL); null (NaN) if the batch had none.
+    #[schema(value_type = Option<f64>)]
     pub log_z: f64,
     /// The batch's upper median flat reward (index ⌊B/2⌋ of the sorted rewards), mean and max.
     pub reward_median: f64,
@@ -79,6 +84,30 @@ pub struct IterationMetrics {
     pub sample_s: f64,
     pub reward_s: f64,
     pub learn_s: f64,
+}
+
+impl IterationMetrics {
+    /// The serialised field names in order: the columns of a metrics CSV.
+    pub const FIELDS: &'static [&'static str] = &[
+        "step",
+        "loss",
+        "log_z",
+        "reward_median",
+        "reward_mean",
+        "reward_max",
+        "mean_frags",
+        "sample_len",
+        "trajectories",
+        "unique_molecules",
+        "modes",
+        "modes_0875",
+        "modes_1",
+        "batch_similarity",
+        "states",
+        "sample_s",
+        "reward_s",
+        "learn_s",
+    ];
 }
 
 /// What one iteration produced.
@@ -113,14 +142,17 @@ pub struct Trainer {
 impl Trainer {
     pub fn new(config: TrainConfig, proxy: SehProxy, device: Device) -> Result<Self, TrainError> {
         config.validate().map_err(TrainError::Config)?;
-        tch::manual_seed(config.seed as i64);
         tch::set_num_threads(config.threads.max(1) as i32);
         let mdp = FragmentMdp::bengio2021().with_max_frags(config.max_frags)?;
         let vars = nn::VarStore::new(device);
-        let net = GraphTransformerGfn::with_config(&vars.root(), config.network());
         let mut sampling_vars = nn::VarStore::new(device);
-        let sampling_net =
-            GraphTransformerGfn::with_config(&sampling_vars.root(), config.network());
+        // Both initialisations draw from libtorch's generator (the sampling copy's is overwritten).
+        let (net, sampling_net) = super::rng::with_seed(config.seed as i64, || {
+            (
+                GraphTransformerGfn::with_config(&vars.root(), config.network()),
+                GraphTransformerGfn::with_config(&sampling_vars.root(), config.network()),
+            )
+        });
         sampling_vars.copy(&vars)?;
         let groups = vec![
             GroupConfig {
@@ -187,13 +219,9 @@ impl Trainer {
     fn next_batch(&mut self) -> Result<Vec<Trajectory>, TrainError> {
         let (n, decoupled) = (self.config.batch_size, self.decoupled());
         if !self.config.pipeline {
-            tch::manual_seed(self.sampling_seed(self.step));
-            return Ok(sample_trajectories(
-                &self.sampling_net,
-                &self.mdp,
-                n,
-                decoupled,
-            ));
+            return Ok(super::rng::with_seed(self.sampling_seed(self.step), || {
+                sample_trajectories(&self.sampling_net, &self.mdp, n, decoupled)
+            }));
         }
         if self.pipeline.is_none() {
             let sampler = BackgroundSampler::start(
@@ -491,5 +519,42 @@ impl Trainer {
             .iter()
             .map(|t| t.numel() as i64)
             .sum()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn metric_fields_are_the_serialised_keys_in_order() {
+        let m = IterationMetrics {
+            step: 1,
+            loss: 0.0,
+            log_z: 0.0,
+            reward_median: 0.0,
+            reward_mean: 0.0,
+            reward_max: 0.0,
+            mean_frags: 0.0,
+            sample_len: 0.0,
+            trajectories: 0,
+            unique_molecules: 0,
+            modes: 0,
+            modes_0875: 0,
+            modes_1: 0,
+            batch_similarity: None,
+            states: 0,
+            sample_s: 0.0,
+            reward_s: 0.0,
+            learn_s: 0.0,
+        };
+        let value = serde_json::to_value(&m).unwrap();
+        let keys: Vec<&str> = value
+            .as_object()
+            .unwrap()
+            .keys()
+            .map(String::as_str)
+            .collect();
+        assert_eq!(keys, IterationMetrics::FIELDS);
     }
 }

@@ -70,16 +70,29 @@ pub struct Server {
 impl Server {
     /// Starts `fragflow serve` on a free port with this database and data directory.
     pub fn start(dir: &Path, proxy: &Path, extra: &[&str]) -> Server {
-        let mut child = Command::new(env!("CARGO_BIN_EXE_fragflow"))
-            .args(["serve", "--addr", "127.0.0.1:0", "--checkpoint-every", "2"])
+        let mut command = Self::command(dir, "127.0.0.1:0");
+        command.arg("--proxy").arg(proxy).args(extra);
+        Self::spawn(command)
+    }
+
+    /// `fragflow serve` on this database and data directory, listening on `addr`, without
+    /// `--proxy` (nor FRAGFLOW_PROXY): the caller says where the weights come from.
+    pub fn command(dir: &Path, addr: &str) -> Command {
+        let mut command = Command::new(env!("CARGO_BIN_EXE_fragflow"));
+        command
+            .args(["serve", "--addr", addr, "--checkpoint-every", "2"])
             .arg("--db")
             .arg(dir.join("db.sqlite"))
             .arg("--data-dir")
             .arg(dir.join("data"))
-            .arg("--proxy")
-            .arg(proxy)
-            .args(extra)
-            .env("RUST_BACKTRACE", "0")
+            .env_remove("FRAGFLOW_PROXY")
+            .env("RUST_BACKTRACE", "0");
+        command
+    }
+
+    /// Starts a prepared `fragflow serve` command and waits for its address.
+    pub fn spawn(mut command: Command) -> Server {
+        let mut child = command
             .stderr(Stdio::piped())
             .spawn()
             .expect("the binary starts");
@@ -89,7 +102,7 @@ impl Server {
                 .next()
                 .expect("the server announces its address")
                 .unwrap();
-            if let Some(rest) = line.split("http://").nth(1) {
+            if let Some(rest) = line.split("dashboard: http://").nth(1) {
                 break format!("http://{}", rest.split('/').next().unwrap());
             }
         };

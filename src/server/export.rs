@@ -1,0 +1,124 @@
+//! CSV downloads: the whole result by default, streamed from the database a page at a time (never
+//! built in memory), with a `Content-Disposition` file name; and the total count of a JSON listing
+//! in `X-Total-Count`.
+
+use std::future::Future;
+
+use axum::body::{Body, Bytes};
+use axum::http::{header, HeaderName, HeaderValue};
+use axum::response::{IntoResponse, Response};
+use futures_util::stream;
+
+use super::error::ApiError;
+use crate::storage::StorageError;
+
+/// Rows fetched per database query while streaming.
+const PAGE: i64 = 2000;
+
+/// The header of a paginated JSON listing that carries the number of items of all its pages.
+pub static TOTAL_COUNT: HeaderName = HeaderName::from_static("x-total-count");
+
+/// A JSON listing's page with its total count.
+pub fn page<T: serde::Serialize>(items: T, total: i64) -> Response {
+    (
+        [(TOTAL_COUNT.clone(), HeaderValue::from(total))],
+        axum::Json(items),
+    )
+        .into_response()
+}
+
+/// Which rows of a result a CSV download holds: all, or a window of them.
+#[derive(Debug, Clone, Copy)]
+pub struct Window {
+    pub offset: i64,
+    /// None: to the end.
+    pub limit: Option<i64>,
+}
+
+impl Window {
+    pub fn new(limit: Option<i64>, offset: Option<i64>) -> Result<Window, ApiError> {
+        let offset = offset.unwrap_or(0);
+        if offset < 0 || limit.is_some_and(|l| l < 1) {
+            return Err(ApiError::bad_request(format!(
+                "limit must be at least 1 and offset at least 0, got {limit:?} and {offset}"
+            )));
+        }
+        Ok(Window { offset, limit })
+    }
+}
+
+/// A CSV response named `filename` with `header` and the rows of `window`: `fetch(offset, limit)`
+/// returns up to `limit` rows from `offset`, each as its fields. A database error mid-stream ends
+/// the body early (the client sees a truncated transfer, not a complete-looking file).
+pub fn csv<F, Fut>(filename: &str, header: &[&str], window: Window, fetch: F) -> Response
+where
+    F: Fn(i64, i64) -> Fut + Send + Sync + 'static,
+    Fut: Future<Output = Result<Vec<Vec<String>>, StorageError>> + Send + 'static,
+{
+    /// Where the stream is: the header to send, rows from an offset, or the end.
+    enum Next {
+        Header(Bytes),
+        Rows(i64),
+        Done,
+    }
+    let end = window.limit.map(|l| window.offset.saturating_add(l));
+    let first = Next::Header(record(header.iter().map(|h| h.to_string())));
+    let body = stream::unfold(first, move |next| {
+        let rows = match &next {
+            Next::Rows(offset) => {
+                let limit = end.map_or(PAGE, |e| (e - offset).min(PAGE));
+                (limit > 0).then(|| (*offset, limit, fetch(*offset, limit)))
+            }
+            _ => None,
+        };
+        async move {
+            match (next, rows) {
+                (Next::Header(h), _) => Some((Ok(h), Next::Rows(window.offset))),
+                (Next::Rows(_), Some((offset, limit, rows))) => match rows.await {
+                    Ok(rows) => {
+                        let n = rows.len() as i64;
+                        let chunk: Vec<u8> = rows.into_iter().flat_map(record).collect();
+                        let next = if n < limit {
+                            Next::Done
+                        } else {
+                            Next::Rows(offset + n)
+                        };
+                        Some((Ok(Bytes::from(chunk)), next))
+                    }
+                    Err(e) => {
+                        tracing::error!("CSV export: {e}");
+                        Some((Err(std::io::Error::other(e.to_string())), Next::Done))
+                    }
+                },
+                _ => None,
+            }
+        }
+    });
+    let disposition = format!("attachment; filename=\"{filename}\"");
+    (
+        [
+            (header::CONTENT_TYPE, "text/csv; charset=utf-8".to_owned()),
+            (header::CONTENT_DISPOSITION, disposition),
+        ],
+        Body::from_stream(body),
+    )
+        .into_response()
+}
+
+/// One CSV line (quoted where needed), as bytes.
+fn record(fields: impl IntoIterator<Item = String>) -> Bytes {
+    let mut writer = ::csv::Writer::from_writer(Vec::new());
+    writer
+        .write_record(fields.into_iter().collect::<Vec<_>>())
+        .expect("writing to memory");
+    Bytes::from(writer.into_inner().expect("writing to memory"))
+}
+
+/// A JSON value as a CSV field: strings as they are, null and absent as empty, the rest as JSON.
+pub fn field(value: Option<&serde_json::Value>) -> String {
+    match value {
+        None | Some(serde_json::Value::Null) => String::new(),
+        Some(serde_json::Value::String(s)) => s.clone(),
+        Some(other) => other.to_string(),
+    }
+}

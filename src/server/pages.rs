@@ -1,0 +1,89 @@
+//! The pages (dashboard, API docs) and their scripts and styles, embedded in the binary, and the
+//! RDKit depictions they show. Pages and depictions carry a Content-Security-Policy: the pages run
+//! only their own script files (no inline script, so no injected markup can run), and an SVG, even
+//! opened by itself, runs nothing.
+
+use axum::extract::Path;
+use axum::http::header;
+use axum::response::{IntoResponse, Response};
+use serde::Deserialize;
+
+use super::error::{ApiError, ApiQuery, ErrorBody};
+
+/// The pages' policy: scripts, styles, images and requests from this server only.
+const PAGE_POLICY: &str = "default-src 'none'; script-src 'self'; style-src 'self'; \
+    img-src 'self'; connect-src 'self'; base-uri 'none'; form-action 'none'; frame-ancestors 'none'";
+/// A depiction's policy: RDKit's inline styles, nothing else.
+const SVG_POLICY: &str = "default-src 'none'; style-src 'unsafe-inline'; sandbox";
+
+fn page(html: &'static str) -> Response {
+    (
+        [
+            (header::CONTENT_TYPE, "text/html; charset=utf-8"),
+            (header::CONTENT_SECURITY_POLICY, PAGE_POLICY),
+        ],
+        html,
+    )
+        .into_response()
+}
+
+pub async fn dashboard() -> Response {
+    page(include_str!("../../assets/dashboard.html"))
+}
+
+pub async fn docs() -> Response {
+    page(include_str!("../../assets/docs.html"))
+}
+
+/// The pages' scripts and styles.
+pub async fn asset(Path(file): Path<String>) -> Result<Response, ApiError> {
+    let (kind, body) = match file.as_str() {
+        "dashboard.js" => (
+            "text/javascript; charset=utf-8",
+            include_str!("../../assets/dashboard.js"),
+        ),
+        "dashboard.css" => (
+            "text/css; charset=utf-8",
+            include_str!("../../assets/dashboard.css"),
+        ),
+        "docs.js" => (
+            "text/javascript; charset=utf-8",
+            include_str!("../../assets/docs.js"),
+        ),
+        _ => return Err(ApiError::not_found(format!("no asset {file:?}"))),
+    };
+    Ok(([(header::CONTENT_TYPE, kind)], body).into_response())
+}
+
+#[derive(Debug, Deserialize, utoipa::IntoParams)]
+#[serde(deny_unknown_fields)]
+#[into_params(parameter_in = Query)]
+pub struct DepictQuery {
+    /// One whole SMILES (at most 1000 characters).
+    smiles: String,
+}
+
+/// An RDKit SVG depiction of a molecule.
+#[utoipa::path(get, path = "/api/depict", tag = "service", params(DepictQuery),
+    responses(
+        (status = 200, content_type = "image/svg+xml", body = String, description = "The depiction"),
+        (status = 400, body = ErrorBody, description = "Not one valid SMILES, or a parameter missing or unknown")))]
+pub async fn depict(ApiQuery(q): ApiQuery<DepictQuery>) -> Result<Response, ApiError> {
+    if q.smiles.chars().count() > 1000 {
+        return Err(ApiError::bad_request("SMILES longer than 1000 characters"));
+    }
+    let svg = tokio::task::spawn_blocking(move || {
+        crate::chem::Molecule::from_smiles(&q.smiles).map(|m| m.to_svg(240, 180))
+    })
+    .await
+    .map_err(ApiError::internal)?
+    .map_err(|e| ApiError::bad_request(e.to_string()))?;
+    Ok((
+        [
+            (header::CONTENT_TYPE, "image/svg+xml"),
+            (header::CONTENT_SECURITY_POLICY, SVG_POLICY),
+        ],
+        svg,
+    )
+        .into_response())
+}

@@ -1,0 +1,263 @@
+//! What a run produced: its molecules, modes and metrics, as JSON (molecules paginated, with the
+//! total in `X-Total-Count`) and as CSV downloads of the whole (or a filtered) result.
+
+use axum::extract::State;
+use axum::response::Response;
+use axum::Json;
+use serde::Deserialize;
+
+use super::error::{ApiError, ApiPath, ApiQuery, ErrorBody, NoQuery};
+use super::export::{self, field, page, Window};
+use super::runs::{bounds, find, MAX_SAMPLE};
+use super::AppState;
+use crate::storage::{ModeRow, MoleculeFilter, MoleculeOrder, MoleculeRow, RunRow};
+use crate::train::{IterationMetrics, TrainConfig, EXTRA_MODE_THRESHOLDS};
+
+/// Which molecules, in which order, which page.
+#[derive(Debug, Deserialize, utoipa::IntoParams)]
+#[serde(deny_unknown_fields)]
+#[into_params(parameter_in = Query)]
+pub struct MoleculesQuery {
+    /// JSON: at most this many (1 to 1000, default 100). CSV: all unless given.
+    #[param(minimum = 1)]
+    pub limit: Option<i64>,
+    #[param(minimum = 0)]
+    pub offset: Option<i64>,
+    /// `step` (generation order, the default) or `reward` (descending).
+    pub order: Option<Order>,
+    /// Only molecules with at least this reward.
+    pub min_reward: Option<f64>,
+    /// Only molecules sampled at this step or later.
+    pub step_from: Option<i64>,
+    /// Only molecules sampled at this step or earlier.
+    pub step_to: Option<i64>,
+}
+
+#[derive(Debug, Clone, Copy, Deserialize, utoipa::ToSchema)]
+#[serde(rename_all = "lowercase")]
+pub enum Order {
+    Step,
+    Reward,
+}
+
+impl MoleculesQuery {
+    fn filter(&self) -> Result<(MoleculeFilter, MoleculeOrder), ApiError> {
+        if self.min_reward.is_some_and(|r| !r.is_finite()) {
+            return Err(ApiError::bad_request("min_reward must be a finite number"));
+        }
+        let order = match self.order {
+            None | Some(Order::Step) => MoleculeOrder::Step,
+            Some(Order::Reward) => MoleculeOrder::Reward,
+        };
+        let filter = MoleculeFilter {
+            min_reward: self.min_reward,
+            step_from: self.step_from,
+            step_to: self.step_to,
+        };
+        Ok((filter, order))
+    }
+}
+
+#[utoipa::path(get, path = "/api/runs/{id}/molecules", tag = "run data",
+    params(("id" = i64, Path, description = "The run's id"), MoleculesQuery),
+    responses(
+        (status = 200, body = Vec<MoleculeRow>, description = "A page of molecules",
+            headers(("x-total-count" = i64, description = "Molecules that pass the filters"))),
+        (status = 400, body = ErrorBody, description = "Unknown parameter or bad value"),
+        (status = 404, body = ErrorBody, description = "No such run")))]
+pub async fn molecules(
+    State(s): State<AppState>,
+    ApiPath(id): ApiPath<i64>,
+    ApiQuery(q): ApiQuery<MoleculesQuery>,
+) -> Result<Response, ApiError> {
+    let (limit, offset) = bounds(q.limit, q.offset, 100, MAX_SAMPLE as i64)?;
+    let (filter, order) = q.filter()?;
+    find(&s, id).await?;
+    let rows = s.store.molecules(id, filter, order, limit, offset).await?;
+    Ok(page(rows, s.store.count_molecules(id, filter).await?))
+}
+
+/// The run's molecules as CSV (step, seq, smiles, reward, proxy_raw, num_frags): all of them unless
+/// `limit` is given, filtered and ordered as `/molecules` is.
+#[utoipa::path(get, path = "/api/runs/{id}/molecules.csv", tag = "run data",
+    params(("id" = i64, Path, description = "The run's id"), MoleculesQuery),
+    responses(
+        (status = 200, content_type = "text/csv", body = String, description = "The molecules"),
+        (status = 400, body = ErrorBody, description = "Unknown parameter or bad value"),
+        (status = 404, body = ErrorBody, description = "No such run")))]
+pub async fn molecules_csv(
+    State(s): State<AppState>,
+    ApiPath(id): ApiPath<i64>,
+    ApiQuery(q): ApiQuery<MoleculesQuery>,
+) -> Result<Response, ApiError> {
+    let window = Window::new(q.limit, q.offset)?;
+    let (filter, order) = q.filter()?;
+    find(&s, id).await?;
+    let store = s.store.clone();
+    Ok(export::csv(
+        &format!("run-{id}-molecules.csv"),
+        &["step", "seq", "smiles", "reward", "proxy_raw", "num_frags"],
+        window,
+        move |offset, limit| {
+            let store = store.clone();
+            async move {
+                let rows = store.molecules(id, filter, order, limit, offset).await?;
+                Ok(rows
+                    .into_iter()
+                    .map(|m| {
+                        vec![
+                            m.step.to_string(),
+                            m.seq.to_string(),
+                            m.smiles,
+                            m.reward.to_string(),
+                            m.proxy_raw.map(|p| p.to_string()).unwrap_or_default(),
+                            m.num_frags.to_string(),
+                        ]
+                    })
+                    .collect())
+            }
+        },
+    ))
+}
+
+#[derive(Debug, Deserialize, utoipa::IntoParams)]
+#[serde(deny_unknown_fields)]
+#[into_params(parameter_in = Query)]
+pub struct ModesQuery {
+    /// Only the modes counted at this flat-reward threshold: the run's `mode_threshold` or 0.875
+    /// or 1 (every run counts these three).
+    pub threshold: Option<f64>,
+}
+
+/// The mode thresholds a run counts.
+fn thresholds(run: &RunRow) -> Result<Vec<f64>, ApiError> {
+    let config: TrainConfig =
+        serde_json::from_value(run.config.clone()).map_err(ApiError::internal)?;
+    let mut t = vec![config.mode_threshold];
+    t.extend(EXTRA_MODE_THRESHOLDS);
+    Ok(t)
+}
+
+async fn modes_of(s: &AppState, id: i64, q: &ModesQuery) -> Result<Vec<ModeRow>, ApiError> {
+    let run = find(s, id).await?;
+    if let Some(t) = q.threshold {
+        let counted = thresholds(&run)?;
+        if !counted.contains(&t) {
+            return Err(ApiError::bad_request(format!(
+                "run {id} counts modes at thresholds {counted:?}, not {t}"
+            )));
+        }
+    }
+    Ok(s.store.modes(id, q.threshold).await?)
+}
+
+/// The run's modes (per threshold, best first), with the step each was found at.
+#[utoipa::path(get, path = "/api/runs/{id}/modes", tag = "run data",
+    params(("id" = i64, Path, description = "The run's id"), ModesQuery),
+    responses(
+        (status = 200, body = Vec<ModeRow>, description = "The modes"),
+        (status = 400, body = ErrorBody, description = "Unknown parameter, or a threshold the run does not count"),
+        (status = 404, body = ErrorBody, description = "No such run")))]
+pub async fn modes(
+    State(s): State<AppState>,
+    ApiPath(id): ApiPath<i64>,
+    ApiQuery(q): ApiQuery<ModesQuery>,
+) -> Result<Json<Vec<ModeRow>>, ApiError> {
+    Ok(Json(modes_of(&s, id, &q).await?))
+}
+
+#[utoipa::path(get, path = "/api/runs/{id}/modes.csv", tag = "run data",
+    params(("id" = i64, Path, description = "The run's id"), ModesQuery),
+    responses(
+        (status = 200, content_type = "text/csv", body = String, description = "threshold, smiles, reward, step"),
+        (status = 400, body = ErrorBody, description = "Unknown parameter, or a threshold the run does not count"),
+        (status = 404, body = ErrorBody, description = "No such run")))]
+pub async fn modes_csv(
+    State(s): State<AppState>,
+    ApiPath(id): ApiPath<i64>,
+    ApiQuery(q): ApiQuery<ModesQuery>,
+) -> Result<Response, ApiError> {
+    let rows: Vec<Vec<String>> = modes_of(&s, id, &q)
+        .await?
+        .into_iter()
+        .map(|m| {
+            vec![
+                m.threshold.to_string(),
+                m.smiles,
+                m.reward.to_string(),
+                m.step.to_string(),
+            ]
+        })
+        .collect();
+    Ok(in_memory_csv(
+        &format!("run-{id}-modes.csv"),
+        &["threshold", "smiles", "reward", "step"],
+        rows,
+    ))
+}
+
+/// The run's metrics, one object per step (the lines of `metrics.jsonl`).
+#[utoipa::path(get, path = "/api/runs/{id}/metrics", tag = "run data",
+    params(("id" = i64, Path, description = "The run's id")),
+    responses(
+        (status = 200, body = Vec<IterationMetrics>, description = "Per step"),
+        (status = 400, body = ErrorBody, description = "Unknown parameter or bad id"),
+        (status = 404, body = ErrorBody, description = "No such run")))]
+pub async fn metrics(
+    State(s): State<AppState>,
+    ApiPath(id): ApiPath<i64>,
+    ApiQuery(_no_query): ApiQuery<NoQuery>,
+) -> Result<Json<Vec<serde_json::Value>>, ApiError> {
+    find(&s, id).await?;
+    Ok(Json(s.store.metrics(id).await?))
+}
+
+#[utoipa::path(get, path = "/api/runs/{id}/metrics.csv", tag = "run data",
+    params(("id" = i64, Path, description = "The run's id")),
+    responses(
+        (status = 200, content_type = "text/csv", body = String, description = "One row per step, the columns of metrics.jsonl"),
+        (status = 400, body = ErrorBody, description = "Unknown parameter or bad id"),
+        (status = 404, body = ErrorBody, description = "No such run")))]
+pub async fn metrics_csv(
+    State(s): State<AppState>,
+    ApiPath(id): ApiPath<i64>,
+    ApiQuery(_no_query): ApiQuery<NoQuery>,
+) -> Result<Response, ApiError> {
+    find(&s, id).await?;
+    let rows = s
+        .store
+        .metrics(id)
+        .await?
+        .iter()
+        .map(|m| {
+            IterationMetrics::FIELDS
+                .iter()
+                .map(|k| field(m.get(*k)))
+                .collect()
+        })
+        .collect();
+    Ok(in_memory_csv(
+        &format!("run-{id}-metrics.csv"),
+        IterationMetrics::FIELDS,
+        rows,
+    ))
+}
+
+/// A small CSV (a run's modes or metrics: at most a row per mode or step) from rows at hand.
+fn in_memory_csv(filename: &str, header: &[&str], rows: Vec<Vec<String>>) -> Response {
+    let total = rows.len() as i64;
+    let rows = std::sync::Arc::new(rows);
+    export::csv(
+        filename,
+        header,
+        Window::new(None, None).expect("the whole"),
+        move |offset, limit| {
+            let rows = rows.clone();
+            async move {
+                let from = offset.min(total) as usize;
+                let to = offset.saturating_add(limit).min(total) as usize;
+                Ok(rows[from..to].to_vec())
+            }
+        },
+    )
+}
