@@ -43,8 +43,8 @@ pub enum ProxyError {
     NotFound { path: PathBuf },
     #[error(
         "no sEH proxy weights given, and downloading the original file from {url} failed: {reason}. Pass \
-         --proxy PATH (bengio2021flow_proxy.safetensors, or the original best_params.pkl.gz) or set \
-         FRAGFLOW_PROXY"
+         --proxy PATH (bengio2021flow_proxy.safetensors, or the original best_params.pkl.gz), set \
+         FRAGFLOW_PROXY, or install a copy once with `fragflow proxy install FILE`"
     )]
     Download { url: String, reason: String },
     #[error(
