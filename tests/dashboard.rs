@@ -129,7 +129,11 @@ async fn launching_a_run_from_the_dashboard_draws_its_chart_and_molecules() {
     fill(&client, "#launch [name=name]", "<i>mine</i>").await;
     click(&client, "#launch button").await;
     // The launch message, then a drawn line with several points, then a loaded depiction.
-    wait(&client, "return document.getElementById('launch-msg').textContent.includes('launched')").await;
+    wait(
+        &client,
+        "return document.getElementById('launch-msg').textContent.includes('launched')",
+    )
+    .await;
     wait(&client, "const p = document.querySelector('#chart-reward polyline'); return !!p && p.getAttribute('points').split(' ').length >= 3").await;
     wait(&client, "return [...document.querySelectorAll('#modes img')].some(i => i.complete && i.naturalWidth > 0)").await;
     wait(&client, "return [...document.querySelectorAll('#runs .status')].some(td => td.textContent == 'finished')").await;
@@ -141,20 +145,34 @@ async fn launching_a_run_from_the_dashboard_draws_its_chart_and_molecules() {
     let title = client.title().await.unwrap();
     fill(&client, "#job textarea", payload).await;
     click(&client, "#job button").await;
-    wait(&client, "return document.querySelectorAll('#job-results tr.result').length == 1").await;
+    wait(
+        &client,
+        "return document.querySelectorAll('#job-results tr.result').length == 1",
+    )
+    .await;
     let shown = client
-        .execute("return document.querySelector('#job-results td.input').textContent", vec![])
+        .execute(
+            "return document.querySelector('#job-results td.input').textContent",
+            vec![],
+        )
         .await
         .unwrap();
     assert_eq!(shown.as_str(), Some(payload));
     let injected = client
-        .execute("return document.querySelectorAll('#job-results img').length", vec![])
+        .execute(
+            "return document.querySelectorAll('#job-results img').length",
+            vec![],
+        )
         .await
         .unwrap();
     assert_eq!(injected.as_u64(), Some(0), "the payload became an element");
     // Give an injected handler every chance to fire.
     tokio::time::sleep(Duration::from_millis(500)).await;
-    assert_eq!(client.title().await.unwrap(), title, "the payload's script ran");
+    assert_eq!(
+        client.title().await.unwrap(),
+        title,
+        "the payload's script ran"
+    );
     assert_eq!(title, "fragflow");
     screenshot(&client, "dashboard.png").await;
     client.close().await.unwrap();
@@ -173,13 +191,18 @@ async fn without_weights_the_dashboard_shows_a_banner_and_takes_an_upload() {
     };
     let dir = tempfile::tempdir().unwrap();
     let mut command = common::Server::command(dir.path(), "127.0.0.1:0");
-    command
-        .env("XDG_CACHE_HOME", dir.path().join("cache"))
-        .env("FRAGFLOW_PROXY_URL", "http://127.0.0.1:1/best_params.pkl.gz");
+    command.env("XDG_CACHE_HOME", dir.path().join("cache")).env(
+        "FRAGFLOW_PROXY_URL",
+        "http://127.0.0.1:1/best_params.pkl.gz",
+    );
     let server = common::Server::spawn(command);
     let client = browser(port).await;
     client.goto(&server.url("/")).await.unwrap();
-    wait(&client, "return !document.getElementById('proxy-banner').hidden").await;
+    wait(
+        &client,
+        "return !document.getElementById('proxy-banner').hidden",
+    )
+    .await;
     let banner = client
         .find(Locator::Css("#proxy-banner"))
         .await
@@ -192,7 +215,10 @@ async fn without_weights_the_dashboard_shows_a_banner_and_takes_an_upload() {
         "{banner}"
     );
     screenshot(&client, "dashboard-no-weights.png").await;
-    let file = proxy.join("bengio2021flow_proxy.pkl.gz").canonicalize().unwrap();
+    let file = proxy
+        .join("bengio2021flow_proxy.pkl.gz")
+        .canonicalize()
+        .unwrap();
     client
         .find(Locator::Css("#proxy-file"))
         .await
@@ -201,12 +227,24 @@ async fn without_weights_the_dashboard_shows_a_banner_and_takes_an_upload() {
         .await
         .unwrap();
     click(&client, "#proxy-upload").await;
-    wait(&client, "return document.getElementById('proxy-msg').textContent == 'installed'").await;
-    wait(&client, "return document.getElementById('proxy-banner').hidden").await;
+    wait(
+        &client,
+        "return document.getElementById('proxy-msg').textContent == 'installed'",
+    )
+    .await;
+    wait(
+        &client,
+        "return document.getElementById('proxy-banner').hidden",
+    )
+    .await;
     fill(&client, "#launch [name=steps]", "2").await;
     fill(&client, "#launch [name=batch_size]", "4").await;
     click(&client, "#launch button").await;
-    wait(&client, "return document.getElementById('launch-msg').textContent.includes('launched')").await;
+    wait(
+        &client,
+        "return document.getElementById('launch-msg').textContent.includes('launched')",
+    )
+    .await;
     wait(&client, "return [...document.querySelectorAll('#runs .status')].some(td => td.textContent == 'finished')").await;
     client.close().await.unwrap();
     let _ = driver.kill();

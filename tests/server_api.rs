@@ -630,11 +630,22 @@ async fn runs_are_managed_as_users_expect() {
             .status(),
         404
     );
-    // A running run is stopped first.
+    // A running run is hidden at once and deleted once its iteration ends; one queued behind it
+    // is deleted at once.
     let long: Value = client
         .post(server.url("/api/runs"))
         .header(auth.0, auth.1)
         .json(&tiny_run(100_000))
+        .send()
+        .await
+        .unwrap()
+        .json()
+        .await
+        .unwrap();
+    let queued: Value = client
+        .post(server.url("/api/runs"))
+        .header(auth.0, auth.1)
+        .json(&tiny_run(5))
         .send()
         .await
         .unwrap()
@@ -647,14 +658,35 @@ async fn runs_are_managed_as_users_expect() {
         "a step",
     )
     .await;
+    let queued_url = server.url(&format!("/api/runs/{}", queued["id"]));
+    assert_eq!(get_json(&client, &queued_url).await["status"], "queued");
+    let deleted = client
+        .delete(&queued_url)
+        .header(auth.0, auth.1)
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(deleted.status(), 204);
     let deleted = client
         .delete(&long_url)
         .header(auth.0, auth.1)
         .send()
         .await
         .unwrap();
-    assert_eq!(deleted.status(), 204);
+    assert_eq!(deleted.status(), 202);
     assert_eq!(client.get(&long_url).send().await.unwrap().status(), 404);
+    let long_dir = dir.path().join(format!("data/runs/{}", long["id"]));
+    wait_for(
+        async || !long_dir.exists(),
+        "the running run's directory to go",
+    )
+    .await;
+    let listed = get_json(&client, server.url("/api/runs")).await;
+    assert!(listed
+        .as_array()
+        .unwrap()
+        .iter()
+        .all(|r| r["id"] != long["id"] && r["id"] != queued["id"]));
 
     let wrong = client
         .put(server.url("/api/runs"))

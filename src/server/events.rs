@@ -25,6 +25,24 @@ pub struct EventsQuery {
     pub after: Option<i64>,
 }
 
+/// One Server-Sent Event as it goes on the wire.
+#[derive(Debug, utoipa::ToSchema)]
+pub struct StreamEvent {
+    /// The event's database id (for `Last-Event-ID`).
+    pub id: String,
+    /// `status`, `metrics`, `molecule` or `mode`.
+    #[schema(example = "metrics")]
+    pub event: String,
+    /// The event's JSON: a status and step; a step's metrics; a molecule; a mode.
+    pub data: String,
+}
+
+impl From<StreamEvent> for Event {
+    fn from(e: StreamEvent) -> Event {
+        Event::default().id(e.id).event(e.event).data(e.data)
+    }
+}
+
 struct Cursor {
     state: AppState,
     run: i64,
@@ -40,7 +58,7 @@ struct Cursor {
     params(("id" = i64, Path, description = "The run's id"), EventsQuery,
         ("Last-Event-ID" = Option<i64>, Header, description = "Resume after this event id")),
     responses(
-        (status = 200, content_type = "text/event-stream", body = String, description = "The stream; it ends after a final status"),
+        (status = 200, content_type = "text/event-stream", body = StreamEvent, description = "The stream; it ends after a final status"),
         (status = 400, body = ErrorBody, description = "Unknown parameter, or a bad id or Last-Event-ID"),
         (status = 404, body = ErrorBody, description = "No such run")))]
 pub async fn stream_events(
@@ -75,11 +93,12 @@ pub async fn stream_events(
                     c.ending = serde_json::from_value::<RunStatus>(e.data["status"].clone())
                         .is_ok_and(RunStatus::is_final);
                 }
-                let event = Event::default()
-                    .id(e.id.to_string())
-                    .event(e.kind)
-                    .data(e.data.to_string());
-                return Some((Ok(event), c));
+                let event = StreamEvent {
+                    id: e.id.to_string(),
+                    event: e.kind,
+                    data: e.data.to_string(),
+                };
+                return Some((Ok(event.into()), c));
             }
             match c.state.store.events_after(c.run, c.last, 500).await {
                 Ok(rows) if !rows.is_empty() => {

@@ -34,6 +34,36 @@ enum Stop {
     Shutdown,
 }
 
+/// A run's stop request: the reason once asked, and a wake-up for a run still waiting for a slot
+/// (which then leaves at once instead of after the runs ahead of it).
+#[derive(Default)]
+struct StopRequest {
+    reason: Mutex<Option<Stop>>,
+    asked: tokio::sync::Notify,
+}
+
+impl StopRequest {
+    /// A user's stop overrides a shutdown's (the run ends `stopped`); a shutdown's overrides none.
+    fn ask(&self, reason: Stop) {
+        let mut current = self.reason.lock().expect("not poisoned");
+        if reason == Stop::User || current.is_none() {
+            *current = Some(reason);
+        }
+        self.asked.notify_one();
+    }
+
+    fn reason(&self) -> Option<Stop> {
+        *self.reason.lock().expect("not poisoned")
+    }
+}
+
+/// The active runs: their stop requests, and those to delete once stopped.
+#[derive(Default)]
+struct ActiveRuns {
+    stops: HashMap<i64, Arc<StopRequest>>,
+    to_delete: HashSet<i64>,
+}
+
 /// What the executor threads need, shared.
 pub struct Executor {
     store: Store,
@@ -44,8 +74,8 @@ pub struct Executor {
     checkpoint_every: usize,
     /// New events of a run: its id (the SSE streams then read the database).
     events: broadcast::Sender<i64>,
-    /// Stop requests of the runs that are queued or running.
-    active: Mutex<HashMap<i64, Arc<Mutex<Option<Stop>>>>>,
+    /// The runs that are queued or running.
+    active: Mutex<ActiveRuns>,
     /// Jobs queued or running.
     active_jobs: Mutex<HashSet<i64>>,
     /// Evaluate jobs queued or running: job id -> the run they sample from.
@@ -77,7 +107,7 @@ impl Executor {
             proxy,
             checkpoint_every: checkpoint_every.max(1),
             events,
-            active: Mutex::new(HashMap::new()),
+            active: Mutex::new(ActiveRuns::default()),
             active_jobs: Mutex::new(HashSet::new()),
             evaluating: Mutex::new(HashMap::new()),
             threads: Mutex::new(Vec::new()),
@@ -86,12 +116,16 @@ impl Executor {
     }
 
     pub fn is_active(&self, run: i64) -> bool {
-        self.active.lock().expect("not poisoned").contains_key(&run)
+        self.active
+            .lock()
+            .expect("not poisoned")
+            .stops
+            .contains_key(&run)
     }
 
     /// Runs queued or running.
     pub fn active_runs(&self) -> usize {
-        self.active.lock().expect("not poisoned").len()
+        self.active.lock().expect("not poisoned").stops.len()
     }
 
     pub fn is_job_active(&self, job: i64) -> bool {
@@ -113,18 +147,22 @@ impl Executor {
     /// Starts (or continues from its checkpoint) a run on its own thread, unless it is active
     /// already.
     pub fn launch(self: &Arc<Self>, run: RunRow) {
-        let stop = Arc::new(Mutex::new(None));
+        let stop = Arc::new(StopRequest::default());
         {
             let mut active = self.active.lock().expect("not poisoned");
-            if active.contains_key(&run.id) {
+            if active.stops.contains_key(&run.id) {
                 return;
             }
-            active.insert(run.id, stop.clone());
+            active.stops.insert(run.id, stop.clone());
         }
         let me = self.clone();
         let thread = std::thread::spawn(move || {
-            let id = run.id;
-            let outcome = me.run_thread(run, &stop);
+            let (id, dir) = (run.id, run.dir.clone());
+            // A panic is a failed run, not a run left `running` with no thread.
+            let outcome = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
+                me.run_thread(run, &stop)
+            }))
+            .unwrap_or_else(|_| Err(anyhow::anyhow!("the run's thread panicked (see the log)")));
             let (status, error) = match outcome {
                 Ok(None) => (RunStatus::Finished, None),
                 Ok(Some(Stop::User)) => (RunStatus::Stopped, None),
@@ -138,7 +176,16 @@ impl Executor {
                 tracing::error!("run {id}: could not store its final status: {e}");
             }
             // Inactive only once its status is stored: whoever waits for it sees the run at rest.
-            me.active.lock().expect("not poisoned").remove(&id);
+            let delete = {
+                let mut active = me.active.lock().expect("not poisoned");
+                active.stops.remove(&id);
+                active.to_delete.remove(&id)
+            };
+            if delete {
+                if let Err(e) = me.handle.block_on(delete_run(&me.store, id, &dir)) {
+                    tracing::error!("run {id}: deleting it: {e:#}");
+                }
+            }
             let _ = me.events.send(id);
         });
         self.threads.lock().expect("not poisoned").push(thread);
@@ -146,29 +193,43 @@ impl Executor {
 
     /// Asks a queued or running run to stop after its current iteration; false if it is not active.
     pub fn stop(&self, run: i64) -> bool {
-        match self.active.lock().expect("not poisoned").get(&run) {
-            Some(flag) => {
-                *flag.lock().expect("not poisoned") = Some(Stop::User);
+        match self.active.lock().expect("not poisoned").stops.get(&run) {
+            Some(request) => {
+                request.ask(Stop::User);
                 true
             }
             None => false,
         }
     }
 
-    /// Stops a run if it is active and waits (blocking) until its thread has stored its status.
-    pub fn stop_and_wait(&self, run: i64) {
-        self.stop(run);
-        while self.is_active(run) {
-            std::thread::sleep(std::time::Duration::from_millis(50));
+    /// If the run is active: asks it to stop and to be deleted when its thread ends (true). If it
+    /// is not, nothing (false): the caller deletes it. The run must be marked `deleting` in the
+    /// database first, so that a crash in between still deletes it at the next start.
+    pub fn delete_when_stopped(&self, run: i64) -> bool {
+        let mut active = self.active.lock().expect("not poisoned");
+        match active.stops.get(&run) {
+            Some(request) => {
+                request.ask(Stop::User);
+                active.to_delete.insert(run);
+                true
+            }
+            None => false,
         }
     }
 
-    fn run_thread(&self, run: RunRow, stop: &Mutex<Option<Stop>>) -> anyhow::Result<Option<Stop>> {
-        let _permit = self
-            .handle
-            .block_on(self.run_slots.clone().acquire_owned())
-            .map_err(|_| anyhow::anyhow!("the executor is closed"))?;
-        if let Some(reason) = *stop.lock().expect("not poisoned") {
+    fn run_thread(&self, run: RunRow, stop: &StopRequest) -> anyhow::Result<Option<Stop>> {
+        // A slot in order of arrival, unless a stop comes first.
+        let permit = self.handle.block_on(async {
+            tokio::select! {
+                permit = self.run_slots.clone().acquire_owned() => Some(permit),
+                () = stop.asked.notified() => None,
+            }
+        });
+        let _permit = match permit {
+            Some(p) => p.map_err(|_| anyhow::anyhow!("the executor is closed"))?,
+            None => return Ok(stop.reason()),
+        };
+        if let Some(reason) = stop.reason() {
             return Ok(Some(reason));
         }
         let proxy_path = self.proxy.path().map_err(|e| anyhow::anyhow!(e.detail))?;
@@ -189,7 +250,7 @@ impl Executor {
             trainer.restore(&dir, &molecules)?;
         }
         while trainer.step() < steps {
-            if let Some(reason) = *stop.lock().expect("not poisoned") {
+            if let Some(reason) = stop.reason() {
                 trainer.save(&dir)?;
                 return Ok(Some(reason));
             }
@@ -246,7 +307,14 @@ impl Executor {
             let id = job.id;
             let result = request
                 .map_err(|e| anyhow::anyhow!("the stored request does not parse: {e}"))
-                .and_then(|request| me.job_thread(&job, &request));
+                .and_then(|request| {
+                    std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
+                        me.job_thread(&job, &request)
+                    }))
+                    .unwrap_or_else(|_| {
+                        Err(anyhow::anyhow!("the job's thread panicked (see the log)"))
+                    })
+                });
             let (status, error) = match result {
                 Ok(()) => (JobStatus::Finished, None),
                 Err(e) => (JobStatus::Failed, Some(format!("{e:#}"))),
@@ -338,10 +406,8 @@ impl Executor {
     /// current chunk (their results so far are stored); waits for all threads.
     pub fn shutdown(&self) {
         self.shutting_down.store(true, Ordering::SeqCst);
-        for flag in self.active.lock().expect("not poisoned").values() {
-            flag.lock()
-                .expect("not poisoned")
-                .get_or_insert(Stop::Shutdown);
+        for request in self.active.lock().expect("not poisoned").stops.values() {
+            request.ask(Stop::Shutdown);
         }
         let threads: Vec<JoinHandle<()>> =
             std::mem::take(&mut *self.threads.lock().expect("not poisoned"));
@@ -349,4 +415,16 @@ impl Executor {
             let _ = t.join();
         }
     }
+}
+
+/// Deletes a run's rows (one transaction), then its directory.
+pub async fn delete_run(store: &Store, id: i64, dir: &str) -> anyhow::Result<()> {
+    store.delete_run(id).await?;
+    let dir = PathBuf::from(dir);
+    let removed = tokio::task::spawn_blocking(move || match std::fs::remove_dir_all(&dir) {
+        Err(e) if e.kind() != std::io::ErrorKind::NotFound => Err(e),
+        _ => Ok(()),
+    })
+    .await?;
+    Ok(removed?)
 }

@@ -190,7 +190,8 @@ pub enum Format {
 #[utoipa::path(get, path = "/api/jobs/{id}/results", tag = "jobs",
     params(("id" = i64, Path, description = "The job's id"), ResultsQuery),
     responses(
-        (status = 200, body = Vec<Object>, description = "Results (JSON objects, or CSV with format=csv)",
+        (status = 200, description = "Results: JSON objects, or CSV with format=csv",
+            content((Vec<Object> = "application/json"), (String = "text/csv")),
             headers(("x-total-count" = i64, description = "JSON: results stored so far"))),
         (status = 400, body = ErrorBody, description = "Unknown parameter or bad value"),
         (status = 404, body = ErrorBody, description = "No such job")))]

@@ -123,7 +123,10 @@ pub struct AppState {
         crate::train::Sample,
         crate::train::IterationMetrics,
         ProxyStatus,
-        Health
+        Health,
+        events::StreamEvent,
+        run_data::Order,
+        jobs::Format
     ))
 )]
 struct ApiDoc;
@@ -233,6 +236,14 @@ async fn openapi() -> Json<utoipa::openapi::OpenApi> {
 /// jobs. Without proxy weights nothing can run; they wait, and this runs again when weights are
 /// installed.
 async fn continue_unfinished(s: &AppState) -> Result<(), ApiError> {
+    for (id, dir) in s.store.runs_to_delete().await? {
+        if !s.executor.is_active(id) {
+            tracing::info!("deleting run {id}, as asked before the last stop");
+            executor::delete_run(&s.store, id, &dir)
+                .await
+                .map_err(ApiError::internal)?;
+        }
+    }
     if s.proxy.path().is_err() {
         tracing::warn!("no sEH proxy weights: unfinished runs and jobs wait for them");
         return Ok(());

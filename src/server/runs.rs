@@ -42,7 +42,7 @@ pub struct RunRequest {
     #[schema(minimum = 1, maximum = 100_000)]
     pub steps: usize,
     #[serde(default, deserialize_with = "whole::required")]
-    #[schema(minimum = 0)]
+    #[schema(minimum = 0, maximum = 9_223_372_036_854_775_807_i64)]
     pub seed: u64,
     #[serde(default, deserialize_with = "whole::optional")]
     #[schema(minimum = 1, maximum = 256)]
@@ -262,12 +262,14 @@ pub async fn stop(
     Ok((StatusCode::ACCEPTED, Json(run)))
 }
 
-/// Deletes a run: stops it if it is queued or running (it finishes its iteration), then removes its
-/// database rows (one transaction) and then its directory.
+/// Deletes a run: its database rows (one transaction), then its directory. A queued run is deleted
+/// at once (204); a running one is hidden at once and deleted when it has finished its current
+/// iteration (202), even if the server stops first (then at its next start).
 #[utoipa::path(delete, path = "/api/runs/{id}", tag = "runs", params(("id" = i64, Path, description = "The run's id")),
     responses(
+        (status = 202, description = "Hidden; deleted when its current iteration ends"),
         (status = 204, description = "Deleted"),
-        (status = 400, body = ErrorBody, description = "The id is not an integer"),
+        (status = 400, body = ErrorBody, description = "Unknown parameter or bad id"),
         (status = 401, body = ErrorBody, description = "No or wrong bearer token"),
         (status = 404, body = ErrorBody, description = "No such run"),
         (status = 409, body = ErrorBody, description = "A job is sampling from the run")))]
@@ -282,25 +284,13 @@ pub async fn delete(
             "an evaluate job is sampling from run {id}; wait for it to finish"
         )));
     }
-    let executor = s.executor.clone();
-    tokio::task::spawn_blocking(move || executor.stop_and_wait(id))
+    s.store.mark_deleting(id).await?;
+    if s.executor.delete_when_stopped(id) {
+        return Ok(StatusCode::ACCEPTED);
+    }
+    super::executor::delete_run(&s.store, id, &run.dir)
         .await
         .map_err(ApiError::internal)?;
-    if !s.store.delete_run(id).await? {
-        return Err(ApiError::not_found(format!("no run {id}")));
-    }
-    let dir = std::path::PathBuf::from(run.dir);
-    let removed = tokio::task::spawn_blocking(move || match std::fs::remove_dir_all(&dir) {
-        Err(e) if e.kind() != std::io::ErrorKind::NotFound => Err(e),
-        _ => Ok(()),
-    })
-    .await
-    .map_err(ApiError::internal)?;
-    removed.map_err(|e| {
-        ApiError::internal(format!(
-            "run {id}'s rows are deleted, its directory not: {e}"
-        ))
-    })?;
     Ok(StatusCode::NO_CONTENT)
 }
 

@@ -202,7 +202,7 @@ pub enum MoleculeOrder {
 
 const RUN_COLUMNS: &str =
     "id, name, tags, config, status, step, steps, dir, error, created_at, updated_at";
-const RUN_FILTER: &str = "(?1 IS NULL OR status = ?1) AND \
+const RUN_FILTER: &str = "deleting = 0 AND (?1 IS NULL OR status = ?1) AND \
      (?2 IS NULL OR EXISTS (SELECT 1 FROM json_each(runs.tags) WHERE value = ?2))";
 const MOLECULE_FILTER: &str = "run_id = ?1 AND (?2 IS NULL OR reward >= ?2) \
      AND (?3 IS NULL OR step >= ?3) AND (?4 IS NULL OR step <= ?4)";
@@ -259,10 +259,12 @@ impl Store {
     }
 
     pub async fn run(&self, id: i64) -> Result<Option<RunRow>> {
-        let row = sqlx::query(&format!("SELECT {RUN_COLUMNS} FROM runs WHERE id = ?"))
-            .bind(id)
-            .fetch_optional(&self.pool)
-            .await?;
+        let row = sqlx::query(&format!(
+            "SELECT {RUN_COLUMNS} FROM runs WHERE id = ? AND deleting = 0"
+        ))
+        .bind(id)
+        .fetch_optional(&self.pool)
+        .await?;
         row.map(run_of).transpose()
     }
 
@@ -301,6 +303,27 @@ impl Store {
                 .fetch_one(&self.pool)
                 .await?
                 .get(0),
+        )
+    }
+
+    /// Marks a run for deletion once its thread stops: from now on it is not listed or found.
+    pub async fn mark_deleting(&self, id: i64) -> Result<()> {
+        sqlx::query("UPDATE runs SET deleting = 1 WHERE id = ?")
+            .bind(id)
+            .execute(&self.pool)
+            .await?;
+        Ok(())
+    }
+
+    /// The runs marked for deletion whose deletion has not happened: (id, directory).
+    pub async fn runs_to_delete(&self) -> Result<Vec<(i64, String)>> {
+        Ok(
+            sqlx::query("SELECT id, dir FROM runs WHERE deleting = 1 ORDER BY id")
+                .fetch_all(&self.pool)
+                .await?
+                .into_iter()
+                .map(|r| (r.get(0), r.get(1)))
+                .collect(),
         )
     }
 

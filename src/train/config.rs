@@ -105,6 +105,14 @@ impl TrainConfig {
                 .ok_or(format!("{name} must be positive, got {v}"))
         };
         positive("alpha", self.alpha)?;
+        // config.toml holds the run's configuration, and TOML integers are i64.
+        if i64::try_from(self.seed).is_err() {
+            return Err(format!(
+                "seed must be at most {} (a TOML integer), got {}",
+                i64::MAX,
+                self.seed
+            ));
+        }
         positive("beta", self.beta)?;
         positive("lr", self.lr)?;
         positive("z_lr", self.z_lr)?;
@@ -165,8 +173,9 @@ impl TrainConfig {
         }
     }
 
+    /// The config as TOML. Every value `validate` accepts serialises (the seed fits an i64).
     pub fn to_toml(&self) -> String {
-        toml::to_string(self).expect("the config serialises")
+        toml::to_string(self).expect("a validated config serialises")
     }
 }
 
@@ -220,6 +229,13 @@ mod tests {
                     ..TrainConfig::default()
                 },
                 "decouple",
+            ),
+            (
+                TrainConfig {
+                    seed: u64::MAX,
+                    ..TrainConfig::default()
+                },
+                "seed",
             ),
         ] {
             let err = bad.validate().unwrap_err();

@@ -120,6 +120,14 @@ pub struct Iteration {
     pub new_modes: Vec<(f64, String, f64)>,
 }
 
+/// A batch's molecules, scored: the samples, the new modes among them (threshold, SMILES, reward)
+/// and the batch's mean pairwise similarity.
+struct ScoredBatch {
+    samples: Vec<Sample>,
+    new_modes: Vec<(f64, String, f64)>,
+    batch_similarity: Option<f64>,
+}
+
 /// The online network, its EMA sampling copy, the optimiser and the running metrics.
 pub struct Trainer {
     pub config: TrainConfig,
@@ -256,7 +264,11 @@ impl Trainer {
         let t0 = Instant::now();
         let trajs = self.next_batch()?;
         let t1 = Instant::now();
-        let (samples, new_modes, batch_similarity) = self.score(&trajs);
+        let ScoredBatch {
+            samples,
+            new_modes,
+            batch_similarity,
+        } = self.score(&trajs);
         let log_rewards: Vec<f32> = samples
             .iter()
             .map(|s| {
@@ -399,10 +411,7 @@ impl Trainer {
 
     /// Rewards of the terminal molecules (flat reward 0 for a tree that is not a valid molecule),
     /// the running unique-molecule and mode counts, and the batch's mean pairwise similarity.
-    fn score(
-        &mut self,
-        trajs: &[Trajectory],
-    ) -> (Vec<Sample>, Vec<(f64, String, f64)>, Option<f64>) {
+    fn score(&mut self, trajs: &[Trajectory]) -> ScoredBatch {
         let scored =
             score_trajectories(&self.mdp, &self.builder, &self.proxy, trajs, self.step + 1);
         let mut new_modes = Vec::new();
@@ -421,7 +430,11 @@ impl Trainer {
             }
             samples.push(sample);
         }
-        (samples, new_modes, mean_pairwise_tanimoto(&fingerprints))
+        ScoredBatch {
+            batch_similarity: mean_pairwise_tanimoto(&fingerprints),
+            samples,
+            new_modes,
+        }
     }
 
     /// lr_k = lr_0 · 2^(−k / lr_decay) for both groups, k = completed updates.

@@ -1,0 +1,56 @@
+#!/usr/bin/env bash
+# The published OpenAPI document against the running service: Schemathesis (from PyPI, in a
+# throwaway virtual environment in the user's cache) generates requests from /api/openapi.json and
+# fails on any server error or any response whose status, content type or body the document does not
+# describe. Part of the README's test command (scripts/test.sh).
+#
+#   scripts/schemathesis.sh FRAGFLOW_BINARY
+#
+# The server gets the proxy weights from FRAGFLOW_PROXY (or ../shared/proxy); without them it runs
+# in its no-weights mode (503s), which the document describes too. Bounded: a fixed seed and at most
+# a few examples per operation.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+
+bin="${1:?usage: scripts/schemathesis.sh FRAGFLOW_BINARY}"
+VERSION=4.32.5
+VENV="${XDG_CACHE_HOME:-$HOME/.cache}/fragflow/schemathesis-$VERSION"
+if [[ ! -x "$VENV/bin/st" ]]; then
+    echo "schemathesis: installing schemathesis $VERSION into $VENV" >&2
+    python3 -m venv "$VENV"
+    "$VENV/bin/pip" install -q "schemathesis==$VERSION"
+fi
+
+tmp="$(mktemp -d)"
+server=""
+cleanup() {
+    [[ -n "$server" ]] && kill "$server" 2>/dev/null && wait "$server" 2>/dev/null
+    rm -rf "$tmp"
+}
+trap cleanup EXIT
+
+proxy="${FRAGFLOW_PROXY:-../shared/proxy}"
+proxy_args=()
+if [[ -e "$proxy" ]]; then
+    proxy_args=(--proxy "$proxy")
+else
+    echo "schemathesis: no proxy weights at $proxy: testing the service in its no-weights mode" >&2
+    export FRAGFLOW_PROXY_URL="http://127.0.0.1:1/unreachable"
+    export XDG_CACHE_HOME="$tmp/cache"
+fi
+env -u FRAGFLOW_PROXY -u FRAGFLOW_TOKEN "$bin" serve --addr 127.0.0.1:0 --db "$tmp/db.sqlite" \
+    --data-dir "$tmp/data" --max-queued-runs 2 "${proxy_args[@]}" 2> "$tmp/server.log" &
+server=$!
+url=""
+for _ in $(seq 1 100); do
+    url="$(grep -o 'dashboard: http://[0-9.:]*' "$tmp/server.log" | head -1 | sed 's/dashboard: //')" || true
+    [[ -n "$url" ]] && break
+    sleep 0.2
+done
+[[ -n "$url" ]] || { echo "schemathesis: the server did not start:" >&2; cat "$tmp/server.log" >&2; exit 1; }
+
+"$VENV/bin/st" run "$url/api/openapi.json" \
+    --checks not_a_server_error,status_code_conformance,content_type_conformance,response_schema_conformance \
+    --max-examples 5 --seed 1 --request-timeout 60 --no-color \
+    --report-dir "$tmp/report" \
+    || { echo "schemathesis: failures above; the server's log:" >&2; tail -50 "$tmp/server.log" >&2; exit 1; }
