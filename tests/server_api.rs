@@ -630,8 +630,8 @@ async fn runs_are_managed_as_users_expect() {
             .status(),
         404
     );
-    // A running run is hidden at once and deleted once its iteration ends; one queued behind it
-    // is deleted at once.
+    // A running run, and one queued behind it, are hidden at once and deleted when their threads
+    // stop: the queued one at once, the running one when its iteration ends.
     let long: Value = client
         .post(server.url("/api/runs"))
         .header(auth.0, auth.1)
@@ -659,6 +659,8 @@ async fn runs_are_managed_as_users_expect() {
     )
     .await;
     let queued_url = server.url(&format!("/api/runs/{}", queued["id"]));
+    let long_now = get_json(&client, &long_url).await;
+    assert_eq!(long_now["status"], "running", "{long_now}");
     assert_eq!(get_json(&client, &queued_url).await["status"], "queued");
     let deleted = client
         .delete(&queued_url)
@@ -666,7 +668,8 @@ async fn runs_are_managed_as_users_expect() {
         .send()
         .await
         .unwrap();
-    assert_eq!(deleted.status(), 204);
+    assert_eq!(deleted.status(), 202);
+    assert_eq!(client.get(&queued_url).send().await.unwrap().status(), 404);
     let deleted = client
         .delete(&long_url)
         .header(auth.0, auth.1)

@@ -1,6 +1,6 @@
 //! Training runs and jobs on dedicated threads (libtorch and RDKit are blocking and not `Send`
 //! across awaits). Runs take one of K run slots and jobs one of J job slots (the rest wait in order
-//! of arrival), so a short score job never queues behind a long training run.
+//! of arrival, `slots`), so a short score job never queues behind a long training run.
 //!
 //! A run thread stores each iteration (metrics, molecules, new modes and their events) before
 //! announcing it, and checkpoints every `checkpoint_every` steps and when it stops. After a crash the
@@ -16,10 +16,11 @@ use std::thread::JoinHandle;
 
 use serde_json::{json, Value};
 use tokio::runtime::Handle;
-use tokio::sync::{broadcast, Semaphore};
+use tokio::sync::broadcast;
 
 use super::jobs::JobRequest;
 use super::proxy::ProxyWeights;
+use super::slots::{Slots, Ticket};
 use crate::models::SehProxy;
 use crate::scoring::score_smiles;
 use crate::storage::{IterationRecord, JobRow, JobStatus, MoleculeRow, RunRow, RunStatus, Store};
@@ -34,12 +35,11 @@ enum Stop {
     Shutdown,
 }
 
-/// A run's stop request: the reason once asked, and a wake-up for a run still waiting for a slot
-/// (which then leaves at once instead of after the runs ahead of it).
+/// A run's stop request: the reason once asked (a run still waiting for a slot then leaves the
+/// queue at once).
 #[derive(Default)]
 struct StopRequest {
     reason: Mutex<Option<Stop>>,
-    asked: tokio::sync::Notify,
 }
 
 impl StopRequest {
@@ -49,7 +49,6 @@ impl StopRequest {
         if reason == Stop::User || current.is_none() {
             *current = Some(reason);
         }
-        self.asked.notify_one();
     }
 
     fn reason(&self) -> Option<Stop> {
@@ -68,8 +67,8 @@ struct ActiveRuns {
 pub struct Executor {
     store: Store,
     handle: Handle,
-    run_slots: Arc<Semaphore>,
-    job_slots: Arc<Semaphore>,
+    run_slots: Arc<Slots>,
+    job_slots: Arc<Slots>,
     proxy: Arc<ProxyWeights>,
     checkpoint_every: usize,
     /// New events of a run: its id (the SSE streams then read the database).
@@ -86,7 +85,7 @@ pub struct Executor {
 
 /// How many runs and jobs execute at once.
 #[derive(Debug, Clone, Copy)]
-pub struct Slots {
+pub struct Capacity {
     pub runs: usize,
     pub jobs: usize,
 }
@@ -94,7 +93,7 @@ pub struct Slots {
 impl Executor {
     pub fn new(
         store: Store,
-        slots: Slots,
+        capacity: Capacity,
         proxy: Arc<ProxyWeights>,
         checkpoint_every: usize,
         events: broadcast::Sender<i64>,
@@ -102,8 +101,8 @@ impl Executor {
         Arc::new(Executor {
             store,
             handle: Handle::current(),
-            run_slots: Arc::new(Semaphore::new(slots.runs.max(1))),
-            job_slots: Arc::new(Semaphore::new(slots.jobs.max(1))),
+            run_slots: Slots::new(capacity.runs),
+            job_slots: Slots::new(capacity.jobs),
             proxy,
             checkpoint_every: checkpoint_every.max(1),
             events,
@@ -155,12 +154,13 @@ impl Executor {
             }
             active.stops.insert(run.id, stop.clone());
         }
+        let ticket = self.run_slots.ticket();
         let me = self.clone();
         let thread = std::thread::spawn(move || {
             let (id, dir) = (run.id, run.dir.clone());
             // A panic is a failed run, not a run left `running` with no thread.
             let outcome = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
-                me.run_thread(run, &stop)
+                me.run_thread(run, ticket, &stop)
             }))
             .unwrap_or_else(|_| Err(anyhow::anyhow!("the run's thread panicked (see the log)")));
             let (status, error) = match outcome {
@@ -217,17 +217,15 @@ impl Executor {
         }
     }
 
-    fn run_thread(&self, run: RunRow, stop: &StopRequest) -> anyhow::Result<Option<Stop>> {
+    fn run_thread(
+        &self,
+        run: RunRow,
+        ticket: Ticket,
+        stop: &StopRequest,
+    ) -> anyhow::Result<Option<Stop>> {
         // A slot in order of arrival, unless a stop comes first.
-        let permit = self.handle.block_on(async {
-            tokio::select! {
-                permit = self.run_slots.clone().acquire_owned() => Some(permit),
-                () = stop.asked.notified() => None,
-            }
-        });
-        let _permit = match permit {
-            Some(p) => p.map_err(|_| anyhow::anyhow!("the executor is closed"))?,
-            None => return Ok(stop.reason()),
+        let Some(_slot) = self.run_slots.wait(ticket, || stop.reason().is_some()) else {
+            return Ok(stop.reason());
         };
         if let Some(reason) = stop.reason() {
             return Ok(Some(reason));
@@ -295,6 +293,7 @@ impl Executor {
         {
             return;
         }
+        let ticket = self.job_slots.ticket();
         let request: Result<JobRequest, _> = serde_json::from_value(job.input.clone());
         if let Ok(JobRequest::Evaluate { run, .. }) = &request {
             self.evaluating
@@ -309,7 +308,7 @@ impl Executor {
                 .map_err(|e| anyhow::anyhow!("the stored request does not parse: {e}"))
                 .and_then(|request| {
                     std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
-                        me.job_thread(&job, &request)
+                        me.job_thread(&job, ticket, &request)
                     }))
                     .unwrap_or_else(|_| {
                         Err(anyhow::anyhow!("the job's thread panicked (see the log)"))
@@ -336,11 +335,11 @@ impl Executor {
         self.threads.lock().expect("not poisoned").push(thread);
     }
 
-    fn job_thread(&self, job: &JobRow, request: &JobRequest) -> anyhow::Result<()> {
-        let _permit = self
-            .handle
-            .block_on(self.job_slots.clone().acquire_owned())
-            .map_err(|_| anyhow::anyhow!("the executor is closed"))?;
+    fn job_thread(&self, job: &JobRow, ticket: Ticket, request: &JobRequest) -> anyhow::Result<()> {
+        let shutting_down = || self.shutting_down.load(Ordering::SeqCst);
+        let Some(_slot) = self.job_slots.wait(ticket, shutting_down) else {
+            anyhow::bail!("shutting down");
+        };
         let proxy_path = self.proxy.path().map_err(|e| anyhow::anyhow!(e.detail))?;
         self.handle
             .block_on(self.store.set_job_status(job.id, JobStatus::Running, None))?;

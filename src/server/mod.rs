@@ -11,6 +11,7 @@ mod pages;
 mod proxy;
 mod run_data;
 mod runs;
+mod slots;
 
 use std::net::SocketAddr;
 use std::path::PathBuf;
@@ -29,7 +30,7 @@ use utoipa::OpenApi;
 
 pub use error::ApiError;
 use error::{ApiQuery, NoQuery};
-use executor::{Executor, Slots};
+use executor::{Capacity, Executor};
 pub use proxy::ProxyStatus;
 use proxy::ProxyWeights;
 
@@ -195,6 +196,9 @@ async fn authorize(State(s): State<AppState>, req: Request, next: Next) -> Respo
             .and_then(|v| v.to_str().ok())
             .and_then(bearer);
         if given != Some(token.as_str()) {
+            // Read the body first (within the upload limit): a client still sending it would
+            // otherwise see the connection close instead of the 401.
+            let _ = axum::body::to_bytes(req.into_body(), MAX_UPLOAD_BYTES).await;
             return ApiError::unauthorized().into_response();
         }
     }
@@ -289,7 +293,7 @@ pub async fn serve(config: ServeConfig, ready: impl FnOnce(SocketAddr)) -> anyho
     }
     let executor = Executor::new(
         store.clone(),
-        Slots {
+        Capacity {
             runs: config.max_concurrent_runs,
             jobs: config.max_concurrent_jobs,
         },

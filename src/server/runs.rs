@@ -262,12 +262,13 @@ pub async fn stop(
     Ok((StatusCode::ACCEPTED, Json(run)))
 }
 
-/// Deletes a run: its database rows (one transaction), then its directory. A queued run is deleted
-/// at once (204); a running one is hidden at once and deleted when it has finished its current
-/// iteration (202), even if the server stops first (then at its next start).
+/// Deletes a run: its database rows (one transaction), then its directory. A run at rest is deleted
+/// at once (204). A queued or running one is hidden at once and deleted when its thread stops (202):
+/// at once if queued, after its current iteration if running; if the server stops first, at its
+/// next start.
 #[utoipa::path(delete, path = "/api/runs/{id}", tag = "runs", params(("id" = i64, Path, description = "The run's id")),
     responses(
-        (status = 202, description = "Hidden; deleted when its current iteration ends"),
+        (status = 202, description = "Queued or running: hidden, and deleted when its thread stops"),
         (status = 204, description = "Deleted"),
         (status = 400, body = ErrorBody, description = "Unknown parameter or bad id"),
         (status = 401, body = ErrorBody, description = "No or wrong bearer token"),
