@@ -39,7 +39,11 @@ function describe(doc, schema, indent = '', seen = new Set()) {
       lines.push(...sub);
     }
   }
-  if (schema.items) lines.push(...describe(doc, schema.items, indent + '  items: ', seen));
+  if (schema.items) {
+    const sub = describe(doc, schema.items, indent + '  ', seen);
+    sub[0] = `${indent}  items: ${sub[0].trimStart()}`;
+    lines.push(...sub);
+  }
   return lines;
 }
 
