@@ -175,6 +175,26 @@ async fn launching_a_run_from_the_dashboard_draws_its_chart_and_molecules() {
     );
     assert_eq!(title, "fragflow");
     screenshot(&client, "dashboard.png").await;
+
+    // The API reference renders each operation's parameters and bodies from the OpenAPI document.
+    client.goto(&server.url("/api/docs")).await.unwrap();
+    wait(
+        &client,
+        "return document.querySelectorAll('section h2').length >= 20",
+    )
+    .await;
+    let runs_post = client
+        .execute(
+            "return [...document.querySelectorAll('section')].find(s => s.querySelector('h2').textContent == 'POST /api/runs').textContent",
+            vec![],
+        )
+        .await
+        .unwrap();
+    let text = runs_post.as_str().unwrap();
+    assert!(
+        text.contains("Request body") && text.contains("mode_threshold") && text.contains("503"),
+        "{text}"
+    );
     client.close().await.unwrap();
     let _ = driver.kill();
 }

@@ -549,6 +549,23 @@ async fn runs_are_managed_as_users_expect() {
         (&json!(3), &json!(3))
     );
     server_wait_finished(&client, &server, id).await;
+    // Sampling is bounded: of four large requests at once, two are served and the others refused.
+    let sample = || {
+        client
+            .post(server.url(&format!("/api/runs/{id}/sample")))
+            .header(auth.0, auth.1)
+            .json(&json!({"n": 1000}))
+            .send()
+    };
+    let statuses: Vec<u16> = futures_util::future::join_all((0..4).map(|_| sample()))
+        .await
+        .into_iter()
+        .map(|r| r.unwrap().status().as_u16())
+        .collect();
+    assert!(
+        statuses.contains(&200) && statuses.contains(&429),
+        "{statuses:?}"
+    );
     let tagged = get_json(&client, server.url("/api/runs?tag=sweep")).await;
     assert_eq!(tagged.as_array().unwrap().len(), 1);
 
