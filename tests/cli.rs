@@ -621,3 +621,38 @@ fn resume_continues_exactly() {
         strip(straight.join("samples.jsonl"))
     );
 }
+
+/// `fragflow proxy install`: a known file lands in the cache that every command reads; any other
+/// file is refused with both checksums named.
+#[test]
+fn proxy_install_puts_a_known_file_into_the_cache() {
+    let Some(proxy) = common::proxy_dir() else {
+        return;
+    };
+    let cache = tempfile::tempdir().unwrap();
+    let install = |file: &std::path::Path| {
+        Command::new(env!("CARGO_BIN_EXE_fragflow"))
+            .args(["proxy", "install"])
+            .arg(file)
+            .env("XDG_CACHE_HOME", cache.path())
+            .output()
+            .unwrap()
+    };
+    let out = install(&proxy.join("bengio2021flow_proxy.safetensors"));
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let installed = cache
+        .path()
+        .join("fragflow/proxy/bengio2021flow_proxy.safetensors");
+    assert!(installed.is_file());
+    assert!(String::from_utf8_lossy(&out.stdout).contains(installed.to_str().unwrap()));
+    let bogus = cache.path().join("weights.pkl.gz");
+    std::fs::write(&bogus, b"not the weights").unwrap();
+    let out = install(&bogus);
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("SHA-256") && err.contains("f76ab480"), "{err}");
+}
