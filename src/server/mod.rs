@@ -232,7 +232,7 @@ async fn health(
     }))
 }
 
-async fn openapi() -> Json<utoipa::openapi::OpenApi> {
+async fn openapi(ApiQuery(_no_query): ApiQuery<NoQuery>) -> Json<utoipa::openapi::OpenApi> {
     Json(ApiDoc::openapi())
 }
 
