@@ -9,7 +9,7 @@ use anyhow::{bail, Context};
 use fragflow::env::{FragmentMdp, PolicyBatch, State, Trajectory};
 use fragflow::models::objectives::{TrajectoryBatch, ILLEGAL_LOG_REWARD};
 use fragflow::models::{ActionCategorical, GraphTransformerGfn};
-use fragflow::train::{Algo, Iteration, TrainConfig, Trainer};
+use fragflow::train::{Algo, Iteration, RunDir, TrainConfig, Trainer};
 use serde_json::{json, Value};
 use tch::nn::VarStore;
 
@@ -97,7 +97,7 @@ impl Split {
 pub fn run(args: Args) -> anyhow::Result<()> {
     let threads = args.proxy.threads.max(1);
     let base = match &args.from_checkpoint {
-        Some(dir) => super::train::read_config(&dir.join("config.toml"))?,
+        Some(dir) => RunDir::new(dir).read_config()?,
         None => TrainConfig {
             algo: args.algo,
             decoupled: args.decoupled,
@@ -122,11 +122,11 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     if let Some(dir) = &args.from_checkpoint {
         // The molecules sampled so far only feed the run's mode and unique counts, not timed here.
         trainer
-            .restore(dir, &[])
+            .restore(&RunDir::new(dir), &[])
             .with_context(|| format!("loading the checkpoint of {}", dir.display()))?;
     }
     let initial = tempfile::tempdir()?;
-    trainer.save(initial.path())?;
+    trainer.save(&RunDir::new(initial.path()))?;
     println!(
         "fragflow bench train: {:?}{}{}, batch {}, {threads} thread(s){}, {} warm-up + {} timed iterations",
         config.algo,

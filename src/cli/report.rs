@@ -4,6 +4,7 @@ use std::path::{Path, PathBuf};
 
 use anyhow::Context;
 use fragflow::study::{plots, report::band, Report, RunSummary, StudyRecord};
+use fragflow::train::RunDir;
 
 #[derive(Debug, clap::Args)]
 pub struct Args {
@@ -130,11 +131,11 @@ fn copy_summaries(dir: &Path, out: &Path, report: &Report) -> anyhow::Result<()>
     for data in &report.runs {
         let (from, to) = (dir.join(&data.run.name), out.join(&data.run.name));
         std::fs::create_dir_all(&to).with_context(|| format!("creating {}", to.display()))?;
-        for file in ["config.toml", "metrics.jsonl", RunSummary::FILE] {
+        for file in [RunDir::CONFIG, RunDir::METRICS, RunSummary::FILE] {
             copy(from.join(file), to.join(file))?;
         }
-        if from.join("modes.jsonl").is_file() {
-            copy(from.join("modes.jsonl"), to.join("modes.jsonl"))?;
+        if from.join(RunDir::MODES).is_file() {
+            copy(from.join(RunDir::MODES), to.join(RunDir::MODES))?;
         }
     }
     Ok(())

@@ -4,7 +4,7 @@ use std::io::{BufWriter, Write};
 use std::path::PathBuf;
 
 use anyhow::Context;
-use fragflow::train::Generator;
+use fragflow::train::{Generator, RunDir};
 
 use super::proxy::ProxyArgs;
 
@@ -29,7 +29,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     anyhow::ensure!(args.n >= 1, "-n must be at least 1");
     let proxy = args.proxy.load()?;
     tch::set_num_threads(args.proxy.threads.max(1) as i32);
-    let generator = Generator::from_checkpoint(&args.checkpoint, proxy.device())
+    let generator = Generator::from_checkpoint(&RunDir::new(&args.checkpoint), proxy.device())
         .with_context(|| format!("loading the run in {}", args.checkpoint.display()))?;
     let samples = generator.generate(args.n, args.seed, &proxy);
     let mut out: Box<dyn Write> = match &args.out {

@@ -15,7 +15,7 @@ use anyhow::{bail, Context};
 use fragflow::study::{
     compatible, Invocation, PlannedRun, RunStatus, Study, StudyRecord, StudyRun,
 };
-use fragflow::train::{TrainConfig, Trainer};
+use fragflow::train::RunDir;
 
 use super::lock::lock_file;
 use super::proxy::ProxyArgs;
@@ -271,14 +271,11 @@ pub fn run(args: Args) -> anyhow::Result<()> {
 /// Where a run directory stands: its status and last step. Refuses a directory made with another
 /// configuration, which the study would otherwise silently mix in.
 fn existing_state(dir: &Path, planned: &PlannedRun) -> anyhow::Result<(RunStatus, usize)> {
-    let Some(step) = Trainer::checkpoint_step(dir) else {
+    let run = RunDir::new(dir);
+    let Some(step) = run.checkpoint_step() else {
         return Ok((RunStatus::Pending, 0));
     };
-    let path = dir.join("config.toml");
-    let text =
-        std::fs::read_to_string(&path).with_context(|| format!("reading {}", path.display()))?;
-    let existing =
-        TrainConfig::from_toml(&text).with_context(|| format!("parsing {}", path.display()))?;
+    let existing = run.read_config()?;
     if !compatible(&existing, &planned.config) {
         bail!(
             "{} was trained with another configuration than the study now asks for; \

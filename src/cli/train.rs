@@ -4,7 +4,7 @@ use std::io::{BufWriter, Write};
 use std::path::PathBuf;
 
 use anyhow::Context;
-use fragflow::train::{Algo, TrainConfig, Trainer};
+use fragflow::train::{Algo, Driver, DriverError, Iteration, Outcome, RunDir, Sink, TrainConfig};
 
 use super::lock::lock_file;
 use super::proxy::ProxyArgs;
@@ -48,120 +48,131 @@ pub struct Args {
 }
 
 pub fn run(args: Args) -> anyhow::Result<()> {
-    let (config, out) = match &args.resume {
-        Some(dir) => {
-            let mut config = read_config(&dir.join("config.toml"))?;
+    let (config, dir) = match &args.resume {
+        Some(path) => {
+            let dir = RunDir::new(path);
+            let mut config = dir.read_config()?;
             config.steps = args.steps.unwrap_or(config.steps);
-            (config, dir.clone())
+            (config, dir)
         }
-        None => (configure(&args)?, args.out.clone()),
+        None => (configure(&args)?, RunDir::new(&args.out)),
     };
     config
         .validate()
         .map_err(|e| anyhow::anyhow!("invalid configuration: {e}"))?;
-    if args.resume.is_none() && Trainer::checkpoint_step(&out).is_some() {
-        anyhow::bail!(
+    let resuming = args.resume.is_some();
+    match (resuming, dir.checkpoint_step()) {
+        (false, Some(_)) => anyhow::bail!(
             "{} already holds a run; continue it with --resume {0} or choose another --out",
-            out.display()
-        );
+            dir.path().display()
+        ),
+        (true, None) => anyhow::bail!("{} has no checkpoint to resume from", dir.path().display()),
+        (true, Some(step)) => eprintln!("resuming {} at step {step}", dir.path().display()),
+        (false, None) => {}
     }
-    std::fs::create_dir_all(&out).with_context(|| format!("creating {}", out.display()))?;
-    let _lock = lock_file(&out.join("lock"), || {
+    dir.create()?;
+    let _lock = lock_file(&dir.file(RunDir::LOCK), || {
         format!(
             "another fragflow process is training in {}; wait for it to stop or choose another --out",
-            out.display()
+            dir.path().display()
         )
     })?;
     let stop = StopFlag::install()?;
-    std::fs::write(out.join("config.toml"), config.to_toml()).context("writing config.toml")?;
     let proxy = args.proxy.load()?;
     let device = proxy.device();
     let steps = config.steps;
-    let mut trainer = Trainer::new(config, proxy, device)?;
-    if args.resume.is_some() {
-        let step = Trainer::checkpoint_step(&out)
-            .with_context(|| format!("{} has no checkpoint to resume from", out.display()))?;
-        // Lines written after the checkpoint belong to iterations that will be redone.
-        let samples = keep_up_to(&out.join("samples.jsonl"), step)?;
-        keep_up_to(&out.join("metrics.jsonl"), step)?;
-        keep_up_to(&out.join("modes.jsonl"), step)?;
-        let molecules: Vec<(String, f64)> = samples
-            .iter()
-            .map(|v| {
-                (
-                    v["smiles"].as_str().unwrap_or_default().to_owned(),
-                    v["reward"].as_f64().unwrap_or(0.0),
-                )
-            })
-            .collect();
-        trainer
-            .restore(&out, &molecules)
-            .context("restoring the checkpoint")?;
-        eprintln!("resuming {} at step {step}", out.display());
-    }
-    let open = |name: &str| -> anyhow::Result<BufWriter<std::fs::File>> {
-        let path = out.join(name);
-        // A resumed run appends; a new one starts the files afresh.
-        let resuming = args.resume.is_some();
-        let file = std::fs::OpenOptions::new()
-            .create(true)
-            .write(true)
-            .append(resuming)
-            .truncate(!resuming)
-            .open(&path);
-        Ok(BufWriter::new(
-            file.with_context(|| format!("opening {}", path.display()))?,
-        ))
-    };
-    let (mut metrics_out, mut samples_out) = (open("metrics.jsonl")?, open("samples.jsonl")?);
-    let mut modes_out = open("modes.jsonl")?;
+    let mut sink = JsonlSink::new(dir.clone());
+    let mut driver = Driver::open(
+        config,
+        proxy,
+        device,
+        dir.clone(),
+        args.checkpoint_every,
+        &mut sink,
+    )?;
     let bar = super::progress_bar(steps as u64, "steps");
-    bar.set_position(trainer.step() as u64);
-    while trainer.step() < steps {
-        let it = trainer.iterate()?;
-        let m = &it.metrics;
-        writeln!(metrics_out, "{}", serde_json::to_string(m)?)?;
-        for s in &it.samples {
-            writeln!(samples_out, "{}", serde_json::to_string(s)?)?;
-        }
-        for (threshold, smiles, reward) in &it.new_modes {
-            let mode = serde_json::json!({
-                "step": m.step, "threshold": threshold, "smiles": smiles, "reward": reward,
-            });
-            writeln!(modes_out, "{mode}")?;
-        }
-        // On disk every iteration: a killed run loses at most the iteration in progress.
-        metrics_out.flush()?;
-        samples_out.flush()?;
-        modes_out.flush()?;
+    bar.set_position(driver.step() as u64);
+    let outcome = driver.run(&mut sink, &|| stop.is_set(), &mut |m| {
         bar.set_message(format!(
             "loss {:.3}  median reward {:.3}  modes {}  unique {}",
             m.loss, m.reward_median, m.modes, m.unique_molecules
         ));
         bar.inc(1);
-        let stopping = stop.is_set();
-        if m.step % args.checkpoint_every.max(1) == 0 || m.step == steps || stopping {
-            trainer.save(&out).context("saving the checkpoint")?;
+    })?;
+    match outcome {
+        Outcome::Finished => {
+            bar.finish();
+            eprintln!("run written to {}", dir.path().display());
+            Ok(())
         }
-        if stopping {
+        Outcome::Stopped => {
             bar.abandon();
             anyhow::bail!(
                 "stopped by a signal at step {}, checkpoint saved; continue with --resume {}",
-                trainer.step(),
-                out.display()
-            );
+                driver.step(),
+                dir.path().display()
+            )
         }
     }
-    bar.finish();
-    eprintln!("run written to {}", out.display());
-    Ok(())
 }
 
-/// A TOML run configuration from a file.
-pub(super) fn read_config(path: &std::path::Path) -> anyhow::Result<TrainConfig> {
-    let text =
-        std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
-    TrainConfig::from_toml(&text).with_context(|| format!("parsing {}", path.display()))
+/// A run's iterations as the run directory's JSONL logs (metrics, samples, modes), flushed every
+/// iteration: a killed run loses at most the iteration in progress.
+struct JsonlSink {
+    dir: RunDir,
+    /// Opened by `rewind`, after the logs are trimmed to the checkpoint.
+    logs: Option<[BufWriter<std::fs::File>; 3]>,
+}
+
+impl JsonlSink {
+    fn new(dir: RunDir) -> Self {
+        JsonlSink { dir, logs: None }
+    }
+
+    fn write(&mut self, it: &Iteration) -> anyhow::Result<()> {
+        let [metrics, samples, modes] = self.logs.as_mut().context("the logs are not open")?;
+        let m = &it.metrics;
+        writeln!(metrics, "{}", serde_json::to_string(m)?)?;
+        for s in &it.samples {
+            writeln!(samples, "{}", serde_json::to_string(s)?)?;
+        }
+        for (threshold, smiles, reward) in &it.new_modes {
+            let mode = serde_json::json!({
+                "step": m.step, "threshold": threshold, "smiles": smiles, "reward": reward,
+            });
+            writeln!(modes, "{mode}")?;
+        }
+        for log in [metrics, samples, modes] {
+            log.flush()?;
+        }
+        Ok(())
+    }
+}
+
+impl Sink for JsonlSink {
+    fn rewind(&mut self, step: usize) -> Result<Vec<(String, f64)>, DriverError> {
+        let molecules = self.dir.trim_logs(step)?;
+        let open = |name: &str| -> Result<BufWriter<std::fs::File>, DriverError> {
+            let path = self.dir.file(name);
+            std::fs::OpenOptions::new()
+                .create(true)
+                .append(true)
+                .open(&path)
+                .map(BufWriter::new)
+                .map_err(|e| DriverError::Sink(format!("opening {}: {e}", path.display())))
+        };
+        self.logs = Some([
+            open(RunDir::METRICS)?,
+            open(RunDir::SAMPLES)?,
+            open(RunDir::MODES)?,
+        ]);
+        Ok(molecules)
+    }
+
+    fn record(&mut self, it: &Iteration) -> Result<(), DriverError> {
+        self.write(it)
+            .map_err(|e| DriverError::Sink(format!("{e:#}")))
+    }
 }
 
 /// Defaults, then the TOML file, then the flags.
@@ -183,26 +194,9 @@ fn configure(args: &Args) -> anyhow::Result<TrainConfig> {
     Ok(config)
 }
 
-/// Keeps the JSONL lines of `path` whose `step` is at most `step` (rewriting the file), and returns
-/// them parsed. A missing file counts as empty.
-fn keep_up_to(path: &std::path::Path, step: usize) -> anyhow::Result<Vec<serde_json::Value>> {
-    let text = match std::fs::read_to_string(path) {
-        Ok(t) => t,
-        Err(e) if e.kind() == std::io::ErrorKind::NotFound => String::new(),
-        Err(e) => return Err(e).with_context(|| format!("reading {}", path.display())),
-    };
-    let mut kept = Vec::new();
-    let mut out = String::new();
-    for line in text.lines() {
-        let Ok(v) = serde_json::from_str::<serde_json::Value>(line) else {
-            continue;
-        };
-        if v["step"].as_u64().is_some_and(|s| s as usize <= step) {
-            out.push_str(line);
-            out.push('\n');
-            kept.push(v);
-        }
-    }
-    std::fs::write(path, out).with_context(|| format!("rewriting {}", path.display()))?;
-    Ok(kept)
+/// A TOML run configuration from a file (`--config`, which need not be a run directory's).
+fn read_config(path: &std::path::Path) -> anyhow::Result<TrainConfig> {
+    let text =
+        std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
+    TrainConfig::from_toml(&text).with_context(|| format!("parsing {}", path.display()))
 }

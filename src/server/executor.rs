@@ -24,7 +24,7 @@ use super::slots::{Slots, Ticket};
 use crate::models::SehProxy;
 use crate::scoring::score_smiles;
 use crate::storage::{IterationRecord, JobRow, JobStatus, MoleculeRow, RunRow, RunStatus, Store};
-use crate::train::{Generator, TrainConfig, Trainer};
+use crate::train::{Driver, DriverError, Generator, Iteration, Outcome, RunDir, Sink, TrainConfig};
 
 /// Why a run thread stops early.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -234,53 +234,28 @@ impl Executor {
         self.handle
             .block_on(self.store.set_run_status(run.id, RunStatus::Running, None))?;
         let _ = self.events.send(run.id);
-        let config: TrainConfig = serde_json::from_value(run.config.clone())?;
-        let steps = run.steps as usize;
-        let dir = PathBuf::from(&run.dir);
-        std::fs::create_dir_all(&dir)?;
-        std::fs::write(dir.join("config.toml"), config.to_toml())?;
+        let mut config: TrainConfig = serde_json::from_value(run.config.clone())?;
+        // The run's `steps` column is what resume raises (and keeps `config.steps` equal to).
+        config.steps = run.steps as usize;
         let proxy = SehProxy::load(&proxy_path, tch::Device::Cpu)?;
-        let mut trainer = Trainer::new(config, proxy, tch::Device::Cpu)?;
-        if let Some(step) = Trainer::checkpoint_step(&dir) {
-            let molecules = self
-                .handle
-                .block_on(self.store.molecules_up_to(run.id, step as i64))?;
-            trainer.restore(&dir, &molecules)?;
-        }
-        while trainer.step() < steps {
-            if let Some(reason) = stop.reason() {
-                trainer.save(&dir)?;
-                return Ok(Some(reason));
-            }
-            let it = trainer.iterate()?;
-            let record = IterationRecord {
-                step: it.metrics.step as i64,
-                metrics: serde_json::to_value(&it.metrics)?,
-                molecules: it
-                    .samples
-                    .iter()
-                    .enumerate()
-                    .map(|(seq, s)| MoleculeRow {
-                        step: s.step as i64,
-                        seq: seq as i64,
-                        smiles: s.smiles.clone(),
-                        reward: s.reward,
-                        proxy_raw: s.proxy_raw.is_finite().then_some(s.proxy_raw),
-                        num_frags: s.num_frags as i64,
-                        tree: serde_json::to_value(&s.tree).unwrap_or(Value::Null),
-                    })
-                    .collect(),
-                modes: it.new_modes.clone(),
-            };
-            self.handle
-                .block_on(self.store.insert_iteration(run.id, &record))?;
-            let _ = self.events.send(run.id);
-            if trainer.step() % self.checkpoint_every == 0 {
-                trainer.save(&dir)?;
-            }
-        }
-        trainer.save(&dir)?;
-        Ok(None)
+        let mut sink = StoreSink {
+            executor: self,
+            run: run.id,
+        };
+        let dir = RunDir::new(&run.dir);
+        let mut driver = Driver::open(
+            config,
+            proxy,
+            tch::Device::Cpu,
+            dir,
+            self.checkpoint_every,
+            &mut sink,
+        )?;
+        let outcome = driver.run(&mut sink, &|| stop.reason().is_some(), &mut |_| {})?;
+        Ok(match outcome {
+            Outcome::Finished => None,
+            Outcome::Stopped => stop.reason(),
+        })
     }
 
     /// Starts a job on its own thread (continuing after the results it already has).
@@ -376,7 +351,7 @@ impl Executor {
                     .block_on(self.store.run(*run))?
                     .ok_or_else(|| anyhow::anyhow!("run {run} was deleted"))?;
                 let generator =
-                    Generator::from_checkpoint(std::path::Path::new(&run.dir), tch::Device::Cpu)?;
+                    Generator::from_checkpoint(&RunDir::new(&run.dir), tch::Device::Cpu)?;
                 while done < total {
                     anyhow::ensure!(!self.shutting_down.load(Ordering::SeqCst), "shutting down");
                     let n = CHUNK.min(total - done);
@@ -426,4 +401,50 @@ pub async fn delete_run(store: &Store, id: i64, dir: &str) -> anyhow::Result<()>
     })
     .await?;
     Ok(removed?)
+}
+
+/// A run's iterations into the database (one transaction each), then announced to its streams.
+struct StoreSink<'a> {
+    executor: &'a Executor,
+    run: i64,
+}
+
+impl Sink for StoreSink<'_> {
+    /// The database keeps what it holds: the iterations redone after the checkpoint are identical
+    /// and inserted nothing twice (its unique keys).
+    fn rewind(&mut self, step: usize) -> Result<Vec<(String, f64)>, DriverError> {
+        let e = self.executor;
+        e.handle
+            .block_on(e.store.molecules_up_to(self.run, step as i64))
+            .map_err(|err| DriverError::Sink(err.to_string()))
+    }
+
+    fn record(&mut self, it: &Iteration) -> Result<(), DriverError> {
+        let failed = |e: &dyn std::fmt::Display| DriverError::Sink(e.to_string());
+        let record = IterationRecord {
+            step: it.metrics.step as i64,
+            metrics: serde_json::to_value(&it.metrics).map_err(|e| failed(&e))?,
+            molecules: it
+                .samples
+                .iter()
+                .enumerate()
+                .map(|(seq, s)| MoleculeRow {
+                    step: s.step as i64,
+                    seq: seq as i64,
+                    smiles: s.smiles.clone(),
+                    reward: s.reward,
+                    proxy_raw: s.proxy_raw.is_finite().then_some(s.proxy_raw),
+                    num_frags: s.num_frags as i64,
+                    tree: serde_json::to_value(&s.tree).unwrap_or(Value::Null),
+                })
+                .collect(),
+            modes: it.new_modes.clone(),
+        };
+        let e = self.executor;
+        e.handle
+            .block_on(e.store.insert_iteration(self.run, &record))
+            .map_err(|err| failed(&err))?;
+        let _ = e.events.send(self.run);
+        Ok(())
+    }
 }

@@ -94,7 +94,10 @@ pub async fn create(
                 )));
             }
             let found = super::runs::find(&s, *run).await?;
-            if crate::train::Trainer::checkpoint_step(std::path::Path::new(&found.dir)).is_none() {
+            if crate::train::RunDir::new(&found.dir)
+                .checkpoint_step()
+                .is_none()
+            {
                 return Err(ApiError::conflict(format!(
                     "run {run} has no checkpoint yet"
                 )));

@@ -10,7 +10,7 @@ use super::error::{whole, ApiError, ApiPath, ApiQuery, ErrorBody, JsonBody, NoQu
 use super::export::page;
 use super::AppState;
 use crate::storage::{RunFilter, RunRow, RunStatus};
-use crate::train::{Algo, Generator, Sample, TrainConfig};
+use crate::train::{Algo, Generator, RunDir, Sample, TrainConfig};
 
 /// Most steps a run may ask for, and most trajectories per batch.
 pub const MAX_STEPS: usize = 100_000;
@@ -390,8 +390,8 @@ pub async fn sample(
         )));
     }
     let run = find(&s, id).await?;
-    let dir = std::path::PathBuf::from(&run.dir);
-    if crate::train::Trainer::checkpoint_step(&dir).is_none() {
+    let dir = RunDir::new(&run.dir);
+    if dir.checkpoint_step().is_none() {
         return Err(ApiError::conflict(format!(
             "run {id} has no checkpoint yet"
         )));

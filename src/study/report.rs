@@ -12,7 +12,7 @@ use std::path::{Path, PathBuf};
 use serde::Deserialize;
 
 use super::{RunStatus, RunSummary, StudyRecord, StudyRun};
-use crate::train::TrainConfig;
+use crate::train::{RunDir, RunDirError, TrainConfig};
 
 /// Why a study directory cannot be reported.
 #[derive(Debug, thiserror::Error)]
@@ -26,6 +26,8 @@ pub enum StudyError {
     Invalid { path: PathBuf, message: String },
     #[error("{0} has no study.json: is it the --out directory of `fragflow study`?")]
     NotAStudy(PathBuf),
+    #[error(transparent)]
+    RunDir(#[from] RunDirError),
 }
 
 fn io_error(path: &Path) -> impl FnOnce(std::io::Error) -> StudyError + '_ {
@@ -124,19 +126,15 @@ impl Report {
             .ok_or_else(|| StudyError::NotAStudy(dir.to_owned()))?;
         let mut runs = Vec::new();
         for run in &record.runs {
-            let run_dir = dir.join(&run.name);
-            let metrics_path = run_dir.join("metrics.jsonl");
+            let run_dir = RunDir::new(dir.join(&run.name));
+            let metrics_path = run_dir.file(RunDir::METRICS);
             if !metrics_path.is_file() {
                 continue;
             }
-            let config_path = run_dir.join("config.toml");
-            let text = std::fs::read_to_string(&config_path).map_err(io_error(&config_path))?;
-            let config = TrainConfig::from_toml(&text).map_err(|e| StudyError::Invalid {
-                path: config_path.clone(),
-                message: e.to_string(),
-            })?;
+            let config = run_dir.read_config()?;
             let metrics = read_metrics(&metrics_path)?;
-            let samples = run_dir.join("samples.jsonl");
+            let samples = run_dir.file(RunDir::SAMPLES);
+            let run_dir = run_dir.path();
             let summary = if samples.is_file() {
                 let summary = RunSummary::from_samples(&samples).map_err(io_error(&samples))?;
                 summary.write(&run_dir).map_err(io_error(&run_dir))?;

@@ -2,13 +2,11 @@
 //! checkpoint, at the run's temperature, scored with the proxy (`fragflow sample`, and the service's
 //! sample endpoint).
 
-use std::path::Path;
-
 use tch::nn::VarStore;
 use tch::Device;
 
 use super::score::score_trajectories;
-use super::{sample_trajectories, Algo, Sample, TrainConfig, TrainError, Trainer};
+use super::{sample_trajectories, Algo, RunDir, Sample, TrainConfig, TrainError};
 use crate::env::{EnvError, FragmentMdp, MoleculeBuilder, Trajectory};
 use crate::models::{GraphTransformerGfn, SehProxy};
 
@@ -24,18 +22,18 @@ pub struct Generator {
 }
 
 impl Generator {
-    /// Loads `dir/config.toml` and the sampling model of its last checkpoint.
-    pub fn from_checkpoint(dir: &Path, device: Device) -> Result<Self, TrainError> {
-        let step = Trainer::checkpoint_step(dir)
-            .ok_or_else(|| TrainError::Io(format!("no checkpoint in {}", dir.display())))?;
-        let text = std::fs::read_to_string(dir.join("config.toml"))
-            .map_err(|e| TrainError::Io(format!("{}: {e}", dir.join("config.toml").display())))?;
-        let config = TrainConfig::from_toml(&text)
-            .map_err(|e| TrainError::Config(format!("config.toml: {e}")))?;
+    /// Loads the run's config and the sampling model of its last checkpoint.
+    pub fn from_checkpoint(dir: &RunDir, device: Device) -> Result<Self, TrainError> {
+        let step = dir
+            .checkpoint_step()
+            .ok_or_else(|| TrainError::Io(format!("no checkpoint in {}", dir.path().display())))?;
+        let config = dir
+            .read_config()
+            .map_err(|e| TrainError::Config(e.to_string()))?;
         let mdp = FragmentMdp::bengio2021().with_max_frags(config.max_frags)?;
         let mut vars = VarStore::new(device);
         let net = GraphTransformerGfn::with_config(&vars.root(), config.network());
-        vars.load(dir.join("sampling_model.safetensors"))?;
+        vars.load(dir.file(RunDir::SAMPLING_MODEL))?;
         let builder = MoleculeBuilder::new(mdp.library()).map_err(EnvError::from)?;
         Ok(Generator {
             config,

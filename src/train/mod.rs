@@ -4,18 +4,22 @@
 
 mod adam;
 mod config;
+mod driver;
 pub mod exact;
 mod generator;
 mod modes;
 mod pipeline;
 pub mod rng;
+mod run_dir;
 mod sampler;
 mod score;
 mod trainer;
 
 pub use config::{Algo, TrainConfig};
+pub use driver::{Driver, DriverError, Outcome, Sink};
 pub use generator::Generator;
 pub use modes::{diverse_modes, Mode, ModeTracker, ModesReport};
+pub use run_dir::{RunDir, RunDirError};
 pub use sampler::sample_trajectories;
 pub use trainer::{
     Iteration, IterationMetrics, Sample, TrainError, Trainer, EXTRA_MODE_THRESHOLDS,

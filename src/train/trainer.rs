@@ -9,7 +9,7 @@ use tch::Device;
 use super::adam::{Adam, GroupConfig};
 use super::pipeline::BackgroundSampler;
 use super::score::score_trajectories;
-use super::{sample_trajectories, Algo, ModeTracker, TrainConfig};
+use super::{sample_trajectories, Algo, ModeTracker, RunDir, TrainConfig};
 use crate::chem::mean_pairwise_tanimoto;
 use crate::env::{EnvError, FragmentMdp, MoleculeBuilder, PolicyBatch, Trajectory, TreeRecord};
 use crate::models::objectives::{
@@ -472,44 +472,37 @@ impl Trainer {
     /// Writes a checkpoint into `dir`: the online and sampling weights, the optimiser state, then
     /// `checkpoint.json` with the step. Each file is written beside and renamed into place, and
     /// `checkpoint.json` last, so a run killed while saving keeps its previous checkpoint whole.
-    pub fn save(&self, dir: &Path) -> Result<(), TrainError> {
+    pub fn save(&self, dir: &RunDir) -> Result<(), TrainError> {
         let put = |name: &str,
                    write: &dyn Fn(&Path) -> Result<(), TrainError>|
          -> Result<(), TrainError> {
             // The temporary name keeps the extension, which selects the file format.
-            let tmp = dir.join(format!("partial.{name}"));
+            let tmp = dir.file(&format!("partial.{name}"));
             write(&tmp)?;
-            std::fs::rename(&tmp, dir.join(name))
+            std::fs::rename(&tmp, dir.file(name))
                 .map_err(|e| TrainError::Io(format!("{name}: {e}")))
         };
-        put("model.safetensors", &|p| Ok(self.vars.save(p)?))?;
-        put("sampling_model.safetensors", &|p| {
+        put(RunDir::MODEL, &|p| Ok(self.vars.save(p)?))?;
+        put(RunDir::SAMPLING_MODEL, &|p| {
             Ok(self.sampling_vars.save(p)?)
         })?;
-        put("optimizer.safetensors", &|p| Ok(self.optimizer.save(p)?))?;
-        put("checkpoint.json", &|p| {
+        put(RunDir::OPTIMIZER, &|p| Ok(self.optimizer.save(p)?))?;
+        put(RunDir::CHECKPOINT, &|p| {
             std::fs::write(p, serde_json::json!({"step": self.step}).to_string())
                 .map_err(|e| TrainError::Io(e.to_string()))
         })
     }
 
-    /// The step of the checkpoint in `dir`, if there is one.
-    pub fn checkpoint_step(dir: &Path) -> Option<usize> {
-        let text = std::fs::read_to_string(dir.join("checkpoint.json")).ok()?;
-        let value: serde_json::Value = serde_json::from_str(&text).ok()?;
-        value["step"].as_u64().map(|s| s as usize)
-    }
-
     /// Loads the checkpoint in `dir` and the molecules sampled up to it (SMILES and reward, in
     /// generation order; "" for invalid ones), from which the unique-molecule and mode counts are
     /// rebuilt.
-    pub fn restore(&mut self, dir: &Path, samples: &[(String, f64)]) -> Result<(), TrainError> {
-        let step = Self::checkpoint_step(dir)
-            .ok_or_else(|| TrainError::Io(format!("no checkpoint in {}", dir.display())))?;
-        self.vars.load(dir.join("model.safetensors"))?;
-        self.sampling_vars
-            .load(dir.join("sampling_model.safetensors"))?;
-        self.optimizer.load(&dir.join("optimizer.safetensors"))?;
+    pub fn restore(&mut self, dir: &RunDir, samples: &[(String, f64)]) -> Result<(), TrainError> {
+        let step = dir
+            .checkpoint_step()
+            .ok_or_else(|| TrainError::Io(format!("no checkpoint in {}", dir.path().display())))?;
+        self.vars.load(dir.file(RunDir::MODEL))?;
+        self.sampling_vars.load(dir.file(RunDir::SAMPLING_MODEL))?;
+        self.optimizer.load(&dir.file(RunDir::OPTIMIZER))?;
         self.step = step;
         self.set_learning_rates();
         self.trajectories = samples.len();
