@@ -137,10 +137,10 @@ impl Report {
             let run_dir = run_dir.path();
             let summary = if samples.is_file() {
                 let summary = RunSummary::from_samples(&samples).map_err(io_error(&samples))?;
-                summary.write(&run_dir).map_err(io_error(&run_dir))?;
+                summary.write(run_dir).map_err(io_error(run_dir))?;
                 summary
             } else {
-                RunSummary::read(&run_dir).map_err(io_error(&run_dir.join(RunSummary::FILE)))?
+                RunSummary::read(run_dir).map_err(io_error(&run_dir.join(RunSummary::FILE)))?
             };
             runs.push(RunData {
                 run: run.clone(),

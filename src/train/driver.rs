@@ -103,7 +103,7 @@ impl Driver {
             let iteration = self.trainer.iterate()?;
             sink.record(&iteration)?;
             progress(&iteration.metrics);
-            if self.trainer.step() % self.checkpoint_every == 0 {
+            if self.trainer.step().is_multiple_of(self.checkpoint_every) {
                 self.trainer.save(&self.dir)?;
                 saved_at = Some(self.trainer.step());
             }
