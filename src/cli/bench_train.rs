@@ -9,7 +9,7 @@ use anyhow::{bail, Context};
 use fragflow::env::{FragmentMdp, PolicyBatch, State, Trajectory};
 use fragflow::models::objectives::{TrajectoryBatch, ILLEGAL_LOG_REWARD};
 use fragflow::models::{ActionCategorical, GraphTransformerGfn};
-use fragflow::train::{Algo, Iteration, RunDir, TrainConfig, Trainer};
+use fragflow::train::{Algo, Iteration, RunDir, TrainConfig, TrainOverrides, Trainer};
 use serde_json::{json, Value};
 use tch::nn::VarStore;
 
@@ -23,8 +23,9 @@ pub struct Args {
     /// Decoupled temperature (PCL, SQL).
     #[arg(long)]
     decoupled: bool,
-    #[arg(long, default_value_t = 1.0)]
-    alpha: f64,
+    /// Reward scale α (default: the objective's, as `fragflow train`).
+    #[arg(long)]
+    alpha: Option<f64>,
     /// Timed iterations, after the untimed warm-up ones.
     #[arg(long, default_value_t = 3)]
     iterations: usize,
@@ -96,25 +97,26 @@ impl Split {
 
 pub fn run(args: Args) -> anyhow::Result<()> {
     let threads = args.proxy.threads.max(1);
+    // A run's own configuration, or the flags'; the benchmark's seed, threads and pipeline on top.
     let base = match &args.from_checkpoint {
-        Some(dir) => RunDir::new(dir).read_config()?,
-        None => TrainConfig {
-            algo: args.algo,
-            decoupled: args.decoupled,
+        Some(dir) => TrainOverrides::from(&RunDir::new(dir).read_config()?),
+        None => TrainOverrides {
+            algo: Some(args.algo),
+            decoupled: Some(args.decoupled),
             alpha: args.alpha,
-            batch_size: args.batch_size,
-            ..TrainConfig::default()
+            batch_size: Some(args.batch_size),
+            ..TrainOverrides::default()
         },
     };
-    let config = TrainConfig {
-        seed: args.seed,
-        threads,
-        pipeline: args.pipeline,
-        ..base
-    };
-    config
-        .validate()
-        .map_err(|e| anyhow::anyhow!("invalid configuration: {e}"))?;
+    let config = base
+        .then(TrainOverrides {
+            seed: Some(args.seed),
+            threads: Some(threads),
+            pipeline: Some(args.pipeline),
+            ..TrainOverrides::default()
+        })
+        .build()
+        .context("invalid configuration")?;
     anyhow::ensure!(args.iterations >= 1, "--iterations must be at least 1");
     let proxy = args.proxy.load()?;
     let device = proxy.device();

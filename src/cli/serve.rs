@@ -90,6 +90,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         max_concurrent_runs: args.max_concurrent_runs,
         max_concurrent_jobs: args.max_concurrent_jobs,
         max_queued_runs: args.max_queued_runs,
+        threads: args.proxy.threads.max(1),
         token: args.token,
         proxy,
         proxy_cache: default_cache_path(),

@@ -4,7 +4,9 @@ use std::io::{BufWriter, Write};
 use std::path::PathBuf;
 
 use anyhow::Context;
-use fragflow::train::{Algo, Driver, DriverError, Iteration, Outcome, RunDir, Sink, TrainConfig};
+use fragflow::train::{
+    Algo, Driver, DriverError, Iteration, Outcome, RunDir, Sink, TrainConfig, TrainOverrides,
+};
 
 use super::lock::lock_file;
 use super::proxy::ProxyArgs;
@@ -53,13 +55,11 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             let dir = RunDir::new(path);
             let mut config = dir.read_config()?;
             config.steps = args.steps.unwrap_or(config.steps);
+            config.validate().context("invalid configuration")?;
             (config, dir)
         }
         None => (configure(&args)?, RunDir::new(&args.out)),
     };
-    config
-        .validate()
-        .map_err(|e| anyhow::anyhow!("invalid configuration: {e}"))?;
     let resuming = args.resume.is_some();
     match (resuming, dir.checkpoint_step()) {
         (false, Some(_)) => anyhow::bail!(
@@ -175,28 +175,27 @@ impl Sink for JsonlSink {
     }
 }
 
-/// Defaults, then the TOML file, then the flags.
+/// The TOML file's keys, then the flags', over the defaults (`TrainOverrides::build`).
 fn configure(args: &Args) -> anyhow::Result<TrainConfig> {
-    let mut config = match &args.config {
-        Some(path) => read_config(path)?,
-        None => TrainConfig::default(),
+    let file = match &args.config {
+        Some(path) => {
+            let text = std::fs::read_to_string(path)
+                .with_context(|| format!("reading {}", path.display()))?;
+            TrainOverrides::from_toml(&text)
+                .with_context(|| format!("parsing {}", path.display()))?
+        }
+        None => TrainOverrides::default(),
     };
-    if let Some(a) = args.algo {
-        config.algo = a;
-    }
-    config.decoupled |= args.decoupled;
-    config.pipeline |= args.pipeline;
-    config.alpha = args.alpha.unwrap_or(config.alpha);
-    config.steps = args.steps.unwrap_or(config.steps);
-    config.seed = args.seed.unwrap_or(config.seed);
-    config.batch_size = args.batch_size.unwrap_or(config.batch_size);
-    config.threads = args.proxy.threads;
-    Ok(config)
-}
-
-/// A TOML run configuration from a file (`--config`, which need not be a run directory's).
-fn read_config(path: &std::path::Path) -> anyhow::Result<TrainConfig> {
-    let text =
-        std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
-    TrainConfig::from_toml(&text).with_context(|| format!("parsing {}", path.display()))
+    let flags = TrainOverrides {
+        algo: args.algo,
+        decoupled: args.decoupled.then_some(true),
+        pipeline: args.pipeline.then_some(true),
+        alpha: args.alpha,
+        steps: args.steps,
+        seed: args.seed,
+        batch_size: args.batch_size,
+        threads: Some(args.proxy.threads),
+        ..TrainOverrides::default()
+    };
+    file.then(flags).build().context("invalid configuration")
 }

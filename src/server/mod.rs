@@ -48,6 +48,8 @@ pub struct ServeConfig {
     pub max_concurrent_jobs: usize,
     /// Runs queued or running at most (more are refused with 429).
     pub max_queued_runs: usize,
+    /// libtorch's intra-op threads, process-wide (set once by `fragflow serve`; runs record it).
+    pub threads: usize,
     /// Required as `Authorization: Bearer` on mutating requests when set.
     pub token: Option<String>,
     /// The sEH proxy weights as found at start, or why none were.

@@ -10,7 +10,7 @@ use super::error::{whole, ApiError, ApiPath, ApiQuery, ErrorBody, JsonBody, NoQu
 use super::export::page;
 use super::AppState;
 use crate::storage::{RunFilter, RunRow, RunStatus};
-use crate::train::{Algo, Generator, RunDir, Sample, TrainConfig};
+use crate::train::{Algo, Generator, RunDir, Sample, TrainConfig, TrainOverrides};
 
 /// Most steps a run may ask for, and most trajectories per batch.
 pub const MAX_STEPS: usize = 100_000;
@@ -35,7 +35,8 @@ pub struct RunRequest {
     /// Temperature α / max(1, ln |A(s)|) per state (PCL and SQL only).
     #[serde(default)]
     pub decoupled: bool,
-    /// The reward scale α (PCL, SQL); default 1.
+    /// The reward scale α (PCL, SQL); default the objective's own (`default_alpha`: PCL 1,
+    /// decoupled PCL 10).
     #[schema(exclusive_minimum = 0.0)]
     pub alpha: Option<f64>,
     #[serde(deserialize_with = "whole::required")]
@@ -59,38 +60,37 @@ pub struct RunRequest {
     pub genconv_bias: Option<bool>,
 }
 
-/// The default α of a run launched through the service (PCL and SQL's reward scale).
-const DEFAULT_ALPHA: f64 = 1.0;
-
 impl RunRequest {
-    fn config(&self) -> Result<TrainConfig, ApiError> {
+    /// The run's configuration: these fields over the training defaults (α: the objective's own
+    /// default unless given), run with the server's thread count.
+    fn config(&self, threads: usize) -> Result<TrainConfig, ApiError> {
         if !(1..=MAX_STEPS).contains(&self.steps) {
             return Err(ApiError::bad_request(format!(
                 "steps must be 1 to {MAX_STEPS}, got {}",
                 self.steps
             )));
         }
-        let d = TrainConfig::default();
-        let config = TrainConfig {
-            algo: self.algo,
-            decoupled: self.decoupled,
-            alpha: self.alpha.unwrap_or(DEFAULT_ALPHA),
-            steps: self.steps,
-            seed: self.seed,
-            batch_size: self.batch_size.unwrap_or(d.batch_size),
-            mode_threshold: self.mode_threshold.unwrap_or(d.mode_threshold),
-            max_frags: self.max_frags.unwrap_or(d.max_frags),
-            genconv_bias: self.genconv_bias.unwrap_or(d.genconv_bias),
-            ..d
-        };
-        if config.batch_size > MAX_BATCH {
+        if self.batch_size.is_some_and(|b| b > MAX_BATCH) {
             return Err(ApiError::bad_request(format!(
                 "batch_size must be at most {MAX_BATCH}, got {}",
-                config.batch_size
+                self.batch_size.unwrap_or_default()
             )));
         }
-        config.validate().map_err(ApiError::bad_request)?;
-        Ok(config)
+        TrainOverrides {
+            algo: Some(self.algo),
+            decoupled: Some(self.decoupled),
+            alpha: self.alpha,
+            steps: Some(self.steps),
+            seed: Some(self.seed),
+            batch_size: self.batch_size,
+            mode_threshold: self.mode_threshold,
+            max_frags: self.max_frags,
+            genconv_bias: self.genconv_bias,
+            threads: Some(threads),
+            ..TrainOverrides::default()
+        }
+        .build()
+        .map_err(|e| ApiError::bad_request(e.to_string()))
     }
 
     /// The name and tags, checked: shown as text, but still bounded and free of control characters.
@@ -137,7 +137,7 @@ pub async fn create(
     ApiQuery(_no_query): ApiQuery<NoQuery>,
     JsonBody(req): JsonBody<RunRequest>,
 ) -> Result<Response, ApiError> {
-    let config = req.config()?;
+    let config = req.config(s.config.threads)?;
     let (name, tags) = req.labels()?;
     s.proxy.path()?;
     let unfinished = s.executor.active_runs();

@@ -17,7 +17,7 @@
 
 use serde::Deserialize;
 
-use crate::train::TrainConfig;
+use crate::train::{TrainConfig, TrainOverrides};
 
 /// Why a study file cannot be run.
 #[derive(Debug, thiserror::Error)]
@@ -197,18 +197,12 @@ fn expand_method(
             let name = format!("{group}-seed{seed}");
             let mut table = table.clone();
             table.insert("seed".into(), toml::Value::Integer(seed as i64));
-            let config: TrainConfig =
-                table
-                    .clone()
-                    .try_into()
-                    .map_err(|e: toml::de::Error| PlanError::Run {
-                        run: name.clone(),
-                        message: e.message().to_owned(),
-                    })?;
-            config.validate().map_err(|message| PlanError::Run {
-                run: name.clone(),
-                message,
-            })?;
+            let config = TrainOverrides::from_table(table)
+                .and_then(|overrides| overrides.build())
+                .map_err(|e| PlanError::Run {
+                    run: name.clone(),
+                    message: e.to_string(),
+                })?;
             runs.push(PlannedRun {
                 name,
                 group: group.clone(),

@@ -16,6 +16,20 @@ pub enum Algo {
     Sql,
 }
 
+/// Why a configuration cannot be used.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum ConfigError {
+    /// A value no run can use.
+    #[error("{message}")]
+    Invalid {
+        field: &'static str,
+        message: String,
+    },
+    /// A TOML file or table that does not describe a configuration (unknown key, wrong type).
+    #[error("{0}")]
+    Toml(String),
+}
+
 /// Every hyperparameter of a run (objectives.md §5); the defaults are the reference's.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
@@ -51,7 +65,9 @@ pub struct TrainConfig {
     pub mode_threshold: f64,
     /// Tanimoto similarity below which a molecule is a new mode.
     pub mode_similarity: f64,
-    /// libtorch intra-op threads.
+    /// libtorch intra-op threads the run was trained with. The setting is process-wide, so the
+    /// process sets it (`--threads`), never a trainer: a run launched in the service records the
+    /// server's and does not change it.
     pub threads: usize,
     /// Learning runs forward and backward on chunks of at most this many states (whole
     /// trajectories), accumulating the gradient: the same update with bounded memory.
@@ -91,6 +107,177 @@ impl Default for TrainConfig {
     }
 }
 
+/// The α a run gets when none is given, per objective: the best of the α sweep
+/// (docs/results/alpha-sweep, the values studies/paper-sEH.toml uses): PCL 1 and decoupled PCL 10
+/// (decoupling divides α by ln |A(s)| ≈ 4.3-5, so the two are the same order per state). One-step
+/// SQL shares PCL's reward scale ℓ / α, so it takes PCL's values. Trajectory balance has no α.
+pub fn default_alpha(algo: Algo, decoupled: bool) -> f64 {
+    match (algo, decoupled) {
+        (Algo::Tb, _) => TrainConfig::default().alpha,
+        (Algo::Pcl | Algo::Sql, false) => 1.0,
+        (Algo::Pcl | Algo::Sql, true) => 10.0,
+    }
+}
+
+/// What a front door (flags, a TOML file, a REST body, a study's grid, a benchmark) says about a
+/// run: every key of [`TrainConfig`], each optional. [`TrainOverrides::build`] applies them to the
+/// defaults, α to the objective's own default ([`default_alpha`]), and validates the result: the
+/// one way a configuration is made.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TrainOverrides {
+    pub algo: Option<Algo>,
+    pub decoupled: Option<bool>,
+    pub alpha: Option<f64>,
+    pub steps: Option<usize>,
+    pub seed: Option<u64>,
+    pub batch_size: Option<usize>,
+    pub beta: Option<f64>,
+    pub max_frags: Option<usize>,
+    pub genconv_bias: Option<bool>,
+    pub lr: Option<f64>,
+    pub z_lr: Option<f64>,
+    pub weight_decay: Option<f64>,
+    pub lr_decay: Option<f64>,
+    pub clip_grad: Option<f64>,
+    pub sampling_ema: Option<f64>,
+    pub sql_gamma: Option<f64>,
+    pub sql_penalty: Option<f64>,
+    pub nstep: Option<usize>,
+    pub mode_threshold: Option<f64>,
+    pub mode_similarity: Option<f64>,
+    pub threads: Option<usize>,
+    pub learn_chunk_states: Option<usize>,
+    pub pipeline: Option<bool>,
+}
+
+impl From<&TrainConfig> for TrainOverrides {
+    /// Every key set: a complete configuration as overrides (e.g. a run's own, under a benchmark's).
+    fn from(c: &TrainConfig) -> TrainOverrides {
+        macro_rules! every {
+            ($($field:ident),*) => {
+                TrainOverrides { $($field: Some(c.$field.clone())),* }
+            };
+        }
+        every!(
+            algo,
+            decoupled,
+            alpha,
+            steps,
+            seed,
+            batch_size,
+            beta,
+            max_frags,
+            genconv_bias,
+            lr,
+            z_lr,
+            weight_decay,
+            lr_decay,
+            clip_grad,
+            sampling_ema,
+            sql_gamma,
+            sql_penalty,
+            nstep,
+            mode_threshold,
+            mode_similarity,
+            threads,
+            learn_chunk_states,
+            pipeline
+        )
+    }
+}
+
+impl TrainOverrides {
+    /// Reads a partial TOML configuration (e.g. `--config`): absent keys stay unset, unknown keys
+    /// are errors.
+    pub fn from_toml(text: &str) -> Result<Self, ConfigError> {
+        toml::from_str(text).map_err(|e| ConfigError::Toml(e.to_string()))
+    }
+
+    /// A TOML table's keys (a study's `[base]` and method tables).
+    pub fn from_table(table: toml::Table) -> Result<Self, ConfigError> {
+        table
+            .try_into()
+            .map_err(|e: toml::de::Error| ConfigError::Toml(e.message().to_owned()))
+    }
+
+    /// These overrides, then `later`'s on top.
+    pub fn then(self, later: TrainOverrides) -> TrainOverrides {
+        macro_rules! pick {
+            ($($field:ident),*) => {
+                TrainOverrides { $($field: later.$field.or(self.$field)),* }
+            };
+        }
+        pick!(
+            algo,
+            decoupled,
+            alpha,
+            steps,
+            seed,
+            batch_size,
+            beta,
+            max_frags,
+            genconv_bias,
+            lr,
+            z_lr,
+            weight_decay,
+            lr_decay,
+            clip_grad,
+            sampling_ema,
+            sql_gamma,
+            sql_penalty,
+            nstep,
+            mode_threshold,
+            mode_similarity,
+            threads,
+            learn_chunk_states,
+            pipeline
+        )
+    }
+
+    /// The defaults with these overrides applied (α: the objective's default unless given),
+    /// validated.
+    pub fn build(&self) -> Result<TrainConfig, ConfigError> {
+        let d = TrainConfig::default();
+        let algo = self.algo.unwrap_or(d.algo);
+        let decoupled = self.decoupled.unwrap_or(d.decoupled);
+        macro_rules! resolve {
+            ($($field:ident),*) => {
+                TrainConfig {
+                    algo,
+                    decoupled,
+                    alpha: self.alpha.unwrap_or_else(|| default_alpha(algo, decoupled)),
+                    $($field: self.$field.unwrap_or(d.$field)),*
+                }
+            };
+        }
+        let config = resolve!(
+            steps,
+            seed,
+            batch_size,
+            beta,
+            max_frags,
+            genconv_bias,
+            lr,
+            z_lr,
+            weight_decay,
+            lr_decay,
+            clip_grad,
+            sampling_ema,
+            sql_gamma,
+            sql_penalty,
+            nstep,
+            mode_threshold,
+            mode_similarity,
+            threads,
+            learn_chunk_states,
+            pipeline
+        );
+        config.validate()?;
+        Ok(config)
+    }
+}
+
 impl TrainConfig {
     /// Reads a TOML config; absent keys keep their defaults, unknown keys are errors.
     pub fn from_toml(text: &str) -> Result<Self, toml::de::Error> {
@@ -98,67 +285,86 @@ impl TrainConfig {
     }
 
     /// Refuses values no run can use, naming each offending field.
-    pub fn validate(&self) -> Result<(), String> {
-        let positive = |name: &str, v: f64| {
-            (v > 0.0 && v.is_finite())
-                .then_some(())
-                .ok_or(format!("{name} must be positive, got {v}"))
-        };
-        positive("alpha", self.alpha)?;
+    pub fn validate(&self) -> Result<(), ConfigError> {
+        let invalid =
+            |field: &'static str, message: String| Err(ConfigError::Invalid { field, message });
+        for (field, v) in [
+            ("alpha", self.alpha),
+            ("beta", self.beta),
+            ("lr", self.lr),
+            ("z_lr", self.z_lr),
+            ("lr_decay", self.lr_decay),
+            ("clip_grad", self.clip_grad),
+        ] {
+            if !(v > 0.0 && v.is_finite()) {
+                return invalid(field, format!("{field} must be positive, got {v}"));
+            }
+        }
         // config.toml holds the run's configuration, and TOML integers are i64.
         if i64::try_from(self.seed).is_err() {
-            return Err(format!(
-                "seed must be at most {} (a TOML integer), got {}",
-                i64::MAX,
-                self.seed
-            ));
+            return invalid(
+                "seed",
+                format!(
+                    "seed must be at most {} (a TOML integer), got {}",
+                    i64::MAX,
+                    self.seed
+                ),
+            );
         }
-        positive("beta", self.beta)?;
-        positive("lr", self.lr)?;
-        positive("z_lr", self.z_lr)?;
-        positive("lr_decay", self.lr_decay)?;
-        positive("clip_grad", self.clip_grad)?;
         if self.batch_size == 0 {
-            return Err("batch_size must be at least 1".into());
+            return invalid("batch_size", "batch_size must be at least 1".into());
         }
         if self.learn_chunk_states == 0 {
-            return Err("learn_chunk_states must be at least 1".into());
+            return invalid(
+                "learn_chunk_states",
+                "learn_chunk_states must be at least 1".into(),
+            );
         }
         if !(1..=crate::env::MAX_FRAGS).contains(&self.max_frags) {
-            return Err(format!(
-                "max_frags must be 1 to {}, got {}",
-                crate::env::MAX_FRAGS,
-                self.max_frags
-            ));
+            return invalid(
+                "max_frags",
+                format!(
+                    "max_frags must be 1 to {}, got {}",
+                    crate::env::MAX_FRAGS,
+                    self.max_frags
+                ),
+            );
         }
         if !(self.weight_decay >= 0.0 && self.weight_decay.is_finite()) {
-            return Err(format!(
-                "weight_decay must be >= 0, got {}",
-                self.weight_decay
-            ));
+            return invalid(
+                "weight_decay",
+                format!("weight_decay must be >= 0, got {}", self.weight_decay),
+            );
         }
         if !(0.0..=1.0).contains(&self.sampling_ema) {
-            return Err(format!(
-                "sampling_ema must be in [0, 1], got {}",
-                self.sampling_ema
-            ));
+            return invalid(
+                "sampling_ema",
+                format!("sampling_ema must be in [0, 1], got {}", self.sampling_ema),
+            );
         }
         if !(self.mode_similarity > 0.0 && self.mode_similarity <= 1.0) {
-            return Err(format!(
-                "mode_similarity must be in (0, 1], got {}",
-                self.mode_similarity
-            ));
+            return invalid(
+                "mode_similarity",
+                format!(
+                    "mode_similarity must be in (0, 1], got {}",
+                    self.mode_similarity
+                ),
+            );
         }
-        if !self.mode_threshold.is_finite()
-            || !self.sql_gamma.is_finite()
-            || !self.sql_penalty.is_finite()
-        {
-            return Err("mode_threshold, sql_gamma and sql_penalty must be finite numbers".into());
+        for (field, v) in [
+            ("mode_threshold", self.mode_threshold),
+            ("sql_gamma", self.sql_gamma),
+            ("sql_penalty", self.sql_penalty),
+        ] {
+            if !v.is_finite() {
+                return invalid(field, format!("{field} must be a finite number, got {v}"));
+            }
         }
         if self.algo == Algo::Tb && self.decoupled {
-            return Err(
-                "trajectory balance has no temperature to decouple: decoupled needs \
-                 algo pcl or sql"
+            return invalid(
+                "decoupled",
+                "trajectory balance has no temperature to decouple: decoupled needs algo pcl \
+                 or sql"
                     .into(),
             );
         }
@@ -182,6 +388,56 @@ impl TrainConfig {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The overrides name every key of the config, and building applies them (α by objective).
+    #[test]
+    fn overrides_cover_the_config_and_build_it() {
+        let keys = |value: toml::Value| -> Vec<String> {
+            value.as_table().unwrap().keys().cloned().collect()
+        };
+        let every = TrainOverrides::from_toml(&TrainConfig::default().to_toml()).unwrap();
+        assert_eq!(every.build().unwrap(), TrainConfig::default());
+        assert_eq!(TrainOverrides::from(&TrainConfig::default()), every);
+        assert_eq!(
+            keys(toml::Value::try_from(&every).unwrap()),
+            keys(toml::Value::try_from(TrainConfig::default()).unwrap())
+        );
+        let pcl = TrainOverrides {
+            algo: Some(Algo::Pcl),
+            ..TrainOverrides::default()
+        };
+        assert_eq!(pcl.build().unwrap().alpha, 1.0);
+        let decoupled = pcl.clone().then(TrainOverrides {
+            decoupled: Some(true),
+            steps: Some(7),
+            ..TrainOverrides::default()
+        });
+        let config = decoupled.build().unwrap();
+        assert_eq!(
+            (config.alpha, config.steps, config.decoupled),
+            (10.0, 7, true)
+        );
+        let given = decoupled.then(TrainOverrides {
+            alpha: Some(0.3),
+            ..TrainOverrides::default()
+        });
+        assert_eq!(given.build().unwrap().alpha, 0.3);
+        let tb_decoupled = TrainOverrides {
+            decoupled: Some(true),
+            ..TrainOverrides::default()
+        };
+        assert!(matches!(
+            tb_decoupled.build(),
+            Err(ConfigError::Invalid {
+                field: "decoupled",
+                ..
+            })
+        ));
+        assert!(matches!(
+            TrainOverrides::from_toml("alhpa = 1"),
+            Err(ConfigError::Toml(_))
+        ));
+    }
 
     #[test]
     fn toml_round_trip_and_unknown_keys() {
@@ -238,7 +494,7 @@ mod tests {
                 "seed",
             ),
         ] {
-            let err = bad.validate().unwrap_err();
+            let err = bad.validate().unwrap_err().to_string();
             assert!(err.contains(field), "{err}");
         }
     }

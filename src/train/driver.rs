@@ -60,10 +60,9 @@ impl Driver {
         checkpoint_every: usize,
         sink: &mut dyn Sink,
     ) -> Result<Driver, DriverError> {
-        config.validate().map_err(TrainError::Config)?;
-        dir.create()?;
-        dir.write_config(&config)?;
         let mut trainer = Trainer::new(config, proxy, device)?;
+        dir.create()?;
+        dir.write_config(&trainer.config)?;
         let step = dir.checkpoint_step().unwrap_or(0);
         let molecules = sink.rewind(step)?;
         if step > 0 {

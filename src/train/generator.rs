@@ -27,9 +27,7 @@ impl Generator {
         let step = dir
             .checkpoint_step()
             .ok_or_else(|| TrainError::Io(format!("no checkpoint in {}", dir.path().display())))?;
-        let config = dir
-            .read_config()
-            .map_err(|e| TrainError::Config(e.to_string()))?;
+        let config = dir.read_config()?;
         let mdp = FragmentMdp::bengio2021().with_max_frags(config.max_frags)?;
         let mut vars = VarStore::new(device);
         let net = GraphTransformerGfn::with_config(&vars.root(), config.network());

@@ -15,7 +15,7 @@ mod sampler;
 mod score;
 mod trainer;
 
-pub use config::{Algo, TrainConfig};
+pub use config::{default_alpha, Algo, ConfigError, TrainConfig, TrainOverrides};
 pub use driver::{Driver, DriverError, Outcome, Sink};
 pub use generator::Generator;
 pub use modes::{diverse_modes, Mode, ModeTracker, ModesReport};

@@ -9,7 +9,9 @@ use tch::Device;
 use super::adam::{Adam, GroupConfig};
 use super::pipeline::BackgroundSampler;
 use super::score::score_trajectories;
-use super::{sample_trajectories, Algo, ModeTracker, RunDir, TrainConfig};
+use super::{
+    sample_trajectories, Algo, ConfigError, ModeTracker, RunDir, RunDirError, TrainConfig,
+};
 use crate::chem::mean_pairwise_tanimoto;
 use crate::env::{EnvError, FragmentMdp, MoleculeBuilder, PolicyBatch, Trajectory, TreeRecord};
 use crate::models::objectives::{
@@ -28,7 +30,9 @@ pub enum TrainError {
     #[error("the loss is not finite at step {step}: {loss}")]
     NonFiniteLoss { step: usize, loss: f64 },
     #[error("invalid configuration: {0}")]
-    Config(String),
+    Config(#[from] ConfigError),
+    #[error(transparent)]
+    RunDir(#[from] RunDirError),
     #[error(transparent)]
     Env(#[from] EnvError),
     #[error(transparent)]
@@ -149,8 +153,7 @@ pub struct Trainer {
 
 impl Trainer {
     pub fn new(config: TrainConfig, proxy: SehProxy, device: Device) -> Result<Self, TrainError> {
-        config.validate().map_err(TrainError::Config)?;
-        tch::set_num_threads(config.threads.max(1) as i32);
+        config.validate()?;
         let mdp = FragmentMdp::bengio2021().with_max_frags(config.max_frags)?;
         let vars = nn::VarStore::new(device);
         let mut sampling_vars = nn::VarStore::new(device);
