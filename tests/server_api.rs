@@ -310,6 +310,42 @@ async fn a_score_job_runs_beside_a_training_run() {
     assert!(waited < Duration::from_secs(20), "the job took {waited:?}");
 }
 
+/// `serve --cuda` computes where `/api/health` says: the GPU when libtorch sees one, else the CPU;
+/// a run and a sample work there either way.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn serve_cuda_computes_on_the_device_health_names() {
+    let Some(proxy) = common::proxy_dir() else {
+        return;
+    };
+    let dir = tempfile::tempdir().unwrap();
+    let server = Server::start(dir.path(), &proxy, &["--cuda"]);
+    let client = reqwest::Client::new();
+    let health = get_json(&client, server.url("/api/health")).await;
+    let expected = if tch::Cuda::is_available() {
+        "cuda:0"
+    } else {
+        "cpu"
+    };
+    assert_eq!(health["device"], expected, "{health}");
+    let run = finished_run(&client, &server, tiny_run(2)).await;
+    let samples: Value = post_json(
+        &client,
+        server.url(&format!("/api/runs/{}/sample", run["id"])),
+        json!({"n": 3, "seed": 1}),
+    )
+    .await
+    .json()
+    .await
+    .unwrap();
+    assert_eq!(samples.as_array().map(Vec::len), Some(3), "{samples}");
+    let plain_dir = tempfile::tempdir().unwrap();
+    let plain = Server::start(plain_dir.path(), &proxy, &[]);
+    assert_eq!(
+        get_json(&client, plain.url("/api/health")).await["device"],
+        "cpu"
+    );
+}
+
 /// Defect 7: parameters are implemented or refused, the same way everywhere.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn query_parameters_filter_or_are_refused() {

@@ -15,7 +15,7 @@ pub struct ProxyArgs {
     /// libtorch intra-op threads (1 avoids spin-waiting threads collapsing on a loaded machine).
     #[arg(long, default_value_t = 1)]
     pub threads: usize,
-    /// Run the proxy on CUDA when a GPU is available.
+    /// Compute on CUDA (the proxy, training, sampling) when a GPU is available.
     #[arg(long)]
     pub cuda: bool,
 }
@@ -31,15 +31,20 @@ impl ProxyArgs {
         Ok(source.path().to_owned())
     }
 
-    pub fn load(&self) -> anyhow::Result<SehProxy> {
-        tch::set_num_threads(self.threads.max(1) as i32);
-        let path = self.weights()?;
-        let device = if self.cuda {
+    /// Where the proxy (and what trains or samples beside it) computes: the first GPU with
+    /// `--cuda` when libtorch sees one, else the CPU.
+    pub fn device(&self) -> Device {
+        if self.cuda {
             Device::cuda_if_available()
         } else {
             Device::Cpu
-        };
-        SehProxy::load(&path, device)
+        }
+    }
+
+    pub fn load(&self) -> anyhow::Result<SehProxy> {
+        tch::set_num_threads(self.threads.max(1) as i32);
+        let path = self.weights()?;
+        SehProxy::load(&path, self.device())
             .with_context(|| format!("loading the sEH proxy from {}", path.display()))
     }
 }

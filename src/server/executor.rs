@@ -70,6 +70,8 @@ pub struct Executor {
     run_slots: Arc<Slots>,
     job_slots: Arc<Slots>,
     proxy: Arc<ProxyWeights>,
+    /// Where runs and jobs compute.
+    device: tch::Device,
     checkpoint_every: usize,
     /// New events of a run: its id (the SSE streams then read the database).
     events: broadcast::Sender<i64>,
@@ -95,6 +97,7 @@ impl Executor {
         store: Store,
         capacity: Capacity,
         proxy: Arc<ProxyWeights>,
+        device: tch::Device,
         checkpoint_every: usize,
         events: broadcast::Sender<i64>,
     ) -> Arc<Self> {
@@ -104,6 +107,7 @@ impl Executor {
             run_slots: Slots::new(capacity.runs),
             job_slots: Slots::new(capacity.jobs),
             proxy,
+            device,
             checkpoint_every: checkpoint_every.max(1),
             events,
             active: Mutex::new(ActiveRuns::default()),
@@ -237,7 +241,7 @@ impl Executor {
         let mut config: TrainConfig = serde_json::from_value(run.config.clone())?;
         // The run's `steps` column is what resume raises (and keeps `config.steps` equal to).
         config.steps = run.steps as usize;
-        let proxy = SehProxy::load(&proxy_path, tch::Device::Cpu)?;
+        let proxy = SehProxy::load(&proxy_path, self.device)?;
         let mut sink = StoreSink {
             executor: self,
             run: run.id,
@@ -246,7 +250,7 @@ impl Executor {
         let mut driver = Driver::open(
             config,
             proxy,
-            tch::Device::Cpu,
+            self.device,
             dir,
             self.checkpoint_every,
             &mut sink,
@@ -318,7 +322,7 @@ impl Executor {
         let proxy_path = self.proxy.path().map_err(|e| anyhow::anyhow!(e.detail))?;
         self.handle
             .block_on(self.store.set_job_status(job.id, JobStatus::Running, None))?;
-        let proxy = SehProxy::load(&proxy_path, tch::Device::Cpu)?;
+        let proxy = SehProxy::load(&proxy_path, self.device)?;
         let mut done = self.handle.block_on(self.store.job_done(job.id))? as usize;
         let total = job.total as usize;
         const CHUNK: usize = 64;
@@ -350,8 +354,7 @@ impl Executor {
                     .handle
                     .block_on(self.store.run(*run))?
                     .ok_or_else(|| anyhow::anyhow!("run {run} was deleted"))?;
-                let generator =
-                    Generator::from_checkpoint(&RunDir::new(&run.dir), tch::Device::Cpu)?;
+                let generator = Generator::from_checkpoint(&RunDir::new(&run.dir), self.device)?;
                 while done < total {
                     anyhow::ensure!(!self.shutting_down.load(Ordering::SeqCst), "shutting down");
                     let n = CHUNK.min(total - done);

@@ -50,6 +50,8 @@ pub struct ServeConfig {
     pub max_queued_runs: usize,
     /// libtorch's intra-op threads, process-wide (set once by `fragflow serve`; runs record it).
     pub threads: usize,
+    /// Where runs, jobs and samples compute (`serve --cuda`: the GPU when there is one).
+    pub device: tch::Device,
     /// Required as `Authorization: Bearer` on mutating requests when set.
     pub token: Option<String>,
     /// The sEH proxy weights as found at start, or why none were.
@@ -214,6 +216,8 @@ pub struct Health {
     pub status: String,
     pub version: String,
     pub runs: i64,
+    /// Where runs, jobs and samples compute: `cpu`, or `cuda:N` (`serve --cuda`).
+    pub device: String,
     /// The sEH proxy weights: ready, or missing with the reason and the fix.
     pub proxy: ProxyStatus,
 }
@@ -230,8 +234,17 @@ async fn health(
         status: "ok".into(),
         version: env!("CARGO_PKG_VERSION").into(),
         runs: s.store.count_runs(&Default::default()).await?,
+        device: device_name(s.config.device),
         proxy: s.proxy.status(),
     }))
+}
+
+/// A device as users write it (`cpu`, `cuda:0`).
+fn device_name(device: tch::Device) -> String {
+    match device {
+        tch::Device::Cuda(n) => format!("cuda:{n}"),
+        other => format!("{other:?}").to_lowercase(),
+    }
 }
 
 async fn openapi(ApiQuery(_no_query): ApiQuery<NoQuery>) -> Json<utoipa::openapi::OpenApi> {
@@ -300,6 +313,7 @@ pub async fn serve(config: ServeConfig, ready: impl FnOnce(SocketAddr)) -> anyho
             jobs: config.max_concurrent_jobs,
         },
         proxy.clone(),
+        config.device,
         config.checkpoint_every,
         events.clone(),
     );

@@ -397,6 +397,7 @@ pub async fn sample(
         )));
     }
     let proxy = s.proxy.path()?;
+    let device = s.config.device;
     let permit = s.samplers.clone().try_acquire_owned().map_err(|_| {
         ApiError::too_many_requests(
             "too_many_samples",
@@ -405,8 +406,8 @@ pub async fn sample(
     })?;
     let samples = tokio::task::spawn_blocking(move || -> anyhow::Result<Vec<Sample>> {
         let _permit = permit;
-        let proxy = crate::models::SehProxy::load(&proxy, tch::Device::Cpu)?;
-        let generator = Generator::from_checkpoint(&dir, tch::Device::Cpu)?;
+        let proxy = crate::models::SehProxy::load(&proxy, device)?;
+        let generator = Generator::from_checkpoint(&dir, device)?;
         Ok(generator.generate(req.n, req.seed, &proxy))
     })
     .await
