@@ -136,11 +136,8 @@ impl JsonlSink {
         for s in &it.samples {
             writeln!(samples, "{}", serde_json::to_string(s)?)?;
         }
-        for (threshold, smiles, reward) in &it.new_modes {
-            let mode = serde_json::json!({
-                "step": m.step, "threshold": threshold, "smiles": smiles, "reward": reward,
-            });
-            writeln!(modes, "{mode}")?;
+        for mode in &it.new_modes {
+            writeln!(modes, "{}", serde_json::to_string(mode)?)?;
         }
         for log in [metrics, samples, modes] {
             log.flush()?;

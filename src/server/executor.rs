@@ -24,7 +24,7 @@ use super::slots::{Slots, Ticket};
 use crate::models::SehProxy;
 use crate::scoring::score_smiles;
 use crate::storage::{IterationRecord, JobRow, JobStatus, MoleculeRow, RunRow, RunStatus, Store};
-use crate::train::{Driver, DriverError, Generator, Iteration, Outcome, RunDir, Sink, TrainConfig};
+use crate::train::{Driver, DriverError, Generator, Iteration, Outcome, RunDir, Sink};
 
 /// Why a run thread stops early.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -238,7 +238,7 @@ impl Executor {
         self.handle
             .block_on(self.store.set_run_status(run.id, RunStatus::Running, None))?;
         let _ = self.events.send(run.id);
-        let mut config: TrainConfig = serde_json::from_value(run.config.clone())?;
+        let mut config = run.config.clone();
         // The run's `steps` column is what resume raises (and keeps `config.steps` equal to).
         config.steps = run.steps as usize;
         let proxy = SehProxy::load(&proxy_path, self.device)?;

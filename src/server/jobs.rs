@@ -106,8 +106,7 @@ pub async fn create(
         }
     };
     s.proxy.path()?;
-    let input = serde_json::to_value(&req).map_err(ApiError::internal)?;
-    let job = s.store.create_job(req.kind(), &input, total as i64).await?;
+    let job = s.store.create_job(req.kind(), &req, total as i64).await?;
     s.executor.launch_job(job.clone());
     let location = format!("/api/jobs/{}", job.id);
     Ok((

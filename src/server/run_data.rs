@@ -11,7 +11,7 @@ use super::export::{self, field, page, Window};
 use super::runs::{bounds, find, MAX_SAMPLE};
 use super::AppState;
 use crate::storage::{ModeRow, MoleculeFilter, MoleculeOrder, MoleculeRow, RunRow};
-use crate::train::{IterationMetrics, TrainConfig, EXTRA_MODE_THRESHOLDS};
+use crate::train::{IterationMetrics, EXTRA_MODE_THRESHOLDS};
 
 /// Which molecules, in which order, which page.
 #[derive(Debug, Deserialize, utoipa::IntoParams)]
@@ -130,18 +130,16 @@ pub struct ModesQuery {
 }
 
 /// The mode thresholds a run counts.
-fn thresholds(run: &RunRow) -> Result<Vec<f64>, ApiError> {
-    let config: TrainConfig =
-        serde_json::from_value(run.config.clone()).map_err(ApiError::internal)?;
-    let mut t = vec![config.mode_threshold];
+fn thresholds(run: &RunRow) -> Vec<f64> {
+    let mut t = vec![run.config.mode_threshold];
     t.extend(EXTRA_MODE_THRESHOLDS);
-    Ok(t)
+    t
 }
 
 async fn modes_of(s: &AppState, id: i64, q: &ModesQuery) -> Result<Vec<ModeRow>, ApiError> {
     let run = find(s, id).await?;
     if let Some(t) = q.threshold {
-        let counted = thresholds(&run)?;
+        let counted = thresholds(&run);
         if !counted.contains(&t) {
             return Err(ApiError::bad_request(format!(
                 "run {id} counts modes at thresholds {counted:?}, not {t}"

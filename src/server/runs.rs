@@ -150,13 +150,9 @@ pub async fn create(
     let runs_dir = s.config.data_dir.join("runs");
     let run = s
         .store
-        .create_run(
-            name,
-            tags,
-            &serde_json::to_value(&config).map_err(ApiError::internal)?,
-            config.steps as i64,
-            |id| runs_dir.join(id.to_string()).display().to_string(),
-        )
+        .create_run(name, tags, &config, config.steps as i64, |id| {
+            runs_dir.join(id.to_string()).display().to_string()
+        })
         .await?;
     s.executor.launch(run.clone());
     let location = format!("/api/runs/{}", run.id);

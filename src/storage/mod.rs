@@ -9,10 +9,16 @@
 use std::path::Path;
 use std::str::FromStr;
 
-use serde::{Deserialize, Serialize};
-use serde_json::Value;
 use sqlx::sqlite::{SqliteConnectOptions, SqliteJournalMode, SqlitePoolOptions, SqliteSynchronous};
-use sqlx::{Row, SqlitePool};
+use sqlx::SqlitePool;
+
+mod events;
+mod jobs;
+mod runs;
+
+pub use events::{EventRow, IterationRecord, ModeRow, MoleculeFilter, MoleculeOrder, MoleculeRow};
+pub use jobs::{JobRow, JobStatus};
+pub use runs::{RunFilter, RunRow, RunStatus};
 
 #[derive(Debug, thiserror::Error)]
 pub enum StorageError {
@@ -26,188 +32,8 @@ pub enum StorageError {
 
 pub type Result<T> = std::result::Result<T, StorageError>;
 
-/// A run's lifecycle (the `status` events carry the same names).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, utoipa::ToSchema)]
-#[serde(rename_all = "lowercase")]
-pub enum RunStatus {
-    Queued,
-    Running,
-    Finished,
-    Failed,
-    Stopped,
-    Interrupted,
-}
-
-impl RunStatus {
-    pub fn as_str(self) -> &'static str {
-        match self {
-            RunStatus::Queued => "queued",
-            RunStatus::Running => "running",
-            RunStatus::Finished => "finished",
-            RunStatus::Failed => "failed",
-            RunStatus::Stopped => "stopped",
-            RunStatus::Interrupted => "interrupted",
-        }
-    }
-
-    fn parse(s: &str) -> RunStatus {
-        match s {
-            "queued" => RunStatus::Queued,
-            "running" => RunStatus::Running,
-            "finished" => RunStatus::Finished,
-            "stopped" => RunStatus::Stopped,
-            "interrupted" => RunStatus::Interrupted,
-            _ => RunStatus::Failed,
-        }
-    }
-
-    /// No further events follow this status unless the run is resumed.
-    pub fn is_final(self) -> bool {
-        matches!(
-            self,
-            RunStatus::Finished | RunStatus::Failed | RunStatus::Stopped | RunStatus::Interrupted
-        )
-    }
-}
-
-/// A stored run.
-#[derive(Debug, Clone, Serialize, utoipa::ToSchema)]
-pub struct RunRow {
-    pub id: i64,
-    /// The name given at launch, if any.
-    pub name: Option<String>,
-    /// Free-form labels given at launch.
-    pub tags: Vec<String>,
-    /// The resolved training configuration (every key of `fragflow train --config`).
-    #[schema(value_type = Object)]
-    pub config: Value,
-    pub status: RunStatus,
-    pub step: i64,
-    pub steps: i64,
-    #[serde(skip)]
-    pub dir: String,
-    pub error: Option<String>,
-    pub created_at: String,
-    pub updated_at: String,
-}
-
-/// One event of a run's stream.
-#[derive(Debug, Clone, Serialize)]
-pub struct EventRow {
-    pub id: i64,
-    pub kind: String,
-    pub data: Value,
-}
-
-/// A molecule of an iteration, as stored.
-#[derive(Debug, Clone, Serialize, Deserialize, utoipa::ToSchema)]
-pub struct MoleculeRow {
-    pub step: i64,
-    pub seq: i64,
-    pub smiles: String,
-    pub reward: f64,
-    pub proxy_raw: Option<f64>,
-    pub num_frags: i64,
-    #[schema(value_type = Object)]
-    pub tree: Value,
-}
-
-/// A mode found by a run.
-#[derive(Debug, Clone, Serialize, utoipa::ToSchema)]
-pub struct ModeRow {
-    pub threshold: f64,
-    pub smiles: String,
-    pub reward: f64,
-    pub step: i64,
-}
-
-/// What an iteration adds to the database.
-#[derive(Debug, Clone)]
-pub struct IterationRecord {
-    pub step: i64,
-    pub metrics: Value,
-    pub molecules: Vec<MoleculeRow>,
-    /// New modes: (threshold, smiles, reward).
-    pub modes: Vec<(f64, String, f64)>,
-}
-
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, utoipa::ToSchema)]
-#[serde(rename_all = "lowercase")]
-pub enum JobStatus {
-    Queued,
-    Running,
-    Finished,
-    Failed,
-}
-
-impl JobStatus {
-    pub fn as_str(self) -> &'static str {
-        match self {
-            JobStatus::Queued => "queued",
-            JobStatus::Running => "running",
-            JobStatus::Finished => "finished",
-            JobStatus::Failed => "failed",
-        }
-    }
-
-    fn parse(s: &str) -> JobStatus {
-        match s {
-            "queued" => JobStatus::Queued,
-            "running" => JobStatus::Running,
-            "finished" => JobStatus::Finished,
-            _ => JobStatus::Failed,
-        }
-    }
-}
-
-#[derive(Debug, Clone, Serialize, utoipa::ToSchema)]
-pub struct JobRow {
-    pub id: i64,
-    pub kind: String,
-    #[serde(skip)]
-    pub input: Value,
-    pub status: JobStatus,
-    pub total: i64,
-    pub done: i64,
-    pub error: Option<String>,
-    pub created_at: String,
-    pub updated_at: String,
-}
-
-/// Which runs a listing returns: all, or those with this status and/or this tag.
-#[derive(Debug, Clone, Default)]
-pub struct RunFilter {
-    pub status: Option<RunStatus>,
-    pub tag: Option<String>,
-}
-
-/// Which molecules of a run a listing returns: reward at least `min_reward`, step in
-/// `step_from..=step_to` (each bound optional).
-#[derive(Debug, Clone, Copy, Default)]
-pub struct MoleculeFilter {
-    pub min_reward: Option<f64>,
-    pub step_from: Option<i64>,
-    pub step_to: Option<i64>,
-}
-
-/// The order of a molecule listing.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
-pub enum MoleculeOrder {
-    /// Generation order: step, then position in the batch.
-    #[default]
-    Step,
-    /// Reward descending (ties in generation order).
-    Reward,
-}
-
-const RUN_COLUMNS: &str =
-    "id, name, tags, config, status, step, steps, dir, error, created_at, updated_at";
-const RUN_FILTER: &str = "deleting = 0 AND (?1 IS NULL OR status = ?1) AND \
-     (?2 IS NULL OR EXISTS (SELECT 1 FROM json_each(runs.tags) WHERE value = ?2))";
-const MOLECULE_FILTER: &str = "run_id = ?1 AND (?2 IS NULL OR reward >= ?2) \
-     AND (?3 IS NULL OR step >= ?3) AND (?4 IS NULL OR step <= ?4)";
-
-/// The database handle (cheap to clone).
+/// The database handle (cheap to clone). Its methods are grouped by table: runs.rs, events.rs
+/// (what iterations write), jobs.rs.
 #[derive(Debug, Clone)]
 pub struct Store {
     pool: SqlitePool,
@@ -229,546 +55,19 @@ impl Store {
         sqlx::migrate!("./migrations").run(&pool).await?;
         Ok(Store { pool })
     }
-
-    /// Stores a new queued run (and its `queued` event); `dir_of` gives its directory from its id.
-    pub async fn create_run(
-        &self,
-        name: Option<&str>,
-        tags: &[String],
-        config: &Value,
-        steps: i64,
-        dir_of: impl Fn(i64) -> String,
-    ) -> Result<RunRow> {
-        let mut tx = self.pool.begin().await?;
-        let id: i64 = sqlx::query("INSERT INTO runs (name, tags, config, status, steps, dir) VALUES (?, ?, ?, 'queued', ?, '') RETURNING id")
-            .bind(name)
-            .bind(serde_json::to_string(tags)?)
-            .bind(config.to_string())
-            .bind(steps)
-            .fetch_one(&mut *tx)
-            .await?
-            .get(0);
-        sqlx::query("UPDATE runs SET dir = ? WHERE id = ?")
-            .bind(dir_of(id))
-            .bind(id)
-            .execute(&mut *tx)
-            .await?;
-        insert_status(&mut tx, id, 0, RunStatus::Queued).await?;
-        tx.commit().await?;
-        Ok(self.run(id).await?.expect("just created"))
-    }
-
-    pub async fn run(&self, id: i64) -> Result<Option<RunRow>> {
-        let row = sqlx::query(&format!(
-            "SELECT {RUN_COLUMNS} FROM runs WHERE id = ? AND deleting = 0"
-        ))
-        .bind(id)
-        .fetch_optional(&self.pool)
-        .await?;
-        row.map(run_of).transpose()
-    }
-
-    /// Every run, oldest first.
-    pub async fn runs(&self) -> Result<Vec<RunRow>> {
-        self.runs_page(&RunFilter::default(), i64::MAX, 0).await
-    }
-
-    /// The runs that pass `filter`, oldest first, paginated.
-    pub async fn runs_page(
-        &self,
-        filter: &RunFilter,
-        limit: i64,
-        offset: i64,
-    ) -> Result<Vec<RunRow>> {
-        sqlx::query(&format!(
-            "SELECT {RUN_COLUMNS} FROM runs WHERE {RUN_FILTER} ORDER BY id LIMIT ?3 OFFSET ?4"
-        ))
-        .bind(filter.status.map(RunStatus::as_str))
-        .bind(filter.tag.as_deref())
-        .bind(limit)
-        .bind(offset)
-        .fetch_all(&self.pool)
-        .await?
-        .into_iter()
-        .map(run_of)
-        .collect()
-    }
-
-    /// How many runs pass `filter`.
-    pub async fn count_runs(&self, filter: &RunFilter) -> Result<i64> {
-        Ok(
-            sqlx::query(&format!("SELECT COUNT(*) FROM runs WHERE {RUN_FILTER}"))
-                .bind(filter.status.map(RunStatus::as_str))
-                .bind(filter.tag.as_deref())
-                .fetch_one(&self.pool)
-                .await?
-                .get(0),
-        )
-    }
-
-    /// Marks a run for deletion once its thread stops: from now on it is not listed or found.
-    pub async fn mark_deleting(&self, id: i64) -> Result<()> {
-        sqlx::query("UPDATE runs SET deleting = 1 WHERE id = ?")
-            .bind(id)
-            .execute(&self.pool)
-            .await?;
-        Ok(())
-    }
-
-    /// The runs marked for deletion whose deletion has not happened: (id, directory).
-    pub async fn runs_to_delete(&self) -> Result<Vec<(i64, String)>> {
-        Ok(
-            sqlx::query("SELECT id, dir FROM runs WHERE deleting = 1 ORDER BY id")
-                .fetch_all(&self.pool)
-                .await?
-                .into_iter()
-                .map(|r| (r.get(0), r.get(1)))
-                .collect(),
-        )
-    }
-
-    /// Deletes a run and everything stored of it (events, metrics, molecules, modes) in one
-    /// transaction; false if there was no such run. The caller removes its directory afterwards.
-    pub async fn delete_run(&self, id: i64) -> Result<bool> {
-        let mut tx = self.pool.begin().await?;
-        for table in ["events", "metrics", "molecules", "modes"] {
-            sqlx::query(&format!("DELETE FROM {table} WHERE run_id = ?"))
-                .bind(id)
-                .execute(&mut *tx)
-                .await?;
-        }
-        let deleted = sqlx::query("DELETE FROM runs WHERE id = ?")
-            .bind(id)
-            .execute(&mut *tx)
-            .await?
-            .rows_affected()
-            == 1;
-        tx.commit().await?;
-        Ok(deleted)
-    }
-
-    /// Sets a run's status (and error) and appends the `status` event, in one transaction.
-    pub async fn set_run_status(
-        &self,
-        id: i64,
-        status: RunStatus,
-        error: Option<&str>,
-    ) -> Result<()> {
-        let mut tx = self.pool.begin().await?;
-        let step: i64 = sqlx::query("UPDATE runs SET status = ?, error = ?, updated_at = strftime('%Y-%m-%dT%H:%M:%fZ', 'now') WHERE id = ? RETURNING step")
-            .bind(status.as_str())
-            .bind(error)
-            .bind(id)
-            .fetch_one(&mut *tx)
-            .await?
-            .get(0);
-        insert_status(&mut tx, id, step, status).await?;
-        tx.commit().await?;
-        Ok(())
-    }
-
-    /// Raises a run's target number of steps (resume to more steps), in its stored configuration
-    /// too: `steps` and `config.steps` never disagree.
-    pub async fn set_run_steps(&self, id: i64, steps: i64) -> Result<()> {
-        sqlx::query(
-            "UPDATE runs SET steps = ?1, config = json_set(config, '$.steps', ?1) WHERE id = ?2",
-        )
-        .bind(steps)
-        .bind(id)
-        .execute(&self.pool)
-        .await?;
-        Ok(())
-    }
-
-    /// Stores an iteration: metrics, molecules, new modes and their events, atomically.
-    pub async fn insert_iteration(&self, run: i64, it: &IterationRecord) -> Result<()> {
-        let mut tx = self.pool.begin().await?;
-        let fresh =
-            sqlx::query("INSERT OR IGNORE INTO metrics (run_id, step, data) VALUES (?, ?, ?)")
-                .bind(run)
-                .bind(it.step)
-                .bind(it.metrics.to_string())
-                .execute(&mut *tx)
-                .await?
-                .rows_affected()
-                == 1;
-        if fresh {
-            insert_event(&mut tx, run, "metrics", it.step, 0, &it.metrics).await?;
-            for m in &it.molecules {
-                sqlx::query("INSERT OR IGNORE INTO molecules (run_id, step, seq, smiles, reward, proxy_raw, num_frags, tree) VALUES (?, ?, ?, ?, ?, ?, ?, ?)")
-                    .bind(run)
-                    .bind(m.step)
-                    .bind(m.seq)
-                    .bind(&m.smiles)
-                    .bind(m.reward)
-                    .bind(m.proxy_raw)
-                    .bind(m.num_frags)
-                    .bind(m.tree.to_string())
-                    .execute(&mut *tx)
-                    .await?;
-                insert_event(
-                    &mut tx,
-                    run,
-                    "molecule",
-                    it.step,
-                    m.seq,
-                    &serde_json::to_value(m)?,
-                )
-                .await?;
-            }
-            for (k, (threshold, smiles, reward)) in it.modes.iter().enumerate() {
-                sqlx::query("INSERT OR IGNORE INTO modes (run_id, threshold, smiles, reward, step) VALUES (?, ?, ?, ?, ?)")
-                    .bind(run)
-                    .bind(threshold)
-                    .bind(smiles)
-                    .bind(reward)
-                    .bind(it.step)
-                    .execute(&mut *tx)
-                    .await?;
-                let data = serde_json::json!({"threshold": threshold, "smiles": smiles, "reward": reward, "step": it.step});
-                insert_event(&mut tx, run, "mode", it.step, k as i64, &data).await?;
-            }
-        }
-        sqlx::query("UPDATE runs SET step = MAX(step, ?), updated_at = strftime('%Y-%m-%dT%H:%M:%fZ', 'now') WHERE id = ?")
-            .bind(it.step)
-            .bind(run)
-            .execute(&mut *tx)
-            .await?;
-        tx.commit().await?;
-        Ok(())
-    }
-
-    /// Events of a run after event id `after`, oldest first, at most `limit`.
-    pub async fn events_after(&self, run: i64, after: i64, limit: i64) -> Result<Vec<EventRow>> {
-        sqlx::query(
-            "SELECT id, kind, data FROM events WHERE run_id = ? AND id > ? ORDER BY id LIMIT ?",
-        )
-        .bind(run)
-        .bind(after)
-        .bind(limit)
-        .fetch_all(&self.pool)
-        .await?
-        .into_iter()
-        .map(|r| {
-            Ok(EventRow {
-                id: r.get(0),
-                kind: r.get(1),
-                data: serde_json::from_str(r.get::<&str, _>(2))?,
-            })
-        })
-        .collect()
-    }
-
-    /// The molecules of a run that pass `filter`, in `order`, paginated.
-    pub async fn molecules(
-        &self,
-        run: i64,
-        filter: MoleculeFilter,
-        order: MoleculeOrder,
-        limit: i64,
-        offset: i64,
-    ) -> Result<Vec<MoleculeRow>> {
-        let order = match order {
-            MoleculeOrder::Reward => "reward DESC, step, seq",
-            MoleculeOrder::Step => "step, seq",
-        };
-        sqlx::query(&format!("SELECT step, seq, smiles, reward, proxy_raw, num_frags, tree FROM molecules WHERE {MOLECULE_FILTER} ORDER BY {order} LIMIT ?5 OFFSET ?6"))
-            .bind(run)
-            .bind(filter.min_reward)
-            .bind(filter.step_from)
-            .bind(filter.step_to)
-            .bind(limit)
-            .bind(offset)
-            .fetch_all(&self.pool)
-            .await?
-            .into_iter()
-            .map(|r| {
-                Ok(MoleculeRow {
-                    step: r.get(0),
-                    seq: r.get(1),
-                    smiles: r.get(2),
-                    reward: r.get(3),
-                    proxy_raw: r.get(4),
-                    num_frags: r.get(5),
-                    tree: serde_json::from_str(r.get::<&str, _>(6))?,
-                })
-            })
-            .collect()
-    }
-
-    /// How many molecules of a run pass `filter`.
-    pub async fn count_molecules(&self, run: i64, filter: MoleculeFilter) -> Result<i64> {
-        Ok(sqlx::query(&format!(
-            "SELECT COUNT(*) FROM molecules WHERE {MOLECULE_FILTER}"
-        ))
-        .bind(run)
-        .bind(filter.min_reward)
-        .bind(filter.step_from)
-        .bind(filter.step_to)
-        .fetch_one(&self.pool)
-        .await?
-        .get(0))
-    }
-
-    /// (SMILES, reward) of a run's molecules up to `step`, in generation order (for resuming).
-    pub async fn molecules_up_to(&self, run: i64, step: i64) -> Result<Vec<(String, f64)>> {
-        Ok(sqlx::query("SELECT smiles, reward FROM molecules WHERE run_id = ? AND step <= ? ORDER BY step, seq")
-            .bind(run)
-            .bind(step)
-            .fetch_all(&self.pool)
-            .await?
-            .into_iter()
-            .map(|r| (r.get(0), r.get(1)))
-            .collect())
-    }
-
-    /// A run's modes, of every threshold it counts or of one, by threshold and reward descending.
-    pub async fn modes(&self, run: i64, threshold: Option<f64>) -> Result<Vec<ModeRow>> {
-        Ok(sqlx::query("SELECT threshold, smiles, reward, step FROM modes WHERE run_id = ?1 AND (?2 IS NULL OR threshold = ?2) ORDER BY threshold, reward DESC, smiles")
-            .bind(run)
-            .bind(threshold)
-            .fetch_all(&self.pool)
-            .await?
-            .into_iter()
-            .map(|r| ModeRow {
-                threshold: r.get(0),
-                smiles: r.get(1),
-                reward: r.get(2),
-                step: r.get(3),
-            })
-            .collect())
-    }
-
-    pub async fn metrics(&self, run: i64) -> Result<Vec<Value>> {
-        sqlx::query("SELECT data FROM metrics WHERE run_id = ? ORDER BY step")
-            .bind(run)
-            .fetch_all(&self.pool)
-            .await?
-            .into_iter()
-            .map(|r| Ok(serde_json::from_str(r.get::<&str, _>(0))?))
-            .collect()
-    }
-
-    pub async fn create_job(&self, kind: &str, input: &Value, total: i64) -> Result<JobRow> {
-        let id: i64 = sqlx::query(
-            "INSERT INTO jobs (kind, input, status, total) VALUES (?, ?, 'queued', ?) RETURNING id",
-        )
-        .bind(kind)
-        .bind(input.to_string())
-        .bind(total)
-        .fetch_one(&self.pool)
-        .await?
-        .get(0);
-        Ok(self.job(id).await?.expect("just created"))
-    }
-
-    pub async fn job(&self, id: i64) -> Result<Option<JobRow>> {
-        let row = sqlx::query(&format!("{JOB_SELECT} WHERE j.id = ?"))
-            .bind(id)
-            .fetch_optional(&self.pool)
-            .await?;
-        row.map(job_of).transpose()
-    }
-
-    /// Jobs, of one status or all, oldest first, paginated.
-    pub async fn jobs(
-        &self,
-        status: Option<JobStatus>,
-        limit: i64,
-        offset: i64,
-    ) -> Result<Vec<JobRow>> {
-        sqlx::query(&format!(
-            "{JOB_SELECT} WHERE (?1 IS NULL OR j.status = ?1) ORDER BY j.id LIMIT ?2 OFFSET ?3"
-        ))
-        .bind(status.map(JobStatus::as_str))
-        .bind(limit)
-        .bind(offset)
-        .fetch_all(&self.pool)
-        .await?
-        .into_iter()
-        .map(job_of)
-        .collect()
-    }
-
-    /// How many jobs have this status (or exist).
-    pub async fn count_jobs(&self, status: Option<JobStatus>) -> Result<i64> {
-        Ok(
-            sqlx::query("SELECT COUNT(*) FROM jobs WHERE (?1 IS NULL OR status = ?1)")
-                .bind(status.map(JobStatus::as_str))
-                .fetch_one(&self.pool)
-                .await?
-                .get(0),
-        )
-    }
-
-    /// Jobs not finished (queued or interrupted while running), oldest first.
-    pub async fn unfinished_jobs(&self) -> Result<Vec<JobRow>> {
-        let ids: Vec<i64> =
-            sqlx::query("SELECT id FROM jobs WHERE status IN ('queued', 'running') ORDER BY id")
-                .fetch_all(&self.pool)
-                .await?
-                .into_iter()
-                .map(|r| r.get(0))
-                .collect();
-        let mut out = Vec::new();
-        for id in ids {
-            out.extend(self.job(id).await?);
-        }
-        Ok(out)
-    }
-
-    pub async fn set_job_status(
-        &self,
-        id: i64,
-        status: JobStatus,
-        error: Option<&str>,
-    ) -> Result<()> {
-        sqlx::query("UPDATE jobs SET status = ?, error = ?, updated_at = strftime('%Y-%m-%dT%H:%M:%fZ', 'now') WHERE id = ?")
-            .bind(status.as_str())
-            .bind(error)
-            .bind(id)
-            .execute(&self.pool)
-            .await?;
-        Ok(())
-    }
-
-    /// Stores results (index, value) of a job; existing indices are kept.
-    pub async fn insert_job_results(&self, job: i64, results: &[(i64, Value)]) -> Result<()> {
-        let mut tx = self.pool.begin().await?;
-        for (idx, data) in results {
-            sqlx::query("INSERT OR IGNORE INTO job_results (job_id, idx, data) VALUES (?, ?, ?)")
-                .bind(job)
-                .bind(idx)
-                .bind(data.to_string())
-                .execute(&mut *tx)
-                .await?;
-        }
-        tx.commit().await?;
-        Ok(())
-    }
-
-    /// A job's results as (index, stored value), in input order, paginated.
-    pub async fn job_results(
-        &self,
-        job: i64,
-        limit: i64,
-        offset: i64,
-    ) -> Result<Vec<(i64, Value)>> {
-        sqlx::query(
-            "SELECT idx, data FROM job_results WHERE job_id = ? ORDER BY idx LIMIT ? OFFSET ?",
-        )
-        .bind(job)
-        .bind(limit)
-        .bind(offset)
-        .fetch_all(&self.pool)
-        .await?
-        .into_iter()
-        .map(|r| Ok((r.get(0), serde_json::from_str(r.get::<&str, _>(1))?)))
-        .collect()
-    }
-
-    /// The number of results a job already has (where a resumed job continues).
-    pub async fn job_done(&self, job: i64) -> Result<i64> {
-        Ok(
-            sqlx::query("SELECT COUNT(*) FROM job_results WHERE job_id = ?")
-                .bind(job)
-                .fetch_one(&self.pool)
-                .await?
-                .get(0),
-        )
-    }
-}
-
-async fn insert_event(
-    tx: &mut sqlx::Transaction<'_, sqlx::Sqlite>,
-    run: i64,
-    kind: &str,
-    step: i64,
-    seq: i64,
-    data: &Value,
-) -> Result<()> {
-    sqlx::query(
-        "INSERT OR IGNORE INTO events (run_id, kind, step, seq, data) VALUES (?, ?, ?, ?, ?)",
-    )
-    .bind(run)
-    .bind(kind)
-    .bind(step)
-    .bind(seq)
-    .bind(data.to_string())
-    .execute(&mut **tx)
-    .await?;
-    Ok(())
-}
-
-/// Status events are never deduplicated: seq is one more than the run's status events so far.
-async fn insert_status(
-    tx: &mut sqlx::Transaction<'_, sqlx::Sqlite>,
-    run: i64,
-    step: i64,
-    status: RunStatus,
-) -> Result<()> {
-    let seq: i64 = sqlx::query("SELECT COUNT(*) FROM events WHERE run_id = ? AND kind = 'status'")
-        .bind(run)
-        .fetch_one(&mut **tx)
-        .await?
-        .get(0);
-    insert_event(
-        tx,
-        run,
-        "status",
-        step,
-        seq,
-        &serde_json::json!({"status": status.as_str(), "step": step}),
-    )
-    .await
-}
-
-/// A `runs` row in the order of [`RUN_COLUMNS`].
-fn run_of(r: sqlx::sqlite::SqliteRow) -> Result<RunRow> {
-    Ok(RunRow {
-        id: r.get(0),
-        name: r.get(1),
-        tags: serde_json::from_str(r.get::<&str, _>(2))?,
-        config: serde_json::from_str(r.get::<&str, _>(3))?,
-        status: RunStatus::parse(r.get::<&str, _>(4)),
-        step: r.get(5),
-        steps: r.get(6),
-        dir: r.get(7),
-        error: r.get(8),
-        created_at: r.get(9),
-        updated_at: r.get(10),
-    })
-}
-
-/// A job with its number of results (what `job_of` reads).
-const JOB_SELECT: &str = "SELECT j.id, j.kind, j.input, j.status, j.total, \
-     (SELECT COUNT(*) FROM job_results r WHERE r.job_id = j.id), j.error, j.created_at, \
-     j.updated_at FROM jobs j";
-
-fn job_of(r: sqlx::sqlite::SqliteRow) -> Result<JobRow> {
-    Ok(JobRow {
-        id: r.get(0),
-        kind: r.get(1),
-        input: serde_json::from_str(r.get::<&str, _>(2))?,
-        status: JobStatus::parse(r.get::<&str, _>(3)),
-        total: r.get(4),
-        done: r.get(5),
-        error: r.get(6),
-        created_at: r.get(7),
-        updated_at: r.get(8),
-    })
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::train::{NewMode, TrainConfig};
 
     #[tokio::test]
     async fn iterations_are_stored_once_with_their_events() {
         let dir = tempfile::tempdir().unwrap();
         let store = Store::open(&dir.path().join("db.sqlite")).await.unwrap();
         let run = store
-            .create_run(None, &[], &serde_json::json!({"algo": "tb"}), 3, |id| {
+            .create_run(None, &[], &TrainConfig::default(), 3, |id| {
                 format!("runs/{id}")
             })
             .await
@@ -789,7 +88,12 @@ mod tests {
                 num_frags: 1,
                 tree: serde_json::json!({"frags": [1], "edges": []}),
             }],
-            modes: vec![(0.4, "CC".into(), 0.5)],
+            modes: vec![NewMode {
+                step: 1,
+                threshold: 0.4,
+                smiles: "CC".into(),
+                reward: 0.5,
+            }],
         };
         store.insert_iteration(run.id, &it).await.unwrap();
         store.insert_iteration(run.id, &it).await.unwrap();
@@ -835,7 +139,10 @@ mod tests {
     async fn runs_are_filtered_renamed_by_their_steps_and_deleted_whole() {
         let dir = tempfile::tempdir().unwrap();
         let store = Store::open(&dir.path().join("db.sqlite")).await.unwrap();
-        let config = serde_json::json!({"algo": "tb", "steps": 3});
+        let config = TrainConfig {
+            steps: 3,
+            ..TrainConfig::default()
+        };
         let tags = ["sweep".to_owned(), "α=1".to_owned()];
         let a = store
             .create_run(Some("first"), &tags, &config, 3, |id| format!("runs/{id}"))
@@ -875,13 +182,18 @@ mod tests {
 
         store.set_run_steps(a.id, 7).await.unwrap();
         let a = store.run(a.id).await.unwrap().unwrap();
-        assert_eq!((a.steps, &a.config["steps"]), (7, &serde_json::json!(7)));
+        assert_eq!((a.steps, a.config.steps), (7, 7));
 
         let it = IterationRecord {
             step: 1,
             metrics: serde_json::json!({"step": 1}),
             molecules: vec![],
-            modes: vec![(0.4, "CC".into(), 0.5)],
+            modes: vec![NewMode {
+                step: 1,
+                threshold: 0.4,
+                smiles: "CC".into(),
+                reward: 0.5,
+            }],
         };
         store.insert_iteration(a.id, &it).await.unwrap();
         assert!(store.delete_run(a.id).await.unwrap());
@@ -894,5 +206,32 @@ mod tests {
             store.run(b.id).await.unwrap().is_some(),
             "the other run stays"
         );
+    }
+
+    /// A status this build does not know (a newer build's, or a hand edit) is an error, not a
+    /// failed run.
+    #[tokio::test]
+    async fn unknown_stored_statuses_are_errors() {
+        let dir = tempfile::tempdir().unwrap();
+        let store = Store::open(&dir.path().join("db.sqlite")).await.unwrap();
+        let run = store
+            .create_run(None, &[], &TrainConfig::default(), 3, |id| {
+                format!("runs/{id}")
+            })
+            .await
+            .unwrap();
+        let job = store.create_job("score", &["CC"], 1).await.unwrap();
+        sqlx::query("UPDATE runs SET status = 'paused'")
+            .execute(&store.pool)
+            .await
+            .unwrap();
+        sqlx::query("UPDATE jobs SET status = 'paused'")
+            .execute(&store.pool)
+            .await
+            .unwrap();
+        let err = store.run(run.id).await.unwrap_err().to_string();
+        assert!(err.contains("paused"), "{err}");
+        let err = store.job(job.id).await.unwrap_err().to_string();
+        assert!(err.contains("paused"), "{err}");
     }
 }

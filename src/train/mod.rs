@@ -18,7 +18,7 @@ mod trainer;
 pub use config::{default_alpha, Algo, ConfigError, TrainConfig, TrainOverrides};
 pub use driver::{Driver, DriverError, Outcome, Sink};
 pub use generator::Generator;
-pub use modes::{diverse_modes, Mode, ModeTracker, ModesReport};
+pub use modes::{diverse_modes, Mode, ModeTracker, ModesReport, NewMode};
 pub use run_dir::{RunDir, RunDirError};
 pub use sampler::sample_trajectories;
 pub use trainer::{

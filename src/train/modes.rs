@@ -1,4 +1,4 @@
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 
 use crate::chem::{tanimoto, ChemError, Fingerprint, Molecule};
 
@@ -42,6 +42,16 @@ impl ModeTracker {
     pub fn is_empty(&self) -> bool {
         self.modes.is_empty()
     }
+}
+
+/// A molecule that became a mode of a training run at an iteration, for one threshold: a line of
+/// the run's modes.jsonl, a row of the service's `modes` table and its stream's `mode` event.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct NewMode {
+    pub step: usize,
+    pub threshold: f64,
+    pub smiles: String,
+    pub reward: f64,
 }
 
 /// One accepted mode.

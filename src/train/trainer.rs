@@ -10,7 +10,7 @@ use super::adam::{Adam, GroupConfig};
 use super::pipeline::BackgroundSampler;
 use super::score::score_trajectories;
 use super::{
-    sample_trajectories, Algo, ConfigError, ModeTracker, RunDir, RunDirError, TrainConfig,
+    sample_trajectories, Algo, ConfigError, ModeTracker, NewMode, RunDir, RunDirError, TrainConfig,
 };
 use crate::chem::mean_pairwise_tanimoto;
 use crate::env::{EnvError, FragmentMdp, MoleculeBuilder, PolicyBatch, Trajectory, TreeRecord};
@@ -120,15 +120,15 @@ pub struct Iteration {
     pub metrics: IterationMetrics,
     pub samples: Vec<Sample>,
     pub trajectories: Vec<Trajectory>,
-    /// Molecules of this batch that became modes: (threshold, SMILES, reward), per threshold.
-    pub new_modes: Vec<(f64, String, f64)>,
+    /// Molecules of this batch that became modes, per threshold.
+    pub new_modes: Vec<NewMode>,
 }
 
-/// A batch's molecules, scored: the samples, the new modes among them (threshold, SMILES, reward)
-/// and the batch's mean pairwise similarity.
+/// A batch's molecules, scored: the samples, the new modes among them and the batch's mean
+/// pairwise similarity.
 struct ScoredBatch {
     samples: Vec<Sample>,
-    new_modes: Vec<(f64, String, f64)>,
+    new_modes: Vec<NewMode>,
     batch_similarity: Option<f64>,
 }
 
@@ -415,8 +415,8 @@ impl Trainer {
     /// Rewards of the terminal molecules (flat reward 0 for a tree that is not a valid molecule),
     /// the running unique-molecule and mode counts, and the batch's mean pairwise similarity.
     fn score(&mut self, trajs: &[Trajectory]) -> ScoredBatch {
-        let scored =
-            score_trajectories(&self.mdp, &self.builder, &self.proxy, trajs, self.step + 1);
+        let step = self.step + 1;
+        let scored = score_trajectories(&self.mdp, &self.builder, &self.proxy, trajs, step);
         let mut new_modes = Vec::new();
         let mut samples = Vec::with_capacity(scored.len());
         let mut fingerprints = Vec::with_capacity(scored.len());
@@ -426,7 +426,12 @@ impl Trainer {
                 self.seen.insert(sample.smiles.clone());
                 for m in &mut self.modes {
                     if m.offer(sample.reward, &fp) {
-                        new_modes.push((m.threshold, sample.smiles.clone(), sample.reward));
+                        new_modes.push(NewMode {
+                            step,
+                            threshold: m.threshold,
+                            smiles: sample.smiles.clone(),
+                            reward: sample.reward,
+                        });
                     }
                 }
                 fingerprints.push(fp);

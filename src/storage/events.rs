@@ -1,0 +1,265 @@
+//! What a run's iterations write: the `metrics`, `molecules` and `modes` tables and the `events`
+//! log that the streams replay (every row a client may see has its event, in the same transaction).
+
+use serde::{Deserialize, Serialize};
+use serde_json::Value;
+use sqlx::Row;
+
+use super::{Result, RunStatus, Store};
+use crate::train::NewMode;
+
+/// One event of a run's stream.
+#[derive(Debug, Clone, Serialize)]
+pub struct EventRow {
+    pub id: i64,
+    pub kind: String,
+    pub data: Value,
+}
+
+/// A molecule of an iteration, as stored.
+#[derive(Debug, Clone, Serialize, Deserialize, sqlx::FromRow, utoipa::ToSchema)]
+pub struct MoleculeRow {
+    pub step: i64,
+    pub seq: i64,
+    pub smiles: String,
+    pub reward: f64,
+    pub proxy_raw: Option<f64>,
+    pub num_frags: i64,
+    #[sqlx(json)]
+    #[schema(value_type = Object)]
+    pub tree: Value,
+}
+
+/// A mode found by a run.
+#[derive(Debug, Clone, Serialize, sqlx::FromRow, utoipa::ToSchema)]
+pub struct ModeRow {
+    pub threshold: f64,
+    pub smiles: String,
+    pub reward: f64,
+    pub step: i64,
+}
+
+/// What an iteration adds to the database.
+#[derive(Debug, Clone)]
+pub struct IterationRecord {
+    pub step: i64,
+    pub metrics: Value,
+    pub molecules: Vec<MoleculeRow>,
+    pub modes: Vec<NewMode>,
+}
+
+/// Which molecules of a run a listing returns: reward at least `min_reward`, step in
+/// `step_from..=step_to` (each bound optional).
+#[derive(Debug, Clone, Copy, Default)]
+pub struct MoleculeFilter {
+    pub min_reward: Option<f64>,
+    pub step_from: Option<i64>,
+    pub step_to: Option<i64>,
+}
+
+/// The order of a molecule listing.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum MoleculeOrder {
+    /// Generation order: step, then position in the batch.
+    #[default]
+    Step,
+    /// Reward descending (ties in generation order).
+    Reward,
+}
+
+const MOLECULE_FILTER: &str = "run_id = ?1 AND (?2 IS NULL OR reward >= ?2) \
+     AND (?3 IS NULL OR step >= ?3) AND (?4 IS NULL OR step <= ?4)";
+
+impl Store {
+    /// Stores an iteration: metrics, molecules, new modes and their events, atomically.
+    pub async fn insert_iteration(&self, run: i64, it: &IterationRecord) -> Result<()> {
+        let mut tx = self.pool.begin().await?;
+        let fresh =
+            sqlx::query("INSERT OR IGNORE INTO metrics (run_id, step, data) VALUES (?, ?, ?)")
+                .bind(run)
+                .bind(it.step)
+                .bind(it.metrics.to_string())
+                .execute(&mut *tx)
+                .await?
+                .rows_affected()
+                == 1;
+        if fresh {
+            insert_event(&mut tx, run, "metrics", it.step, 0, &it.metrics).await?;
+            for m in &it.molecules {
+                sqlx::query("INSERT OR IGNORE INTO molecules (run_id, step, seq, smiles, reward, proxy_raw, num_frags, tree) VALUES (?, ?, ?, ?, ?, ?, ?, ?)")
+                    .bind(run)
+                    .bind(m.step)
+                    .bind(m.seq)
+                    .bind(&m.smiles)
+                    .bind(m.reward)
+                    .bind(m.proxy_raw)
+                    .bind(m.num_frags)
+                    .bind(m.tree.to_string())
+                    .execute(&mut *tx)
+                    .await?;
+                insert_event(
+                    &mut tx,
+                    run,
+                    "molecule",
+                    it.step,
+                    m.seq,
+                    &serde_json::to_value(m)?,
+                )
+                .await?;
+            }
+            for (k, mode) in it.modes.iter().enumerate() {
+                sqlx::query("INSERT OR IGNORE INTO modes (run_id, threshold, smiles, reward, step) VALUES (?, ?, ?, ?, ?)")
+                    .bind(run)
+                    .bind(mode.threshold)
+                    .bind(&mode.smiles)
+                    .bind(mode.reward)
+                    .bind(it.step)
+                    .execute(&mut *tx)
+                    .await?;
+                let data = serde_json::to_value(mode)?;
+                insert_event(&mut tx, run, "mode", it.step, k as i64, &data).await?;
+            }
+        }
+        sqlx::query("UPDATE runs SET step = MAX(step, ?), updated_at = strftime('%Y-%m-%dT%H:%M:%fZ', 'now') WHERE id = ?")
+            .bind(it.step)
+            .bind(run)
+            .execute(&mut *tx)
+            .await?;
+        tx.commit().await?;
+        Ok(())
+    }
+
+    /// Events of a run after event id `after`, oldest first, at most `limit`.
+    pub async fn events_after(&self, run: i64, after: i64, limit: i64) -> Result<Vec<EventRow>> {
+        sqlx::query(
+            "SELECT id, kind, data FROM events WHERE run_id = ? AND id > ? ORDER BY id LIMIT ?",
+        )
+        .bind(run)
+        .bind(after)
+        .bind(limit)
+        .fetch_all(&self.pool)
+        .await?
+        .into_iter()
+        .map(|r| {
+            Ok(EventRow {
+                id: r.get(0),
+                kind: r.get(1),
+                data: serde_json::from_str(r.get::<&str, _>(2))?,
+            })
+        })
+        .collect()
+    }
+
+    /// The molecules of a run that pass `filter`, in `order`, paginated.
+    pub async fn molecules(
+        &self,
+        run: i64,
+        filter: MoleculeFilter,
+        order: MoleculeOrder,
+        limit: i64,
+        offset: i64,
+    ) -> Result<Vec<MoleculeRow>> {
+        let order = match order {
+            MoleculeOrder::Reward => "reward DESC, step, seq",
+            MoleculeOrder::Step => "step, seq",
+        };
+        Ok(sqlx::query_as(&format!("SELECT step, seq, smiles, reward, proxy_raw, num_frags, tree FROM molecules WHERE {MOLECULE_FILTER} ORDER BY {order} LIMIT ?5 OFFSET ?6"))
+            .bind(run)
+            .bind(filter.min_reward)
+            .bind(filter.step_from)
+            .bind(filter.step_to)
+            .bind(limit)
+            .bind(offset)
+            .fetch_all(&self.pool)
+            .await?)
+    }
+
+    /// How many molecules of a run pass `filter`.
+    pub async fn count_molecules(&self, run: i64, filter: MoleculeFilter) -> Result<i64> {
+        Ok(sqlx::query(&format!(
+            "SELECT COUNT(*) FROM molecules WHERE {MOLECULE_FILTER}"
+        ))
+        .bind(run)
+        .bind(filter.min_reward)
+        .bind(filter.step_from)
+        .bind(filter.step_to)
+        .fetch_one(&self.pool)
+        .await?
+        .get(0))
+    }
+
+    /// (SMILES, reward) of a run's molecules up to `step`, in generation order (for resuming).
+    pub async fn molecules_up_to(&self, run: i64, step: i64) -> Result<Vec<(String, f64)>> {
+        Ok(sqlx::query("SELECT smiles, reward FROM molecules WHERE run_id = ? AND step <= ? ORDER BY step, seq")
+            .bind(run)
+            .bind(step)
+            .fetch_all(&self.pool)
+            .await?
+            .into_iter()
+            .map(|r| (r.get(0), r.get(1)))
+            .collect())
+    }
+
+    /// A run's modes, of every threshold it counts or of one, by threshold and reward descending.
+    pub async fn modes(&self, run: i64, threshold: Option<f64>) -> Result<Vec<ModeRow>> {
+        Ok(sqlx::query_as("SELECT threshold, smiles, reward, step FROM modes WHERE run_id = ?1 AND (?2 IS NULL OR threshold = ?2) ORDER BY threshold, reward DESC, smiles")
+            .bind(run)
+            .bind(threshold)
+            .fetch_all(&self.pool)
+            .await?)
+    }
+
+    pub async fn metrics(&self, run: i64) -> Result<Vec<Value>> {
+        sqlx::query("SELECT data FROM metrics WHERE run_id = ? ORDER BY step")
+            .bind(run)
+            .fetch_all(&self.pool)
+            .await?
+            .into_iter()
+            .map(|r| Ok(serde_json::from_str(r.get::<&str, _>(0))?))
+            .collect()
+    }
+}
+
+pub(super) async fn insert_event(
+    tx: &mut sqlx::Transaction<'_, sqlx::Sqlite>,
+    run: i64,
+    kind: &str,
+    step: i64,
+    seq: i64,
+    data: &Value,
+) -> Result<()> {
+    sqlx::query(
+        "INSERT OR IGNORE INTO events (run_id, kind, step, seq, data) VALUES (?, ?, ?, ?, ?)",
+    )
+    .bind(run)
+    .bind(kind)
+    .bind(step)
+    .bind(seq)
+    .bind(data.to_string())
+    .execute(&mut **tx)
+    .await?;
+    Ok(())
+}
+
+/// Status events are never deduplicated: seq is one more than the run's status events so far.
+pub(super) async fn insert_status(
+    tx: &mut sqlx::Transaction<'_, sqlx::Sqlite>,
+    run: i64,
+    step: i64,
+    status: RunStatus,
+) -> Result<()> {
+    let seq: i64 = sqlx::query("SELECT COUNT(*) FROM events WHERE run_id = ? AND kind = 'status'")
+        .bind(run)
+        .fetch_one(&mut **tx)
+        .await?
+        .get(0);
+    insert_event(
+        tx,
+        run,
+        "status",
+        step,
+        seq,
+        &serde_json::json!({"status": status.as_str(), "step": step}),
+    )
+    .await
+}

@@ -1,0 +1,167 @@
+//! The `jobs` and `job_results` tables: score and evaluate jobs, their progress and results.
+
+use serde::{Deserialize, Serialize};
+use serde_json::Value;
+use sqlx::Row;
+
+use super::{Result, Store};
+
+/// A job's lifecycle. Stored as its name; a name not listed here is a decoding error.
+#[derive(
+    Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, sqlx::Type, utoipa::ToSchema,
+)]
+#[serde(rename_all = "lowercase")]
+#[sqlx(rename_all = "lowercase")]
+pub enum JobStatus {
+    Queued,
+    Running,
+    Finished,
+    Failed,
+}
+
+#[derive(Debug, Clone, Serialize, sqlx::FromRow, utoipa::ToSchema)]
+pub struct JobRow {
+    pub id: i64,
+    pub kind: String,
+    /// The request as given (the service's typed job request, as JSON).
+    #[serde(skip)]
+    #[sqlx(json)]
+    pub input: Value,
+    pub status: JobStatus,
+    pub total: i64,
+    pub done: i64,
+    pub error: Option<String>,
+    pub created_at: String,
+    pub updated_at: String,
+}
+
+/// A job with its number of results (what `job_of` reads).
+const JOB_SELECT: &str = "SELECT j.id, j.kind, j.input, j.status, j.total, \
+     (SELECT COUNT(*) FROM job_results r WHERE r.job_id = j.id) AS done, j.error, j.created_at, \
+     j.updated_at FROM jobs j";
+
+impl Store {
+    /// Stores a queued job: its kind and request (any serde type: the service's typed request).
+    pub async fn create_job(
+        &self,
+        kind: &str,
+        input: &impl Serialize,
+        total: i64,
+    ) -> Result<JobRow> {
+        let id: i64 = sqlx::query(
+            "INSERT INTO jobs (kind, input, status, total) VALUES (?, ?, 'queued', ?) RETURNING id",
+        )
+        .bind(kind)
+        .bind(serde_json::to_string(input)?)
+        .bind(total)
+        .fetch_one(&self.pool)
+        .await?
+        .get(0);
+        Ok(self.job(id).await?.expect("just created"))
+    }
+
+    pub async fn job(&self, id: i64) -> Result<Option<JobRow>> {
+        Ok(sqlx::query_as(&format!("{JOB_SELECT} WHERE j.id = ?"))
+            .bind(id)
+            .fetch_optional(&self.pool)
+            .await?)
+    }
+
+    /// Jobs, of one status or all, oldest first, paginated.
+    pub async fn jobs(
+        &self,
+        status: Option<JobStatus>,
+        limit: i64,
+        offset: i64,
+    ) -> Result<Vec<JobRow>> {
+        Ok(sqlx::query_as(&format!(
+            "{JOB_SELECT} WHERE (?1 IS NULL OR j.status = ?1) ORDER BY j.id LIMIT ?2 OFFSET ?3"
+        ))
+        .bind(status)
+        .bind(limit)
+        .bind(offset)
+        .fetch_all(&self.pool)
+        .await?)
+    }
+
+    /// How many jobs have this status (or exist).
+    pub async fn count_jobs(&self, status: Option<JobStatus>) -> Result<i64> {
+        Ok(
+            sqlx::query("SELECT COUNT(*) FROM jobs WHERE (?1 IS NULL OR status = ?1)")
+                .bind(status)
+                .fetch_one(&self.pool)
+                .await?
+                .get(0),
+        )
+    }
+
+    /// Jobs not finished (queued or interrupted while running), oldest first.
+    pub async fn unfinished_jobs(&self) -> Result<Vec<JobRow>> {
+        Ok(sqlx::query_as(&format!(
+            "{JOB_SELECT} WHERE j.status IN ('queued', 'running') ORDER BY j.id"
+        ))
+        .fetch_all(&self.pool)
+        .await?)
+    }
+
+    pub async fn set_job_status(
+        &self,
+        id: i64,
+        status: JobStatus,
+        error: Option<&str>,
+    ) -> Result<()> {
+        sqlx::query("UPDATE jobs SET status = ?, error = ?, updated_at = strftime('%Y-%m-%dT%H:%M:%fZ', 'now') WHERE id = ?")
+            .bind(status)
+            .bind(error)
+            .bind(id)
+            .execute(&self.pool)
+            .await?;
+        Ok(())
+    }
+
+    /// Stores results (index, value) of a job; existing indices are kept.
+    pub async fn insert_job_results(&self, job: i64, results: &[(i64, Value)]) -> Result<()> {
+        let mut tx = self.pool.begin().await?;
+        for (idx, data) in results {
+            sqlx::query("INSERT OR IGNORE INTO job_results (job_id, idx, data) VALUES (?, ?, ?)")
+                .bind(job)
+                .bind(idx)
+                .bind(data.to_string())
+                .execute(&mut *tx)
+                .await?;
+        }
+        tx.commit().await?;
+        Ok(())
+    }
+
+    /// A job's results as (index, stored value), in input order, paginated.
+    pub async fn job_results(
+        &self,
+        job: i64,
+        limit: i64,
+        offset: i64,
+    ) -> Result<Vec<(i64, Value)>> {
+        sqlx::query(
+            "SELECT idx, data FROM job_results WHERE job_id = ? ORDER BY idx LIMIT ? OFFSET ?",
+        )
+        .bind(job)
+        .bind(limit)
+        .bind(offset)
+        .fetch_all(&self.pool)
+        .await?
+        .into_iter()
+        .map(|r| Ok((r.get(0), serde_json::from_str(r.get::<&str, _>(1))?)))
+        .collect()
+    }
+
+    /// The number of results a job already has (where a resumed job continues).
+    pub async fn job_done(&self, job: i64) -> Result<i64> {
+        Ok(
+            sqlx::query("SELECT COUNT(*) FROM job_results WHERE job_id = ?")
+                .bind(job)
+                .fetch_one(&self.pool)
+                .await?
+                .get(0),
+        )
+    }
+}
