@@ -1,6 +1,7 @@
-//! Batch scoring of molecules with the sEH proxy: SMILES in, canonical SMILES, raw proxy value and
-//! flat reward out, in input order, with a typed error in place of each molecule that cannot be read.
-//! The `score` command and, later, the service's evaluation jobs are thin layers over this.
+//! Batch scoring of molecules with the sEH proxy: SMILES (or molecules already built) in, canonical
+//! SMILES, raw proxy value and flat reward out, in input order, with an error in place of each
+//! molecule that cannot be read. The one scoring path: `fragflow score`, score jobs, and (through
+//! `train::score`) the molecules that training and sampling build from fragment trees.
 
 use rayon::prelude::*;
 use serde::Serialize;
@@ -103,10 +104,13 @@ pub fn map_parallel<T: Sync, U: Send>(items: &[T], f: impl Fn(&T) -> U + Sync + 
     }
 }
 
+/// A molecule ready for the proxy: its canonical SMILES and graph, or why there is none.
+pub type Prepared = Result<(String, ProxyGraph), String>;
+
 /// Scores molecules already featurised (e.g. built from fragment trees), `batch` per forward pass.
 pub fn score_prepared(
     proxy: &SehProxy,
-    prepared: Vec<Result<(String, ProxyGraph), String>>,
+    prepared: Vec<Prepared>,
     batch: usize,
 ) -> Vec<Result<Scored, String>> {
     let valid: Vec<&ProxyGraph> = prepared

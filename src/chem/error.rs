@@ -1,3 +1,5 @@
+//! ChemError: why a molecule could not be made (a SMILES that is not one whole molecule, RDKit's refusals).
+
 use thiserror::Error;
 
 /// Why a molecule could not be made.

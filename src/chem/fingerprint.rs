@@ -1,3 +1,5 @@
+//! Fingerprint bit vectors and their Tanimoto similarity (mode counting, batch similarity).
+
 /// A fixed-length bit vector fingerprint (bit `i` is bit `i % 64` of block `i / 64`).
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct Fingerprint {

@@ -1,3 +1,6 @@
+//! Molecule: an RDKit molecule parsed from one whole SMILES and sanitised; its canonical SMILES,
+//! atoms and bonds as the proxy's featurisation sees them, fingerprints and SVG depiction.
+
 use cxx::{let_cxx_string, SharedPtr};
 use rdkit_sys::{fingerprint_ffi, ro_mol_ffi};
 

@@ -1,3 +1,6 @@
+//! FragmentTemplates: the library's fragments parsed once by RDKit, and the assembly of a fragment
+//! tree into one combined molecule (through the project's cxx bridge).
+
 use cxx::UniquePtr;
 
 use super::ffi::bridge;

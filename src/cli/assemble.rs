@@ -1,3 +1,5 @@
+//! `fragflow assemble`: fragment trees or action lists (JSONL) → molecules (canonical SMILES).
+
 use std::io::{BufWriter, Write};
 use std::path::PathBuf;
 

@@ -1,3 +1,6 @@
+//! `fragflow bench`: the benchmarks (proxy, train, serve), each printing its figures and, where
+//! asked, the reference's on the same work in the same run.
+
 use std::time::{Duration, Instant};
 
 use fragflow::env::{random_trajectory, FragmentMdp, MoleculeBuilder, State};

@@ -1,19 +1,19 @@
 //! `fragflow bench proxy`: the sEH proxy's throughput and latency, and optionally the same work done the
 //! reference's way (bench/reference_proxy.py: PyTorch Geometric, per-edge edge network) in the same run.
 
-use std::path::{Path, PathBuf};
-use std::process::Command;
+use std::path::PathBuf;
 use std::time::{Duration, Instant};
 
-use anyhow::{bail, Context};
+use anyhow::Context;
 use fragflow::chem::Molecule;
 use fragflow::env::{random_trajectory, FragmentMdp, MoleculeBuilder};
-use fragflow::models::{default_cache_path, locate_weights, ProxyGraph, SehProxy, ORIGINAL_URL};
+use fragflow::models::{ProxyGraph, SehProxy};
 use fragflow::scoring::{map_parallel, score_smiles};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 
 use super::proxy::ProxyArgs;
+use super::reference::{original_pickle, Reference};
 
 #[derive(Debug, clap::Args)]
 pub struct Args {
@@ -142,38 +142,24 @@ fn run_reference(
     smiles: &[String],
     threads: usize,
 ) -> anyhow::Result<f64> {
-    let (script, python) =
-        reference_python(args.reference_script.as_deref(), "reference_proxy.py")?;
+    let reference = Reference::locate(args.reference_script.as_deref(), "reference_proxy.py")?;
     let weights = original_pickle(&args.proxy)?;
     let dir = tempfile::tempdir()?;
     let input = dir.path().join("smiles.txt");
     std::fs::write(&input, smiles.join("\n"))?;
     let predictions = dir.path().join("predictions.json");
-    let out = Command::new(&python)
-        .arg(&script)
-        .arg("--weights")
-        .arg(&weights)
-        .arg("--smiles")
-        .arg(&input)
-        .args([
-            "--threads",
-            &threads.to_string(),
-            "--batch",
-            &args.batch.to_string(),
-        ])
-        .args(["--seconds", &args.seconds.to_string()])
-        .arg("--predictions")
-        .arg(&predictions)
-        .output()
-        .with_context(|| format!("running {python} {}", script.display()))?;
-    if !out.status.success() {
-        bail!(
-            "the reference script failed:\n{}",
-            String::from_utf8_lossy(&out.stderr)
-        );
-    }
-    let report: serde_json::Value =
-        serde_json::from_slice(&out.stdout).context("reading the reference's report")?;
+    let report = reference.run(|command| {
+        command
+            .arg("--weights")
+            .arg(&weights)
+            .arg("--smiles")
+            .arg(&input)
+            .args(["--threads", &threads.to_string()])
+            .args(["--batch", &args.batch.to_string()])
+            .args(["--seconds", &args.seconds.to_string()])
+            .arg("--predictions")
+            .arg(&predictions)
+    })?;
     let theirs: Vec<f64> = serde_json::from_str(&std::fs::read_to_string(&predictions)?)?;
     let ours = score_smiles(proxy, smiles, args.batch);
     let worst = ours
@@ -193,55 +179,4 @@ fn run_reference(
     report["molecules_per_s"]
         .as_f64()
         .context("the reference reported no molecules/s")
-}
-
-/// The reference script (`given`, else bench/`default` of this checkout) and the python of its
-/// throwaway environment (bench/setup_reference.sh beside the script sets it up on first use).
-pub(super) fn reference_python(
-    given: Option<&Path>,
-    default: &str,
-) -> anyhow::Result<(PathBuf, String)> {
-    let script = given.map_or_else(
-        || {
-            Path::new(env!("CARGO_MANIFEST_DIR"))
-                .join("bench")
-                .join(default)
-        },
-        Path::to_owned,
-    );
-    let setup = script.with_file_name("setup_reference.sh");
-    let out = Command::new(&setup)
-        .output()
-        .with_context(|| format!("running {}", setup.display()))?;
-    if !out.status.success() {
-        bail!(
-            "{} failed:\n{}",
-            setup.display(),
-            String::from_utf8_lossy(&out.stderr)
-        );
-    }
-    Ok((script, String::from_utf8(out.stdout)?.trim().to_owned()))
-}
-
-/// The original pickle for the reference (which loads it as the paper's code does): beside the given
-/// weights, or the cached or downloaded original.
-pub(super) fn original_pickle(args: &ProxyArgs) -> anyhow::Result<PathBuf> {
-    if let Some(given) = &args.proxy {
-        let dir = if given.is_dir() {
-            given.clone()
-        } else {
-            given.parent().unwrap_or(Path::new(".")).to_owned()
-        };
-        for name in ["best_params.pkl.gz", "bengio2021flow_proxy.pkl.gz"] {
-            if dir.join(name).is_file() {
-                return Ok(dir.join(name));
-            }
-        }
-        if given.to_string_lossy().ends_with(".pkl.gz") {
-            return Ok(given.clone());
-        }
-    }
-    Ok(locate_weights(None, &default_cache_path(), ORIGINAL_URL)?
-        .path()
-        .to_owned())
 }

@@ -3,18 +3,17 @@
 //! (bench/reference_train.py: PyTorch Geometric, eager PyTorch) in the same run, with the ratio.
 
 use std::path::{Path, PathBuf};
-use std::process::Command;
 
-use anyhow::{bail, Context};
+use anyhow::Context;
 use fragflow::env::{FragmentMdp, PolicyBatch, State, Trajectory};
-use fragflow::models::objectives::{TrajectoryBatch, ILLEGAL_LOG_REWARD};
-use fragflow::models::{ActionCategorical, GraphTransformerGfn};
+use fragflow::models::objectives::TrajectoryBatch;
+use fragflow::models::{log_reward, ActionCategorical, GraphTransformerGfn};
 use fragflow::train::{Algo, Iteration, RunDir, TrainConfig, TrainOverrides, Trainer};
 use serde_json::{json, Value};
 use tch::nn::VarStore;
 
-use super::bench_proxy::{original_pickle, reference_python};
 use super::proxy::ProxyArgs;
+use super::reference::{original_pickle, Reference};
 
 #[derive(Debug, clap::Args)]
 pub struct Args {
@@ -260,8 +259,7 @@ fn run_reference(
     initial: &Path,
     threads: usize,
 ) -> anyhow::Result<Vec<Split>> {
-    let (script, python) =
-        reference_python(args.reference_script.as_deref(), "reference_train.py")?;
+    let reference = Reference::locate(args.reference_script.as_deref(), "reference_train.py")?;
     let mdp = FragmentMdp::bengio2021().with_max_frags(config.max_frags)?;
     let iterations: Vec<Value> = timed
         .iter()
@@ -271,11 +269,8 @@ fn run_reference(
                 .iter()
                 .zip(&it.samples)
                 .map(|(t, s)| {
-                    let log_reward = if s.smiles.is_empty() {
-                        ILLEGAL_LOG_REWARD
-                    } else {
-                        (config.beta * s.reward.max(1e-30).ln()) as f32
-                    };
+                    let log_reward =
+                        log_reward((!s.smiles.is_empty()).then_some(s.reward), config.beta);
                     trajectory_json(&mdp, t, &s.smiles, log_reward)
                 })
                 .collect();
@@ -303,23 +298,15 @@ fn run_reference(
     let dir = tempfile::tempdir()?;
     let batches = dir.path().join("batches.json");
     std::fs::write(&batches, serde_json::to_vec(&dump)?)?;
-    let out = Command::new(&python)
-        .arg(&script)
-        .arg("--batches")
-        .arg(&batches)
-        .arg("--proxy")
-        .arg(original_pickle(&args.proxy)?)
-        .args(["--threads", &threads.to_string()])
-        .output()
-        .with_context(|| format!("running {python} {}", script.display()))?;
-    if !out.status.success() {
-        bail!(
-            "the reference script failed:\n{}",
-            String::from_utf8_lossy(&out.stderr)
-        );
-    }
-    let report: Value =
-        serde_json::from_slice(&out.stdout).context("reading the reference's report")?;
+    let pickle = original_pickle(&args.proxy)?;
+    let report = reference.run(|command| {
+        command
+            .arg("--batches")
+            .arg(&batches)
+            .arg("--proxy")
+            .arg(&pickle)
+            .args(["--threads", &threads.to_string()])
+    })?;
     let check = &report["check"];
     println!(
         "reference (torch {}, PyG) on the same {} states with fragflow's initial weights: largest |Δ log π| = {:.2e}, |Δ log Z| = {:.2e}",

@@ -1,3 +1,5 @@
+//! `fragflow fragments`: derives atoms.tsv and bonds.tsv from a fragments.tsv with RDKit.
+
 use std::path::PathBuf;
 
 use anyhow::Context;

@@ -13,6 +13,7 @@ mod modes;
 mod proxy;
 mod proxy_install;
 mod random;
+mod reference;
 mod report;
 mod sample;
 mod score;

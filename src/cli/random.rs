@@ -1,3 +1,5 @@
+//! `fragflow random`: molecules from the uniform random policy of the fragment MDP, as JSONL.
+
 use std::io::{BufWriter, Write};
 
 use anyhow::Context;

@@ -1,3 +1,6 @@
+//! `fragflow score`: SMILES lines (or JSONL records) → canonical SMILES, proxy value and reward,
+//! as JSONL or CSV, one output line per input line.
+
 use std::io::{BufWriter, Stdout, Write};
 use std::path::PathBuf;
 

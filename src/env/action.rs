@@ -1,3 +1,6 @@
+//! Actions of the fragment MDP (fragment-mdp.md §3): Stop, AddNode, SetEdgeAttr, and their
+//! (type, row, col) index in the policy's logits.
+
 /// Which end of an edge (u, v) an attachment is set on.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
 pub enum Side {

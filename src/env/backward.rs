@@ -1,3 +1,5 @@
+//! The uniform backward policy of trajectory balance: the number of parents of a state.
+
 use super::State;
 
 /// n_back(s): the number of parents of `state` under the uniform backward policy of trajectory balance,

@@ -1,3 +1,5 @@
+//! PolicyBatch: states encoded as the policy network's node, edge and mask arrays (policy-network.md §1).
+
 use super::{FragmentMdp, State, MAX_STEMS, NUM_FRAGMENTS};
 
 /// Node feature width: one-hot fragment (72) plus the empty-tree dummy slot.

@@ -1,3 +1,5 @@
+//! EnvError and IllegalAction: why a tree or an action is not one of the MDP's.
+
 use thiserror::Error;
 
 use super::Action;

@@ -1,3 +1,6 @@
+//! The forward masks of a state and |A(s)| by closed form (fragment-mdp.md §4-5), and the decoupled
+//! temperature τ / max(1, ln |A(s)|).
+
 use super::{FragmentMdp, State, MAX_STEMS, NUM_FRAGMENTS};
 
 /// The three forward masks of a state, shaped like the policy's logits (fragment-mdp.md §4):

@@ -1,3 +1,6 @@
+//! FragmentMdp: which actions are legal in a state, the transition, and validated trees
+//! (fragment-mdp.md §2-4).
+
 use std::sync::Arc;
 
 use super::{

@@ -1,3 +1,5 @@
+//! MoleculeBuilder: fragment trees → RDKit molecules (fragment-mdp.md §7).
+
 use super::{EnvError, FragmentLibrary, State};
 use crate::chem::{ChemError, FragmentTemplates, Molecule};
 

@@ -1,3 +1,5 @@
+//! Trajectories (states and actions of an episode) and the uniform random policy that samples them.
+
 use rand::Rng;
 
 use super::{num_parents, Action, FragmentMdp, State};

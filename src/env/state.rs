@@ -1,3 +1,5 @@
+//! State: a fragment tree (nodes, and edges in lexicographic order with their attachments).
+
 /// One undirected edge (u, v) of a tree, u < v, with the stem chosen on each side once set.
 ///
 /// `u_attach` indexes the stem list of node u's fragment, `v_attach` that of node v's; `None` means the

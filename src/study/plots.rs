@@ -66,22 +66,34 @@ impl Look {
     }
 }
 
-/// The whole image, the part the chart is drawn on, and the legend panel on its right. The legend
+/// A region of a report image.
+type Area<'b> = DrawingArea<BitMapBackend<'b>, Shift>;
+
+/// The whole image (filled white), the part the chart is drawn on, and the legend panel on its right. The legend
 /// goes beside the plot, never over it: a sweep's legend is as tall as the curves it would hide.
 fn canvas<'b>(
     path: &'b Path,
     names: &[&str],
-) -> (
-    DrawingArea<BitMapBackend<'b>, Shift>,
-    DrawingArea<BitMapBackend<'b>, Shift>,
-    DrawingArea<BitMapBackend<'b>, Shift>,
-) {
+    err: &dyn Fn(&dyn std::fmt::Display) -> PlotError,
+) -> Result<(Area<'b>, Area<'b>, Area<'b>), PlotError> {
     let longest = names.iter().map(|n| n.chars().count()).max().unwrap_or(0);
     let legend_width = 60 + 8 * longest as u32;
     let root =
         BitMapBackend::new(path, (PLOT_SIZE.0 + legend_width, PLOT_SIZE.1)).into_drawing_area();
+    root.fill(&WHITE).map_err(|e| err(&e))?;
     let (plot, panel) = root.split_horizontally(PLOT_SIZE.0);
-    (root, plot, panel)
+    Ok((root, plot, panel))
+}
+
+/// Every chart's frame on the plot area: the caption, margins and axis label areas.
+fn frame<'a, 'b>(plot: &'a Area<'b>, title: &str) -> ChartBuilder<'a, 'b, BitMapBackend<'b>> {
+    let mut builder = ChartBuilder::on(plot);
+    builder
+        .caption(title, ("sans-serif", 22))
+        .margin(16)
+        .x_label_area_size(56)
+        .y_label_area_size(64);
+    builder
 }
 
 /// A group's line through `points`, solid or dashed as its look says.
@@ -105,8 +117,8 @@ fn draw_line<'a, 'b: 'a>(
 
 /// The legend in `panel`, one entry per group in order, then the PNG written.
 fn legend_and_present(
-    root: &DrawingArea<BitMapBackend<'_>, Shift>,
-    panel: &DrawingArea<BitMapBackend<'_>, Shift>,
+    root: &Area<'_>,
+    panel: &Area<'_>,
     names: &[&str],
     err: &dyn Fn(&dyn std::fmt::Display) -> PlotError,
 ) -> Result<(), PlotError> {
@@ -166,13 +178,8 @@ pub fn curves(
         (0.0, 1.0)
     };
     let names: Vec<&str> = groups.iter().map(|(name, _)| *name).collect();
-    let (root, plot, panel) = canvas(path, &names);
-    root.fill(&WHITE).map_err(|e| err(&e))?;
-    let mut chart = ChartBuilder::on(&plot)
-        .caption(title, ("sans-serif", 22))
-        .margin(16)
-        .x_label_area_size(56)
-        .y_label_area_size(64)
+    let (root, plot, panel) = canvas(path, &names, &err)?;
+    let mut chart = frame(&plot, title)
         .build_cartesian_2d(0.0..x_max, y_min..y_max)
         .map_err(|e| err(&e))?;
     chart
@@ -236,13 +243,8 @@ pub fn fragment_counts(
         .fold(0.05, f64::max)
         * 1.08;
     let names: Vec<&str> = groups.iter().map(|(name, _)| *name).collect();
-    let (root, plot, panel) = canvas(path, &names);
-    root.fill(&WHITE).map_err(|e| err(&e))?;
-    let mut chart = ChartBuilder::on(&plot)
-        .caption(title, ("sans-serif", 22))
-        .margin(16)
-        .x_label_area_size(56)
-        .y_label_area_size(64)
+    let (root, plot, panel) = canvas(path, &names, &err)?;
+    let mut chart = frame(&plot, title)
         .build_cartesian_2d(0.5..k_max as f64 + 0.5, 0.0..y_max)
         .map_err(|e| err(&e))?;
     chart

@@ -1,4 +1,7 @@
-use crate::models::regularizers::Regularizer;
+//! Finite regularised MDPs: soft value iteration (exact, any regulariser) and the expected episode
+//! length of a policy.
+
+use crate::tabular::regularizers::Regularizer;
 
 /// The outcome of an action: its reward and the distribution of the next state (empty: the episode
 /// ends).

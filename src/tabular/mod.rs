@@ -1,4 +1,5 @@
-//! Tabular regularised MDPs: exact soft value iteration and soft policy evaluation for any finite MDP,
+//! Tabular regularised MDPs: the regularisers of the policy simplex and their decoupled forms
+//! (`regularizers`, plain f64), exact soft value iteration and soft policy evaluation for any finite MDP,
 //! the sampled soft Q-learning of the paper's Algorithm 1, and the paper's toy MDPs with their closed
 //! forms (toy-and-hypergrid.md §2-5).
 //!
@@ -8,6 +9,7 @@
 pub mod hypergrid;
 mod mdp;
 mod q_learning;
+pub mod regularizers;
 pub mod toy;
 
 pub use mdp::{

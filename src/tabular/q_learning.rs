@@ -1,7 +1,9 @@
+//! Sampled tabular soft Q-learning: the paper's Algorithm 1.
+
 use rand::Rng;
 
 use super::FiniteMdp;
-use crate::models::regularizers::Regularizer;
+use crate::tabular::regularizers::Regularizer;
 
 /// The paper's Algorithm 1, tabular (decoupled) soft Q-learning, generalised to any regulariser:
 /// in state s sample a ~ ∇Ω*_τ(Q(s, ·)) (softmax(Q / τ_s) for entropy), play it, and move

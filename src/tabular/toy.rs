@@ -55,7 +55,7 @@ mod tests {
 
     use super::super::{soft_q_learning, soft_value_iteration, SolveOptions};
     use super::*;
-    use crate::models::regularizers::{Decoupled, NegativeEntropy, Regularizer};
+    use crate::tabular::regularizers::{Decoupled, NegativeEntropy, Regularizer};
 
     fn opts(tau: f64) -> SolveOptions {
         SolveOptions {
@@ -94,7 +94,7 @@ mod tests {
     /// τ1 = τ / L(2) = 4τ give π(a0) = 3/8 for every n.
     #[test]
     fn paths_with_kl_and_tsallis() {
-        use crate::models::regularizers::{KlUniform, Tsallis2};
+        use crate::tabular::regularizers::{KlUniform, Tsallis2};
         let (r, tau) = (0.7, 0.5);
         for n in 2..=50 {
             let mdp = paths(n, r);

@@ -1,5 +1,10 @@
+//! A training run's configuration: TrainConfig (every key of a run's config.toml, with its
+//! validation), TrainOverrides (what a front door says, layered over the defaults: the one builder) and
+//! the α default of each objective.
+
 use serde::{Deserialize, Serialize};
 
+use crate::models::objectives::{Objective, SqlConfig};
 use crate::models::GraphTransformerConfig;
 
 /// Which objective trains the network.
@@ -376,6 +381,20 @@ impl TrainConfig {
         GraphTransformerConfig {
             genconv_bias: self.genconv_bias,
             ..GraphTransformerConfig::default()
+        }
+    }
+
+    /// The objective this config trains with (α is the reward scale of PCL and SQL).
+    pub fn objective(&self) -> Objective {
+        match self.algo {
+            Algo::Tb => Objective::TrajectoryBalance,
+            Algo::Pcl => Objective::PathConsistency { alpha: self.alpha },
+            Algo::Sql => Objective::OneStepSql(SqlConfig {
+                alpha: self.alpha,
+                gamma: self.sql_gamma,
+                penalty: self.sql_penalty,
+                nstep: self.nstep,
+            }),
         }
     }
 

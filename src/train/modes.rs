@@ -1,3 +1,6 @@
+//! Modes (metrics.md §3): the greedy Tanimoto mode tracker of training, the modes of a set of
+//! molecules (`fragflow modes`) and NewMode, a mode found at an iteration.
+
 use serde::{Deserialize, Serialize};
 
 use crate::chem::{tanimoto, ChemError, Fingerprint, Molecule};

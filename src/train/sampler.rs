@@ -1,3 +1,6 @@
+//! On-policy sampling: a batch of complete trajectories from the sampling model, all advancing
+//! together through the network.
+
 use crate::env::{Action, FragmentMdp, PolicyBatch, State, Trajectory};
 use crate::models::{ActionCategorical, GraphTransformerGfn};
 

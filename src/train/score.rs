@@ -1,9 +1,11 @@
-//! Terminal trees of sampled trajectories → molecules → proxy rewards: the one scoring path of the
-//! trainer and of the generator.
+//! Terminal trees of sampled trajectories → molecules → proxy rewards, for the trainer and the
+//! generator: the trees' molecules go through the same scoring as SMILES do
+//! ([`crate::scoring::score_prepared`]), all in one forward pass.
 
 use crate::chem::Fingerprint;
 use crate::env::{FragmentMdp, MoleculeBuilder, Trajectory, TreeRecord};
-use crate::models::{flat_reward, ProxyGraph, SehProxy};
+use crate::models::{ProxyGraph, SehProxy};
+use crate::scoring::{score_prepared, Prepared};
 
 use super::Sample;
 
@@ -17,33 +19,25 @@ pub fn score_trajectories(
     trajectories: &[Trajectory],
     step: usize,
 ) -> Vec<(Sample, Option<Fingerprint>)> {
-    let built: Vec<Option<(String, ProxyGraph, Fingerprint)>> = trajectories
+    let (prepared, fingerprints): (Vec<Prepared>, Vec<Option<Fingerprint>>) = trajectories
         .iter()
-        .map(|t| {
-            builder
-                .canonical_smiles(t.terminal())
-                .ok()
-                .map(|(mol, smiles)| {
-                    (
-                        smiles,
-                        ProxyGraph::from_molecule(&mol),
-                        mol.rdkit_fingerprint(),
-                    )
-                })
+        .map(|t| match builder.canonical_smiles(t.terminal()) {
+            Ok((mol, smiles)) => (
+                Ok((smiles, ProxyGraph::from_molecule(&mol))),
+                Some(mol.rdkit_fingerprint()),
+            ),
+            Err(e) => (Err(e.to_string()), None),
         })
-        .collect();
-    let graphs: Vec<&ProxyGraph> = built.iter().flatten().map(|(_, g, _)| g).collect();
-    let mut raw = proxy.predict(&graphs).into_iter();
+        .unzip();
+    let scored = score_prepared(proxy, prepared, usize::MAX);
     trajectories
         .iter()
-        .zip(built)
-        .map(|(t, b)| {
-            let (smiles, proxy_raw, reward, fingerprint) = match b {
-                Some((smiles, _, fp)) => {
-                    let y = raw.next().expect("one value per molecule");
-                    (smiles, f64::from(y), f64::from(flat_reward(y)), Some(fp))
-                }
-                None => (String::new(), f64::NAN, 0.0, None),
+        .zip(scored)
+        .zip(fingerprints)
+        .map(|((t, scored), fingerprint)| {
+            let (smiles, proxy_raw, reward) = match scored {
+                Ok(s) => (s.smiles, f64::from(s.proxy_raw), f64::from(s.reward)),
+                Err(_) => (String::new(), f64::NAN, 0.0),
             };
             let sample = Sample {
                 step,

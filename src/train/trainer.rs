@@ -1,3 +1,6 @@
+//! Trainer: one training iteration (sample with the EMA sampling model, score, learn in chunks with
+//! the config's objective, update the EMA), its metrics, and checkpoint / restore.
+
 use std::collections::HashSet;
 use std::path::Path;
 use std::time::Instant;
@@ -10,15 +13,12 @@ use super::adam::{Adam, GroupConfig};
 use super::pipeline::BackgroundSampler;
 use super::score::score_trajectories;
 use super::{
-    sample_trajectories, Algo, ConfigError, ModeTracker, NewMode, RunDir, RunDirError, TrainConfig,
+    sample_trajectories, ConfigError, ModeTracker, NewMode, RunDir, RunDirError, TrainConfig,
 };
 use crate::chem::mean_pairwise_tanimoto;
 use crate::env::{EnvError, FragmentMdp, MoleculeBuilder, PolicyBatch, Trajectory, TreeRecord};
-use crate::models::objectives::{
-    one_step_sql_loss, path_consistency_loss, trajectory_balance_loss, SqlConfig, TrajectoryBatch,
-    ILLEGAL_LOG_REWARD,
-};
-use crate::models::{ActionCategorical, GraphTransformerGfn, SehProxy, LOG_Z_GROUP};
+use crate::models::objectives::TrajectoryBatch;
+use crate::models::{log_reward, ActionCategorical, GraphTransformerGfn, SehProxy, LOG_Z_GROUP};
 
 /// Flat-reward thresholds whose mode counts are reported besides the configured one: raw proxy
 /// ≥ 7 and ≥ 8.
@@ -221,8 +221,9 @@ impl Trainer {
             .wrapping_add(step as u64) as i64
     }
 
+    /// Per-state temperatures τ / max(1, ln |A(s)|) (the config is validated: never with TB).
     fn decoupled(&self) -> bool {
-        self.config.decoupled && self.config.algo != Algo::Tb
+        self.config.decoupled
     }
 
     /// The batch of this iteration: sampled now with the EMA model, or, with `pipeline`, the one the
@@ -274,13 +275,7 @@ impl Trainer {
         } = self.score(&trajs);
         let log_rewards: Vec<f32> = samples
             .iter()
-            .map(|s| {
-                if s.smiles.is_empty() {
-                    ILLEGAL_LOG_REWARD
-                } else {
-                    (c.beta * s.reward.max(1e-30).ln()) as f32
-                }
-            })
+            .map(|s| log_reward((!s.smiles.is_empty()).then_some(s.reward), c.beta))
             .collect();
         let valid: Vec<bool> = samples.iter().map(|s| !s.smiles.is_empty()).collect();
         let t2 = Instant::now();
@@ -338,6 +333,7 @@ impl Trainer {
         valid: &[bool],
     ) -> Result<(f64, f64, usize), TrainError> {
         let c = &self.config;
+        let objective = c.objective();
         let decoupled = self.decoupled();
         let total_states: usize = trajs.iter().map(|t| t.actions.len()).sum();
         // Trajectories with a common prefix share its states; in one chunk, the network computes
@@ -371,31 +367,8 @@ impl Trainer {
             let pb = PolicyBatch::new(&self.mdp, &batch.states);
             let out = self.net.forward_distinct(&batch.states, &pb);
             let policy = ActionCategorical::new(&out, &pb, decoupled);
-            let (loss, share) = match c.algo {
-                Algo::Tb => (
-                    trajectory_balance_loss(&policy, &out.log_z, &batch),
-                    range.len() as f64 / trajs.len() as f64,
-                ),
-                Algo::Pcl => (
-                    path_consistency_loss(&policy, &out.log_z, &batch, c.alpha),
-                    range.len() as f64 / trajs.len() as f64,
-                ),
-                Algo::Sql => (
-                    one_step_sql_loss(
-                        &policy,
-                        &batch,
-                        &valid[range.clone()],
-                        SqlConfig {
-                            alpha: c.alpha,
-                            gamma: c.sql_gamma,
-                            penalty: c.sql_penalty,
-                            nstep: c.nstep,
-                        },
-                    ),
-                    batch.states.len() as f64 / total_states as f64,
-                ),
-            };
-            let loss = loss * share;
+            let loss = objective.loss(&policy, &out.log_z, &batch, &valid[range.clone()])
+                * objective.share(&batch, trajs.len(), total_states);
             let value = loss.double_value(&[]);
             if !value.is_finite() {
                 return Err(TrainError::NonFiniteLoss {

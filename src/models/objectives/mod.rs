@@ -13,9 +13,52 @@ pub use trajectory_balance::{trajectory_balance_loss, TB_LOG_REWARD_CLAMP};
 use tch::Tensor;
 
 use crate::env::{num_parents, Action, State, Trajectory};
+use crate::models::ActionCategorical;
 
-/// The log-reward of an invalid trajectory (fragment-mdp.md §9).
-pub const ILLEGAL_LOG_REWARD: f32 = -75.0;
+/// A training objective: its loss on a chunk of a batch, and the chunk's weight in the batch's loss,
+/// so that a batch learned in chunks (whose gradients accumulate) gets the gradient of the whole
+/// batch's loss.
+#[derive(Debug, Clone, Copy)]
+pub enum Objective {
+    /// GFlowNet trajectory balance (objectives.md §2): a mean over trajectories.
+    TrajectoryBalance,
+    /// Path consistency / trajectory soft-Q with reward scale α (objectives.md §3): a mean over
+    /// trajectories.
+    PathConsistency { alpha: f64 },
+    /// The reference's one-step SQL with an n-step soft backup (objectives.md §4): a mean over states.
+    OneStepSql(SqlConfig),
+}
+
+impl Objective {
+    /// The loss of `chunk` alone, from the policy (and, where used, the logZ head) at its states;
+    /// `valid` says which of its trajectories built a valid molecule.
+    pub fn loss(
+        &self,
+        policy: &ActionCategorical,
+        log_z: &Tensor,
+        chunk: &TrajectoryBatch,
+        valid: &[bool],
+    ) -> Tensor {
+        match *self {
+            Objective::TrajectoryBalance => trajectory_balance_loss(policy, log_z, chunk),
+            Objective::PathConsistency { alpha } => {
+                path_consistency_loss(policy, log_z, chunk, alpha)
+            }
+            Objective::OneStepSql(config) => one_step_sql_loss(policy, chunk, valid, config),
+        }
+    }
+
+    /// The chunk's share of a batch of `trajectories` trajectories and `states` states: its
+    /// trajectories' fraction for a mean over trajectories, its states' for a mean over states.
+    pub fn share(&self, chunk: &TrajectoryBatch, trajectories: usize, states: usize) -> f64 {
+        match self {
+            Objective::TrajectoryBalance | Objective::PathConsistency { .. } => {
+                chunk.num_trajectories() as f64 / trajectories as f64
+            }
+            Objective::OneStepSql(_) => chunk.states.len() as f64 / states as f64,
+        }
+    }
+}
 
 /// Complete trajectories concatenated in order: every (state, action) pair, with what the losses need.
 #[derive(Debug, Clone)]

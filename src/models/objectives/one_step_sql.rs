@@ -1,3 +1,6 @@
+//! One-step soft Q-learning with an n-step soft backup, as the reference implements it
+//! (objectives.md §4).
+
 use tch::Tensor;
 
 use super::TrajectoryBatch;

@@ -1,3 +1,5 @@
+//! Path consistency (trajectory soft-Q learning) on complete trajectories (objectives.md §3).
+
 use tch::Tensor;
 
 use super::TrajectoryBatch;

@@ -1,3 +1,5 @@
+//! Trajectory balance, the GFlowNet objective (objectives.md §2).
+
 use tch::Tensor;
 
 use super::TrajectoryBatch;

@@ -1,3 +1,5 @@
+//! Decoupled<R>: a regulariser divided by its range on the state's action set (Definition 2).
+
 use super::{legal_count, Regularizer};
 
 /// The decoupled form Ω / L(Ω, A) of a regulariser (Definition 2): range 1 for every |A| ≥ 2, hence

@@ -1,3 +1,5 @@
+//! Negative Tsallis entropy with q = 2 (its conjugate is sparsemax).
+
 use super::{argmax_policy, legal_count, max_finite, uniform_policy, Regularizer};
 
 /// Negative Tsallis entropy with q = 2: Ω(π) = k/(q − 1) · (Σ π_a^q − 1) = k (Σ π_a² − 1).

@@ -25,7 +25,7 @@
 
 use tch::{Device, Kind, Tensor};
 
-use super::proxy_features::{ProxyGraph, ATOM_FEATURES, BOND_CLASSES};
+use super::features::{ProxyGraph, ATOM_FEATURES, BOND_CLASSES};
 use super::ProxyError;
 
 const DIM: i64 = 64;
@@ -72,12 +72,6 @@ pub struct SehProxy {
     lin3_w: Tensor,
     lin3_b: Tensor,
     device: Device,
-}
-
-/// The task's flat reward r = clip(y / 8, 1e-4, 100), with NaN → 0 first (fragment-mdp.md §9).
-pub fn flat_reward(proxy_raw: f32) -> f32 {
-    let y = if proxy_raw.is_nan() { 0.0 } else { proxy_raw };
-    (y / 8.0).clamp(1e-4, 100.0)
 }
 
 impl SehProxy {
@@ -335,17 +329,4 @@ impl MessagePairs {
 fn bag_sum(rows: &Tensor, indices: &Tensor, offsets: &Tensor, weights: Option<&Tensor>) -> Tensor {
     const SUM: i64 = 0;
     Tensor::embedding_bag(rows, indices, offsets, false, SUM, false, weights, false).0
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn flat_reward_clips_and_maps_nan() {
-        assert_eq!(flat_reward(2.631_1), 2.631_1 / 8.0);
-        assert_eq!(flat_reward(-0.4), 1e-4);
-        assert_eq!(flat_reward(f32::NAN), 1e-4);
-        assert_eq!(flat_reward(1e6), 100.0);
-    }
 }

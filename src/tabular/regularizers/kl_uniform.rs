@@ -1,3 +1,5 @@
+//! KL divergence to the uniform policy (its conjugate is mellowmax).
+
 use super::entropy::{log_sum_exp, softmax};
 use super::{legal_count, Regularizer};
 

@@ -1,3 +1,5 @@
+//! Negative entropy, the regulariser of soft Q-learning.
+
 use super::{argmax_policy, legal_count, max_finite, uniform_policy, Regularizer};
 
 /// Negative entropy Ω(π) = Σ π_a ln π_a: soft Q-learning. Ω*_τ(q) = τ ln Σ exp(q_a / τ),
