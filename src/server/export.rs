@@ -1,6 +1,6 @@
-//! CSV downloads: the whole result by default, streamed from the database a page at a time (never
-//! built in memory), with a `Content-Disposition` file name; and the total count of a JSON listing
-//! in `X-Total-Count`.
+//! Listings: the bounds of a JSON page (`limit`, `offset`) and its total count in `X-Total-Count`;
+//! CSV downloads, the whole result by default, streamed from the database a page at a time (never
+//! built in memory), with a `Content-Disposition` file name.
 
 use std::future::Future;
 
@@ -17,6 +17,23 @@ const PAGE: i64 = 2000;
 
 /// The header of a paginated JSON listing that carries the number of items of all its pages.
 pub static TOTAL_COUNT: HeaderName = HeaderName::from_static("x-total-count");
+
+/// `limit` (1 to `max`, default `default`) and `offset` (at least 0) of a JSON listing.
+pub fn bounds(
+    limit: Option<i64>,
+    offset: Option<i64>,
+    default: i64,
+    max: i64,
+) -> Result<(i64, i64), ApiError> {
+    let limit = limit.unwrap_or(default);
+    let offset = offset.unwrap_or(0);
+    if !(1..=max).contains(&limit) || offset < 0 {
+        return Err(ApiError::bad_request(format!(
+            "limit must be 1 to {max} and offset at least 0, got {limit} and {offset}"
+        )));
+    }
+    Ok((limit, offset))
+}
 
 /// A JSON listing's page with its total count.
 pub fn page<T: serde::Serialize>(items: T, total: i64) -> Response {

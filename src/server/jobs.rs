@@ -9,8 +9,8 @@ use axum::Json;
 use serde::{Deserialize, Serialize};
 
 use super::error::{whole, ApiError, ApiPath, ApiQuery, ErrorBody, JsonBody, NoQuery};
-use super::export::{self, field, page, Window};
-use super::runs::{bounds, MAX_SAMPLE};
+use super::export::{self, bounds, field, page, Window};
+use super::runs::MAX_SAMPLE;
 use super::AppState;
 use crate::storage::{JobRow, JobStatus};
 

@@ -7,8 +7,8 @@ use axum::Json;
 use serde::Deserialize;
 
 use super::error::{ApiError, ApiPath, ApiQuery, ErrorBody, NoQuery};
-use super::export::{self, field, page, Window};
-use super::runs::{bounds, find, MAX_SAMPLE};
+use super::export::{self, bounds, field, page, Window};
+use super::runs::{find, MAX_SAMPLE};
 use super::AppState;
 use crate::storage::{ModeRow, MoleculeFilter, MoleculeOrder, MoleculeRow, RunRow};
 use crate::train::{IterationMetrics, EXTRA_MODE_THRESHOLDS};

@@ -7,7 +7,7 @@ use axum::Json;
 use serde::Deserialize;
 
 use super::error::{whole, ApiError, ApiPath, ApiQuery, ErrorBody, JsonBody, NoQuery};
-use super::export::page;
+use super::export::{bounds, page};
 use super::AppState;
 use crate::storage::{RunFilter, RunRow, RunStatus};
 use crate::train::{Algo, Generator, RunDir, Sample, TrainConfig, TrainOverrides};
@@ -196,23 +196,6 @@ pub async fn list(
     };
     let runs = s.store.runs_page(&filter, limit, offset).await?;
     Ok(page(runs, s.store.count_runs(&filter).await?))
-}
-
-/// `limit` (1 to `max`, default `default`) and `offset` (at least 0) of a JSON listing.
-pub(super) fn bounds(
-    limit: Option<i64>,
-    offset: Option<i64>,
-    default: i64,
-    max: i64,
-) -> Result<(i64, i64), ApiError> {
-    let limit = limit.unwrap_or(default);
-    let offset = offset.unwrap_or(0);
-    if !(1..=max).contains(&limit) || offset < 0 {
-        return Err(ApiError::bad_request(format!(
-            "limit must be 1 to {max} and offset at least 0, got {limit} and {offset}"
-        )));
-    }
-    Ok((limit, offset))
 }
 
 pub(super) async fn find(s: &AppState, id: i64) -> Result<RunRow, ApiError> {
