@@ -18,12 +18,13 @@ use serde_json::{json, Value};
 use tokio::runtime::Handle;
 use tokio::sync::broadcast;
 
-use super::jobs::JobRequest;
 use super::proxy::ProxyWeights;
 use super::slots::{Slots, Ticket};
 use crate::models::SehProxy;
 use crate::scoring::score_smiles;
-use crate::storage::{IterationRecord, JobRow, JobStatus, MoleculeRow, RunRow, RunStatus, Store};
+use crate::storage::{
+    IterationRecord, JobRow, JobSpec, JobStatus, MoleculeRow, RunRow, RunStatus, Store,
+};
 use crate::train::{Driver, DriverError, Generator, Iteration, Outcome, RunDir, Sink};
 
 /// Why a run thread stops early.
@@ -273,26 +274,19 @@ impl Executor {
             return;
         }
         let ticket = self.job_slots.ticket();
-        let request: Result<JobRequest, _> = serde_json::from_value(job.input.clone());
-        if let Ok(JobRequest::Evaluate { run, .. }) = &request {
+        if let JobSpec::Evaluate { run, .. } = job.input {
             self.evaluating
                 .lock()
                 .expect("not poisoned")
-                .insert(job.id, *run);
+                .insert(job.id, run);
         }
         let me = self.clone();
         let thread = std::thread::spawn(move || {
             let id = job.id;
-            let result = request
-                .map_err(|e| anyhow::anyhow!("the stored request does not parse: {e}"))
-                .and_then(|request| {
-                    std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
-                        me.job_thread(&job, ticket, &request)
-                    }))
-                    .unwrap_or_else(|_| {
-                        Err(anyhow::anyhow!("the job's thread panicked (see the log)"))
-                    })
-                });
+            let result = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
+                me.job_thread(&job, ticket)
+            }))
+            .unwrap_or_else(|_| Err(anyhow::anyhow!("the job's thread panicked (see the log)")));
             let (status, error) = match result {
                 Ok(()) => (JobStatus::Finished, None),
                 Err(e) => (JobStatus::Failed, Some(format!("{e:#}"))),
@@ -314,7 +308,7 @@ impl Executor {
         self.threads.lock().expect("not poisoned").push(thread);
     }
 
-    fn job_thread(&self, job: &JobRow, ticket: Ticket, request: &JobRequest) -> anyhow::Result<()> {
+    fn job_thread(&self, job: &JobRow, ticket: Ticket) -> anyhow::Result<()> {
         let shutting_down = || self.shutting_down.load(Ordering::SeqCst);
         let Some(_slot) = self.job_slots.wait(ticket, shutting_down) else {
             anyhow::bail!("shutting down");
@@ -326,8 +320,8 @@ impl Executor {
         let mut done = self.handle.block_on(self.store.job_done(job.id))? as usize;
         let total = job.total as usize;
         const CHUNK: usize = 64;
-        match request {
-            JobRequest::Score { smiles } => {
+        match &job.input {
+            JobSpec::Score { smiles } => {
                 while done < total {
                     anyhow::ensure!(!self.shutting_down.load(Ordering::SeqCst), "shutting down");
                     let end = (done + CHUNK).min(total);
@@ -349,7 +343,7 @@ impl Executor {
                     done = end;
                 }
             }
-            JobRequest::Evaluate { run, .. } => {
+            JobSpec::Evaluate { run, .. } => {
                 let run = self
                     .handle
                     .block_on(self.store.run(*run))?

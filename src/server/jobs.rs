@@ -12,7 +12,7 @@ use super::error::{whole, ApiError, ApiPath, ApiQuery, ErrorBody, JsonBody, NoQu
 use super::export::{self, bounds, field, page, Window};
 use super::runs::MAX_SAMPLE;
 use super::AppState;
-use crate::storage::{JobRow, JobStatus};
+use crate::storage::{JobRow, JobSpec, JobStatus};
 
 /// Most SMILES per score job and most molecules per evaluate job.
 pub const MAX_JOB_ITEMS: usize = 10_000;
@@ -35,28 +35,28 @@ pub enum JobRequest {
     },
 }
 
-impl JobRequest {
-    pub fn kind(&self) -> &'static str {
-        match self {
-            JobRequest::Score { .. } => "score",
-            JobRequest::Evaluate { .. } => "evaluate",
+impl From<JobRequest> for JobSpec {
+    fn from(request: JobRequest) -> Self {
+        match request {
+            JobRequest::Score { smiles } => JobSpec::Score { smiles },
+            JobRequest::Evaluate { run, n } => JobSpec::Evaluate { run, n },
         }
     }
+}
 
-    /// The CSV columns of the job's results (the keys of each result object).
-    fn columns(kind: &str) -> &'static [&'static str] {
-        match kind {
-            "evaluate" => &[
-                "index",
-                "step",
-                "smiles",
-                "reward",
-                "proxy_raw",
-                "num_frags",
-                "traj_len",
-            ],
-            _ => &["index", "input", "smiles", "reward", "proxy_raw", "error"],
-        }
+/// The CSV columns of a job's results (the keys of each result object).
+fn columns(spec: &JobSpec) -> &'static [&'static str] {
+    match spec {
+        JobSpec::Evaluate { .. } => &[
+            "index",
+            "step",
+            "smiles",
+            "reward",
+            "proxy_raw",
+            "num_frags",
+            "traj_len",
+        ],
+        JobSpec::Score { .. } => &["index", "input", "smiles", "reward", "proxy_raw", "error"],
     }
 }
 
@@ -77,7 +77,7 @@ pub async fn create(
     ApiQuery(_no_query): ApiQuery<NoQuery>,
     JsonBody(req): JsonBody<JobRequest>,
 ) -> Result<Response, ApiError> {
-    let total = match &req {
+    match &req {
         JobRequest::Score { smiles } => {
             if smiles.is_empty() || smiles.len() > MAX_JOB_ITEMS {
                 return Err(ApiError::bad_request(format!(
@@ -85,7 +85,6 @@ pub async fn create(
                     smiles.len()
                 )));
             }
-            smiles.len()
         }
         JobRequest::Evaluate { run, n } => {
             if !(1..=MAX_JOB_ITEMS).contains(n) {
@@ -102,11 +101,10 @@ pub async fn create(
                     "run {run} has no checkpoint yet"
                 )));
             }
-            *n
         }
-    };
+    }
     s.proxy.path()?;
-    let job = s.store.create_job(req.kind(), &req, total as i64).await?;
+    let job = s.store.create_job(&req.into()).await?;
     s.executor.launch_job(job.clone());
     let location = format!("/api/jobs/{}", job.id);
     Ok((
@@ -223,7 +221,7 @@ pub async fn results(
         }
         Format::Csv => {
             let window = Window::new(q.limit, q.offset)?;
-            let columns = JobRequest::columns(&job.kind);
+            let columns = columns(&job.input);
             let store = s.store.clone();
             Ok(export::csv(
                 &format!("job-{id}-results.csv"),

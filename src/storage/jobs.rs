@@ -19,14 +19,40 @@ pub enum JobStatus {
     Failed,
 }
 
+/// What a job does, as stored: score these SMILES, or sample and score `n` molecules from run
+/// `run`'s latest checkpoint. Stored as JSON tagged by `kind`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "kind", rename_all = "lowercase")]
+pub enum JobSpec {
+    Score { smiles: Vec<String> },
+    Evaluate { run: i64, n: usize },
+}
+
+impl JobSpec {
+    pub fn kind(&self) -> &'static str {
+        match self {
+            JobSpec::Score { .. } => "score",
+            JobSpec::Evaluate { .. } => "evaluate",
+        }
+    }
+
+    /// How many results the job has when done.
+    pub fn total(&self) -> usize {
+        match self {
+            JobSpec::Score { smiles } => smiles.len(),
+            JobSpec::Evaluate { n, .. } => *n,
+        }
+    }
+}
+
 #[derive(Debug, Clone, Serialize, sqlx::FromRow, utoipa::ToSchema)]
 pub struct JobRow {
     pub id: i64,
     pub kind: String,
-    /// The request as given (the service's typed job request, as JSON).
+    /// What the job does.
     #[serde(skip)]
     #[sqlx(json)]
-    pub input: Value,
+    pub input: JobSpec,
     pub status: JobStatus,
     pub total: i64,
     pub done: i64,
@@ -41,19 +67,14 @@ const JOB_SELECT: &str = "SELECT j.id, j.kind, j.input, j.status, j.total, \
      j.updated_at FROM jobs j";
 
 impl Store {
-    /// Stores a queued job: its kind and request (any serde type: the service's typed request).
-    pub async fn create_job(
-        &self,
-        kind: &str,
-        input: &impl Serialize,
-        total: i64,
-    ) -> Result<JobRow> {
+    /// Stores a queued job.
+    pub async fn create_job(&self, spec: &JobSpec) -> Result<JobRow> {
         let id: i64 = sqlx::query(
             "INSERT INTO jobs (kind, input, status, total) VALUES (?, ?, 'queued', ?) RETURNING id",
         )
-        .bind(kind)
-        .bind(serde_json::to_string(input)?)
-        .bind(total)
+        .bind(spec.kind())
+        .bind(serde_json::to_string(spec)?)
+        .bind(spec.total() as i64)
         .fetch_one(&self.pool)
         .await?
         .get(0);

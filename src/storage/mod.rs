@@ -17,7 +17,7 @@ mod jobs;
 mod runs;
 
 pub use events::{EventRow, IterationRecord, ModeRow, MoleculeFilter, MoleculeOrder, MoleculeRow};
-pub use jobs::{JobRow, JobStatus};
+pub use jobs::{JobRow, JobSpec, JobStatus};
 pub use runs::{RunFilter, RunRow, RunStatus};
 
 #[derive(Debug, thiserror::Error)]
@@ -220,7 +220,10 @@ mod tests {
             })
             .await
             .unwrap();
-        let job = store.create_job("score", &["CC"], 1).await.unwrap();
+        let spec = JobSpec::Score {
+            smiles: vec!["CC".into()],
+        };
+        let job = store.create_job(&spec).await.unwrap();
         sqlx::query("UPDATE runs SET status = 'paused'")
             .execute(&store.pool)
             .await
