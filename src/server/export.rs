@@ -5,9 +5,13 @@
 use std::future::Future;
 
 use axum::body::{Body, Bytes};
+use axum::extract::FromRequestParts;
+use axum::http::request::Parts;
 use axum::http::{header, HeaderName, HeaderValue};
 use axum::response::{IntoResponse, Response};
 use futures_util::stream;
+use serde::de::DeserializeOwned;
+use serde::Deserialize;
 
 use super::error::ApiError;
 use crate::storage::StorageError;
@@ -18,25 +22,84 @@ const PAGE: i64 = 2000;
 /// The header of a paginated JSON listing that carries the number of items of all its pages.
 pub static TOTAL_COUNT: HeaderName = HeaderName::from_static("x-total-count");
 
-/// `limit` (1 to `max`, default `default`) and `offset` (at least 0) of a JSON listing.
-pub fn bounds(
-    limit: Option<i64>,
-    offset: Option<i64>,
-    default: i64,
-    max: i64,
-) -> Result<(i64, i64), ApiError> {
-    let limit = limit.unwrap_or(default);
-    let offset = offset.unwrap_or(0);
-    if !(1..=max).contains(&limit) || offset < 0 {
-        return Err(ApiError::bad_request(format!(
-            "limit must be 1 to {max} and offset at least 0, got {limit} and {offset}"
-        )));
+/// The page of a listing: `limit` and `offset` (each endpoint says its default and maximum).
+#[derive(Debug, Default, Deserialize, utoipa::IntoParams)]
+#[serde(deny_unknown_fields)]
+#[into_params(parameter_in = Query)]
+pub struct PageQuery {
+    /// At most this many items.
+    #[param(minimum = 1)]
+    pub limit: Option<i64>,
+    /// Skip this many items first.
+    #[param(minimum = 0)]
+    pub offset: Option<i64>,
+}
+
+impl PageQuery {
+    /// `limit` (1 to `max`, default `default`) and `offset` (at least 0) of a JSON listing.
+    pub fn bounds(&self, default: i64, max: i64) -> Result<(i64, i64), ApiError> {
+        let limit = self.limit.unwrap_or(default);
+        let offset = self.offset.unwrap_or(0);
+        if !(1..=max).contains(&limit) || offset < 0 {
+            return Err(ApiError::bad_request(format!(
+                "limit must be 1 to {max} and offset at least 0, got {limit} and {offset}"
+            )));
+        }
+        Ok((limit, offset))
     }
-    Ok((limit, offset))
+
+    /// The rows of a CSV download: all of them after `offset`, or `limit` of them.
+    pub fn window(&self) -> Result<Window, ApiError> {
+        let offset = self.offset.unwrap_or(0);
+        if offset < 0 || self.limit.is_some_and(|l| l < 1) {
+            return Err(ApiError::bad_request(format!(
+                "limit must be at least 1 and offset at least 0, got {:?} and {offset}",
+                self.limit
+            )));
+        }
+        Ok(Window {
+            offset,
+            limit: self.limit,
+        })
+    }
+}
+
+/// A listing's query string: its page, and the endpoint's own parameters `F`. As everywhere, a
+/// parameter that is neither is refused (400).
+pub struct Paged<F> {
+    pub page: PageQuery,
+    pub query: F,
+}
+
+impl<S, F> FromRequestParts<S> for Paged<F>
+where
+    F: DeserializeOwned,
+    S: Send + Sync,
+{
+    type Rejection = ApiError;
+
+    async fn from_request_parts(parts: &mut Parts, _state: &S) -> Result<Self, ApiError> {
+        let refused = |e: &dyn std::fmt::Display| {
+            ApiError::bad_request(format!("Failed to deserialize query string: {e}"))
+        };
+        let pairs: Vec<(String, String)> =
+            serde_urlencoded::from_str(parts.uri.query().unwrap_or_default())
+                .map_err(|e| refused(&e))?;
+        let (page, query): (Vec<_>, Vec<_>) = pairs
+            .into_iter()
+            .partition(|(key, _)| key == "limit" || key == "offset");
+        let parse = |pairs: Vec<(String, String)>| -> Result<String, ApiError> {
+            serde_urlencoded::to_string(pairs).map_err(|e| refused(&e))
+        };
+        Ok(Paged {
+            page: serde_urlencoded::from_str(&parse(page)?).map_err(|e| refused(&e))?,
+            query: serde_urlencoded::from_str(&parse(query)?).map_err(|e| refused(&e))?,
+        })
+    }
 }
 
 /// A JSON listing's page with its total count.
-pub fn page<T: serde::Serialize>(items: T, total: i64) -> Response {
+pub fn counted<T: serde::Serialize>(items: T, total: i64) -> Response {
     (
         [(TOTAL_COUNT.clone(), HeaderValue::from(total))],
         axum::Json(items),
@@ -53,15 +116,11 @@ pub struct Window {
 }
 
 impl Window {
-    pub fn new(limit: Option<i64>, offset: Option<i64>) -> Result<Window, ApiError> {
-        let offset = offset.unwrap_or(0);
-        if offset < 0 || limit.is_some_and(|l| l < 1) {
-            return Err(ApiError::bad_request(format!(
-                "limit must be at least 1 and offset at least 0, got {limit:?} and {offset}"
-            )));
-        }
-        Ok(Window { offset, limit })
-    }
+    /// Every row.
+    pub const ALL: Window = Window {
+        offset: 0,
+        limit: None,
+    };
 }
 
 /// A CSV response named `filename` with `header` and the rows of `window`: `fetch(offset, limit)`

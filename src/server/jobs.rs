@@ -9,7 +9,7 @@ use axum::Json;
 use serde::{Deserialize, Serialize};
 
 use super::error::{whole, ApiError, ApiPath, ApiQuery, ErrorBody, JsonBody, NoQuery};
-use super::export::{self, bounds, field, page, Window};
+use super::export::{self, counted, field, PageQuery, Paged};
 use super::runs::MAX_SAMPLE;
 use super::AppState;
 use crate::storage::{JobRow, JobSpec, JobStatus};
@@ -121,26 +121,22 @@ pub async fn create(
 pub struct JobsQuery {
     /// Only jobs with this status.
     pub status: Option<JobStatus>,
-    /// At most this many jobs (1 to 1000, default 1000).
-    #[param(minimum = 1, maximum = 1000)]
-    pub limit: Option<i64>,
-    #[param(minimum = 0)]
-    pub offset: Option<i64>,
 }
 
-/// Jobs, oldest first; `X-Total-Count` is the number that pass the filter.
-#[utoipa::path(get, path = "/api/jobs", tag = "jobs", params(JobsQuery),
+/// Jobs, oldest first, 1000 a page at most (the default); `X-Total-Count` is the number that pass
+/// the filter.
+#[utoipa::path(get, path = "/api/jobs", tag = "jobs", params(JobsQuery, PageQuery),
     responses(
         (status = 200, body = Vec<JobRow>, description = "A page of jobs",
             headers(("x-total-count" = i64, description = "Jobs that pass the filter"))),
         (status = 400, body = ErrorBody, description = "Unknown parameter or bad value")))]
 pub async fn list(
     State(s): State<AppState>,
-    ApiQuery(q): ApiQuery<JobsQuery>,
+    Paged { page, query: q }: Paged<JobsQuery>,
 ) -> Result<Response, ApiError> {
-    let (limit, offset) = bounds(q.limit, q.offset, 1000, 1000)?;
+    let (limit, offset) = page.bounds(1000, 1000)?;
     let jobs = s.store.jobs(q.status, limit, offset).await?;
-    Ok(page(jobs, s.store.count_jobs(q.status).await?))
+    Ok(counted(jobs, s.store.count_jobs(q.status).await?))
 }
 
 #[utoipa::path(get, path = "/api/jobs/{id}", tag = "jobs", params(("id" = i64, Path, description = "The job's id")),
@@ -167,11 +163,6 @@ async fn find(s: &AppState, id: i64) -> Result<JobRow, ApiError> {
 #[serde(deny_unknown_fields)]
 #[into_params(parameter_in = Query)]
 pub struct ResultsQuery {
-    /// JSON: at most this many (1 to 1000, default 100). CSV: all unless given.
-    #[param(minimum = 1)]
-    pub limit: Option<i64>,
-    #[param(minimum = 0)]
-    pub offset: Option<i64>,
     /// `json` (default) or `csv`.
     pub format: Option<Format>,
 }
@@ -188,7 +179,7 @@ pub enum Format {
 /// columns: score `index,input,smiles,reward,proxy_raw,error`, evaluate
 /// `index,step,smiles,reward,proxy_raw,num_frags,traj_len`.
 #[utoipa::path(get, path = "/api/jobs/{id}/results", tag = "jobs",
-    params(("id" = i64, Path, description = "The job's id"), ResultsQuery),
+    params(("id" = i64, Path, description = "The job's id"), ResultsQuery, PageQuery),
     responses(
         (status = 200, description = "Results: JSON objects, or CSV with format=csv",
             content((Vec<Object> = "application/json"), (String = "text/csv")),
@@ -198,7 +189,7 @@ pub enum Format {
 pub async fn results(
     State(s): State<AppState>,
     ApiPath(id): ApiPath<i64>,
-    ApiQuery(q): ApiQuery<ResultsQuery>,
+    Paged { page, query: q }: Paged<ResultsQuery>,
 ) -> Result<Response, ApiError> {
     let job = find(&s, id).await?;
     let with_index = |(idx, mut value): (i64, serde_json::Value)| {
@@ -209,7 +200,7 @@ pub async fn results(
     };
     match q.format.unwrap_or(Format::Json) {
         Format::Json => {
-            let (limit, offset) = bounds(q.limit, q.offset, 100, MAX_SAMPLE as i64)?;
+            let (limit, offset) = page.bounds(100, MAX_SAMPLE as i64)?;
             let rows: Vec<serde_json::Value> = s
                 .store
                 .job_results(id, limit, offset)
@@ -217,10 +208,10 @@ pub async fn results(
                 .into_iter()
                 .map(with_index)
                 .collect();
-            Ok(page(rows, job.done))
+            Ok(counted(rows, job.done))
         }
         Format::Csv => {
-            let window = Window::new(q.limit, q.offset)?;
+            let window = page.window()?;
             let columns = columns(&job.input);
             let store = s.store.clone();
             Ok(export::csv(

@@ -7,7 +7,7 @@ use axum::Json;
 use serde::Deserialize;
 
 use super::error::{ApiError, ApiPath, ApiQuery, ErrorBody, NoQuery};
-use super::export::{self, bounds, field, page, Window};
+use super::export::{self, counted, field, PageQuery, Paged, Window};
 use super::runs::{find, MAX_SAMPLE};
 use super::AppState;
 use crate::storage::{ModeRow, MoleculeFilter, MoleculeOrder, MoleculeRow, RunRow};
@@ -18,11 +18,6 @@ use crate::train::{IterationMetrics, EXTRA_MODE_THRESHOLDS};
 #[serde(deny_unknown_fields)]
 #[into_params(parameter_in = Query)]
 pub struct MoleculesQuery {
-    /// JSON: at most this many (1 to 1000, default 100). CSV: all unless given.
-    #[param(minimum = 1)]
-    pub limit: Option<i64>,
-    #[param(minimum = 0)]
-    pub offset: Option<i64>,
     /// `step` (generation order, the default) or `reward` (descending).
     pub order: Option<Order>,
     /// Only molecules with at least this reward.
@@ -59,7 +54,7 @@ impl MoleculesQuery {
 }
 
 #[utoipa::path(get, path = "/api/runs/{id}/molecules", tag = "run data",
-    params(("id" = i64, Path, description = "The run's id"), MoleculesQuery),
+    params(("id" = i64, Path, description = "The run's id"), MoleculesQuery, PageQuery),
     responses(
         (status = 200, body = Vec<MoleculeRow>, description = "A page of molecules",
             headers(("x-total-count" = i64, description = "Molecules that pass the filters"))),
@@ -68,19 +63,19 @@ impl MoleculesQuery {
 pub async fn molecules(
     State(s): State<AppState>,
     ApiPath(id): ApiPath<i64>,
-    ApiQuery(q): ApiQuery<MoleculesQuery>,
+    Paged { page, query: q }: Paged<MoleculesQuery>,
 ) -> Result<Response, ApiError> {
-    let (limit, offset) = bounds(q.limit, q.offset, 100, MAX_SAMPLE as i64)?;
+    let (limit, offset) = page.bounds(100, MAX_SAMPLE as i64)?;
     let (filter, order) = q.filter()?;
     find(&s, id).await?;
     let rows = s.store.molecules(id, filter, order, limit, offset).await?;
-    Ok(page(rows, s.store.count_molecules(id, filter).await?))
+    Ok(counted(rows, s.store.count_molecules(id, filter).await?))
 }
 
 /// The run's molecules as CSV (step, seq, smiles, reward, proxy_raw, num_frags): all of them unless
 /// `limit` is given, filtered and ordered as `/molecules` is.
 #[utoipa::path(get, path = "/api/runs/{id}/molecules.csv", tag = "run data",
-    params(("id" = i64, Path, description = "The run's id"), MoleculesQuery),
+    params(("id" = i64, Path, description = "The run's id"), MoleculesQuery, PageQuery),
     responses(
         (status = 200, content_type = "text/csv", body = String, description = "The molecules"),
         (status = 400, body = ErrorBody, description = "Unknown parameter or bad value"),
@@ -88,9 +83,9 @@ pub async fn molecules(
 pub async fn molecules_csv(
     State(s): State<AppState>,
     ApiPath(id): ApiPath<i64>,
-    ApiQuery(q): ApiQuery<MoleculesQuery>,
+    Paged { page, query: q }: Paged<MoleculesQuery>,
 ) -> Result<Response, ApiError> {
-    let window = Window::new(q.limit, q.offset)?;
+    let window = page.window()?;
     let (filter, order) = q.filter()?;
     find(&s, id).await?;
     let store = s.store.clone();
@@ -245,17 +240,12 @@ pub async fn metrics_csv(
 fn in_memory_csv(filename: &str, header: &[&str], rows: Vec<Vec<String>>) -> Response {
     let total = rows.len() as i64;
     let rows = std::sync::Arc::new(rows);
-    export::csv(
-        filename,
-        header,
-        Window::new(None, None).expect("the whole"),
-        move |offset, limit| {
-            let rows = rows.clone();
-            async move {
-                let from = offset.min(total) as usize;
-                let to = offset.saturating_add(limit).min(total) as usize;
-                Ok(rows[from..to].to_vec())
-            }
-        },
-    )
+    export::csv(filename, header, Window::ALL, move |offset, limit| {
+        let rows = rows.clone();
+        async move {
+            let from = offset.min(total) as usize;
+            let to = offset.saturating_add(limit).min(total) as usize;
+            Ok(rows[from..to].to_vec())
+        }
+    })
 }

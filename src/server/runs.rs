@@ -7,7 +7,7 @@ use axum::Json;
 use serde::Deserialize;
 
 use super::error::{whole, ApiError, ApiPath, ApiQuery, ErrorBody, JsonBody, NoQuery};
-use super::export::{bounds, page};
+use super::export::{counted, PageQuery, Paged};
 use super::AppState;
 use crate::storage::{RunFilter, RunRow, RunStatus};
 use crate::train::{Algo, Generator, RunDir, Sample, TrainConfig, TrainOverrides};
@@ -172,30 +172,26 @@ pub struct RunsQuery {
     pub status: Option<RunStatus>,
     /// Only runs with this tag.
     pub tag: Option<String>,
-    /// At most this many runs (1 to 1000, default 1000).
-    #[param(minimum = 1, maximum = 1000)]
-    pub limit: Option<i64>,
-    #[param(minimum = 0)]
-    pub offset: Option<i64>,
 }
 
-/// Runs, oldest first; `X-Total-Count` is the number of runs that pass the filters.
-#[utoipa::path(get, path = "/api/runs", tag = "runs", params(RunsQuery),
+/// Runs, oldest first, 1000 a page at most (the default); `X-Total-Count` is the number of runs that
+/// pass the filters.
+#[utoipa::path(get, path = "/api/runs", tag = "runs", params(RunsQuery, PageQuery),
     responses(
         (status = 200, body = Vec<RunRow>, description = "A page of runs",
             headers(("x-total-count" = i64, description = "Runs that pass the filters"))),
         (status = 400, body = ErrorBody, description = "Unknown parameter or bad value")))]
 pub async fn list(
     State(s): State<AppState>,
-    ApiQuery(q): ApiQuery<RunsQuery>,
+    Paged { page, query: q }: Paged<RunsQuery>,
 ) -> Result<Response, ApiError> {
-    let (limit, offset) = bounds(q.limit, q.offset, 1000, 1000)?;
+    let (limit, offset) = page.bounds(1000, 1000)?;
     let filter = RunFilter {
         status: q.status,
         tag: q.tag,
     };
     let runs = s.store.runs_page(&filter, limit, offset).await?;
-    Ok(page(runs, s.store.count_runs(&filter).await?))
+    Ok(counted(runs, s.store.count_runs(&filter).await?))
 }
 
 pub(super) async fn find(s: &AppState, id: i64) -> Result<RunRow, ApiError> {
