@@ -143,11 +143,27 @@ $('runs').addEventListener('click', async e => {
   if (modes) showModes(modes);
 });
 
+// A number field taken as typed: empty or not a number is refused here, never sent as 0 or null.
+function numberField(form, name) {
+  const text = form.get(name).trim();
+  const n = Number(text);
+  if (text === '' || !Number.isFinite(n)) throw new Error(`${name} must be a number, got "${text}"`);
+  return n;
+}
+
 $('launch').addEventListener('submit', async e => {
   e.preventDefault();
   const f = new FormData(e.target);
-  const body = {algo: f.get('algo'), decoupled: f.get('decoupled') === 'on', alpha: +f.get('alpha'),
-    steps: +f.get('steps'), batch_size: +f.get('batch_size'), seed: +f.get('seed')};
+  let body;
+  try {
+    body = {algo: f.get('algo'), decoupled: f.get('decoupled') === 'on',
+      steps: numberField(f, 'steps'), batch_size: numberField(f, 'batch_size'), seed: numberField(f, 'seed')};
+    // Empty: the service's default α for the objective (PCL and SQL 1, decoupled 10).
+    if (f.get('alpha').trim() !== '') body.alpha = numberField(f, 'alpha');
+  } catch (err) {
+    $('launch-msg').textContent = err.message;
+    return;
+  }
   if (f.get('name')) body.name = f.get('name');
   const tags = f.get('tags').split(',').filter(t => t.trim() !== '');
   if (tags.length) body.tags = tags;

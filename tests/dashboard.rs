@@ -127,6 +127,16 @@ async fn launching_a_run_from_the_dashboard_draws_its_chart_and_molecules() {
     fill(&client, "#launch [name=steps]", "6").await;
     fill(&client, "#launch [name=batch_size]", "8").await;
     fill(&client, "#launch [name=name]", "<i>mine</i>").await;
+    // A number field that is not a number is refused on the page, not sent as 0 or null.
+    fill(&client, "#launch [name=alpha]", "1e").await;
+    click(&client, "#launch button").await;
+    wait(
+        &client,
+        "return document.getElementById('launch-msg').textContent.includes('alpha must be a number')",
+    )
+    .await;
+    // An empty α is the objective's default (decoupled PCL: 10).
+    fill(&client, "#launch [name=alpha]", "").await;
     click(&client, "#launch button").await;
     // The launch message, then a drawn line with several points, then a loaded depiction.
     wait(
@@ -137,6 +147,7 @@ async fn launching_a_run_from_the_dashboard_draws_its_chart_and_molecules() {
     wait(&client, "const p = document.querySelector('#chart-reward polyline'); return !!p && p.getAttribute('points').split(' ').length >= 3").await;
     wait(&client, "return [...document.querySelectorAll('#modes img')].some(i => i.complete && i.naturalWidth > 0)").await;
     wait(&client, "return [...document.querySelectorAll('#runs .status')].some(td => td.textContent == 'finished')").await;
+    wait(&client, "const rows = document.querySelectorAll('#runs tbody tr'); return rows.length == 1 && rows[0].textContent.includes('pcl decoupled α=10')").await;
     // The run's name is shown as typed, not as markup.
     wait(&client, "return [...document.querySelectorAll('#runs td')].some(td => td.textContent == '<i>mine</i>') && !document.querySelector('#runs i')").await;
 
