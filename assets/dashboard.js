@@ -160,6 +160,7 @@ $('launch').addEventListener('submit', async e => {
       steps: numberField(f, 'steps'), batch_size: numberField(f, 'batch_size'), seed: numberField(f, 'seed')};
     // Empty: the service's default α for the objective (PCL and SQL 1, decoupled 10).
     if (f.get('alpha').trim() !== '') body.alpha = numberField(f, 'alpha');
+    if (f.get('mode_threshold').trim() !== '') body.mode_threshold = numberField(f, 'mode_threshold');
   } catch (err) {
     $('launch-msg').textContent = err.message;
     return;

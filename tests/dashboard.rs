@@ -135,8 +135,9 @@ async fn launching_a_run_from_the_dashboard_draws_its_chart_and_molecules() {
         "return document.getElementById('launch-msg').textContent.includes('alpha must be a number')",
     )
     .await;
-    // An empty α is the objective's default (decoupled PCL: 10).
+    // An empty α is the objective's default (decoupled PCL: 10); the mode threshold is as typed.
     fill(&client, "#launch [name=alpha]", "").await;
+    fill(&client, "#launch [name=mode_threshold]", "0.5").await;
     click(&client, "#launch button").await;
     // The launch message, then a drawn line with several points, then a loaded depiction.
     wait(
@@ -148,6 +149,13 @@ async fn launching_a_run_from_the_dashboard_draws_its_chart_and_molecules() {
     wait(&client, "return [...document.querySelectorAll('#modes img')].some(i => i.complete && i.naturalWidth > 0)").await;
     wait(&client, "return [...document.querySelectorAll('#runs .status')].some(td => td.textContent == 'finished')").await;
     wait(&client, "const rows = document.querySelectorAll('#runs tbody tr'); return rows.length == 1 && rows[0].textContent.includes('pcl decoupled α=10')").await;
+    let run: serde_json::Value = reqwest::get(server.url("/api/runs/1"))
+        .await
+        .unwrap()
+        .json()
+        .await
+        .unwrap();
+    assert_eq!(run["config"]["mode_threshold"], 0.5, "{run}");
     // The run's name is shown as typed, not as markup.
     wait(&client, "return [...document.querySelectorAll('#runs td')].some(td => td.textContent == '<i>mine</i>') && !document.querySelector('#runs i')").await;
 
