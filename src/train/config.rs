@@ -156,15 +156,12 @@ pub struct TrainOverrides {
     pub pipeline: Option<bool>,
 }
 
-impl From<&TrainConfig> for TrainOverrides {
-    /// Every key set: a complete configuration as overrides (e.g. a run's own, under a benchmark's).
-    fn from(c: &TrainConfig) -> TrainOverrides {
-        macro_rules! every {
-            ($($field:ident),*) => {
-                TrainOverrides { $($field: Some(c.$field.clone())),* }
-            };
-        }
-        every!(
+/// Expands `$apply!(every key of TrainConfig)`: the one list of keys the overrides go through, so a
+/// key added to both structs cannot be missed by one of them (the struct literals it builds would not
+/// compile).
+macro_rules! with_every_key {
+    ($apply:ident) => {
+        $apply!(
             algo,
             decoupled,
             alpha,
@@ -189,6 +186,18 @@ impl From<&TrainConfig> for TrainOverrides {
             learn_chunk_states,
             pipeline
         )
+    };
+}
+
+impl From<&TrainConfig> for TrainOverrides {
+    /// Every key set: a complete configuration as overrides (e.g. a run's own, under a benchmark's).
+    fn from(c: &TrainConfig) -> TrainOverrides {
+        macro_rules! every {
+            ($($field:ident),*) => {
+                TrainOverrides { $($field: Some(c.$field.clone())),* }
+            };
+        }
+        with_every_key!(every)
     }
 }
 
@@ -213,71 +222,22 @@ impl TrainOverrides {
                 TrainOverrides { $($field: later.$field.or(self.$field)),* }
             };
         }
-        pick!(
-            algo,
-            decoupled,
-            alpha,
-            steps,
-            seed,
-            batch_size,
-            beta,
-            max_frags,
-            genconv_bias,
-            lr,
-            z_lr,
-            weight_decay,
-            lr_decay,
-            clip_grad,
-            sampling_ema,
-            sql_gamma,
-            sql_penalty,
-            nstep,
-            mode_threshold,
-            mode_similarity,
-            threads,
-            learn_chunk_states,
-            pipeline
-        )
+        with_every_key!(pick)
     }
 
     /// The defaults with these overrides applied (α: the objective's default unless given),
     /// validated.
     pub fn build(&self) -> Result<TrainConfig, ConfigError> {
         let d = TrainConfig::default();
-        let algo = self.algo.unwrap_or(d.algo);
-        let decoupled = self.decoupled.unwrap_or(d.decoupled);
         macro_rules! resolve {
             ($($field:ident),*) => {
-                TrainConfig {
-                    algo,
-                    decoupled,
-                    alpha: self.alpha.unwrap_or_else(|| default_alpha(algo, decoupled)),
-                    $($field: self.$field.unwrap_or(d.$field)),*
-                }
+                TrainConfig { $($field: self.$field.clone().unwrap_or(d.$field)),* }
             };
         }
-        let config = resolve!(
-            steps,
-            seed,
-            batch_size,
-            beta,
-            max_frags,
-            genconv_bias,
-            lr,
-            z_lr,
-            weight_decay,
-            lr_decay,
-            clip_grad,
-            sampling_ema,
-            sql_gamma,
-            sql_penalty,
-            nstep,
-            mode_threshold,
-            mode_similarity,
-            threads,
-            learn_chunk_states,
-            pipeline
-        );
+        let mut config = with_every_key!(resolve);
+        if self.alpha.is_none() {
+            config.alpha = default_alpha(config.algo, config.decoupled);
+        }
         config.validate()?;
         Ok(config)
     }
