@@ -23,7 +23,7 @@ const PAGE: i64 = 2000;
 pub static TOTAL_COUNT: HeaderName = HeaderName::from_static("x-total-count");
 
 /// The page of a listing: `limit` and `offset` (each endpoint says its default and maximum).
-#[derive(Debug, Default, Deserialize, utoipa::IntoParams)]
+#[derive(Debug, Deserialize, utoipa::IntoParams)]
 #[serde(deny_unknown_fields)]
 #[into_params(parameter_in = Query)]
 pub struct PageQuery {
@@ -88,12 +88,13 @@ where
         let (page, query): (Vec<_>, Vec<_>) = pairs
             .into_iter()
             .partition(|(key, _)| key == "limit" || key == "offset");
-        let parse = |pairs: Vec<(String, String)>| -> Result<String, ApiError> {
+        // Each part back into a query string of its own, read into its type.
+        let encode = |pairs: Vec<(String, String)>| -> Result<String, ApiError> {
             serde_urlencoded::to_string(pairs).map_err(|e| refused(&e))
         };
         Ok(Paged {
-            page: serde_urlencoded::from_str(&parse(page)?).map_err(|e| refused(&e))?,
-            query: serde_urlencoded::from_str(&parse(query)?).map_err(|e| refused(&e))?,
+            page: serde_urlencoded::from_str(&encode(page)?).map_err(|e| refused(&e))?,
+            query: serde_urlencoded::from_str(&encode(query)?).map_err(|e| refused(&e))?,
         })
     }
 }
