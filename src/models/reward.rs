@@ -7,7 +7,7 @@ pub const ILLEGAL_LOG_REWARD: f32 = -75.0;
 
 /// Rewards are floored here before the logarithm (a flat reward is ≥ 1e-4 already; this only guards
 /// a zero from elsewhere against −∞).
-pub const MIN_REWARD_FOR_LOG: f64 = 1e-30;
+const MIN_REWARD_FOR_LOG: f64 = 1e-30;
 
 /// The task's flat reward r = clip(y / 8, 1e-4, 100), with NaN → 0 first.
 pub fn flat_reward(proxy_raw: f32) -> f32 {
