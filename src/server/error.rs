@@ -1,11 +1,14 @@
 //! JSON error bodies `{error, detail}` with the right status, for every failure a handler returns,
 //! and the extractors whose rejections are such errors.
 
+use std::collections::BTreeMap;
+
 use axum::extract::rejection::{JsonRejection, PathRejection, QueryRejection};
 use axum::http::StatusCode;
 use axum::response::{IntoResponse, Response};
 use axum::Json;
 use serde::Serialize;
+use utoipa::openapi::{ContentBuilder, Ref, RefOr, ResponseBuilder};
 
 /// An API failure: the HTTP status, a short machine-readable `error` and a human `detail`.
 #[derive(Debug)]
@@ -19,6 +22,34 @@ pub struct ApiError {
 pub struct ErrorBody {
     pub error: String,
     pub detail: String,
+}
+
+/// The refusals of every mutating endpoint that takes a JSON body, beside its own: the token check
+/// (`auth.rs`), the body limit and [`JsonBody`]'s rejections, each an [`ErrorBody`]. Named once
+/// here for the OpenAPI document (`responses(..., JsonBodyRefusals)`).
+pub struct JsonBodyRefusals;
+
+impl utoipa::IntoResponses for JsonBodyRefusals {
+    fn responses() -> BTreeMap<String, RefOr<utoipa::openapi::Response>> {
+        [
+            ("401", "No or wrong bearer token"),
+            ("413", "Body too large"),
+            ("415", "Not application/json"),
+            ("422", "Wrong fields or types"),
+        ]
+        .into_iter()
+        .map(|(status, description)| {
+            let body = ContentBuilder::new()
+                .schema(Some(Ref::from_schema_name("ErrorBody")))
+                .build();
+            let response = ResponseBuilder::new()
+                .description(description)
+                .content("application/json", body)
+                .build();
+            (status.to_string(), response.into())
+        })
+        .collect()
+    }
 }
 
 impl ApiError {

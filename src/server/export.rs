@@ -14,7 +14,7 @@ use serde::de::DeserializeOwned;
 use serde::Deserialize;
 
 use super::error::ApiError;
-use crate::storage::StorageError;
+use crate::storage::{Page, StorageError};
 
 /// Rows fetched per database query while streaming.
 const PAGE: i64 = 2000;
@@ -36,6 +36,11 @@ pub struct PageQuery {
 }
 
 impl PageQuery {
+    /// The bounds of a listing of runs or jobs: 1000 a page at most, the default.
+    pub fn listing(&self) -> Result<(i64, i64), ApiError> {
+        self.bounds(1000, 1000)
+    }
+
     /// `limit` (1 to `max`, default `default`) and `offset` (at least 0) of a JSON listing.
     pub fn bounds(&self, default: i64, max: i64) -> Result<(i64, i64), ApiError> {
         let limit = self.limit.unwrap_or(default);
@@ -97,6 +102,11 @@ where
             query: serde_urlencoded::from_str(&encode(query)?).map_err(|e| refused(&e))?,
         })
     }
+}
+
+/// A stored listing's page as JSON, its total count in `X-Total-Count`.
+pub fn paged<T: serde::Serialize>(page: Page<T>) -> Response {
+    counted(page.rows, page.total)
 }
 
 /// A JSON listing's page with its total count.

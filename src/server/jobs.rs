@@ -3,15 +3,17 @@
 //! come and a job interrupted by a crash continues.
 
 use axum::extract::State;
-use axum::http::{header, StatusCode};
-use axum::response::{IntoResponse, Response};
+use axum::http::StatusCode;
+use axum::response::Response;
 use axum::Json;
 use serde::{Deserialize, Serialize};
 
-use super::error::{whole, ApiError, ApiPath, ApiQuery, ErrorBody, JsonBody, NoQuery};
-use super::export::{self, counted, field, PageQuery, Paged};
+use super::error::{
+    whole, ApiError, ApiPath, ApiQuery, ErrorBody, JsonBody, JsonBodyRefusals, NoQuery,
+};
+use super::export::{self, counted, field, paged, PageQuery, Paged};
 use super::runs::MAX_SAMPLE;
-use super::AppState;
+use super::{located, AppState};
 use crate::storage::{JobRow, JobSpec, JobStatus};
 
 /// Most SMILES per score job and most molecules per evaluate job.
@@ -65,13 +67,10 @@ fn columns(spec: &JobSpec) -> &'static [&'static str] {
         (status = 202, body = JobRow, description = "Queued; `Location` is the job",
             headers(("location" = String, description = "/api/jobs/{id}"))),
         (status = 400, body = ErrorBody, description = "Malformed JSON or too few or many items"),
-        (status = 401, body = ErrorBody, description = "No or wrong bearer token"),
         (status = 404, body = ErrorBody, description = "Evaluate: no such run"),
         (status = 409, body = ErrorBody, description = "Evaluate: the run has no checkpoint yet"),
-        (status = 413, body = ErrorBody, description = "Body too large"),
-        (status = 415, body = ErrorBody, description = "Not application/json"),
-        (status = 422, body = ErrorBody, description = "Wrong fields or types"),
-        (status = 503, body = ErrorBody, description = "The sEH proxy weights are not installed")))]
+        (status = 503, body = ErrorBody, description = "The sEH proxy weights are not installed"),
+        JsonBodyRefusals))]
 pub async fn create(
     State(s): State<AppState>,
     ApiQuery(_no_query): ApiQuery<NoQuery>,
@@ -107,12 +106,7 @@ pub async fn create(
     let job = s.store.create_job(&req.into()).await?;
     s.executor.launch_job(job.clone());
     let location = format!("/api/jobs/{}", job.id);
-    Ok((
-        StatusCode::ACCEPTED,
-        [(header::LOCATION, location)],
-        Json(job),
-    )
-        .into_response())
+    Ok(located(StatusCode::ACCEPTED, location, job))
 }
 
 #[derive(Debug, Deserialize, utoipa::IntoParams)]
@@ -134,9 +128,8 @@ pub async fn list(
     State(s): State<AppState>,
     Paged { page, query: q }: Paged<JobsQuery>,
 ) -> Result<Response, ApiError> {
-    let (limit, offset) = page.bounds(1000, 1000)?;
-    let jobs = s.store.jobs(q.status, limit, offset).await?;
-    Ok(counted(jobs, s.store.count_jobs(q.status).await?))
+    let (limit, offset) = page.listing()?;
+    Ok(paged(s.store.jobs_page(q.status, limit, offset).await?))
 }
 
 #[utoipa::path(get, path = "/api/jobs/{id}", tag = "jobs", params(("id" = i64, Path, description = "The job's id")),

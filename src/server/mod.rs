@@ -18,7 +18,7 @@ use std::path::PathBuf;
 use std::sync::Arc;
 
 use axum::extract::{DefaultBodyLimit, Request, State};
-use axum::http::{header, HeaderValue, Method};
+use axum::http::{header, HeaderValue, Method, StatusCode};
 use axum::middleware::{self, Next};
 use axum::response::{IntoResponse, Response};
 use axum::routing::{get, post};
@@ -67,6 +67,12 @@ pub struct ServeConfig {
 pub const MAX_UPLOAD_BYTES: usize = 16 << 20;
 /// `POST /api/runs/{id}/sample` requests served at once (more get 429).
 pub const MAX_CONCURRENT_SAMPLES: usize = 2;
+
+/// The answer to a request that made something: `status` (201 made, 202 queued), `Location` its
+/// URL and its JSON.
+fn located<T: Serialize>(status: StatusCode, location: String, made: T) -> Response {
+    (status, [(header::LOCATION, location)], Json(made)).into_response()
+}
 
 /// What every handler gets.
 #[derive(Clone)]

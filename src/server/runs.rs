@@ -1,14 +1,16 @@
 //! `/api/runs`: launch, list, inspect, stop, resume, delete and sample from training runs.
 
 use axum::extract::State;
-use axum::http::{header, StatusCode};
-use axum::response::{IntoResponse, Response};
+use axum::http::StatusCode;
+use axum::response::Response;
 use axum::Json;
 use serde::Deserialize;
 
-use super::error::{whole, ApiError, ApiPath, ApiQuery, ErrorBody, JsonBody, NoQuery};
-use super::export::{counted, PageQuery, Paged};
-use super::AppState;
+use super::error::{
+    whole, ApiError, ApiPath, ApiQuery, ErrorBody, JsonBody, JsonBodyRefusals, NoQuery,
+};
+use super::export::{paged, PageQuery, Paged};
+use super::{located, AppState};
 use crate::storage::{RunFilter, RunRow, RunStatus};
 use crate::train::{Algo, Generator, RunDir, Sample, TrainConfig, TrainOverrides};
 
@@ -126,12 +128,9 @@ impl RunRequest {
         (status = 201, body = RunRow, description = "Queued; `Location` is the run",
             headers(("location" = String, description = "/api/runs/{id}"))),
         (status = 400, body = ErrorBody, description = "Malformed JSON or a value no run can use"),
-        (status = 401, body = ErrorBody, description = "No or wrong bearer token"),
-        (status = 413, body = ErrorBody, description = "Body too large"),
-        (status = 415, body = ErrorBody, description = "Not application/json"),
-        (status = 422, body = ErrorBody, description = "Wrong fields or types"),
         (status = 429, body = ErrorBody, description = "Too many runs queued or running"),
-        (status = 503, body = ErrorBody, description = "The sEH proxy weights are not installed")))]
+        (status = 503, body = ErrorBody, description = "The sEH proxy weights are not installed"),
+        JsonBodyRefusals))]
 pub async fn create(
     State(s): State<AppState>,
     ApiQuery(_no_query): ApiQuery<NoQuery>,
@@ -156,12 +155,7 @@ pub async fn create(
         .await?;
     s.executor.launch(run.clone());
     let location = format!("/api/runs/{}", run.id);
-    Ok((
-        StatusCode::CREATED,
-        [(header::LOCATION, location)],
-        Json(run),
-    )
-        .into_response())
+    Ok(located(StatusCode::CREATED, location, run))
 }
 
 #[derive(Debug, Deserialize, utoipa::IntoParams)]
@@ -185,13 +179,12 @@ pub async fn list(
     State(s): State<AppState>,
     Paged { page, query: q }: Paged<RunsQuery>,
 ) -> Result<Response, ApiError> {
-    let (limit, offset) = page.bounds(1000, 1000)?;
+    let (limit, offset) = page.listing()?;
     let filter = RunFilter {
         status: q.status,
         tag: q.tag,
     };
-    let runs = s.store.runs_page(&filter, limit, offset).await?;
-    Ok(counted(runs, s.store.count_runs(&filter).await?))
+    Ok(paged(s.store.runs_page(&filter, limit, offset).await?))
 }
 
 pub(super) async fn find(s: &AppState, id: i64) -> Result<RunRow, ApiError> {
@@ -344,14 +337,11 @@ pub struct SampleRequest {
     responses(
         (status = 200, body = Vec<Sample>, description = "The molecules, in sampling order"),
         (status = 400, body = ErrorBody, description = "Malformed JSON or n out of range"),
-        (status = 401, body = ErrorBody, description = "No or wrong bearer token"),
         (status = 404, body = ErrorBody, description = "No such run"),
         (status = 409, body = ErrorBody, description = "The run has no checkpoint yet"),
-        (status = 413, body = ErrorBody, description = "Body too large"),
-        (status = 415, body = ErrorBody, description = "Not application/json"),
-        (status = 422, body = ErrorBody, description = "Wrong fields or types"),
         (status = 429, body = ErrorBody, description = "Too many sample requests at once"),
-        (status = 503, body = ErrorBody, description = "The sEH proxy weights are not installed")))]
+        (status = 503, body = ErrorBody, description = "The sEH proxy weights are not installed"),
+        JsonBodyRefusals))]
 pub async fn sample(
     State(s): State<AppState>,
     ApiPath(id): ApiPath<i64>,

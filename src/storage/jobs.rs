@@ -4,7 +4,7 @@ use serde::{Deserialize, Serialize};
 use serde_json::Value;
 use sqlx::Row;
 
-use super::{Result, Store};
+use super::{Page, Result, Store};
 
 /// A job's lifecycle. Stored as its name; a name not listed here is a decoding error.
 #[derive(
@@ -88,32 +88,29 @@ impl Store {
             .await?)
     }
 
-    /// Jobs, of one status or all, oldest first, paginated.
-    pub async fn jobs(
+    /// Jobs, of one status or all, oldest first, paginated, with how many there are.
+    pub async fn jobs_page(
         &self,
         status: Option<JobStatus>,
         limit: i64,
         offset: i64,
-    ) -> Result<Vec<JobRow>> {
-        Ok(sqlx::query_as(&format!(
+    ) -> Result<Page<JobRow>> {
+        let mut tx = self.pool.begin().await?;
+        let rows = sqlx::query_as(&format!(
             "{JOB_SELECT} WHERE (?1 IS NULL OR j.status = ?1) ORDER BY j.id LIMIT ?2 OFFSET ?3"
         ))
         .bind(status)
         .bind(limit)
         .bind(offset)
-        .fetch_all(&self.pool)
-        .await?)
-    }
-
-    /// How many jobs have this status (or exist).
-    pub async fn count_jobs(&self, status: Option<JobStatus>) -> Result<i64> {
-        Ok(
-            sqlx::query("SELECT COUNT(*) FROM jobs WHERE (?1 IS NULL OR status = ?1)")
-                .bind(status)
-                .fetch_one(&self.pool)
-                .await?
-                .get(0),
-        )
+        .fetch_all(&mut *tx)
+        .await?;
+        let total = sqlx::query("SELECT COUNT(*) FROM jobs WHERE (?1 IS NULL OR status = ?1)")
+            .bind(status)
+            .fetch_one(&mut *tx)
+            .await?
+            .get(0);
+        tx.commit().await?;
+        Ok(Page { rows, total })
     }
 
     /// Jobs not finished (queued or interrupted while running), oldest first.

@@ -32,6 +32,14 @@ pub enum StorageError {
 
 pub type Result<T> = std::result::Result<T, StorageError>;
 
+/// One page of a listing and the number of rows of all its pages, read in one transaction so that
+/// the two agree.
+#[derive(Debug)]
+pub struct Page<T> {
+    pub rows: Vec<T>,
+    pub total: i64,
+}
+
 /// The database handle (cheap to clone). Its methods are grouped by table: runs.rs, events.rs
 /// (what iterations write), jobs.rs.
 #[derive(Debug, Clone)]
@@ -166,19 +174,20 @@ mod tests {
             tag: None,
         };
         assert_eq!(
-            ids(store.runs_page(&finished, 10, 0).await.unwrap()),
+            ids(store.runs_page(&finished, 10, 0).await.unwrap().rows),
             [b.id]
         );
         let tagged = RunFilter {
             status: None,
             tag: Some("α=1".into()),
         };
-        assert_eq!(ids(store.runs_page(&tagged, 10, 0).await.unwrap()), [a.id]);
-        assert_eq!(store.count_runs(&RunFilter::default()).await.unwrap(), 2);
         assert_eq!(
-            ids(store.runs_page(&RunFilter::default(), 1, 1).await.unwrap()),
-            [b.id]
+            ids(store.runs_page(&tagged, 10, 0).await.unwrap().rows),
+            [a.id]
         );
+        assert_eq!(store.count_runs(&RunFilter::default()).await.unwrap(), 2);
+        let second = store.runs_page(&RunFilter::default(), 1, 1).await.unwrap();
+        assert_eq!((ids(second.rows), second.total), (vec![b.id], 2));
 
         store.set_run_steps(a.id, 7).await.unwrap();
         let a = store.run(a.id).await.unwrap().unwrap();

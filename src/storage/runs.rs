@@ -6,7 +6,7 @@ use serde::{Deserialize, Serialize};
 use sqlx::Row;
 
 use super::events::insert_status;
-use super::{Result, Store};
+use super::{Page, Result, Store};
 use crate::train::TrainConfig;
 
 /// A run's lifecycle (the `status` events carry the same names). Stored as its name; a name not
@@ -121,25 +121,37 @@ impl Store {
 
     /// Every run, oldest first.
     pub async fn runs(&self) -> Result<Vec<RunRow>> {
-        self.runs_page(&RunFilter::default(), i64::MAX, 0).await
+        Ok(self
+            .runs_page(&RunFilter::default(), i64::MAX, 0)
+            .await?
+            .rows)
     }
 
-    /// The runs that pass `filter`, oldest first, paginated.
+    /// The runs that pass `filter`, oldest first, paginated, with how many pass.
     pub async fn runs_page(
         &self,
         filter: &RunFilter,
         limit: i64,
         offset: i64,
-    ) -> Result<Vec<RunRow>> {
-        Ok(sqlx::query_as(&format!(
+    ) -> Result<Page<RunRow>> {
+        let mut tx = self.pool.begin().await?;
+        let rows = sqlx::query_as(&format!(
             "SELECT {RUN_COLUMNS} FROM runs WHERE {RUN_FILTER} ORDER BY id LIMIT ?3 OFFSET ?4"
         ))
         .bind(filter.status)
         .bind(filter.tag.as_deref())
         .bind(limit)
         .bind(offset)
-        .fetch_all(&self.pool)
-        .await?)
+        .fetch_all(&mut *tx)
+        .await?;
+        let total = sqlx::query(&format!("SELECT COUNT(*) FROM runs WHERE {RUN_FILTER}"))
+            .bind(filter.status)
+            .bind(filter.tag.as_deref())
+            .fetch_one(&mut *tx)
+            .await?
+            .get(0);
+        tx.commit().await?;
+        Ok(Page { rows, total })
     }
 
     /// How many runs pass `filter`.
