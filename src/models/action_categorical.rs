@@ -186,9 +186,15 @@ impl ActionCategorical {
 
     /// −Σ π log π per graph.
     pub fn entropy(&self) -> Tensor {
+        self.stop_probability_and_entropy().1
+    }
+
+    /// π(Stop | s_b) and the entropy −Σ π log π per graph, from one log-softmax (what the sampler
+    /// records for the mechanism metrics).
+    pub fn stop_probability_and_entropy(&self) -> (Tensor, Tensor) {
         let lp = self.log_softmax();
         let plogp: Vec<Tensor> = lp.iter().map(|l| l.exp() * l).collect();
-        -self.graph_sum(&plogp)
+        (lp[0].exp().view([-1]), -self.graph_sum(&plogp))
     }
 
     /// log π(a_b | s_b) of one action per graph (rows relative to the graph).

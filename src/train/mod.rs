@@ -7,6 +7,7 @@ mod config;
 mod driver;
 pub mod exact;
 mod generator;
+mod mechanism;
 mod modes;
 mod pipeline;
 pub mod rng;
@@ -20,7 +21,8 @@ pub use driver::{Driver, DriverError, Outcome, Sink};
 pub use generator::Generator;
 pub use modes::{diverse_modes, Mode, ModeTracker, ModesReport, NewMode};
 pub use run_dir::{RunDir, RunDirError};
-pub use sampler::sample_trajectories;
+pub use mechanism::{Mechanism, LN_ACTION_BINS};
+pub use sampler::{sample_batch, sample_trajectories, SampledBatch, StepPolicy};
 pub use trainer::{
     Iteration, IterationMetrics, Sample, TrainError, Trainer, EXTRA_MODE_THRESHOLDS,
 };

@@ -15,8 +15,8 @@ use std::time::Instant;
 use tch::nn::VarStore;
 use tch::{Device, Tensor};
 
-use super::{sample_trajectories, TrainError};
-use crate::env::{FragmentMdp, Trajectory};
+use super::{sample_batch, SampledBatch, TrainError};
+use crate::env::FragmentMdp;
 use crate::models::{GraphTransformerConfig, GraphTransformerGfn};
 
 /// What the sampler thread is asked for: `n` trajectories from these weights with this seed.
@@ -27,8 +27,8 @@ struct Request {
     decoupled: bool,
 }
 
-/// Trajectories and the seconds the sampler spent on them.
-type Batch = (Vec<Trajectory>, f64);
+/// A batch (its policy recorded) and the seconds the sampler spent on it.
+type Batch = (SampledBatch, f64);
 
 /// A sampling network on its own thread, one request in flight at a time.
 pub struct BackgroundSampler {
@@ -56,11 +56,11 @@ impl BackgroundSampler {
                         }
                     }
                 });
-                let trajectories = super::rng::with_seed(request.seed, || {
-                    sample_trajectories(&net, &mdp, request.n, request.decoupled)
+                let batch = super::rng::with_seed(request.seed, || {
+                    sample_batch(&net, &mdp, request.n, request.decoupled)
                 });
                 if outbox
-                    .send((trajectories, start.elapsed().as_secs_f64()))
+                    .send((batch, start.elapsed().as_secs_f64()))
                     .is_err()
                 {
                     break;

@@ -2,7 +2,25 @@
 //! together through the network.
 
 use crate::env::{Action, FragmentMdp, PolicyBatch, State, Trajectory};
+use tch::{Device, Kind, Tensor};
+
 use crate::models::{ActionCategorical, GraphTransformerGfn};
+
+/// A sampled batch and, per trajectory and step, what the sampling policy was at that state.
+#[derive(Debug, Clone)]
+pub struct SampledBatch {
+    pub trajectories: Vec<Trajectory>,
+    /// `policy[i][t]`: the policy at `trajectories[i].states[t]` (empty when not recorded).
+    pub policy: Vec<Vec<StepPolicy>>,
+}
+
+/// The sampling policy at one visited state: π(Stop | s) and its entropy H(π(·|s)) in nats, at
+/// the sampling temperature.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct StepPolicy {
+    pub stop: f64,
+    pub entropy: f64,
+}
 
 /// Samples `n` complete trajectories from s0 with `net` (the sampling model), all unfinished
 /// trajectories advancing together: each step encodes their current states as one batch, runs the
@@ -15,12 +33,35 @@ pub fn sample_trajectories(
     n: usize,
     decoupled: bool,
 ) -> Vec<Trajectory> {
+    sample(net, mdp, n, decoupled, false).trajectories
+}
+
+/// [`sample_trajectories`], recording the policy at every visited state from the categorical the
+/// actions are drawn from: no extra forward pass, and the same random stream, so the same
+/// trajectories.
+pub fn sample_batch(
+    net: &GraphTransformerGfn,
+    mdp: &FragmentMdp,
+    n: usize,
+    decoupled: bool,
+) -> SampledBatch {
+    sample(net, mdp, n, decoupled, true)
+}
+
+fn sample(
+    net: &GraphTransformerGfn,
+    mdp: &FragmentMdp,
+    n: usize,
+    decoupled: bool,
+    record: bool,
+) -> SampledBatch {
     let mut trajectories: Vec<Trajectory> = (0..n)
         .map(|_| Trajectory {
             states: vec![State::empty()],
             actions: Vec::new(),
         })
         .collect();
+    let mut policy = vec![Vec::new(); n];
     let mut active: Vec<usize> = (0..n).collect();
     while !active.is_empty() {
         let states: Vec<State> = active
@@ -34,10 +75,17 @@ pub fn sample_trajectories(
             })
             .collect();
         let batch = PolicyBatch::new(mdp, &states);
-        let actions = tch::no_grad(|| {
+        let (actions, recorded) = tch::no_grad(|| {
             let out = net.forward_distinct(&states, &batch);
-            ActionCategorical::new(&out, &batch, decoupled).sample()
+            let categorical = ActionCategorical::new(&out, &batch, decoupled);
+            let recorded = record.then(|| step_policies(&categorical));
+            (categorical.sample(), recorded)
         });
+        if let Some(recorded) = recorded {
+            for (&i, p) in active.iter().zip(recorded) {
+                policy[i].push(p);
+            }
+        }
         let mut still = Vec::with_capacity(active.len());
         for ((&i, state), action) in active.iter().zip(&states).zip(actions) {
             let t = &mut trajectories[i];
@@ -53,7 +101,24 @@ pub fn sample_trajectories(
         }
         active = still;
     }
-    trajectories
+    SampledBatch {
+        trajectories,
+        policy,
+    }
+}
+
+/// π(Stop | s) and H(π(·|s)) of every state of the categorical, on the CPU.
+fn step_policies(categorical: &ActionCategorical) -> Vec<StepPolicy> {
+    let (stop, entropy) = categorical.stop_probability_and_entropy();
+    let to_vec = |t: Tensor| {
+        Vec::<f64>::try_from(t.to_kind(Kind::Double).to_device(Device::Cpu))
+            .expect("a float vector")
+    };
+    to_vec(stop)
+        .into_iter()
+        .zip(to_vec(entropy))
+        .map(|(stop, entropy)| StepPolicy { stop, entropy })
+        .collect()
 }
 
 #[cfg(test)]

@@ -13,7 +13,8 @@ use super::adam::{Adam, GroupConfig};
 use super::pipeline::BackgroundSampler;
 use super::score::score_trajectories;
 use super::{
-    sample_trajectories, ConfigError, ModeTracker, NewMode, RunDir, RunDirError, TrainConfig,
+    sample_batch, ConfigError, Mechanism, ModeTracker, NewMode, RunDir, RunDirError,
+    SampledBatch, TrainConfig,
 };
 use crate::chem::mean_pairwise_tanimoto;
 use crate::env::{EnvError, FragmentMdp, MoleculeBuilder, PolicyBatch, Trajectory, TreeRecord};
@@ -88,6 +89,9 @@ pub struct IterationMetrics {
     pub sample_s: f64,
     pub reward_s: f64,
     pub learn_s: f64,
+    /// Where the sampler went and how it chose (absent from runs made before they existed).
+    #[serde(flatten)]
+    pub mechanism: Mechanism,
 }
 
 impl IterationMetrics {
@@ -111,6 +115,15 @@ impl IterationMetrics {
         "sample_s",
         "reward_s",
         "learn_s",
+        "ln_actions",
+        "ln_actions_stop",
+        "ln_actions_add_node",
+        "ln_actions_set_edge",
+        "stop_prob_by_size",
+        "frags_distribution",
+        "entropy",
+        "entropy_ratio",
+        "entropy_by_ln_actions",
     ];
 }
 
@@ -228,11 +241,11 @@ impl Trainer {
 
     /// The batch of this iteration: sampled now with the EMA model, or, with `pipeline`, the one the
     /// sampler thread made while the previous batch was learned (and the next is requested).
-    fn next_batch(&mut self) -> Result<Vec<Trajectory>, TrainError> {
+    fn next_batch(&mut self) -> Result<SampledBatch, TrainError> {
         let (n, decoupled) = (self.config.batch_size, self.decoupled());
         if !self.config.pipeline {
             return Ok(super::rng::with_seed(self.sampling_seed(self.step), || {
-                sample_trajectories(&self.sampling_net, &self.mdp, n, decoupled)
+                sample_batch(&self.sampling_net, &self.mdp, n, decoupled)
             }));
         }
         if self.pipeline.is_none() {
@@ -250,14 +263,14 @@ impl Trainer {
             self.pipeline = Some(sampler);
         }
         let sampler = self.pipeline.as_ref().expect("started above");
-        let (trajectories, _) = sampler.receive()?;
+        let (batch, _) = sampler.receive()?;
         sampler.request(
             &self.sampling_vars,
             self.sampling_seed(self.step + 1),
             n,
             decoupled,
         )?;
-        Ok(trajectories)
+        Ok(batch)
     }
 
     /// One iteration: sample with the EMA model, score, learn on the online model, update the EMA.
@@ -266,7 +279,9 @@ impl Trainer {
         crate::models::flush_denormals();
         let c = self.config.clone();
         let t0 = Instant::now();
-        let trajs = self.next_batch()?;
+        let batch = self.next_batch()?;
+        let mechanism = Mechanism::measure(&self.mdp, &batch);
+        let trajs = batch.trajectories;
         let t1 = Instant::now();
         let ScoredBatch {
             samples,
@@ -312,6 +327,7 @@ impl Trainer {
             sample_s: (t1 - t0).as_secs_f64(),
             reward_s: (t2 - t1).as_secs_f64(),
             learn_s: (t3 - t2).as_secs_f64(),
+            mechanism,
         };
         Ok(Iteration {
             metrics,
@@ -534,6 +550,7 @@ mod tests {
             sample_s: 0.0,
             reward_s: 0.0,
             learn_s: 0.0,
+            mechanism: Mechanism::default(),
         };
         let value = serde_json::to_value(&m).unwrap();
         let keys: Vec<&str> = value
