@@ -5,6 +5,7 @@ mod bench;
 mod bench_proxy;
 mod bench_serve;
 mod bench_train;
+mod exact;
 mod fragments;
 mod hypergrid;
 mod lines;
@@ -60,6 +61,9 @@ enum Command {
     /// Measure the speed of parts of fragflow.
     #[command(subcommand)]
     Bench(bench::Target),
+    /// Exact optimal policies of TB, PCL and decoupled PCL on small fragment MDPs with the sEH reward:
+    /// molecule sizes, ln |A(s)| along trajectories, distance to r^β / Z (markdown tables).
+    Exact(exact::Args),
     /// The paper's hypergrid experiment: SQL vs decoupled SQL vs the shortest path (CSV, PNG, table).
     Hypergrid(hypergrid::Args),
     /// Re-derive the fragment atom and bond tables with RDKit (data/fragments).
@@ -82,6 +86,7 @@ impl Cli {
             Command::Study(args) => study::run(args),
             Command::Report(args) => report::run(args),
             Command::Bench(target) => bench::run(target),
+            Command::Exact(args) => exact::run(args),
             Command::Hypergrid(args) => hypergrid::run(args),
             Command::Fragments(args) => fragments::run(args),
             Command::Proxy(command) => proxy_install::run(command),

@@ -3,7 +3,10 @@
 use std::path::{Path, PathBuf};
 
 use anyhow::Context;
-use fragflow::study::{plots, report::band, Report, RunSummary, StudyRecord};
+use fragflow::study::mechanism::late_profile;
+use fragflow::study::report::{band, MetricsRow};
+use fragflow::study::{plots, Report, RunSummary, StudyRecord};
+use fragflow::train::Mechanism;
 use fragflow::train::RunDir;
 
 #[derive(Debug, clap::Args)]
@@ -113,6 +116,9 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         )?;
         figures.push(SIMILARITY_FIGURE);
     }
+    if report.has_mechanism() {
+        mechanism_figures(&out, &report, &mut figures)?;
+    }
     let path = out.join("report.md");
     std::fs::write(&path, report.markdown(&figures))
         .with_context(|| format!("writing {}", path.display()))?;
@@ -120,6 +126,93 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     eprintln!("wrote {} and {} figures", path.display(), figures.len());
     Ok(())
 }
+
+/// The mechanism's figures (runs that logged it): ln |A(s)| of visited states and where the policy
+/// stops, over training; π(Stop) per tree size and entropy per ln |A(s)| late in training.
+fn mechanism_figures(
+    out: &Path,
+    report: &Report,
+    figures: &mut Vec<(&'static str, &'static str)>,
+) -> anyhow::Result<()> {
+    let groups = report.groups();
+    let curve = |file: &str, title: &str, y: &str, metric: fn(&Mechanism) -> Option<f64>| {
+        let bands: Vec<(&str, _)> = groups
+            .iter()
+            .map(|g| {
+                let value =
+                    |m: &MetricsRow| m.mechanism.as_ref().and_then(metric).unwrap_or(f64::NAN);
+                (g.name, band(g, value, 10))
+            })
+            .collect();
+        plots::curves(&out.join(file), title, y, &bands)
+    };
+    curve(
+        MECHANISM_FIGURES[0].0,
+        "Mean ln |A(s)| of the states the sampler visits",
+        "ln |A(s)| (10-iteration mean)",
+        |m| m.ln_actions,
+    )?;
+    curve(
+        MECHANISM_FIGURES[1].0,
+        "Mean ln |A(s)| of the states where the sampler adds a fragment",
+        "ln |A(s)| (10-iteration mean)",
+        |m| m.ln_actions_add_node,
+    )?;
+    curve(
+        MECHANISM_FIGURES[2].0,
+        "Entropy of the sampling policy relative to ln |A(s)|",
+        "H / ln |A(s)| (10-iteration mean)",
+        |m| m.entropy_ratio,
+    )?;
+    let profile =
+        |file: &str, title: &str, axes, first, metric: fn(&Mechanism) -> &[Option<f64>]| {
+            let lines: Vec<(&str, Vec<(f64, f64)>)> = groups
+                .iter()
+                .map(|g| (g.name, late_profile(g, first, metric)))
+                .collect();
+            plots::profiles(&out.join(file), title, axes, &lines)
+        };
+    profile(
+        MECHANISM_FIGURES[3].0,
+        "π(Stop | s) by tree size where stopping is a choice, last 25% (IQM across seeds)",
+        ("fragments in the tree", "mean π(Stop | s)"),
+        1,
+        |m| &m.stop_prob_by_size,
+    )?;
+    profile(
+        MECHANISM_FIGURES[4].0,
+        "Entropy of the sampling policy by ln |A(s)|, last 25% (IQM across seeds)",
+        ("ln |A(s)|, bin [k, k + 1)", "mean H(π(·|s)) (nats)"),
+        0,
+        |m| &m.entropy_by_ln_actions,
+    )?;
+    figures.extend(MECHANISM_FIGURES);
+    Ok(())
+}
+
+/// The figures of `mechanism_figures`: file, caption.
+const MECHANISM_FIGURES: [(&str, &str); 5] = [
+    (
+        "ln_actions.png",
+        "Mean ln |A(s)| of the states the sampler visits, against trajectories sampled",
+    ),
+    (
+        "ln_actions_add_node.png",
+        "Mean ln |A(s)| of the states where the sampler adds a fragment",
+    ),
+    (
+        "entropy_ratio.png",
+        "Entropy of the sampling policy relative to ln |A(s)| (1: uniform)",
+    ),
+    (
+        "stop_probability.png",
+        "π(Stop | s) by tree size where stopping is a choice, last quarter of training",
+    ),
+    (
+        "entropy_by_ln_actions.png",
+        "Entropy of the sampling policy by ln |A(s)|, last quarter of training",
+    ),
+];
 
 /// Copies what regenerates the report into `out`: study.json and, per run, its small files.
 fn copy_summaries(dir: &Path, out: &Path, report: &Report) -> anyhow::Result<()> {

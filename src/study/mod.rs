@@ -3,8 +3,10 @@
 //! `plan` expands a study file into runs; `record` is the study directory's own file (which runs,
 //! from which commit, on which machine, for how long); `summary` condenses a run's samples into
 //! the few numbers the report needs, so that the committed results stay small; `report`
-//! aggregates runs across seeds (interquartile mean and range) into tables; `plots` draws them.
+//! aggregates runs across seeds (interquartile mean and range) into tables; `mechanism` adds the
+//! mechanism metrics' table and late profiles; `plots` draws them.
 
+pub mod mechanism;
 pub mod plan;
 pub mod plots;
 pub mod record;

@@ -223,46 +223,65 @@ pub fn curves(
     legend_and_present(&root, &panel, &names, &err)
 }
 
-/// The fraction of molecules per number of fragments, one line per group.
+/// The fraction of molecules per number of fragments, one line per group (entry k of each group's
+/// fractions: k fragments; entry 0 is left out).
 pub fn fragment_counts(
     path: &Path,
     title: &str,
     groups: &[(&str, Vec<f64>)],
 ) -> Result<(), PlotError> {
-    let err = plot_error(path);
-    let k_max = groups
+    let groups: Vec<(&str, Vec<(f64, f64)>)> = groups
         .iter()
-        .map(|(_, f)| f.len())
-        .max()
-        .unwrap_or(1)
-        .max(2)
-        - 1;
+        .map(|(name, fractions)| {
+            let points = fractions
+                .iter()
+                .enumerate()
+                .skip(1)
+                .map(|(k, &f)| (k as f64, f))
+                .collect();
+            (*name, points)
+        })
+        .collect();
+    profiles(
+        path,
+        title,
+        ("fragments per molecule", "fraction of sampled molecules"),
+        &groups,
+    )
+}
+
+/// Values over whole-number x (sizes, bins), one line with markers per group, y from 0; `axes`:
+/// the x and y descriptions.
+pub fn profiles(
+    path: &Path,
+    title: &str,
+    axes: (&str, &str),
+    groups: &[(&str, Vec<(f64, f64)>)],
+) -> Result<(), PlotError> {
+    let err = plot_error(path);
+    let xs = groups.iter().flat_map(|(_, p)| p.iter().map(|p| p.0));
+    let x_min = xs.clone().fold(f64::INFINITY, f64::min).min(1.0);
+    let x_max = xs.fold(x_min + 1.0, f64::max);
     let y_max = groups
         .iter()
-        .flat_map(|(_, f)| f.iter().copied())
+        .flat_map(|(_, p)| p.iter().map(|p| p.1))
         .fold(0.05, f64::max)
         * 1.08;
     let names: Vec<&str> = groups.iter().map(|(name, _)| *name).collect();
     let (root, plot, panel) = canvas(path, &names, &err)?;
     let mut chart = frame(&plot, title)
-        .build_cartesian_2d(0.5..k_max as f64 + 0.5, 0.0..y_max)
+        .build_cartesian_2d(x_min - 0.5..x_max + 0.5, 0.0..y_max)
         .map_err(|e| err(&e))?;
     chart
         .configure_mesh()
-        .x_desc("fragments per molecule")
-        .y_desc("fraction of sampled molecules")
-        .x_labels(k_max)
+        .x_desc(axes.0)
+        .y_desc(axes.1)
+        .x_labels((x_max - x_min) as usize + 1)
         .x_label_formatter(&|x| format!("{x:.0}"))
         .draw()
         .map_err(|e| err(&e))?;
-    for (i, (_, fractions)) in groups.iter().enumerate() {
+    for (i, (_, points)) in groups.iter().enumerate() {
         let look = Look::of(i);
-        let points: Vec<(f64, f64)> = fractions
-            .iter()
-            .enumerate()
-            .skip(1)
-            .map(|(k, &f)| (k as f64, f))
-            .collect();
         draw_line(&mut chart, points.clone(), look, &err)?;
         chart
             .draw_series(

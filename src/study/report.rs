@@ -12,7 +12,7 @@ use std::path::{Path, PathBuf};
 use serde::Deserialize;
 
 use super::{RunStatus, RunSummary, StudyRecord, StudyRun};
-use crate::train::{RunDir, RunDirError, TrainConfig};
+use crate::train::{Mechanism, RunDir, RunDirError, TrainConfig};
 
 /// Why a study directory cannot be reported.
 #[derive(Debug, thiserror::Error)]
@@ -54,6 +54,10 @@ pub struct MetricsRow {
     pub sample_s: f64,
     pub reward_s: f64,
     pub learn_s: f64,
+    /// The mechanism metrics; None in runs made before they existed (their report leaves the
+    /// mechanism's figures and table out).
+    #[serde(flatten)]
+    pub mechanism: Option<Mechanism>,
 }
 
 /// One run's data.
@@ -209,6 +213,10 @@ impl Report {
         md.push('\n');
         if self.has_batch_similarity() {
             md.push_str(&self.similarity_table());
+            md.push('\n');
+        }
+        if self.has_mechanism() {
+            md.push_str(&self.mechanism_table());
             md.push('\n');
         }
         md.push_str(&self.run_table());
@@ -408,7 +416,7 @@ fn last(run: &RunData, f: impl Fn(&MetricsRow) -> f64) -> f64 {
     run.metrics.last().map_or(0.0, f)
 }
 
-fn mean(values: &[f64]) -> f64 {
+pub(super) fn mean(values: &[f64]) -> f64 {
     if values.is_empty() {
         return 0.0;
     }
@@ -439,7 +447,7 @@ pub fn quantile(values: &[f64], q: f64) -> f64 {
 
 /// "IQM [min, max]" for several values, the value alone for one. Counts (`digits` = 0) keep one
 /// decimal on their IQM, which need not be a whole number.
-fn spread(values: &[f64], digits: usize) -> String {
+pub(super) fn spread(values: &[f64], digits: usize) -> String {
     let lo = values.iter().copied().fold(f64::INFINITY, f64::min);
     let hi = values.iter().copied().fold(f64::NEG_INFINITY, f64::max);
     let centre = digits.max(1);

@@ -15,6 +15,19 @@
 //!   Stop and per-state temperature T_s (1, or 1 / max(1, ln |A(s)|) when decoupled):
 //!   Q(s, Stop) = ℓ(s) / α, Q(s, a) = V(s') otherwise, V(s) = T_s ln Σ_a exp(Q(s, a) / T_s),
 //!   π(a | s) = exp((Q(s, a) − V(s)) / T_s) — the fixed point of the path-consistency loss.
+//!
+//! Why PCL prefers large trees (objectives.md §3): with T_s = 1, V(s) = ln Σ_{x below s}
+//! n(s → x) e^{ℓ(x)/α}, so the soft-optimal PCL policy ends in x with probability
+//! P(x) = n(x) e^{ℓ(x)/α} / Σ_y n(y) e^{ℓ(y)/α} = n(x) r(x)^{β/α} / Z, where n(x) is x's number of
+//! construction orders ([`StateSpace::construction_orders`]): the action sequences from s0 that
+//! build it. A tree of k nodes is built by interleaving its k − 1 AddNode and 2(k − 1)
+//! SetEdgeAttr actions in any order its parents allow, so n(x) grows faster than exponentially
+//! with the size (C–C: 2; a three-node chain: 40), and the policy is drawn to large trees through
+//! states with many actions. TB's fixed point targets r(x)^β, whatever n(x).
+//! Decoupling replaces the bonus ln Σ_a e^{Q(s,a)} − max_a Q(s, a) ≤ ln |A(s)| of each state by
+//! T_s ln Σ_a e^{Q(s,a)/T_s} − max_a Q(s, a) ≤ T_s ln |A(s)| = ln |A(s)| / max(1, ln |A(s)|) ≤ 1:
+//! there is no closed form then, but k equally good continuations weigh k^{T_s} ≤ e instead of k,
+//! so a construction step adds at most one nat to a tree's log-weight instead of up to ln |A(s)|.
 
 use std::collections::HashMap;
 
@@ -95,8 +108,19 @@ impl StateSpace {
     }
 
     /// The probability of ending in each state (0 where Stop is illegal) under a policy given as
-    /// per-state probabilities of `actions[i]`, by pushing the flow from s0 in topological order.
+    /// per-state probabilities of `actions[i]`.
     pub fn terminal_distribution(&self, policy: &[Vec<f64>]) -> Vec<f64> {
+        self.flow(policy).1
+    }
+
+    /// The probability that a trajectory of `policy` passes through each state.
+    pub fn visit_distribution(&self, policy: &[Vec<f64>]) -> Vec<f64> {
+        self.flow(policy).0
+    }
+
+    /// The flow through each state and the flow that stops there, pushed from s0 in topological
+    /// order.
+    fn flow(&self, policy: &[Vec<f64>]) -> (Vec<f64>, Vec<f64>) {
         let mut flow = vec![0.0; self.len()];
         let mut ends = vec![0.0; self.len()];
         flow[0] = 1.0;
@@ -108,7 +132,63 @@ impl StateSpace {
                 }
             }
         }
-        ends
+        (flow, ends)
+    }
+
+    /// Per state, its number of construction orders n(s): the action sequences from s0 that reach
+    /// it (as a float: it overflows integers on larger MDPs).
+    pub fn construction_orders(&self) -> Vec<f64> {
+        let mut orders = vec![0.0; self.len()];
+        orders[0] = 1.0;
+        for i in 0..self.len() {
+            for (_, next) in &self.actions[i] {
+                if let Some(j) = *next {
+                    orders[j] += orders[i];
+                }
+            }
+        }
+        orders
+    }
+
+    /// What `policy` makes, against the target r(x)^β / Z over molecules (`molecules`): the
+    /// distribution of its molecules' sizes, the mean ln |A(s)| over the states its trajectories
+    /// visit (Σ_s P(visit s) ln |A(s)| / Σ_s P(visit s), the batch metric `ln_actions` in
+    /// expectation), and the total variation to the target over molecules and over trees
+    /// (e^ℓ / Z, `log_reward` per state).
+    pub fn profile(
+        &self,
+        policy: &[Vec<f64>],
+        molecules: &Molecules,
+        log_reward: &[f64],
+    ) -> PolicyProfile {
+        let (visits, ends) = self.flow(policy);
+        let max = self.states.iter().map(State::num_nodes).max().unwrap_or(0);
+        let mut sizes = vec![0.0; max];
+        let mut made = vec![0.0; molecules.target.len()];
+        let mut invalid = 0.0;
+        for (i, &p) in ends.iter().enumerate() {
+            if p == 0.0 {
+                continue;
+            }
+            sizes[self.states[i].num_nodes() - 1] += p;
+            match molecules.of_state[i] {
+                Some(m) => made[m] += p,
+                None => invalid += p,
+            }
+        }
+        let ln_actions = visits
+            .iter()
+            .zip(&self.actions)
+            .map(|(v, a)| v * (a.len() as f64).ln())
+            .sum::<f64>()
+            / visits.iter().sum::<f64>();
+        PolicyProfile {
+            sizes,
+            ln_actions,
+            total_variation: total_variation(&made, &molecules.target) + 0.5 * invalid,
+            total_variation_trees: total_variation(&ends, &self.reward_distribution(log_reward)),
+            mean_reward: made.iter().zip(&molecules.reward).map(|(p, r)| p * r).sum(),
+        }
     }
 
     /// The trajectory-balance target: P(x) ∝ exp(ℓ(x)) over terminal states.
@@ -181,6 +261,62 @@ impl StateSpace {
     }
 }
 
+/// The molecules of an enumerated MDP's terminal trees: which molecule each state makes (by
+/// canonical SMILES; None for a state that is not terminal or not a valid molecule), and per
+/// molecule its flat reward r and target probability r^β / Z.
+#[derive(Debug, Clone)]
+pub struct Molecules {
+    pub of_state: Vec<Option<usize>>,
+    pub reward: Vec<f64>,
+    pub target: Vec<f64>,
+}
+
+impl Molecules {
+    /// From each state's (canonical SMILES, flat reward) where it is a terminal valid molecule, with
+    /// ℓ = β ln r.
+    pub fn new(scored: &[Option<(String, f64)>], beta: f64) -> Molecules {
+        let mut index: HashMap<&str, usize> = HashMap::new();
+        let mut reward = Vec::new();
+        let of_state = scored
+            .iter()
+            .map(|s| {
+                s.as_ref().map(|(smiles, r)| {
+                    *index.entry(smiles.as_str()).or_insert_with(|| {
+                        reward.push(*r);
+                        reward.len() - 1
+                    })
+                })
+            })
+            .collect();
+        let log: Vec<f64> = reward.iter().map(|r: &f64| beta * r.ln()).collect();
+        let max = log.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+        let weights: Vec<f64> = log.iter().map(|l| (l - max).exp()).collect();
+        let z: f64 = weights.iter().sum();
+        Molecules {
+            of_state,
+            reward,
+            target: weights.iter().map(|w| w / z).collect(),
+        }
+    }
+}
+
+/// What an exact policy makes (see [`StateSpace::profile`]).
+#[derive(Debug, Clone, PartialEq)]
+pub struct PolicyProfile {
+    /// Entry n − 1: the probability of a molecule of n fragments.
+    pub sizes: Vec<f64>,
+    /// The mean ln |A(s)| over visited states.
+    pub ln_actions: f64,
+    /// TV between the policy's distribution over molecules and r(x)^β / Z (mass on trees that are
+    /// not valid molecules counts fully).
+    pub total_variation: f64,
+    /// TV between its distribution over terminal trees and e^ℓ(x) / Z over trees: the distance
+    /// that ignores how many trees make each molecule (which biases every method alike).
+    pub total_variation_trees: f64,
+    /// E[r(x)], the expected flat reward.
+    pub mean_reward: f64,
+}
+
 /// Total variation ½ Σ |p − q|.
 pub fn total_variation(p: &[f64], q: &[f64]) -> f64 {
     0.5 * p.iter().zip(q).map(|(a, b)| (a - b).abs()).sum::<f64>()
@@ -228,15 +364,7 @@ mod tests {
         let mdp = small_mdp(&[1, 15], 3).unwrap();
         let space = StateSpace::enumerate(&mdp, 100_000).unwrap();
         let log_reward: Vec<f64> = (0..space.len()).map(|i| (i % 5) as f64 * 0.3).collect();
-        let mut paths = vec![0.0; space.len()];
-        paths[0] = 1.0;
-        for i in 0..space.len() {
-            for (_, next) in &space.actions[i] {
-                if let Some(j) = next {
-                    paths[*j] += paths[i];
-                }
-            }
-        }
+        let paths = space.construction_orders();
         let (policy, v0) = space.soft_optimal_policy(&log_reward, 1.0, false);
         let ends = space.terminal_distribution(&policy);
         let weights: Vec<f64> = (0..space.len())
@@ -253,5 +381,94 @@ mod tests {
         for (e, w) in ends.iter().zip(&weights) {
             assert!((e - w / z).abs() < 1e-9);
         }
+    }
+
+    /// The closed form P(x) = n(x) e^{ℓ(x)/α} / Z on a case counted by hand: fragments C (1 stem)
+    /// and C=C (2 stems), at most 3 nodes. {C} has 1 construction order; C–C has 2 (AddNode,
+    /// AddNode, then its two sides in either order); the chain C–(C=C)–C has 40 (after AddNode ×2,
+    /// the third AddNode and the 4 SetEdgeAttr in any order that puts that AddNode before its own
+    /// edge's 2 sides: 5! / 3).
+    #[test]
+    fn soft_optimal_pcl_samples_construction_orders_times_the_reward() {
+        use crate::env::Side;
+        let mdp = small_mdp(&[1, 15], 3).unwrap();
+        let space = StateSpace::enumerate(&mdp, 100_000).unwrap();
+        let build = |actions: &[Action]| {
+            let state = actions
+                .iter()
+                .fold(State::empty(), |s, a| mdp.step(&s, *a).unwrap());
+            space.index_of(&state).unwrap()
+        };
+        let add = |source, fragment| Action::AddNode { source, fragment };
+        let set = |edge, side, stem| Action::SetEdgeAttr { edge, side, stem };
+        let (u, v) = (Side::U, Side::V);
+        let single = build(&[add(0, 1)]);
+        let pair = build(&[add(0, 1), add(0, 1), set(0, u, 0), set(0, v, 0)]);
+        let chain = build(&[
+            add(0, 1),
+            add(0, 15),
+            set(0, u, 0),
+            set(0, v, 0),
+            add(1, 1),
+            set(1, u, 1),
+            set(1, v, 0),
+        ]);
+        let orders = space.construction_orders();
+        assert_eq!(
+            [orders[single], orders[pair], orders[chain]],
+            [1.0, 2.0, 40.0]
+        );
+        let log_reward: Vec<f64> = (0..space.len()).map(|i| (i % 7) as f64 * 0.4).collect();
+        for alpha in [0.5, 1.0, 4.0] {
+            let (policy, _) = space.soft_optimal_policy(&log_reward, alpha, false);
+            let p = space.terminal_distribution(&policy);
+            for (x, n) in [(pair, 2.0), (chain, 40.0)] {
+                let expected = n * ((log_reward[x] - log_reward[single]) / alpha).exp();
+                let got = p[x] / p[single];
+                assert!(
+                    (got / expected - 1.0).abs() < 1e-9,
+                    "α {alpha}: {got} vs {expected}"
+                );
+            }
+        }
+    }
+
+    /// A profile's numbers on the same MDP: sizes sum to one, and when each molecule is one tree the
+    /// two total variations are one.
+    #[test]
+    fn profiles_add_up() {
+        let mdp = small_mdp(&[1, 15], 3).unwrap();
+        let space = StateSpace::enumerate(&mdp, 100_000).unwrap();
+        // One "molecule" per terminal state, reward 1 + (i mod 3).
+        let scored: Vec<Option<(String, f64)>> = (0..space.len())
+            .map(|i| {
+                space
+                    .is_terminal(i)
+                    .then(|| (i.to_string(), 1.0 + (i % 3) as f64))
+            })
+            .collect();
+        let molecules = Molecules::new(&scored, 2.0);
+        let log_reward: Vec<f64> = scored
+            .iter()
+            .map(|s| s.as_ref().map_or(0.0, |(_, r)| 2.0 * r.ln()))
+            .collect();
+        let target = space.reward_distribution(&log_reward);
+        let uniform: Vec<Vec<f64>> = space
+            .actions
+            .iter()
+            .map(|a| vec![1.0 / a.len() as f64; a.len()])
+            .collect();
+        let profile = space.profile(&uniform, &molecules, &log_reward);
+        assert!((profile.sizes.iter().sum::<f64>() - 1.0).abs() < 1e-12);
+        assert!(profile.total_variation > 0.0 && profile.total_variation < 1.0);
+        let (tb, _) = space.trajectory_balance_policy(&log_reward);
+        let ends = space.terminal_distribution(&tb);
+        let tb_profile = space.profile(&tb, &molecules, &log_reward);
+        let tv = total_variation(&ends, &target);
+        assert_eq!(tb_profile.total_variation_trees, tv);
+        assert!(
+            (tb_profile.total_variation - tv).abs() < 1e-12,
+            "per tree and per molecule agree when each molecule is one tree"
+        );
     }
 }

@@ -65,7 +65,8 @@ impl Mechanism {
     /// The metrics of a batch sampled with its policy recorded (`sample_batch`).
     pub fn measure(mdp: &FragmentMdp, batch: &SampledBatch) -> Mechanism {
         let max = mdp.max_frags();
-        let [mut visited, mut stop, mut add, mut set, mut entropy, mut ratio] = [Mean::default(); 6];
+        let [mut visited, mut stop, mut add, mut set, mut entropy, mut ratio] =
+            [Mean::default(); 6];
         let mut stop_by_size = vec![Mean::default(); max];
         let mut entropy_by_bin = [Mean::default(); LN_ACTION_BINS];
         let mut sizes = vec![0usize; max];
@@ -146,7 +147,13 @@ mod tests {
         let batch = SampledBatch {
             policy: vec![
                 vec![p(0.0, 0.5), p(0.25, 1.0)],
-                vec![p(0.0, 0.5), p(0.75, 1.0), p(0.0, 0.6), p(0.0, 0.0), p(1.0, 0.0)],
+                vec![
+                    p(0.0, 0.5),
+                    p(0.75, 1.0),
+                    p(0.0, 0.6),
+                    p(0.0, 0.0),
+                    p(1.0, 0.0),
+                ],
             ],
             trajectories: vec![single, pair],
         };
@@ -169,7 +176,10 @@ mod tests {
             (0.5 / ln2 + 1.0 / ln3 + 0.5 / ln2 + 1.0 / ln3 + 0.6 / ln2) / 5.0,
         );
         // ln |A| in [0, 1): ln 1 and ln 2 (s0, pending states, the last); [1, 2): ln 3 ({C}).
-        close(m.entropy_by_ln_actions[0], (0.5 + 0.5 + 0.6 + 0.0 + 0.0) / 5.0);
+        close(
+            m.entropy_by_ln_actions[0],
+            (0.5 + 0.5 + 0.6 + 0.0 + 0.0) / 5.0,
+        );
         close(m.entropy_by_ln_actions[1], 1.0);
         assert!(m.entropy_by_ln_actions[2..].iter().all(Option::is_none));
     }

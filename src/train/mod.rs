@@ -19,9 +19,9 @@ mod trainer;
 pub use config::{default_alpha, Algo, ConfigError, TrainConfig, TrainOverrides};
 pub use driver::{Driver, DriverError, Outcome, Sink};
 pub use generator::Generator;
+pub use mechanism::{Mechanism, LN_ACTION_BINS};
 pub use modes::{diverse_modes, Mode, ModeTracker, ModesReport, NewMode};
 pub use run_dir::{RunDir, RunDirError};
-pub use mechanism::{Mechanism, LN_ACTION_BINS};
 pub use sampler::{sample_batch, sample_trajectories, SampledBatch, StepPolicy};
 pub use trainer::{
     Iteration, IterationMetrics, Sample, TrainError, Trainer, EXTRA_MODE_THRESHOLDS,

@@ -59,10 +59,7 @@ impl BackgroundSampler {
                 let batch = super::rng::with_seed(request.seed, || {
                     sample_batch(&net, &mdp, request.n, request.decoupled)
                 });
-                if outbox
-                    .send((batch, start.elapsed().as_secs_f64()))
-                    .is_err()
-                {
+                if outbox.send((batch, start.elapsed().as_secs_f64())).is_err() {
                     break;
                 }
             }

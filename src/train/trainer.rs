@@ -13,8 +13,8 @@ use super::adam::{Adam, GroupConfig};
 use super::pipeline::BackgroundSampler;
 use super::score::score_trajectories;
 use super::{
-    sample_batch, ConfigError, Mechanism, ModeTracker, NewMode, RunDir, RunDirError,
-    SampledBatch, TrainConfig,
+    sample_batch, ConfigError, Mechanism, ModeTracker, NewMode, RunDir, RunDirError, SampledBatch,
+    TrainConfig,
 };
 use crate::chem::mean_pairwise_tanimoto;
 use crate::env::{EnvError, FragmentMdp, MoleculeBuilder, PolicyBatch, Trajectory, TreeRecord};
