@@ -5,7 +5,24 @@
 
 const COLORS = ['#1f77b4', '#d62728', '#2ca02c', '#9467bd', '#ff7f0e', '#8c564b', '#e377c2', '#17becf'];
 const SVG = 'http://www.w3.org/2000/svg';
-const series = {};   // run id -> {label, points: [[trajectories, median, modes]]}
+const series = {};   // run id -> {label, points: [an iteration's metrics]}
+// The metrics the third chart can show (scalars of metrics.jsonl); a run that did not log one
+// (older runs have no mechanism metrics) draws no line for it rather than zeros.
+const METRICS = [
+  ['ln_actions', 'mean ln |A(s)| of visited states'],
+  ['ln_actions_add_node', 'mean ln |A(s)| where AddNode was taken'],
+  ['ln_actions_set_edge', 'mean ln |A(s)| where SetEdgeAttr was taken'],
+  ['ln_actions_stop', 'mean ln |A(s)| where Stop was taken'],
+  ['entropy', 'policy entropy per state (nats)'],
+  ['entropy_ratio', 'entropy / ln |A(s)|'],
+  ['mean_frags', 'fragments per molecule'],
+  ['unique_molecules', 'unique molecules so far'],
+  ['reward_mean', 'mean reward'],
+  ['reward_max', 'max reward'],
+  ['batch_similarity', 'batch Tanimoto similarity'],
+  ['loss', 'loss'],
+  ['log_z', 'log Z (TB)'],
+];
 const streams = {};
 let lastPanel = 0;
 
@@ -55,7 +72,7 @@ async function refreshRuns() {
   body.replaceChildren();
   for (const r of runs) {
     series[r.id] = series[r.id] || {label: label(r), points: []};
-    const s = series[r.id], last = s.points[s.points.length - 1] || [];
+    const s = series[r.id], last = s.points[s.points.length - 1] || {};
     const tags = r.tags.map(t => el('span', {class: 'tag'}, t));
     const actions = el('td');
     if (r.status === 'queued' || r.status === 'running') actions.append(el('button', {'data-stop': r.id}, 'stop'), ' ');
@@ -66,8 +83,8 @@ async function refreshRuns() {
       el('td', {}, method(r)),
       el('td', {class: 'status'}, r.status),
       el('td', {}, `${r.step}/${r.steps}`),
-      el('td', {}, last[1] !== undefined ? last[1].toFixed(3) : ''),
-      el('td', {}, last[2] !== undefined ? String(last[2]) : ''),
+      el('td', {}, typeof last.reward_median === 'number' ? last.reward_median.toFixed(3) : ''),
+      el('td', {}, typeof last.modes === 'number' ? String(last.modes) : ''),
       actions));
     if (!streams[r.id]) follow(r.id);
   }
@@ -78,7 +95,7 @@ function follow(id) {
   streams[id] = es;
   es.addEventListener('metrics', e => {
     const m = JSON.parse(e.data);
-    series[id].points.push([m.trajectories, m.reward_median, m.modes]);
+    series[id].points.push(m);
     draw();
     // The molecules panel of the run on display follows it (at most once a second).
     if ($('modes-run').textContent === String(id) && Date.now() - lastPanel > 1000) { lastPanel = Date.now(); showModes(id); }
@@ -98,23 +115,42 @@ function draw() {
     span.style.color = COLORS[i % COLORS.length];
     return span;
   }));
-  for (const [svgId, k] of [['chart-reward', 1], ['chart-modes', 2]]) {
-    const W = 460, H = 260, P = 35;
-    let xmax = 1, ymax = 1;
-    for (const id of ids) for (const p of series[id].points) { xmax = Math.max(xmax, p[0]); ymax = Math.max(ymax, p[k]); }
-    const x = v => P + (W - 2 * P) * v / xmax, y = v => H - P - (H - 2 * P) * v / ymax;
-    const parts = [
-      svg('line', {x1: P, y1: H - P, x2: W - P, y2: H - P, stroke: '#888'}),
-      svg('line', {x1: P, y1: P, x2: P, y2: H - P, stroke: '#888'}),
-      svg('text', {x: W - P, y: H - 10, 'text-anchor': 'end', 'font-size': 11}, String(xmax)),
-      svg('text', {x: 5, y: P, 'font-size': 11}, k === 1 ? ymax.toFixed(2) : String(ymax)),
-    ];
-    ids.forEach((id, i) => {
-      const pts = series[id].points.map(p => `${x(p[0]).toFixed(1)},${y(p[k]).toFixed(1)}`).join(' ');
-      parts.push(svg('polyline', {fill: 'none', 'stroke-width': 2, stroke: COLORS[i % COLORS.length], points: pts}));
-    });
-    $(svgId).replaceChildren(...parts);
+  for (const [svgId, key] of [['chart-reward', 'reward_median'], ['chart-modes', 'modes'], ['chart-metric', $('metric').value]]) {
+    chart($(svgId), ids, key);
   }
+}
+
+/** One metric of every run against trajectories; points where the metric is absent are left out. */
+function chart(target, ids, key) {
+  const W = 460, H = 260, P = 35;
+  const lines = ids.map(id => series[id].points
+    .filter(p => typeof p[key] === 'number' && Number.isFinite(p[key]))
+    .map(p => [p.trajectories, p[key]]));
+  const all = lines.flat();
+  if (!all.length) {
+    target.replaceChildren(svg('text', {x: W / 2, y: H / 2, 'text-anchor': 'middle', 'font-size': 12}, 'no run has logged this metric'));
+    return;
+  }
+  const xmax = Math.max(1, ...all.map(p => p[0]));
+  const ymax = Math.max(...all.map(p => p[1]));
+  const ymin = Math.min(0, ...all.map(p => p[1]));
+  const span = ymax > ymin ? ymax - ymin : 1;
+  const x = v => P + (W - 2 * P) * v / xmax, y = v => H - P - (H - 2 * P) * (v - ymin) / span;
+  const integer = Number.isInteger(ymax) && Number.isInteger(ymin);
+  const tick = v => integer ? String(v) : v.toFixed(2);
+  const parts = [
+    svg('line', {x1: P, y1: H - P, x2: W - P, y2: H - P, stroke: '#888'}),
+    svg('line', {x1: P, y1: P, x2: P, y2: H - P, stroke: '#888'}),
+    svg('text', {x: W - P, y: H - 10, 'text-anchor': 'end', 'font-size': 11}, String(xmax)),
+    svg('text', {x: 5, y: P, 'font-size': 11}, tick(ymax)),
+    svg('text', {x: 5, y: H - P, 'font-size': 11}, tick(ymin)),
+  ];
+  lines.forEach((line, i) => {
+    if (!line.length) return;
+    const pts = line.map(p => `${x(p[0]).toFixed(1)},${y(p[1]).toFixed(1)}`).join(' ');
+    parts.push(svg('polyline', {fill: 'none', 'stroke-width': 2, stroke: COLORS[i % COLORS.length], points: pts}));
+  });
+  target.replaceChildren(...parts);
 }
 
 async function showModes(id) {
@@ -207,6 +243,9 @@ $('proxy-upload').addEventListener('click', async () => {
   $('proxy-msg').textContent = r.ok ? 'installed' : await errorText(r);
   refreshHealth();
 });
+
+$('metric').replaceChildren(...METRICS.map(([key, text]) => el('option', {value: key}, text)));
+$('metric').addEventListener('change', draw);
 
 refreshHealth(); refreshRuns();
 setInterval(refreshRuns, 5000); setInterval(refreshHealth, 10000);

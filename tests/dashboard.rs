@@ -146,6 +146,16 @@ async fn launching_a_run_from_the_dashboard_draws_its_chart_and_molecules() {
     )
     .await;
     wait(&client, "const p = document.querySelector('#chart-reward polyline'); return !!p && p.getAttribute('points').split(' ').length >= 3").await;
+    // The third chart follows the chosen metric: the mechanism's ln |A(s)| by default, then entropy.
+    wait(&client, "const p = document.querySelector('#chart-metric polyline'); return !!p && p.getAttribute('points').split(' ').length >= 3").await;
+    client
+        .execute(
+            "const s = document.getElementById('metric'); s.value = 'entropy_ratio'; s.dispatchEvent(new Event('change')); return true",
+            vec![],
+        )
+        .await
+        .unwrap();
+    wait(&client, "const p = document.querySelector('#chart-metric polyline'); return document.getElementById('metric').selectedOptions[0].textContent == 'entropy / ln |A(s)|' && !!p && p.getAttribute('points').split(' ').length >= 3").await;
     wait(&client, "return [...document.querySelectorAll('#modes img')].some(i => i.complete && i.naturalWidth > 0)").await;
     wait(&client, "return [...document.querySelectorAll('#runs .status')].some(td => td.textContent == 'finished')").await;
     wait(&client, "const rows = document.querySelectorAll('#runs tbody tr'); return rows.length == 1 && rows[0].textContent.includes('pcl decoupled α=10')").await;

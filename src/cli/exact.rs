@@ -7,9 +7,7 @@ use std::fmt::Write as _;
 use std::path::PathBuf;
 
 use anyhow::Context;
-use fragflow::env::{FragmentMdp, MoleculeBuilder};
-use fragflow::models::{log_reward, ProxyGraph};
-use fragflow::scoring::{score_prepared, Prepared};
+use fragflow::models::log_reward;
 use fragflow::train::exact::{small_mdp, Molecules, PolicyProfile, StateSpace};
 use fragflow::train::TrainConfig;
 
@@ -59,8 +57,20 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     for &max_frags in &args.max_frags {
         let mdp = small_mdp(&args.fragments, max_frags)
             .with_context(|| format!("the MDP of fragments {:?}", args.fragments))?;
+        let stage = indicatif::ProgressBar::new_spinner();
+        stage.enable_steady_tick(std::time::Duration::from_millis(200));
+        stage.set_message(format!(
+            "at most {max_frags} fragments: enumerating the states"
+        ));
         let space = StateSpace::enumerate(&mdp, args.max_states)?;
-        let molecules = score_terminals(&mdp, &space, &proxy, beta)?;
+        stage.set_message(format!(
+            "at most {max_frags} fragments: scoring the molecules of {} states",
+            space.len()
+        ));
+        let molecules = Molecules::score(&mdp, &space, &proxy, beta)?;
+        stage.set_message(format!(
+            "at most {max_frags} fragments: the optimal policies"
+        ));
         let log_r: Vec<f64> = (0..space.len())
             .map(|i| match molecules.of_state[i] {
                 Some(m) => f64::from(log_reward(Some(molecules.reward[m]), beta)),
@@ -81,12 +91,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             "---|".repeat(max_frags)
         );
         let (tb, _) = space.trajectory_balance_policy(&log_r);
-        row(
-            &mut md,
-            "target",
-            "",
-            &target_profile(&space, &molecules, max_frags),
-        );
+        row(&mut md, "target", "", &molecules.target_profile(&space));
         row(&mut md, "TB", "", &space.profile(&tb, &molecules, &log_r));
         for decoupled in [false, true] {
             for &alpha in &args.alpha {
@@ -100,67 +105,13 @@ pub fn run(args: Args) -> anyhow::Result<()> {
                 );
             }
         }
+        stage.finish_and_clear();
     }
     print!("{md}");
     if let Some(out) = &args.out {
         std::fs::write(out, &md).with_context(|| format!("writing {}", out.display()))?;
     }
     Ok(())
-}
-
-/// The molecule of every terminal tree, scored.
-fn score_terminals(
-    mdp: &FragmentMdp,
-    space: &StateSpace,
-    proxy: &fragflow::models::SehProxy,
-    beta: f64,
-) -> anyhow::Result<Molecules> {
-    let builder = MoleculeBuilder::new(mdp.library())?;
-    let terminals: Vec<usize> = (0..space.len()).filter(|&i| space.is_terminal(i)).collect();
-    let bar = super::progress_bar(terminals.len() as u64, "molecules");
-    let prepared: Vec<Prepared> = terminals
-        .iter()
-        .map(|&i| {
-            bar.inc(1);
-            builder
-                .canonical_smiles(&space.states[i])
-                .map(|(mol, smiles)| (smiles, ProxyGraph::from_molecule(&mol)))
-                .map_err(|e| e.to_string())
-        })
-        .collect();
-    bar.finish_and_clear();
-    let mut scored = vec![None; space.len()];
-    for (&i, s) in terminals.iter().zip(score_prepared(proxy, prepared, 256)) {
-        scored[i] = s.ok().map(|s| (s.smiles, f64::from(s.reward)));
-    }
-    Ok(Molecules::new(&scored, beta))
-}
-
-/// The target r^β / Z itself, as a row: its sizes (each molecule at the size of its smallest
-/// tree) and expected reward.
-fn target_profile(space: &StateSpace, molecules: &Molecules, max_frags: usize) -> PolicyProfile {
-    let mut size = vec![usize::MAX; molecules.target.len()];
-    for (i, m) in molecules.of_state.iter().enumerate() {
-        if let Some(m) = *m {
-            size[m] = size[m].min(space.states[i].num_nodes());
-        }
-    }
-    let mut sizes = vec![0.0; max_frags];
-    for (p, n) in molecules.target.iter().zip(&size) {
-        sizes[n - 1] += p;
-    }
-    PolicyProfile {
-        sizes,
-        ln_actions: f64::NAN,
-        total_variation: 0.0,
-        total_variation_trees: f64::NAN,
-        mean_reward: molecules
-            .target
-            .iter()
-            .zip(&molecules.reward)
-            .map(|(p, r)| p * r)
-            .sum(),
-    }
 }
 
 fn row(md: &mut String, name: &str, alpha: &str, p: &PolicyProfile) {

@@ -31,7 +31,12 @@
 
 use std::collections::HashMap;
 
-use crate::env::{num_parents, temperature_divisor, Action, EnvError, FragmentMdp, State};
+use crate::chem::ChemError;
+use crate::env::{
+    num_parents, temperature_divisor, Action, EnvError, FragmentMdp, MoleculeBuilder, State,
+};
+use crate::models::{ProxyGraph, SehProxy};
+use crate::scoring::{score_prepared, Prepared};
 
 /// Every state reachable from the empty tree, with its legal actions and their successors.
 #[derive(Debug, Clone)]
@@ -296,6 +301,61 @@ impl Molecules {
             of_state,
             reward,
             target: weights.iter().map(|w| w / z).collect(),
+        }
+    }
+}
+
+impl Molecules {
+    /// The molecule of every terminal tree of `space`, scored with the sEH proxy (ℓ = β ln r).
+    pub fn score(
+        mdp: &FragmentMdp,
+        space: &StateSpace,
+        proxy: &SehProxy,
+        beta: f64,
+    ) -> Result<Molecules, ChemError> {
+        let builder = MoleculeBuilder::new(mdp.library())?;
+        let terminals: Vec<usize> = (0..space.len()).filter(|&i| space.is_terminal(i)).collect();
+        let prepared: Vec<Prepared> = terminals
+            .iter()
+            .map(|&i| {
+                builder
+                    .canonical_smiles(&space.states[i])
+                    .map(|(mol, smiles)| (smiles, ProxyGraph::from_molecule(&mol)))
+                    .map_err(|e| e.to_string())
+            })
+            .collect();
+        let mut scored = vec![None; space.len()];
+        for (&i, s) in terminals.iter().zip(score_prepared(proxy, prepared, 256)) {
+            scored[i] = s.ok().map(|s| (s.smiles, f64::from(s.reward)));
+        }
+        Ok(Molecules::new(&scored, beta))
+    }
+
+    /// The target r^β / Z itself as a profile: its sizes (each molecule at the size of its
+    /// smallest tree: trees of several sizes can make one molecule) and expected reward.
+    pub fn target_profile(&self, space: &StateSpace) -> PolicyProfile {
+        let max = space.states.iter().map(State::num_nodes).max().unwrap_or(0);
+        let mut size = vec![usize::MAX; self.target.len()];
+        for (i, m) in self.of_state.iter().enumerate() {
+            if let Some(m) = *m {
+                size[m] = size[m].min(space.states[i].num_nodes());
+            }
+        }
+        let mut sizes = vec![0.0; max];
+        for (p, n) in self.target.iter().zip(&size) {
+            sizes[n - 1] += p;
+        }
+        PolicyProfile {
+            sizes,
+            ln_actions: f64::NAN,
+            total_variation: 0.0,
+            total_variation_trees: f64::NAN,
+            mean_reward: self
+                .target
+                .iter()
+                .zip(&self.reward)
+                .map(|(p, r)| p * r)
+                .sum(),
         }
     }
 }
