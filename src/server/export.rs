@@ -2,7 +2,9 @@
 //! CSV downloads, the whole result by default, streamed from the database a page at a time (never
 //! built in memory), with a `Content-Disposition` file name.
 
+use std::collections::BTreeMap;
 use std::future::Future;
+use std::marker::PhantomData;
 
 use axum::body::{Body, Bytes};
 use axum::extract::FromRequestParts;
@@ -13,8 +15,12 @@ use futures_util::stream;
 use serde::de::DeserializeOwned;
 use serde::Deserialize;
 
-use super::error::ApiError;
-use crate::storage::{Page, StorageError};
+use utoipa::openapi::header::HeaderBuilder;
+use utoipa::openapi::schema::ArrayBuilder;
+use utoipa::openapi::{ContentBuilder, Ref, RefOr, ResponseBuilder};
+
+use super::error::{ApiError, ErrorBody};
+use crate::storage::{JobRow, MoleculeRow, Page, RunRow, StorageError};
 
 /// Rows fetched per database query while streaming.
 const PAGE: i64 = 2000;
@@ -101,6 +107,62 @@ where
             page: serde_urlencoded::from_str(&encode(page)?).map_err(|e| refused(&e))?,
             query: serde_urlencoded::from_str(&encode(query)?).map_err(|e| refused(&e))?,
         })
+    }
+}
+
+/// What a paginated JSON listing holds, named for its OpenAPI responses ([`PageResponses`]).
+pub trait Listed: utoipa::ToSchema {
+    /// The items, plural, capitalised as the start of a sentence ("Runs").
+    const ITEMS: &'static str;
+}
+
+impl Listed for RunRow {
+    const ITEMS: &'static str = "Runs";
+}
+
+impl Listed for JobRow {
+    const ITEMS: &'static str = "Jobs";
+}
+
+impl Listed for MoleculeRow {
+    const ITEMS: &'static str = "Molecules";
+}
+
+/// The responses of a listing answered by [`paged`] or [`counted`]: 200 with a page of `T` and its
+/// `X-Total-Count`, 400 for an unknown parameter or a bad value. Declared here, beside the code
+/// that makes them, for the OpenAPI document (`responses(PageResponses<RunRow>, ...)`).
+pub struct PageResponses<T>(PhantomData<T>);
+
+impl<T: Listed> utoipa::IntoResponses for PageResponses<T> {
+    fn responses() -> BTreeMap<String, RefOr<utoipa::openapi::Response>> {
+        let rows = ArrayBuilder::new().items(Ref::from_schema_name(T::name()));
+        let total = HeaderBuilder::new()
+            .schema(<i64 as utoipa::PartialSchema>::schema())
+            .description(Some(format!("{} that pass the filters", T::ITEMS)))
+            .build();
+        let page = ResponseBuilder::new()
+            .description(format!("A page of {}", T::ITEMS.to_lowercase()))
+            .header(TOTAL_COUNT.as_str(), total)
+            .content(
+                "application/json",
+                ContentBuilder::new().schema(Some(rows)).build(),
+            )
+            .build();
+        let refused = ResponseBuilder::new()
+            .description("Unknown parameter or bad value")
+            .content(
+                "application/json",
+                ContentBuilder::new()
+                    .schema(Some(Ref::from_schema_name(
+                        <ErrorBody as utoipa::ToSchema>::name(),
+                    )))
+                    .build(),
+            )
+            .build();
+        BTreeMap::from([
+            ("200".to_owned(), page.into()),
+            ("400".to_owned(), refused.into()),
+        ])
     }
 }
 

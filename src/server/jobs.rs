@@ -11,7 +11,7 @@ use serde::{Deserialize, Serialize};
 use super::error::{
     whole, ApiError, ApiPath, ApiQuery, ErrorBody, JsonBody, JsonBodyRefusals, NoQuery,
 };
-use super::export::{self, counted, field, paged, PageQuery, Paged};
+use super::export::{self, counted, field, paged, PageQuery, PageResponses, Paged};
 use super::runs::MAX_SAMPLE;
 use super::{located, AppState};
 use crate::storage::{JobRow, JobSpec, JobStatus};
@@ -120,10 +120,7 @@ pub struct JobsQuery {
 /// Jobs, oldest first, 1000 a page at most (the default); `X-Total-Count` is the number that pass
 /// the filter.
 #[utoipa::path(get, path = "/api/jobs", tag = "jobs", params(JobsQuery, PageQuery),
-    responses(
-        (status = 200, body = Vec<JobRow>, description = "A page of jobs",
-            headers(("x-total-count" = i64, description = "Jobs that pass the filter"))),
-        (status = 400, body = ErrorBody, description = "Unknown parameter or bad value")))]
+    responses(PageResponses<JobRow>))]
 pub async fn list(
     State(s): State<AppState>,
     Paged { page, query: q }: Paged<JobsQuery>,

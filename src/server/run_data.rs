@@ -7,7 +7,7 @@ use axum::Json;
 use serde::Deserialize;
 
 use super::error::{ApiError, ApiPath, ApiQuery, ErrorBody, NoQuery};
-use super::export::{self, counted, field, PageQuery, Paged, Window};
+use super::export::{self, counted, field, PageQuery, PageResponses, Paged, Window};
 use super::runs::{find, MAX_SAMPLE};
 use super::AppState;
 use crate::storage::{ModeRow, MoleculeFilter, MoleculeOrder, MoleculeRow, RunRow};
@@ -56,9 +56,7 @@ impl MoleculesQuery {
 #[utoipa::path(get, path = "/api/runs/{id}/molecules", tag = "run data",
     params(("id" = i64, Path, description = "The run's id"), MoleculesQuery, PageQuery),
     responses(
-        (status = 200, body = Vec<MoleculeRow>, description = "A page of molecules",
-            headers(("x-total-count" = i64, description = "Molecules that pass the filters"))),
-        (status = 400, body = ErrorBody, description = "Unknown parameter or bad value"),
+        PageResponses<MoleculeRow>,
         (status = 404, body = ErrorBody, description = "No such run")))]
 pub async fn molecules(
     State(s): State<AppState>,

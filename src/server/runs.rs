@@ -9,7 +9,7 @@ use serde::Deserialize;
 use super::error::{
     whole, ApiError, ApiPath, ApiQuery, ErrorBody, JsonBody, JsonBodyRefusals, NoQuery,
 };
-use super::export::{paged, PageQuery, Paged};
+use super::export::{paged, PageQuery, PageResponses, Paged};
 use super::{located, AppState};
 use crate::storage::{RunFilter, RunRow, RunStatus};
 use crate::train::{Algo, Generator, RunDir, Sample, TrainConfig, TrainOverrides};
@@ -171,10 +171,7 @@ pub struct RunsQuery {
 /// Runs, oldest first, 1000 a page at most (the default); `X-Total-Count` is the number of runs that
 /// pass the filters.
 #[utoipa::path(get, path = "/api/runs", tag = "runs", params(RunsQuery, PageQuery),
-    responses(
-        (status = 200, body = Vec<RunRow>, description = "A page of runs",
-            headers(("x-total-count" = i64, description = "Runs that pass the filters"))),
-        (status = 400, body = ErrorBody, description = "Unknown parameter or bad value")))]
+    responses(PageResponses<RunRow>))]
 pub async fn list(
     State(s): State<AppState>,
     Paged { page, query: q }: Paged<RunsQuery>,
