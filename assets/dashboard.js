@@ -23,7 +23,6 @@ const METRICS = [
   ['loss', 'loss'],
   ['log_z', 'log Z (TB)'],
 ];
-const streams = {};
 let lastPanel = 0;
 
 const $ = id => document.getElementById(id);
@@ -71,7 +70,8 @@ async function refreshRuns() {
   const body = document.querySelector('#runs tbody');
   body.replaceChildren();
   for (const r of runs) {
-    series[r.id] = series[r.id] || {label: label(r), points: []};
+    series[r.id] = series[r.id] || {points: []};
+    series[r.id].label = label(r);
     const s = series[r.id], last = s.points[s.points.length - 1] || {};
     const tags = r.tags.map(t => el('span', {class: 'tag'}, t));
     const actions = el('td');
@@ -86,26 +86,32 @@ async function refreshRuns() {
       el('td', {}, typeof last.reward_median === 'number' ? last.reward_median.toFixed(3) : ''),
       el('td', {}, typeof last.modes === 'number' ? String(last.modes) : ''),
       actions));
-    if (!streams[r.id]) follow(r.id);
   }
 }
 
-function follow(id) {
-  const es = new EventSource(`/api/runs/${id}/events`);
-  streams[id] = es;
+/** Every run's progress on one connection (GET /api/events: status and metrics, no molecules),
+ * so that the page holds one stream however many runs there are; the browser resumes it with
+ * Last-Event-ID after a drop. */
+function followAll() {
+  const es = new EventSource('/api/events');
+  let pending = null;
   es.addEventListener('metrics', e => {
     const m = JSON.parse(e.data);
-    series[id].points.push(m);
-    draw();
+    (series[m.run] = series[m.run] || {label: `#${m.run}`, points: []}).points.push(m);
+    scheduleDraw();
     // The molecules panel of the run on display follows it (at most once a second).
-    if ($('modes-run').textContent === String(id) && Date.now() - lastPanel > 1000) { lastPanel = Date.now(); showModes(id); }
+    if ($('modes-run').textContent === String(m.run) && Date.now() - lastPanel > 1000) { lastPanel = Date.now(); showModes(m.run); }
   });
-  es.addEventListener('status', e => {
-    refreshRuns();
-    const s = JSON.parse(e.data).status;
-    if (['finished', 'failed', 'stopped', 'interrupted'].includes(s)) es.close();
-  });
-  es.addEventListener('mode', () => { if ($('modes-run').textContent === String(id)) showModes(id); });
+  // Status changes refresh the table once, however many arrive together (a replayed history).
+  es.addEventListener('status', () => { if (!pending) pending = setTimeout(() => { pending = null; refreshRuns(); }, 300); });
+}
+
+/** One redraw per frame, however many events came in it (a replayed history is many). */
+let drawQueued = false;
+function scheduleDraw() {
+  if (drawQueued) return;
+  drawQueued = true;
+  requestAnimationFrame(() => { drawQueued = false; draw(); });
 }
 
 function draw() {
@@ -247,5 +253,5 @@ $('proxy-upload').addEventListener('click', async () => {
 $('metric').replaceChildren(...METRICS.map(([key, text]) => el('option', {value: key}, text)));
 $('metric').addEventListener('change', draw);
 
-refreshHealth(); refreshRuns();
+refreshHealth(); refreshRuns(); followAll();
 setInterval(refreshRuns, 5000); setInterval(refreshHealth, 10000);

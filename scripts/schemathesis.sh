@@ -8,7 +8,8 @@
 #
 # The server gets the proxy weights from FRAGFLOW_PROXY (or ../shared/proxy); without them it runs
 # in its no-weights mode (503s), which the document describes too. Bounded: a fixed seed and at most
-# a few examples per operation.
+# a few examples per operation. GET /api/events is left out: it is a stream that stays open by design
+# (every run's progress), so each request would end at the timeout; tests/server.rs tests it.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
@@ -52,5 +53,6 @@ done
 "$VENV/bin/st" run "$url/api/openapi.json" \
     --checks not_a_server_error,status_code_conformance,content_type_conformance,response_schema_conformance \
     --max-examples 5 --seed 1 --request-timeout 60 --no-color \
+    --exclude-path /api/events \
     --report-dir "$tmp/report" \
     || { echo "schemathesis: failures above; the server's log:" >&2; tail -50 "$tmp/server.log" >&2; exit 1; }

@@ -157,6 +157,30 @@ async fn a_run_streams_what_the_database_holds_and_streams_resume_without_gaps()
             events[cut].0
         );
     }
+    // The progress stream of all runs: this run's status and metrics events, nothing else, each
+    // with its run; it stays open, so it is read for as many events as there are.
+    let progress: Vec<(i64, String, Value)> = events
+        .iter()
+        .filter(|e| e.1 == "status" || e.1 == "metrics")
+        .map(|(n, kind, data)| {
+            let mut data = data.clone();
+            data["run"] = json!(id);
+            (*n, kind.clone(), data)
+        })
+        .collect();
+    let progress_url = server.url("/api/events");
+    let open_stream = |after, count| {
+        let read = read_events(&client, &progress_url, after, count);
+        async move {
+            tokio::time::timeout(Duration::from_secs(30), read)
+                .await
+                .expect("the progress stream sends every event")
+        }
+    };
+    assert_eq!(open_stream(None, progress.len()).await, progress);
+    let after = progress[4].0;
+    let rest = open_stream(Some(after), progress.len() - 5).await;
+    assert_eq!(rest, progress[5..].to_vec(), "resumes after event {after}");
     // Sampling from the finished run's checkpoint.
     let samples: Vec<Value> = client
         .post(server.url(&format!("/api/runs/{id}/sample")))

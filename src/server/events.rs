@@ -1,7 +1,9 @@
-//! `GET /api/runs/{id}/events`: Server-Sent Events replayed from the database. Every event has the
-//! database id as its SSE `id`; a client that connects late first gets what it missed, and
-//! `Last-Event-ID` (or `?after=`) resumes without gaps or duplicates. The stream ends after a final
-//! status (finished, failed, stopped, interrupted).
+//! Server-Sent Events replayed from the database: `GET /api/runs/{id}/events`, everything of one run,
+//! which ends after a final status (finished, failed, stopped, interrupted); and `GET /api/events`,
+//! the progress of every run (status and metrics, no molecules) on one connection, which stays open:
+//! what a page that follows many runs needs, since a browser holds at most 6 connections to a host.
+//! Every event has the database id as its SSE `id`; a client that connects late first gets what it
+//! missed, and `Last-Event-ID` (or `?after=`) resumes without gaps or duplicates.
 
 use std::collections::VecDeque;
 use std::convert::Infallible;
@@ -43,9 +45,18 @@ impl From<StreamEvent> for Event {
     }
 }
 
+/// Which events a stream follows.
+#[derive(Debug, Clone, Copy)]
+enum Scope {
+    /// Every event of one run; the stream ends after its final status.
+    Run(i64),
+    /// The status and metrics events of every run, each with its `run`; the stream stays open.
+    Progress,
+}
+
 struct Cursor {
     state: AppState,
-    run: i64,
+    scope: Scope,
     last: i64,
     buffer: VecDeque<EventRow>,
     ending: bool,
@@ -68,6 +79,30 @@ pub async fn stream_events(
     headers: HeaderMap,
 ) -> Result<Sse<impl Stream<Item = Result<Event, Infallible>>>, ApiError> {
     super::runs::find(&s, id).await?;
+    let after = resume_point(&headers, &q)?;
+    Ok(stream(s, Scope::Run(id), after))
+}
+
+/// The progress of every run as Server-Sent Events, history first: `status` and `metrics`
+/// events (no molecules, no modes), each `data` with the event's `run` added. It stays open; a
+/// dashboard follows all its runs on this one connection.
+#[utoipa::path(get, path = "/api/events", tag = "runs",
+    params(EventsQuery,
+        ("Last-Event-ID" = Option<i64>, Header, description = "Resume after this event id")),
+    responses(
+        (status = 200, content_type = "text/event-stream", body = StreamEvent, description = "The stream of every run's status and metrics"),
+        (status = 400, body = ErrorBody, description = "Unknown parameter, or a bad Last-Event-ID")))]
+pub async fn stream_progress(
+    State(s): State<AppState>,
+    ApiQuery(q): ApiQuery<EventsQuery>,
+    headers: HeaderMap,
+) -> Result<Sse<impl Stream<Item = Result<Event, Infallible>>>, ApiError> {
+    let after = resume_point(&headers, &q)?;
+    Ok(stream(s, Scope::Progress, after))
+}
+
+/// Where a stream starts: after `Last-Event-ID`, else after `?after=`, else from the first event.
+fn resume_point(headers: &HeaderMap, q: &EventsQuery) -> Result<i64, ApiError> {
     let from_header = match headers.get("last-event-id") {
         Some(v) => Some(
             v.to_str()
@@ -77,11 +112,19 @@ pub async fn stream_events(
         ),
         None => None,
     };
+    Ok(from_header.or(q.after).unwrap_or(0).max(0))
+}
+
+fn stream(
+    state: AppState,
+    scope: Scope,
+    after: i64,
+) -> Sse<impl Stream<Item = Result<Event, Infallible>>> {
     let cursor = Cursor {
-        updates: s.events.subscribe(),
-        state: s,
-        run: id,
-        last: from_header.or(q.after).unwrap_or(0).max(0),
+        updates: state.events.subscribe(),
+        state,
+        scope,
+        last: after,
         buffer: VecDeque::new(),
         ending: false,
     };
@@ -89,18 +132,31 @@ pub async fn stream_events(
         loop {
             if let Some(e) = c.buffer.pop_front() {
                 c.last = e.id;
-                if e.kind == "status" {
-                    c.ending = serde_json::from_value::<RunStatus>(e.data["status"].clone())
-                        .is_ok_and(RunStatus::is_final);
+                let mut data = e.data;
+                match c.scope {
+                    Scope::Run(_) if e.kind == "status" => {
+                        c.ending = serde_json::from_value::<RunStatus>(data["status"].clone())
+                            .is_ok_and(RunStatus::is_final);
+                    }
+                    Scope::Run(_) => {}
+                    Scope::Progress => {
+                        if let Some(fields) = data.as_object_mut() {
+                            fields.insert("run".to_owned(), e.run.into());
+                        }
+                    }
                 }
                 let event = StreamEvent {
                     id: e.id.to_string(),
                     event: e.kind,
-                    data: e.data.to_string(),
+                    data: data.to_string(),
                 };
                 return Some((Ok(event.into()), c));
             }
-            match c.state.store.events_after(c.run, c.last, 500).await {
+            let fetched = match c.scope {
+                Scope::Run(run) => c.state.store.events_after(run, c.last, 500).await,
+                Scope::Progress => c.state.store.progress_after(c.last, 500).await,
+            };
+            match fetched {
                 Ok(rows) if !rows.is_empty() => {
                     c.ending = false;
                     c.buffer.extend(rows);
@@ -109,23 +165,21 @@ pub async fn stream_events(
                 Ok(_) if c.ending => return None,
                 Ok(_) => {}
                 Err(e) => {
-                    tracing::error!("run {} events: {e}", c.run);
+                    tracing::error!("{:?} events: {e}", c.scope);
                     return None;
                 }
             }
-            // Wait for news of this run (or poll again after a while).
+            // Wait for news of this run, or of any run (or poll again after a while).
             let wait = async {
                 loop {
-                    match c.updates.recv().await {
-                        Ok(run) if run == c.run => break,
-                        Ok(_) => continue,
-                        Err(tokio::sync::broadcast::error::RecvError::Lagged(_)) => break,
-                        Err(tokio::sync::broadcast::error::RecvError::Closed) => break,
+                    match (c.updates.recv().await, c.scope) {
+                        (Ok(run), Scope::Run(id)) if run != id => continue,
+                        _ => break,
                     }
                 }
             };
             let _ = tokio::time::timeout(Duration::from_secs(1), wait).await;
         }
     });
-    Ok(Sse::new(events).keep_alive(KeepAlive::default()))
+    Sse::new(events).keep_alive(KeepAlive::default())
 }

@@ -110,6 +110,7 @@ pub struct AppState {
         run_data::molecules,
         run_data::molecules_csv,
         events::stream_events,
+        events::stream_progress,
         jobs::create,
         jobs::list,
         jobs::get,
@@ -164,6 +165,7 @@ pub fn router(state: AppState) -> Router {
         .route("/api/runs/{id}/resume", post(runs::resume))
         .route("/api/runs/{id}/sample", post(runs::sample))
         .route("/api/runs/{id}/events", get(events::stream_events))
+        .route("/api/events", get(events::stream_progress))
         .route("/api/runs/{id}/modes", get(run_data::modes))
         .route("/api/runs/{id}/modes.csv", get(run_data::modes_csv))
         .route("/api/runs/{id}/metrics", get(run_data::metrics))

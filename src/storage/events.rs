@@ -12,6 +12,7 @@ use crate::train::NewMode;
 #[derive(Debug, Clone, Serialize)]
 pub struct EventRow {
     pub id: i64,
+    pub run: i64,
     pub kind: String,
     pub data: Value,
 }
@@ -131,23 +132,29 @@ impl Store {
 
     /// Events of a run after event id `after`, oldest first, at most `limit`.
     pub async fn events_after(&self, run: i64, after: i64, limit: i64) -> Result<Vec<EventRow>> {
-        sqlx::query(
-            "SELECT id, kind, data FROM events WHERE run_id = ? AND id > ? ORDER BY id LIMIT ?",
+        let rows = sqlx::query(
+            "SELECT id, run_id, kind, data FROM events WHERE run_id = ? AND id > ? ORDER BY id LIMIT ?",
         )
         .bind(run)
         .bind(after)
         .bind(limit)
         .fetch_all(&self.pool)
-        .await?
-        .into_iter()
-        .map(|r| {
-            Ok(EventRow {
-                id: r.get(0),
-                kind: r.get(1),
-                data: serde_json::from_str(r.get::<&str, _>(2))?,
-            })
-        })
-        .collect()
+        .await?;
+        rows.iter().map(event_row).collect()
+    }
+
+    /// The progress of every run after event id `after`: its `status` and `metrics` events (no
+    /// molecules, no modes), oldest first, at most `limit`.
+    pub async fn progress_after(&self, after: i64, limit: i64) -> Result<Vec<EventRow>> {
+        let rows = sqlx::query(
+            "SELECT id, run_id, kind, data FROM events \
+             WHERE kind IN ('status', 'metrics') AND id > ? ORDER BY id LIMIT ?",
+        )
+        .bind(after)
+        .bind(limit)
+        .fetch_all(&self.pool)
+        .await?;
+        rows.iter().map(event_row).collect()
     }
 
     /// The molecules of a run that pass `filter`, in `order`, paginated.
@@ -262,4 +269,13 @@ pub(super) async fn insert_status(
         &serde_json::json!({"status": status.as_str(), "step": step}),
     )
     .await
+}
+
+fn event_row(r: &sqlx::sqlite::SqliteRow) -> Result<EventRow> {
+    Ok(EventRow {
+        id: r.get(0),
+        run: r.get(1),
+        kind: r.get(2),
+        data: serde_json::from_str(r.get::<&str, _>(3))?,
+    })
 }

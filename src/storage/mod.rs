@@ -113,6 +113,21 @@ mod tests {
             .map(|e| e.kind)
             .collect();
         assert_eq!(kinds, ["status", "metrics", "molecule", "mode"]);
+        // The progress stream leaves molecules and modes out.
+        let progress: Vec<(i64, String)> = store
+            .progress_after(0, 100)
+            .await
+            .unwrap()
+            .into_iter()
+            .map(|e| (e.run, e.kind))
+            .collect();
+        assert_eq!(
+            progress,
+            [
+                (run.id, "status".to_owned()),
+                (run.id, "metrics".to_owned())
+            ]
+        );
         let all = MoleculeFilter::default();
         let page = |filter| store.molecules(run.id, filter, MoleculeOrder::Reward, 10, 0);
         assert_eq!(page(all).await.unwrap().len(), 1);
@@ -140,6 +155,9 @@ mod tests {
         let events = store.events_after(run.id, 4, 100).await.unwrap();
         assert_eq!(events.len(), 2);
         assert_eq!(events[1].data["status"], "finished");
+        let progress = store.progress_after(events[0].id, 100).await.unwrap();
+        assert_eq!(progress.len(), 1);
+        assert_eq!(progress[0].data["status"], "finished");
         assert_eq!(store.run(run.id).await.unwrap().unwrap().step, 1);
     }
 
