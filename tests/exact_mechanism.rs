@@ -10,33 +10,18 @@
 
 mod common;
 
-use fragflow::models::{log_reward, SehProxy};
+use fragflow::models::SehProxy;
 use fragflow::train::exact::{small_mdp, Molecules, StateSpace};
 
 const FRAGMENTS: [usize; 4] = [1, 15, 58, 65];
 const BETA: f64 = 32.0;
 const ALPHAS: [f64; 5] = [0.3, 1.0, 3.0, 10.0, 30.0];
 
-struct Analysed {
-    space: StateSpace,
-    molecules: Molecules,
-    log_reward: Vec<f64>,
-}
-
-fn analyse(proxy: &SehProxy, max_frags: usize) -> Analysed {
+fn analyse(proxy: &SehProxy, max_frags: usize) -> (StateSpace, Molecules) {
     let mdp = small_mdp(&FRAGMENTS, max_frags).unwrap();
     let space = StateSpace::enumerate(&mdp, 100_000).unwrap();
     let molecules = Molecules::score(&mdp, &space, proxy, BETA).unwrap();
-    let log_reward = molecules
-        .of_state
-        .iter()
-        .map(|m| f64::from(log_reward(m.map(|m| molecules.reward[m]), BETA)))
-        .collect();
-    Analysed {
-        space,
-        molecules,
-        log_reward,
-    }
+    (space, molecules)
 }
 
 fn proxy() -> Option<SehProxy> {
@@ -55,11 +40,8 @@ fn pcl_optimum_is_construction_orders_times_the_tempered_reward_and_decoupling_v
 ) {
     let Some(proxy) = proxy() else { return };
     for (max_frags, states) in [(2, 261), (3, 32_517)] {
-        let Analysed {
-            space,
-            molecules,
-            log_reward,
-        } = analyse(&proxy, max_frags);
+        let (space, molecules) = analyse(&proxy, max_frags);
+        let log_reward = &molecules.log_reward;
         assert_eq!(space.len(), states);
         let orders = space.construction_orders();
         let terminals: Vec<usize> = (0..space.len()).filter(|&i| space.is_terminal(i)).collect();
@@ -70,7 +52,7 @@ fn pcl_optimum_is_construction_orders_times_the_tempered_reward_and_decoupling_v
             molecules.target.len()
         );
         for alpha in ALPHAS {
-            let (pcl, _) = space.soft_optimal_policy(&log_reward, alpha, false);
+            let (pcl, _) = space.soft_optimal_policy(log_reward, alpha, false);
             let made = space.terminal_distribution(&pcl);
             let weight = |i: usize| orders[i].ln() + log_reward[i] / alpha;
             let max = terminals
@@ -87,9 +69,9 @@ fn pcl_optimum_is_construction_orders_times_the_tempered_reward_and_decoupling_v
                 );
             }
 
-            let (decoupled, _) = space.soft_optimal_policy(&log_reward, alpha, true);
-            let coupled = space.profile(&pcl, &molecules, &log_reward);
-            let decoupled = space.profile(&decoupled, &molecules, &log_reward);
+            let (decoupled, _) = space.soft_optimal_policy(log_reward, alpha, true);
+            let coupled = space.profile(&pcl, &molecules, log_reward);
+            let decoupled = space.profile(&decoupled, &molecules, log_reward);
             for profile in [&coupled, &decoupled] {
                 assert!((profile.sizes.iter().sum::<f64>() - 1.0).abs() < 1e-9);
                 assert_eq!(profile.sizes.len(), max_frags);
@@ -104,8 +86,8 @@ fn pcl_optimum_is_construction_orders_times_the_tempered_reward_and_decoupling_v
 
         // TB's fixed point targets e^ℓ per graph: over labelled trees it is within the small
         // parent-count bias of the module documentation, whatever n(x).
-        let (tb, _) = space.trajectory_balance_policy(&log_reward);
-        let tb = space.profile(&tb, &molecules, &log_reward);
+        let (tb, _) = space.trajectory_balance_policy(log_reward);
+        let tb = space.profile(&tb, &molecules, log_reward);
         assert!(
             tb.total_variation_trees < 0.02,
             "max {max_frags}: TB TV over trees {}",

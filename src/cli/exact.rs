@@ -7,7 +7,6 @@ use std::fmt::Write as _;
 use std::path::PathBuf;
 
 use anyhow::Context;
-use fragflow::models::log_reward;
 use fragflow::train::exact::{small_mdp, Molecules, PolicyProfile, StateSpace};
 use fragflow::train::TrainConfig;
 
@@ -71,12 +70,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         stage.set_message(format!(
             "at most {max_frags} fragments: the optimal policies"
         ));
-        let log_r: Vec<f64> = (0..space.len())
-            .map(|i| match molecules.of_state[i] {
-                Some(m) => f64::from(log_reward(Some(molecules.reward[m]), beta)),
-                None => f64::from(log_reward(None, beta)),
-            })
-            .collect();
+        let log_r = &molecules.log_reward;
         let terminals = (0..space.len()).filter(|&i| space.is_terminal(i)).count();
         let _ = writeln!(
             md,
@@ -90,18 +84,18 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             "| policy | α |{sizes} mean size | ln \\|A(s)\\| | TV | TV (trees) | E[r] |\n|---|---|{}---|---|---|---|---|",
             "---|".repeat(max_frags)
         );
-        let (tb, _) = space.trajectory_balance_policy(&log_r);
+        let (tb, _) = space.trajectory_balance_policy(log_r);
         row(&mut md, "target", "", &molecules.target_profile(&space));
-        row(&mut md, "TB", "", &space.profile(&tb, &molecules, &log_r));
+        row(&mut md, "TB", "", &space.profile(&tb, &molecules, log_r));
         for decoupled in [false, true] {
             for &alpha in &args.alpha {
-                let (policy, _) = space.soft_optimal_policy(&log_r, alpha, decoupled);
+                let (policy, _) = space.soft_optimal_policy(log_r, alpha, decoupled);
                 let name = if decoupled { "decoupled PCL" } else { "PCL" };
                 row(
                     &mut md,
                     name,
                     &alpha.to_string(),
-                    &space.profile(&policy, &molecules, &log_r),
+                    &space.profile(&policy, &molecules, log_r),
                 );
             }
         }

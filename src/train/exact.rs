@@ -35,7 +35,7 @@ use crate::chem::ChemError;
 use crate::env::{
     num_parents, temperature_divisor, Action, EnvError, FragmentMdp, MoleculeBuilder, State,
 };
-use crate::models::{ProxyGraph, SehProxy};
+use crate::models::{log_reward, ProxyGraph, SehProxy};
 use crate::scoring::{score_prepared, Prepared};
 
 /// Every state reachable from the empty tree, with its legal actions and their successors.
@@ -274,6 +274,9 @@ pub struct Molecules {
     pub of_state: Vec<Option<usize>>,
     pub reward: Vec<f64>,
     pub target: Vec<f64>,
+    /// Per state, ℓ as training has it ([`log_reward`]): β ln r of its molecule, the illegal
+    /// reward where it makes none (the value the DP uses where Stop is legal).
+    pub log_reward: Vec<f64>,
 }
 
 impl Molecules {
@@ -282,7 +285,7 @@ impl Molecules {
     pub fn new(scored: &[Option<(String, f64)>], beta: f64) -> Molecules {
         let mut index: HashMap<&str, usize> = HashMap::new();
         let mut reward = Vec::new();
-        let of_state = scored
+        let of_state: Vec<Option<usize>> = scored
             .iter()
             .map(|s| {
                 s.as_ref().map(|(smiles, r)| {
@@ -293,6 +296,10 @@ impl Molecules {
                 })
             })
             .collect();
+        let log_reward = of_state
+            .iter()
+            .map(|m: &Option<usize>| f64::from(log_reward(m.map(|m| reward[m]), beta)))
+            .collect();
         let log: Vec<f64> = reward.iter().map(|r: &f64| beta * r.ln()).collect();
         let max = log.iter().copied().fold(f64::NEG_INFINITY, f64::max);
         let weights: Vec<f64> = log.iter().map(|l| (l - max).exp()).collect();
@@ -301,6 +308,7 @@ impl Molecules {
             of_state,
             reward,
             target: weights.iter().map(|w| w / z).collect(),
+            log_reward,
         }
     }
 }
