@@ -36,7 +36,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         max_concurrent_jobs: 1,
         max_queued_runs: 4,
         threads: 1,
-        device: args.proxy.device(),
+        device: args.proxy.device()?,
         token: None,
         proxy: Ok(args.proxy.weights()?),
         proxy_cache: default_cache_path(),

@@ -7,7 +7,9 @@ use std::path::{Path, PathBuf};
 use anyhow::Context;
 use fragflow::env::{FragmentMdp, PolicyBatch, State, Trajectory};
 use fragflow::models::objectives::TrajectoryBatch;
-use fragflow::models::{log_reward, ActionCategorical, GraphTransformerGfn};
+use fragflow::models::{
+    log_reward, ActionCategorical, GraphTransformerConfig, GraphTransformerGfn, Precision,
+};
 use fragflow::train::{Algo, Iteration, RunDir, TrainConfig, TrainOverrides, Trainer};
 use serde_json::{json, Value};
 use tch::nn::VarStore;
@@ -49,6 +51,10 @@ pub struct Args {
     /// hardly any state repeats.
     #[arg(long, value_name = "RUN_DIR", conflicts_with_all = ["algo", "decoupled", "alpha", "batch_size"])]
     from_checkpoint: Option<PathBuf>,
+    /// The policy network's matrix products: fp32, or bf16 (then fp32 is timed too, first, for the
+    /// comparison).
+    #[arg(long, value_enum, default_value_t = Precision::Fp32)]
+    precision: Precision,
     #[command(flatten)]
     proxy: ProxyArgs,
 }
@@ -112,6 +118,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             seed: Some(args.seed),
             threads: Some(threads),
             pipeline: Some(args.pipeline),
+            precision: Some(args.precision),
             ..TrainOverrides::default()
         })
         .build()
@@ -227,7 +234,7 @@ fn trajectory_json(mdp: &FragmentMdp, t: &Trajectory, smiles: &str, log_reward: 
 }
 
 /// Log-probabilities of the first timed batch's actions under the initial weights, for the
-/// reference's cross-check.
+/// reference's cross-check: in float32, the reference's arithmetic, whatever the timed precision.
 fn initial_log_probs(
     config: &TrainConfig,
     mdp: &FragmentMdp,
@@ -235,7 +242,11 @@ fn initial_log_probs(
     trajectories: &[Trajectory],
 ) -> anyhow::Result<(Vec<f32>, f64)> {
     let mut vars = VarStore::new(tch::Device::Cpu);
-    let net = GraphTransformerGfn::with_config(&vars.root(), config.network());
+    let network = GraphTransformerConfig {
+        precision: Precision::Fp32,
+        ..config.network()
+    };
+    let net = GraphTransformerGfn::with_config(&vars.root(), network);
     vars.load(weights)?;
     let batch = TrajectoryBatch::new(trajectories, vec![0.0; trajectories.len()]);
     let pb = PolicyBatch::new(mdp, &batch.states);

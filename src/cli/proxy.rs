@@ -1,8 +1,10 @@
-//! The options every command that scores molecules shares: where the proxy weights are, and threads.
+//! The options every command that scores molecules shares: where the proxy weights are, threads,
+//! and the device.
 
 use std::path::PathBuf;
 
 use anyhow::Context;
+use fragflow::device::DeviceChoice;
 use fragflow::models::{default_cache_path, locate_weights, ProxySource, SehProxy, ORIGINAL_URL};
 use tch::Device;
 
@@ -15,9 +17,10 @@ pub struct ProxyArgs {
     /// libtorch intra-op threads (1 avoids spin-waiting threads collapsing on a loaded machine).
     #[arg(long, default_value_t = 1)]
     pub threads: usize,
-    /// Compute on CUDA (the proxy, training, sampling) when a GPU is available.
-    #[arg(long)]
-    pub cuda: bool,
+    /// Where the proxy, training and sampling compute: cpu, cuda (the first GPU), cuda:N, or auto
+    /// (the first GPU when libtorch sees one, else the CPU). A GPU that is not there is an error.
+    #[arg(long, env = "FRAGFLOW_DEVICE", default_value_t = DeviceChoice::Cpu)]
+    pub device: DeviceChoice,
 }
 
 impl ProxyArgs {
@@ -31,20 +34,17 @@ impl ProxyArgs {
         Ok(source.path().to_owned())
     }
 
-    /// Where the proxy (and what trains or samples beside it) computes: the first GPU with
-    /// `--cuda` when libtorch sees one, else the CPU.
-    pub fn device(&self) -> Device {
-        if self.cuda {
-            Device::cuda_if_available()
-        } else {
-            Device::Cpu
-        }
+    /// Where the proxy (and what trains or samples beside it) computes, checked against this
+    /// machine.
+    pub fn device(&self) -> anyhow::Result<Device> {
+        Ok(self.device.resolve()?)
     }
 
     pub fn load(&self) -> anyhow::Result<SehProxy> {
         tch::set_num_threads(self.threads.max(1) as i32);
+        let device = self.device()?;
         let path = self.weights()?;
-        SehProxy::load(&path, self.device())
+        SehProxy::load(&path, device)
             .with_context(|| format!("loading the sEH proxy from {}", path.display()))
     }
 }

@@ -4,6 +4,7 @@ use std::io::{BufWriter, Write};
 use std::path::PathBuf;
 
 use anyhow::Context;
+use fragflow::models::Precision;
 use fragflow::train::{Generator, RunDir};
 
 use super::proxy::ProxyArgs;
@@ -21,6 +22,9 @@ pub struct Args {
     /// Output file (default: stdout).
     #[arg(long)]
     out: Option<PathBuf>,
+    /// The sampling network's matrix products (default: the run's own precision).
+    #[arg(long, value_enum)]
+    precision: Option<Precision>,
     #[command(flatten)]
     proxy: ProxyArgs,
 }
@@ -29,8 +33,9 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     anyhow::ensure!(args.n >= 1, "-n must be at least 1");
     let proxy = args.proxy.load()?;
     tch::set_num_threads(args.proxy.threads.max(1) as i32);
-    let generator = Generator::from_checkpoint(&RunDir::new(&args.checkpoint), proxy.device())
-        .with_context(|| format!("loading the run in {}", args.checkpoint.display()))?;
+    let generator =
+        Generator::from_checkpoint(&RunDir::new(&args.checkpoint), proxy.device(), args.precision)
+            .with_context(|| format!("loading the run in {}", args.checkpoint.display()))?;
     let samples = generator.generate(args.n, args.seed, &proxy);
     let mut out: Box<dyn Write> = match &args.out {
         Some(path) => Box::new(BufWriter::new(

@@ -81,9 +81,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         .with_writer(std::io::stderr)
         .init();
     tch::set_num_threads(args.proxy.threads.max(1) as i32);
-    if args.proxy.cuda && args.proxy.device() == tch::Device::Cpu {
-        tracing::warn!("--cuda: libtorch sees no GPU; runs, jobs and samples compute on the CPU");
-    }
+    let device = args.proxy.device()?;
     // Without weights the service still starts: it says what is missing and takes an upload.
     let proxy = args.proxy.weights().map_err(|e| format!("{e:#}"));
     let config = ServeConfig {
@@ -94,7 +92,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         max_concurrent_jobs: args.max_concurrent_jobs,
         max_queued_runs: args.max_queued_runs,
         threads: args.proxy.threads.max(1),
-        device: args.proxy.device(),
+        device,
         token: args.token,
         proxy,
         proxy_cache: default_cache_path(),

@@ -12,6 +12,7 @@ use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
 use anyhow::{bail, Context};
+use fragflow::device::DeviceChoice;
 use fragflow::study::{
     compatible, Invocation, PlannedRun, RunStatus, Study, StudyRecord, StudyRun,
 };
@@ -71,6 +72,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         )
     })?;
     // Resolve (and if need be download) the proxy once, not in every child.
+    args.proxy.device()?;
     let weights = args.proxy.weights()?;
 
     let mut record = StudyRecord::read(&out)
@@ -170,7 +172,14 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         while running.len() < jobs && !stop.is_set() {
             let Some(job) = queue.pop_front() else { break };
             let planned = &study.runs[job.index];
-            let child = spawn(&out, planned, job.resume, study.checkpoint_every, &weights)?;
+            let child = spawn(
+                &out,
+                planned,
+                job.resume,
+                study.checkpoint_every,
+                &weights,
+                args.proxy.device,
+            )?;
             say(format!(
                 "{} {} (log: {})",
                 if job.resume { "resuming" } else { "starting" },
@@ -297,6 +306,7 @@ fn spawn(
     resume: bool,
     checkpoint_every: usize,
     weights: &Path,
+    device: DeviceChoice,
 ) -> anyhow::Result<Child> {
     let dir = out.join(&planned.name);
     std::fs::create_dir_all(&dir).with_context(|| format!("creating {}", dir.display()))?;
@@ -314,6 +324,7 @@ fn spawn(
     command
         .args(["--threads", &planned.config.threads.max(1).to_string()])
         .args(["--checkpoint-every", &checkpoint_every.to_string()])
+        .args(["--device", &device.to_string()])
         .arg("--proxy")
         .arg(weights);
     let log = std::fs::OpenOptions::new()

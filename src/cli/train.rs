@@ -4,6 +4,7 @@ use std::io::{BufWriter, Write};
 use std::path::PathBuf;
 
 use anyhow::Context;
+use fragflow::models::Precision;
 use fragflow::train::{
     Algo, Driver, DriverError, Iteration, Outcome, RunDir, Sink, TrainConfig, TrainOverrides,
 };
@@ -35,12 +36,16 @@ pub struct Args {
     /// staler; off by default).
     #[arg(long)]
     pipeline: bool,
+    /// The policy network's matrix products: fp32, or bf16 (bfloat16 on AMX or tensor cores; float32
+    /// master weights, optimiser, log-probabilities and losses).
+    #[arg(long, value_enum)]
+    precision: Option<Precision>,
     /// Run directory: config.toml, metrics.jsonl, samples.jsonl, modes.jsonl, checkpoints.
     #[arg(long, default_value = "runs/train")]
     out: PathBuf,
     /// Continue the run in this directory from its last checkpoint (its config.toml; --steps may
     /// raise the total).
-    #[arg(long, conflicts_with_all = ["config", "algo", "decoupled", "alpha", "seed", "batch_size", "pipeline"])]
+    #[arg(long, conflicts_with_all = ["config", "algo", "decoupled", "alpha", "seed", "batch_size", "pipeline", "precision"])]
     resume: Option<PathBuf>,
     /// Save a checkpoint every this many steps (and at the end).
     #[arg(long, default_value_t = 100)]
@@ -50,6 +55,8 @@ pub struct Args {
 }
 
 pub fn run(args: Args) -> anyhow::Result<()> {
+    // A device that is not there fails before anything is written.
+    args.proxy.device()?;
     let (config, dir) = match &args.resume {
         Some(path) => {
             let dir = RunDir::new(path);
@@ -191,6 +198,7 @@ fn configure(args: &Args) -> anyhow::Result<TrainConfig> {
         steps: args.steps,
         seed: args.seed,
         batch_size: args.batch_size,
+        precision: args.precision,
         threads: Some(args.proxy.threads),
         ..TrainOverrides::default()
     };

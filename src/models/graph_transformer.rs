@@ -15,6 +15,7 @@
 use tch::nn::{self, Module};
 use tch::{Device, Kind, Tensor};
 
+use super::precision::{Precision, Rows};
 use super::scatter::{place_into, sum_into};
 use crate::env::{PolicyBatch, COND_DIM, EDGE_FEATURES, MAX_STEMS, NODE_FEATURES, NUM_FRAGMENTS};
 
@@ -33,6 +34,8 @@ pub struct GraphTransformerConfig {
     /// requirement, and the spec) builds it with one; PyG 2.3 (the release of the torch 1.13 its
     /// run instructions name) without (`GENConv(bias=False)`): the paper's code has run with both.
     pub genconv_bias: bool,
+    /// The arithmetic of the trunk's matrix products (the heads are always float32).
+    pub precision: Precision,
 }
 
 impl Default for GraphTransformerConfig {
@@ -42,6 +45,7 @@ impl Default for GraphTransformerConfig {
             num_layers: NUM_LAYERS,
             num_heads: NUM_HEADS,
             genconv_bias: true,
+            precision: Precision::Fp32,
         }
     }
 }
@@ -65,7 +69,21 @@ impl Mlp {
         Mlp { layers }
     }
 
-    fn forward(&self, x: &Tensor) -> Tensor {
+    /// The MLP with its products in `precision`: in bf16 the input is converted once, the hidden
+    /// activations stay bfloat16, and the output returns to float32.
+    fn forward(&self, x: &Tensor, precision: Precision) -> Tensor {
+        if precision == Precision::Bf16 {
+            let last = self.layers.len() - 1;
+            let rows = self.layers.iter().enumerate().fold(Rows::new(x), |x, (i, l)| {
+                let y = x.linear(l);
+                if i < last {
+                    y.leaky_relu_()
+                } else {
+                    y
+                }
+            });
+            return rows.to_float();
+        }
         let last = self.layers.len() - 1;
         self.layers
             .iter()
@@ -149,6 +167,7 @@ pub struct GraphTransformerGfn {
     log_z: Mlp,
     num_emb: i64,
     num_heads: i64,
+    precision: Precision,
     device: Device,
 }
 
@@ -195,6 +214,7 @@ impl GraphTransformerGfn {
             ),
             num_emb: d,
             num_heads: config.num_heads,
+            precision: config.precision,
             device: p.device(),
         }
     }
@@ -204,10 +224,39 @@ impl GraphTransformerGfn {
         self.x_mlp.layers[0].ws.kind()
     }
 
+    /// y = x Wᵀ + b of a trunk layer, in the network's precision (the result in float32).
+    fn linear(&self, layer: &nn::Linear, x: &Tensor) -> Tensor {
+        match self.precision {
+            Precision::Fp32 => layer.forward(x),
+            Precision::Bf16 => Rows::new(x).linear(layer).to_float(),
+        }
+    }
+
+    /// GENConv's a = W_g (h + m) + b_g, then [h, a] through TransformerConv's four projections:
+    /// query, key, value and skip, each (rows, H·C). In bf16 the four are one product.
+    fn projections(&self, layer: &Layer, h: &Tensor, m: &Tensor) -> [Tensor; 4] {
+        match self.precision {
+            Precision::Fp32 => {
+                let a = layer.gen.forward(&(h + m));
+                let z = Tensor::cat(&[h, &a], 1);
+                [&layer.q, &layer.k, &layer.v, &layer.skip].map(|l| l.forward(&z))
+            }
+            Precision::Bf16 => {
+                let z = Rows::new(h).cat(&Rows::new(&(h + m)).linear(&layer.gen));
+                let all = z
+                    .linears(&[&layer.q, &layer.k, &layer.v, &layer.skip])
+                    .to_float();
+                let hc = self.num_heads * self.num_emb;
+                [0, 1, 2, 3].map(|i| all.narrow(1, i * hc, hc))
+            }
+        }
+    }
+
     /// The logits of every state of the batch, in the precision of the network's weights (float32
-    /// unless the variables were converted).
+    /// unless the variables were converted); in bf16 the trunk's products in bfloat16.
     pub fn forward(&self, batch: &PolicyBatch) -> PolicyOutput {
         let (dev, kind) = (self.device, self.kind());
+        let p = self.precision;
         let d = self.num_emb;
         let g = Graph::new(batch, d, (kind, dev));
         let (n, b) = (g.num_nodes, g.num_graphs);
@@ -219,8 +268,8 @@ impl GraphTransformerGfn {
             .to_device(dev)
             .to_kind(kind)
             .view([b, COND_DIM as i64]);
-        let c = self.c_mlp.forward(&cond);
-        let mut o = Tensor::cat(&[self.x_mlp.forward(&x), c.shallow_clone()], 0);
+        let c = self.c_mlp.forward(&cond, p);
+        let mut o = Tensor::cat(&[self.x_mlp.forward(&x, p), c.shallow_clone()], 0);
         let e_table = self.edge_table((kind, dev));
         let e_pairs = e_table.index_select(0, &g.class);
         let e_loops = g.loop_mix.matmul(&e_table);
@@ -228,7 +277,7 @@ impl GraphTransformerGfn {
         let films: Vec<Tensor> = self
             .layers
             .iter()
-            .map(|layer| layer.film.forward(&c).index_select(0, &g.aug_batch))
+            .map(|layer| self.linear(&layer.film, &c).index_select(0, &g.aug_batch))
             .collect();
         for (layer, s) in self.layers.iter().zip(&films) {
             let h = g.layer_norm(&o);
@@ -237,12 +286,10 @@ impl GraphTransformerGfn {
             let aggregated = sum_into(&[n + b, d], 0, &g.dst, &messages)
                 + (&h + &e_loops).relu()
                 + &g.message_eps;
-            let a = layer.gen.forward(&(&h + aggregated));
-            let z = Tensor::cat(&[h, a], 1);
-            let t = self.attention(layer, &z, &e_table, &g);
-            let l = layer.out.forward(&t);
+            let t = self.attention(layer, self.projections(layer, &h, &aggregated), &e_table, &g);
+            let l = self.linear(&layer.out, &t);
             o = o + l * s.narrow(1, 0, d) + s.narrow(1, d, d);
-            o = &o + layer.ff.forward(&g.layer_norm(&o));
+            o = &o + layer.ff.forward(&g.layer_norm(&o), p);
         }
         let n_emb = o.narrow(0, 0, n);
         let node_mean = sum_into(&[b, d], 0, &g.batch, &n_emb) * &g.inv_graph_size;
@@ -258,7 +305,7 @@ impl GraphTransformerGfn {
             stop: self.stop.forward(&g_emb),
             add_node: self.add_node.forward(&n_emb),
             set_edge_attr: self.set_edge_attr.forward(&edge_emb),
-            log_z: self.log_z.forward(&cond),
+            log_z: self.log_z.forward(&cond, Precision::Fp32),
             graph_out: self.graph_out.forward(&g_emb),
         }
     }
@@ -282,7 +329,7 @@ impl GraphTransformerGfn {
             &Tensor::from_slice(&[0i64]).to_device(dev),
             1.0,
         );
-        Tensor::cat(&[self.e_mlp.forward(&one_hot), e_p], 0)
+        Tensor::cat(&[self.e_mlp.forward(&one_hot, Precision::Fp32), e_p], 0)
     }
 
     /// TransformerConv(2D → 2 × D, edge_dim D, concat, root weight): per head,
@@ -293,18 +340,20 @@ impl GraphTransformerGfn {
     /// or a self-loop's mean of classes): ⟨q_k, ê_kj⟩ = Σ_g w_kjg ⟨q_k, ê_g⟩ and
     /// Σ_j α_kj ê_kj = Σ_g (Σ_j α_kj w_kjg) ê_g. Nothing of width H·C is gathered per edge, and the
     /// attention tensors are head-major, (H, …), so that every product is a plain batched GEMM.
-    fn attention(&self, layer: &Layer, z: &Tensor, e_table: &Tensor, g: &Graph) -> Tensor {
+    fn attention(
+        &self,
+        layer: &Layer,
+        [q, k, v, skip]: [Tensor; 4],
+        e_table: &Tensor,
+        g: &Graph,
+    ) -> Tensor {
         let (h, c) = (self.num_heads, self.num_emb);
         let (b, s, rows) = (g.num_graphs, g.slots, g.num_nodes + g.num_graphs);
         let heads = |t: Tensor| t.view([rows, h, c]).transpose(0, 1);
-        let q = heads(layer.q.forward(z));
+        let q = heads(q);
         // (H · B, S, C): each graph's rows in its slots, zeros elsewhere.
         let dense = |t: &Tensor| place_into(0.0, &[h, b * s, c], 1, &g.slot, t).view([h * b, s, c]);
-        let (qd, kd, vd) = (
-            dense(&q),
-            dense(&heads(layer.k.forward(z))),
-            dense(&heads(layer.v.forward(z))),
-        );
+        let (qd, kd, vd) = (dense(&q), dense(&heads(k)), dense(&heads(v)));
         // ê_g per head: (H, G, C).
         let e_hat = layer
             .edge
@@ -340,7 +389,7 @@ impl GraphTransformerGfn {
         (node_part + edge_part)
             .transpose(0, 1)
             .reshape([rows, h * c])
-            + layer.skip.forward(z)
+            + skip
     }
 }
 
@@ -629,12 +678,12 @@ mod tests {
         let real = |v: &[f32]| Tensor::from_slice(v).to_kind(kind);
         let x = real(&batch.x).view([n, NODE_FEATURES as i64]);
         let cond = real(&batch.cond).view([b, COND_DIM as i64]);
-        let c_emb = net.c_mlp.forward(&cond);
-        let mut o = Tensor::cat(&[net.x_mlp.forward(&x), c_emb.shallow_clone()], 0);
+        let c_emb = net.c_mlp.forward(&cond, Precision::Fp32);
+        let mut o = Tensor::cat(&[net.x_mlp.forward(&x, Precision::Fp32), c_emb.shallow_clone()], 0);
         let e2 = batch.edge_index.len() / 2;
         let tree = if e2 > 0 {
             net.e_mlp
-                .forward(&real(&batch.edge_attr).view([e2 as i64, -1]))
+                .forward(&real(&batch.edge_attr).view([e2 as i64, -1]), Precision::Fp32)
         } else {
             Tensor::zeros([0, d], (kind, Device::Cpu))
         };
@@ -724,7 +773,7 @@ mod tests {
                 + layer.skip.forward(&z);
             let s = layer.film.forward(&film_c);
             o = o + layer.out.forward(&t) * s.narrow(1, 0, d) + s.narrow(1, d, d);
-            o = &o + layer.ff.forward(&layer_norm(&o));
+            o = &o + layer.ff.forward(&layer_norm(&o), Precision::Fp32);
         }
         let n_emb = o.narrow(0, 0, n);
         let node_mean = Tensor::stack(
@@ -753,7 +802,7 @@ mod tests {
             stop: net.stop.forward(&g_emb),
             add_node: net.add_node.forward(&n_emb),
             set_edge_attr: net.set_edge_attr.forward(&edge_emb),
-            log_z: net.log_z.forward(&cond),
+            log_z: net.log_z.forward(&cond, Precision::Fp32),
             graph_out: net.graph_out.forward(&g_emb),
         }
     }

@@ -50,7 +50,7 @@ pub struct ServeConfig {
     pub max_queued_runs: usize,
     /// libtorch's intra-op threads, process-wide (set once by `fragflow serve`; runs record it).
     pub threads: usize,
-    /// Where runs, jobs and samples compute (`serve --cuda`: the GPU when there is one).
+    /// Where runs, jobs and samples compute (`serve --device`).
     pub device: tch::Device,
     /// Required as `Authorization: Bearer` on mutating requests when set.
     pub token: Option<String>,
@@ -224,7 +224,7 @@ pub struct Health {
     pub status: String,
     pub version: String,
     pub runs: i64,
-    /// Where runs, jobs and samples compute: `cpu`, or `cuda:N` (`serve --cuda`).
+    /// Where runs, jobs and samples compute: `cpu`, or `cuda:N` (`serve --device`).
     pub device: String,
     /// The sEH proxy weights: ready, or missing with the reason and the fix.
     pub proxy: ProxyStatus,
@@ -242,18 +242,11 @@ async fn health(
         status: "ok".into(),
         version: env!("CARGO_PKG_VERSION").into(),
         runs: s.store.count_runs(&Default::default()).await?,
-        device: device_name(s.config.device),
+        device: crate::device::device_name(s.config.device),
         proxy: s.proxy.status(),
     }))
 }
 
-/// A device as users write it (`cpu`, `cuda:0`).
-fn device_name(device: tch::Device) -> String {
-    match device {
-        tch::Device::Cuda(n) => format!("cuda:{n}"),
-        other => format!("{other:?}").to_lowercase(),
-    }
-}
 
 async fn openapi(ApiQuery(_no_query): ApiQuery<NoQuery>) -> Json<utoipa::openapi::OpenApi> {
     Json(ApiDoc::openapi())

@@ -12,6 +12,7 @@ use super::error::{
 use super::export::{paged, PageQuery, PageResponses, Paged};
 use super::{located, AppState};
 use crate::storage::{RunFilter, RunRow, RunStatus};
+use crate::models::Precision;
 use crate::train::{Algo, Generator, RunDir, Sample, TrainConfig, TrainOverrides};
 
 /// Most steps a run may ask for, and most trajectories per batch.
@@ -60,6 +61,9 @@ pub struct RunRequest {
     /// GENConv's linear layer with its bias (PyG 2.0.3) or without (PyG 2.3); see the training
     /// config's `genconv_bias`.
     pub genconv_bias: Option<bool>,
+    /// The policy network's matrix products: `fp32` (default) or `bf16` (see the training config's
+    /// `precision`).
+    pub precision: Option<Precision>,
 }
 
 impl RunRequest {
@@ -88,6 +92,7 @@ impl RunRequest {
             mode_threshold: self.mode_threshold,
             max_frags: self.max_frags,
             genconv_bias: self.genconv_bias,
+            precision: self.precision,
             threads: Some(threads),
             ..TrainOverrides::default()
         }
@@ -369,7 +374,7 @@ pub async fn sample(
     let samples = tokio::task::spawn_blocking(move || -> anyhow::Result<Vec<Sample>> {
         let _permit = permit;
         let proxy = crate::models::SehProxy::load(&proxy, device)?;
-        let generator = Generator::from_checkpoint(&dir, device)?;
+        let generator = Generator::from_checkpoint(&dir, device, None)?;
         Ok(generator.generate(req.n, req.seed, &proxy))
     })
     .await

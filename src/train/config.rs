@@ -5,7 +5,7 @@
 use serde::{Deserialize, Serialize};
 
 use crate::models::objectives::{Objective, SqlConfig};
-use crate::models::GraphTransformerConfig;
+use crate::models::{GraphTransformerConfig, Precision};
 
 /// Which objective trains the network.
 #[derive(
@@ -80,6 +80,9 @@ pub struct TrainConfig {
     /// Sample the next batch on a second thread while the current one is learned (samples one
     /// update staler). Resuming such a run is not bit-identical to running it through.
     pub pipeline: bool,
+    /// The policy network's matrix products in float32 or bfloat16 (models::precision); master
+    /// weights, optimiser state, log-probabilities and losses are float32 either way.
+    pub precision: Precision,
 }
 
 impl Default for TrainConfig {
@@ -108,6 +111,7 @@ impl Default for TrainConfig {
             threads: 1,
             pipeline: false,
             learn_chunk_states: 512,
+            precision: Precision::Fp32,
         }
     }
 }
@@ -154,6 +158,7 @@ pub struct TrainOverrides {
     pub threads: Option<usize>,
     pub learn_chunk_states: Option<usize>,
     pub pipeline: Option<bool>,
+    pub precision: Option<Precision>,
 }
 
 /// Expands `$apply!(every key of TrainConfig)`: the one list of keys the overrides go through, so a
@@ -184,7 +189,8 @@ macro_rules! with_every_key {
             mode_similarity,
             threads,
             learn_chunk_states,
-            pipeline
+            pipeline,
+            precision
         )
     };
 }
@@ -340,6 +346,7 @@ impl TrainConfig {
     pub fn network(&self) -> GraphTransformerConfig {
         GraphTransformerConfig {
             genconv_bias: self.genconv_bias,
+            precision: self.precision,
             ..GraphTransformerConfig::default()
         }
     }

@@ -8,7 +8,7 @@ use tch::Device;
 use super::score::score_trajectories;
 use super::{sample_trajectories, Algo, RunDir, Sample, TrainConfig, TrainError};
 use crate::env::{EnvError, FragmentMdp, MoleculeBuilder, Trajectory};
-use crate::models::{GraphTransformerGfn, SehProxy};
+use crate::models::{GraphTransformerGfn, Precision, SehProxy};
 
 /// A run's sampling model, ready to generate.
 pub struct Generator {
@@ -22,12 +22,18 @@ pub struct Generator {
 }
 
 impl Generator {
-    /// Loads the run's config and the sampling model of its last checkpoint.
-    pub fn from_checkpoint(dir: &RunDir, device: Device) -> Result<Self, TrainError> {
+    /// Loads the run's config and the sampling model of its last checkpoint, on `device`, with its
+    /// matrix products in `precision` (default: the run's).
+    pub fn from_checkpoint(
+        dir: &RunDir,
+        device: Device,
+        precision: Option<Precision>,
+    ) -> Result<Self, TrainError> {
         let step = dir
             .checkpoint_step()
             .ok_or_else(|| TrainError::Io(format!("no checkpoint in {}", dir.path().display())))?;
-        let config = dir.read_config()?;
+        let mut config = dir.read_config()?;
+        config.precision = precision.unwrap_or(config.precision);
         let mdp = FragmentMdp::bengio2021().with_max_frags(config.max_frags)?;
         let mut vars = VarStore::new(device);
         let net = GraphTransformerGfn::with_config(&vars.root(), config.network());
