@@ -6,7 +6,7 @@
 use std::fmt;
 use std::str::FromStr;
 
-use tch::{Cuda, Device};
+use tch::{Cuda, Device, Tensor};
 
 /// A device as asked for, before it is checked against the machine.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
@@ -89,6 +89,11 @@ impl DeviceChoice {
         };
         self.resolve_with(count)
     }
+}
+
+/// The tensor's values in host memory, where Rust reads them (no copy for a CPU tensor).
+pub fn to_host(t: &Tensor) -> Tensor {
+    t.to_device(Device::Cpu)
 }
 
 /// A device as users write it (`cpu`, `cuda:0`).

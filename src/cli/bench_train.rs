@@ -5,6 +5,7 @@
 use std::path::{Path, PathBuf};
 
 use anyhow::Context;
+use fragflow::device::to_host;
 use fragflow::env::{FragmentMdp, PolicyBatch, State, Trajectory};
 use fragflow::models::objectives::TrajectoryBatch;
 use fragflow::models::{
@@ -118,12 +119,66 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             seed: Some(args.seed),
             threads: Some(threads),
             pipeline: Some(args.pipeline),
-            precision: Some(args.precision),
             ..TrainOverrides::default()
         })
         .build()
         .context("invalid configuration")?;
     anyhow::ensure!(args.iterations >= 1, "--iterations must be at least 1");
+    // bf16 is reported beside fp32, timed first in the same process.
+    let precisions: &[Precision] = match args.precision {
+        Precision::Fp32 => &[Precision::Fp32],
+        Precision::Bf16 => &[Precision::Fp32, Precision::Bf16],
+    };
+    let mut results = Vec::new();
+    for &precision in precisions {
+        let config = TrainConfig {
+            precision,
+            ..config.clone()
+        };
+        results.push(time_training(&args, config)?);
+    }
+    let Some(last) = results.last() else {
+        anyhow::bail!("no precision to time");
+    };
+    if args.vs_reference {
+        let reference = run_reference(&args, &last.config, last)?;
+        for (i, s) in reference.iter().enumerate() {
+            s.print(&format!("ref {}", i + 1), config.batch_size);
+        }
+        let theirs = Split::mean(&reference);
+        theirs.print("reference", config.batch_size);
+        for ours in &results {
+            println!(
+                "ratio fragflow {} / reference trajectories/s: {:.1}x (per state: {:.1}x)",
+                precision_name(ours.config.precision),
+                theirs.total() / ours.mean.total(),
+                (theirs.total() / theirs.states) / (ours.mean.total() / ours.mean.states)
+            );
+        }
+    }
+    Ok(())
+}
+
+fn precision_name(precision: Precision) -> &'static str {
+    match precision {
+        Precision::Fp32 => "fp32",
+        Precision::Bf16 => "bf16",
+    }
+}
+
+/// One precision's timed iterations, with the initial weights they started from.
+struct Timed {
+    config: TrainConfig,
+    iterations: Vec<Iteration>,
+    mean: Split,
+    initial: tempfile::TempDir,
+    device: tch::Device,
+}
+
+/// Warm-up and timed iterations of a trainer with `config` (fresh, or from the checkpoint),
+/// printed with their split and this precision's peak memory.
+fn time_training(args: &Args, config: TrainConfig) -> anyhow::Result<Timed> {
+    reset_peak_memory();
     let proxy = args.proxy.load()?;
     let device = proxy.device();
     let mut trainer = Trainer::new(config.clone(), proxy, device)?;
@@ -136,7 +191,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let initial = tempfile::tempdir()?;
     trainer.save(&RunDir::new(initial.path()))?;
     println!(
-        "fragflow bench train: {:?}{}{}, batch {}, {threads} thread(s){}, {} warm-up + {} timed iterations",
+        "fragflow bench train: {:?}{}{}, batch {}, {} thread(s){}, {}, {} warm-up + {} timed iterations",
         config.algo,
         if config.decoupled { " decoupled" } else { "" },
         match &args.from_checkpoint {
@@ -144,7 +199,9 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             None => String::new(),
         },
         config.batch_size,
+        config.threads,
         if args.pipeline { ", pipelined" } else { "" },
+        precision_name(config.precision),
         args.warmup,
         args.iterations
     );
@@ -176,26 +233,27 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         s.print(&format!("iter {}", i + 1), config.batch_size);
     }
     let mean = Split::mean(&ours);
-    mean.print("fragflow", config.batch_size);
+    mean.print(
+        &format!("fragflow {}", precision_name(config.precision)),
+        config.batch_size,
+    );
     println!(
         "(fragflow batches states while sampling and learning; peak memory {:.0} MiB)",
         peak_memory_mib().unwrap_or(f64::NAN)
     );
+    Ok(Timed {
+        config,
+        iterations: timed,
+        mean,
+        initial,
+        device,
+    })
+}
 
-    if args.vs_reference {
-        let reference = run_reference(&args, &config, &timed, initial.path(), threads)?;
-        for (i, s) in reference.iter().enumerate() {
-            s.print(&format!("ref {}", i + 1), config.batch_size);
-        }
-        let theirs = Split::mean(&reference);
-        theirs.print("reference", config.batch_size);
-        println!(
-            "ratio fragflow / reference trajectories/s: {:.1}x (per state: {:.1}x)",
-            theirs.total() / mean.total(),
-            (theirs.total() / theirs.states) / (mean.total() / mean.states)
-        );
-    }
-    Ok(())
+/// Starts a new peak for [`peak_memory_mib`] (Linux: writing 5 to clear_refs resets VmHWM), so
+/// that each precision reports its own.
+fn reset_peak_memory() {
+    let _ = std::fs::write("/proc/self/clear_refs", "5");
 }
 
 /// This process's peak resident memory (VmHWM), in MiB.
@@ -240,8 +298,9 @@ fn initial_log_probs(
     mdp: &FragmentMdp,
     weights: &Path,
     trajectories: &[Trajectory],
+    device: tch::Device,
 ) -> anyhow::Result<(Vec<f32>, f64)> {
-    let mut vars = VarStore::new(tch::Device::Cpu);
+    let mut vars = VarStore::new(device);
     let network = GraphTransformerConfig {
         precision: Precision::Fp32,
         ..config.network()
@@ -259,17 +318,12 @@ fn initial_log_probs(
             out.log_z.double_value(&[0, 0]),
         )
     });
-    Ok((Vec::<f32>::try_from(log_p)?, log_z))
+    Ok((Vec::<f32>::try_from(to_host(&log_p))?, log_z))
 }
 
 /// Writes the timed batches for bench/reference_train.py, runs it, and returns its splits.
-fn run_reference(
-    args: &Args,
-    config: &TrainConfig,
-    timed: &[Iteration],
-    initial: &Path,
-    threads: usize,
-) -> anyhow::Result<Vec<Split>> {
+fn run_reference(args: &Args, config: &TrainConfig, ours: &Timed) -> anyhow::Result<Vec<Split>> {
+    let (timed, initial, threads) = (&ours.iterations, ours.initial.path(), config.threads);
     let reference = Reference::locate(args.reference_script.as_deref(), "reference_train.py")?;
     let mdp = FragmentMdp::bengio2021().with_max_frags(config.max_frags)?;
     let iterations: Vec<Value> = timed
@@ -293,6 +347,7 @@ fn run_reference(
         &mdp,
         &initial.join("model.safetensors"),
         &timed[0].trajectories,
+        ours.device,
     )?;
     let dump = json!({
         "algo": config.algo,

@@ -2,9 +2,10 @@
 //! (GraphActionCategorical, policy-network.md §3-4): masking, the per-state temperature, log-softmax,
 //! Gumbel-max sampling, log-probabilities of actions, the soft value and the entropy.
 
-use tch::{Device, Tensor};
+use tch::Tensor;
 
 use super::PolicyOutput;
+use crate::device::to_host;
 use crate::env::{
     temperature_factor_f32, Action, ActionIndex, ActionType, PolicyBatch, MAX_STEMS, NUM_FRAGMENTS,
 };
@@ -309,14 +310,14 @@ impl ActionCategorical {
 
     /// One action per graph by Gumbel-max: argmax of logit / T_b − ln(−ln U) over all its entries,
     /// with U ~ Uniform[0, 1) from libtorch's generator (seed it with `tch::manual_seed`).
+    ///
     pub fn sample(&self) -> Vec<Action> {
         let scored: Vec<Vec<f32>> = self
             .scaled()
             .iter()
             .map(|s| {
-                let u = s.rand_like();
-                let score = s - (-u.log()).log();
-                Vec::<f32>::try_from(score.flatten(0, -1).to_device(Device::Cpu))
+                let score = gumbel_scores(s, &s.rand_like());
+                Vec::<f32>::try_from(to_host(&score.flatten(0, -1)))
                     .expect("float logits")
             })
             .collect();
@@ -359,13 +360,22 @@ impl ActionCategorical {
     }
 }
 
+/// Gumbel-max scores s − ln(−ln U) of uniform draws U ∈ [0, 1).
+///
+/// U = 0 exactly (one float32 draw in 2²⁴, a few times per training run) would score its entry −∞:
+/// where that entry is a state's only legal action (Stop on a full tree), a masked action would
+/// win. U is raised to the smallest normal float instead, a noise of −ln(87.3) there.
+fn gumbel_scores(s: &Tensor, u: &Tensor) -> Tensor {
+    s - (-u.clamp_min(f64::from(f32::MIN_POSITIVE)).log()).log()
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
     use crate::env::{random_trajectory, FragmentMdp, State};
     use crate::models::GraphTransformerGfn;
     use rand::SeedableRng;
-    use tch::nn;
+    use tch::{nn, Device};
 
     fn setup(decoupled: bool) -> (FragmentMdp, Vec<State>, PolicyBatch, ActionCategorical) {
         tch::manual_seed(1);
@@ -388,6 +398,15 @@ mod tests {
         let out = tch::no_grad(|| net.forward(&batch));
         let cat = ActionCategorical::new(&out, &batch, decoupled);
         (mdp, states, batch, cat)
+    }
+
+    /// A draw of exactly 0 leaves a legal action's score finite, above a masked one's.
+    #[test]
+    fn a_zero_uniform_draw_keeps_the_score_finite() {
+        let s = Tensor::from_slice(&[-1.9f32, MASKED_LOGIT as f32]);
+        let u = Tensor::from_slice(&[0.0f32, 1.0 - f32::EPSILON]);
+        let scores = Vec::<f32>::try_from(gumbel_scores(&s, &u)).unwrap();
+        assert!(scores[0].is_finite() && scores[0] > scores[1], "{scores:?}");
     }
 
     #[test]

@@ -1,8 +1,9 @@
 //! On-policy sampling: a batch of complete trajectories from the sampling model, all advancing
 //! together through the network.
 
+use crate::device::to_host;
 use crate::env::{Action, FragmentMdp, PolicyBatch, State, Trajectory};
-use tch::{Device, Kind, Tensor};
+use tch::{Kind, Tensor};
 
 use crate::models::{ActionCategorical, GraphTransformerGfn};
 
@@ -111,7 +112,7 @@ fn sample(
 fn step_policies(categorical: &ActionCategorical) -> Vec<StepPolicy> {
     let (stop, entropy) = categorical.stop_probability_and_entropy();
     let to_vec = |t: Tensor| {
-        Vec::<f64>::try_from(t.to_kind(Kind::Double).to_device(Device::Cpu))
+        Vec::<f64>::try_from(to_host(&t.to_kind(Kind::Double)))
             .expect("a float vector")
     };
     to_vec(stop)

@@ -27,6 +27,7 @@ use tch::{Device, Kind, Tensor};
 
 use super::features::{ProxyGraph, ATOM_FEATURES, BOND_CLASSES};
 use super::ProxyError;
+use crate::device::to_host;
 
 const DIM: i64 = 64;
 const STEPS: usize = 12;
@@ -212,10 +213,7 @@ impl SehProxy {
             );
             q_star = Tensor::cat(&[q.shallow_clone(), r], 1);
         }
-        let y = q_star
-            .linear(&self.lin3_w, Some(&self.lin3_b))
-            .view([b])
-            .to_device(Device::Cpu);
+        let y = to_host(&q_star.linear(&self.lin3_w, Some(&self.lin3_b)).view([b]));
         Vec::<f32>::try_from(&y).expect("the proxy output is a float32 vector")
     }
 
