@@ -118,16 +118,30 @@ mod tests {
         ] {
             assert_eq!(text.parse::<DeviceChoice>(), Ok(choice));
         }
-        for bad in ["gpu", "cuda:", "cuda:x", "cuda:-1", "cuda:+1", "CPU", " cpu"] {
+        for bad in [
+            "gpu", "cuda:", "cuda:x", "cuda:-1", "cuda:+1", "CPU", " cpu",
+        ] {
             let err = bad.parse::<DeviceChoice>().unwrap_err();
-            assert!(err.to_string().contains("cpu, cuda, cuda:N or auto"), "{err}");
+            assert!(
+                err.to_string().contains("cpu, cuda, cuda:N or auto"),
+                "{err}"
+            );
         }
         assert_eq!(DeviceChoice::Auto.resolve_with(0), Ok(Device::Cpu));
         assert_eq!(DeviceChoice::Auto.resolve_with(2), Ok(Device::Cuda(0)));
         assert_eq!(DeviceChoice::Cuda(1).resolve_with(2), Ok(Device::Cuda(1)));
-        let none = DeviceChoice::Cuda(0).resolve_with(0).unwrap_err().to_string();
-        assert!(none.contains("no CUDA device") && none.contains("--device cpu"), "{none}");
-        let beyond = DeviceChoice::Cuda(2).resolve_with(2).unwrap_err().to_string();
+        let none = DeviceChoice::Cuda(0)
+            .resolve_with(0)
+            .unwrap_err()
+            .to_string();
+        assert!(
+            none.contains("no CUDA device") && none.contains("--device cpu"),
+            "{none}"
+        );
+        let beyond = DeviceChoice::Cuda(2)
+            .resolve_with(2)
+            .unwrap_err()
+            .to_string();
         assert!(beyond.contains("cuda:0 to cuda:1"), "{beyond}");
         assert_eq!(device_name(Device::Cuda(1)), "cuda:1");
         assert_eq!(device_name(Device::Cpu), "cpu");

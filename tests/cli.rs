@@ -656,3 +656,38 @@ fn proxy_install_puts_a_known_file_into_the_cache() {
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(err.contains("SHA-256") && err.contains("f76ab480"), "{err}");
 }
+
+/// A GPU that is not there is refused with the fix, by every command that computes, before a run
+/// directory is made; an unknown device name is refused by the parser.
+#[test]
+fn a_missing_gpu_is_a_clear_error() {
+    if tch::Cuda::is_available() {
+        return;
+    }
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("run");
+    let out = out.to_str().unwrap();
+    for args in [
+        vec![
+            "train", "--algo", "tb", "--steps", "1", "--device", "cuda", "--out", out,
+        ],
+        vec!["serve", "--device", "cuda:1", "--data-dir", out],
+        vec!["score", "--device", "cuda"],
+    ] {
+        let (_, stderr, ok) = fragflow(&args, "CCO\n");
+        assert!(!ok, "{args:?} succeeded");
+        assert!(
+            stderr.contains("libtorch sees no CUDA device") && stderr.contains("--device cpu"),
+            "{args:?}: {stderr}"
+        );
+    }
+    assert!(
+        !std::path::Path::new(out).exists(),
+        "a run directory was made"
+    );
+    let (_, stderr, ok) = fragflow(&["train", "--device", "gpu"], "");
+    assert!(
+        !ok && stderr.contains("cpu, cuda, cuda:N or auto"),
+        "{stderr}"
+    );
+}

@@ -56,7 +56,11 @@ fn the_network_its_categorical_and_losses_compute_on_the_given_device() {
                 &out.graph_out,
             ] {
                 assert_eq!(t.device(), device);
-                assert_eq!(t.kind(), Kind::Float, "the heads are float32 in {precision:?}");
+                assert_eq!(
+                    t.kind(),
+                    Kind::Float,
+                    "the heads are float32 in {precision:?}"
+                );
             }
             for decoupled in [false, true] {
                 let policy = ActionCategorical::new(&out, &policy_batch, decoupled);
@@ -71,13 +75,12 @@ fn the_network_its_categorical_and_losses_compute_on_the_given_device() {
                 ] {
                     let loss = objective.loss(&policy, &out.log_z, &batch, &valid);
                     assert_eq!(loss.device(), device);
-                    let grads = Tensor::run_backward(
-                        &[loss],
-                        &vs.trainable_variables(),
-                        true,
-                        false,
-                    );
-                    assert!(grads.iter().all(|g| g.device() == device));
+                    let grads =
+                        Tensor::run_backward(&[loss], &vs.trainable_variables(), true, false);
+                    // Variables the loss does not read (the unused graph_out head) have no gradient.
+                    let defined: Vec<_> = grads.iter().filter(|g| g.defined()).collect();
+                    assert!(defined.len() > 50, "{} gradients", defined.len());
+                    assert!(defined.iter().all(|g| g.device() == device));
                 }
             }
             for (name, t) in vs.variables() {
@@ -143,7 +146,10 @@ fn library_code_hard_codes_no_device() {
         for (at, _) in code.match_indices("Tensor::from_slice(") {
             let statement = &code[at..code[at..].find(';').map_or(code.len(), |e| at + e)];
             if !statement.contains(".to_device(") {
-                offences.push(format!("{name}: {}", statement.lines().next().unwrap_or("")));
+                offences.push(format!(
+                    "{name}: {}",
+                    statement.lines().next().unwrap_or("")
+                ));
             }
         }
     }
@@ -181,6 +187,11 @@ fn production_sources(dir: &Path) -> Vec<(std::path::PathBuf, String)> {
         }
     }
     files.retain(|(p, _)| !test_modules.contains(p));
-    assert!(files.len() > 50, "found {} sources under {}", files.len(), dir.display());
+    assert!(
+        files.len() > 50,
+        "found {} sources under {}",
+        files.len(),
+        dir.display()
+    );
     files
 }

@@ -310,15 +310,15 @@ async fn a_score_job_runs_beside_a_training_run() {
     assert!(waited < Duration::from_secs(20), "the job took {waited:?}");
 }
 
-/// `serve --cuda` computes where `/api/health` says: the GPU when libtorch sees one, else the CPU;
+/// `serve --device auto` computes where `/api/health` says: the GPU when libtorch sees one, else the CPU;
 /// a run and a sample work there either way.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-async fn serve_cuda_computes_on_the_device_health_names() {
+async fn serve_device_auto_computes_on_the_device_health_names() {
     let Some(proxy) = common::proxy_dir() else {
         return;
     };
     let dir = tempfile::tempdir().unwrap();
-    let server = Server::start(dir.path(), &proxy, &["--cuda"]);
+    let server = Server::start(dir.path(), &proxy, &["--device", "auto"]);
     let client = reqwest::Client::new();
     let health = get_json(&client, server.url("/api/health")).await;
     let expected = if tch::Cuda::is_available() {

@@ -33,9 +33,12 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     anyhow::ensure!(args.n >= 1, "-n must be at least 1");
     let proxy = args.proxy.load()?;
     tch::set_num_threads(args.proxy.threads.max(1) as i32);
-    let generator =
-        Generator::from_checkpoint(&RunDir::new(&args.checkpoint), proxy.device(), args.precision)
-            .with_context(|| format!("loading the run in {}", args.checkpoint.display()))?;
+    let generator = Generator::from_checkpoint(
+        &RunDir::new(&args.checkpoint),
+        proxy.device(),
+        args.precision,
+    )
+    .with_context(|| format!("loading the run in {}", args.checkpoint.display()))?;
     let samples = generator.generate(args.n, args.seed, &proxy);
     let mut out: Box<dyn Write> = match &args.out {
         Some(path) => Box::new(BufWriter::new(

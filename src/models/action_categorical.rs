@@ -317,8 +317,7 @@ impl ActionCategorical {
             .iter()
             .map(|s| {
                 let score = gumbel_scores(s, &s.rand_like());
-                Vec::<f32>::try_from(to_host(&score.flatten(0, -1)))
-                    .expect("float logits")
+                Vec::<f32>::try_from(to_host(&score.flatten(0, -1))).expect("float logits")
             })
             .collect();
         (0..self.num_graphs() as usize)

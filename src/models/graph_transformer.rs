@@ -74,14 +74,18 @@ impl Mlp {
     fn forward(&self, x: &Tensor, precision: Precision) -> Tensor {
         if precision == Precision::Bf16 {
             let last = self.layers.len() - 1;
-            let rows = self.layers.iter().enumerate().fold(Rows::new(x), |x, (i, l)| {
-                let y = x.linear(l);
-                if i < last {
-                    y.leaky_relu_()
-                } else {
-                    y
-                }
-            });
+            let rows = self
+                .layers
+                .iter()
+                .enumerate()
+                .fold(Rows::new(x), |x, (i, l)| {
+                    let y = x.linear(l);
+                    if i < last {
+                        y.leaky_relu_()
+                    } else {
+                        y
+                    }
+                });
             return rows.to_float();
         }
         let last = self.layers.len() - 1;
@@ -286,7 +290,12 @@ impl GraphTransformerGfn {
             let aggregated = sum_into(&[n + b, d], 0, &g.dst, &messages)
                 + (&h + &e_loops).relu()
                 + &g.message_eps;
-            let t = self.attention(layer, self.projections(layer, &h, &aggregated), &e_table, &g);
+            let t = self.attention(
+                layer,
+                self.projections(layer, &h, &aggregated),
+                &e_table,
+                &g,
+            );
             let l = self.linear(&layer.out, &t);
             o = o + l * s.narrow(1, 0, d) + s.narrow(1, d, d);
             o = &o + layer.ff.forward(&g.layer_norm(&o), p);
@@ -679,11 +688,19 @@ mod tests {
         let x = real(&batch.x).view([n, NODE_FEATURES as i64]);
         let cond = real(&batch.cond).view([b, COND_DIM as i64]);
         let c_emb = net.c_mlp.forward(&cond, Precision::Fp32);
-        let mut o = Tensor::cat(&[net.x_mlp.forward(&x, Precision::Fp32), c_emb.shallow_clone()], 0);
+        let mut o = Tensor::cat(
+            &[
+                net.x_mlp.forward(&x, Precision::Fp32),
+                c_emb.shallow_clone(),
+            ],
+            0,
+        );
         let e2 = batch.edge_index.len() / 2;
         let tree = if e2 > 0 {
-            net.e_mlp
-                .forward(&real(&batch.edge_attr).view([e2 as i64, -1]), Precision::Fp32)
+            net.e_mlp.forward(
+                &real(&batch.edge_attr).view([e2 as i64, -1]),
+                Precision::Fp32,
+            )
         } else {
             Tensor::zeros([0, d], (kind, Device::Cpu))
         };

@@ -9,8 +9,8 @@ mod distinct_states;
 #[cfg(test)]
 mod gradient_check;
 mod graph_transformer;
-mod precision;
 pub mod objectives;
+mod precision;
 mod proxy;
 mod reward;
 pub(crate) mod scatter;
@@ -18,11 +18,11 @@ pub(crate) mod scatter;
 pub use action_categorical::{ActionCategorical, MASKED_LOGIT};
 pub use allocator::keep_freed_memory;
 pub use denormals::flush_denormals;
-pub use precision::{bucket, Precision};
 pub use graph_transformer::{
     GraphTransformerConfig, GraphTransformerGfn, PolicyOutput, LOG_Z_GROUP, NUM_EMB, NUM_HEADS,
     NUM_LAYERS,
 };
+pub use precision::{bucket, Precision};
 pub use proxy::{
     default_cache_path, install_weights, locate_weights, read_array_list, read_weights, NpArray,
     ProxyError, ProxyGraph, ProxySource, SehProxy, ATOM_FEATURES, BOND_CLASSES, CONVERSION_SHA256,

@@ -122,7 +122,10 @@ mod tests {
         for rows in 1..=20_000 {
             let b = bucket(rows);
             assert!(b >= rows && b % 16 == 0);
-            assert!(rows < 16 || (b as f64) < 1.2 * rows as f64 + 16.0, "{rows} -> {b}");
+            assert!(
+                rows < 16 || (b as f64) < 1.2 * rows as f64 + 16.0,
+                "{rows} -> {b}"
+            );
             seen.insert(b);
         }
         // Four shapes per doubling: 16 … 20 000 is about 10 doublings.

@@ -348,7 +348,8 @@ impl Executor {
                     .handle
                     .block_on(self.store.run(*run))?
                     .ok_or_else(|| anyhow::anyhow!("run {run} was deleted"))?;
-                let generator = Generator::from_checkpoint(&RunDir::new(&run.dir), self.device, None)?;
+                let generator =
+                    Generator::from_checkpoint(&RunDir::new(&run.dir), self.device, None)?;
                 while done < total {
                     anyhow::ensure!(!self.shutting_down.load(Ordering::SeqCst), "shutting down");
                     let n = CHUNK.min(total - done);

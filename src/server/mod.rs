@@ -247,7 +247,6 @@ async fn health(
     }))
 }
 
-
 async fn openapi(ApiQuery(_no_query): ApiQuery<NoQuery>) -> Json<utoipa::openapi::OpenApi> {
     Json(ApiDoc::openapi())
 }

@@ -11,8 +11,8 @@ use super::error::{
 };
 use super::export::{paged, PageQuery, PageResponses, Paged};
 use super::{located, AppState};
-use crate::storage::{RunFilter, RunRow, RunStatus};
 use crate::models::Precision;
+use crate::storage::{RunFilter, RunRow, RunStatus};
 use crate::train::{Algo, Generator, RunDir, Sample, TrainConfig, TrainOverrides};
 
 /// Most steps a run may ask for, and most trajectories per batch.

@@ -112,8 +112,7 @@ fn sample(
 fn step_policies(categorical: &ActionCategorical) -> Vec<StepPolicy> {
     let (stop, entropy) = categorical.stop_probability_and_entropy();
     let to_vec = |t: Tensor| {
-        Vec::<f64>::try_from(to_host(&t.to_kind(Kind::Double)))
-            .expect("a float vector")
+        Vec::<f64>::try_from(to_host(&t.to_kind(Kind::Double))).expect("a float vector")
     };
     to_vec(stop)
         .into_iter()
