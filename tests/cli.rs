@@ -515,14 +515,14 @@ fn bench_train_starts_from_a_checkpoint() {
         )),
         "{out}"
     );
-    // One timed iteration of the run's 5 trajectories: states, the split, 5 / total trajectories/s.
+    // One timed iteration of the run's 5 trajectories: states, the split, 5 / total trajectories/s
+    // (the row "fragflow fp32 …": the run's own precision).
     let row: Vec<f64> = out
         .lines()
-        .filter(|l| l.starts_with("fragflow "))
-        .nth(1)
+        .find(|l| l.starts_with("fragflow fp32 "))
         .unwrap()
         .split_whitespace()
-        .skip(1)
+        .skip(2)
         .map(|x| x.parse().unwrap())
         .collect();
     assert!((5.0..=5.0 * 8.0).contains(&row[0]), "states: {out}");

@@ -89,7 +89,7 @@ impl Split {
 
     fn print(&self, who: &str, batch: usize) {
         println!(
-            "{who:<10} {:>7.0} {:>9.3} {:>9.3} {:>9.3} {:>9.3} {:>9.3} {:>12.1}",
+            "{who:<14} {:>7.0} {:>9.3} {:>9.3} {:>9.3} {:>9.3} {:>9.3} {:>12.1}",
             self.states,
             self.sample,
             self.reward,
@@ -226,7 +226,7 @@ fn time_training(args: &Args, config: TrainConfig) -> anyhow::Result<Timed> {
         })
         .collect();
     println!(
-        "{:<10} {:>7} {:>9} {:>9} {:>9} {:>9} {:>9} {:>12}",
+        "{:<14} {:>7} {:>9} {:>9} {:>9} {:>9} {:>9} {:>12}",
         "seconds", "states", "sample", "reward", "batching", "learn", "total", "traj/s"
     );
     for (i, s) in ours.iter().enumerate() {
