@@ -150,20 +150,13 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         for ours in &results {
             println!(
                 "ratio fragflow {} / reference trajectories/s: {:.1}x (per state: {:.1}x)",
-                precision_name(ours.config.precision),
+                ours.config.precision,
                 theirs.total() / ours.mean.total(),
                 (theirs.total() / theirs.states) / (ours.mean.total() / ours.mean.states)
             );
         }
     }
     Ok(())
-}
-
-fn precision_name(precision: Precision) -> &'static str {
-    match precision {
-        Precision::Fp32 => "fp32",
-        Precision::Bf16 => "bf16",
-    }
 }
 
 /// One precision's timed iterations, with the initial weights they started from.
@@ -201,7 +194,7 @@ fn time_training(args: &Args, config: TrainConfig) -> anyhow::Result<Timed> {
         config.batch_size,
         config.threads,
         if args.pipeline { ", pipelined" } else { "" },
-        precision_name(config.precision),
+        config.precision,
         args.warmup,
         args.iterations
     );
@@ -233,10 +226,7 @@ fn time_training(args: &Args, config: TrainConfig) -> anyhow::Result<Timed> {
         s.print(&format!("iter {}", i + 1), config.batch_size);
     }
     let mean = Split::mean(&ours);
-    mean.print(
-        &format!("fragflow {}", precision_name(config.precision)),
-        config.batch_size,
-    );
+    mean.print(&format!("fragflow {}", config.precision), config.batch_size);
     println!(
         "(fragflow batches states while sampling and learning; peak memory {:.0} MiB)",
         peak_memory_mib().unwrap_or(f64::NAN)

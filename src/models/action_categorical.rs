@@ -310,7 +310,6 @@ impl ActionCategorical {
 
     /// One action per graph by Gumbel-max: argmax of logit / T_b − ln(−ln U) over all its entries,
     /// with U ~ Uniform[0, 1) from libtorch's generator (seed it with `tch::manual_seed`).
-    ///
     pub fn sample(&self) -> Vec<Action> {
         let scored: Vec<Vec<f32>> = self
             .scaled()

@@ -12,6 +12,8 @@
 //! that each layer meets a few dozen shapes over a run and compiles each once. The zero rows add
 //! nothing to the weights' gradient, and their outputs are dropped before anything reads them.
 
+use std::fmt;
+
 use serde::{Deserialize, Serialize};
 use tch::{nn, Kind, Tensor};
 
@@ -37,8 +39,18 @@ pub enum Precision {
     Bf16,
 }
 
+impl fmt::Display for Precision {
+    /// The name users write (`fp32`, `bf16`), as in config files and on the command line.
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(match self {
+            Precision::Fp32 => "fp32",
+            Precision::Bf16 => "bf16",
+        })
+    }
+}
+
 /// The smallest row count of the ladder 16 · 2^(k/4), rounded up to a multiple of 16, that holds
-/// `rows`: at most 19 % of padding, and about four shapes per doubling of the batch.
+/// `rows`: at most 19 % and 16 rows of padding, and about four shapes per doubling of the batch.
 pub fn bucket(rows: i64) -> i64 {
     let mut k = 0;
     loop {
@@ -139,8 +151,7 @@ mod tests {
         let vs = nn::VarStore::new(Device::Cpu);
         let layer = nn::linear(vs.root() / "l", 64, 32, Default::default());
         let x = Tensor::randn([37, 64], (Kind::Float, Device::Cpu));
-        let exact = layer.ws.shallow_clone();
-        let y32 = x.matmul(&exact.tr()) + layer.bs.as_ref().unwrap();
+        let y32 = x.matmul(&layer.ws.tr()) + layer.bs.as_ref().unwrap();
         let rows = Rows::new(&x);
         assert_eq!(rows.padded.size(), [bucket(37), 64]);
         let y16 = rows.linear(&layer).to_float();
