@@ -11,9 +11,28 @@ use std::path::{Path, PathBuf};
 use std::process::Command;
 
 fn main() {
+    check_web_libraries();
     link_rdkit();
     link_libtorch();
     embed_commit();
+}
+
+/// The dashboard's libraries (web/package.json) are embedded into the binary: without them the
+/// build would fail on a missing include with no hint of the fix.
+fn check_web_libraries() {
+    for file in [
+        "web/node_modules/uplot/dist/uPlot.iife.min.js",
+        "web/node_modules/uplot/dist/uPlot.min.css",
+    ] {
+        println!("cargo:rerun-if-changed={file}");
+        if !Path::new(file).is_file() {
+            panic!(
+                "{file} is missing: the dashboard's libraries are installed from the npm registry \
+                 by scripts/bootstrap.sh (or `npm ci --prefix web`)"
+            );
+        }
+    }
+    println!("cargo:rerun-if-changed=web/package-lock.json");
 }
 
 /// FRAGFLOW_BUILD_COMMIT: the commit of the checkout the binary is built from, "-dirty" when its

@@ -1,29 +1,35 @@
-// The dashboard: launch runs, follow them live, their modes, score jobs, the proxy banner.
+// The dashboard: launch runs; compare methods (the server groups runs by method and aggregates
+// seeds as `fragflow report` does; this page only draws, with uPlot); each method's modes and
+// distributions; one molecule in detail; the runs; score jobs; the proxy banner.
+//
+// Connections: one event stream (GET /api/events from the comparison's last event: status and
+// metrics only) tells the page that something changed, and every request goes through one queue,
+// one at a time, depictions included (fetched, then shown from memory); so the page holds at most
+// two connections to the server however many runs there are.
+//
 // Every string that comes from a user or from data is put in the page as text (textContent, or an
 // attribute set with setAttribute), never parsed as HTML.
 'use strict';
 
-const COLORS = ['#1f77b4', '#d62728', '#2ca02c', '#9467bd', '#ff7f0e', '#8c564b', '#e377c2', '#17becf'];
-const SVG = 'http://www.w3.org/2000/svg';
-const series = {};   // run id -> {label, points: [an iteration's metrics]}
-// The metrics the third chart can show (scalars of metrics.jsonl); a run that did not log one
-// (older runs have no mechanism metrics) draws no line for it rather than zeros.
+// Tableau 10 then its lighter half: 20 distinct colours before one repeats.
+const COLORS = ['#1f77b4', '#d62728', '#2ca02c', '#9467bd', '#ff7f0e', '#8c564b', '#e377c2', '#17becf',
+  '#7f7f7f', '#bcbd22', '#aec7e8', '#ff9896', '#98df8a', '#c5b0d5', '#ffbb78', '#c49c94', '#f7b6d2',
+  '#9edae5', '#c7c7c7', '#dbdb8d'];
+// The third chart's choices (the first two are median reward and modes at the threshold).
 const METRICS = [
+  ['reward_max', 'max reward of the batch'],
+  ['reward_mean', 'mean reward of the batch'],
+  ['unique_molecules', 'unique molecules so far'],
+  ['mean_frags', 'fragments per molecule'],
+  ['loss', 'loss'],
+  ['log_z', 'log Z (TB) or V(s0)'],
+  ['batch_similarity', 'batch Tanimoto similarity'],
   ['ln_actions', 'mean ln |A(s)| of visited states'],
-  ['ln_actions_add_node', 'mean ln |A(s)| where AddNode was taken'],
-  ['ln_actions_set_edge', 'mean ln |A(s)| where SetEdgeAttr was taken'],
-  ['ln_actions_stop', 'mean ln |A(s)| where Stop was taken'],
   ['entropy', 'policy entropy per state (nats)'],
   ['entropy_ratio', 'entropy / ln |A(s)|'],
-  ['mean_frags', 'fragments per molecule'],
-  ['unique_molecules', 'unique molecules so far'],
-  ['reward_mean', 'mean reward'],
-  ['reward_max', 'max reward'],
-  ['batch_similarity', 'batch Tanimoto similarity'],
-  ['loss', 'loss'],
-  ['log_z', 'log Z (TB)'],
 ];
-let lastPanel = 0;
+const X_LABELS = {trajectories: 'trajectories sampled', step: 'training steps', seconds: 'training time (s)'};
+const CHART_W = 460, CHART_H = 280;
 
 const $ = id => document.getElementById(id);
 
@@ -35,154 +41,395 @@ function el(tag, attrs = {}, ...children) {
   return e;
 }
 
-function svg(tag, attrs = {}, text) {
-  const e = document.createElementNS(SVG, tag);
-  for (const [k, v] of Object.entries(attrs)) e.setAttribute(k, v);
-  if (text !== undefined) e.textContent = text;
-  return e;
+// ---- one request at a time ----
+let queue = Promise.resolve();
+/** fetch, queued behind every other request of the page. */
+function request(url, options) {
+  const done = queue.then(() => fetch(url, options));
+  queue = done.then(r => r.clone().blob().then(() => {}), () => {});
+  return done;
 }
-
-function method(r) {
-  const c = r.config;
-  const alpha = c.algo === 'tb' ? '' : ` α=${c.alpha}`;
-  return `${c.algo}${c.decoupled ? ' decoupled' : ''}${alpha}`;
+async function getJson(url) {
+  const r = await request(url);
+  if (!r.ok) throw new Error(await errorText(r));
+  return r.json();
 }
-function label(r) { return `#${r.id} ${r.name ? r.name + ' · ' : ''}${method(r)}`; }
+async function errorText(r) {
+  try { const j = await r.json(); return `${j.error}: ${j.detail}`; } catch { return `HTTP ${r.status}`; }
+}
 function token() { return document.querySelector('#launch [name=token]').value; }
 function headers(type = 'application/json') {
   const h = {'Content-Type': type};
   if (token()) h.Authorization = 'Bearer ' + token();
   return h;
 }
-async function errorText(r) {
-  try { const j = await r.json(); return `${j.error}: ${j.detail}`; } catch { return `HTTP ${r.status}`; }
+
+// Depictions, fetched through the queue once per SMILES and shown from memory.
+const depictions = new Map();
+function depiction(smiles) {
+  const img = el('img', {alt: smiles, width: 240, height: 180, class: 'depiction'});
+  if (!depictions.has(smiles)) {
+    depictions.set(smiles, request(`/api/depict?smiles=${encodeURIComponent(smiles)}`)
+      .then(r => r.ok ? r.blob() : null).then(b => b && URL.createObjectURL(b)).catch(() => null));
+  }
+  depictions.get(smiles).then(url => { if (url) img.src = url; });
+  return img;
+}
+
+// ---- state ----
+const state = {
+  comparison: null,   // GET /api/compare
+  runs: [],           // GET /api/runs
+  excluded: new Set(),  // run ids left out of the comparison
+  hidden: new Set(),    // group names not drawn
+  threshold: 0.875,
+};
+const charts = {};   // container id -> {plot, key}
+
+function color(i) { return COLORS[i % COLORS.length]; }
+function alpha(hex, a) {
+  const n = parseInt(hex.slice(1), 16);
+  return `rgba(${n >> 16},${(n >> 8) & 255},${n & 255},${a})`;
+}
+function method(r) {
+  const c = r.config;
+  return c.algo === 'tb' ? 'tb' : `${c.algo}${c.decoupled ? ' decoupled' : ''} α=${c.alpha}`;
+}
+function fmt(v, digits = 3) {
+  if (v === null || v === undefined || !Number.isFinite(v)) return '–';
+  return Number.isInteger(v) ? String(v) : v.toFixed(digits);
+}
+function runsParam() {
+  const ids = state.runs.map(r => r.id).filter(id => !state.excluded.has(id));
+  return state.excluded.size ? `runs=${ids.join(',')}` : '';
+}
+
+// ---- the comparison ----
+function compareUrl() {
+  const p = [`metrics=reward_median,modes,${$('metric').value}`, `threshold=${state.threshold}`,
+    `smooth=${$('smooth').value}`, `x=${$('xaxis').value}`, `lines=${$('lines').checked}`];
+  const runs = runsParam();
+  if (runs) p.push(runs);
+  return `/api/compare?${p.join('&')}`;
+}
+
+async function refreshComparison() {
+  if (state.runs.length && state.excluded.size === state.runs.length) {
+    state.comparison = null;
+    $('groups').replaceChildren('No run is selected for the comparison.');
+    return;
+  }
+  let c;
+  try {
+    c = await getJson(compareUrl());
+  } catch (err) {
+    $('groups').replaceChildren(err.message);
+    return;
+  }
+  state.comparison = c;
+  const select = $('threshold');
+  const options = c.thresholds.map(t => String(t));
+  if ([...select.options].map(o => o.value).join() !== options.join()) {
+    select.replaceChildren(...options.map(t => el('option', {value: t}, `reward ≥ ${t}`)));
+  }
+  select.value = String(c.threshold);
+  drawGroups();
+  c.charts.forEach((chart, i) => drawCurves(`chart-${i}`, chart, c));
+  drawRunsTable();
+  follow(c.last_event);
+}
+
+function drawGroups() {
+  const c = state.comparison;
+  $('groups').replaceChildren(...c.groups.map((g, i) => {
+    const box = el('input', {type: 'checkbox', class: 'check', 'data-group': g.name});
+    box.checked = !state.hidden.has(g.name);
+    const swatch = el('span', {class: 'swatch'});
+    swatch.style.background = color(i);
+    const seeds = `${g.runs.length} run${g.runs.length > 1 ? 's' : ''}: #${g.runs.join(', #')}`;
+    const missing = g.not_counted.length ? ` (#${g.not_counted.join(', #')} not counted at ${c.threshold})` : '';
+    return el('label', {class: 'group'}, box, swatch, el('strong', {}, g.name), ` ${seeds}${missing}`);
+  }));
+}
+
+/** One chart: per group the IQM line and the IQR band, optionally each run's line. */
+function drawCurves(id, chart, c) {
+  const tables = [], series = [{label: X_LABELS[c.x]}], bands = [], meta = [];
+  c.groups.forEach((g, gi) => {
+    if (state.hidden.has(g.name)) return;
+    const curve = chart.curves[gi];
+    const b = curve.band;
+    if (!b.x.length) return;
+    const base = series.length;
+    tables.push([b.x, b.q25, b.q75, b.iqm]);
+    series.push({label: `${g.name} q25`, stroke: 'transparent', points: {show: false}},
+      {label: `${g.name} q75`, stroke: 'transparent', points: {show: false}},
+      {label: g.name, stroke: color(gi), width: 2, points: {show: false}, spanGaps: true});
+    bands.push({series: [base + 1, base], fill: alpha(color(gi), 0.18)});
+    meta.push({group: g.name, iqm: base + 2, q25: base, q75: base + 1, color: color(gi)});
+    for (const line of curve.lines) {
+      tables.push([line.x, line.y]);
+      series.push({label: `#${line.run}`, stroke: alpha(color(gi), 0.55), width: 1, dash: [4, 3], points: {show: false}, spanGaps: true});
+    }
+  });
+  const box = $(id);
+  const title = chart.metric === 'modes' ? `modes found (reward ≥ ${c.threshold})` : chart.title;
+  if (!tables.length) {
+    charts[id]?.plot.destroy();
+    delete charts[id];
+    box.replaceChildren(el('div', {class: 'chart-title'}, title), el('div', {class: 'empty'}, 'no data yet'));
+    return;
+  }
+  const data = uPlot.join(tables.map(t => [t[0].map(x => x ?? NaN), ...t.slice(1)]));
+  const log = $('logscale').checked;
+  const key = JSON.stringify([series.map(s => s.label), log, title, c.x]);
+  const readout = el('div', {class: 'readout'});
+  if (charts[id] && charts[id].key === key) {
+    charts[id].plot.setData(data);
+    charts[id].meta = meta;
+    return;
+  }
+  charts[id]?.plot.destroy();
+  const entry = {key, meta};
+  const opts = {
+    width: CHART_W, height: CHART_H,
+    legend: {show: false},
+    series, bands,
+    scales: {x: {time: false}, y: log ? {distr: 4, log: 10} : {}},
+    axes: [{label: X_LABELS[c.x], size: 40}, {label: title + (log ? ' (symlog)' : ''), size: 60}],
+    cursor: {drag: {x: true, y: false}},
+    hooks: {setCursor: [u => showReadout(u, entry, readout)]},
+  };
+  box.replaceChildren(el('div', {class: 'chart-title'}, title));
+  entry.plot = new uPlot(opts, data, box);
+  box.append(readout);
+  charts[id] = entry;
+}
+
+/** The values under the cursor: x, then per group IQM [q25, q75]. */
+function showReadout(u, entry, readout) {
+  const i = u.cursor.idx;
+  if (i === null || i === undefined) { readout.replaceChildren(); return; }
+  const x = u.data[0][i];
+  const parts = [el('span', {}, `${fmt(x, 1)}: `)];
+  for (const m of entry.meta) {
+    const v = u.data[m.iqm][i];
+    if (v === null || v === undefined) continue;
+    const s = el('span', {class: 'value'}, `${m.group} ${fmt(v)} [${fmt(u.data[m.q25][i])}, ${fmt(u.data[m.q75][i])}]`);
+    s.style.color = m.color;
+    parts.push(s);
+  }
+  readout.replaceChildren(...parts);
+}
+
+async function refreshFinals() {
+  let finals;
+  try { finals = await getJson(`/api/compare/finals${runsParam() ? '?' + runsParam() : ''}`); } catch { return; }
+  const cols = [['modes_0875', 'modes ≥ 0.875', 0], ['modes', 'modes at own threshold', 0],
+    ['median_reward', 'median reward (last 10%)', 3], ['top10_mean', 'top-10 mean', 3],
+    ['top100_mean', 'top-100 mean', 3], ['fragments', 'fragments (last 25%)', 2],
+    ['unique_molecules', 'unique molecules', 0], ['trajectories_per_s', 'trajectories/s', 1]];
+  const cell = (c, d) => c.values.length > 1 ? `${c.iqm.toFixed(Math.max(1, d))} [${c.min.toFixed(d)}, ${c.max.toFixed(d)}]` : c.values[0].toFixed(d);
+  $('finals').replaceChildren(
+    el('tr', {}, el('th', {}, 'method'), el('th', {}, 'seeds'), el('th', {}, 'steps'), ...cols.map(([, t]) => el('th', {}, t))),
+    ...finals.map(g => el('tr', {class: 'final'}, el('td', {}, g.method), el('td', {}, String(g.seeds)), el('td', {}, String(g.steps)),
+      ...cols.map(([k, , d]) => el('td', {}, cell(g[k], d))))));
+}
+
+// ---- modes per method, distributions, a molecule ----
+async function refreshGallery() {
+  let groups;
+  const runs = runsParam();
+  try { groups = await getJson(`/api/compare/modes?threshold=${state.threshold}&limit=12${runs ? '&' + runs : ''}`); } catch (err) {
+    $('gallery').replaceChildren(err.message);
+    return;
+  }
+  $('gallery-threshold').textContent = `(reward ≥ ${state.threshold}, diverse across seeds, best first)`;
+  const names = state.comparison ? state.comparison.groups.map(g => g.name) : [];
+  $('gallery').replaceChildren(...groups.map(g => {
+    const head = el('h3', {}, g.name);
+    head.style.color = color(Math.max(0, names.indexOf(g.name)));
+    const items = g.modes.map(m => {
+      const smiles = el('code', {class: 'smiles'}, m.smiles);
+      const copy = el('button', {type: 'button', class: 'copy', title: 'copy the SMILES'}, 'copy');
+      copy.addEventListener('click', ev => { ev.stopPropagation(); navigator.clipboard?.writeText(m.smiles); });
+      const card = el('div', {class: 'mode', tabindex: '0'}, depiction(m.smiles), el('br'), smiles, ' ', copy, el('br'),
+        `reward ${m.reward.toFixed(3)} · run #${m.run} · step ${m.step}`);
+      card.addEventListener('click', () => showMolecule(m.smiles, m.run));
+      return card;
+    });
+    const summary = el('div', {class: 'found'}, `${g.found} mode${g.found === 1 ? '' : 's'} found over its runs`);
+    return el('div', {class: 'column', 'data-group': g.name}, head, summary, ...(items.length ? items : [el('div', {class: 'empty'}, 'no mode yet')]));
+  }));
+}
+
+async function showMolecule(smiles, run) {
+  const d = await getJson(`/api/molecule?smiles=${encodeURIComponent(smiles)}&run=${run}`);
+  const frags = d.fragments.map((f, i) => el('li', {}, `node ${i}: fragment ${f.fragment} `, el('code', {}, f.smiles)));
+  const edges = (d.tree.edges || []).map(e => el('li', {}, `${e.a} — ${e.b} (stem atoms ${e.a_atom ?? '–'} and ${e.b_atom ?? '–'})`));
+  const found = d.found_by.map(f => el('tr', {}, el('td', {}, `#${f.run}${f.run_name ? ' ' + f.run_name : ''}`),
+    el('td', {}, String(f.threshold)), el('td', {}, String(f.step)), el('td', {}, f.reward.toFixed(3))));
+  const close = el('button', {type: 'button'}, 'close');
+  close.addEventListener('click', () => { $('detail').hidden = true; });
+  $('detail').replaceChildren(
+    el('h3', {}, 'Molecule'), close, el('br'), depiction(d.smiles), el('br'),
+    el('code', {class: 'smiles'}, d.smiles), el('br'),
+    `reward ${d.reward.toFixed(3)}${d.proxy_raw !== null ? ` (proxy ${d.proxy_raw.toFixed(3)})` : ''} · first sampled by run #${d.run} at step ${d.step}`,
+    el('h4', {}, `Fragment tree (${d.fragments.length} fragments)`), el('ul', {}, ...frags), el('ul', {}, ...edges),
+    el('h4', {}, 'Found as a mode by'),
+    el('table', {}, el('tr', {}, el('th', {}, 'run'), el('th', {}, 'threshold'), el('th', {}, 'step'), el('th', {}, 'reward')), ...found));
+  $('detail').hidden = false;
+}
+
+async function refreshDistributions() {
+  let groups;
+  try { groups = await getJson(`/api/compare/distributions${runsParam() ? '?' + runsParam() : ''}`); } catch { return; }
+  const names = state.comparison ? state.comparison.groups.map(g => g.name) : [];
+  const bins = Math.max(1, ...groups.map(g => g.reward_share.length));
+  const width = groups[0]?.reward_bin_width ?? 0.05;
+  const rewardX = Array.from({length: bins}, (_, k) => +(k * width).toFixed(4));
+  distribution('chart-rewards', 'reward (bin start)', 'share of molecules', rewardX,
+    groups.map(g => ({name: g.name, y: rewardX.map((_, k) => g.reward_share[k] ?? 0), empty: g.molecules === 0})), names);
+  const fragX = Array.from({length: 10}, (_, k) => k);
+  distribution('chart-fragments', 'fragments per molecule', 'share of molecules', fragX,
+    groups.map(g => ({name: g.name, y: fragX.map(k => g.fragment_share[k] ?? 0), empty: false})), names);
+}
+
+function distribution(id, xlabel, ylabel, xs, groups, names) {
+  const shown = groups.filter(g => !g.empty && !state.hidden.has(g.name));
+  charts[id]?.plot.destroy();
+  delete charts[id];
+  const box = $(id);
+  const title = id === 'chart-rewards' ? 'reward histogram' : 'fragments per molecule';
+  box.replaceChildren(el('div', {class: 'chart-title'}, title));
+  if (!shown.length) { box.append(el('div', {class: 'empty'}, 'no molecules stored')); return; }
+  const series = [{label: xlabel}, ...shown.map(g => {
+    const c = color(Math.max(0, names.indexOf(g.name)));
+    return {label: g.name, stroke: c, width: 2, fill: alpha(c, 0.08), paths: uPlot.paths.stepped({align: 1}), points: {show: false}};
+  })];
+  const plot = new uPlot({width: CHART_W, height: CHART_H, series, legend: {show: true},
+    scales: {x: {time: false}}, axes: [{label: xlabel, size: 40}, {label: ylabel, size: 60}]},
+  [xs, ...shown.map(g => g.y)], box);
+  charts[id] = {plot, key: ''};
+}
+
+// ---- runs ----
+async function refreshRuns() {
+  try { state.runs = await getJson('/api/runs?limit=1000'); } catch { return; }
+}
+
+function drawRunsTable() {
+  const latest = new Map((state.comparison?.runs || []).map(l => [l.run, l]));
+  const body = document.querySelector('#runs tbody');
+  body.replaceChildren(...state.runs.map(r => {
+    const l = latest.get(r.id);
+    const include = el('input', {type: 'checkbox', class: 'check', 'data-include': r.id});
+    include.checked = !state.excluded.has(r.id);
+    const swatch = el('span', {class: 'swatch'});
+    if (l) swatch.style.background = color(l.group);
+    const actions = el('td');
+    if (r.status === 'queued' || r.status === 'running') actions.append(el('button', {'data-stop': r.id}, 'stop'));
+    return el('tr', {},
+      el('td', {}, include, swatch),
+      el('td', {}, String(r.id)),
+      el('td', {}, r.name || '', ...r.tags.map(t => el('span', {class: 'tag'}, t))),
+      el('td', {}, method(r)),
+      el('td', {class: 'status'}, r.status),
+      el('td', {}, `${r.step}/${r.steps}`),
+      el('td', {}, l ? fmt(l.reward_median) : ''),
+      el('td', {}, l && l.modes !== null ? String(l.modes) : ''),
+      actions);
+  }));
+}
+
+// ---- live updates ----
+let source = null, dirty = false, slowDirty = true, busy = false, lastSlow = 0;
+/** One stream of every run's progress, from the comparison's last event on. */
+function follow(after) {
+  if (source) return;
+  source = new EventSource(`/api/events?after=${after}`);
+  const changed = () => { dirty = true; slowDirty = true; };
+  source.addEventListener('metrics', changed);
+  source.addEventListener('status', changed);
+}
+
+/** Everything, in order, through the queue. */
+async function refreshAll() {
+  await refreshRuns();
+  await refreshComparison();
+  await refreshFinals();
+  await refreshGallery();
+  await refreshDistributions();
+  lastSlow = Date.now();
+  slowDirty = false;
+}
+
+/** What changed, at most every 2 s; finals, modes and distributions at most every 10 s. */
+async function tick() {
+  if (busy) return;
+  busy = true;
+  try {
+    if (dirty) {
+      dirty = false;
+      await refreshRuns();
+      await refreshComparison();
+    }
+    if (slowDirty && Date.now() - lastSlow > 10000) {
+      slowDirty = false;
+      lastSlow = Date.now();
+      await refreshFinals();
+      await refreshGallery();
+      await refreshDistributions();
+    }
+  } finally { busy = false; }
 }
 
 async function refreshHealth() {
-  const h = await (await fetch('/api/health')).json();
+  let h;
+  try { h = await getJson('/api/health'); } catch { return; }
   const missing = h.proxy.status === 'missing';
   $('proxy-banner').hidden = !missing;
   $('proxy-reason').textContent = missing ? `(${h.proxy.reason})` : '';
 }
 
-async function refreshRuns() {
-  const runs = await (await fetch('/api/runs')).json();
-  const body = document.querySelector('#runs tbody');
-  body.replaceChildren();
-  for (const r of runs) {
-    series[r.id] = series[r.id] || {points: []};
-    series[r.id].label = label(r);
-    const s = series[r.id], last = s.points[s.points.length - 1] || {};
-    const tags = r.tags.map(t => el('span', {class: 'tag'}, t));
-    const actions = el('td');
-    if (r.status === 'queued' || r.status === 'running') actions.append(el('button', {'data-stop': r.id}, 'stop'), ' ');
-    actions.append(el('button', {'data-modes': r.id}, 'modes'));
-    body.append(el('tr', {},
-      el('td', {}, String(r.id)),
-      el('td', {}, r.name || '', ...tags),
-      el('td', {}, method(r)),
-      el('td', {class: 'status'}, r.status),
-      el('td', {}, `${r.step}/${r.steps}`),
-      el('td', {}, typeof last.reward_median === 'number' ? last.reward_median.toFixed(3) : ''),
-      el('td', {}, typeof last.modes === 'number' ? String(last.modes) : ''),
-      actions));
-  }
+// ---- controls ----
+function onControl(all) {
+  return async () => {
+    $('smooth-value').textContent = $('smooth').value;
+    if (all) await refreshAll(); else await refreshComparison();
+  };
 }
-
-/** Every run's progress on one connection (GET /api/events: status and metrics, no molecules),
- * so that the page holds one stream however many runs there are; the browser resumes it with
- * Last-Event-ID after a drop. */
-function followAll() {
-  const es = new EventSource('/api/events');
-  let pending = null;
-  es.addEventListener('metrics', e => {
-    const m = JSON.parse(e.data);
-    (series[m.run] = series[m.run] || {label: `#${m.run}`, points: []}).points.push(m);
-    scheduleDraw();
-    // The molecules panel of the run on display follows it (at most once a second).
-    if ($('modes-run').textContent === String(m.run) && Date.now() - lastPanel > 1000) { lastPanel = Date.now(); showModes(m.run); }
-  });
-  // Status changes refresh the table once, however many arrive together (a replayed history).
-  es.addEventListener('status', () => { if (!pending) pending = setTimeout(() => { pending = null; refreshRuns(); }, 300); });
-}
-
-/** One redraw per frame, however many events came in it (a replayed history is many). */
-let drawQueued = false;
-function scheduleDraw() {
-  if (drawQueued) return;
-  drawQueued = true;
-  requestAnimationFrame(() => { drawQueued = false; draw(); });
-}
-
-function draw() {
-  const ids = Object.keys(series).filter(id => series[id].points.length);
-  $('legend').replaceChildren(...ids.map((id, i) => {
-    const span = el('span', {}, `■ ${series[id].label}`);
-    span.style.color = COLORS[i % COLORS.length];
-    return span;
-  }));
-  for (const [svgId, key] of [['chart-reward', 'reward_median'], ['chart-modes', 'modes'], ['chart-metric', $('metric').value]]) {
-    chart($(svgId), ids, key);
-  }
-}
-
-/** One metric of every run against trajectories; points where the metric is absent are left out. */
-function chart(target, ids, key) {
-  const W = 460, H = 260, P = 35;
-  const lines = ids.map(id => series[id].points
-    .filter(p => typeof p[key] === 'number' && Number.isFinite(p[key]))
-    .map(p => [p.trajectories, p[key]]));
-  const all = lines.flat();
-  if (!all.length) {
-    target.replaceChildren(svg('text', {x: W / 2, y: H / 2, 'text-anchor': 'middle', 'font-size': 12}, 'no run has logged this metric'));
-    return;
-  }
-  const xmax = Math.max(1, ...all.map(p => p[0]));
-  const ymax = Math.max(...all.map(p => p[1]));
-  const ymin = Math.min(0, ...all.map(p => p[1]));
-  const span = ymax > ymin ? ymax - ymin : 1;
-  const x = v => P + (W - 2 * P) * v / xmax, y = v => H - P - (H - 2 * P) * (v - ymin) / span;
-  const integer = Number.isInteger(ymax) && Number.isInteger(ymin);
-  const tick = v => integer ? String(v) : v.toFixed(2);
-  const parts = [
-    svg('line', {x1: P, y1: H - P, x2: W - P, y2: H - P, stroke: '#888'}),
-    svg('line', {x1: P, y1: P, x2: P, y2: H - P, stroke: '#888'}),
-    svg('text', {x: W - P, y: H - 10, 'text-anchor': 'end', 'font-size': 11}, String(xmax)),
-    svg('text', {x: 5, y: P, 'font-size': 11}, tick(ymax)),
-    svg('text', {x: 5, y: H - P, 'font-size': 11}, tick(ymin)),
-  ];
-  lines.forEach((line, i) => {
-    if (!line.length) return;
-    const pts = line.map(p => `${x(p[0]).toFixed(1)},${y(p[1]).toFixed(1)}`).join(' ');
-    parts.push(svg('polyline', {fill: 'none', 'stroke-width': 2, stroke: COLORS[i % COLORS.length], points: pts}));
-  });
-  target.replaceChildren(...parts);
-}
-
-async function showModes(id) {
-  $('modes-run').textContent = String(id);
-  const modes = await (await fetch(`/api/runs/${id}/modes`)).json();
-  const top = await (await fetch(`/api/runs/${id}/molecules?order=reward&limit=200`)).json();
-  const seen = new Set();
-  const best = top.filter(m => m.smiles && !seen.has(m.smiles) && seen.add(m.smiles)).slice(0, 8);
-  // Until the run finds modes, its best distinct molecules so far.
-  const items = modes.length ? modes : best.map(m => ({smiles: m.smiles, reward: m.reward, threshold: null}));
-  $('modes-title').textContent = modes.length ? `${modes.length} modes` : 'No modes yet; best molecules';
-  $('modes').replaceChildren(...items.filter(m => m.smiles).slice(0, 24).map(m => {
-    const img = el('img', {alt: m.smiles, width: 240, height: 180, src: `/api/depict?smiles=${encodeURIComponent(m.smiles)}`});
-    const note = `reward ${m.reward.toFixed(3)}${m.threshold !== null ? ` (mode ≥ ${m.threshold})` : ''}`;
-    return el('div', {class: 'mode'}, img, el('br'), m.smiles, el('br'), note);
-  }));
-}
+$('metric').replaceChildren(...METRICS.map(([key, text]) => el('option', {value: key}, text)));
+$('metric').value = 'unique_molecules';
+for (const id of ['metric', 'xaxis', 'logscale', 'lines']) $(id).addEventListener('change', onControl(false));
+$('smooth').addEventListener('input', () => { $('smooth-value').textContent = $('smooth').value; });
+$('smooth').addEventListener('change', onControl(false));
+$('threshold').addEventListener('change', async () => {
+  state.threshold = Number($('threshold').value);
+  await refreshComparison();
+  await refreshGallery();
+});
+$('groups').addEventListener('change', async e => {
+  const name = e.target.dataset.group;
+  if (name === undefined) return;
+  if (e.target.checked) state.hidden.delete(name); else state.hidden.add(name);
+  for (const id of Object.keys(charts)) { charts[id].plot.destroy(); delete charts[id]; }
+  await refreshComparison();
+  await refreshDistributions();
+});
 
 $('runs').addEventListener('click', async e => {
-  const {stop, modes} = e.target.dataset;
-  if (stop) {
-    const r = await fetch(`/api/runs/${stop}/stop`, {method: 'POST', headers: headers()});
-    if (!r.ok) $('launch-msg').textContent = await errorText(r);
-    refreshRuns();
-  }
-  if (modes) showModes(modes);
+  const {stop} = e.target.dataset;
+  if (!stop) return;
+  const r = await request(`/api/runs/${stop}/stop`, {method: 'POST', headers: headers()});
+  if (!r.ok) $('launch-msg').textContent = await errorText(r);
+  dirty = true;
+});
+$('runs').addEventListener('change', async e => {
+  const id = Number(e.target.dataset.include);
+  if (!id) return;
+  if (e.target.checked) state.excluded.delete(id); else state.excluded.add(id);
+  await refreshAll();
 });
 
 // A number field taken as typed: empty or not a number is refused here, never sent as 0 or null.
@@ -211,26 +458,26 @@ $('launch').addEventListener('submit', async e => {
   const tags = f.get('tags').split(',').filter(t => t.trim() !== '');
   if (tags.length) body.tags = tags;
   if (body.algo === 'tb') { delete body.decoupled; delete body.alpha; }
-  const r = await fetch('/api/runs', {method: 'POST', headers: headers(), body: JSON.stringify(body)});
+  const r = await request('/api/runs', {method: 'POST', headers: headers(), body: JSON.stringify(body)});
   if (!r.ok) { $('launch-msg').textContent = await errorText(r); return; }
   const j = await r.json();
   $('launch-msg').textContent = `run ${j.id} launched`;
-  refreshRuns();
-  showModes(j.id);
+  dirty = true;
+  slowDirty = true;
 });
 
 $('job').addEventListener('submit', async e => {
   e.preventDefault();
   // Each non-empty line is one SMILES, exactly as typed.
   const smiles = new FormData(e.target).get('smiles').split('\n').filter(s => s !== '');
-  const r = await fetch('/api/jobs', {method: 'POST', headers: headers(), body: JSON.stringify({kind: 'score', smiles})});
+  const r = await request('/api/jobs', {method: 'POST', headers: headers(), body: JSON.stringify({kind: 'score', smiles})});
   if (!r.ok) { $('job-msg').textContent = await errorText(r); return; }
   const job = await r.json();
   const poll = async () => {
-    const j = await (await fetch(`/api/jobs/${job.id}`)).json();
+    const j = await getJson(`/api/jobs/${job.id}`);
     $('job-msg').textContent = `job ${j.id}: ${j.status} ${j.done}/${j.total}`;
     if (j.status !== 'finished' && j.status !== 'failed') { setTimeout(poll, 500); return; }
-    const rows = await (await fetch(`/api/jobs/${job.id}/results?limit=1000`)).json();
+    const rows = await getJson(`/api/jobs/${job.id}/results?limit=1000`);
     $('job-results').replaceChildren(
       el('tr', {}, el('th', {}, 'input'), el('th', {}, 'smiles'), el('th', {}, 'reward'), el('th', {}, 'error')),
       ...rows.map(x => el('tr', {class: 'result'},
@@ -245,13 +492,14 @@ $('job').addEventListener('submit', async e => {
 $('proxy-upload').addEventListener('click', async () => {
   const file = $('proxy-file').files[0];
   if (!file) { $('proxy-msg').textContent = 'choose the weights file first'; return; }
-  const r = await fetch('/api/proxy', {method: 'POST', headers: headers('application/octet-stream'), body: file});
+  const r = await request('/api/proxy', {method: 'POST', headers: headers('application/octet-stream'), body: file});
   $('proxy-msg').textContent = r.ok ? 'installed' : await errorText(r);
   refreshHealth();
 });
 
-$('metric').replaceChildren(...METRICS.map(([key, text]) => el('option', {value: key}, text)));
-$('metric').addEventListener('change', draw);
-
-refreshHealth(); refreshRuns(); followAll();
-setInterval(refreshRuns, 5000); setInterval(refreshHealth, 10000);
+(async () => {
+  await refreshHealth();
+  await refreshAll();
+  setInterval(tick, 2000);
+  setInterval(refreshHealth, 10000);
+})();

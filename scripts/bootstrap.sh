@@ -4,7 +4,10 @@
 #
 #   System packages: RDKit (librdkit-dev, 2022.09) and the Boost headers its headers include, a C++
 #   compiler for the cxx bridge, fontconfig and a font for the plots, Debian's Chromium and
-#   chromedriver for the dashboard's browser test (tests/dashboard.rs).
+#   chromedriver for the dashboard's browser test (tests/dashboard.rs); npm (Debian's, unless one is
+#   installed already).
+#   The dashboard's front-end libraries (uPlot): `npm ci` from web/package-lock.json into
+#   web/node_modules, which the build embeds into the binary; again only when the lockfile changed.
 #   Rust: an existing toolchain with rustfmt and clippy (https://rustup.rs if missing).
 #   libtorch 2.13 (for tch 0.26): the PyPI torch wheel, installed once into a virtual environment in
 #   the user's cache and linked into the checkout as .libtorch (read by .cargo/config.toml). With a
@@ -24,6 +27,8 @@ for pkg in "${APT_PACKAGES[@]}"; do
         missing+=("$pkg")
     fi
 done
+# Any npm will do (a NodeSource nodejs ships its own; Debian's npm package would conflict with it).
+command -v npm >/dev/null || missing+=(npm)
 
 if ((${#missing[@]} > 0)); then
     echo "bootstrap: installing ${missing[*]}" >&2
@@ -67,4 +72,10 @@ fi
 torch_dir="$(site_packages)/torch"
 if [[ "$(readlink .libtorch 2>/dev/null)" != "$torch_dir" ]]; then
     ln -sfn "$torch_dir" .libtorch
+fi
+
+# The dashboard's libraries: npm records what it installed in node_modules/.package-lock.json.
+if [[ ! -f web/node_modules/.package-lock.json || web/package-lock.json -nt web/node_modules/.package-lock.json ]]; then
+    echo "bootstrap: installing the dashboard's libraries (npm ci in web/)" >&2
+    npm ci --prefix web --no-audit --no-fund --loglevel=error >/dev/null
 fi

@@ -16,6 +16,8 @@ pub enum Target {
     Train(super::bench_train::Args),
     /// The service under load: SSE clients on a streaming run plus molecule requests; latencies.
     Serve(super::bench_serve::Args),
+    /// The dashboard with 50 runs: bytes and time to its first meaningful paint.
+    Dashboard(super::bench_dashboard::Args),
     /// Random-rollout states/s and tree → canonical SMILES molecules/s, on one thread and on all.
     Env {
         /// Seconds to spend on each measurement.
@@ -30,6 +32,7 @@ pub fn run(target: Target) -> anyhow::Result<()> {
         Target::Proxy(args) => super::bench_proxy::run(args),
         Target::Train(args) => super::bench_train::run(args),
         Target::Serve(args) => super::bench_serve::run(args),
+        Target::Dashboard(args) => super::bench_dashboard::run(args),
     }
 }
 

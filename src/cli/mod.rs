@@ -2,12 +2,14 @@
 
 mod assemble;
 mod bench;
+mod bench_dashboard;
 mod bench_proxy;
 mod bench_serve;
 mod bench_train;
 mod exact;
 mod fragments;
 mod hypergrid;
+mod import;
 mod lines;
 mod lock;
 mod modes;
@@ -58,6 +60,9 @@ enum Command {
     Study(study::Args),
     /// A study's report: report.md with its tables and PNG figures, from the runs' own files.
     Report(report::Args),
+    /// Import a study's runs (metrics and summaries) into the service's database, to compare them
+    /// in the dashboard.
+    Import(import::Args),
     /// Measure the speed of parts of fragflow.
     #[command(subcommand)]
     Bench(bench::Target),
@@ -85,6 +90,7 @@ impl Cli {
             Command::Modes(args) => modes::run(args),
             Command::Study(args) => study::run(args),
             Command::Report(args) => report::run(args),
+            Command::Import(args) => import::run(args),
             Command::Bench(target) => bench::run(target),
             Command::Exact(args) => exact::run(args),
             Command::Hypergrid(args) => hypergrid::run(args),

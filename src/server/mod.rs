@@ -2,13 +2,16 @@
 //! run batch jobs, and a dashboard. State is passed explicitly in [`AppState`]; handlers are thin
 //! over `storage` (the database) and `executor` (the threads that train and score).
 
+mod compare;
 mod error;
 mod events;
 mod executor;
 mod export;
+mod gallery;
 mod jobs;
 mod pages;
 mod proxy;
+mod run_cache;
 mod run_data;
 mod runs;
 mod slots;
@@ -85,6 +88,8 @@ pub struct AppState {
     samplers: Arc<Semaphore>,
     /// Run ids with new events in the database.
     events: broadcast::Sender<i64>,
+    /// Runs' parsed metrics, for the comparison.
+    cache: Arc<run_cache::RunCache>,
 }
 
 #[derive(OpenApi)]
@@ -117,6 +122,11 @@ pub struct AppState {
         jobs::results,
         proxy::status,
         proxy::upload,
+        compare::compare,
+        compare::finals,
+        gallery::modes,
+        gallery::distributions,
+        gallery::molecule,
         pages::depict,
         health
     ),
@@ -138,7 +148,23 @@ pub struct AppState {
         Health,
         events::StreamEvent,
         run_data::Order,
-        jobs::Format
+        jobs::Format,
+        compare::Comparison,
+        compare::GroupRuns,
+        compare::Chart,
+        compare::GroupCurve,
+        compare::BandColumns,
+        compare::RunLine,
+        compare::RunLatest,
+        crate::study::report::GroupFinals,
+        crate::study::report::Column,
+        crate::study::report::XAxis,
+        gallery::GroupModes,
+        gallery::GalleryMode,
+        gallery::GroupDistributions,
+        gallery::MoleculeDetail,
+        gallery::FoundBy,
+        gallery::TreeFragment
     ))
 )]
 struct ApiDoc;
@@ -172,6 +198,11 @@ pub fn router(state: AppState) -> Router {
         .route("/api/runs/{id}/metrics.csv", get(run_data::metrics_csv))
         .route("/api/runs/{id}/molecules", get(run_data::molecules))
         .route("/api/runs/{id}/molecules.csv", get(run_data::molecules_csv))
+        .route("/api/compare", get(compare::compare))
+        .route("/api/compare/finals", get(compare::finals))
+        .route("/api/compare/modes", get(gallery::modes))
+        .route("/api/compare/distributions", get(gallery::distributions))
+        .route("/api/molecule", get(gallery::molecule))
         .route("/api/jobs", post(jobs::create).get(jobs::list))
         .route("/api/jobs/{id}", get(jobs::get))
         .route("/api/jobs/{id}/results", get(jobs::results))
@@ -328,6 +359,7 @@ pub async fn serve(config: ServeConfig, ready: impl FnOnce(SocketAddr)) -> anyho
         proxy,
         samplers: Arc::new(Semaphore::new(MAX_CONCURRENT_SAMPLES)),
         events,
+        cache: Arc::default(),
     };
     continue_unfinished(&state)
         .await

@@ -10,9 +10,12 @@ use serde::Deserialize;
 
 use super::error::{ApiError, ApiQuery, ErrorBody};
 
-/// The pages' policy: scripts, styles, images and requests from this server only.
+/// The pages' policy: scripts, styles, images and requests from this server only (`blob:`: the
+/// dashboard fetches depictions itself, one at a time on its own connection, and shows them from
+/// memory; an image runs no script).
 const PAGE_POLICY: &str = "default-src 'none'; script-src 'self'; style-src 'self'; \
-    img-src 'self'; connect-src 'self'; base-uri 'none'; form-action 'none'; frame-ancestors 'none'";
+    img-src 'self' blob:; connect-src 'self'; base-uri 'none'; form-action 'none'; \
+    frame-ancestors 'none'";
 /// A depiction's policy: RDKit's inline styles, nothing else.
 const SVG_POLICY: &str = "default-src 'none'; style-src 'unsafe-inline'; sandbox";
 
@@ -38,13 +41,23 @@ pub async fn docs() -> Response {
 /// The pages' scripts and styles.
 pub async fn asset(Path(file): Path<String>) -> Result<Response, ApiError> {
     let (kind, body) = match file.as_str() {
+        // uPlot (the charts, from the npm registry: web/package-lock.json) and the dashboard's own
+        // code, one script and one style sheet: the page loads on two connections.
         "dashboard.js" => (
             "text/javascript; charset=utf-8",
-            include_str!("../../assets/dashboard.js"),
+            concat!(
+                include_str!("../../web/node_modules/uplot/dist/uPlot.iife.min.js"),
+                "\n",
+                include_str!("../../assets/dashboard.js")
+            ),
         ),
         "dashboard.css" => (
             "text/css; charset=utf-8",
-            include_str!("../../assets/dashboard.css"),
+            concat!(
+                include_str!("../../web/node_modules/uplot/dist/uPlot.min.css"),
+                "\n",
+                include_str!("../../assets/dashboard.css")
+            ),
         ),
         "docs.js" => (
             "text/javascript; charset=utf-8",

@@ -6,6 +6,7 @@ use serde_json::Value;
 use sqlx::Row;
 
 use super::{Result, RunStatus, Store};
+use crate::study::{RunSummary, SampledMolecule};
 use crate::train::NewMode;
 
 /// One event of a run's stream.
@@ -214,6 +215,123 @@ impl Store {
             .bind(threshold)
             .fetch_all(&self.pool)
             .await?)
+    }
+
+    /// A run's metrics after `step`, in step order.
+    pub async fn metrics_after(&self, run: i64, step: i64) -> Result<Vec<Value>> {
+        sqlx::query("SELECT data FROM metrics WHERE run_id = ? AND step > ? ORDER BY step")
+            .bind(run)
+            .bind(step)
+            .fetch_all(&self.pool)
+            .await?
+            .into_iter()
+            .map(|r| Ok(serde_json::from_str(r.get::<&str, _>(0))?))
+            .collect()
+    }
+
+    /// What a run summary reads of every molecule of a run, up to `step`.
+    pub async fn sampled_molecules(&self, run: i64, step: i64) -> Result<Vec<SampledMolecule>> {
+        Ok(sqlx::query(
+            "SELECT step, smiles, reward, num_frags FROM molecules WHERE run_id = ? AND step <= ?",
+        )
+        .bind(run)
+        .bind(step)
+        .fetch_all(&self.pool)
+        .await?
+        .into_iter()
+        .map(|r| SampledMolecule {
+            step: r.get::<i64, _>(0) as usize,
+            smiles: r.get(1),
+            reward: r.get(2),
+            num_frags: r.get::<i64, _>(3) as usize,
+        })
+        .collect())
+    }
+
+    /// How many of a run's valid molecules from `from_step` on have a reward in each bin of
+    /// `width` (bin k = [k·width, (k + 1)·width)): (bin, count) for the bins that have any.
+    pub async fn reward_histogram(
+        &self,
+        run: i64,
+        from_step: i64,
+        width: f64,
+    ) -> Result<Vec<(i64, i64)>> {
+        Ok(sqlx::query(
+            "SELECT CAST(reward / ?3 AS INTEGER) AS bin, COUNT(*) FROM molecules \
+             WHERE run_id = ?1 AND step >= ?2 AND smiles != '' GROUP BY bin ORDER BY bin",
+        )
+        .bind(run)
+        .bind(from_step)
+        .bind(width)
+        .fetch_all(&self.pool)
+        .await?
+        .into_iter()
+        .map(|r| (r.get(0), r.get(1)))
+        .collect())
+    }
+
+    /// The run's stored summary and the step it summarises, if any.
+    pub async fn summary(&self, run: i64) -> Result<Option<(i64, RunSummary)>> {
+        sqlx::query("SELECT step, data FROM run_summaries WHERE run_id = ?")
+            .bind(run)
+            .fetch_optional(&self.pool)
+            .await?
+            .map(|r| Ok((r.get(0), serde_json::from_str(r.get::<&str, _>(1))?)))
+            .transpose()
+    }
+
+    /// Stores (or replaces) a run's summary.
+    pub async fn put_summary(&self, run: i64, summary: &RunSummary) -> Result<()> {
+        sqlx::query("INSERT OR REPLACE INTO run_summaries (run_id, step, data) VALUES (?, ?, ?)")
+            .bind(run)
+            .bind(summary.step as i64)
+            .bind(serde_json::to_string(summary)?)
+            .execute(&self.pool)
+            .await?;
+        Ok(())
+    }
+
+    /// Every mode with this SMILES, of any run and threshold: (run, mode), by run and threshold.
+    pub async fn modes_with_smiles(&self, smiles: &str) -> Result<Vec<(i64, ModeRow)>> {
+        Ok(sqlx::query(
+            "SELECT m.run_id, m.threshold, m.smiles, m.reward, m.step FROM modes m \
+             JOIN runs r ON r.id = m.run_id WHERE m.smiles = ? AND r.deleting = 0 \
+             ORDER BY m.run_id, m.threshold",
+        )
+        .bind(smiles)
+        .fetch_all(&self.pool)
+        .await?
+        .into_iter()
+        .map(|r| {
+            let mode = ModeRow {
+                threshold: r.get(1),
+                smiles: r.get(2),
+                reward: r.get(3),
+                step: r.get(4),
+            };
+            (r.get(0), mode)
+        })
+        .collect())
+    }
+
+    /// The first molecule of a run with this SMILES (its tree), if the run sampled it.
+    pub async fn first_molecule(&self, run: i64, smiles: &str) -> Result<Option<MoleculeRow>> {
+        Ok(sqlx::query_as(
+            "SELECT step, seq, smiles, reward, proxy_raw, num_frags, tree FROM molecules \
+             WHERE run_id = ? AND smiles = ? ORDER BY step, seq LIMIT 1",
+        )
+        .bind(run)
+        .bind(smiles)
+        .fetch_optional(&self.pool)
+        .await?)
+    }
+
+    /// The id of the newest event (0 when there is none): where a stream of what comes next starts.
+    pub async fn last_event_id(&self) -> Result<i64> {
+        Ok(sqlx::query("SELECT COALESCE(MAX(id), 0) FROM events")
+            .fetch_one(&self.pool)
+            .await?
+            .get(0))
     }
 
     pub async fn metrics(&self, run: i64) -> Result<Vec<Value>> {

@@ -16,6 +16,8 @@ mod events;
 mod jobs;
 mod runs;
 
+pub mod fixture;
+
 pub use events::{EventRow, IterationRecord, ModeRow, MoleculeFilter, MoleculeOrder, MoleculeRow};
 pub use jobs::{JobRow, JobSpec, JobStatus};
 pub use runs::{RunFilter, RunRow, RunStatus};

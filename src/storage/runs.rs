@@ -191,7 +191,7 @@ impl Store {
     /// transaction; false if there was no such run. The caller removes its directory afterwards.
     pub async fn delete_run(&self, id: i64) -> Result<bool> {
         let mut tx = self.pool.begin().await?;
-        for table in ["events", "metrics", "molecules", "modes"] {
+        for table in ["events", "metrics", "molecules", "modes", "run_summaries"] {
             sqlx::query(&format!("DELETE FROM {table} WHERE run_id = ?"))
                 .bind(id)
                 .execute(&mut *tx)

@@ -6,6 +6,8 @@
 //! aggregates runs across seeds (interquartile mean and range) into tables; `mechanism` adds the
 //! mechanism metrics' table and late profiles; `plots` draws them.
 
+pub mod grouping;
+pub mod import;
 pub mod mechanism;
 pub mod plan;
 pub mod plots;
@@ -16,4 +18,4 @@ pub mod summary;
 pub use plan::{compatible, PlanError, PlannedRun, Study};
 pub use record::{Invocation, RunStatus, StudyRecord, StudyRun};
 pub use report::{Report, StudyError};
-pub use summary::RunSummary;
+pub use summary::{RunSummary, SampledMolecule};

@@ -54,6 +54,18 @@ pub struct MetricsRow {
     pub sample_s: f64,
     pub reward_s: f64,
     pub learn_s: f64,
+    /// What the dashboard also plots; optional so that any metrics line reads (log Z is null in
+    /// a batch without one).
+    #[serde(default)]
+    pub loss: Option<f64>,
+    #[serde(default)]
+    pub log_z: Option<f64>,
+    #[serde(default)]
+    pub reward_mean: Option<f64>,
+    #[serde(default)]
+    pub reward_max: Option<f64>,
+    #[serde(default)]
+    pub modes_1: Option<usize>,
     /// The mechanism metrics; None in runs made before they existed (their report leaves the
     /// mechanism's figures and table out).
     #[serde(flatten)]
@@ -112,6 +124,82 @@ pub struct Group<'a> {
 
 /// A curve across seeds: x, IQM, 25th and 75th percentile.
 pub type Band = Vec<(f64, f64, f64, f64)>;
+
+/// A group's final numbers: per column, one value per seed (in the group's run order) and their
+/// IQM and range.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, utoipa::ToSchema)]
+pub struct GroupFinals {
+    pub method: String,
+    pub seeds: usize,
+    /// The fewest steps any seed has.
+    pub steps: usize,
+    /// Modes ≥ 0.875 and at the runs' own threshold (0.9375 unless set), at the last step.
+    pub modes_0875: Column,
+    pub modes: Column,
+    /// The mean batch median over the last tenth of the steps.
+    pub median_reward: Column,
+    /// Mean reward of the 10 and 100 best distinct molecules.
+    pub top10_mean: Column,
+    pub top100_mean: Column,
+    /// Mean fragments per molecule over the last quarter of the steps.
+    pub fragments: Column,
+    pub unique_molecules: Column,
+    /// Seconds in iterations (sampling, scoring, learning).
+    pub train_seconds: Column,
+    pub trajectories_per_s: Column,
+}
+
+/// One column of a group's final numbers across its seeds.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, utoipa::ToSchema)]
+pub struct Column {
+    /// Per seed.
+    pub values: Vec<f64>,
+    /// The interquartile mean (the mean with fewer than four seeds).
+    pub iqm: f64,
+    pub min: f64,
+    pub max: f64,
+}
+
+impl Column {
+    pub fn new(values: Vec<f64>) -> Column {
+        Column {
+            iqm: iqm(&values),
+            min: values.iter().copied().fold(f64::INFINITY, f64::min),
+            max: values.iter().copied().fold(f64::NEG_INFINITY, f64::max),
+            values,
+        }
+    }
+}
+
+/// What a curve is drawn against.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Deserialize, utoipa::ToSchema)]
+#[serde(rename_all = "lowercase")]
+pub enum XAxis {
+    /// Trajectories sampled so far (the first seed's count; seeds of a group share a batch size).
+    #[default]
+    Trajectories,
+    /// Training iterations.
+    Step,
+    /// Seconds in iterations so far (sampling, scoring, learning), the mean across seeds.
+    Seconds,
+}
+
+impl XAxis {
+    /// The x of each of `metrics`' rows.
+    pub fn values(self, metrics: &[MetricsRow]) -> Vec<f64> {
+        match self {
+            XAxis::Trajectories => metrics.iter().map(|m| m.trajectories as f64).collect(),
+            XAxis::Step => metrics.iter().map(|m| m.step as f64).collect(),
+            XAxis::Seconds => metrics
+                .iter()
+                .scan(0.0, |t, m| {
+                    *t += m.sample_s + m.reward_s + m.learn_s;
+                    Some(*t)
+                })
+                .collect(),
+        }
+    }
+}
 
 /// A loaded study directory.
 #[derive(Debug, Clone)]
@@ -225,6 +313,35 @@ impl Report {
         md
     }
 
+    /// Final numbers per group, each column with every seed's value (the table shows their IQM
+    /// and range): what `fragflow report` prints and what the dashboard shows.
+    pub fn group_finals(&self) -> Vec<GroupFinals> {
+        self.groups()
+            .iter()
+            .map(|g| {
+                let col = |f: &dyn Fn(&RunData) -> f64| {
+                    Column::new(g.runs.iter().map(|r| f(r)).collect())
+                };
+                GroupFinals {
+                    method: g.name.to_owned(),
+                    seeds: g.runs.len(),
+                    steps: g.runs.iter().map(|r| r.metrics.len()).min().unwrap_or(0),
+                    modes_0875: col(&|r| last(r, |m| m.modes_0875 as f64)),
+                    modes: col(&|r| last(r, |m| m.modes as f64)),
+                    median_reward: col(&|r| r.final_median_reward()),
+                    top10_mean: col(&|r| r.summary.top10_mean),
+                    top100_mean: col(&|r| r.summary.top100_mean),
+                    fragments: col(&|r| r.summary.mean_frags_last_quarter()),
+                    unique_molecules: col(&|r| last(r, |m| m.unique_molecules as f64)),
+                    train_seconds: col(&|r| r.train_seconds()),
+                    trajectories_per_s: col(&|r| {
+                        r.trajectories() as f64 / r.train_seconds().max(1e-9)
+                    }),
+                }
+            })
+            .collect()
+    }
+
     /// Final numbers per group: IQM across seeds, and the seeds' range when there are several.
     pub fn group_table(&self) -> String {
         let mut md = String::from(
@@ -234,32 +351,22 @@ impl Report {
              | trajectories/s |\n\
              |---|---|---|---|---|---|---|---|---|---|---|---|\n",
         );
-        for g in self.groups() {
-            let col = |f: &dyn Fn(&RunData) -> f64, digits: usize| {
-                let v: Vec<f64> = g.runs.iter().map(|r| f(r)).collect();
-                spread(&v, digits)
-            };
-            let steps: Vec<usize> = g.runs.iter().map(|r| r.metrics.len()).collect();
+        for g in self.group_finals() {
             let _ = writeln!(
                 md,
                 "| {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} |",
-                g.name,
-                g.runs.len(),
-                steps.iter().min().unwrap_or(&0),
-                col(&|r| last(r, |m| m.modes_0875 as f64), 0),
-                col(&|r| last(r, |m| m.modes as f64), 0),
-                col(&|r| r.final_median_reward(), 3),
-                col(&|r| r.summary.top10_mean, 3),
-                col(&|r| r.summary.top100_mean, 3),
-                col(&|r| r.summary.mean_frags_last_quarter(), 2),
-                col(&|r| last(r, |m| m.unique_molecules as f64), 0),
-                format_duration(mean(
-                    &g.runs.iter().map(|r| r.train_seconds()).collect::<Vec<_>>()
-                )),
-                col(
-                    &|r| r.trajectories() as f64 / r.train_seconds().max(1e-9),
-                    1
-                ),
+                g.method,
+                g.seeds,
+                g.steps,
+                spread(&g.modes_0875.values, 0),
+                spread(&g.modes.values, 0),
+                spread(&g.median_reward.values, 3),
+                spread(&g.top10_mean.values, 3),
+                spread(&g.top100_mean.values, 3),
+                spread(&g.fragments.values, 2),
+                spread(&g.unique_molecules.values, 0),
+                format_duration(mean(&g.train_seconds.values)),
+                spread(&g.trajectories_per_s.values, 1),
             );
         }
         md
@@ -361,29 +468,55 @@ impl Report {
 /// across its seeds, after a trailing moving average over `smooth` steps per seed. Steps beyond
 /// the shortest seed are left out.
 pub fn band(group: &Group, value: impl Fn(&MetricsRow) -> f64, smooth: usize) -> Band {
-    let len = group
+    let seeds: Vec<Seed> = group
         .runs
         .iter()
-        .map(|r| r.metrics.len())
-        .min()
-        .unwrap_or(0);
-    let series: Vec<Vec<f64>> = group
-        .runs
-        .iter()
-        .map(|r| {
-            moving_average(
-                &r.metrics[..len].iter().map(&value).collect::<Vec<_>>(),
-                smooth,
-            )
+        .map(|r| Seed {
+            metrics: &r.metrics,
+            value: &value,
         })
         .collect();
+    band_of(&seeds, XAxis::Trajectories, smooth)
+}
+
+/// One seed of a curve: its metrics and what is drawn of a step (NaN where it has no value).
+pub struct Seed<'a> {
+    pub metrics: &'a [MetricsRow],
+    pub value: &'a dyn Fn(&MetricsRow) -> f64,
+}
+
+/// [`band`] over any seeds, against any x axis. On [`XAxis::Seconds`] a step's x is the seeds'
+/// mean; on the others every seed has the same x.
+pub fn band_of(seeds: &[Seed], x: XAxis, smooth: usize) -> Band {
+    let len = seeds.iter().map(|s| s.metrics.len()).min().unwrap_or(0);
+    let series: Vec<Vec<f64>> = seeds
+        .iter()
+        .map(|s| smoothed(&s.metrics[..len], s.value, smooth))
+        .collect();
+    let xs: Vec<Vec<f64>> = match x {
+        XAxis::Seconds => seeds.iter().map(|s| x.values(&s.metrics[..len])).collect(),
+        _ => seeds
+            .first()
+            .map(|s| x.values(&s.metrics[..len]))
+            .into_iter()
+            .collect(),
+    };
     (0..len)
         .map(|i| {
-            let x = group.runs[0].metrics[i].trajectories as f64;
+            let x = mean(&xs.iter().map(|x| x[i]).collect::<Vec<_>>());
             let v: Vec<f64> = series.iter().map(|s| s[i]).collect();
             (x, iqm(&v), quantile(&v, 0.25), quantile(&v, 0.75))
         })
         .collect()
+}
+
+/// One seed's `value` per step after the trailing moving average over `smooth` steps.
+pub fn smoothed(
+    metrics: &[MetricsRow],
+    value: impl Fn(&MetricsRow) -> f64,
+    smooth: usize,
+) -> Vec<f64> {
+    moving_average(&metrics.iter().map(value).collect::<Vec<_>>(), smooth)
 }
 
 /// The trailing mean over `window` values, as a running sum; NaN values (a metric a batch did not

@@ -30,13 +30,15 @@ pub struct RunSummary {
     pub frag_counts_last_quarter: Vec<usize>,
 }
 
-/// The fields of a `samples.jsonl` line the summary reads.
-#[derive(Deserialize)]
-struct SampleLine {
-    step: usize,
-    smiles: String,
-    reward: f64,
-    num_frags: usize,
+/// What the summary reads of a sampled molecule: the fields of a `samples.jsonl` line, or of the
+/// service's molecules table.
+#[derive(Debug, Clone, Deserialize)]
+pub struct SampledMolecule {
+    pub step: usize,
+    /// Empty when the trajectory made no valid molecule.
+    pub smiles: String,
+    pub reward: f64,
+    pub num_frags: usize,
 }
 
 impl RunSummary {
@@ -48,14 +50,15 @@ impl RunSummary {
         let file = std::io::BufReader::new(std::fs::File::open(path)?);
         let mut lines = Vec::new();
         for line in file.lines() {
-            if let Ok(sample) = serde_json::from_str::<SampleLine>(&line?) {
+            if let Ok(sample) = serde_json::from_str::<SampledMolecule>(&line?) {
                 lines.push(sample);
             }
         }
-        Ok(Self::from_lines(&lines))
+        Ok(Self::from_molecules(&lines))
     }
 
-    fn from_lines(lines: &[SampleLine]) -> RunSummary {
+    /// Summarises a run's molecules (in any order).
+    pub fn from_molecules(lines: &[SampledMolecule]) -> RunSummary {
         let step = lines.iter().map(|s| s.step).max().unwrap_or(0);
         // The last ⌊step/4⌋ steps (at least one).
         let last_quarter_from = (step + 1).saturating_sub((step / 4).max(1));
@@ -133,8 +136,8 @@ impl RunSummary {
 mod tests {
     use super::*;
 
-    fn line(step: usize, smiles: &str, reward: f64, num_frags: usize) -> SampleLine {
-        SampleLine {
+    fn line(step: usize, smiles: &str, reward: f64, num_frags: usize) -> SampledMolecule {
+        SampledMolecule {
             step,
             smiles: smiles.into(),
             reward,
@@ -152,7 +155,7 @@ mod tests {
             line(8, "CCN", 0.7, 5),
             line(8, "CCO", 0.9, 3),
         ];
-        let s = RunSummary::from_lines(&lines);
+        let s = RunSummary::from_molecules(&lines);
         assert_eq!(
             (s.step, s.samples, s.valid, s.unique_molecules),
             (8, 6, 5, 3)

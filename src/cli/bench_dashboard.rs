@@ -1,0 +1,164 @@
+//! `fragflow bench dashboard`: the dashboard's load with many runs. A database of 50 runs (3 of
+//! them 1500 steps × 64 molecules, 5 running, 20 queued: `storage::fixture`) is served on loopback
+//! without proxy weights (so nothing trains), and the requests the page makes before its first
+//! meaningful paint (the page, its one script and one style sheet, health, the run list, the
+//! comparison) are timed and weighed in the page's order on one connection, as the page's request
+//! queue does; then what it loads after the paint (final table, modes, distributions).
+
+use std::path::PathBuf;
+use std::time::{Duration, Instant};
+
+use anyhow::Context;
+use fragflow::models::default_cache_path;
+use fragflow::server::{serve, ServeConfig};
+use fragflow::storage::fixture::{store_fixture, FixtureSpec};
+use fragflow::storage::Store;
+
+#[derive(Debug, clap::Args)]
+pub struct Args {
+    /// Keep the fixture database here and reuse it on the next run (default: a temporary one).
+    #[arg(long)]
+    db: Option<PathBuf>,
+    /// Times to repeat the page load after the first (the server's caches warm).
+    #[arg(long, default_value_t = 3)]
+    repeat: usize,
+}
+
+/// The requests before the first meaningful paint, in the page's order.
+const FIRST_PAINT: [&str; 6] = [
+    "/",
+    "/assets/dashboard.css",
+    "/assets/dashboard.js",
+    "/api/health",
+    "/api/runs?limit=1000",
+    "/api/compare?metrics=reward_median,modes,unique_molecules&threshold=0.875&smooth=10&x=trajectories&lines=false",
+];
+/// What the page loads after it (images aside).
+const AFTER_PAINT: [&str; 3] = [
+    "/api/compare/finals",
+    "/api/compare/modes?threshold=0.875&limit=12",
+    "/api/compare/distributions",
+];
+
+pub fn run(args: Args) -> anyhow::Result<()> {
+    let temp = tempfile::tempdir()?;
+    let db = args
+        .db
+        .clone()
+        .unwrap_or_else(|| temp.path().join("fixture.sqlite"));
+    let runtime = tokio::runtime::Runtime::new()?;
+    let spec = FixtureSpec::dashboard();
+    if !db.is_file() {
+        let iterations =
+            spec.long * spec.long_steps + (spec.runs - spec.long - spec.queued) * spec.short_steps;
+        let bar = super::progress_bar(iterations as u64, "fixture iterations");
+        let started = Instant::now();
+        runtime.block_on(async {
+            let store = Store::open(&db).await?;
+            store_fixture(&store, &spec, || bar.inc(1)).await?;
+            anyhow::Ok(())
+        })?;
+        bar.finish_and_clear();
+        eprintln!(
+            "fixture: {} runs, {iterations} iterations in {:.0} s ({})",
+            spec.runs,
+            started.elapsed().as_secs_f64(),
+            db.display()
+        );
+    }
+    let config = ServeConfig {
+        addr: "127.0.0.1:0".parse()?,
+        db: db.clone(),
+        data_dir: temp.path().join("data"),
+        max_concurrent_runs: 1,
+        max_concurrent_jobs: 1,
+        max_queued_runs: 64,
+        threads: 1,
+        device: tch::Device::Cpu,
+        token: None,
+        // No weights: the fixture's queued and running runs stay as they are.
+        proxy: Err("bench dashboard serves a fixture; nothing trains".into()),
+        proxy_cache: default_cache_path(),
+        checkpoint_every: 10,
+        max_body_bytes: 1 << 20,
+    };
+    let (tx, rx) = std::sync::mpsc::channel();
+    runtime.spawn(async move {
+        if let Err(e) = serve(config, move |addr| {
+            let _ = tx.send(addr);
+        })
+        .await
+        {
+            eprintln!("server: {e:#}");
+        }
+    });
+    let addr = rx
+        .recv_timeout(Duration::from_secs(60))
+        .context("the server did not start")?;
+    let base = format!("http://{addr}");
+    println!(
+        "fragflow bench dashboard: {} runs ({} of {} steps × {} molecules, {} running, {} queued), loopback, one connection",
+        spec.runs, spec.long, spec.long_steps, spec.batch, spec.running, spec.queued
+    );
+    let agent = ureq::AgentBuilder::new().max_idle_connections(1).build();
+    let load = |paths: &[&str]| -> anyhow::Result<Vec<(String, usize, Duration)>> {
+        paths
+            .iter()
+            .map(|path| {
+                let start = Instant::now();
+                let response = agent
+                    .get(&format!("{base}{path}"))
+                    .call()
+                    .with_context(|| format!("GET {path}"))?;
+                let mut body = Vec::new();
+                std::io::Read::read_to_end(&mut response.into_reader(), &mut body)?;
+                Ok((path.to_string(), body.len(), start.elapsed()))
+            })
+            .collect()
+    };
+    let print = |title: &str, rows: &[(String, usize, Duration)]| {
+        println!("\n{title}");
+        for (path, bytes, took) in rows {
+            let short: String = path.chars().take(60).collect();
+            println!(
+                "  {short:<60} {:>9.1} kB {:>8.1} ms",
+                *bytes as f64 / 1e3,
+                took.as_secs_f64() * 1e3
+            );
+        }
+        let bytes: usize = rows.iter().map(|r| r.1).sum();
+        let took: Duration = rows.iter().map(|r| r.2).sum();
+        println!(
+            "  {:<60} {:>9.1} kB {:>8.1} ms",
+            "total",
+            bytes as f64 / 1e3,
+            took.as_secs_f64() * 1e3
+        );
+        (bytes, took)
+    };
+    let (cold_bytes, cold) = print(
+        "first meaningful paint, cold (the server's metrics cache empty):",
+        &load(&FIRST_PAINT)?,
+    );
+    let mut warm = Vec::new();
+    for _ in 0..args.repeat {
+        warm.push(load(&FIRST_PAINT)?);
+    }
+    if let Some(last) = warm.last() {
+        print("first meaningful paint, warm (a second visitor):", last);
+    }
+    print(
+        "after the paint (final table, modes, distributions):",
+        &load(&AFTER_PAINT)?,
+    );
+    print(
+        "after the paint, again (summaries stored):",
+        &load(&AFTER_PAINT)?,
+    );
+    println!(
+        "\nfirst meaningful paint: {:.0} kB in {:.0} ms cold (targets: under 1000 kB, under 1000 ms)",
+        cold_bytes as f64 / 1e3,
+        cold.as_secs_f64() * 1e3
+    );
+    Ok(())
+}

@@ -1,0 +1,124 @@
+//! Which runs are seeds of one method: the dashboard's grouping of a service's runs. Runs whose
+//! configurations agree on every key but the seed, the length and how the run was computed form
+//! one group, named by its method (algorithm, decoupled temperature, α) and by each other key on
+//! which the runs being compared differ.
+
+use serde_json::{Map, Value};
+
+use crate::train::{Algo, TrainConfig};
+
+/// Keys that do not make a different method: the seed, how long, thread count and memory
+/// chunking (the same update), and the threshold modes are counted at (a measurement).
+const NOT_A_METHOD: [&str; 5] = [
+    "seed",
+    "steps",
+    "threads",
+    "learn_chunk_states",
+    "mode_threshold",
+];
+/// The keys the method's own name shows.
+const METHOD_KEYS: [&str; 3] = ["algo", "decoupled", "alpha"];
+
+/// The method's name: `tb`, or `pcl α=1`, `pcl decoupled α=10` (trajectory balance has no α).
+pub fn method_name(config: &TrainConfig) -> String {
+    match config.algo {
+        Algo::Tb => "tb".into(),
+        algo => format!(
+            "{}{} α={}",
+            algo_name(algo),
+            if config.decoupled { " decoupled" } else { "" },
+            config.alpha
+        ),
+    }
+}
+
+fn algo_name(algo: Algo) -> String {
+    serde_json::to_value(algo)
+        .ok()
+        .and_then(|v| v.as_str().map(str::to_owned))
+        .unwrap_or_default()
+}
+
+/// Each configuration's group name, in order: its method, then `key=value` for every other key
+/// whose value differs among `configs`.
+pub fn group_names(configs: &[&TrainConfig]) -> Vec<String> {
+    let maps: Vec<Map<String, Value>> = configs
+        .iter()
+        .map(|c| match serde_json::to_value(c) {
+            Ok(Value::Object(m)) => m,
+            _ => Map::new(),
+        })
+        .collect();
+    let mut differing: Vec<&String> = maps
+        .iter()
+        .flat_map(|m| m.keys())
+        .filter(|k| !NOT_A_METHOD.contains(&k.as_str()) && !METHOD_KEYS.contains(&k.as_str()))
+        .filter(|k| maps.iter().any(|m| m.get(*k) != maps[0].get(*k)))
+        .collect();
+    differing.sort();
+    differing.dedup();
+    configs
+        .iter()
+        .zip(&maps)
+        .map(|(config, map)| {
+            let mut name = method_name(config);
+            for key in &differing {
+                let value = match map.get(*key) {
+                    Some(Value::String(s)) => s.clone(),
+                    Some(v) => v.to_string(),
+                    None => "–".into(),
+                };
+                name.push_str(&format!(" {key}={value}"));
+            }
+            name
+        })
+        .collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn config(algo: Algo, decoupled: bool, alpha: f64, seed: u64) -> TrainConfig {
+        TrainConfig {
+            algo,
+            decoupled,
+            alpha,
+            seed,
+            ..TrainConfig::default()
+        }
+    }
+
+    #[test]
+    fn seeds_share_a_group_and_methods_do_not() {
+        let runs = [
+            config(Algo::Tb, false, 1.0, 0),
+            config(Algo::Tb, true, 7.0, 1),
+            config(Algo::Pcl, true, 10.0, 0),
+            config(Algo::Pcl, true, 10.0, 1),
+            config(Algo::Pcl, false, 1.0, 0),
+        ];
+        let names = group_names(&runs.iter().collect::<Vec<_>>());
+        assert_eq!(
+            names,
+            [
+                "tb",
+                "tb",
+                "pcl decoupled α=10",
+                "pcl decoupled α=10",
+                "pcl α=1"
+            ]
+        );
+    }
+
+    #[test]
+    fn any_other_differing_key_is_named() {
+        let mut small = config(Algo::Tb, false, 1.0, 0);
+        small.max_frags = 5;
+        small.steps = 10;
+        let mut long = config(Algo::Tb, false, 1.0, 1);
+        long.steps = 2000;
+        let names = group_names(&[&small, &long]);
+        assert_eq!(names, ["tb max_frags=5", "tb max_frags=9"]);
+    }
+}
