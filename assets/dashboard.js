@@ -29,7 +29,7 @@ const METRICS = [
   ['entropy_ratio', 'entropy / ln |A(s)|'],
 ];
 const X_LABELS = {trajectories: 'trajectories sampled', step: 'training steps', seconds: 'training time (s)'};
-const CHART_W = 460, CHART_H = 280;
+const CHART_W = 350, CHART_H = 260;
 
 const $ = id => document.getElementById(id);
 
@@ -67,7 +67,7 @@ function headers(type = 'application/json') {
 // Depictions, fetched through the queue once per SMILES and shown from memory.
 const depictions = new Map();
 function depiction(smiles) {
-  const img = el('img', {alt: smiles, width: 240, height: 180, class: 'depiction'});
+  const img = el('img', {alt: smiles, width: 200, height: 150, class: 'depiction'});
   if (!depictions.has(smiles)) {
     depictions.set(smiles, request(`/api/depict?smiles=${encodeURIComponent(smiles)}`)
       .then(r => r.ok ? r.blob() : null).then(b => b && URL.createObjectURL(b)).catch(() => null));
@@ -177,10 +177,17 @@ function drawCurves(id, chart, c) {
   if (!tables.length) {
     charts[id]?.plot.destroy();
     delete charts[id];
+    box.dataset.bands = '0';
     box.replaceChildren(el('div', {class: 'chart-title'}, title), el('div', {class: 'empty'}, 'no data yet'));
     return;
   }
-  const data = uPlot.join(tables.map(t => [t[0].map(x => x ?? NaN), ...t.slice(1)]));
+  // What is drawn, as text on the chart's box (read by tests/dashboard.rs): per group its last IQM.
+  box.dataset.bands = String(bands.length);
+  box.dataset.last = JSON.stringify(meta.map(m => {
+    const b = chart.curves[c.groups.findIndex(g => g.name === m.group)].band;
+    return b.iqm[b.iqm.length - 1];
+  }));
+  const data = uPlot.join(tables);
   const log = $('logscale').checked;
   const key = JSON.stringify([series.map(s => s.label), log, title, c.x]);
   const readout = el('div', {class: 'readout'});
@@ -204,6 +211,8 @@ function drawCurves(id, chart, c) {
   entry.plot = new uPlot(opts, data, box);
   box.append(readout);
   charts[id] = entry;
+  // The first meaningful paint, for the load test (tests/dashboard.rs).
+  if (!performance.getEntriesByName('first-chart').length) performance.mark('first-chart');
 }
 
 /** The values under the cursor: x, then per group IQM [q25, q75]. */
@@ -364,7 +373,7 @@ async function refreshAll() {
   slowDirty = false;
 }
 
-/** What changed, at most every 2 s; finals, modes and distributions at most every 10 s. */
+/** What changed, at most every 2 s; finals, modes and distributions at most every 5 s. */
 async function tick() {
   if (busy) return;
   busy = true;
@@ -374,7 +383,7 @@ async function tick() {
       await refreshRuns();
       await refreshComparison();
     }
-    if (slowDirty && Date.now() - lastSlow > 10000) {
+    if (slowDirty && Date.now() - lastSlow > 5000) {
       slowDirty = false;
       lastSlow = Date.now();
       await refreshFinals();

@@ -1,6 +1,8 @@
 //! The dashboard in Debian's headless Chromium (through chromedriver): launch a run from the form, see
 //! the chart draw and a molecule depiction load, score markup that must stay text, and the banner
-//! and upload of a server without proxy weights; screenshots under target/test-output/.
+//! and upload of a server without proxy weights; compare two methods over several seeds (bands,
+//! the modes threshold, the galleries, a molecule's detail); and 50 stored runs load fast on at
+//! most two connections. Screenshots under target/test-output/.
 
 mod common;
 
@@ -43,6 +45,7 @@ async fn browser(port: u16) -> fantoccini::Client {
     // Two TLS back ends are compiled in (ureq's and fantoccini's); chromedriver is plain HTTP anyway.
     let _ = rustls::crypto::aws_lc_rs::default_provider().install_default();
     let caps: serde_json::Map<String, serde_json::Value> = serde_json::from_value(serde_json::json!({
+        "goog:loggingPrefs": {"browser": "ALL"},
         "goog:chromeOptions": {
             "args": ["--headless=new", "--no-sandbox", "--disable-dev-shm-usage", "--window-size=1200,1400",
                 "--disable-background-networking", "--disable-component-update", "--disable-sync", "--no-first-run"],
@@ -100,9 +103,35 @@ async fn click(client: &fantoccini::Client, css: &str) {
         .unwrap();
 }
 
+/// The browser console's errors so far (chromedriver's log endpoint, which fantoccini lacks).
+async fn console_errors(client: &fantoccini::Client, port: u16) -> Vec<String> {
+    let session = client.session_id().await.unwrap().unwrap();
+    let log: serde_json::Value = reqwest::Client::new()
+        .post(format!("http://127.0.0.1:{port}/session/{session}/se/log"))
+        .json(&serde_json::json!({"type": "browser"}))
+        .send()
+        .await
+        .unwrap()
+        .json()
+        .await
+        .unwrap();
+    log["value"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .filter(|e| e["level"] == "SEVERE")
+        .map(|e| e["message"].to_string())
+        .collect()
+}
+
 async fn screenshot(client: &fantoccini::Client, name: &str) {
+    screenshot_at(client, name, "document.body").await;
+}
+
+/// A screenshot of the window scrolled to the element `js` evaluates to.
+async fn screenshot_at(client: &fantoccini::Client, name: &str, js: &str) {
     client
-        .execute("window.scrollTo(0, 0)", vec![])
+        .execute(&format!("{js}.scrollIntoView()"), vec![])
         .await
         .unwrap();
     let png = client.screenshot().await.unwrap();
@@ -137,17 +166,16 @@ async fn launching_a_run_from_the_dashboard_draws_its_chart_and_molecules() {
     .await;
     // An empty α is the objective's default (decoupled PCL: 10); the mode threshold is as typed.
     fill(&client, "#launch [name=alpha]", "").await;
-    fill(&client, "#launch [name=mode_threshold]", "0.5").await;
+    fill(&client, "#launch [name=mode_threshold]", "0.1").await;
     click(&client, "#launch button").await;
-    // The launch message, then a drawn line with several points, then a loaded depiction.
+    // The launch message, then the run's curve (one group: one band) on each chart.
     wait(
         &client,
         "return document.getElementById('launch-msg').textContent.includes('launched')",
     )
     .await;
-    wait(&client, "const p = document.querySelector('#chart-reward polyline'); return !!p && p.getAttribute('points').split(' ').length >= 3").await;
-    // The third chart follows the chosen metric: the mechanism's ln |A(s)| by default, then entropy.
-    wait(&client, "const p = document.querySelector('#chart-metric polyline'); return !!p && p.getAttribute('points').split(' ').length >= 3").await;
+    wait(&client, "return ['chart-0', 'chart-1', 'chart-2'].every(id => document.getElementById(id).dataset.bands == '1')").await;
+    // The third chart follows the chosen metric.
     client
         .execute(
             "const s = document.getElementById('metric'); s.value = 'entropy_ratio'; s.dispatchEvent(new Event('change')); return true",
@@ -155,8 +183,21 @@ async fn launching_a_run_from_the_dashboard_draws_its_chart_and_molecules() {
         )
         .await
         .unwrap();
-    wait(&client, "const p = document.querySelector('#chart-metric polyline'); return document.getElementById('metric').selectedOptions[0].textContent == 'entropy / ln |A(s)|' && !!p && p.getAttribute('points').split(' ').length >= 3").await;
-    wait(&client, "return [...document.querySelectorAll('#modes img')].some(i => i.complete && i.naturalWidth > 0)").await;
+    wait(&client, "return document.getElementById('metric').selectedOptions[0].textContent == 'entropy / ln |A(s)|' && document.querySelector('#chart-2 .chart-title').textContent == 'entropy / ln |A(s)|' && document.getElementById('chart-2').dataset.bands == '1'").await;
+    // At the run's own threshold its modes are depicted.
+    wait(
+        &client,
+        "return [...document.getElementById('threshold').options].some(o => o.value == '0.1')",
+    )
+    .await;
+    client
+        .execute(
+            "const s = document.getElementById('threshold'); s.value = '0.1'; s.dispatchEvent(new Event('change')); return true",
+            vec![],
+        )
+        .await
+        .unwrap();
+    wait(&client, "return [...document.querySelectorAll('#gallery img')].some(i => i.complete && i.naturalWidth > 0)").await;
     wait(&client, "return [...document.querySelectorAll('#runs .status')].some(td => td.textContent == 'finished')").await;
     wait(&client, "const rows = document.querySelectorAll('#runs tbody tr'); return rows.length == 1 && rows[0].textContent.includes('pcl decoupled α=10')").await;
     let run: serde_json::Value = reqwest::get(server.url("/api/runs/1"))
@@ -165,7 +206,7 @@ async fn launching_a_run_from_the_dashboard_draws_its_chart_and_molecules() {
         .json()
         .await
         .unwrap();
-    assert_eq!(run["config"]["mode_threshold"], 0.5, "{run}");
+    assert_eq!(run["config"]["mode_threshold"], 0.1, "{run}");
     // The run's name is shown as typed, not as markup.
     wait(&client, "return [...document.querySelectorAll('#runs td')].some(td => td.textContent == '<i>mine</i>') && !document.querySelector('#runs i')").await;
 
@@ -295,6 +336,230 @@ async fn without_weights_the_dashboard_shows_a_banner_and_takes_an_upload() {
     )
     .await;
     wait(&client, "return [...document.querySelectorAll('#runs .status')].some(td => td.textContent == 'finished')").await;
+    client.close().await.unwrap();
+    let _ = driver.kill();
+}
+
+/// Launches a run over REST; its id.
+async fn launch(server: &common::Server, body: serde_json::Value) -> i64 {
+    let r = reqwest::Client::new()
+        .post(server.url("/api/runs"))
+        .json(&body)
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(r.status(), 201);
+    r.json::<serde_json::Value>().await.unwrap()["id"]
+        .as_i64()
+        .unwrap()
+}
+
+/// Two methods, four seeds each: two groups with bands; the threshold changes the modes curves
+/// and the galleries; both methods show modes; a mode opens its detail.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn methods_are_compared_with_seed_bands_and_mode_galleries() {
+    let Some(proxy) = common::proxy_dir() else {
+        return;
+    };
+    let Some((mut driver, port)) = chromedriver() else {
+        return;
+    };
+    let dir = tempfile::tempdir().unwrap();
+    let server = common::Server::start(dir.path(), &proxy, &["--max-concurrent-runs", "2"]);
+    // Tiny runs; their own mode threshold is low enough for tiny molecules to reach.
+    for seed in 0..4 {
+        for method in [
+            serde_json::json!({"algo": "tb"}),
+            serde_json::json!({"algo": "pcl", "decoupled": true}),
+        ] {
+            let mut body = serde_json::json!({"steps": 4, "batch_size": 8, "max_frags": 3,
+                "seed": seed, "mode_threshold": 0.25, "name": format!("seed {seed}")});
+            body.as_object_mut()
+                .unwrap()
+                .extend(method.as_object().unwrap().clone());
+            launch(&server, body).await;
+        }
+    }
+    let client = browser(port).await;
+    client.goto(&server.url("/")).await.unwrap();
+    // Live: every run finishes on the page, each in its group's colour.
+    wait(&client, "const s = [...document.querySelectorAll('#runs .status')]; return s.length == 8 && s.every(td => td.textContent == 'finished')").await;
+    wait(&client, "const g = [...document.querySelectorAll('#groups .group')].map(l => l.textContent); return g.length == 2 && g[0].startsWith('tb 4 runs') && g[1].startsWith('pcl decoupled α=10 4 runs')").await;
+    // Each chart has a band per group, and its values once every seed has its last step.
+    wait(&client, "return ['chart-0', 'chart-1', 'chart-2'].every(id => document.getElementById(id).dataset.bands == '2' && !!document.querySelector('#' + id + ' canvas'))").await;
+    wait(
+        &client,
+        "return document.querySelectorAll('#finals tr.final').length == 2",
+    )
+    .await;
+    let modes_at = |t: &str| {
+        format!(
+            "const s = document.getElementById('threshold'); s.value = '{t}'; \
+             s.dispatchEvent(new Event('change')); return true"
+        )
+    };
+    client.execute(&modes_at("0.875"), vec![]).await.unwrap();
+    wait(&client, "return document.querySelector('#chart-1 .chart-title').textContent == 'modes found (reward ≥ 0.875)'").await;
+    let at_0875 = client
+        .execute(
+            "return document.getElementById('chart-1').dataset.last",
+            vec![],
+        )
+        .await
+        .unwrap();
+    client.execute(&modes_at("0.25"), vec![]).await.unwrap();
+    wait(&client, "return document.querySelector('#chart-1 .chart-title').textContent == 'modes found (reward ≥ 0.25)'").await;
+    wait(
+        &client,
+        "return JSON.parse(document.getElementById('chart-1').dataset.last).every(v => v > 0)",
+    )
+    .await;
+    let at_025 = client
+        .execute(
+            "return document.getElementById('chart-1').dataset.last",
+            vec![],
+        )
+        .await
+        .unwrap();
+    assert_ne!(at_0875, at_025, "the threshold changes the modes curves");
+    // The gallery: a column per method, each with depicted modes.
+    wait(&client, "const cols = [...document.querySelectorAll('#gallery .column')]; return cols.length == 2 && cols.every(c => c.querySelectorAll('.mode').length > 0 && [...c.querySelectorAll('img')].some(i => i.complete && i.naturalWidth > 0))").await;
+    // Hovering a chart reads out each group's IQM there.
+    client
+        .execute(
+            "const o = document.querySelector('#chart-0 .u-over'); const r = o.getBoundingClientRect(); \
+             o.dispatchEvent(new MouseEvent('mousemove', {clientX: r.left + r.width * 0.9, clientY: r.top + r.height / 2, bubbles: true})); return true",
+            vec![],
+        )
+        .await
+        .unwrap();
+    wait(
+        &client,
+        "return document.querySelectorAll('#chart-0 .readout .value').length == 2",
+    )
+    .await;
+    screenshot_at(
+        &client,
+        "dashboard-compare.png",
+        "document.getElementById('comparison')",
+    )
+    .await;
+    click(&client, "#gallery .mode").await;
+    wait(&client, "const d = document.getElementById('detail'); return !d.hidden && d.textContent.includes('Fragment tree') && d.textContent.includes('Found as a mode by')").await;
+    screenshot_at(
+        &client,
+        "dashboard-gallery.png",
+        "document.getElementById('gallery')",
+    )
+    .await;
+    let errors = console_errors(&client, port).await;
+    assert!(errors.is_empty(), "console errors: {errors:?}");
+    client.close().await.unwrap();
+    let _ = driver.kill();
+}
+
+/// The server's established connections on `port` (its side of each, from /proc/net/tcp{,6}).
+fn connections(port: u16) -> usize {
+    ["/proc/net/tcp", "/proc/net/tcp6"]
+        .iter()
+        .filter_map(|f| std::fs::read_to_string(f).ok())
+        .flat_map(|text| {
+            text.lines()
+                .skip(1)
+                .filter(|l| {
+                    let fields: Vec<&str> = l.split_whitespace().collect();
+                    let local_port = fields
+                        .get(1)
+                        .and_then(|a| a.rsplit(':').next())
+                        .and_then(|p| u16::from_str_radix(p, 16).ok());
+                    local_port == Some(port) && fields.get(3) == Some(&"01")
+                })
+                .map(|_| ())
+                .collect::<Vec<_>>()
+        })
+        .count()
+}
+
+/// 50 runs stored directly (3 of 1500 steps × 64 molecules): the first chart is drawn within a
+/// second of navigation, on less than 1 MB, and the page never holds more than two connections.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn fifty_runs_load_fast_on_two_connections() {
+    let Some((mut driver, port)) = chromedriver() else {
+        return;
+    };
+    let dir = tempfile::tempdir().unwrap();
+    {
+        let store = fragflow::storage::Store::open_for_bulk_load(&dir.path().join("db.sqlite"))
+            .await
+            .unwrap();
+        let spec = fragflow::storage::fixture::FixtureSpec::dashboard();
+        fragflow::storage::fixture::store_fixture(&store, &spec, || {})
+            .await
+            .unwrap();
+    }
+    // Without weights nothing trains: the fixture's running and queued runs stay as stored.
+    let mut command = common::Server::command(dir.path(), "127.0.0.1:0");
+    command.env("XDG_CACHE_HOME", dir.path().join("cache")).env(
+        "FRAGFLOW_PROXY_URL",
+        "http://127.0.0.1:1/best_params.pkl.gz",
+    );
+    let server = common::Server::spawn(command);
+    let server_port: u16 = server.base.rsplit(':').next().unwrap().parse().unwrap();
+    let client = browser(port).await;
+    let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+    let sampler = {
+        let stop = stop.clone();
+        std::thread::spawn(move || {
+            let mut most = 0;
+            while !stop.load(std::sync::atomic::Ordering::Relaxed) {
+                most = most.max(connections(server_port));
+                std::thread::sleep(Duration::from_millis(5));
+            }
+            most
+        })
+    };
+    client.goto(&server.url("/")).await.unwrap();
+    wait(
+        &client,
+        "return performance.getEntriesByName('first-chart').length == 1",
+    )
+    .await;
+    let paint = client
+        .execute(
+            "const t = performance.getEntriesByName('first-chart')[0].startTime; \
+             const nav = performance.getEntriesByType('navigation')[0]; \
+             const bytes = nav.transferSize + performance.getEntriesByType('resource') \
+               .filter(e => e.startTime <= t).reduce((s, e) => s + e.transferSize, 0); \
+             return [t, bytes]",
+            vec![],
+        )
+        .await
+        .unwrap();
+    let (ms, bytes) = (paint[0].as_f64().unwrap(), paint[1].as_f64().unwrap());
+    eprintln!("first chart after {ms:.0} ms, {:.0} kB", bytes / 1e3);
+    assert!(ms < 1000.0, "first meaningful paint after {ms} ms");
+    assert!(
+        bytes > 10e3 && bytes < 1e6,
+        "{bytes} bytes before the first chart"
+    );
+    // The rest of the page (final table, modes, distributions, depictions) and the live stream.
+    wait(&client, "return document.querySelectorAll('#finals tr.final').length == 3 && document.querySelectorAll('#runs tbody tr').length == 50").await;
+    wait(
+        &client,
+        "return document.querySelectorAll('#gallery .column').length == 3",
+    )
+    .await;
+    tokio::time::sleep(Duration::from_secs(3)).await;
+    stop.store(true, std::sync::atomic::Ordering::Relaxed);
+    let most = sampler.join().unwrap();
+    assert!(
+        (1..=2).contains(&most),
+        "the page held {most} connections to the server"
+    );
+    screenshot(&client, "dashboard-50-runs.png").await;
+    let errors = console_errors(&client, port).await;
+    // The proxy banner's 503s are not errors of the page; nothing else may be.
+    assert!(errors.is_empty(), "console errors: {errors:?}");
     client.close().await.unwrap();
     let _ = driver.kill();
 }

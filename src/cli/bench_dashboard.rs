@@ -54,7 +54,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         let bar = super::progress_bar(iterations as u64, "fixture iterations");
         let started = Instant::now();
         runtime.block_on(async {
-            let store = Store::open(&db).await?;
+            let store = Store::open_for_bulk_load(&db).await?;
             store_fixture(&store, &spec, || bar.inc(1)).await?;
             anyhow::Ok(())
         })?;

@@ -40,6 +40,10 @@ const METRICS: [(&str, &str); 12] = [
     ("entropy_ratio", "entropy / ln |A(s)|"),
 ];
 
+/// Counts so far, drawn unsmoothed as the report draws them (a moving average of a cumulative
+/// count only lags it).
+const CUMULATIVE: [&str; 2] = ["modes", "unique_molecules"];
+
 /// Which of a run's mode counts is the one at the comparison's threshold.
 #[derive(Debug, Clone, Copy)]
 enum ModesAt {
@@ -161,7 +165,7 @@ pub struct CompareQuery {
     /// any other by the runs launched with it as their `mode_threshold`.
     pub threshold: Option<f64>,
     /// Trailing moving average over this many steps per seed, before aggregating (1 to 1000,
-    /// default 1: none).
+    /// default 1: none); not of the cumulative counts (modes, unique molecules).
     #[param(minimum = 1, maximum = 1000)]
     pub smooth: Option<usize>,
     /// The x axis (default trajectories).
@@ -373,6 +377,11 @@ pub async fn compare(
                     value: value.as_ref(),
                 })
                 .collect();
+            let smooth = if CUMULATIVE.contains(&metric) {
+                1
+            } else {
+                smooth
+            };
             let band = band_of(&seeds, x, smooth);
             let keep = thinned(band.len(), points);
             let column = |f: fn(&(f64, f64, f64, f64)) -> f64| {

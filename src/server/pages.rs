@@ -59,6 +59,7 @@ pub async fn asset(Path(file): Path<String>) -> Result<Response, ApiError> {
                 include_str!("../../assets/dashboard.css")
             ),
         ),
+        "icon.svg" => ("image/svg+xml", include_str!("../../assets/icon.svg")),
         "docs.js" => (
             "text/javascript; charset=utf-8",
             include_str!("../../assets/docs.js"),

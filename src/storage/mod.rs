@@ -52,11 +52,21 @@ pub struct Store {
 impl Store {
     /// Opens (creating if needed) the SQLite database at `path` and applies the migrations.
     pub async fn open(path: &Path) -> Result<Self> {
+        // FULL: a committed transaction survives a power cut, not only a killed process.
+        Self::open_with(path, SqliteSynchronous::Full).await
+    }
+
+    /// [`Store::open`] for bulk loads (fixtures): a commit survives a killed process but not a
+    /// power cut, and costs no flush to disk.
+    pub async fn open_for_bulk_load(path: &Path) -> Result<Self> {
+        Self::open_with(path, SqliteSynchronous::Normal).await
+    }
+
+    async fn open_with(path: &Path, synchronous: SqliteSynchronous) -> Result<Self> {
         let options = SqliteConnectOptions::from_str(&format!("sqlite://{}", path.display()))?
             .create_if_missing(true)
             .journal_mode(SqliteJournalMode::Wal)
-            // FULL: a committed transaction survives a power cut, not only a killed process.
-            .synchronous(SqliteSynchronous::Full)
+            .synchronous(synchronous)
             .busy_timeout(std::time::Duration::from_secs(10));
         let pool = SqlitePoolOptions::new()
             .max_connections(8)

@@ -1,0 +1,169 @@
+//! The dashboard's figures are `fragflow report`'s: the committed paper-sEH study imported into a
+//! service's database (`fragflow import`, from its runs' metrics and summaries) gives, over
+//! `/api/compare`, the report's groups, curves and final numbers exactly.
+
+mod common;
+
+use std::path::Path;
+use std::process::Command;
+
+use fragflow::study::report::{band, MetricsRow};
+use fragflow::study::Report;
+
+const STUDY: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/docs/results/paper-sEH");
+
+async fn get(server: &common::Server, path: &str) -> serde_json::Value {
+    let r = reqwest::get(server.url(path)).await.unwrap();
+    assert_eq!(r.status(), 200, "{path}");
+    r.json().await.unwrap()
+}
+
+fn floats(v: &serde_json::Value) -> Vec<f64> {
+    v.as_array()
+        .unwrap()
+        .iter()
+        .map(|x| x.as_f64().unwrap())
+        .collect()
+}
+
+#[tokio::test]
+async fn an_imported_study_shows_the_reports_numbers() {
+    let dir = tempfile::tempdir().unwrap();
+    let import = Command::new(env!("CARGO_BIN_EXE_fragflow"))
+        .arg("import")
+        .arg(STUDY)
+        .arg("--db")
+        .arg(dir.path().join("db.sqlite"))
+        .arg("--data-dir")
+        .arg(dir.path().join("data"))
+        .output()
+        .unwrap();
+    assert!(import.status.success(), "{import:?}");
+    // Importing twice is refused, and adds nothing.
+    let again = Command::new(env!("CARGO_BIN_EXE_fragflow"))
+        .arg("import")
+        .arg(STUDY)
+        .arg("--db")
+        .arg(dir.path().join("db.sqlite"))
+        .output()
+        .unwrap();
+    assert!(!again.status.success());
+    assert!(String::from_utf8_lossy(&again.stderr).contains("in the database already"));
+
+    let mut command = common::Server::command(dir.path(), "127.0.0.1:0");
+    command.env("XDG_CACHE_HOME", dir.path().join("cache")).env(
+        "FRAGFLOW_PROXY_URL",
+        "http://127.0.0.1:1/best_params.pkl.gz",
+    );
+    let server = common::Server::spawn(command);
+    let report = Report::load(Path::new(STUDY)).unwrap();
+    let runs = get(&server, "/api/runs").await;
+    let name_of = |id: i64| -> String {
+        runs.as_array()
+            .unwrap()
+            .iter()
+            .find(|r| r["id"] == id)
+            .unwrap()["name"]
+            .as_str()
+            .unwrap()
+            .to_owned()
+    };
+    assert_eq!(runs.as_array().unwrap().len(), 9);
+
+    // The same groups: the study's tb, pcl and decoupled-pcl, named by what differs.
+    let compare = get(
+        &server,
+        "/api/compare?metrics=reward_median,modes&smooth=10",
+    )
+    .await;
+    let groups = compare["groups"].as_array().unwrap();
+    let names: Vec<&str> = groups.iter().map(|g| g["name"].as_str().unwrap()).collect();
+    assert_eq!(names, ["tb", "pcl α=1", "pcl decoupled α=10"]);
+    let study_groups = report.groups();
+    for (g, study) in groups.iter().zip(&study_groups) {
+        let members: Vec<String> = g["runs"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|id| name_of(id.as_i64().unwrap()))
+            .collect();
+        let study_members: Vec<&str> = study.runs.iter().map(|r| r.run.name.as_str()).collect();
+        assert_eq!(members, study_members);
+    }
+
+    // The curves: the report's band (IQM, quartiles; median reward smoothed over 10 steps, modes
+    // ≥ 0.875 unsmoothed, as its figures), point for point where the dashboard keeps one (400 of
+    // 1500 steps).
+    let median: fn(&MetricsRow) -> f64 = |m| m.reward_median;
+    let modes: fn(&MetricsRow) -> f64 = |m| m.modes_0875 as f64;
+    for (chart, value) in [(0, median), (1, modes)] {
+        let smooth = if chart == 0 { 10 } else { 1 };
+        assert_eq!(compare["smooth"], 10);
+        for (gi, study) in study_groups.iter().enumerate() {
+            let expected = band(study, value, smooth);
+            let curve = &compare["charts"][chart]["curves"][gi]["band"];
+            let x = floats(&curve["x"]);
+            let iqm = floats(&curve["iqm"]);
+            let (q25, q75) = (floats(&curve["q25"]), floats(&curve["q75"]));
+            assert!(x.len() > 300 && x.len() <= 401, "{}", x.len());
+            assert_eq!(*x.last().unwrap(), expected.last().unwrap().0);
+            for (i, &xi) in x.iter().enumerate() {
+                let e = expected.iter().find(|b| b.0 == xi).unwrap();
+                assert_eq!(
+                    (iqm[i], q25[i], q75[i]),
+                    (e.1, e.2, e.3),
+                    "chart {chart} at {xi}"
+                );
+            }
+        }
+    }
+
+    // The fragment counts of the last quarter: the report's figure's shares.
+    let distributions = get(&server, "/api/compare/distributions").await;
+    for (got, study) in distributions.as_array().unwrap().iter().zip(&study_groups) {
+        let mut counts = [0usize; 10];
+        for r in &study.runs {
+            for (k, c) in r.summary.frag_counts_last_quarter.iter().enumerate() {
+                counts[k] += c;
+            }
+        }
+        let n = counts.iter().sum::<usize>() as f64;
+        let shares: Vec<f64> = counts.iter().map(|&c| c as f64 / n).collect();
+        assert_eq!(floats(&got["fragment_share"]), shares);
+        // Committed results keep no molecules: no reward histogram, said so by the count.
+        assert_eq!(got["molecules"], 0);
+    }
+
+    // The final numbers: the report's table, seed by seed.
+    let finals = get(&server, "/api/compare/finals").await;
+    let expected = report.group_finals();
+    assert_eq!(finals.as_array().unwrap().len(), expected.len());
+    for (got, want) in finals.as_array().unwrap().iter().zip(&expected) {
+        assert_eq!(got["seeds"], want.seeds);
+        assert_eq!(got["steps"], want.steps);
+        for (key, column) in [
+            ("modes_0875", &want.modes_0875),
+            ("modes", &want.modes),
+            ("median_reward", &want.median_reward),
+            ("top10_mean", &want.top10_mean),
+            ("top100_mean", &want.top100_mean),
+            ("fragments", &want.fragments),
+            ("unique_molecules", &want.unique_molecules),
+            ("train_seconds", &want.train_seconds),
+            ("trajectories_per_s", &want.trajectories_per_s),
+        ] {
+            assert_eq!(floats(&got[key]["values"]), column.values, "{key}");
+            assert_eq!(got[key]["iqm"].as_f64().unwrap(), column.iqm, "{key}");
+        }
+    }
+    // And the report's markdown table prints these same columns (its IQM [min, max]).
+    let table = report.group_table();
+    let tb = &expected[0];
+    assert!(
+        table.contains(&format!(
+            "| tb | 3 | 1500 | {:.1} [{:.0}, {:.0}] |",
+            tb.modes_0875.iqm, tb.modes_0875.min, tb.modes_0875.max
+        )),
+        "{table}"
+    );
+}
