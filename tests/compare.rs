@@ -70,7 +70,7 @@ async fn an_imported_study_shows_the_reports_numbers() {
     };
     assert_eq!(runs.as_array().unwrap().len(), 9);
 
-    // The same groups: the study's tb, pcl and decoupled-pcl, named by what differs.
+    // The same groups, named as the study names them.
     let compare = get(
         &server,
         "/api/compare?metrics=reward_median,modes&smooth=10",
@@ -78,7 +78,7 @@ async fn an_imported_study_shows_the_reports_numbers() {
     .await;
     let groups = compare["groups"].as_array().unwrap();
     let names: Vec<&str> = groups.iter().map(|g| g["name"].as_str().unwrap()).collect();
-    assert_eq!(names, ["tb", "pcl α=1", "pcl decoupled α=10"]);
+    assert_eq!(names, ["tb", "pcl", "decoupled-pcl"]);
     let study_groups = report.groups();
     for (g, study) in groups.iter().zip(&study_groups) {
         let members: Vec<String> = g["runs"]
@@ -156,6 +156,37 @@ async fn an_imported_study_shows_the_reports_numbers() {
             assert_eq!(got[key]["iqm"].as_f64().unwrap(), column.iqm, "{key}");
         }
     }
+    // The study in the service, and its report as a download: the same tables as the committed
+    // report's, and its figures.
+    let studies = get(&server, "/api/studies").await;
+    assert_eq!(studies[0]["name"], "paper-sEH");
+    assert_eq!(studies[0]["statuses"]["finished"], 9);
+    let archive = reqwest::get(server.url("/api/studies/1/report.tar.gz"))
+        .await
+        .unwrap();
+    assert_eq!(archive.status(), 200);
+    assert_eq!(archive.headers()["content-type"], "application/gzip");
+    let bytes = archive.bytes().await.unwrap();
+    let mut files = std::collections::BTreeMap::new();
+    let mut tar = tar::Archive::new(flate2::read::GzDecoder::new(&bytes[..]));
+    for entry in tar.entries().unwrap() {
+        let mut entry = entry.unwrap();
+        let path = entry.path().unwrap().display().to_string();
+        let mut content = Vec::new();
+        std::io::Read::read_to_end(&mut entry, &mut content).unwrap();
+        files.insert(path, content);
+    }
+    let markdown = String::from_utf8(files["paper-sEH-report/report.md"].clone()).unwrap();
+    assert!(markdown.contains(&report.group_table()), "{markdown}");
+    assert!(markdown.contains(&report.run_table()), "{markdown}");
+    for png in ["median_reward.png", "modes_0875.png", "fragments.png"] {
+        let content = &files[&format!("paper-sEH-report/{png}")];
+        assert!(
+            content.starts_with(b"\x89PNG") && content.len() > 10_000,
+            "{png}"
+        );
+    }
+
     // And the report's markdown table prints these same columns (its IQM [min, max]).
     let table = report.group_table();
     let tb = &expected[0];

@@ -138,17 +138,44 @@ pub(super) async fn selected_runs(
     Ok(chosen)
 }
 
-/// The runs in groups by method, groups in the order of their first run.
+/// The runs in groups, in the order of their first run: a study's runs by their group in the
+/// study (its seeds), other runs by method (`study::grouping`). Two groups of the same name (two
+/// studies' `tb`) are told apart by their study's id.
 pub(super) fn grouped(runs: &[RunRow]) -> Vec<(String, Vec<&RunRow>)> {
-    let names = group_names(&runs.iter().map(|r| &r.config).collect::<Vec<_>>());
-    let mut groups: Vec<(String, Vec<&RunRow>)> = Vec::new();
-    for (run, name) in runs.iter().zip(names) {
-        match groups.iter_mut().find(|(n, _)| *n == name) {
+    let by_method = group_names(&runs.iter().map(|r| &r.config).collect::<Vec<_>>());
+    let mut groups: Vec<((Option<i64>, String), Vec<&RunRow>)> = Vec::new();
+    for (run, method) in runs.iter().zip(by_method) {
+        let key = match (&run.study_id, &run.study_group) {
+            (Some(study), Some(group)) => (Some(*study), group.clone()),
+            _ => (None, method),
+        };
+        match groups.iter_mut().find(|(k, _)| *k == key) {
             Some((_, members)) => members.push(run),
-            None => groups.push((name, vec![run])),
+            None => groups.push((key, vec![run])),
         }
     }
+    let names: Vec<&String> = groups.iter().map(|((_, name), _)| name).collect();
+    let shared = |name: &String| names.iter().filter(|n| **n == name).count() > 1;
     groups
+        .iter()
+        .map(|((study, name), members)| match study {
+            Some(id) if shared(name) => (format!("{name} (study {id})"), members.clone()),
+            _ => (name.clone(), members.clone()),
+        })
+        .collect()
+}
+
+/// A stored run's status as a study record names it.
+fn study_status(status: crate::storage::RunStatus) -> crate::study::RunStatus {
+    use crate::storage::RunStatus as Stored;
+    use crate::study::RunStatus as InStudy;
+    match status {
+        Stored::Queued => InStudy::Pending,
+        Stored::Running => InStudy::Running,
+        Stored::Finished => InStudy::Finished,
+        Stored::Failed => InStudy::Failed,
+        Stored::Stopped | Stored::Interrupted => InStudy::Interrupted,
+    }
 }
 
 #[derive(Debug, Deserialize, utoipa::IntoParams)]
@@ -269,6 +296,78 @@ fn thinned(len: usize, points: usize) -> Vec<usize> {
     idx
 }
 
+/// How a comparison's curves are drawn.
+struct Drawing {
+    x: XAxis,
+    smooth: usize,
+    points: usize,
+    lines: bool,
+    threshold: f64,
+}
+
+impl Drawing {
+    /// One metric of a group: the band across `seeds` (each run with its metrics), thinned to
+    /// at most `points`, and each run's own line when asked for.
+    fn curve(&self, metric: &str, seeds: &[(&RunRow, &[MetricsRow])]) -> GroupCurve {
+        let smooth = if CUMULATIVE.contains(&metric) {
+            1
+        } else {
+            self.smooth
+        };
+        let values: Vec<_> = seeds
+            .iter()
+            .map(|(run, _)| {
+                let at = ModesAt::of(run, self.threshold);
+                move |m: &MetricsRow| value(metric, at, m).unwrap_or(f64::NAN)
+            })
+            .collect();
+        let seeds: Vec<(&RunRow, Seed)> = seeds
+            .iter()
+            .zip(&values)
+            .map(|((run, rows), value)| {
+                let seed = Seed {
+                    metrics: rows,
+                    value,
+                };
+                (*run, seed)
+            })
+            .collect();
+        let band = band_of(
+            &seeds.iter().map(|(_, s)| *s).collect::<Vec<_>>(),
+            self.x,
+            smooth,
+        );
+        let keep = thinned(band.len(), self.points);
+        let column = |f: fn(&(f64, f64, f64, f64)) -> f64| {
+            keep.iter().map(|&i| finite(f(&band[i]))).collect()
+        };
+        let band = BandColumns {
+            x: column(|b| b.0),
+            iqm: column(|b| b.1),
+            q25: column(|b| b.2),
+            q75: column(|b| b.3),
+        };
+        let lines = if self.lines {
+            seeds
+                .iter()
+                .map(|(run, seed)| {
+                    let xs = self.x.values(seed.metrics);
+                    let ys = smoothed(seed.metrics, seed.value, smooth);
+                    let keep = thinned(seed.metrics.len(), self.points);
+                    RunLine {
+                        run: run.id,
+                        x: keep.iter().map(|&i| finite(xs[i])).collect(),
+                        y: keep.iter().map(|&i| finite(ys[i])).collect(),
+                    }
+                })
+                .collect()
+        } else {
+            Vec::new()
+        };
+        GroupCurve { band, lines }
+    }
+}
+
 /// Groups' curves of the asked metrics, IQM across seeds with the IQR, as `fragflow report`
 /// aggregates them (there against trajectories, here against any x).
 #[utoipa::path(get, path = "/api/compare", tag = "compare", params(CompareQuery),
@@ -343,6 +442,13 @@ pub async fn compare(
             curves: Vec::new(),
         })
         .collect();
+    let drawing = Drawing {
+        x,
+        smooth,
+        points,
+        lines: q.lines.unwrap_or(false),
+        threshold,
+    };
     let mut group_runs = Vec::new();
     let mut latest = Vec::new();
     for (g, (name, members)) in groups.iter().enumerate() {
@@ -354,65 +460,15 @@ pub async fn compare(
             .collect();
         for chart in &mut charts {
             // Runs without a step yet (queued) would cut every band to nothing.
-            let counted: Vec<&&RunRow> = members
+            let seeds: Vec<(&RunRow, &[MetricsRow])> = members
                 .iter()
-                .filter(|r| !of(r).is_empty())
-                .filter(|r| chart.metric != "modes" || ModesAt::of(r, threshold).is_some())
-                .collect();
-            let metric = chart.metric.as_str();
-            let at = |r: &RunRow| ModesAt::of(r, threshold);
-            let values: Vec<Box<dyn Fn(&MetricsRow) -> f64>> = counted
-                .iter()
-                .map(|r| {
-                    let at = at(r);
-                    Box::new(move |m: &MetricsRow| value(metric, at, m).unwrap_or(f64::NAN))
-                        as Box<dyn Fn(&MetricsRow) -> f64>
+                .map(|r| (*r, &of(r)[..]))
+                .filter(|(r, rows)| {
+                    !rows.is_empty()
+                        && (chart.metric != "modes" || ModesAt::of(r, threshold).is_some())
                 })
                 .collect();
-            let seeds: Vec<Seed> = counted
-                .iter()
-                .zip(&values)
-                .map(|(r, value)| Seed {
-                    metrics: &of(r)[..],
-                    value: value.as_ref(),
-                })
-                .collect();
-            let smooth = if CUMULATIVE.contains(&metric) {
-                1
-            } else {
-                smooth
-            };
-            let band = band_of(&seeds, x, smooth);
-            let keep = thinned(band.len(), points);
-            let column = |f: fn(&(f64, f64, f64, f64)) -> f64| {
-                keep.iter().map(|&i| finite(f(&band[i]))).collect()
-            };
-            let band = BandColumns {
-                x: column(|b| b.0),
-                iqm: column(|b| b.1),
-                q25: column(|b| b.2),
-                q75: column(|b| b.3),
-            };
-            let lines = if q.lines.unwrap_or(false) {
-                counted
-                    .iter()
-                    .zip(&seeds)
-                    .map(|(run, seed)| {
-                        let rows = seed.metrics;
-                        let xs = x.values(rows);
-                        let ys = smoothed(rows, seed.value, smooth);
-                        let keep = thinned(rows.len(), points);
-                        RunLine {
-                            run: run.id,
-                            x: keep.iter().map(|&i| finite(xs[i])).collect(),
-                            y: keep.iter().map(|&i| finite(ys[i])).collect(),
-                        }
-                    })
-                    .collect()
-            } else {
-                Vec::new()
-            };
-            chart.curves.push(GroupCurve { band, lines });
+            chart.curves.push(drawing.curve(&chart.metric, &seeds));
         }
         for run in members {
             let last = of(run).last();
@@ -453,41 +509,41 @@ pub async fn compare(
 /// The runs as a study report sees them: grouped by method, with their metrics and summaries.
 pub(super) async fn report_of(s: &AppState, runs: &[RunRow]) -> Result<Report, ApiError> {
     let mut data = Vec::new();
-    let mut study_runs = Vec::new();
+    let mut record = Vec::new();
     for (group, members) in grouped(runs) {
         for run in members {
+            // A study's runs keep their names there (unique in the study); others go by id.
+            let name = match (&run.study_id, &run.name) {
+                (Some(_), Some(name)) => name.clone(),
+                (_, Some(name)) => format!("#{} {name}", run.id),
+                (_, None) => format!("#{}", run.id),
+            };
+            let study_run = StudyRun {
+                name,
+                group: group.clone(),
+                status: study_status(run.status),
+                step: run.step as usize,
+                steps: run.steps as usize,
+            };
+            record.push(study_run.clone());
+            // The report aggregates the runs that have a step.
             let metrics = s.cache.metrics(&s.store, run.id).await?;
             if metrics.is_empty() {
                 continue;
             }
-            let study_run = StudyRun {
-                name: format!(
-                    "#{}{}",
-                    run.id,
-                    run.name
-                        .as_deref()
-                        .map(|n| format!(" {n}"))
-                        .unwrap_or_default()
-                ),
-                group: group.clone(),
-                status: crate::study::RunStatus::Finished,
-                step: run.step as usize,
-                steps: run.steps as usize,
-            };
             data.push(RunData {
-                run: study_run.clone(),
+                run: study_run,
                 config: run.config.clone(),
                 metrics: metrics.as_ref().clone(),
                 summary: run_cache::summary(&s.store, run).await?,
             });
-            study_runs.push(study_run);
         }
     }
     Ok(Report {
         record: StudyRecord {
             name: "service".into(),
             invocations: Vec::new(),
-            runs: study_runs,
+            runs: record,
         },
         runs: data,
     })

@@ -15,6 +15,7 @@ mod run_cache;
 mod run_data;
 mod runs;
 mod slots;
+mod studies;
 
 use std::net::SocketAddr;
 use std::path::PathBuf;
@@ -122,6 +123,10 @@ pub struct AppState {
         jobs::results,
         proxy::status,
         proxy::upload,
+        studies::create,
+        studies::list,
+        studies::get,
+        studies::report,
         compare::compare,
         compare::finals,
         gallery::modes,
@@ -149,6 +154,9 @@ pub struct AppState {
         events::StreamEvent,
         run_data::Order,
         jobs::Format,
+        studies::StudyRequest,
+        studies::StudyView,
+        crate::storage::StudyRow,
         compare::Comparison,
         compare::GroupRuns,
         compare::Chart,
@@ -198,6 +206,9 @@ pub fn router(state: AppState) -> Router {
         .route("/api/runs/{id}/metrics.csv", get(run_data::metrics_csv))
         .route("/api/runs/{id}/molecules", get(run_data::molecules))
         .route("/api/runs/{id}/molecules.csv", get(run_data::molecules_csv))
+        .route("/api/studies", post(studies::create).get(studies::list))
+        .route("/api/studies/{id}", get(studies::get))
+        .route("/api/studies/{id}/report.tar.gz", get(studies::report))
         .route("/api/compare", get(compare::compare))
         .route("/api/compare/finals", get(compare::finals))
         .route("/api/compare/modes", get(gallery::modes))

@@ -171,6 +171,8 @@ pub struct RunsQuery {
     pub status: Option<RunStatus>,
     /// Only runs with this tag.
     pub tag: Option<String>,
+    /// Only the runs of this study.
+    pub study: Option<i64>,
 }
 
 /// Runs, oldest first, 1000 a page at most (the default); `X-Total-Count` is the number of runs that
@@ -185,6 +187,7 @@ pub async fn list(
     let filter = RunFilter {
         status: q.status,
         tag: q.tag,
+        study: q.study,
     };
     Ok(paged(s.store.runs_page(&filter, limit, offset).await?))
 }

@@ -20,7 +20,7 @@ pub mod fixture;
 
 pub use events::{EventRow, IterationRecord, ModeRow, MoleculeFilter, MoleculeOrder, MoleculeRow};
 pub use jobs::{JobRow, JobSpec, JobStatus};
-pub use runs::{RunFilter, RunRow, RunStatus};
+pub use runs::{NewRun, RunFilter, RunRow, RunStatus, StudyRow};
 
 #[derive(Debug, thiserror::Error)]
 pub enum StorageError {
@@ -201,15 +201,15 @@ mod tests {
         let ids = |runs: Vec<RunRow>| runs.iter().map(|r| r.id).collect::<Vec<_>>();
         let finished = RunFilter {
             status: Some(RunStatus::Finished),
-            tag: None,
+            ..RunFilter::default()
         };
         assert_eq!(
             ids(store.runs_page(&finished, 10, 0).await.unwrap().rows),
             [b.id]
         );
         let tagged = RunFilter {
-            status: None,
             tag: Some("α=1".into()),
+            ..RunFilter::default()
         };
         assert_eq!(
             ids(store.runs_page(&tagged, 10, 0).await.unwrap().rows),

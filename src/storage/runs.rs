@@ -67,19 +67,24 @@ pub struct RunRow {
     pub error: Option<String>,
     pub created_at: String,
     pub updated_at: String,
+    /// The study the run belongs to, and its group there (its seeds' name), if any.
+    pub study_id: Option<i64>,
+    pub study_group: Option<String>,
 }
 
-/// Which runs a listing returns: all, or those with this status and/or this tag.
+/// Which runs a listing returns: all, or those with this status, this tag and/or of this study.
 #[derive(Debug, Clone, Default)]
 pub struct RunFilter {
     pub status: Option<RunStatus>,
     pub tag: Option<String>,
+    pub study: Option<i64>,
 }
 
-const RUN_COLUMNS: &str =
-    "id, name, tags, config, status, step, steps, dir, error, created_at, updated_at";
+const RUN_COLUMNS: &str = "id, name, tags, config, status, step, steps, dir, error, created_at, \
+     updated_at, study_id, study_group";
 const RUN_FILTER: &str = "deleting = 0 AND (?1 IS NULL OR status = ?1) AND \
-     (?2 IS NULL OR EXISTS (SELECT 1 FROM json_each(runs.tags) WHERE value = ?2))";
+     (?2 IS NULL OR EXISTS (SELECT 1 FROM json_each(runs.tags) WHERE value = ?2)) AND \
+     (?5 IS NULL OR study_id = ?5)";
 
 impl Store {
     /// Stores a new queued run (and its `queued` event); `dir_of` gives its directory from its id.
@@ -92,22 +97,66 @@ impl Store {
         dir_of: impl Fn(i64) -> String,
     ) -> Result<RunRow> {
         let mut tx = self.pool.begin().await?;
-        let id: i64 = sqlx::query("INSERT INTO runs (name, tags, config, status, steps, dir) VALUES (?, ?, ?, 'queued', ?, '') RETURNING id")
+        let new = NewRun {
+            name,
+            tags,
+            config,
+            steps,
+            study: None,
+        };
+        let id = insert_run(&mut tx, &new, &dir_of).await?;
+        tx.commit().await?;
+        Ok(self.run(id).await?.expect("just created"))
+    }
+
+    /// Stores a study and its runs, queued, in one transaction: all of them or none.
+    pub async fn create_study(
+        &self,
+        name: &str,
+        spec: &serde_json::Value,
+        runs: &[NewRun<'_>],
+        dir_of: impl Fn(i64) -> String,
+    ) -> Result<(StudyRow, Vec<RunRow>)> {
+        let mut tx = self.pool.begin().await?;
+        let study: i64 = sqlx::query("INSERT INTO studies (name, spec) VALUES (?, ?) RETURNING id")
             .bind(name)
-            .bind(serde_json::to_string(tags)?)
-            .bind(serde_json::to_string(config)?)
-            .bind(steps)
+            .bind(spec.to_string())
             .fetch_one(&mut *tx)
             .await?
             .get(0);
-        sqlx::query("UPDATE runs SET dir = ? WHERE id = ?")
-            .bind(dir_of(id))
-            .bind(id)
-            .execute(&mut *tx)
-            .await?;
-        insert_status(&mut tx, id, 0, RunStatus::Queued).await?;
+        let mut ids = Vec::with_capacity(runs.len());
+        for run in runs {
+            let run = NewRun {
+                study: run.study.map(|(_, group)| (study, group)),
+                ..*run
+            };
+            ids.push(insert_run(&mut tx, &run, &dir_of).await?);
+        }
         tx.commit().await?;
-        Ok(self.run(id).await?.expect("just created"))
+        let study = self.study(study).await?.expect("just created");
+        let mut rows = Vec::with_capacity(ids.len());
+        for id in ids {
+            rows.extend(self.run(id).await?);
+        }
+        Ok((study, rows))
+    }
+
+    pub async fn study(&self, id: i64) -> Result<Option<StudyRow>> {
+        Ok(
+            sqlx::query_as("SELECT id, name, spec, created_at FROM studies WHERE id = ?")
+                .bind(id)
+                .fetch_optional(&self.pool)
+                .await?,
+        )
+    }
+
+    /// Every study, oldest first.
+    pub async fn studies(&self) -> Result<Vec<StudyRow>> {
+        Ok(
+            sqlx::query_as("SELECT id, name, spec, created_at FROM studies ORDER BY id")
+                .fetch_all(&self.pool)
+                .await?,
+        )
     }
 
     pub async fn run(&self, id: i64) -> Result<Option<RunRow>> {
@@ -142,11 +191,15 @@ impl Store {
         .bind(filter.tag.as_deref())
         .bind(limit)
         .bind(offset)
+        .bind(filter.study)
         .fetch_all(&mut *tx)
         .await?;
         let total = sqlx::query(&format!("SELECT COUNT(*) FROM runs WHERE {RUN_FILTER}"))
             .bind(filter.status)
             .bind(filter.tag.as_deref())
+            .bind(None::<i64>)
+            .bind(None::<i64>)
+            .bind(filter.study)
             .fetch_one(&mut *tx)
             .await?
             .get(0);
@@ -160,6 +213,9 @@ impl Store {
             sqlx::query(&format!("SELECT COUNT(*) FROM runs WHERE {RUN_FILTER}"))
                 .bind(filter.status)
                 .bind(filter.tag.as_deref())
+                .bind(None::<i64>)
+                .bind(None::<i64>)
+                .bind(filter.study)
                 .fetch_one(&self.pool)
                 .await?
                 .get(0),
@@ -239,4 +295,51 @@ impl Store {
         .await?;
         Ok(())
     }
+}
+
+/// A run to store: what `create_run` takes, and for a study's run its group there.
+#[derive(Debug, Clone, Copy)]
+pub struct NewRun<'a> {
+    pub name: Option<&'a str>,
+    pub tags: &'a [String],
+    pub config: &'a TrainConfig,
+    pub steps: i64,
+    /// (study id, group); `create_study` fills in the id.
+    pub study: Option<(i64, &'a str)>,
+}
+
+/// A stored study: its name and the study file it was made from (as JSON).
+#[derive(Debug, Clone, Serialize, sqlx::FromRow, utoipa::ToSchema)]
+pub struct StudyRow {
+    pub id: i64,
+    pub name: String,
+    #[sqlx(json)]
+    #[schema(value_type = Object)]
+    pub spec: serde_json::Value,
+    pub created_at: String,
+}
+
+/// Inserts a queued run and its `queued` event; its id.
+async fn insert_run(
+    tx: &mut sqlx::Transaction<'_, sqlx::Sqlite>,
+    run: &NewRun<'_>,
+    dir_of: &impl Fn(i64) -> String,
+) -> Result<i64> {
+    let id: i64 = sqlx::query("INSERT INTO runs (name, tags, config, status, steps, dir, study_id, study_group) VALUES (?, ?, ?, 'queued', ?, '', ?, ?) RETURNING id")
+        .bind(run.name)
+        .bind(serde_json::to_string(run.tags)?)
+        .bind(serde_json::to_string(run.config)?)
+        .bind(run.steps)
+        .bind(run.study.map(|(id, _)| id))
+        .bind(run.study.map(|(_, group)| group))
+        .fetch_one(&mut **tx)
+        .await?
+        .get(0);
+    sqlx::query("UPDATE runs SET dir = ? WHERE id = ?")
+        .bind(dir_of(id))
+        .bind(id)
+        .execute(&mut **tx)
+        .await?;
+    insert_status(tx, id, 0, RunStatus::Queued).await?;
+    Ok(id)
 }

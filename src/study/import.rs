@@ -1,12 +1,13 @@
 //! A study directory (the --out of `fragflow study`, or committed results) into the service's
-//! database, so that the dashboard compares its runs: each run with its configuration, every
-//! metrics line and its summary (committed results have no molecules; the summary holds what the
-//! report reads of them). Runs are tagged `study:NAME`, and keep the study's run names.
+//! database, so that the dashboard compares its runs: a study of the service with each run's
+//! configuration, every metrics line and its summary (committed results have no molecules; the
+//! summary holds what the report reads of them). Runs are tagged `study:NAME`, and keep the
+//! study's run names and groups.
 
 use std::io::BufRead;
 use std::path::Path;
 
-use crate::storage::{IterationRecord, RunFilter, RunStatus, StorageError, Store};
+use crate::storage::{IterationRecord, NewRun, RunFilter, RunStatus, StorageError, Store};
 use crate::train::RunDir;
 
 use super::{Report, StudyError};
@@ -44,24 +45,36 @@ pub async fn import_study(
     let report = Report::load(dir)?;
     let tag = format!("study:{}", report.record.name);
     let filter = RunFilter {
-        status: None,
         tag: Some(tag.clone()),
+        ..RunFilter::default()
     };
     if store.count_runs(&filter).await? > 0 {
         return Err(ImportError::AlreadyImported(report.record.name));
     }
+    let tags = [tag];
+    let planned: Vec<NewRun> = report
+        .runs
+        .iter()
+        .map(|run| NewRun {
+            name: Some(&run.run.name),
+            tags: &tags,
+            config: &run.config,
+            steps: run.run.steps as i64,
+            study: Some((0, &run.run.group)),
+        })
+        .collect();
+    // The study as the service keeps it: for an imported one, its study.json.
+    let spec = serde_json::to_value(&report.record).map_err(|source| ImportError::Json {
+        path: dir.join(super::StudyRecord::FILE),
+        line: 0,
+        source,
+    })?;
+    let (_, rows) = store
+        .create_study(&report.record.name, &spec, &planned, dir_of)
+        .await?;
     let mut ids = Vec::new();
-    for run in &report.runs {
+    for (run, row) in report.runs.iter().zip(&rows) {
         let metrics = RunDir::new(dir.join(&run.run.name)).file(RunDir::METRICS);
-        let row = store
-            .create_run(
-                Some(&run.run.name),
-                &[tag.clone()],
-                &run.config,
-                run.run.steps as i64,
-                &dir_of,
-            )
-            .await?;
         // The report's rows are the run's first lines in step order; the same lines go in whole.
         for (i, line) in read_lines(&metrics)?
             .into_iter()

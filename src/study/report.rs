@@ -480,6 +480,7 @@ pub fn band(group: &Group, value: impl Fn(&MetricsRow) -> f64, smooth: usize) ->
 }
 
 /// One seed of a curve: its metrics and what is drawn of a step (NaN where it has no value).
+#[derive(Clone, Copy)]
 pub struct Seed<'a> {
     pub metrics: &'a [MetricsRow],
     pub value: &'a dyn Fn(&MetricsRow) -> f64,
