@@ -80,6 +80,8 @@ function depiction(smiles) {
 const state = {
   comparison: null,   // GET /api/compare
   runs: [],           // GET /api/runs
+  studies: [],        // GET /api/studies
+  study: null,        // the study the comparison is limited to, if any
   excluded: new Set(),  // run ids left out of the comparison
   hidden: new Set(),    // group names not drawn
   threshold: 0.875,
@@ -99,9 +101,16 @@ function fmt(v, digits = 3) {
   if (v === null || v === undefined || !Number.isFinite(v)) return '–';
   return Number.isInteger(v) ? String(v) : v.toFixed(digits);
 }
+/** The runs compared: null for every run, else their ids (a study's, less those unticked). */
+function selectedIds() {
+  const st = state.studies.find(x => x.id === state.study);
+  if (!st && !state.excluded.size) return null;
+  const pool = st ? st.runs.map(r => r.id) : state.runs.map(r => r.id);
+  return pool.filter(id => !state.excluded.has(id));
+}
 function runsParam() {
-  const ids = state.runs.map(r => r.id).filter(id => !state.excluded.has(id));
-  return state.excluded.size ? `runs=${ids.join(',')}` : '';
+  const ids = selectedIds();
+  return ids ? `runs=${ids.join(',')}` : '';
 }
 
 // ---- the comparison ----
@@ -114,11 +123,16 @@ function compareUrl() {
 }
 
 async function refreshComparison() {
-  if (state.runs.length && state.excluded.size === state.runs.length) {
+  const ids = selectedIds();
+  if (ids && !ids.length) {
     state.comparison = null;
     $('groups').replaceChildren('No run is selected for the comparison.');
     return;
   }
+  // The runs now compared may not count modes at the chosen threshold; every run counts 0.875
+  // and 1, and its own mode_threshold.
+  const compared = ids ? state.runs.filter(r => ids.includes(r.id)) : state.runs;
+  if (![0.875, 1, ...compared.map(r => r.config.mode_threshold)].includes(state.threshold)) state.threshold = 0.875;
   let c;
   try {
     c = await getJson(compareUrl());
@@ -322,9 +336,26 @@ function distribution(id, xlabel, ylabel, xs, groups, names) {
   charts[id] = {plot, key: ''};
 }
 
-// ---- runs ----
+// ---- runs and studies ----
 async function refreshRuns() {
-  try { state.runs = await getJson('/api/runs?limit=1000'); } catch { return; }
+  try {
+    state.runs = await getJson('/api/runs?limit=1000');
+    state.studies = await getJson('/api/studies');
+  } catch { return; }
+  drawStudies();
+}
+
+function drawStudies() {
+  const rows = state.studies.map(st => {
+    const counts = Object.entries(st.statuses).map(([k, n]) => `${n} ${k}`).join(', ');
+    const compare = el('button', {type: 'button', 'data-study': st.id}, state.study === st.id ? 'compare all runs' : 'compare its runs');
+    const report = el('a', {href: `/api/studies/${st.id}/report.tar.gz`, download: ''}, 'report (.tar.gz)');
+    return el('tr', {class: 'study'}, el('td', {}, `#${st.id}`), el('td', {}, st.name),
+      el('td', {}, `${st.runs.length} runs: ${counts}`), el('td', {}, compare), el('td', {}, report));
+  });
+  $('study-list').replaceChildren(...rows);
+  const chosen = state.studies.find(st => st.id === state.study);
+  $('compare-scope').textContent = chosen ? `(study ${chosen.name})` : '';
 }
 
 function drawRunsTable() {
@@ -473,6 +504,25 @@ $('launch').addEventListener('submit', async e => {
   $('launch-msg').textContent = `run ${j.id} launched`;
   dirty = true;
   slowDirty = true;
+});
+
+$('study').addEventListener('submit', async e => {
+  e.preventDefault();
+  const toml = new FormData(e.target).get('toml');
+  const r = await request('/api/studies', {method: 'POST', headers: headers(), body: JSON.stringify({toml})});
+  if (!r.ok) { $('study-msg').textContent = await errorText(r); return; }
+  const st = await r.json();
+  $('study-msg').textContent = `study ${st.id} launched: ${st.runs.length} runs`;
+  dirty = true;
+  slowDirty = true;
+});
+$('study-list').addEventListener('click', async e => {
+  const id = Number(e.target.dataset.study);
+  if (!id) return;
+  // Limit the comparison to the study's runs, or back to every run.
+  state.study = state.study === id ? null : id;
+  drawStudies();
+  await refreshAll();
 });
 
 $('job').addEventListener('submit', async e => {

@@ -198,3 +198,54 @@ async fn an_imported_study_shows_the_reports_numbers() {
         "{table}"
     );
 }
+
+/// A study is checked whole before anything is stored: not a study, both forms, or a grid no run
+/// can use is a 400; without weights a valid one is a 503; and nothing was created.
+#[tokio::test]
+async fn a_bad_study_is_refused_and_creates_nothing() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut command = common::Server::command(dir.path(), "127.0.0.1:0");
+    command.env("XDG_CACHE_HOME", dir.path().join("cache")).env(
+        "FRAGFLOW_PROXY_URL",
+        "http://127.0.0.1:1/best_params.pkl.gz",
+    );
+    let server = common::Server::spawn(command);
+    let client = reqwest::Client::new();
+    let valid = "name = \"s\"\nseeds = [0]\n[[methods]]\nname = \"tb\"\nalgo = \"tb\"\n";
+    for (body, status, says) in [
+        (serde_json::json!({"toml": "name = "}), 400, "study:"),
+        (
+            serde_json::json!({"toml": valid, "study": {"name": "s"}}),
+            400,
+            "not both",
+        ),
+        (serde_json::json!({}), 400, "not both"),
+        (
+            serde_json::json!({"study": {"name": "s", "seeds": [0], "methods": [{"name": "m", "algo": "tb", "batch_size": 0}]}}),
+            400,
+            "batch_size",
+        ),
+        (
+            serde_json::json!({"study": {"name": "s", "seeds": [0], "methods": [{"name": "m", "algo": "nope"}]}}),
+            400,
+            "unknown variant `nope`",
+        ),
+        (serde_json::json!({"toml": valid}), 503, "weights"),
+    ] {
+        let r = client
+            .post(server.url("/api/studies"))
+            .json(&body)
+            .send()
+            .await
+            .unwrap();
+        assert_eq!(r.status(), status, "{body}");
+        let text = r.text().await.unwrap();
+        assert!(text.contains(says), "{body}: {text}");
+    }
+    assert_eq!(get(&server, "/api/studies").await, serde_json::json!([]));
+    assert_eq!(get(&server, "/api/runs").await, serde_json::json!([]));
+    let missing = reqwest::get(server.url("/api/studies/7/report.tar.gz"))
+        .await
+        .unwrap();
+    assert_eq!(missing.status(), 404);
+}

@@ -452,6 +452,60 @@ async fn methods_are_compared_with_seed_bands_and_mode_galleries() {
         "document.getElementById('gallery')",
     )
     .await;
+
+    // A study launched from the page: its runs train, and compared alone they are its groups.
+    let study = "name = \"tiny\"\nseeds = [0, 1]\n[base]\nsteps = 3\nbatch_size = 4\nmax_frags = 3\n\
+        [[methods]]\nname = \"tb\"\nalgo = \"tb\"\n[[methods]]\nname = \"decoupled-pcl\"\nalgo = \"pcl\"\ndecoupled = true";
+    client
+        .execute(
+            "document.querySelector('#study textarea').value = arguments[0]; return true",
+            vec![serde_json::json!(study)],
+        )
+        .await
+        .unwrap();
+    click(&client, "#study button").await;
+    wait(
+        &client,
+        "return document.getElementById('study-msg').textContent == 'study 1 launched: 4 runs'",
+    )
+    .await;
+    wait(&client, "const r = document.querySelector('#study-list tr.study'); return !!r && r.textContent.includes('4 runs: 4 finished')").await;
+    // A script's click: the list is redrawn as runs progress, and the page's layout moves while
+    // depictions load.
+    client
+        .execute(
+            "document.querySelector(\"#study-list button[data-study='1']\").click(); return true",
+            vec![],
+        )
+        .await
+        .unwrap();
+    wait(&client, "const g = [...document.querySelectorAll('#groups .group')].map(l => l.textContent); return g.length == 2 && g[0].startsWith('tb 2 runs') && g[1].startsWith('decoupled-pcl 2 runs') && document.getElementById('compare-scope').textContent == '(study tiny)'").await;
+    wait(&client, "return document.getElementById('chart-0').dataset.bands == '2' && document.querySelectorAll('#finals tr.final').length == 2 && [...document.querySelectorAll('#finals tr.final td:nth-child(2)')].every(td => td.textContent == '2')").await;
+    screenshot_at(
+        &client,
+        "dashboard-study.png",
+        "document.getElementById('studies')",
+    )
+    .await;
+    let archive = reqwest::get(server.url("/api/studies/1/report.tar.gz"))
+        .await
+        .unwrap();
+    assert_eq!(archive.status(), 200);
+    let bytes = archive.bytes().await.unwrap();
+    let mut tar = tar::Archive::new(flate2::read::GzDecoder::new(&bytes[..]));
+    let names: Vec<String> = tar
+        .entries()
+        .unwrap()
+        .map(|e| e.unwrap().path().unwrap().display().to_string())
+        .collect();
+    assert!(
+        names.contains(&"tiny-report/report.md".to_owned()),
+        "{names:?}"
+    );
+    assert!(
+        names.contains(&"tiny-report/median_reward.png".to_owned()),
+        "{names:?}"
+    );
     let errors = console_errors(&client, port).await;
     assert!(errors.is_empty(), "console errors: {errors:?}");
     client.close().await.unwrap();

@@ -99,6 +99,7 @@ fn value(metric: &str, modes: Option<ModesAt>, m: &MetricsRow) -> Option<f64> {
 #[into_params(parameter_in = Query)]
 pub struct RunsQuery {
     /// Comma-separated run ids (default: every run).
+    #[param(pattern = "^[0-9]+(,[0-9]+)*$")]
     pub runs: Option<String>,
 }
 
@@ -143,7 +144,9 @@ pub(super) async fn selected_runs(
 /// studies' `tb`) are told apart by their study's id.
 pub(super) fn grouped(runs: &[RunRow]) -> Vec<(String, Vec<&RunRow>)> {
     let by_method = group_names(&runs.iter().map(|r| &r.config).collect::<Vec<_>>());
-    let mut groups: Vec<((Option<i64>, String), Vec<&RunRow>)> = Vec::new();
+    // Keyed by (study, group name): a study's groups are its own.
+    type Key = (Option<i64>, String);
+    let mut groups: Vec<(Key, Vec<&RunRow>)> = Vec::new();
     for (run, method) in runs.iter().zip(by_method) {
         let key = match (&run.study_id, &run.study_group) {
             (Some(study), Some(group)) => (Some(*study), group.clone()),
@@ -183,6 +186,7 @@ fn study_status(status: crate::storage::RunStatus) -> crate::study::RunStatus {
 #[into_params(parameter_in = Query)]
 pub struct CompareQuery {
     /// Comma-separated run ids (default: every run).
+    #[param(pattern = "^[0-9]+(,[0-9]+)*$")]
     pub runs: Option<String>,
     /// Comma-separated metrics, one chart each (default `reward_median,modes`): reward_median,
     /// modes, reward_max, reward_mean, unique_molecules, mean_frags, loss, log_z,

@@ -24,6 +24,7 @@ const REWARD_BIN: f64 = 0.05;
 #[into_params(parameter_in = Query)]
 pub struct GalleryQuery {
     /// Comma-separated run ids (default: every run).
+    #[param(pattern = "^[0-9]+(,[0-9]+)*$")]
     pub runs: Option<String>,
     /// The flat-reward threshold (default 0.875; a threshold the runs count modes at).
     pub threshold: Option<f64>,
@@ -130,6 +131,7 @@ pub async fn modes(
 #[into_params(parameter_in = Query)]
 pub struct DistributionsQuery {
     /// Comma-separated run ids (default: every run).
+    #[param(pattern = "^[0-9]+(,[0-9]+)*$")]
     pub runs: Option<String>,
 }
 

@@ -19,6 +19,9 @@ use serde::Deserialize;
 
 use crate::train::{TrainConfig, TrainOverrides};
 
+/// The most runs a study may have.
+pub const MAX_RUNS: usize = 10_000;
+
 /// Why a study file cannot be run.
 #[derive(Debug, thiserror::Error)]
 pub enum PlanError {
@@ -98,6 +101,20 @@ impl Study {
             return Err(PlanError::Study(
                 "[base] must not set seed; the study's `seeds` list does".into(),
             ));
+        }
+        // Counted before anything is expanded: a few lines of lists can name billions of runs.
+        let mut total: usize = 0;
+        for method in &file.methods {
+            let combos = method
+                .iter()
+                .filter_map(|(_, v)| v.as_array().map(Vec::len))
+                .try_fold(file.seeds.len(), |n, k| n.checked_mul(k.max(1)));
+            total = combos
+                .and_then(|c| total.checked_add(c))
+                .filter(|&t| t <= MAX_RUNS)
+                .ok_or_else(|| {
+                    PlanError::Study(format!("the study names more than {MAX_RUNS} runs"))
+                })?;
         }
         let mut runs = Vec::new();
         for method in &file.methods {
@@ -341,5 +358,17 @@ batch_size = [8, 16]
         };
         assert!(compatible(&a, &longer));
         assert!(!compatible(&a, &other));
+    }
+
+    #[test]
+    fn a_grid_too_large_is_refused_before_it_is_expanded() {
+        let axis: Vec<String> = (0..1000).map(|i| format!("{}.0", i + 1)).collect();
+        let text = format!(
+            "name = \"huge\"\nseeds = [0, 1]\n[[methods]]\nname = \"pcl\"\nalgo = \"pcl\"\n\
+             alpha = [{0}]\nbeta = [{0}]\nlr = [{0}]\n",
+            axis.join(", ")
+        );
+        let err = Study::from_toml(&text).unwrap_err().to_string();
+        assert!(err.contains("more than 10000 runs"), "{err}");
     }
 }

@@ -652,6 +652,61 @@ mod tests {
         assert_eq!(gaps[1..], [2.0, 2.0, 4.0, 5.0]);
     }
 
+    fn row(step: usize, seconds: f64, reward: f64) -> MetricsRow {
+        MetricsRow {
+            step,
+            trajectories: step * 8,
+            reward_median: reward,
+            mean_frags: 3.0,
+            unique_molecules: step,
+            modes: 0,
+            modes_0875: 0,
+            batch_similarity: None,
+            sample_s: seconds,
+            reward_s: 0.0,
+            learn_s: 0.0,
+            loss: None,
+            log_z: None,
+            reward_mean: None,
+            reward_max: None,
+            modes_1: None,
+            mechanism: None,
+        }
+    }
+
+    #[test]
+    fn bands_go_against_any_x_and_stop_at_the_shortest_seed() {
+        let a = [row(1, 1.0, 0.1), row(2, 1.0, 0.3), row(3, 1.0, 0.5)];
+        let b = [row(1, 3.0, 0.3), row(2, 3.0, 0.5)];
+        let value = |m: &MetricsRow| m.reward_median;
+        let seeds = [
+            Seed {
+                metrics: &a,
+                value: &value,
+            },
+            Seed {
+                metrics: &b,
+                value: &value,
+            },
+        ];
+        // Two seeds: the mean; quartiles interpolated between them.
+        let by_step = band_of(&seeds, XAxis::Step, 1);
+        assert_eq!(by_step.len(), 2);
+        let (x, iqm, q25, q75) = by_step[1];
+        assert_eq!(x, 2.0);
+        for (got, want) in [(iqm, 0.4), (q25, 0.35), (q75, 0.45)] {
+            assert!((got - want).abs() < 1e-12, "{got} vs {want}");
+        }
+        let by_trajectories = band_of(&seeds, XAxis::Trajectories, 1);
+        assert_eq!(by_trajectories[1].0, 16.0);
+        // Seconds so far, the seeds' mean: (2 + 6) / 2 at step 2.
+        let by_seconds = band_of(&seeds, XAxis::Seconds, 1);
+        assert_eq!(by_seconds[1].0, 4.0);
+        // Smoothed per seed first: step 2 is the mean of steps 1 and 2.
+        let smooth = band_of(&seeds, XAxis::Step, 2);
+        assert!((smooth[1].1 - 0.3).abs() < 1e-12);
+    }
+
     #[test]
     fn spreads_and_durations_read_well() {
         assert_eq!(spread(&[2.0], 1), "2.0");
