@@ -11,6 +11,10 @@ use std::time::{Duration, Instant};
 
 use fantoccini::{ClientBuilder, Locator};
 
+/// The load test measures time: it runs alone (write), the other browser tests beside each other
+/// (read).
+static QUIET: tokio::sync::RwLock<()> = tokio::sync::RwLock::const_new(());
+
 /// chromedriver on a free port, or None (loudly) outside CI when it is not installed.
 fn chromedriver() -> Option<(std::process::Child, u16)> {
     let exe = ["/usr/bin/chromedriver", "/usr/lib/chromium/chromedriver"]
@@ -146,6 +150,7 @@ async fn launching_a_run_from_the_dashboard_draws_its_chart_and_molecules() {
     let Some(proxy) = common::proxy_dir() else {
         return;
     };
+    let _quiet = QUIET.read().await;
     let Some((mut driver, port)) = chromedriver() else {
         return;
     };
@@ -276,6 +281,7 @@ async fn without_weights_the_dashboard_shows_a_banner_and_takes_an_upload() {
     let Some(proxy) = common::proxy_dir() else {
         return;
     };
+    let _quiet = QUIET.read().await;
     let Some((mut driver, port)) = chromedriver() else {
         return;
     };
@@ -361,6 +367,7 @@ async fn methods_are_compared_with_seed_bands_and_mode_galleries() {
     let Some(proxy) = common::proxy_dir() else {
         return;
     };
+    let _quiet = QUIET.read().await;
     let Some((mut driver, port)) = chromedriver() else {
         return;
     };
@@ -400,6 +407,8 @@ async fn methods_are_compared_with_seed_bands_and_mode_galleries() {
     };
     client.execute(&modes_at("0.875"), vec![]).await.unwrap();
     wait(&client, "return document.querySelector('#chart-1 .chart-title').textContent == 'modes found (reward ≥ 0.875)'").await;
+    // Tiny runs reach no reward of 0.875: the galleries say so.
+    wait(&client, "return document.getElementById('gallery-threshold').textContent.includes('≥ 0.875') && document.querySelectorAll('#gallery .mode').length == 0 && document.querySelectorAll('#gallery .empty').length == 2").await;
     let at_0875 = client
         .execute(
             "return document.getElementById('chart-1').dataset.last",
@@ -538,6 +547,7 @@ fn connections(port: u16) -> usize {
 /// second of navigation, on less than 1 MB, and the page never holds more than two connections.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn fifty_runs_load_fast_on_two_connections() {
+    let _quiet = QUIET.write().await;
     let Some((mut driver, port)) = chromedriver() else {
         return;
     };

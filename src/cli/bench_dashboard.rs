@@ -74,7 +74,8 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         max_concurrent_jobs: 1,
         max_queued_runs: 64,
         threads: 1,
-        device: tch::Device::Cpu,
+        // Nothing trains; the comparison computes on the host.
+        device: fragflow::device::DeviceChoice::Cpu.resolve()?,
         token: None,
         // No weights: the fixture's queued and running runs stay as they are.
         proxy: Err("bench dashboard serves a fixture; nothing trains".into()),
