@@ -274,8 +274,7 @@ pub struct Comparison {
     pub threshold: f64,
     /// The thresholds at which at least one of the runs counts modes.
     pub thresholds: Vec<f64>,
-    #[schema(value_type = String, example = "trajectories")]
-    pub x: String,
+    pub x: XAxis,
     pub smooth: usize,
     pub groups: Vec<GroupRuns>,
     pub charts: Vec<Chart>,
@@ -387,7 +386,7 @@ pub async fn compare(
         None => vec!["reward_median", "modes"],
         Some(list) => list.split(',').map(str::trim).collect(),
     };
-    if metrics.len() > METRICS.len() {
+    if (1..metrics.len()).any(|i| metrics[..i].contains(&metrics[i])) {
         return Err(ApiError::bad_request(
             "metrics: name each metric at most once",
         ));
@@ -494,12 +493,7 @@ pub async fn compare(
         last_event,
         threshold,
         thresholds,
-        x: match x {
-            XAxis::Trajectories => "trajectories",
-            XAxis::Step => "step",
-            XAxis::Seconds => "seconds",
-        }
-        .into(),
+        x,
         smooth,
         groups: group_runs,
         charts,

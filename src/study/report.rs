@@ -172,7 +172,9 @@ impl Column {
 }
 
 /// What a curve is drawn against.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Deserialize, utoipa::ToSchema)]
+#[derive(
+    Debug, Clone, Copy, PartialEq, Eq, Default, serde::Deserialize, serde::Serialize, utoipa::ToSchema,
+)]
 #[serde(rename_all = "lowercase")]
 pub enum XAxis {
     /// Trajectories sampled so far (the first seed's count; seeds of a group share a batch size).
