@@ -217,11 +217,11 @@ function drawCurves(id, chart, c) {
     legend: {show: false},
     series, bands,
     scales: {x: {time: false}, y: log ? {distr: 4, log: 10} : {}},
-    axes: [{label: X_LABELS[c.x], size: 40}, {label: title + (log ? ' (symlog)' : ''), size: 60}],
+    axes: [{label: X_LABELS[c.x], size: 40}, {label: title, size: 60}],
     cursor: {drag: {x: true, y: false}},
     hooks: {setCursor: [u => showReadout(u, entry, readout)]},
   };
-  box.replaceChildren(el('div', {class: 'chart-title'}, title));
+  box.replaceChildren(el('div', {class: 'chart-title'}, title + (log ? ' · log scale' : '')));
   entry.plot = new uPlot(opts, data, box);
   box.append(readout);
   charts[id] = entry;
@@ -287,9 +287,15 @@ async function refreshGallery() {
 }
 
 async function showMolecule(smiles, run) {
-  const d = await getJson(`/api/molecule?smiles=${encodeURIComponent(smiles)}&run=${run}`);
+  let d;
+  try { d = await getJson(`/api/molecule?smiles=${encodeURIComponent(smiles)}&run=${run}`); } catch (err) {
+    $('detail').replaceChildren(err.message);
+    $('detail').hidden = false;
+    return;
+  }
   const frags = d.fragments.map((f, i) => el('li', {}, `node ${i}: fragment ${f.fragment} `, el('code', {}, f.smiles)));
-  const edges = (d.tree.edges || []).map(e => el('li', {}, `${e.a} — ${e.b} (stem atoms ${e.a_atom ?? '–'} and ${e.b_atom ?? '–'})`));
+  const edges = (d.tree?.edges || []).map(e => el('li', {}, `${e.a} — ${e.b} (stem atoms ${e.a_atom ?? '–'} and ${e.b_atom ?? '–'})`));
+  const tree = d.tree ? `Fragment tree (${d.fragments.length} fragments)` : 'Fragment tree: not stored (the run was imported without its molecules)';
   const found = d.found_by.map(f => el('tr', {}, el('td', {}, `#${f.run}${f.run_name ? ' ' + f.run_name : ''}`),
     el('td', {}, String(f.threshold)), el('td', {}, String(f.step)), el('td', {}, f.reward.toFixed(3))));
   const close = el('button', {type: 'button'}, 'close');
@@ -298,7 +304,7 @@ async function showMolecule(smiles, run) {
     el('h3', {}, 'Molecule'), close, el('br'), depiction(d.smiles), el('br'),
     el('code', {class: 'smiles'}, d.smiles), el('br'),
     `reward ${d.reward.toFixed(3)}${d.proxy_raw !== null ? ` (proxy ${d.proxy_raw.toFixed(3)})` : ''} · first sampled by run #${d.run} at step ${d.step}`,
-    el('h4', {}, `Fragment tree (${d.fragments.length} fragments)`), el('ul', {}, ...frags), el('ul', {}, ...edges),
+    el('h4', {}, tree), el('ul', {}, ...frags), el('ul', {}, ...edges),
     el('h4', {}, 'Found as a mode by'),
     el('table', {}, el('tr', {}, el('th', {}, 'run'), el('th', {}, 'threshold'), el('th', {}, 'step'), el('th', {}, 'reward')), ...found));
   $('detail').hidden = false;

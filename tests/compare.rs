@@ -18,6 +18,10 @@ async fn get(server: &common::Server, path: &str) -> serde_json::Value {
     r.json().await.unwrap()
 }
 
+fn urlencode(text: &str) -> String {
+    serde_urlencoded::to_string([("", text)]).unwrap()[1..].to_owned()
+}
+
 fn floats(v: &serde_json::Value) -> Vec<f64> {
     v.as_array()
         .unwrap()
@@ -133,6 +137,44 @@ async fn an_imported_study_shows_the_reports_numbers() {
         // Committed results keep no molecules: no reward histogram, said so by the count.
         assert_eq!(got["molecules"], 0);
     }
+
+    // The modes came along: each group's gallery counts the distinct SMILES of its runs'
+    // modes.jsonl at 0.875, and a mode's detail says where it was found (no tree: no molecules).
+    let gallery = get(&server, "/api/compare/modes?threshold=0.875&limit=5").await;
+    for (got, study) in gallery.as_array().unwrap().iter().zip(&study_groups) {
+        let mut smiles = std::collections::BTreeSet::new();
+        for r in &study.runs {
+            for line in
+                std::fs::read_to_string(Path::new(STUDY).join(&r.run.name).join("modes.jsonl"))
+                    .unwrap()
+                    .lines()
+            {
+                let mode: serde_json::Value = serde_json::from_str(line).unwrap();
+                if mode["threshold"] == 0.875 {
+                    smiles.insert(mode["smiles"].as_str().unwrap().to_owned());
+                }
+            }
+        }
+        assert_eq!(got["found"], smiles.len(), "{}", got["name"]);
+        assert_eq!(got["modes"].as_array().unwrap().len(), 5);
+    }
+    let mode = &gallery[0]["modes"][0];
+    let detail = get(
+        &server,
+        &format!(
+            "/api/molecule?smiles={}&run={}",
+            urlencode(mode["smiles"].as_str().unwrap()),
+            mode["run"]
+        ),
+    )
+    .await;
+    assert_eq!(detail["tree"], serde_json::Value::Null);
+    assert_eq!(detail["step"], mode["step"]);
+    assert!(detail["found_by"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .any(|f| f["run"] == mode["run"] && f["threshold"] == 0.875));
 
     // The final numbers: the report's table, seed by seed.
     let finals = get(&server, "/api/compare/finals").await;

@@ -229,12 +229,13 @@ pub struct MoleculeDetail {
     pub smiles: String,
     pub run: i64,
     /// The run's first sample of it: its step, reward and fragment tree (fragment indices and
-    /// edges with their stem atoms, as the golden files write trees).
+    /// edges with their stem atoms, as the golden files write trees). A run imported without its
+    /// molecules gives the step and reward of its mode, and no tree.
     pub step: i64,
     pub reward: f64,
     pub proxy_raw: Option<f64>,
-    #[schema(value_type = Object)]
-    pub tree: serde_json::Value,
+    #[schema(value_type = Option<Object>)]
+    pub tree: Option<serde_json::Value>,
     /// The tree's fragments, in node order.
     pub fragments: Vec<TreeFragment>,
     /// Every run that counts it as a mode, at each threshold.
@@ -246,7 +247,7 @@ pub struct MoleculeDetail {
     responses(
         (status = 200, body = MoleculeDetail, description = "The molecule"),
         (status = 400, body = ErrorBody, description = "Unknown or missing parameter, or a SMILES over 1000 characters"),
-        (status = 404, body = ErrorBody, description = "No such run, or the run never sampled this SMILES")))]
+        (status = 404, body = ErrorBody, description = "No such run, or the run has neither sampled this SMILES nor counted it as a mode")))]
 pub async fn molecule(
     State(s): State<AppState>,
     ApiQuery(q): ApiQuery<MoleculeQuery>,
@@ -255,16 +256,23 @@ pub async fn molecule(
         return Err(ApiError::bad_request("SMILES longer than 1000 characters"));
     }
     super::runs::find(&s, q.run).await?;
-    let first = s
-        .store
-        .first_molecule(q.run, &q.smiles)
-        .await?
-        .ok_or_else(|| {
-            ApiError::not_found(format!("run {} never sampled {:?}", q.run, q.smiles))
-        })?;
+    let found = s.store.modes_with_smiles(&q.smiles).await?;
+    // The run's first sample of it; a run imported without its molecules has only its modes.
+    let first = s.store.first_molecule(q.run, &q.smiles).await?;
+    let (step, reward, proxy_raw, tree) = match (&first, found.iter().find(|(r, _)| *r == q.run)) {
+        (Some(m), _) => (m.step, m.reward, m.proxy_raw, Some(m.tree.clone())),
+        (None, Some((_, mode))) => (mode.step, mode.reward, None, None),
+        (None, None) => {
+            return Err(ApiError::not_found(format!(
+                "run {} never sampled {:?}",
+                q.run, q.smiles
+            )))
+        }
+    };
     let library = crate::env::FragmentLibrary::bengio2021();
-    let fragments = first.tree["frags"]
-        .as_array()
+    let fragments = tree
+        .as_ref()
+        .and_then(|t| t["frags"].as_array())
         .into_iter()
         .flatten()
         .filter_map(|f| f.as_u64())
@@ -283,10 +291,7 @@ pub async fn molecule(
         .into_iter()
         .map(|r| (r.id, r.name))
         .collect();
-    let found_by = s
-        .store
-        .modes_with_smiles(&q.smiles)
-        .await?
+    let found_by = found
         .into_iter()
         .map(|(run, mode)| FoundBy {
             run,
@@ -295,12 +300,12 @@ pub async fn molecule(
         })
         .collect();
     Ok(Json(MoleculeDetail {
-        smiles: first.smiles,
+        smiles: q.smiles,
         run: q.run,
-        step: first.step,
-        reward: first.reward,
-        proxy_raw: first.proxy_raw,
-        tree: first.tree,
+        step,
+        reward,
+        proxy_raw,
+        tree,
         fragments,
         found_by,
     }))

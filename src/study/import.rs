@@ -1,14 +1,14 @@
 //! A study directory (the --out of `fragflow study`, or committed results) into the service's
 //! database, so that the dashboard compares its runs: a study of the service with each run's
-//! configuration, every metrics line and its summary (committed results have no molecules; the
-//! summary holds what the report reads of them). Runs are tagged `study:NAME`, and keep the
+//! configuration, every metrics line, its modes and its summary (committed results have no
+//! molecules; the summary holds what the report reads of them). Runs are tagged `study:NAME`, and keep the
 //! study's run names and groups.
 
 use std::io::BufRead;
 use std::path::Path;
 
 use crate::storage::{IterationRecord, NewRun, RunFilter, RunStatus, StorageError, Store};
-use crate::train::RunDir;
+use crate::train::{NewMode, RunDir};
 
 use super::{Report, StudyError};
 
@@ -74,7 +74,22 @@ pub async fn import_study(
         .await?;
     let mut ids = Vec::new();
     for (run, row) in report.runs.iter().zip(&rows) {
-        let metrics = RunDir::new(dir.join(&run.run.name)).file(RunDir::METRICS);
+        let run_dir = RunDir::new(dir.join(&run.run.name));
+        let metrics = run_dir.file(RunDir::METRICS);
+        // Each mode goes in with the iteration that found it (a run without modes.jsonl has none).
+        let modes_file = run_dir.file(RunDir::MODES);
+        let mut modes: std::collections::BTreeMap<usize, Vec<NewMode>> = Default::default();
+        if modes_file.is_file() {
+            for (i, line) in read_lines(&modes_file)?.iter().enumerate() {
+                let mode: NewMode =
+                    serde_json::from_str(line).map_err(|source| ImportError::Json {
+                        path: modes_file.clone(),
+                        line: i + 1,
+                        source,
+                    })?;
+                modes.entry(mode.step).or_default().push(mode);
+            }
+        }
         // The report's rows are the run's first lines in step order; the same lines go in whole.
         for (i, line) in read_lines(&metrics)?
             .into_iter()
@@ -91,7 +106,7 @@ pub async fn import_study(
                 step: i as i64 + 1,
                 metrics: value,
                 molecules: Vec::new(),
-                modes: Vec::new(),
+                modes: modes.remove(&(i + 1)).unwrap_or_default(),
             };
             store.insert_iteration(row.id, &record).await?;
         }
