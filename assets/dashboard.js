@@ -334,7 +334,7 @@ function distribution(id, xlabel, ylabel, xs, groups, names) {
   if (!shown.length) { box.append(el('div', {class: 'empty'}, 'no molecules stored')); return; }
   const series = [{label: xlabel}, ...shown.map(g => {
     const c = color(Math.max(0, names.indexOf(g.name)));
-    return {label: g.name, stroke: c, width: 2, fill: alpha(c, 0.08), paths: uPlot.paths.stepped({align: 1}), points: {show: false}};
+    return {label: g.name, stroke: c, width: 2, points: {show: true, size: 6, fill: c}};
   })];
   const plot = new uPlot({width: CHART_W, height: CHART_H, series, legend: {show: true},
     scales: {x: {time: false}}, axes: [{label: xlabel, size: 40}, {label: ylabel, size: 60}]},
