@@ -105,7 +105,7 @@ function fmt(v, digits = 3) {
 function selectedIds() {
   const st = state.studies.find(x => x.id === state.study);
   if (!st && !state.excluded.size) return null;
-  const pool = st ? st.runs.map(r => r.id) : state.runs.map(r => r.id);
+  const pool = st ? st.runs : state.runs.map(r => r.id);
   return pool.filter(id => !state.excluded.has(id));
 }
 function runsParam() {

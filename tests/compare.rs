@@ -203,6 +203,14 @@ async fn an_imported_study_shows_the_reports_numbers() {
     let studies = get(&server, "/api/studies").await;
     assert_eq!(studies[0]["name"], "paper-sEH");
     assert_eq!(studies[0]["statuses"]["finished"], 9);
+    // A listing names the runs by id; the study itself has them whole, with their groups.
+    assert_eq!(
+        studies[0]["runs"],
+        serde_json::json!([1, 2, 3, 4, 5, 6, 7, 8, 9])
+    );
+    let study = get(&server, "/api/studies/1").await;
+    assert_eq!(study["runs"][8]["name"], "decoupled-pcl-seed2");
+    assert_eq!(study["runs"][8]["study_group"], "decoupled-pcl");
     let archive = reqwest::get(server.url("/api/studies/1/report.tar.gz"))
         .await
         .unwrap();

@@ -156,6 +156,7 @@ pub struct AppState {
         jobs::Format,
         studies::StudyRequest,
         studies::StudyView,
+        studies::StudySummary,
         crate::storage::StudyRow,
         compare::Comparison,
         compare::GroupRuns,

@@ -145,18 +145,40 @@ pub async fn create(
     Ok(located(StatusCode::CREATED, location, view(&s, row).await?))
 }
 
-/// Every study, oldest first, with its runs.
+/// A study in a listing: its runs by id only (a study may have thousands; `GET
+/// /api/studies/{id}` has them whole).
+#[derive(Debug, Serialize, utoipa::ToSchema)]
+pub struct StudySummary {
+    #[serde(flatten)]
+    pub study: StudyRow,
+    /// Its runs' ids, in the study file's order.
+    pub runs: Vec<i64>,
+    /// How many of its runs have each status.
+    #[schema(value_type = Object)]
+    pub statuses: std::collections::BTreeMap<String, usize>,
+}
+
+/// Every study, oldest first, with its runs' ids and statuses.
 #[utoipa::path(get, path = "/api/studies", tag = "studies",
     responses(
-        (status = 200, body = Vec<StudyView>, description = "The studies"),
+        (status = 200, body = Vec<StudySummary>, description = "The studies"),
         (status = 400, body = ErrorBody, description = "Unknown parameter")))]
 pub async fn list(
     State(s): State<AppState>,
     ApiQuery(_no_query): ApiQuery<NoQuery>,
-) -> Result<Json<Vec<StudyView>>, ApiError> {
+) -> Result<Json<Vec<StudySummary>>, ApiError> {
     let mut out = Vec::new();
     for study in s.store.studies().await? {
-        out.push(view(&s, study).await?);
+        let StudyView {
+            study,
+            runs,
+            statuses,
+        } = view(&s, study).await?;
+        out.push(StudySummary {
+            study,
+            runs: runs.iter().map(|r| r.id).collect(),
+            statuses,
+        });
     }
     Ok(Json(out))
 }
