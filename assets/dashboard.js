@@ -492,7 +492,8 @@ $('launch').addEventListener('submit', async e => {
   let body;
   try {
     body = {algo: f.get('algo'), decoupled: f.get('decoupled') === 'on',
-      steps: numberField(f, 'steps'), batch_size: numberField(f, 'batch_size'), seed: numberField(f, 'seed')};
+      steps: numberField(f, 'steps'), batch_size: numberField(f, 'batch_size'), seed: numberField(f, 'seed'),
+      precision: f.get('precision')};
     // Empty: the service's default α for the objective (PCL and SQL 1, decoupled 10).
     if (f.get('alpha').trim() !== '') body.alpha = numberField(f, 'alpha');
     if (f.get('mode_threshold').trim() !== '') body.mode_threshold = numberField(f, 'mode_threshold');

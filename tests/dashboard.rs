@@ -172,6 +172,13 @@ async fn launching_a_run_from_the_dashboard_draws_its_chart_and_molecules() {
     // An empty α is the objective's default (decoupled PCL: 10); the mode threshold is as typed.
     fill(&client, "#launch [name=alpha]", "").await;
     fill(&client, "#launch [name=mode_threshold]", "0.1").await;
+    client
+        .execute(
+            "document.querySelector('#launch [name=precision]').value = 'bf16'; return true",
+            vec![],
+        )
+        .await
+        .unwrap();
     click(&client, "#launch button").await;
     // The launch message, then the run's curve (one group: one band) on each chart.
     wait(
@@ -212,6 +219,7 @@ async fn launching_a_run_from_the_dashboard_draws_its_chart_and_molecules() {
         .await
         .unwrap();
     assert_eq!(run["config"]["mode_threshold"], 0.1, "{run}");
+    assert_eq!(run["config"]["precision"], "bf16", "{run}");
     // The run's name is shown as typed, not as markup.
     wait(&client, "return [...document.querySelectorAll('#runs td')].some(td => td.textContent == '<i>mine</i>') && !document.querySelector('#runs i')").await;
 
