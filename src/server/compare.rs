@@ -567,6 +567,55 @@ pub async fn finals(
 mod tests {
     use super::*;
 
+    fn row(id: i64, algo: crate::train::Algo, study: Option<(i64, &str)>) -> RunRow {
+        RunRow {
+            id,
+            name: None,
+            tags: Vec::new(),
+            config: crate::train::TrainConfig {
+                algo,
+                seed: id as u64,
+                ..Default::default()
+            },
+            status: crate::storage::RunStatus::Finished,
+            step: 1,
+            steps: 1,
+            dir: String::new(),
+            error: None,
+            created_at: String::new(),
+            updated_at: String::new(),
+            study_id: study.map(|(s, _)| s),
+            study_group: study.map(|(_, g)| g.to_owned()),
+        }
+    }
+
+    #[test]
+    fn studies_keep_their_groups_and_two_of_one_name_are_told_apart() {
+        use crate::train::Algo::{Pcl, Tb};
+        let runs = [
+            row(1, Tb, None),
+            row(2, Tb, None),
+            row(3, Tb, Some((1, "tb"))),
+            row(4, Pcl, Some((1, "pcl-a"))),
+            row(5, Tb, Some((1, "tb"))),
+            row(6, Pcl, None),
+        ];
+        let groups: Vec<(String, Vec<i64>)> = grouped(&runs)
+            .into_iter()
+            .map(|(name, members)| (name, members.iter().map(|r| r.id).collect()))
+            .collect();
+        let expected = [
+            ("tb", vec![1, 2]),
+            ("tb (study 1)", vec![3, 5]),
+            ("pcl-a", vec![4]),
+            ("pcl α=0.01", vec![6]),
+        ];
+        assert_eq!(groups.len(), expected.len());
+        for ((name, ids), (want, want_ids)) in groups.iter().zip(&expected) {
+            assert_eq!((name.as_str(), ids), (*want, want_ids));
+        }
+    }
+
     #[test]
     fn thinning_keeps_the_last_point_and_at_most_the_asked_number() {
         assert_eq!(thinned(0, 10), Vec::<usize>::new());

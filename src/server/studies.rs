@@ -128,7 +128,7 @@ pub async fn create(
             tags: &tags,
             config,
             steps: config.steps as i64,
-            study: Some((0, &r.group)),
+            group: Some(&r.group),
         })
         .collect();
     let runs_dir = s.config.data_dir.join("runs");

@@ -276,4 +276,54 @@ mod tests {
         let err = store.job(job.id).await.unwrap_err().to_string();
         assert!(err.contains("paused"), "{err}");
     }
+
+    /// A study and its runs go in together, each run with its group; its runs list by study,
+    /// and deleting a run takes its stored summary along.
+    #[tokio::test]
+    async fn studies_store_their_runs_with_their_groups() {
+        let dir = tempfile::tempdir().unwrap();
+        let store = Store::open(&dir.path().join("db.sqlite")).await.unwrap();
+        let loose = store
+            .create_run(None, &[], &TrainConfig::default(), 3, |id| {
+                format!("runs/{id}")
+            })
+            .await
+            .unwrap();
+        let config = TrainConfig::default();
+        let tags = ["study:s".to_owned()];
+        let planned: Vec<NewRun> = ["tb-seed0", "tb-seed1", "pcl-seed0"]
+            .iter()
+            .map(|name| NewRun {
+                name: Some(name),
+                tags: &tags,
+                config: &config,
+                steps: 3,
+                group: Some(&name[..name.len() - 6]),
+            })
+            .collect();
+        let spec = serde_json::json!({"name": "s"});
+        let (study, runs) = store
+            .create_study("s", &spec, &planned, |id| format!("runs/{id}"))
+            .await
+            .unwrap();
+        assert_eq!((study.name.as_str(), &study.spec), ("s", &spec));
+        let groups: Vec<_> = runs.iter().map(|r| r.study_group.as_deref()).collect();
+        assert_eq!(groups, [Some("tb"), Some("tb"), Some("pcl")]);
+        assert!(runs
+            .iter()
+            .all(|r| r.study_id == Some(study.id) && r.status == RunStatus::Queued));
+        assert_eq!(loose.study_id, None);
+        let of_study = RunFilter {
+            study: Some(study.id),
+            ..RunFilter::default()
+        };
+        assert_eq!(store.runs_page(&of_study, 10, 0).await.unwrap().total, 3);
+        assert_eq!(store.count_runs(&of_study).await.unwrap(), 3);
+        assert_eq!(store.studies().await.unwrap().len(), 1);
+        let summary = crate::study::RunSummary::from_molecules(&[]);
+        store.put_summary(runs[0].id, &summary).await.unwrap();
+        assert!(store.summary(runs[0].id).await.unwrap().is_some());
+        assert!(store.delete_run(runs[0].id).await.unwrap());
+        assert!(store.summary(runs[0].id).await.unwrap().is_none());
+    }
 }

@@ -102,9 +102,9 @@ impl Store {
             tags,
             config,
             steps,
-            study: None,
+            group: None,
         };
-        let id = insert_run(&mut tx, &new, &dir_of).await?;
+        let id = insert_run(&mut tx, &new, None, &dir_of).await?;
         tx.commit().await?;
         Ok(self.run(id).await?.expect("just created"))
     }
@@ -126,11 +126,7 @@ impl Store {
             .get(0);
         let mut ids = Vec::with_capacity(runs.len());
         for run in runs {
-            let run = NewRun {
-                study: run.study.map(|(_, group)| (study, group)),
-                ..*run
-            };
-            ids.push(insert_run(&mut tx, &run, &dir_of).await?);
+            ids.push(insert_run(&mut tx, run, Some(study), &dir_of).await?);
         }
         tx.commit().await?;
         let study = self.study(study).await?.expect("just created");
@@ -304,8 +300,8 @@ pub struct NewRun<'a> {
     pub tags: &'a [String],
     pub config: &'a TrainConfig,
     pub steps: i64,
-    /// (study id, group); `create_study` fills in the id.
-    pub study: Option<(i64, &'a str)>,
+    /// Its group in the study (`create_study`), the runs that differ only in their seed.
+    pub group: Option<&'a str>,
 }
 
 /// A stored study: its name and the study file it was made from (as JSON).
@@ -319,10 +315,11 @@ pub struct StudyRow {
     pub created_at: String,
 }
 
-/// Inserts a queued run and its `queued` event; its id.
+/// Inserts a queued run (of `study`, if any) and its `queued` event; its id.
 async fn insert_run(
     tx: &mut sqlx::Transaction<'_, sqlx::Sqlite>,
     run: &NewRun<'_>,
+    study: Option<i64>,
     dir_of: &impl Fn(i64) -> String,
 ) -> Result<i64> {
     let id: i64 = sqlx::query("INSERT INTO runs (name, tags, config, status, steps, dir, study_id, study_group) VALUES (?, ?, ?, 'queued', ?, '', ?, ?) RETURNING id")
@@ -330,8 +327,8 @@ async fn insert_run(
         .bind(serde_json::to_string(run.tags)?)
         .bind(serde_json::to_string(run.config)?)
         .bind(run.steps)
-        .bind(run.study.map(|(id, _)| id))
-        .bind(run.study.map(|(_, group)| group))
+        .bind(study)
+        .bind(run.group)
         .fetch_one(&mut **tx)
         .await?
         .get(0);

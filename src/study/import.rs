@@ -60,7 +60,7 @@ pub async fn import_study(
             tags: &tags,
             config: &run.config,
             steps: run.run.steps as i64,
-            study: Some((0, &run.run.group)),
+            group: Some(&run.run.group),
         })
         .collect();
     // The study as the service keeps it: for an imported one, its study.json.
