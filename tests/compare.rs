@@ -54,12 +54,7 @@ async fn an_imported_study_shows_the_reports_numbers() {
     assert!(!again.status.success());
     assert!(String::from_utf8_lossy(&again.stderr).contains("in the database already"));
 
-    let mut command = common::Server::command(dir.path(), "127.0.0.1:0");
-    command.env("XDG_CACHE_HOME", dir.path().join("cache")).env(
-        "FRAGFLOW_PROXY_URL",
-        "http://127.0.0.1:1/best_params.pkl.gz",
-    );
-    let server = common::Server::spawn(command);
+    let server = common::Server::spawn(common::Server::command_without_weights(dir.path()));
     let report = Report::load(Path::new(STUDY)).unwrap();
     let runs = get(&server, "/api/runs").await;
     let name_of = |id: i64| -> String {
@@ -254,12 +249,7 @@ async fn an_imported_study_shows_the_reports_numbers() {
 #[tokio::test]
 async fn a_bad_study_is_refused_and_creates_nothing() {
     let dir = tempfile::tempdir().unwrap();
-    let mut command = common::Server::command(dir.path(), "127.0.0.1:0");
-    command.env("XDG_CACHE_HOME", dir.path().join("cache")).env(
-        "FRAGFLOW_PROXY_URL",
-        "http://127.0.0.1:1/best_params.pkl.gz",
-    );
-    let server = common::Server::spawn(command);
+    let server = common::Server::spawn(common::Server::command_without_weights(dir.path()));
     let client = reqwest::Client::new();
     let valid = "name = \"s\"\nseeds = [0]\n[[methods]]\nname = \"tb\"\nalgo = \"tb\"\n";
     for (body, status, says) in [

@@ -75,20 +75,25 @@ async fn browser(port: u16) -> fantoccini::Client {
     }
 }
 
-/// Waits until `script` returns true in the page.
-async fn wait(client: &fantoccini::Client, script: &str) {
+/// Waits until `js` returns true in the page.
+async fn wait(client: &fantoccini::Client, js: &str) {
     let start = Instant::now();
     loop {
-        let v = client.execute(script, vec![]).await.unwrap();
-        if v.as_bool() == Some(true) {
+        if script(client, js).await.as_bool() == Some(true) {
             return;
         }
         assert!(
             start.elapsed() < Duration::from_secs(120),
-            "timed out: {script}"
+            "timed out: {js}"
         );
         tokio::time::sleep(Duration::from_millis(300)).await;
     }
+}
+
+/// Runs `js` in the page (what a click cannot do reliably: setting a select or a textarea,
+/// sending events); its result.
+async fn script(client: &fantoccini::Client, js: &str) -> serde_json::Value {
+    client.execute(js, vec![]).await.unwrap()
 }
 
 async fn fill(client: &fantoccini::Client, css: &str, value: &str) {
@@ -134,10 +139,7 @@ async fn screenshot(client: &fantoccini::Client, name: &str) {
 
 /// A screenshot of the window scrolled to the element `js` evaluates to.
 async fn screenshot_at(client: &fantoccini::Client, name: &str, js: &str) {
-    client
-        .execute(&format!("{js}.scrollIntoView()"), vec![])
-        .await
-        .unwrap();
+    script(client, &format!("{js}.scrollIntoView()")).await;
     let png = client.screenshot().await.unwrap();
     let out = std::path::Path::new(env!("CARGO_TARGET_TMPDIR")).join("../test-output");
     std::fs::create_dir_all(&out).unwrap();
@@ -172,13 +174,11 @@ async fn launching_a_run_from_the_dashboard_draws_its_chart_and_molecules() {
     // An empty α is the objective's default (decoupled PCL: 10); the mode threshold is as typed.
     fill(&client, "#launch [name=alpha]", "").await;
     fill(&client, "#launch [name=mode_threshold]", "0.1").await;
-    client
-        .execute(
-            "document.querySelector('#launch [name=precision]').value = 'bf16'; return true",
-            vec![],
-        )
-        .await
-        .unwrap();
+    script(
+        &client,
+        "document.querySelector('#launch [name=precision]').value = 'bf16'; return true",
+    )
+    .await;
     click(&client, "#launch button").await;
     // The launch message, then the run's curve (one group: one band) on each chart.
     wait(
@@ -188,13 +188,7 @@ async fn launching_a_run_from_the_dashboard_draws_its_chart_and_molecules() {
     .await;
     wait(&client, "return ['chart-0', 'chart-1', 'chart-2'].every(id => document.getElementById(id).dataset.bands == '1')").await;
     // The third chart follows the chosen metric.
-    client
-        .execute(
-            "const s = document.getElementById('metric'); s.value = 'entropy_ratio'; s.dispatchEvent(new Event('change')); return true",
-            vec![],
-        )
-        .await
-        .unwrap();
+    script(&client, "const s = document.getElementById('metric'); s.value = 'entropy_ratio'; s.dispatchEvent(new Event('change')); return true").await;
     wait(&client, "return document.getElementById('metric').selectedOptions[0].textContent == 'entropy / ln |A(s)|' && document.querySelector('#chart-2 .chart-title').textContent == 'entropy / ln |A(s)|' && document.getElementById('chart-2').dataset.bands == '1'").await;
     // At the run's own threshold its modes are depicted.
     wait(
@@ -202,13 +196,7 @@ async fn launching_a_run_from_the_dashboard_draws_its_chart_and_molecules() {
         "return [...document.getElementById('threshold').options].some(o => o.value == '0.1')",
     )
     .await;
-    client
-        .execute(
-            "const s = document.getElementById('threshold'); s.value = '0.1'; s.dispatchEvent(new Event('change')); return true",
-            vec![],
-        )
-        .await
-        .unwrap();
+    script(&client, "const s = document.getElementById('threshold'); s.value = '0.1'; s.dispatchEvent(new Event('change')); return true").await;
     wait(&client, "return [...document.querySelectorAll('#gallery img')].some(i => i.complete && i.naturalWidth > 0)").await;
     wait(&client, "return [...document.querySelectorAll('#runs .status')].some(td => td.textContent == 'finished')").await;
     wait(&client, "const rows = document.querySelectorAll('#runs tbody tr'); return rows.length == 1 && rows[0].textContent.includes('pcl decoupled α=10')").await;
@@ -233,21 +221,17 @@ async fn launching_a_run_from_the_dashboard_draws_its_chart_and_molecules() {
         "return document.querySelectorAll('#job-results tr.result').length == 1",
     )
     .await;
-    let shown = client
-        .execute(
-            "return document.querySelector('#job-results td.input').textContent",
-            vec![],
-        )
-        .await
-        .unwrap();
+    let shown = script(
+        &client,
+        "return document.querySelector('#job-results td.input').textContent",
+    )
+    .await;
     assert_eq!(shown.as_str(), Some(payload));
-    let injected = client
-        .execute(
-            "return document.querySelectorAll('#job-results img').length",
-            vec![],
-        )
-        .await
-        .unwrap();
+    let injected = script(
+        &client,
+        "return document.querySelectorAll('#job-results img').length",
+    )
+    .await;
     assert_eq!(injected.as_u64(), Some(0), "the payload became an element");
     // Give an injected handler every chance to fire.
     tokio::time::sleep(Duration::from_millis(500)).await;
@@ -266,13 +250,7 @@ async fn launching_a_run_from_the_dashboard_draws_its_chart_and_molecules() {
         "return document.querySelectorAll('section h2').length >= 20",
     )
     .await;
-    let runs_post = client
-        .execute(
-            "return [...document.querySelectorAll('section')].find(s => s.querySelector('h2').textContent == 'POST /api/runs').textContent",
-            vec![],
-        )
-        .await
-        .unwrap();
+    let runs_post = script(&client, "return [...document.querySelectorAll('section')].find(s => s.querySelector('h2').textContent == 'POST /api/runs').textContent").await;
     let text = runs_post.as_str().unwrap();
     assert!(
         text.contains("Request body") && text.contains("mode_threshold") && text.contains("503"),
@@ -294,12 +272,7 @@ async fn without_weights_the_dashboard_shows_a_banner_and_takes_an_upload() {
         return;
     };
     let dir = tempfile::tempdir().unwrap();
-    let mut command = common::Server::command(dir.path(), "127.0.0.1:0");
-    command.env("XDG_CACHE_HOME", dir.path().join("cache")).env(
-        "FRAGFLOW_PROXY_URL",
-        "http://127.0.0.1:1/best_params.pkl.gz",
-    );
-    let server = common::Server::spawn(command);
+    let server = common::Server::spawn(common::Server::command_without_weights(dir.path()));
     let client = browser(port).await;
     client.goto(&server.url("/")).await.unwrap();
     wait(
@@ -413,43 +386,33 @@ async fn methods_are_compared_with_seed_bands_and_mode_galleries() {
              s.dispatchEvent(new Event('change')); return true"
         )
     };
-    client.execute(&modes_at("0.875"), vec![]).await.unwrap();
+    script(&client, &modes_at("0.875")).await;
     wait(&client, "return document.querySelector('#chart-1 .chart-title').textContent == 'modes found (reward ≥ 0.875)'").await;
     // Tiny runs reach no reward of 0.875: the galleries say so.
     wait(&client, "return document.getElementById('gallery-threshold').textContent.includes('≥ 0.875') && document.querySelectorAll('#gallery .mode').length == 0 && document.querySelectorAll('#gallery .empty').length == 2").await;
-    let at_0875 = client
-        .execute(
-            "return document.getElementById('chart-1').dataset.last",
-            vec![],
-        )
-        .await
-        .unwrap();
-    client.execute(&modes_at("0.25"), vec![]).await.unwrap();
+    let at_0875 = script(
+        &client,
+        "return document.getElementById('chart-1').dataset.last",
+    )
+    .await;
+    script(&client, &modes_at("0.25")).await;
     wait(&client, "return document.querySelector('#chart-1 .chart-title').textContent == 'modes found (reward ≥ 0.25)'").await;
     wait(
         &client,
         "return JSON.parse(document.getElementById('chart-1').dataset.last).every(v => v > 0)",
     )
     .await;
-    let at_025 = client
-        .execute(
-            "return document.getElementById('chart-1').dataset.last",
-            vec![],
-        )
-        .await
-        .unwrap();
+    let at_025 = script(
+        &client,
+        "return document.getElementById('chart-1').dataset.last",
+    )
+    .await;
     assert_ne!(at_0875, at_025, "the threshold changes the modes curves");
     // The gallery: a column per method, each with depicted modes.
     wait(&client, "const cols = [...document.querySelectorAll('#gallery .column')]; return cols.length == 2 && cols.every(c => c.querySelectorAll('.mode').length > 0 && [...c.querySelectorAll('img')].some(i => i.complete && i.naturalWidth > 0))").await;
     // Hovering a chart reads out each group's IQM there.
-    client
-        .execute(
-            "const o = document.querySelector('#chart-0 .u-over'); const r = o.getBoundingClientRect(); \
-             o.dispatchEvent(new MouseEvent('mousemove', {clientX: r.left + r.width * 0.9, clientY: r.top + r.height / 2, bubbles: true})); return true",
-            vec![],
-        )
-        .await
-        .unwrap();
+    script(&client, "const o = document.querySelector('#chart-0 .u-over'); const r = o.getBoundingClientRect(); \
+             o.dispatchEvent(new MouseEvent('mousemove', {clientX: r.left + r.width * 0.9, clientY: r.top + r.height / 2, bubbles: true})); return true").await;
     wait(
         &client,
         "return document.querySelectorAll('#chart-0 .readout .value').length == 2",
@@ -489,13 +452,11 @@ async fn methods_are_compared_with_seed_bands_and_mode_galleries() {
     wait(&client, "const r = document.querySelector('#study-list tr.study'); return !!r && r.textContent.includes('4 runs: 4 finished')").await;
     // A script's click: the list is redrawn as runs progress, and the page's layout moves while
     // depictions load.
-    client
-        .execute(
-            "document.querySelector(\"#study-list button[data-study='1']\").click(); return true",
-            vec![],
-        )
-        .await
-        .unwrap();
+    script(
+        &client,
+        "document.querySelector(\"#study-list button[data-study='1']\").click(); return true",
+    )
+    .await;
     wait(&client, "const g = [...document.querySelectorAll('#groups .group')].map(l => l.textContent); return g.length == 2 && g[0].startsWith('tb 2 runs') && g[1].startsWith('decoupled-pcl 2 runs') && document.getElementById('compare-scope').textContent == '(study tiny)'").await;
     wait(&client, "return document.getElementById('chart-0').dataset.bands == '2' && document.querySelectorAll('#finals tr.final').length == 2 && [...document.querySelectorAll('#finals tr.final td:nth-child(2)')].every(td => td.textContent == '2')").await;
     screenshot_at(
@@ -570,12 +531,7 @@ async fn fifty_runs_load_fast_on_two_connections() {
             .unwrap();
     }
     // Without weights nothing trains: the fixture's running and queued runs stay as stored.
-    let mut command = common::Server::command(dir.path(), "127.0.0.1:0");
-    command.env("XDG_CACHE_HOME", dir.path().join("cache")).env(
-        "FRAGFLOW_PROXY_URL",
-        "http://127.0.0.1:1/best_params.pkl.gz",
-    );
-    let server = common::Server::spawn(command);
+    let server = common::Server::spawn(common::Server::command_without_weights(dir.path()));
     let server_port: u16 = server.base.rsplit(':').next().unwrap().parse().unwrap();
     let client = browser(port).await;
     let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
@@ -596,17 +552,15 @@ async fn fifty_runs_load_fast_on_two_connections() {
         "return performance.getEntriesByName('first-chart').length == 1",
     )
     .await;
-    let paint = client
-        .execute(
-            "const t = performance.getEntriesByName('first-chart')[0].startTime; \
+    let paint = script(
+        &client,
+        "const t = performance.getEntriesByName('first-chart')[0].startTime; \
              const nav = performance.getEntriesByType('navigation')[0]; \
              const bytes = nav.transferSize + performance.getEntriesByType('resource') \
                .filter(e => e.startTime <= t).reduce((s, e) => s + e.transferSize, 0); \
              return [t, bytes]",
-            vec![],
-        )
-        .await
-        .unwrap();
+    )
+    .await;
     let (ms, bytes) = (paint[0].as_f64().unwrap(), paint[1].as_f64().unwrap());
     eprintln!("first chart after {ms:.0} ms, {:.0} kB", bytes / 1e3);
     assert!(ms < 1000.0, "first meaningful paint after {ms} ms");

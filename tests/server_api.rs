@@ -451,15 +451,8 @@ async fn without_weights_the_service_starts_and_an_upload_enables_it() {
         return;
     };
     let dir = tempfile::tempdir().unwrap();
-    let mut command = Server::command(dir.path(), "127.0.0.1:0");
-    // No weights given, an empty cache, and nothing at the download address.
-    command
-        .env("XDG_CACHE_HOME", dir.path().join("cache"))
-        .env(
-            "FRAGFLOW_PROXY_URL",
-            "http://127.0.0.1:1/best_params.pkl.gz",
-        )
-        .args(["--token", "s3cret"]);
+    let mut command = Server::command_without_weights(dir.path());
+    command.args(["--token", "s3cret"]);
     let server = Server::spawn(command);
     let client = reqwest::Client::new();
     let health = get_json(&client, server.url("/api/health")).await;

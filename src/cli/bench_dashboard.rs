@@ -1,8 +1,8 @@
 //! `fragflow bench dashboard`: the dashboard's load with many runs. A database of 50 runs (3 of
 //! them 1500 steps × 64 molecules, 5 running, 20 queued: `storage::fixture`) is served on loopback
 //! without proxy weights (so nothing trains), and the requests the page makes before its first
-//! meaningful paint (the page, its one script and one style sheet, health, the run list, the
-//! comparison) are timed and weighed in the page's order on one connection, as the page's request
+//! meaningful paint (the page, its one script and one style sheet, health, the run and study
+//! lists, the comparison) are timed and weighed in the page's order on one connection, as the page's request
 //! queue does; then what it loads after the paint (final table, modes, distributions).
 
 use std::path::PathBuf;
@@ -10,7 +10,7 @@ use std::time::{Duration, Instant};
 
 use anyhow::Context;
 use fragflow::models::default_cache_path;
-use fragflow::server::{serve, ServeConfig};
+use fragflow::server::ServeConfig;
 use fragflow::storage::fixture::{store_fixture, FixtureSpec};
 use fragflow::storage::Store;
 
@@ -25,12 +25,13 @@ pub struct Args {
 }
 
 /// The requests before the first meaningful paint, in the page's order.
-const FIRST_PAINT: [&str; 6] = [
+const FIRST_PAINT: [&str; 7] = [
     "/",
     "/assets/dashboard.css",
     "/assets/dashboard.js",
     "/api/health",
     "/api/runs?limit=1000",
+    "/api/studies",
     "/api/compare?metrics=reward_median,modes,unique_molecules&threshold=0.875&smooth=10&x=trajectories&lines=false",
 ];
 /// What the page loads after it (images aside).
@@ -83,20 +84,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         checkpoint_every: 10,
         max_body_bytes: 1 << 20,
     };
-    let (tx, rx) = std::sync::mpsc::channel();
-    runtime.spawn(async move {
-        if let Err(e) = serve(config, move |addr| {
-            let _ = tx.send(addr);
-        })
-        .await
-        {
-            eprintln!("server: {e:#}");
-        }
-    });
-    let addr = rx
-        .recv_timeout(Duration::from_secs(60))
-        .context("the server did not start")?;
-    let base = format!("http://{addr}");
+    let base = super::bench::serve_in_background(&runtime, config)?;
     println!(
         "fragflow bench dashboard: {} runs ({} of {} steps × {} molecules, {} running, {} queued), loopback, one connection",
         spec.runs, spec.long, spec.long_steps, spec.batch, spec.running, spec.queued

@@ -9,7 +9,7 @@ use std::time::{Duration, Instant};
 
 use anyhow::Context;
 use fragflow::models::default_cache_path;
-use fragflow::server::{serve, ServeConfig};
+use fragflow::server::ServeConfig;
 
 use super::proxy::ProxyArgs;
 
@@ -43,21 +43,8 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         checkpoint_every: 10,
         max_body_bytes: 1 << 20,
     };
-    let (tx, rx) = std::sync::mpsc::channel();
     let runtime = tokio::runtime::Runtime::new()?;
-    runtime.spawn(async move {
-        if let Err(e) = serve(config, move |addr| {
-            let _ = tx.send(addr);
-        })
-        .await
-        {
-            eprintln!("server: {e:#}");
-        }
-    });
-    let addr = rx
-        .recv_timeout(Duration::from_secs(30))
-        .context("the server did not start")?;
-    let base = format!("http://{addr}");
+    let base = super::bench::serve_in_background(&runtime, config)?;
     let body = serde_json::json!({"algo": "pcl", "decoupled": true, "alpha": 1.0, "steps": 100000, "batch_size": 16, "max_frags": 5});
     let run: serde_json::Value = serde_json::from_str(
         &ureq::post(&format!("{base}/api/runs"))

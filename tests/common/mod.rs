@@ -90,6 +90,17 @@ impl Server {
         command
     }
 
+    /// [`Server::command`] for a server that finds no proxy weights: none given, an empty cache,
+    /// and nothing at the download address (nothing trains; the banner and 503s say why).
+    pub fn command_without_weights(dir: &Path) -> Command {
+        let mut command = Self::command(dir, "127.0.0.1:0");
+        command.env("XDG_CACHE_HOME", dir.join("cache")).env(
+            "FRAGFLOW_PROXY_URL",
+            "http://127.0.0.1:1/best_params.pkl.gz",
+        );
+        command
+    }
+
     /// Starts a prepared `fragflow serve` command and waits for its address.
     pub fn spawn(mut command: Command) -> Server {
         let mut child = command
