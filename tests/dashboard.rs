@@ -96,6 +96,18 @@ async fn script(client: &fantoccini::Client, js: &str) -> serde_json::Value {
     client.execute(js, vec![]).await.unwrap()
 }
 
+/// Chooses `value` in the select `#id` and tells the page, as a user's choice would.
+async fn choose(client: &fantoccini::Client, id: &str, value: &str) {
+    script(
+        client,
+        &format!(
+            "const s = document.getElementById('{id}'); s.value = '{value}'; \
+             s.dispatchEvent(new Event('change')); return true"
+        ),
+    )
+    .await;
+}
+
 async fn fill(client: &fantoccini::Client, css: &str, value: &str) {
     let field = client.find(Locator::Css(css)).await.unwrap();
     field.clear().await.unwrap();
@@ -188,7 +200,7 @@ async fn launching_a_run_from_the_dashboard_draws_its_chart_and_molecules() {
     .await;
     wait(&client, "return ['chart-0', 'chart-1', 'chart-2'].every(id => document.getElementById(id).dataset.bands == '1')").await;
     // The third chart follows the chosen metric.
-    script(&client, "const s = document.getElementById('metric'); s.value = 'entropy_ratio'; s.dispatchEvent(new Event('change')); return true").await;
+    choose(&client, "metric", "entropy_ratio").await;
     wait(&client, "return document.getElementById('metric').selectedOptions[0].textContent == 'entropy / ln |A(s)|' && document.querySelector('#chart-2 .chart-title').textContent == 'entropy / ln |A(s)|' && document.getElementById('chart-2').dataset.bands == '1'").await;
     // At the run's own threshold its modes are depicted.
     wait(
@@ -196,7 +208,7 @@ async fn launching_a_run_from_the_dashboard_draws_its_chart_and_molecules() {
         "return [...document.getElementById('threshold').options].some(o => o.value == '0.1')",
     )
     .await;
-    script(&client, "const s = document.getElementById('threshold'); s.value = '0.1'; s.dispatchEvent(new Event('change')); return true").await;
+    choose(&client, "threshold", "0.1").await;
     wait(&client, "return [...document.querySelectorAll('#gallery img')].some(i => i.complete && i.naturalWidth > 0)").await;
     wait(&client, "return [...document.querySelectorAll('#runs .status')].some(td => td.textContent == 'finished')").await;
     wait(&client, "const rows = document.querySelectorAll('#runs tbody tr'); return rows.length == 1 && rows[0].textContent.includes('pcl decoupled α=10')").await;
@@ -380,13 +392,7 @@ async fn methods_are_compared_with_seed_bands_and_mode_galleries() {
         "return document.querySelectorAll('#finals tr.final').length == 2",
     )
     .await;
-    let modes_at = |t: &str| {
-        format!(
-            "const s = document.getElementById('threshold'); s.value = '{t}'; \
-             s.dispatchEvent(new Event('change')); return true"
-        )
-    };
-    script(&client, &modes_at("0.875")).await;
+    choose(&client, "threshold", "0.875").await;
     wait(&client, "return document.querySelector('#chart-1 .chart-title').textContent == 'modes found (reward ≥ 0.875)'").await;
     // Tiny runs reach no reward of 0.875: the galleries say so.
     wait(&client, "return document.getElementById('gallery-threshold').textContent.includes('≥ 0.875') && document.querySelectorAll('#gallery .mode').length == 0 && document.querySelectorAll('#gallery .empty').length == 2").await;
@@ -395,7 +401,7 @@ async fn methods_are_compared_with_seed_bands_and_mode_galleries() {
         "return document.getElementById('chart-1').dataset.last",
     )
     .await;
-    script(&client, &modes_at("0.25")).await;
+    choose(&client, "threshold", "0.25").await;
     wait(&client, "return document.querySelector('#chart-1 .chart-title').textContent == 'modes found (reward ≥ 0.25)'").await;
     wait(
         &client,

@@ -10,7 +10,6 @@ use axum::Json;
 use serde::{Deserialize, Serialize};
 
 use super::error::{ApiError, ApiQuery, ErrorBody};
-use super::run_cache;
 use super::AppState;
 use crate::storage::RunRow;
 use crate::study::grouping::group_names;
@@ -431,9 +430,9 @@ pub async fn compare(
             "no run counts modes at {threshold}; the runs count them at {thresholds:?}"
         )));
     }
-    let mut data = Vec::with_capacity(runs.len());
+    let mut data = std::collections::HashMap::with_capacity(runs.len());
     for run in &runs {
-        data.push(s.cache.metrics(&s.store, run.id).await?);
+        data.insert(run.id, s.cache.metrics(&s.store, run.id).await?);
     }
     let groups = grouped(&runs);
     let mut charts: Vec<Chart> = metrics
@@ -455,7 +454,7 @@ pub async fn compare(
     let mut group_runs = Vec::new();
     let mut latest = Vec::new();
     for (g, (name, members)) in groups.iter().enumerate() {
-        let of = |run: &RunRow| &data[runs.iter().position(|r| r.id == run.id).unwrap_or(0)];
+        let of = |run: &RunRow| &data[&run.id];
         let not_counted: Vec<i64> = members
             .iter()
             .filter(|r| ModesAt::of(r, threshold).is_none())
@@ -533,7 +532,7 @@ pub(super) async fn report_of(s: &AppState, runs: &[RunRow]) -> Result<Report, A
                 run: study_run,
                 config: run.config.clone(),
                 metrics: metrics.as_ref().clone(),
-                summary: run_cache::summary(&s.store, run).await?,
+                summary: s.cache.summary(&s.store, run).await?,
             });
         }
     }

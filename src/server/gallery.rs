@@ -10,7 +10,7 @@ use serde::{Deserialize, Serialize};
 
 use super::compare::{grouped, selected_runs};
 use super::error::{ApiError, ApiQuery, ErrorBody};
-use super::{run_cache, AppState};
+use super::AppState;
 use crate::chem::Molecule;
 use crate::env::MAX_FRAGS;
 use crate::storage::ModeRow;
@@ -165,7 +165,7 @@ pub async fn distributions(
         let mut rewards: Vec<usize> = Vec::new();
         let mut frags = vec![0usize; MAX_FRAGS + 1];
         for run in &members {
-            let summary = run_cache::summary(&s.store, run).await?;
+            let summary = s.cache.summary(&s.store, run).await?;
             for (k, c) in summary.frag_counts_last_quarter.iter().enumerate() {
                 frags[k.min(MAX_FRAGS)] += c;
             }
