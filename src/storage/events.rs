@@ -3,9 +3,10 @@
 
 use serde::{Deserialize, Serialize};
 use serde_json::Value;
-use sqlx::Row;
+use sqlx::any::AnyRow;
+use sqlx::{FromRow, Row};
 
-use super::{Result, RunStatus, Store};
+use super::{json_column, Result, RunStatus, Store};
 use crate::study::{RunSummary, SampledMolecule};
 use crate::train::NewMode;
 
@@ -19,7 +20,7 @@ pub struct EventRow {
 }
 
 /// A molecule of an iteration, as stored.
-#[derive(Debug, Clone, Serialize, Deserialize, sqlx::FromRow, utoipa::ToSchema)]
+#[derive(Debug, Clone, Serialize, Deserialize, utoipa::ToSchema)]
 pub struct MoleculeRow {
     pub step: i64,
     pub seq: i64,
@@ -27,9 +28,22 @@ pub struct MoleculeRow {
     pub reward: f64,
     pub proxy_raw: Option<f64>,
     pub num_frags: i64,
-    #[sqlx(json)]
     #[schema(value_type = Object)]
     pub tree: Value,
+}
+
+impl FromRow<'_, AnyRow> for MoleculeRow {
+    fn from_row(row: &AnyRow) -> sqlx::Result<Self> {
+        Ok(MoleculeRow {
+            step: row.try_get("step")?,
+            seq: row.try_get("seq")?,
+            smiles: row.try_get("smiles")?,
+            reward: row.try_get("reward")?,
+            proxy_raw: row.try_get("proxy_raw")?,
+            num_frags: row.try_get("num_frags")?,
+            tree: json_column(row, "tree")?,
+        })
+    }
 }
 
 /// A mode found by a run.
@@ -69,26 +83,27 @@ pub enum MoleculeOrder {
     Reward,
 }
 
-const MOLECULE_FILTER: &str = "run_id = ?1 AND (?2 IS NULL OR reward >= ?2) \
-     AND (?3 IS NULL OR step >= ?3) AND (?4 IS NULL OR step <= ?4)";
+const MOLECULE_FILTER: &str = "run_id = $1 AND ($2 IS NULL OR reward >= $2) \
+     AND ($3 IS NULL OR step >= $3) AND ($4 IS NULL OR step <= $4)";
 
 impl Store {
     /// Stores an iteration: metrics, molecules, new modes and their events, atomically.
     pub async fn insert_iteration(&self, run: i64, it: &IterationRecord) -> Result<()> {
-        let mut tx = self.pool.begin().await?;
-        let fresh =
-            sqlx::query("INSERT OR IGNORE INTO metrics (run_id, step, data) VALUES (?, ?, ?)")
-                .bind(run)
-                .bind(it.step)
-                .bind(it.metrics.to_string())
-                .execute(&mut *tx)
-                .await?
-                .rows_affected()
-                == 1;
+        let mut tx = self.begin_events().await?;
+        let fresh = sqlx::query(
+            "INSERT INTO metrics (run_id, step, data) VALUES ($1, $2, $3) ON CONFLICT DO NOTHING",
+        )
+        .bind(run)
+        .bind(it.step)
+        .bind(it.metrics.to_string())
+        .execute(&mut *tx)
+        .await?
+        .rows_affected()
+            == 1;
         if fresh {
             insert_event(&mut tx, run, "metrics", it.step, 0, &it.metrics).await?;
             for m in &it.molecules {
-                sqlx::query("INSERT OR IGNORE INTO molecules (run_id, step, seq, smiles, reward, proxy_raw, num_frags, tree) VALUES (?, ?, ?, ?, ?, ?, ?, ?)")
+                sqlx::query("INSERT INTO molecules (run_id, step, seq, smiles, reward, proxy_raw, num_frags, tree) VALUES ($1, $2, $3, $4, $5, $6, $7, $8) ON CONFLICT DO NOTHING")
                     .bind(run)
                     .bind(m.step)
                     .bind(m.seq)
@@ -110,7 +125,7 @@ impl Store {
                 .await?;
             }
             for (k, mode) in it.modes.iter().enumerate() {
-                sqlx::query("INSERT OR IGNORE INTO modes (run_id, threshold, smiles, reward, step) VALUES (?, ?, ?, ?, ?)")
+                sqlx::query("INSERT INTO modes (run_id, threshold, smiles, reward, step) VALUES ($1, $2, $3, $4, $5) ON CONFLICT DO NOTHING")
                     .bind(run)
                     .bind(mode.threshold)
                     .bind(&mode.smiles)
@@ -122,11 +137,15 @@ impl Store {
                 insert_event(&mut tx, run, "mode", it.step, k as i64, &data).await?;
             }
         }
-        sqlx::query("UPDATE runs SET step = MAX(step, ?), updated_at = strftime('%Y-%m-%dT%H:%M:%fZ', 'now') WHERE id = ?")
-            .bind(it.step)
-            .bind(run)
-            .execute(&mut *tx)
-            .await?;
+        sqlx::query(&format!(
+            "UPDATE runs SET step = CASE WHEN step > $1 THEN step ELSE $1 END, updated_at = {} \
+             WHERE id = $2",
+            self.dialect.now()
+        ))
+        .bind(it.step)
+        .bind(run)
+        .execute(&mut *tx)
+        .await?;
         tx.commit().await?;
         Ok(())
     }
@@ -134,7 +153,7 @@ impl Store {
     /// Events of a run after event id `after`, oldest first, at most `limit`.
     pub async fn events_after(&self, run: i64, after: i64, limit: i64) -> Result<Vec<EventRow>> {
         let rows = sqlx::query(
-            "SELECT id, run_id, kind, data FROM events WHERE run_id = ? AND id > ? ORDER BY id LIMIT ?",
+            "SELECT id, run_id, kind, data FROM events WHERE run_id = $1 AND id > $2 ORDER BY id LIMIT $3",
         )
         .bind(run)
         .bind(after)
@@ -149,7 +168,7 @@ impl Store {
     pub async fn progress_after(&self, after: i64, limit: i64) -> Result<Vec<EventRow>> {
         let rows = sqlx::query(
             "SELECT id, run_id, kind, data FROM events \
-             WHERE kind IN ('status', 'metrics') AND id > ? ORDER BY id LIMIT ?",
+             WHERE kind IN ('status', 'metrics') AND id > $1 ORDER BY id LIMIT $2",
         )
         .bind(after)
         .bind(limit)
@@ -171,7 +190,7 @@ impl Store {
             MoleculeOrder::Reward => "reward DESC, step, seq",
             MoleculeOrder::Step => "step, seq",
         };
-        Ok(sqlx::query_as(&format!("SELECT step, seq, smiles, reward, proxy_raw, num_frags, tree FROM molecules WHERE {MOLECULE_FILTER} ORDER BY {order} LIMIT ?5 OFFSET ?6"))
+        Ok(sqlx::query_as(&format!("SELECT step, seq, smiles, reward, proxy_raw, num_frags, tree FROM molecules WHERE {MOLECULE_FILTER} ORDER BY {order} LIMIT $5 OFFSET $6"))
             .bind(run)
             .bind(filter.min_reward)
             .bind(filter.step_from)
@@ -198,7 +217,7 @@ impl Store {
 
     /// (SMILES, reward) of a run's molecules up to `step`, in generation order (for resuming).
     pub async fn molecules_up_to(&self, run: i64, step: i64) -> Result<Vec<(String, f64)>> {
-        Ok(sqlx::query("SELECT smiles, reward FROM molecules WHERE run_id = ? AND step <= ? ORDER BY step, seq")
+        Ok(sqlx::query("SELECT smiles, reward FROM molecules WHERE run_id = $1 AND step <= $2 ORDER BY step, seq")
             .bind(run)
             .bind(step)
             .fetch_all(&self.pool)
@@ -210,7 +229,7 @@ impl Store {
 
     /// A run's modes, of every threshold it counts or of one, by threshold and reward descending.
     pub async fn modes(&self, run: i64, threshold: Option<f64>) -> Result<Vec<ModeRow>> {
-        Ok(sqlx::query_as("SELECT threshold, smiles, reward, step FROM modes WHERE run_id = ?1 AND (?2 IS NULL OR threshold = ?2) ORDER BY threshold, reward DESC, smiles")
+        Ok(sqlx::query_as("SELECT threshold, smiles, reward, step FROM modes WHERE run_id = $1 AND ($2 IS NULL OR threshold = $2) ORDER BY threshold, reward DESC, smiles")
             .bind(run)
             .bind(threshold)
             .fetch_all(&self.pool)
@@ -219,7 +238,7 @@ impl Store {
 
     /// A run's metrics after `step`, in step order.
     pub async fn metrics_after(&self, run: i64, step: i64) -> Result<Vec<Value>> {
-        sqlx::query("SELECT data FROM metrics WHERE run_id = ? AND step > ? ORDER BY step")
+        sqlx::query("SELECT data FROM metrics WHERE run_id = $1 AND step > $2 ORDER BY step")
             .bind(run)
             .bind(step)
             .fetch_all(&self.pool)
@@ -232,7 +251,7 @@ impl Store {
     /// What a run summary reads of every molecule of a run, up to `step`.
     pub async fn sampled_molecules(&self, run: i64, step: i64) -> Result<Vec<SampledMolecule>> {
         Ok(sqlx::query(
-            "SELECT step, smiles, reward, num_frags FROM molecules WHERE run_id = ? AND step <= ?",
+            "SELECT step, smiles, reward, num_frags FROM molecules WHERE run_id = $1 AND step <= $2",
         )
         .bind(run)
         .bind(step)
@@ -256,10 +275,11 @@ impl Store {
         from_step: i64,
         width: f64,
     ) -> Result<Vec<(i64, i64)>> {
-        Ok(sqlx::query(
-            "SELECT CAST(reward / ?3 AS INTEGER) AS bin, COUNT(*) FROM molecules \
-             WHERE run_id = ?1 AND step >= ?2 AND smiles != '' GROUP BY bin ORDER BY bin",
-        )
+        Ok(sqlx::query(&format!(
+            "SELECT {} AS bin, COUNT(*) FROM molecules \
+             WHERE run_id = $1 AND step >= $2 AND smiles != '' GROUP BY bin ORDER BY bin",
+            self.dialect.floor_nonnegative("reward / $3")
+        ))
         .bind(run)
         .bind(from_step)
         .bind(width)
@@ -272,7 +292,7 @@ impl Store {
 
     /// The run's stored summary and the step it summarises, if any.
     pub async fn summary(&self, run: i64) -> Result<Option<(i64, RunSummary)>> {
-        sqlx::query("SELECT step, data FROM run_summaries WHERE run_id = ?")
+        sqlx::query("SELECT step, data FROM run_summaries WHERE run_id = $1")
             .bind(run)
             .fetch_optional(&self.pool)
             .await?
@@ -282,12 +302,15 @@ impl Store {
 
     /// Stores (or replaces) a run's summary.
     pub async fn put_summary(&self, run: i64, summary: &RunSummary) -> Result<()> {
-        sqlx::query("INSERT OR REPLACE INTO run_summaries (run_id, step, data) VALUES (?, ?, ?)")
-            .bind(run)
-            .bind(summary.step as i64)
-            .bind(serde_json::to_string(summary)?)
-            .execute(&self.pool)
-            .await?;
+        sqlx::query(
+            "INSERT INTO run_summaries (run_id, step, data) VALUES ($1, $2, $3) \
+             ON CONFLICT (run_id) DO UPDATE SET step = excluded.step, data = excluded.data",
+        )
+        .bind(run)
+        .bind(summary.step as i64)
+        .bind(serde_json::to_string(summary)?)
+        .execute(&self.pool)
+        .await?;
         Ok(())
     }
 
@@ -295,7 +318,7 @@ impl Store {
     pub async fn modes_with_smiles(&self, smiles: &str) -> Result<Vec<(i64, ModeRow)>> {
         Ok(sqlx::query(
             "SELECT m.run_id, m.threshold, m.smiles, m.reward, m.step FROM modes m \
-             JOIN runs r ON r.id = m.run_id WHERE m.smiles = ? AND r.deleting = 0 \
+             JOIN runs r ON r.id = m.run_id WHERE m.smiles = $1 AND r.deleting = 0 \
              ORDER BY m.run_id, m.threshold",
         )
         .bind(smiles)
@@ -318,7 +341,7 @@ impl Store {
     pub async fn first_molecule(&self, run: i64, smiles: &str) -> Result<Option<MoleculeRow>> {
         Ok(sqlx::query_as(
             "SELECT step, seq, smiles, reward, proxy_raw, num_frags, tree FROM molecules \
-             WHERE run_id = ? AND smiles = ? ORDER BY step, seq LIMIT 1",
+             WHERE run_id = $1 AND smiles = $2 ORDER BY step, seq LIMIT 1",
         )
         .bind(run)
         .bind(smiles)
@@ -335,7 +358,7 @@ impl Store {
     }
 
     pub async fn metrics(&self, run: i64) -> Result<Vec<Value>> {
-        sqlx::query("SELECT data FROM metrics WHERE run_id = ? ORDER BY step")
+        sqlx::query("SELECT data FROM metrics WHERE run_id = $1 ORDER BY step")
             .bind(run)
             .fetch_all(&self.pool)
             .await?
@@ -346,7 +369,7 @@ impl Store {
 }
 
 pub(super) async fn insert_event(
-    tx: &mut sqlx::Transaction<'_, sqlx::Sqlite>,
+    tx: &mut sqlx::Transaction<'_, sqlx::Any>,
     run: i64,
     kind: &str,
     step: i64,
@@ -354,7 +377,8 @@ pub(super) async fn insert_event(
     data: &Value,
 ) -> Result<()> {
     sqlx::query(
-        "INSERT OR IGNORE INTO events (run_id, kind, step, seq, data) VALUES (?, ?, ?, ?, ?)",
+        "INSERT INTO events (run_id, kind, step, seq, data) VALUES ($1, $2, $3, $4, $5) \
+         ON CONFLICT DO NOTHING",
     )
     .bind(run)
     .bind(kind)
@@ -368,12 +392,12 @@ pub(super) async fn insert_event(
 
 /// Status events are never deduplicated: seq is one more than the run's status events so far.
 pub(super) async fn insert_status(
-    tx: &mut sqlx::Transaction<'_, sqlx::Sqlite>,
+    tx: &mut sqlx::Transaction<'_, sqlx::Any>,
     run: i64,
     step: i64,
     status: RunStatus,
 ) -> Result<()> {
-    let seq: i64 = sqlx::query("SELECT COUNT(*) FROM events WHERE run_id = ? AND kind = 'status'")
+    let seq: i64 = sqlx::query("SELECT COUNT(*) FROM events WHERE run_id = $1 AND kind = 'status'")
         .bind(run)
         .fetch_one(&mut **tx)
         .await?
@@ -389,7 +413,7 @@ pub(super) async fn insert_status(
     .await
 }
 
-fn event_row(r: &sqlx::sqlite::SqliteRow) -> Result<EventRow> {
+fn event_row(r: &AnyRow) -> Result<EventRow> {
     Ok(EventRow {
         id: r.get(0),
         run: r.get(1),

@@ -2,21 +2,46 @@
 
 use serde::{Deserialize, Serialize};
 use serde_json::Value;
-use sqlx::Row;
+use sqlx::any::AnyRow;
+use sqlx::{FromRow, Row};
 
-use super::{Page, Result, Store};
+use super::{json_column, Page, Result, StorageError, Store};
 
 /// A job's lifecycle. Stored as its name; a name not listed here is a decoding error.
-#[derive(
-    Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, sqlx::Type, utoipa::ToSchema,
-)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, utoipa::ToSchema)]
 #[serde(rename_all = "lowercase")]
-#[sqlx(rename_all = "lowercase")]
 pub enum JobStatus {
     Queued,
     Running,
     Finished,
     Failed,
+}
+
+impl JobStatus {
+    pub fn as_str(self) -> &'static str {
+        match self {
+            JobStatus::Queued => "queued",
+            JobStatus::Running => "running",
+            JobStatus::Finished => "finished",
+            JobStatus::Failed => "failed",
+        }
+    }
+
+    /// The status stored as `name`; an unknown name is an error.
+    pub fn parse(name: &str) -> Result<Self> {
+        [
+            JobStatus::Queued,
+            JobStatus::Running,
+            JobStatus::Finished,
+            JobStatus::Failed,
+        ]
+        .into_iter()
+        .find(|s| s.as_str() == name)
+        .ok_or_else(|| StorageError::Unknown {
+            what: "job status",
+            value: name.to_owned(),
+        })
+    }
 }
 
 /// What a job does, as stored: score these SMILES, or sample and score `n` molecules from run
@@ -45,13 +70,12 @@ impl JobSpec {
     }
 }
 
-#[derive(Debug, Clone, Serialize, sqlx::FromRow, utoipa::ToSchema)]
+#[derive(Debug, Clone, Serialize, utoipa::ToSchema)]
 pub struct JobRow {
     pub id: i64,
     pub kind: String,
     /// What the job does.
     #[serde(skip)]
-    #[sqlx(json)]
     pub input: JobSpec,
     pub status: JobStatus,
     pub total: i64,
@@ -59,6 +83,27 @@ pub struct JobRow {
     pub error: Option<String>,
     pub created_at: String,
     pub updated_at: String,
+}
+
+impl FromRow<'_, AnyRow> for JobRow {
+    fn from_row(row: &AnyRow) -> sqlx::Result<Self> {
+        Ok(JobRow {
+            id: row.try_get("id")?,
+            kind: row.try_get("kind")?,
+            input: json_column(row, "input")?,
+            status: JobStatus::parse(row.try_get("status")?).map_err(|e| {
+                sqlx::Error::ColumnDecode {
+                    index: "status".into(),
+                    source: e.into(),
+                }
+            })?,
+            total: row.try_get("total")?,
+            done: row.try_get("done")?,
+            error: row.try_get("error")?,
+            created_at: row.try_get("created_at")?,
+            updated_at: row.try_get("updated_at")?,
+        })
+    }
 }
 
 /// A job with its number of results (what `job_of` reads).
@@ -70,7 +115,7 @@ impl Store {
     /// Stores a queued job.
     pub async fn create_job(&self, spec: &JobSpec) -> Result<JobRow> {
         let id: i64 = sqlx::query(
-            "INSERT INTO jobs (kind, input, status, total) VALUES (?, ?, 'queued', ?) RETURNING id",
+            "INSERT INTO jobs (kind, input, status, total) VALUES ($1, $2, 'queued', $3) RETURNING id",
         )
         .bind(spec.kind())
         .bind(serde_json::to_string(spec)?)
@@ -82,7 +127,7 @@ impl Store {
     }
 
     pub async fn job(&self, id: i64) -> Result<Option<JobRow>> {
-        Ok(sqlx::query_as(&format!("{JOB_SELECT} WHERE j.id = ?"))
+        Ok(sqlx::query_as(&format!("{JOB_SELECT} WHERE j.id = $1"))
             .bind(id)
             .fetch_optional(&self.pool)
             .await?)
@@ -97,15 +142,15 @@ impl Store {
     ) -> Result<Page<JobRow>> {
         let mut tx = self.pool.begin().await?;
         let rows = sqlx::query_as(&format!(
-            "{JOB_SELECT} WHERE (?1 IS NULL OR j.status = ?1) ORDER BY j.id LIMIT ?2 OFFSET ?3"
+            "{JOB_SELECT} WHERE ($1 IS NULL OR j.status = $1) ORDER BY j.id LIMIT $2 OFFSET $3"
         ))
-        .bind(status)
+        .bind(status.map(JobStatus::as_str))
         .bind(limit)
         .bind(offset)
         .fetch_all(&mut *tx)
         .await?;
-        let total = sqlx::query("SELECT COUNT(*) FROM jobs WHERE (?1 IS NULL OR status = ?1)")
-            .bind(status)
+        let total = sqlx::query("SELECT COUNT(*) FROM jobs WHERE ($1 IS NULL OR status = $1)")
+            .bind(status.map(JobStatus::as_str))
             .fetch_one(&mut *tx)
             .await?
             .get(0);
@@ -128,12 +173,15 @@ impl Store {
         status: JobStatus,
         error: Option<&str>,
     ) -> Result<()> {
-        sqlx::query("UPDATE jobs SET status = ?, error = ?, updated_at = strftime('%Y-%m-%dT%H:%M:%fZ', 'now') WHERE id = ?")
-            .bind(status)
-            .bind(error)
-            .bind(id)
-            .execute(&self.pool)
-            .await?;
+        sqlx::query(&format!(
+            "UPDATE jobs SET status = $1, error = $2, updated_at = {} WHERE id = $3",
+            self.dialect.now()
+        ))
+        .bind(status.as_str())
+        .bind(error)
+        .bind(id)
+        .execute(&self.pool)
+        .await?;
         Ok(())
     }
 
@@ -141,12 +189,15 @@ impl Store {
     pub async fn insert_job_results(&self, job: i64, results: &[(i64, Value)]) -> Result<()> {
         let mut tx = self.pool.begin().await?;
         for (idx, data) in results {
-            sqlx::query("INSERT OR IGNORE INTO job_results (job_id, idx, data) VALUES (?, ?, ?)")
-                .bind(job)
-                .bind(idx)
-                .bind(data.to_string())
-                .execute(&mut *tx)
-                .await?;
+            sqlx::query(
+                "INSERT INTO job_results (job_id, idx, data) VALUES ($1, $2, $3) \
+                 ON CONFLICT DO NOTHING",
+            )
+            .bind(job)
+            .bind(idx)
+            .bind(data.to_string())
+            .execute(&mut *tx)
+            .await?;
         }
         tx.commit().await?;
         Ok(())
@@ -160,7 +211,7 @@ impl Store {
         offset: i64,
     ) -> Result<Vec<(i64, Value)>> {
         sqlx::query(
-            "SELECT idx, data FROM job_results WHERE job_id = ? ORDER BY idx LIMIT ? OFFSET ?",
+            "SELECT idx, data FROM job_results WHERE job_id = $1 ORDER BY idx LIMIT $2 OFFSET $3",
         )
         .bind(job)
         .bind(limit)
@@ -175,7 +226,7 @@ impl Store {
     /// The number of results a job already has (where a resumed job continues).
     pub async fn job_done(&self, job: i64) -> Result<i64> {
         Ok(
-            sqlx::query("SELECT COUNT(*) FROM job_results WHERE job_id = ?")
+            sqlx::query("SELECT COUNT(*) FROM job_results WHERE job_id = $1")
                 .bind(job)
                 .fetch_one(&self.pool)
                 .await?

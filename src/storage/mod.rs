@@ -1,22 +1,28 @@
 //! The service's database: runs, their event log, metrics, molecules and modes, jobs and their
-//! results (migrations/). SQLite through sqlx, with plain SQL that PostgreSQL also accepts apart from
-//! the placeholders and `INSERT OR IGNORE` (ON CONFLICT DO NOTHING there).
+//! results, studies. SQLite (embedded, the default) or PostgreSQL (shared by several API servers and
+//! workers), through sqlx's `Any` driver: one set of queries in the SQL both accept (`$N`
+//! placeholders, `ON CONFLICT`, `RETURNING`), with the few differences in [`Dialect`], and one
+//! migration set per engine (migrations/sqlite, migrations/postgres) with the same tables and keys.
 //!
 //! Writes that a client may see are committed before anyone is told about them: an iteration's
 //! metrics, molecules, modes and their events go in one transaction, and the streams read the events
 //! table. Re-inserting an iteration (re-run from a checkpoint after a crash, deterministic) is a no-op.
 
-use std::path::Path;
+use std::fmt;
+use std::path::{Path, PathBuf};
 use std::str::FromStr;
+use std::time::Duration;
 
-use sqlx::sqlite::{SqliteConnectOptions, SqliteJournalMode, SqlitePoolOptions, SqliteSynchronous};
-use sqlx::SqlitePool;
+use sqlx::any::{AnyConnectOptions, AnyPoolOptions, AnyRow};
+use sqlx::sqlite::SqliteConnectOptions;
+use sqlx::{AnyPool, ConnectOptions, Executor, Row};
 
 mod events;
 mod jobs;
 mod runs;
 
 pub mod fixture;
+pub mod temp_postgres;
 
 pub use events::{EventRow, IterationRecord, ModeRow, MoleculeFilter, MoleculeOrder, MoleculeRow};
 pub use jobs::{JobRow, JobSpec, JobStatus};
@@ -30,6 +36,8 @@ pub enum StorageError {
     Migration(#[from] sqlx::migrate::MigrateError),
     #[error("stored JSON: {0}")]
     Json(#[from] serde_json::Error),
+    #[error("stored {what} {value:?} is not one this build knows")]
+    Unknown { what: &'static str, value: String },
 }
 
 pub type Result<T> = std::result::Result<T, StorageError>;
@@ -42,50 +50,230 @@ pub struct Page<T> {
     pub total: i64,
 }
 
+/// Where the database is (`--db`): a SQLite file, or a PostgreSQL server
+/// (`postgres://user[:password]@host[:port]/database[?...]`).
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum Database {
+    Sqlite(PathBuf),
+    Postgres(String),
+}
+
+impl FromStr for Database {
+    type Err = std::convert::Infallible;
+
+    /// A `postgres://` or `postgresql://` URL names a server; `sqlite://PATH` or any other text is a
+    /// SQLite file's path, taken whole.
+    fn from_str(text: &str) -> std::result::Result<Self, Self::Err> {
+        if text.starts_with("postgres://") || text.starts_with("postgresql://") {
+            Ok(Database::Postgres(text.to_owned()))
+        } else {
+            let path = text.strip_prefix("sqlite://").unwrap_or(text);
+            Ok(Database::Sqlite(PathBuf::from(path)))
+        }
+    }
+}
+
+impl fmt::Display for Database {
+    /// The location without its password (what logs and errors show).
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            Database::Sqlite(path) => write!(f, "{}", path.display()),
+            Database::Postgres(url) => match url::Url::parse(url) {
+                Ok(mut url) if url.password().is_some() => {
+                    let _ = url.set_password(Some("***"));
+                    write!(f, "{url}")
+                }
+                Ok(url) => write!(f, "{url}"),
+                Err(_) => write!(f, "a PostgreSQL URL that does not parse"),
+            },
+        }
+    }
+}
+
+/// The SQL that differs between the two engines.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Dialect {
+    Sqlite,
+    Postgres,
+}
+
+impl Dialect {
+    /// The current time as the stored text, ISO 8601 in UTC with milliseconds.
+    fn now(self) -> &'static str {
+        match self {
+            Dialect::Sqlite => "strftime('%Y-%m-%dT%H:%M:%fZ', 'now')",
+            Dialect::Postgres => {
+                r#"to_char(clock_timestamp() AT TIME ZONE 'UTC', 'YYYY-MM-DD"T"HH24:MI:SS.MS"Z"')"#
+            }
+        }
+    }
+
+    /// True when the JSON array of strings in `column` holds the text parameter `param`.
+    fn json_array_holds(self, column: &str, param: &str) -> String {
+        match self {
+            Dialect::Sqlite => {
+                format!("EXISTS (SELECT 1 FROM json_each({column}) WHERE value = {param})")
+            }
+            Dialect::Postgres => format!("jsonb_exists({column}::jsonb, {param})"),
+        }
+    }
+
+    /// `value` rounded down to an integer (for values ≥ 0, where SQLite's cast truncates).
+    fn floor_nonnegative(self, value: &str) -> String {
+        match self {
+            Dialect::Sqlite => format!("CAST({value} AS INTEGER)"),
+            Dialect::Postgres => format!("CAST(FLOOR({value}) AS BIGINT)"),
+        }
+    }
+}
+
 /// The database handle (cheap to clone). Its methods are grouped by table: runs.rs, events.rs
 /// (what iterations write), jobs.rs.
 #[derive(Debug, Clone)]
 pub struct Store {
-    pool: SqlitePool,
+    pool: AnyPool,
+    dialect: Dialect,
+}
+
+/// How a SQLite file is written.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Durability {
+    /// A committed transaction survives a power cut, not only a killed process.
+    Full,
+    /// A commit survives a killed process but not a power cut, and costs no flush to disk.
+    BulkLoad,
 }
 
 impl Store {
     /// Opens (creating if needed) the SQLite database at `path` and applies the migrations.
     pub async fn open(path: &Path) -> Result<Self> {
-        // FULL: a committed transaction survives a power cut, not only a killed process.
-        Self::open_with(path, SqliteSynchronous::Full).await
+        Self::open_sqlite(path, Durability::Full).await
     }
 
     /// [`Store::open`] for bulk loads (fixtures): a commit survives a killed process but not a
     /// power cut, and costs no flush to disk.
     pub async fn open_for_bulk_load(path: &Path) -> Result<Self> {
-        Self::open_with(path, SqliteSynchronous::Normal).await
+        Self::open_sqlite(path, Durability::BulkLoad).await
     }
 
-    async fn open_with(path: &Path, synchronous: SqliteSynchronous) -> Result<Self> {
-        let options = SqliteConnectOptions::from_str(&format!("sqlite://{}", path.display()))?
+    /// Connects to `database` (a SQLite file is created if missing; a PostgreSQL database must
+    /// exist) and applies the migrations.
+    pub async fn connect(database: &Database) -> Result<Self> {
+        match database {
+            Database::Sqlite(path) => Self::open(path).await,
+            Database::Postgres(url) => {
+                sqlx::any::install_default_drivers();
+                let options = AnyConnectOptions::from_str(url)?;
+                let pool = AnyPoolOptions::new()
+                    .max_connections(16)
+                    .acquire_timeout(Duration::from_secs(30))
+                    .connect_with(options)
+                    .await?;
+                sqlx::migrate!("./migrations/postgres").run(&pool).await?;
+                Ok(Store {
+                    pool,
+                    dialect: Dialect::Postgres,
+                })
+            }
+        }
+    }
+
+    async fn open_sqlite(path: &Path, durability: Durability) -> Result<Self> {
+        sqlx::any::install_default_drivers();
+        let url = SqliteConnectOptions::new()
+            .filename(path)
             .create_if_missing(true)
-            .journal_mode(SqliteJournalMode::Wal)
-            .synchronous(synchronous)
-            .busy_timeout(std::time::Duration::from_secs(10));
-        let pool = SqlitePoolOptions::new()
+            .to_url_lossy();
+        let synchronous = match durability {
+            Durability::Full => "FULL",
+            Durability::BulkLoad => "NORMAL",
+        };
+        let pool = AnyPoolOptions::new()
             .max_connections(8)
-            .connect_with(options)
+            .after_connect(move |conn, _| {
+                Box::pin(async move {
+                    conn.execute("PRAGMA journal_mode = WAL").await?;
+                    conn.execute(&*format!("PRAGMA synchronous = {synchronous}"))
+                        .await?;
+                    conn.execute("PRAGMA busy_timeout = 10000").await?;
+                    Ok(())
+                })
+            })
+            .connect_with(AnyConnectOptions::from_url(&url)?)
             .await?;
-        sqlx::migrate!("./migrations").run(&pool).await?;
-        Ok(Store { pool })
+        sqlx::migrate!("./migrations/sqlite").run(&pool).await?;
+        Ok(Store {
+            pool,
+            dialect: Dialect::Sqlite,
+        })
+    }
+
+    pub fn dialect(&self) -> Dialect {
+        self.dialect
+    }
+
+    /// Begins a transaction that appends to the event log. On PostgreSQL it first takes the log's
+    /// lock (held until commit), so event ids are committed in the order they are handed out and a
+    /// stream reading "id > last seen" never passes one that commits later; SQLite's single writer
+    /// gives that already.
+    async fn begin_events(&self) -> Result<sqlx::Transaction<'static, sqlx::Any>> {
+        let mut tx = self.pool.begin().await?;
+        if self.dialect == Dialect::Postgres {
+            sqlx::query("SELECT pg_advisory_xact_lock($1)")
+                .bind(EVENT_LOG_LOCK)
+                .execute(&mut *tx)
+                .await?;
+        }
+        Ok(tx)
     }
 }
+
+/// A JSON text column, decoded.
+fn json_column<T: serde::de::DeserializeOwned>(row: &AnyRow, column: &str) -> sqlx::Result<T> {
+    let text: &str = row.try_get(column)?;
+    serde_json::from_str(text).map_err(|e| sqlx::Error::ColumnDecode {
+        index: column.into(),
+        source: e.into(),
+    })
+}
+
+/// The advisory lock key of the event log (any constant no other code of ours takes).
+const EVENT_LOG_LOCK: i64 = 0x6672_6167_6c6f_67;
 
 #[cfg(test)]
 mod tests {
     use super::*;
     use crate::train::{NewMode, TrainConfig};
 
-    #[tokio::test]
-    async fn iterations_are_stored_once_with_their_events() {
-        let dir = tempfile::tempdir().unwrap();
-        let store = Store::open(&dir.path().join("db.sqlite")).await.unwrap();
+    /// A fresh SQLite store in `dir`, and a fresh PostgreSQL one when a server can start.
+    async fn test_stores(dir: &Path) -> Vec<Store> {
+        let mut stores = vec![Store::open(&dir.join("db.sqlite")).await.unwrap()];
+        if let Some(url) = temp_postgres::fresh_database_for_tests() {
+            stores.push(Store::connect(&Database::Postgres(url)).await.unwrap());
+        }
+        stores
+    }
+
+    /// A test that runs its body on each of [`test_stores`].
+    macro_rules! on_each_store {
+        ($name:ident, $body:ident) => {
+            #[tokio::test]
+            async fn $name() {
+                let dir = tempfile::tempdir().unwrap();
+                for store in test_stores(dir.path()).await {
+                    let dialect = store.dialect();
+                    eprintln!("{} on {dialect:?}", stringify!($name));
+                    $body(store).await;
+                }
+            }
+        };
+    }
+
+    on_each_store!(
+        iterations_are_stored_once_with_their_events,
+        iterations_are_stored_once_with_their_events_on
+    );
+    async fn iterations_are_stored_once_with_their_events_on(store: Store) {
         let run = store
             .create_run(None, &[], &TrainConfig::default(), 3, |id| {
                 format!("runs/{id}")
@@ -173,10 +361,11 @@ mod tests {
         assert_eq!(store.run(run.id).await.unwrap().unwrap().step, 1);
     }
 
-    #[tokio::test]
-    async fn runs_are_filtered_renamed_by_their_steps_and_deleted_whole() {
-        let dir = tempfile::tempdir().unwrap();
-        let store = Store::open(&dir.path().join("db.sqlite")).await.unwrap();
+    on_each_store!(
+        runs_are_filtered_renamed_by_their_steps_and_deleted_whole,
+        runs_are_filtered_renamed_by_their_steps_and_deleted_whole_on
+    );
+    async fn runs_are_filtered_renamed_by_their_steps_and_deleted_whole_on(store: Store) {
         let config = TrainConfig {
             steps: 3,
             ..TrainConfig::default()
@@ -247,12 +436,13 @@ mod tests {
         );
     }
 
+    on_each_store!(
+        unknown_stored_statuses_are_errors,
+        unknown_stored_statuses_are_errors_on
+    );
     /// A status this build does not know (a newer build's, or a hand edit) is an error, not a
     /// failed run.
-    #[tokio::test]
-    async fn unknown_stored_statuses_are_errors() {
-        let dir = tempfile::tempdir().unwrap();
-        let store = Store::open(&dir.path().join("db.sqlite")).await.unwrap();
+    async fn unknown_stored_statuses_are_errors_on(store: Store) {
         let run = store
             .create_run(None, &[], &TrainConfig::default(), 3, |id| {
                 format!("runs/{id}")
@@ -277,12 +467,13 @@ mod tests {
         assert!(err.contains("paused"), "{err}");
     }
 
+    on_each_store!(
+        studies_store_their_runs_with_their_groups,
+        studies_store_their_runs_with_their_groups_on
+    );
     /// A study and its runs go in together, each run with its group; its runs list by study,
     /// and deleting a run takes its stored summary along.
-    #[tokio::test]
-    async fn studies_store_their_runs_with_their_groups() {
-        let dir = tempfile::tempdir().unwrap();
-        let store = Store::open(&dir.path().join("db.sqlite")).await.unwrap();
+    async fn studies_store_their_runs_with_their_groups_on(store: Store) {
         let loose = store
             .create_run(None, &[], &TrainConfig::default(), 3, |id| {
                 format!("runs/{id}")

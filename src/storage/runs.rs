@@ -3,19 +3,17 @@
 
 use serde::{Deserialize, Serialize};
 
-use sqlx::Row;
+use sqlx::any::AnyRow;
+use sqlx::{FromRow, Row};
 
 use super::events::insert_status;
-use super::{Page, Result, Store};
+use super::{json_column, Page, Result, StorageError, Store};
 use crate::train::TrainConfig;
 
 /// A run's lifecycle (the `status` events carry the same names). Stored as its name; a name not
 /// listed here is a decoding error, never taken for another status.
-#[derive(
-    Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, sqlx::Type, utoipa::ToSchema,
-)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, utoipa::ToSchema)]
 #[serde(rename_all = "lowercase")]
-#[sqlx(rename_all = "lowercase")]
 pub enum RunStatus {
     Queued,
     Running,
@@ -37,6 +35,26 @@ impl RunStatus {
         }
     }
 
+    const ALL: [RunStatus; 6] = [
+        RunStatus::Queued,
+        RunStatus::Running,
+        RunStatus::Finished,
+        RunStatus::Failed,
+        RunStatus::Stopped,
+        RunStatus::Interrupted,
+    ];
+
+    /// The status stored as `name`; an unknown name is an error.
+    pub fn parse(name: &str) -> Result<Self> {
+        Self::ALL
+            .into_iter()
+            .find(|s| s.as_str() == name)
+            .ok_or_else(|| StorageError::Unknown {
+                what: "run status",
+                value: name.to_owned(),
+            })
+    }
+
     /// No further events follow this status unless the run is resumed.
     pub fn is_final(self) -> bool {
         matches!(
@@ -47,16 +65,14 @@ impl RunStatus {
 }
 
 /// A stored run.
-#[derive(Debug, Clone, Serialize, sqlx::FromRow, utoipa::ToSchema)]
+#[derive(Debug, Clone, Serialize, utoipa::ToSchema)]
 pub struct RunRow {
     pub id: i64,
     /// The name given at launch, if any.
     pub name: Option<String>,
     /// Free-form labels given at launch.
-    #[sqlx(json)]
     pub tags: Vec<String>,
     /// The resolved training configuration (every key of `fragflow train --config`).
-    #[sqlx(json)]
     #[schema(value_type = Object)]
     pub config: TrainConfig,
     pub status: RunStatus,
@@ -82,11 +98,42 @@ pub struct RunFilter {
 
 const RUN_COLUMNS: &str = "id, name, tags, config, status, step, steps, dir, error, created_at, \
      updated_at, study_id, study_group";
-const RUN_FILTER: &str = "deleting = 0 AND (?1 IS NULL OR status = ?1) AND \
-     (?2 IS NULL OR EXISTS (SELECT 1 FROM json_each(runs.tags) WHERE value = ?2)) AND \
-     (?5 IS NULL OR study_id = ?5)";
+
+impl FromRow<'_, AnyRow> for RunRow {
+    fn from_row(row: &AnyRow) -> sqlx::Result<Self> {
+        Ok(RunRow {
+            id: row.try_get("id")?,
+            name: row.try_get("name")?,
+            tags: json_column(row, "tags")?,
+            config: json_column(row, "config")?,
+            status: RunStatus::parse(row.try_get("status")?).map_err(|e| {
+                sqlx::Error::ColumnDecode {
+                    index: "status".into(),
+                    source: e.into(),
+                }
+            })?,
+            step: row.try_get("step")?,
+            steps: row.try_get("steps")?,
+            dir: row.try_get("dir")?,
+            error: row.try_get("error")?,
+            created_at: row.try_get("created_at")?,
+            updated_at: row.try_get("updated_at")?,
+            study_id: row.try_get("study_id")?,
+            study_group: row.try_get("study_group")?,
+        })
+    }
+}
 
 impl Store {
+    /// Which runs pass the filter bound as $1 (status), $2 (tag) and $5 (study).
+    fn run_filter(&self) -> String {
+        format!(
+            "deleting = 0 AND ($1 IS NULL OR status = $1) AND ($2 IS NULL OR {}) AND \
+             ($5 IS NULL OR study_id = $5)",
+            self.dialect.json_array_holds("runs.tags", "$2")
+        )
+    }
+
     /// Stores a new queued run (and its `queued` event); `dir_of` gives its directory from its id.
     pub async fn create_run(
         &self,
@@ -96,7 +143,7 @@ impl Store {
         steps: i64,
         dir_of: impl Fn(i64) -> String,
     ) -> Result<RunRow> {
-        let mut tx = self.pool.begin().await?;
+        let mut tx = self.begin_events().await?;
         let new = NewRun {
             name,
             tags,
@@ -117,13 +164,14 @@ impl Store {
         runs: &[NewRun<'_>],
         dir_of: impl Fn(i64) -> String,
     ) -> Result<(StudyRow, Vec<RunRow>)> {
-        let mut tx = self.pool.begin().await?;
-        let study: i64 = sqlx::query("INSERT INTO studies (name, spec) VALUES (?, ?) RETURNING id")
-            .bind(name)
-            .bind(spec.to_string())
-            .fetch_one(&mut *tx)
-            .await?
-            .get(0);
+        let mut tx = self.begin_events().await?;
+        let study: i64 =
+            sqlx::query("INSERT INTO studies (name, spec) VALUES ($1, $2) RETURNING id")
+                .bind(name)
+                .bind(spec.to_string())
+                .fetch_one(&mut *tx)
+                .await?
+                .get(0);
         let mut ids = Vec::with_capacity(runs.len());
         for run in runs {
             ids.push(insert_run(&mut tx, run, Some(study), &dir_of).await?);
@@ -139,7 +187,7 @@ impl Store {
 
     pub async fn study(&self, id: i64) -> Result<Option<StudyRow>> {
         Ok(
-            sqlx::query_as("SELECT id, name, spec, created_at FROM studies WHERE id = ?")
+            sqlx::query_as("SELECT id, name, spec, created_at FROM studies WHERE id = $1")
                 .bind(id)
                 .fetch_optional(&self.pool)
                 .await?,
@@ -157,7 +205,7 @@ impl Store {
 
     pub async fn run(&self, id: i64) -> Result<Option<RunRow>> {
         Ok(sqlx::query_as(&format!(
-            "SELECT {RUN_COLUMNS} FROM runs WHERE id = ? AND deleting = 0"
+            "SELECT {RUN_COLUMNS} FROM runs WHERE id = $1 AND deleting = 0"
         ))
         .bind(id)
         .fetch_optional(&self.pool)
@@ -181,46 +229,51 @@ impl Store {
     ) -> Result<Page<RunRow>> {
         let mut tx = self.pool.begin().await?;
         let rows = sqlx::query_as(&format!(
-            "SELECT {RUN_COLUMNS} FROM runs WHERE {RUN_FILTER} ORDER BY id LIMIT ?3 OFFSET ?4"
+            "SELECT {RUN_COLUMNS} FROM runs WHERE {} ORDER BY id LIMIT $3 OFFSET $4",
+            self.run_filter()
         ))
-        .bind(filter.status)
+        .bind(filter.status.map(RunStatus::as_str))
         .bind(filter.tag.as_deref())
         .bind(limit)
         .bind(offset)
         .bind(filter.study)
         .fetch_all(&mut *tx)
         .await?;
-        let total = sqlx::query(&format!("SELECT COUNT(*) FROM runs WHERE {RUN_FILTER}"))
-            .bind(filter.status)
-            .bind(filter.tag.as_deref())
-            .bind(None::<i64>)
-            .bind(None::<i64>)
-            .bind(filter.study)
-            .fetch_one(&mut *tx)
-            .await?
-            .get(0);
+        let total = sqlx::query(&format!(
+            "SELECT COUNT(*) FROM runs WHERE {}",
+            self.run_filter()
+        ))
+        .bind(filter.status.map(RunStatus::as_str))
+        .bind(filter.tag.as_deref())
+        .bind(None::<i64>)
+        .bind(None::<i64>)
+        .bind(filter.study)
+        .fetch_one(&mut *tx)
+        .await?
+        .get(0);
         tx.commit().await?;
         Ok(Page { rows, total })
     }
 
     /// How many runs pass `filter`.
     pub async fn count_runs(&self, filter: &RunFilter) -> Result<i64> {
-        Ok(
-            sqlx::query(&format!("SELECT COUNT(*) FROM runs WHERE {RUN_FILTER}"))
-                .bind(filter.status)
-                .bind(filter.tag.as_deref())
-                .bind(None::<i64>)
-                .bind(None::<i64>)
-                .bind(filter.study)
-                .fetch_one(&self.pool)
-                .await?
-                .get(0),
-        )
+        Ok(sqlx::query(&format!(
+            "SELECT COUNT(*) FROM runs WHERE {}",
+            self.run_filter()
+        ))
+        .bind(filter.status.map(RunStatus::as_str))
+        .bind(filter.tag.as_deref())
+        .bind(None::<i64>)
+        .bind(None::<i64>)
+        .bind(filter.study)
+        .fetch_one(&self.pool)
+        .await?
+        .get(0))
     }
 
     /// Marks a run for deletion once its thread stops: from now on it is not listed or found.
     pub async fn mark_deleting(&self, id: i64) -> Result<()> {
-        sqlx::query("UPDATE runs SET deleting = 1 WHERE id = ?")
+        sqlx::query("UPDATE runs SET deleting = 1 WHERE id = $1")
             .bind(id)
             .execute(&self.pool)
             .await?;
@@ -244,12 +297,12 @@ impl Store {
     pub async fn delete_run(&self, id: i64) -> Result<bool> {
         let mut tx = self.pool.begin().await?;
         for table in ["events", "metrics", "molecules", "modes", "run_summaries"] {
-            sqlx::query(&format!("DELETE FROM {table} WHERE run_id = ?"))
+            sqlx::query(&format!("DELETE FROM {table} WHERE run_id = $1"))
                 .bind(id)
                 .execute(&mut *tx)
                 .await?;
         }
-        let deleted = sqlx::query("DELETE FROM runs WHERE id = ?")
+        let deleted = sqlx::query("DELETE FROM runs WHERE id = $1")
             .bind(id)
             .execute(&mut *tx)
             .await?
@@ -266,14 +319,17 @@ impl Store {
         status: RunStatus,
         error: Option<&str>,
     ) -> Result<()> {
-        let mut tx = self.pool.begin().await?;
-        let step: i64 = sqlx::query("UPDATE runs SET status = ?, error = ?, updated_at = strftime('%Y-%m-%dT%H:%M:%fZ', 'now') WHERE id = ? RETURNING step")
-            .bind(status)
-            .bind(error)
-            .bind(id)
-            .fetch_one(&mut *tx)
-            .await?
-            .get(0);
+        let mut tx = self.begin_events().await?;
+        let step: i64 = sqlx::query(&format!(
+            "UPDATE runs SET status = $1, error = $2, updated_at = {} WHERE id = $3 RETURNING step",
+            self.dialect.now()
+        ))
+        .bind(status.as_str())
+        .bind(error)
+        .bind(id)
+        .fetch_one(&mut *tx)
+        .await?
+        .get(0);
         insert_status(&mut tx, id, step, status).await?;
         tx.commit().await?;
         Ok(())
@@ -282,13 +338,24 @@ impl Store {
     /// Raises a run's target number of steps (resume to more steps), in its stored configuration
     /// too: `steps` and `config.steps` never disagree.
     pub async fn set_run_steps(&self, id: i64, steps: i64) -> Result<()> {
-        sqlx::query(
-            "UPDATE runs SET steps = ?1, config = json_set(config, '$.steps', ?1) WHERE id = ?2",
-        )
-        .bind(steps)
-        .bind(id)
-        .execute(&self.pool)
-        .await?;
+        let mut tx = self.pool.begin().await?;
+        let stored: Option<String> = sqlx::query("SELECT config FROM runs WHERE id = $1")
+            .bind(id)
+            .fetch_optional(&mut *tx)
+            .await?
+            .map(|r| r.get(0));
+        let Some(stored) = stored else {
+            return Ok(());
+        };
+        let mut config: serde_json::Value = serde_json::from_str(&stored)?;
+        config["steps"] = steps.into();
+        sqlx::query("UPDATE runs SET steps = $1, config = $2 WHERE id = $3")
+            .bind(steps)
+            .bind(config.to_string())
+            .bind(id)
+            .execute(&mut *tx)
+            .await?;
+        tx.commit().await?;
         Ok(())
     }
 }
@@ -305,24 +372,34 @@ pub struct NewRun<'a> {
 }
 
 /// A stored study: its name and the study file it was made from (as JSON).
-#[derive(Debug, Clone, Serialize, sqlx::FromRow, utoipa::ToSchema)]
+#[derive(Debug, Clone, Serialize, utoipa::ToSchema)]
 pub struct StudyRow {
     pub id: i64,
     pub name: String,
-    #[sqlx(json)]
     #[schema(value_type = Object)]
     pub spec: serde_json::Value,
     pub created_at: String,
 }
 
+impl FromRow<'_, AnyRow> for StudyRow {
+    fn from_row(row: &AnyRow) -> sqlx::Result<Self> {
+        Ok(StudyRow {
+            id: row.try_get("id")?,
+            name: row.try_get("name")?,
+            spec: json_column(row, "spec")?,
+            created_at: row.try_get("created_at")?,
+        })
+    }
+}
+
 /// Inserts a queued run (of `study`, if any) and its `queued` event; its id.
 async fn insert_run(
-    tx: &mut sqlx::Transaction<'_, sqlx::Sqlite>,
+    tx: &mut sqlx::Transaction<'_, sqlx::Any>,
     run: &NewRun<'_>,
     study: Option<i64>,
     dir_of: &impl Fn(i64) -> String,
 ) -> Result<i64> {
-    let id: i64 = sqlx::query("INSERT INTO runs (name, tags, config, status, steps, dir, study_id, study_group) VALUES (?, ?, ?, 'queued', ?, '', ?, ?) RETURNING id")
+    let id: i64 = sqlx::query("INSERT INTO runs (name, tags, config, status, steps, dir, study_id, study_group) VALUES ($1, $2, $3, 'queued', $4, '', $5, $6) RETURNING id")
         .bind(run.name)
         .bind(serde_json::to_string(run.tags)?)
         .bind(serde_json::to_string(run.config)?)
@@ -332,7 +409,7 @@ async fn insert_run(
         .fetch_one(&mut **tx)
         .await?
         .get(0);
-    sqlx::query("UPDATE runs SET dir = ? WHERE id = ?")
+    sqlx::query("UPDATE runs SET dir = $1 WHERE id = $2")
         .bind(dir_of(id))
         .bind(id)
         .execute(&mut **tx)
