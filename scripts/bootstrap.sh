@@ -3,9 +3,9 @@
 # only checks and returns in well under a second.
 #
 #   System packages: RDKit (librdkit-dev, 2022.09) and the Boost headers its headers include, a C++
-#   compiler for the cxx bridge, fontconfig and a font for the plots, Debian's Chromium and
-#   chromedriver for the dashboard's browser test (tests/dashboard.rs); npm (Debian's, unless one is
-#   installed already).
+#   compiler for the cxx bridge, fontconfig and a font for the plots; npm (Debian's, unless one is
+#   installed already). With --tests also Debian's Chromium and chromedriver for the dashboard's
+#   browser test (tests/dashboard.rs) and PostgreSQL (the service tests' second engine).
 #   The dashboard's front-end libraries (uPlot): `npm ci` from web/package-lock.json into
 #   web/node_modules, which the build embeds into the binary; again only when the lockfile changed.
 #   Rust: an existing toolchain with rustfmt and clippy (https://rustup.rs if missing).
@@ -17,7 +17,13 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 
 APT_PACKAGES=(librdkit-dev libboost-dev libboost-serialization-dev g++ pkg-config python3 python3-venv
-    libfontconfig1-dev fonts-dejavu-core chromium chromium-driver)
+    libfontconfig1-dev fonts-dejavu-core)
+# What only the tests need (`--tests`, as scripts/test.sh passes): the browser for the dashboard's
+# test, and a PostgreSQL server that the service tests start in a temporary directory.
+TEST_PACKAGES=(chromium chromium-driver postgresql)
+if [[ "${1:-}" == "--tests" ]]; then
+    APT_PACKAGES+=("${TEST_PACKAGES[@]}")
+fi
 TORCH_VERSION=2.13.0
 TORCH_VENV="${XDG_CACHE_HOME:-$HOME/.cache}/fragflow/libtorch-$TORCH_VERSION"
 

@@ -37,7 +37,7 @@ async fn an_imported_study_shows_the_reports_numbers() {
         .arg("import")
         .arg(STUDY)
         .arg("--db")
-        .arg(dir.path().join("db.sqlite"))
+        .arg(common::database(dir.path()))
         .arg("--data-dir")
         .arg(dir.path().join("data"))
         .output()
@@ -48,7 +48,7 @@ async fn an_imported_study_shows_the_reports_numbers() {
         .arg("import")
         .arg(STUDY)
         .arg("--db")
-        .arg(dir.path().join("db.sqlite"))
+        .arg(common::database(dir.path()))
         .output()
         .unwrap();
     assert!(!again.status.success());

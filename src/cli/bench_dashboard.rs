@@ -12,7 +12,7 @@ use anyhow::Context;
 use fragflow::models::default_cache_path;
 use fragflow::server::ServeConfig;
 use fragflow::storage::fixture::{store_fixture, FixtureSpec};
-use fragflow::storage::Store;
+use fragflow::storage::{Database, Store};
 
 #[derive(Debug, clap::Args)]
 pub struct Args {
@@ -69,7 +69,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     }
     let config = ServeConfig {
         addr: "127.0.0.1:0".parse()?,
-        db: db.clone(),
+        db: Database::Sqlite(db.clone()),
         data_dir: temp.path().join("data"),
         max_concurrent_runs: 1,
         max_concurrent_jobs: 1,

@@ -10,6 +10,7 @@ use std::time::{Duration, Instant};
 use anyhow::Context;
 use fragflow::models::default_cache_path;
 use fragflow::server::ServeConfig;
+use fragflow::storage::Database;
 
 use super::proxy::ProxyArgs;
 
@@ -30,7 +31,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let dir = tempfile::tempdir()?;
     let config = ServeConfig {
         addr: "127.0.0.1:0".parse()?,
-        db: dir.path().join("db.sqlite"),
+        db: Database::Sqlite(dir.path().join("db.sqlite")),
         data_dir: dir.path().join("data"),
         max_concurrent_runs: 1,
         max_concurrent_jobs: 1,

@@ -6,6 +6,7 @@ use std::path::PathBuf;
 use anyhow::Context;
 use fragflow::models::default_cache_path;
 use fragflow::server::{serve, ServeConfig};
+use fragflow::storage::Database;
 
 use super::proxy::ProxyArgs;
 
@@ -14,9 +15,15 @@ pub struct Args {
     /// Where to listen: IP:PORT or HOST:PORT (e.g. localhost:8080).
     #[arg(long, default_value = "127.0.0.1:8080")]
     addr: String,
-    /// SQLite database (created if missing).
-    #[arg(long, default_value = "fragflow-data/fragflow.sqlite")]
-    db: PathBuf,
+    /// The database: a SQLite file (created if missing) or a PostgreSQL URL
+    /// (postgres://user[:password]@host[:port]/database; the database must exist).
+    #[arg(
+        long,
+        env = "FRAGFLOW_DB",
+        hide_env_values = true,
+        default_value = "fragflow-data/fragflow.sqlite"
+    )]
+    db: Database,
     /// Where run directories (checkpoints) go.
     #[arg(long, default_value = "fragflow-data")]
     data_dir: PathBuf,

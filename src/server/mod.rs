@@ -38,13 +38,13 @@ use executor::{Capacity, Executor};
 pub use proxy::ProxyStatus;
 use proxy::ProxyWeights;
 
-use crate::storage::{RunStatus, Store};
+use crate::storage::{Database, RunStatus, Store};
 
 /// How the server runs (`fragflow serve`).
 #[derive(Debug, Clone)]
 pub struct ServeConfig {
     pub addr: SocketAddr,
-    pub db: PathBuf,
+    pub db: Database,
     pub data_dir: PathBuf,
     /// Training runs executing at once; the rest queue.
     pub max_concurrent_runs: usize,
@@ -335,12 +335,14 @@ pub async fn serve(config: ServeConfig, ready: impl FnOnce(SocketAddr)) -> anyho
     use anyhow::Context;
     std::fs::create_dir_all(&config.data_dir)
         .with_context(|| format!("creating {}", config.data_dir.display()))?;
-    if let Some(parent) = config.db.parent() {
-        std::fs::create_dir_all(parent).ok();
+    if let Database::Sqlite(path) = &config.db {
+        if let Some(parent) = path.parent() {
+            std::fs::create_dir_all(parent).ok();
+        }
     }
-    let store = Store::open(&config.db)
+    let store = Store::connect(&config.db)
         .await
-        .with_context(|| format!("opening the database {}", config.db.display()))?;
+        .with_context(|| format!("opening the database {}", config.db))?;
     let (events, _) = broadcast::channel(1024);
     let proxy = Arc::new(ProxyWeights::new(
         config.proxy.clone(),

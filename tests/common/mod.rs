@@ -61,6 +61,29 @@ pub fn read_jsonl(dir: &std::path::Path, name: &str) -> Vec<serde_json::Value> {
         .collect()
 }
 
+/// The engine the service tests run on: `FRAGFLOW_TEST_DB=postgres` for PostgreSQL (a throwaway
+/// server for the test process), else SQLite.
+pub fn on_postgres() -> bool {
+    std::env::var("FRAGFLOW_TEST_DB").is_ok_and(|v| v == "postgres")
+}
+
+/// The `--db` of a test's server whose files are in `dir`: `dir`/db.sqlite, or on PostgreSQL a
+/// database of its own (the same one each time a test restarts its server on `dir`).
+pub fn database(dir: &Path) -> std::ffi::OsString {
+    if !on_postgres() {
+        return dir.join("db.sqlite").into();
+    }
+    static DATABASES: std::sync::Mutex<Vec<(PathBuf, String)>> = std::sync::Mutex::new(Vec::new());
+    let mut databases = DATABASES.lock().unwrap();
+    if let Some((_, url)) = databases.iter().find(|(d, _)| d == dir) {
+        return url.into();
+    }
+    let url = fragflow::storage::temp_postgres::fresh_database_for_tests()
+        .expect("FRAGFLOW_TEST_DB=postgres, but PostgreSQL could not start");
+    databases.push((dir.to_owned(), url.clone()));
+    url.into()
+}
+
 /// `fragflow serve` on a free port of 127.0.0.1, killed when dropped.
 pub struct Server {
     child: Child,
@@ -82,7 +105,7 @@ impl Server {
         command
             .args(["serve", "--addr", addr, "--checkpoint-every", "2"])
             .arg("--db")
-            .arg(dir.join("db.sqlite"))
+            .arg(database(dir))
             .arg("--data-dir")
             .arg(dir.join("data"))
             .env_remove("FRAGFLOW_PROXY")
