@@ -238,7 +238,7 @@ fn json_column<T: serde::de::DeserializeOwned>(row: &AnyRow, column: &str) -> sq
 }
 
 /// The advisory lock key of the event log (any constant no other code of ours takes).
-const EVENT_LOG_LOCK: i64 = 0x6672_6167_6c6f_67;
+const EVENT_LOG_LOCK: i64 = 0x0066_7261_676c_6f67; // "fraglog"
 
 #[cfg(test)]
 mod tests {
