@@ -19,6 +19,7 @@ use sqlx::{AnyPool, ConnectOptions, Executor, Row};
 
 mod events;
 mod jobs;
+mod leases;
 mod runs;
 
 pub mod fixture;
@@ -26,6 +27,7 @@ pub mod temp_postgres;
 
 pub use events::{EventRow, IterationRecord, ModeRow, MoleculeFilter, MoleculeOrder, MoleculeRow};
 pub use jobs::{JobRow, JobSpec, JobStatus};
+pub use leases::HeldRun;
 pub use runs::{NewRun, RunFilter, RunRow, RunStatus, StudyRow};
 
 #[derive(Debug, thiserror::Error)]
@@ -115,6 +117,24 @@ impl Dialect {
                 format!("EXISTS (SELECT 1 FROM json_each({column}) WHERE value = {param})")
             }
             Dialect::Postgres => format!("jsonb_exists({column}::jsonb, {param})"),
+        }
+    }
+
+    /// The current time in milliseconds since the Unix epoch, on the database's clock (the one
+    /// clock every worker's lease is measured against).
+    fn now_ms(self) -> &'static str {
+        match self {
+            Dialect::Sqlite => "CAST((julianday('now') - 2440587.5) * 86400000 AS INTEGER)",
+            Dialect::Postgres => "CAST(EXTRACT(EPOCH FROM clock_timestamp()) * 1000 AS BIGINT)",
+        }
+    }
+
+    /// What a claim's row lock adds: PostgreSQL lets concurrent claims pass over a row another
+    /// transaction is claiming; SQLite's one writer serialises them anyway.
+    fn skip_locked(self) -> &'static str {
+        match self {
+            Dialect::Sqlite => "",
+            Dialect::Postgres => "FOR UPDATE SKIP LOCKED",
         }
     }
 
@@ -246,7 +266,7 @@ mod tests {
     use crate::train::{NewMode, TrainConfig};
 
     /// A fresh SQLite store in `dir`, and a fresh PostgreSQL one when a server can start.
-    async fn test_stores(dir: &Path) -> Vec<Store> {
+    pub(super) async fn test_stores(dir: &Path) -> Vec<Store> {
         let mut stores = vec![Store::open(&dir.join("db.sqlite")).await.unwrap()];
         if let Some(url) = temp_postgres::fresh_database_for_tests() {
             stores.push(Store::connect(&Database::Postgres(url)).await.unwrap());

@@ -96,7 +96,8 @@ pub struct RunFilter {
     pub study: Option<i64>,
 }
 
-const RUN_COLUMNS: &str = "id, name, tags, config, status, step, steps, dir, error, created_at, \
+pub(super) const RUN_COLUMNS: &str =
+    "id, name, tags, config, status, step, steps, dir, error, created_at, \
      updated_at, study_id, study_group";
 
 impl FromRow<'_, AnyRow> for RunRow {

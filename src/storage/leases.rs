@@ -1,0 +1,225 @@
+//! Leases: which process executes a run or a job, until when. A worker claims queued work (and
+//! work whose lease ran out: its worker was killed or its machine lost), renews its leases with a
+//! heartbeat, and gives them back when the work stops. Times are the database's clock, in ms.
+//!
+//! Only processes that share a PostgreSQL database use leases (`fragflow worker`, and `fragflow
+//! serve` on PostgreSQL); a SQLite database has one process executing, which needs none.
+
+use sqlx::Row;
+
+use super::runs::RUN_COLUMNS;
+use super::{JobRow, Result, RunRow, Store};
+
+/// A run whose lease a worker holds, with what was asked of it since.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct HeldRun {
+    pub id: i64,
+    pub stop_requested: bool,
+    pub deleting: bool,
+}
+
+/// Where a run or job can be executed: queued, left running or interrupted by a process that is
+/// gone or stopped, and not held by a live lease.
+const CLAIMABLE_RUN: &str = "deleting = 0 AND status IN ('queued', 'running', 'interrupted')";
+const CLAIMABLE_JOB: &str = "status IN ('queued', 'running')";
+
+impl Store {
+    /// Takes the oldest claimable run for `owner`, leased for `lease_ms`; None when there is none.
+    /// A run whose stop was asked is claimed too (its claimant stops it).
+    pub async fn claim_run(&self, owner: &str, lease_ms: i64) -> Result<Option<RunRow>> {
+        let now = self.dialect.now_ms();
+        Ok(sqlx::query_as(&format!(
+            "UPDATE runs SET lease_owner = $1, lease_until = {now} + $2 WHERE id = \
+             (SELECT id FROM runs WHERE {CLAIMABLE_RUN} AND \
+              (lease_owner IS NULL OR lease_until < {now}) ORDER BY id LIMIT 1 {}) \
+             RETURNING {RUN_COLUMNS}",
+            self.dialect.skip_locked()
+        ))
+        .bind(owner)
+        .bind(lease_ms)
+        .fetch_optional(&self.pool)
+        .await?)
+    }
+
+    /// Takes the oldest claimable job for `owner`, leased for `lease_ms`.
+    pub async fn claim_job(&self, owner: &str, lease_ms: i64) -> Result<Option<JobRow>> {
+        let now = self.dialect.now_ms();
+        let id: Option<i64> = sqlx::query(&format!(
+            "UPDATE jobs SET lease_owner = $1, lease_until = {now} + $2 WHERE id = \
+             (SELECT id FROM jobs WHERE {CLAIMABLE_JOB} AND \
+              (lease_owner IS NULL OR lease_until < {now}) ORDER BY id LIMIT 1 {}) \
+             RETURNING id",
+            self.dialect.skip_locked()
+        ))
+        .bind(owner)
+        .bind(lease_ms)
+        .fetch_optional(&self.pool)
+        .await?
+        .map(|r| r.get(0));
+        match id {
+            Some(id) => self.job(id).await,
+            None => Ok(None),
+        }
+    }
+
+    /// The heartbeat: extends every lease `owner` holds by `lease_ms` from now; the runs and jobs
+    /// it still holds (one it lost was taken over after its lease ran out).
+    pub async fn renew_leases(
+        &self,
+        owner: &str,
+        lease_ms: i64,
+    ) -> Result<(Vec<HeldRun>, Vec<i64>)> {
+        let now = self.dialect.now_ms();
+        let runs = sqlx::query(&format!(
+            "UPDATE runs SET lease_until = {now} + $2 WHERE lease_owner = $1 \
+             RETURNING id, stop_requested, deleting"
+        ))
+        .bind(owner)
+        .bind(lease_ms)
+        .fetch_all(&self.pool)
+        .await?
+        .into_iter()
+        .map(|r| HeldRun {
+            id: r.get(0),
+            stop_requested: r.get::<i32, _>(1) != 0,
+            deleting: r.get::<i32, _>(2) != 0,
+        })
+        .collect();
+        let jobs = sqlx::query(&format!(
+            "UPDATE jobs SET lease_until = {now} + $2 WHERE lease_owner = $1 RETURNING id"
+        ))
+        .bind(owner)
+        .bind(lease_ms)
+        .fetch_all(&self.pool)
+        .await?
+        .into_iter()
+        .map(|r| r.get(0))
+        .collect();
+        Ok((runs, jobs))
+    }
+
+    /// Gives a run's lease back (if `owner` still holds it).
+    pub async fn release_run(&self, id: i64, owner: &str) -> Result<()> {
+        sqlx::query(
+            "UPDATE runs SET lease_owner = NULL, lease_until = NULL \
+             WHERE id = $1 AND lease_owner = $2",
+        )
+        .bind(id)
+        .bind(owner)
+        .execute(&self.pool)
+        .await?;
+        Ok(())
+    }
+
+    /// Gives a job's lease back (if `owner` still holds it).
+    pub async fn release_job(&self, id: i64, owner: &str) -> Result<()> {
+        sqlx::query(
+            "UPDATE jobs SET lease_owner = NULL, lease_until = NULL \
+             WHERE id = $1 AND lease_owner = $2",
+        )
+        .bind(id)
+        .bind(owner)
+        .execute(&self.pool)
+        .await?;
+        Ok(())
+    }
+
+    /// Whether a live lease holds the run (some process executes it now).
+    pub async fn run_is_leased(&self, id: i64) -> Result<bool> {
+        let now = self.dialect.now_ms();
+        Ok(sqlx::query(&format!(
+            "SELECT COUNT(*) FROM runs WHERE id = $1 AND lease_owner IS NOT NULL \
+             AND lease_until >= {now}"
+        ))
+        .bind(id)
+        .fetch_one(&self.pool)
+        .await?
+        .get::<i64, _>(0)
+            > 0)
+    }
+
+    /// Asks a run to stop (or clears the request, when it is queued again): the process that holds
+    /// its lease stops it at its next heartbeat.
+    pub async fn set_stop_requested(&self, id: i64, requested: bool) -> Result<()> {
+        sqlx::query("UPDATE runs SET stop_requested = $1 WHERE id = $2")
+            .bind(i32::from(requested))
+            .bind(id)
+            .execute(&self.pool)
+            .await?;
+        Ok(())
+    }
+
+    /// How many runs are queued or running (of every process).
+    pub async fn count_unfinished_runs(&self) -> Result<i64> {
+        Ok(sqlx::query(
+            "SELECT COUNT(*) FROM runs WHERE deleting = 0 AND status IN ('queued', 'running')",
+        )
+        .fetch_one(&self.pool)
+        .await?
+        .get(0))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::super::tests::test_stores;
+    use super::super::{JobSpec, RunStatus};
+    use crate::train::TrainConfig;
+
+    /// Two workers never hold one run; a lease that runs out passes to the next claimant, who
+    /// sees the stop asked meanwhile; a released run at rest is not claimed again.
+    #[tokio::test]
+    async fn leases_hand_work_to_one_worker_at_a_time() {
+        let dir = tempfile::tempdir().unwrap();
+        for store in test_stores(dir.path()).await {
+            let config = TrainConfig::default();
+            let a = store
+                .create_run(None, &[], &config, 3, |id| format!("runs/{id}"))
+                .await
+                .unwrap();
+            let b = store
+                .create_run(None, &[], &config, 3, |id| format!("runs/{id}"))
+                .await
+                .unwrap();
+            let first = store.claim_run("w1", 60_000).await.unwrap().unwrap();
+            let second = store.claim_run("w2", 60_000).await.unwrap().unwrap();
+            assert_eq!((first.id, second.id), (a.id, b.id));
+            assert!(store.claim_run("w3", 60_000).await.unwrap().is_none());
+            assert!(store.run_is_leased(a.id).await.unwrap());
+
+            store.set_stop_requested(a.id, true).await.unwrap();
+            let (held, _) = store.renew_leases("w1", 60_000).await.unwrap();
+            assert_eq!(held.len(), 1);
+            assert!(held[0].stop_requested && !held[0].deleting);
+            // w2's lease runs out (renewed to end in the past): w3 takes its run over.
+            store.renew_leases("w2", -1_000).await.unwrap();
+            assert!(!store.run_is_leased(b.id).await.unwrap());
+            let taken = store.claim_run("w3", 60_000).await.unwrap().unwrap();
+            assert_eq!(taken.id, b.id);
+            assert!(store.renew_leases("w2", 60_000).await.unwrap().0.is_empty());
+
+            store
+                .set_run_status(a.id, RunStatus::Stopped, None)
+                .await
+                .unwrap();
+            store.release_run(a.id, "w1").await.unwrap();
+            assert!(store.claim_run("w4", 60_000).await.unwrap().is_none());
+            assert_eq!(store.count_unfinished_runs().await.unwrap(), 1);
+
+            let job = store
+                .create_job(&JobSpec::Score {
+                    smiles: vec!["CC".into()],
+                })
+                .await
+                .unwrap();
+            assert_eq!(
+                store.claim_job("w1", 60_000).await.unwrap().map(|j| j.id),
+                Some(job.id)
+            );
+            assert!(store.claim_job("w2", 60_000).await.unwrap().is_none());
+            assert_eq!(store.renew_leases("w1", 60_000).await.unwrap().1, [job.id]);
+            store.release_job(job.id, "w1").await.unwrap();
+            assert!(store.claim_job("w2", 60_000).await.unwrap().is_some());
+        }
+    }
+}
