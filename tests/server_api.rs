@@ -714,7 +714,10 @@ async fn runs_are_managed_as_users_expect() {
         .send()
         .await
         .unwrap();
-    assert_eq!(deleted.status(), 202);
+    // A queued run waits on a thread of the server (deleted when it leaves the queue), or on
+    // PostgreSQL in the queue that workers claim from (deleted at once).
+    let at_once = common::on_postgres();
+    assert_eq!(deleted.status(), if at_once { 204 } else { 202 });
     assert_eq!(client.get(&queued_url).send().await.unwrap().status(), 404);
     let deleted = client
         .delete(&long_url)

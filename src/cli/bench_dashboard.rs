@@ -83,6 +83,8 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         proxy_cache: default_cache_path(),
         checkpoint_every: 10,
         max_body_bytes: 1 << 20,
+        execute: true,
+        lease: fragflow::server::DEFAULT_LEASE,
     };
     let base = super::bench::serve_in_background(&runtime, config)?;
     println!(

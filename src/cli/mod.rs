@@ -24,6 +24,7 @@ mod serve;
 mod stop;
 mod study;
 mod train;
+mod worker;
 
 use clap::{Parser, Subcommand};
 
@@ -51,6 +52,9 @@ enum Command {
     Sample(sample::Args),
     /// The REST service and its dashboard: training runs, live streams, sampling, batch jobs.
     Serve(serve::Args),
+    /// Execute the runs and jobs of a PostgreSQL database shared with `serve --no-execute` and
+    /// other workers (leases with a heartbeat: a dead worker's runs continue elsewhere).
+    Worker(worker::Args),
     /// Score molecules with the sEH proxy: canonical SMILES, raw proxy value and reward per line.
     Score(score::Args),
     /// The diverse high-reward modes (RDKit fingerprint, Tanimoto) of a JSONL file of molecules.
@@ -87,6 +91,7 @@ impl Cli {
             Command::Sample(args) => sample::run(args),
             Command::Score(args) => score::run(args),
             Command::Serve(args) => serve::run(args),
+            Command::Worker(args) => worker::run(args),
             Command::Modes(args) => modes::run(args),
             Command::Study(args) => study::run(args),
             Command::Report(args) => report::run(args),
@@ -111,4 +116,24 @@ fn progress_bar(len: u64, what: &str) -> indicatif::ProgressBar {
         .progress_chars("=> "),
     );
     bar
+}
+
+/// Logs to stderr, `fragflow=info` unless RUST_LOG says otherwise (the service and workers).
+fn init_logging() {
+    tracing_subscriber::fmt()
+        .with_env_filter(
+            tracing_subscriber::EnvFilter::try_from_default_env()
+                .unwrap_or_else(|_| "fragflow=info".into()),
+        )
+        .with_writer(std::io::stderr)
+        .init();
+}
+
+/// `--lease-seconds`, checked: a claim shorter than a second would be lost to a slow write.
+fn lease_duration(seconds: f64) -> anyhow::Result<std::time::Duration> {
+    anyhow::ensure!(
+        seconds.is_finite() && (1.0..=86_400.0).contains(&seconds),
+        "--lease-seconds must be between 1 and 86400, got {seconds}"
+    );
+    Ok(std::time::Duration::from_secs_f64(seconds))
 }

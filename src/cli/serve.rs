@@ -45,6 +45,14 @@ pub struct Args {
     /// Largest request body in bytes.
     #[arg(long, default_value_t = 1 << 20)]
     max_body_bytes: usize,
+    /// Serve the API and dashboard only: `fragflow worker` processes on the same PostgreSQL
+    /// database execute the runs and jobs (needs --db postgres://...).
+    #[arg(long)]
+    no_execute: bool,
+    /// On PostgreSQL: seconds a run or job stays claimed without a heartbeat; after that another
+    /// worker takes it over (the heartbeat renews it every 0.5 s).
+    #[arg(long, default_value_t = fragflow::server::DEFAULT_LEASE.as_secs_f64())]
+    lease_seconds: f64,
     #[command(flatten)]
     proxy: ProxyArgs,
 }
@@ -80,13 +88,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         args.max_concurrent_runs >= 1 && args.max_concurrent_jobs >= 1,
         "--max-concurrent-runs and --max-concurrent-jobs must be at least 1"
     );
-    tracing_subscriber::fmt()
-        .with_env_filter(
-            tracing_subscriber::EnvFilter::try_from_default_env()
-                .unwrap_or_else(|_| "fragflow=info".into()),
-        )
-        .with_writer(std::io::stderr)
-        .init();
+    super::init_logging();
     tch::set_num_threads(args.proxy.threads.max(1) as i32);
     let device = args.proxy.device()?;
     // Without weights the service still starts: it says what is missing and takes an upload.
@@ -105,6 +107,8 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         proxy_cache: default_cache_path(),
         checkpoint_every: args.checkpoint_every,
         max_body_bytes: args.max_body_bytes,
+        execute: !args.no_execute,
+        lease: super::lease_duration(args.lease_seconds)?,
     };
     let runtime = tokio::runtime::Runtime::new().context("starting the async runtime")?;
     runtime.block_on(serve(config, |addr| {

@@ -34,6 +34,8 @@ enum Stop {
     User,
     /// Server shutdown: status `interrupted` (continued at the next start).
     Shutdown,
+    /// Its lease ran out and another process took it over: this one stops writing at once.
+    LeaseLost,
 }
 
 /// A run's stop request: the reason once asked (a run still waiting for a slot then leaves the
@@ -44,10 +46,17 @@ struct StopRequest {
 }
 
 impl StopRequest {
-    /// A user's stop overrides a shutdown's (the run ends `stopped`); a shutdown's overrides none.
+    /// A lost lease overrides everything (nothing more is written); a user's stop overrides a
+    /// shutdown's (the run ends `stopped`); a shutdown's overrides none.
     fn ask(&self, reason: Stop) {
         let mut current = self.reason.lock().expect("not poisoned");
-        if reason == Stop::User || current.is_none() {
+        let rank = |r: Option<Stop>| match r {
+            None => 0,
+            Some(Stop::Shutdown) => 1,
+            Some(Stop::User) => 2,
+            Some(Stop::LeaseLost) => 3,
+        };
+        if rank(Some(reason)) > rank(*current) {
             *current = Some(reason);
         }
     }
@@ -84,6 +93,21 @@ pub struct Executor {
     evaluating: Mutex<HashMap<i64, i64>>,
     threads: Mutex<Vec<JoinHandle<()>>>,
     shutting_down: AtomicBool,
+    /// Set where several processes share the database: whose leases this process holds.
+    lease: Option<LeaseHolder>,
+    /// Jobs whose lease was lost: they stop after their current chunk and write nothing more.
+    lost_jobs: Mutex<HashSet<i64>>,
+}
+
+/// A process that executes work leased from a shared database (`fragflow worker`, or `serve` on
+/// PostgreSQL).
+#[derive(Debug, Clone)]
+pub struct LeaseHolder {
+    /// The name its leases are under (host, process id and a random part).
+    pub owner: String,
+    /// Its own data directory's `runs/`: where it finds a run's checkpoints, whatever directory
+    /// the process that created the run had.
+    pub runs_dir: PathBuf,
 }
 
 /// How many runs and jobs execute at once.
@@ -101,6 +125,7 @@ impl Executor {
         device: tch::Device,
         checkpoint_every: usize,
         events: broadcast::Sender<i64>,
+        lease: Option<LeaseHolder>,
     ) -> Arc<Self> {
         Arc::new(Executor {
             store,
@@ -116,7 +141,50 @@ impl Executor {
             evaluating: Mutex::new(HashMap::new()),
             threads: Mutex::new(Vec::new()),
             shutting_down: AtomicBool::new(false),
+            lease,
+            lost_jobs: Mutex::new(HashSet::new()),
         })
+    }
+
+    /// The ids of the runs queued or running here.
+    pub fn active_run_ids(&self) -> Vec<i64> {
+        let active = self.active.lock().expect("not poisoned");
+        active.stops.keys().copied().collect()
+    }
+
+    /// The ids of the jobs queued or running here.
+    pub fn active_job_ids(&self) -> Vec<i64> {
+        let jobs = self.active_jobs.lock().expect("not poisoned");
+        jobs.iter().copied().collect()
+    }
+
+    /// Another process took the run over: it stops at once, writing nothing more.
+    pub fn lose_run(&self, run: i64) {
+        if let Some(request) = self.active.lock().expect("not poisoned").stops.get(&run) {
+            request.ask(Stop::LeaseLost);
+        }
+    }
+
+    /// Another process took the job over: it stops after its current chunk, writing nothing more.
+    pub fn lose_job(&self, job: i64) {
+        self.lost_jobs.lock().expect("not poisoned").insert(job);
+    }
+
+    fn job_lost(&self, job: i64) -> bool {
+        self.lost_jobs.lock().expect("not poisoned").contains(&job)
+    }
+
+    /// Where this process finds a run's directory: the one stored, or under its own data
+    /// directory when it leases work from a shared database.
+    fn run_dir(&self, run: &RunRow) -> String {
+        match &self.lease {
+            Some(lease) => lease
+                .runs_dir
+                .join(run.id.to_string())
+                .display()
+                .to_string(),
+            None => run.dir.clone(),
+        }
     }
 
     pub fn is_active(&self, run: i64) -> bool {
@@ -162,23 +230,35 @@ impl Executor {
         let ticket = self.run_slots.ticket();
         let me = self.clone();
         let thread = std::thread::spawn(move || {
-            let (id, dir) = (run.id, run.dir.clone());
+            let (id, dir) = (run.id, me.run_dir(&run));
             // A panic is a failed run, not a run left `running` with no thread.
             let outcome = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
                 me.run_thread(run, ticket, &stop)
             }))
             .unwrap_or_else(|_| Err(anyhow::anyhow!("the run's thread panicked (see the log)")));
             let (status, error) = match outcome {
-                Ok(None) => (RunStatus::Finished, None),
-                Ok(Some(Stop::User)) => (RunStatus::Stopped, None),
-                Ok(Some(Stop::Shutdown)) => (RunStatus::Interrupted, None),
-                Err(e) => (RunStatus::Failed, Some(format!("{e:#}"))),
+                // Whatever the driver made of it (the sink refuses to write once it is lost).
+                _ if stop.reason() == Some(Stop::LeaseLost) => (None, None),
+                Ok(None) => (Some(RunStatus::Finished), None),
+                Ok(Some(Stop::User)) => (Some(RunStatus::Stopped), None),
+                Ok(Some(Stop::Shutdown)) => (Some(RunStatus::Interrupted), None),
+                Ok(Some(Stop::LeaseLost)) => (None, None),
+                Err(e) => (Some(RunStatus::Failed), Some(format!("{e:#}"))),
             };
-            if let Err(e) =
-                me.handle
-                    .block_on(me.store.set_run_status(id, status, error.as_deref()))
-            {
-                tracing::error!("run {id}: could not store its final status: {e}");
+            if let Some(status) = status {
+                if let Err(e) =
+                    me.handle
+                        .block_on(me.store.set_run_status(id, status, error.as_deref()))
+                {
+                    tracing::error!("run {id}: could not store its final status: {e}");
+                }
+                if let Some(lease) = &me.lease {
+                    if let Err(e) = me.handle.block_on(me.store.release_run(id, &lease.owner)) {
+                        tracing::error!("run {id}: could not give its lease back: {e}");
+                    }
+                }
+            } else {
+                tracing::warn!("run {id}: its lease ran out and another process took it over");
             }
             // Inactive only once its status is stored: whoever waits for it sees the run at rest.
             let delete = {
@@ -246,8 +326,9 @@ impl Executor {
         let mut sink = StoreSink {
             executor: self,
             run: run.id,
+            stop,
         };
-        let dir = RunDir::new(&run.dir);
+        let dir = RunDir::new(self.run_dir(&run));
         let mut driver = Driver::open(
             config,
             proxy,
@@ -256,7 +337,9 @@ impl Executor {
             self.checkpoint_every,
             &mut sink,
         )?;
-        let outcome = driver.run(&mut sink, &|| stop.reason().is_some(), &mut |_| {})?;
+        // A lost lease is not a stop: the driver would checkpoint, over the new holder's files.
+        let asked = || matches!(stop.reason(), Some(Stop::User | Stop::Shutdown));
+        let outcome = driver.run(&mut sink, &asked, &mut |_| {})?;
         Ok(match outcome {
             Outcome::Finished => None,
             Outcome::Stopped => stop.reason(),
@@ -291,10 +374,12 @@ impl Executor {
                 Ok(()) => (JobStatus::Finished, None),
                 Err(e) => (JobStatus::Failed, Some(format!("{e:#}"))),
             };
-            // A job stopped by a shutdown stays unfinished and continues at the next start.
+            // A job stopped by a shutdown stays unfinished and continues at the next start (here
+            // or, leased, on another worker); one whose lease was lost belongs to another.
+            let lost = me.job_lost(id);
             let interrupted =
                 me.shutting_down.load(Ordering::SeqCst) && status == JobStatus::Failed;
-            if !interrupted {
+            if !interrupted && !lost {
                 if let Err(e) =
                     me.handle
                         .block_on(me.store.set_job_status(id, status, error.as_deref()))
@@ -302,6 +387,12 @@ impl Executor {
                     tracing::error!("job {id}: could not store its status: {e}");
                 }
             }
+            if let (Some(lease), false) = (&me.lease, lost) {
+                if let Err(e) = me.handle.block_on(me.store.release_job(id, &lease.owner)) {
+                    tracing::error!("job {id}: could not give its lease back: {e}");
+                }
+            }
+            me.lost_jobs.lock().expect("not poisoned").remove(&id);
             me.evaluating.lock().expect("not poisoned").remove(&id);
             me.active_jobs.lock().expect("not poisoned").remove(&id);
         });
@@ -309,7 +400,7 @@ impl Executor {
     }
 
     fn job_thread(&self, job: &JobRow, ticket: Ticket) -> anyhow::Result<()> {
-        let shutting_down = || self.shutting_down.load(Ordering::SeqCst);
+        let shutting_down = || self.shutting_down.load(Ordering::SeqCst) || self.job_lost(job.id);
         let Some(_slot) = self.job_slots.wait(ticket, shutting_down) else {
             anyhow::bail!("shutting down");
         };
@@ -323,7 +414,7 @@ impl Executor {
         match &job.input {
             JobSpec::Score { smiles } => {
                 while done < total {
-                    anyhow::ensure!(!self.shutting_down.load(Ordering::SeqCst), "shutting down");
+                    anyhow::ensure!(!shutting_down(), "shutting down");
                     let end = (done + CHUNK).min(total);
                     let scored = score_smiles(&proxy, &smiles[done..end], CHUNK);
                     let results: Vec<(i64, Value)> = scored
@@ -348,10 +439,13 @@ impl Executor {
                     .handle
                     .block_on(self.store.run(*run))?
                     .ok_or_else(|| anyhow::anyhow!("run {run} was deleted"))?;
-                let generator =
-                    Generator::from_checkpoint(&RunDir::new(&run.dir), self.device, None)?;
+                let generator = Generator::from_checkpoint(
+                    &RunDir::new(self.run_dir(&run)),
+                    self.device,
+                    None,
+                )?;
                 while done < total {
-                    anyhow::ensure!(!self.shutting_down.load(Ordering::SeqCst), "shutting down");
+                    anyhow::ensure!(!shutting_down(), "shutting down");
                     let n = CHUNK.min(total - done);
                     // Each chunk's seed is its position, so a resumed job draws what it would have.
                     let samples = generator.generate(n, done as i64, &proxy);
@@ -405,6 +499,7 @@ pub async fn delete_run(store: &Store, id: i64, dir: &str) -> anyhow::Result<()>
 struct StoreSink<'a> {
     executor: &'a Executor,
     run: i64,
+    stop: &'a StopRequest,
 }
 
 impl Sink for StoreSink<'_> {
@@ -419,6 +514,9 @@ impl Sink for StoreSink<'_> {
 
     fn record(&mut self, it: &Iteration) -> Result<(), DriverError> {
         let failed = |e: &dyn std::fmt::Display| DriverError::Sink(e.to_string());
+        if self.stop.reason() == Some(Stop::LeaseLost) {
+            return Err(failed(&"the run's lease was lost to another process"));
+        }
         let record = IterationRecord {
             step: it.metrics.step as i64,
             metrics: serde_json::to_value(&it.metrics).map_err(|e| failed(&e))?,

@@ -104,7 +104,7 @@ pub async fn create(
     }
     s.proxy.path()?;
     let job = s.store.create_job(&req.into()).await?;
-    s.executor.launch_job(job.clone());
+    s.execution.launch_job(job.clone());
     let location = format!("/api/jobs/{}", job.id);
     Ok(located(StatusCode::ACCEPTED, location, job))
 }

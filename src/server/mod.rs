@@ -5,6 +5,7 @@
 mod compare;
 mod error;
 mod events;
+mod execution;
 mod executor;
 mod export;
 mod gallery;
@@ -16,6 +17,7 @@ mod run_data;
 mod runs;
 mod slots;
 mod studies;
+mod worker;
 
 use std::net::SocketAddr;
 use std::path::PathBuf;
@@ -34,11 +36,15 @@ use utoipa::OpenApi;
 
 pub use error::ApiError;
 use error::{ApiQuery, NoQuery};
-use executor::{Capacity, Executor};
+use execution::Execution;
+pub use executor::Capacity;
+use executor::{Executor, LeaseHolder};
 pub use proxy::ProxyStatus;
 use proxy::ProxyWeights;
+use worker::Worker;
+pub use worker::{work, WorkerConfig};
 
-use crate::storage::{Database, RunStatus, Store};
+use crate::storage::{Database, Dialect, RunStatus, Store};
 
 /// How the server runs (`fragflow serve`).
 #[derive(Debug, Clone)]
@@ -65,7 +71,15 @@ pub struct ServeConfig {
     pub checkpoint_every: usize,
     /// Largest request body, bytes (a weights upload may be larger: `MAX_UPLOAD_BYTES`).
     pub max_body_bytes: usize,
+    /// Whether this process executes runs and jobs (`serve --no-execute`: on PostgreSQL, workers do).
+    pub execute: bool,
+    /// How long a worker's claim on a run or job lasts without a heartbeat (PostgreSQL).
+    pub lease: std::time::Duration,
 }
+
+/// How long a claim on a run or job lasts without a heartbeat, by default: long beside the
+/// heartbeat (0.5 s) and a slow database write, short beside a run.
+pub const DEFAULT_LEASE: std::time::Duration = std::time::Duration::from_secs(15);
 
 /// Largest weights upload (the original file is 2.6 MB, its safetensors conversion 2.5 MB).
 pub const MAX_UPLOAD_BYTES: usize = 16 << 20;
@@ -83,7 +97,8 @@ fn located<T: Serialize>(status: StatusCode, location: String, made: T) -> Respo
 pub struct AppState {
     pub store: Store,
     pub config: Arc<ServeConfig>,
-    executor: Arc<Executor>,
+    /// Where runs and jobs execute.
+    execution: Execution,
     proxy: Arc<ProxyWeights>,
     /// Permits of the sample requests in flight.
     samplers: Arc<Semaphore>,
@@ -294,18 +309,29 @@ async fn openapi(ApiQuery(_no_query): ApiQuery<NoQuery>) -> Json<utoipa::openapi
     Json(ApiDoc::openapi())
 }
 
-/// Continues what is unfinished: queued, running (a crash) and interrupted runs, queued and running
-/// jobs. Without proxy weights nothing can run; they wait, and this runs again when weights are
-/// installed.
+/// Continues what is unfinished: deletes the runs whose deletion a previous process left undone
+/// (and that no worker holds); on its own (SQLite) database, relaunches queued, running (a crash)
+/// and interrupted runs and queued and running jobs (workers claim those on PostgreSQL). Without
+/// proxy weights nothing can run; they wait, and this runs again when weights are installed.
 async fn continue_unfinished(s: &AppState) -> Result<(), ApiError> {
     for (id, dir) in s.store.runs_to_delete().await? {
-        if !s.executor.is_active(id) {
+        let held = match &s.execution {
+            Execution::Local(executor) => executor.is_active(id),
+            Execution::Fleet { store, local } => {
+                local.as_ref().is_some_and(|w| w.executor().is_active(id))
+                    || store.run_is_leased(id).await?
+            }
+        };
+        if !held {
             tracing::info!("deleting run {id}, as asked before the last stop");
             executor::delete_run(&s.store, id, &dir)
                 .await
                 .map_err(ApiError::internal)?;
         }
     }
+    let Execution::Local(executor) = &s.execution else {
+        return Ok(());
+    };
     if s.proxy.path().is_err() {
         tracing::warn!("no sEH proxy weights: unfinished runs and jobs wait for them");
         return Ok(());
@@ -315,15 +341,15 @@ async fn continue_unfinished(s: &AppState) -> Result<(), ApiError> {
             run.status,
             RunStatus::Queued | RunStatus::Running | RunStatus::Interrupted
         );
-        if unfinished && !s.executor.is_active(run.id) {
+        if unfinished && !executor.is_active(run.id) {
             tracing::info!("continuing run {} from step {}", run.id, run.step);
-            s.executor.launch(run);
+            executor.launch(run);
         }
     }
     for job in s.store.unfinished_jobs().await? {
-        if !s.executor.is_job_active(job.id) {
+        if !executor.is_job_active(job.id) {
             tracing::info!("continuing job {} ({}/{})", job.id, job.done, job.total);
-            s.executor.launch_job(job);
+            executor.launch_job(job);
         }
     }
     Ok(())
@@ -351,17 +377,51 @@ pub async fn serve(config: ServeConfig, ready: impl FnOnce(SocketAddr)) -> anyho
     if let ProxyStatus::Missing { reason, fix } = proxy.status() {
         tracing::warn!("serving without the sEH proxy weights ({reason}); {fix}");
     }
-    let executor = Executor::new(
-        store.clone(),
-        Capacity {
-            runs: config.max_concurrent_runs,
-            jobs: config.max_concurrent_jobs,
-        },
-        proxy.clone(),
-        config.device,
-        config.checkpoint_every,
-        events.clone(),
+    let capacity = Capacity {
+        runs: config.max_concurrent_runs,
+        jobs: config.max_concurrent_jobs,
+    };
+    let shared = store.dialect() == Dialect::Postgres;
+    anyhow::ensure!(
+        config.execute || shared,
+        "--no-execute needs a database shared with workers (--db postgres://...): on SQLite this \
+         process is the one that executes"
     );
+    let holder = shared.then(|| LeaseHolder {
+        owner: worker::lease_owner(),
+        runs_dir: config.data_dir.join("runs"),
+    });
+    let executor = config.execute.then(|| {
+        Executor::new(
+            store.clone(),
+            capacity,
+            proxy.clone(),
+            config.device,
+            config.checkpoint_every,
+            events.clone(),
+            holder.clone(),
+        )
+    });
+    let execution = match (holder, &executor) {
+        (None, Some(executor)) => Execution::Local(executor.clone()),
+        (Some(holder), executor) => Execution::Fleet {
+            store: store.clone(),
+            local: executor.as_ref().map(|executor| {
+                Worker::new(
+                    store.clone(),
+                    executor.clone(),
+                    holder.owner,
+                    capacity,
+                    config.lease,
+                    proxy.clone(),
+                )
+            }),
+        },
+        (None, None) => unreachable!("--no-execute is refused on SQLite above"),
+    };
+    if shared {
+        forward_notifications(&store, events.clone()).await?;
+    }
     let listener = tokio::net::TcpListener::bind(config.addr)
         .await
         .with_context(|| format!("binding {}", config.addr))?;
@@ -369,7 +429,7 @@ pub async fn serve(config: ServeConfig, ready: impl FnOnce(SocketAddr)) -> anyho
     let state = AppState {
         store,
         config: Arc::new(config),
-        executor: executor.clone(),
+        execution: execution.clone(),
         proxy,
         samplers: Arc::new(Semaphore::new(MAX_CONCURRENT_SAMPLES)),
         events,
@@ -378,12 +438,63 @@ pub async fn serve(config: ServeConfig, ready: impl FnOnce(SocketAddr)) -> anyho
     continue_unfinished(&state)
         .await
         .map_err(|e| anyhow::anyhow!("continuing unfinished work: {}", e.detail))?;
+    let (stopping, stopped) = tokio::sync::watch::channel(false);
+    let worker = match &execution {
+        Execution::Fleet {
+            local: Some(worker),
+            ..
+        } => {
+            let mut stopped = stopped.clone();
+            Some(tokio::spawn(worker.clone().run(async move {
+                let _ = stopped.wait_for(|&s| s).await;
+            })))
+        }
+        _ => None,
+    };
     ready(addr);
     axum::serve(listener, router(state))
         .with_graceful_shutdown(shutdown_signal())
         .await?;
     tracing::info!("shutting down: checkpointing the runs");
-    tokio::task::spawn_blocking(move || executor.shutdown()).await?;
+    let _ = stopping.send(true);
+    match (worker, executor) {
+        (Some(worker), _) => worker.await?,
+        (None, Some(executor)) => tokio::task::spawn_blocking(move || executor.shutdown()).await?,
+        (None, None) => {}
+    }
+    Ok(())
+}
+
+/// Wakes this process's streams when any process writes events (PostgreSQL's NOTIFY, sent in the
+/// writing transaction); the streams also poll, so a lost notification only delays them.
+async fn forward_notifications(
+    store: &Store,
+    events: broadcast::Sender<i64>,
+) -> anyhow::Result<()> {
+    use anyhow::Context;
+    let Some(mut listener) = store
+        .event_listener()
+        .await
+        .context("listening for the database's notifications")?
+    else {
+        return Ok(());
+    };
+    tokio::spawn(async move {
+        loop {
+            match listener.recv().await {
+                Ok(note) => {
+                    if let Ok(run) = note.payload().parse() {
+                        let _ = events.send(run);
+                    }
+                }
+                // The listener reconnects by itself on its next recv.
+                Err(e) => {
+                    tracing::warn!("database notifications: {e}");
+                    tokio::time::sleep(std::time::Duration::from_secs(1)).await;
+                }
+            }
+        }
+    });
     Ok(())
 }
 

@@ -144,7 +144,7 @@ pub async fn create(
     let config = req.config(s.config.threads)?;
     let (name, tags) = req.labels()?;
     s.proxy.path()?;
-    let unfinished = s.executor.active_runs();
+    let unfinished = s.execution.unfinished_runs().await?;
     if unfinished >= s.config.max_queued_runs {
         return Err(ApiError::too_many_requests(
             "too_many_runs",
@@ -158,7 +158,7 @@ pub async fn create(
             runs_dir.join(id.to_string()).display().to_string()
         })
         .await?;
-    s.executor.launch(run.clone());
+    s.execution.launch(run.clone());
     let location = format!("/api/runs/{}", run.id);
     Ok(located(StatusCode::CREATED, location, run))
 }
@@ -226,7 +226,7 @@ pub async fn stop(
     ApiQuery(_no_query): ApiQuery<NoQuery>,
 ) -> Result<(StatusCode, Json<RunRow>), ApiError> {
     let run = find(&s, id).await?;
-    if !s.executor.stop(id) {
+    if !s.execution.stop(&run).await? {
         return Err(ApiError::conflict(format!(
             "run {id} is {}, not queued or running",
             run.status.as_str()
@@ -238,11 +238,11 @@ pub async fn stop(
 /// Deletes a run: its database rows (one transaction), then its directory. A run at rest is deleted
 /// at once (204). A queued or running one is hidden at once and deleted when its thread stops (202):
 /// at once if queued, after its current iteration if running; if the server stops first, at its
-/// next start.
+/// next start. On PostgreSQL a queued run that no worker has claimed yet is deleted at once (204).
 #[utoipa::path(delete, path = "/api/runs/{id}", tag = "runs", params(("id" = i64, Path, description = "The run's id")),
     responses(
         (status = 202, description = "Queued or running: hidden, and deleted when its thread stops"),
-        (status = 204, description = "Deleted"),
+        (status = 204, description = "Deleted (at rest, or on PostgreSQL queued and unclaimed)"),
         (status = 400, body = ErrorBody, description = "Unknown parameter or bad id"),
         (status = 401, body = ErrorBody, description = "No or wrong bearer token"),
         (status = 404, body = ErrorBody, description = "No such run"),
@@ -253,13 +253,13 @@ pub async fn delete(
     ApiQuery(_no_query): ApiQuery<NoQuery>,
 ) -> Result<StatusCode, ApiError> {
     let run = find(&s, id).await?;
-    if s.executor.evaluating(id) {
+    if s.execution.evaluating(id).await? {
         return Err(ApiError::conflict(format!(
             "an evaluate job is sampling from run {id}; wait for it to finish"
         )));
     }
     s.store.mark_deleting(id).await?;
-    if s.executor.delete_when_stopped(id) {
+    if s.execution.delete_when_stopped(id).await? {
         return Ok(StatusCode::ACCEPTED);
     }
     super::executor::delete_run(&s.store, id, &run.dir)
@@ -301,7 +301,7 @@ pub async fn resume(
         serde_json::from_slice(&body).map_err(|e| ApiError::bad_request(e.to_string()))?
     };
     let run = find(&s, id).await?;
-    if s.executor.is_active(id) {
+    if s.execution.is_active(&run) {
         return Err(ApiError::conflict(format!(
             "run {id} is already {}",
             run.status.as_str()
@@ -316,9 +316,10 @@ pub async fn resume(
     }
     s.proxy.path()?;
     s.store.set_run_steps(id, steps as i64).await?;
+    s.store.set_stop_requested(id, false).await?;
     s.store.set_run_status(id, RunStatus::Queued, None).await?;
     let run = find(&s, id).await?;
-    s.executor.launch(run.clone());
+    s.execution.launch(run.clone());
     let _ = s.events.send(id);
     Ok((StatusCode::ACCEPTED, Json(run)))
 }

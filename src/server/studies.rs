@@ -98,7 +98,7 @@ pub async fn create(
 ) -> Result<Response, ApiError> {
     let (study, spec) = req.study()?;
     s.proxy.path()?;
-    let unfinished = s.executor.active_runs();
+    let unfinished = s.execution.unfinished_runs().await?;
     if unfinished + study.runs.len() > s.config.max_queued_runs {
         return Err(ApiError::too_many_requests(
             "too_many_runs",
@@ -139,7 +139,7 @@ pub async fn create(
         })
         .await?;
     for run in &created {
-        s.executor.launch(run.clone());
+        s.execution.launch(run.clone());
     }
     let location = format!("/api/studies/{}", row.id);
     Ok(located(StatusCode::CREATED, location, view(&s, row).await?))

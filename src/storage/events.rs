@@ -137,6 +137,9 @@ impl Store {
                 insert_event(&mut tx, run, "mode", it.step, k as i64, &data).await?;
             }
         }
+        if fresh {
+            self.notify_events(&mut tx, run).await?;
+        }
         sqlx::query(&format!(
             "UPDATE runs SET step = CASE WHEN step > $1 THEN step ELSE $1 END, updated_at = {} \
              WHERE id = $2",

@@ -7,8 +7,9 @@
 
 use sqlx::Row;
 
+use super::events::insert_status;
 use super::runs::RUN_COLUMNS;
-use super::{JobRow, Result, RunRow, Store};
+use super::{JobRow, Result, RunRow, RunStatus, Store};
 
 /// A run whose lease a worker holds, with what was asked of it since.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -149,6 +150,29 @@ impl Store {
         Ok(())
     }
 
+    /// Stops a run that no live lease holds (queued, or left by a process that is gone): status
+    /// `stopped` and its event; false if a process holds it (it stops it at its next heartbeat).
+    pub async fn stop_unleased_run(&self, id: i64) -> Result<bool> {
+        let mut tx = self.begin_events().await?;
+        let step: Option<i64> = sqlx::query(&format!(
+            "UPDATE runs SET status = 'stopped', stop_requested = 0, updated_at = {} \
+             WHERE id = $1 AND {CLAIMABLE_RUN} AND (lease_owner IS NULL OR lease_until < {}) \
+             RETURNING step",
+            self.dialect.now(),
+            self.dialect.now_ms()
+        ))
+        .bind(id)
+        .fetch_optional(&mut *tx)
+        .await?
+        .map(|r| r.get(0));
+        if let Some(step) = step {
+            insert_status(&mut tx, id, step, RunStatus::Stopped).await?;
+            self.notify_events(&mut tx, id).await?;
+        }
+        tx.commit().await?;
+        Ok(step.is_some())
+    }
+
     /// How many runs are queued or running (of every process).
     pub async fn count_unfinished_runs(&self) -> Result<i64> {
         Ok(sqlx::query(
@@ -163,7 +187,8 @@ impl Store {
 #[cfg(test)]
 mod tests {
     use super::super::tests::test_stores;
-    use super::super::{JobSpec, RunStatus};
+    use super::super::JobSpec;
+    use super::RunStatus;
     use crate::train::TrainConfig;
 
     /// Two workers never hold one run; a lease that runs out passes to the next claimant, who
@@ -187,6 +212,7 @@ mod tests {
             assert!(store.claim_run("w3", 60_000).await.unwrap().is_none());
             assert!(store.run_is_leased(a.id).await.unwrap());
 
+            assert!(!store.stop_unleased_run(a.id).await.unwrap(), "w1 holds it");
             store.set_stop_requested(a.id, true).await.unwrap();
             let (held, _) = store.renew_leases("w1", 60_000).await.unwrap();
             assert_eq!(held.len(), 1);
@@ -205,6 +231,16 @@ mod tests {
             store.release_run(a.id, "w1").await.unwrap();
             assert!(store.claim_run("w4", 60_000).await.unwrap().is_none());
             assert_eq!(store.count_unfinished_runs().await.unwrap(), 1);
+            let c = store
+                .create_run(None, &[], &config, 3, |id| format!("runs/{id}"))
+                .await
+                .unwrap();
+            assert!(
+                store.stop_unleased_run(c.id).await.unwrap(),
+                "queued, held by none"
+            );
+            let c = store.run(c.id).await.unwrap().unwrap();
+            assert_eq!(c.status, RunStatus::Stopped);
 
             let job = store
                 .create_job(&JobSpec::Score {

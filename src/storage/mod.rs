@@ -149,11 +149,24 @@ impl Dialect {
 
 /// The database handle (cheap to clone). Its methods are grouped by table: runs.rs, events.rs
 /// (what iterations write), jobs.rs.
-#[derive(Debug, Clone)]
+#[derive(Clone)]
 pub struct Store {
     pool: AnyPool,
     dialect: Dialect,
+    /// PostgreSQL's URL, for the notification listener's own connection (never shown).
+    postgres_url: Option<std::sync::Arc<str>>,
 }
+
+impl fmt::Debug for Store {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.debug_struct("Store")
+            .field("dialect", &self.dialect)
+            .finish_non_exhaustive()
+    }
+}
+
+/// The channel on which PostgreSQL writers announce a run's new events (its id as the payload).
+const EVENTS_CHANNEL: &str = "fragflow_events";
 
 /// How a SQLite file is written.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -193,6 +206,7 @@ impl Store {
                 Ok(Store {
                     pool,
                     dialect: Dialect::Postgres,
+                    postgres_url: Some(url.as_str().into()),
                 })
             }
         }
@@ -225,6 +239,7 @@ impl Store {
         Ok(Store {
             pool,
             dialect: Dialect::Sqlite,
+            postgres_url: None,
         })
     }
 
@@ -245,6 +260,36 @@ impl Store {
                 .await?;
         }
         Ok(tx)
+    }
+}
+
+impl Store {
+    /// On PostgreSQL, a listener for the notifications that every writer of events sends (see
+    /// [`Store::notify_events`]): what lets a server stream what a worker elsewhere wrote as soon
+    /// as it is committed. None on SQLite, whose only writer is this process.
+    pub async fn event_listener(&self) -> Result<Option<sqlx::postgres::PgListener>> {
+        let Some(url) = &self.postgres_url else {
+            return Ok(None);
+        };
+        let mut listener = sqlx::postgres::PgListener::connect(url).await?;
+        listener.listen(EVENTS_CHANNEL).await?;
+        Ok(Some(listener))
+    }
+
+    /// Announces new events of `run`, delivered when `tx` commits (PostgreSQL; nothing on SQLite).
+    async fn notify_events(
+        &self,
+        tx: &mut sqlx::Transaction<'_, sqlx::Any>,
+        run: i64,
+    ) -> Result<()> {
+        if self.dialect == Dialect::Postgres {
+            sqlx::query("SELECT pg_notify($1, $2)")
+                .bind(EVENTS_CHANNEL)
+                .bind(run.to_string())
+                .execute(&mut **tx)
+                .await?;
+        }
+        Ok(())
     }
 }
 

@@ -153,6 +153,7 @@ impl Store {
             group: None,
         };
         let id = insert_run(&mut tx, &new, None, &dir_of).await?;
+        self.notify_events(&mut tx, id).await?;
         tx.commit().await?;
         Ok(self.run(id).await?.expect("just created"))
     }
@@ -175,7 +176,9 @@ impl Store {
                 .get(0);
         let mut ids = Vec::with_capacity(runs.len());
         for run in runs {
-            ids.push(insert_run(&mut tx, run, Some(study), &dir_of).await?);
+            let id = insert_run(&mut tx, run, Some(study), &dir_of).await?;
+            self.notify_events(&mut tx, id).await?;
+            ids.push(id);
         }
         tx.commit().await?;
         let study = self.study(study).await?.expect("just created");
@@ -332,6 +335,7 @@ impl Store {
         .await?
         .get(0);
         insert_status(&mut tx, id, step, status).await?;
+        self.notify_events(&mut tx, id).await?;
         tx.commit().await?;
         Ok(())
     }

@@ -1,0 +1,112 @@
+//! Where the service's runs and jobs execute, as the handlers see it: in this process, the only
+//! one on its SQLite database; or by the workers sharing a PostgreSQL database (this process among
+//! them unless it serves with `--no-execute`), which claim what the handlers queue.
+
+use std::sync::Arc;
+
+use super::executor::Executor;
+use super::worker::Worker;
+use crate::storage::{JobSpec, RunRow, RunStatus, StorageError, Store};
+
+#[derive(Clone)]
+pub enum Execution {
+    /// This process executes everything it queues, on its executor.
+    Local(Arc<Executor>),
+    /// Workers claim queued work from the database; `local` is this process's own worker, if any.
+    Fleet {
+        store: Store,
+        local: Option<Arc<Worker>>,
+    },
+}
+
+type Result<T> = std::result::Result<T, StorageError>;
+
+impl Execution {
+    /// Runs queued or running (in this process, or of every worker).
+    pub async fn unfinished_runs(&self) -> Result<usize> {
+        match self {
+            Execution::Local(executor) => Ok(executor.active_runs()),
+            Execution::Fleet { store, .. } => Ok(store.count_unfinished_runs().await? as usize),
+        }
+    }
+
+    /// Starts a queued run (or has a worker claim it).
+    pub fn launch(&self, run: RunRow) {
+        match self {
+            Execution::Local(executor) => executor.launch(run),
+            Execution::Fleet { local, .. } => {
+                if let Some(worker) = local {
+                    worker.wake();
+                }
+            }
+        }
+    }
+
+    /// Starts a queued job (or has a worker claim it).
+    pub fn launch_job(&self, job: crate::storage::JobRow) {
+        match self {
+            Execution::Local(executor) => executor.launch_job(job),
+            Execution::Fleet { local, .. } => {
+                if let Some(worker) = local {
+                    worker.wake();
+                }
+            }
+        }
+    }
+
+    /// Whether the run is queued or running.
+    pub fn is_active(&self, run: &RunRow) -> bool {
+        match self {
+            Execution::Local(executor) => executor.is_active(run.id),
+            Execution::Fleet { .. } => matches!(run.status, RunStatus::Queued | RunStatus::Running),
+        }
+    }
+
+    /// Asks a queued or running run to stop; false if it is neither. On the fleet a run no worker
+    /// holds stops at once; a held one at its worker's next heartbeat (at once if it is ours).
+    pub async fn stop(&self, run: &RunRow) -> Result<bool> {
+        match self {
+            Execution::Local(executor) => Ok(executor.stop(run.id)),
+            Execution::Fleet { store, local } => {
+                if !self.is_active(run) {
+                    return Ok(false);
+                }
+                store.set_stop_requested(run.id, true).await?;
+                if !store.stop_unleased_run(run.id).await? {
+                    if let Some(worker) = local {
+                        worker.executor().stop(run.id);
+                    }
+                }
+                Ok(true)
+            }
+        }
+    }
+
+    /// For a run marked `deleting`: true if a thread (here or on a worker) holds it and deletes
+    /// it when it stops; false if nothing does, and the caller deletes it.
+    pub async fn delete_when_stopped(&self, run: i64) -> Result<bool> {
+        match self {
+            Execution::Local(executor) => Ok(executor.delete_when_stopped(run)),
+            Execution::Fleet { store, local } => {
+                if let Some(worker) = local {
+                    if worker.executor().delete_when_stopped(run) {
+                        return Ok(true);
+                    }
+                }
+                store.run_is_leased(run).await
+            }
+        }
+    }
+
+    /// Whether an evaluate job queued or running samples from `run`.
+    pub async fn evaluating(&self, run: i64) -> Result<bool> {
+        match self {
+            Execution::Local(executor) => Ok(executor.evaluating(run)),
+            Execution::Fleet { store, .. } => Ok(store
+                .unfinished_jobs()
+                .await?
+                .iter()
+                .any(|j| matches!(j.input, JobSpec::Evaluate { run: r, .. } if r == run))),
+        }
+    }
+}
