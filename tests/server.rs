@@ -4,64 +4,11 @@
 
 mod common;
 
-use std::time::{Duration, Instant};
+use std::time::Duration;
 
-use common::Server;
+use common::{read_events, wait_for, Server};
 
 use serde_json::{json, Value};
-
-/// Reads an SSE stream until it ends (or `max` events): (id, event, data) triples.
-async fn read_events(
-    client: &reqwest::Client,
-    url: &str,
-    last_id: Option<i64>,
-    max: usize,
-) -> Vec<(i64, String, Value)> {
-    use futures_util::StreamExt;
-    let mut req = client.get(url);
-    if let Some(id) = last_id {
-        req = req.header("Last-Event-ID", id.to_string());
-    }
-    let resp = req.send().await.unwrap();
-    assert_eq!(resp.status(), 200);
-    let mut body = resp.bytes_stream();
-    let (mut text, mut out) = (String::new(), Vec::new());
-    while let Some(chunk) = body.next().await {
-        text.push_str(&String::from_utf8_lossy(&chunk.unwrap()));
-        while let Some(end) = text.find("\n\n") {
-            let block: String = text.drain(..end + 2).collect();
-            let (mut id, mut event, mut data) = (None, String::new(), String::new());
-            for line in block.lines() {
-                if let Some(v) = line.strip_prefix("id: ").or(line.strip_prefix("id:")) {
-                    id = v.trim().parse().ok();
-                } else if let Some(v) = line.strip_prefix("event: ").or(line.strip_prefix("event:"))
-                {
-                    event = v.trim().to_owned();
-                } else if let Some(v) = line.strip_prefix("data: ").or(line.strip_prefix("data:")) {
-                    data.push_str(v);
-                }
-            }
-            if let Some(id) = id {
-                out.push((id, event, serde_json::from_str(&data).unwrap()));
-                if out.len() >= max {
-                    return out;
-                }
-            }
-        }
-    }
-    out
-}
-
-async fn wait_for(mut done: impl AsyncFnMut() -> bool, what: &str) {
-    let start = Instant::now();
-    while !done().await {
-        assert!(
-            start.elapsed() < Duration::from_secs(180),
-            "timed out waiting for {what}"
-        );
-        tokio::time::sleep(Duration::from_millis(200)).await;
-    }
-}
 
 fn small_run(steps: u64) -> Value {
     json!({"algo": "pcl", "decoupled": true, "alpha": 1.0, "steps": steps, "batch_size": 4, "max_frags": 3, "seed": 3})

@@ -585,6 +585,7 @@ mod tests {
             updated_at: String::new(),
             study_id: study.map(|(s, _)| s),
             study_group: study.map(|(_, g)| g.to_owned()),
+            worker: None,
         }
     }
 

@@ -83,6 +83,8 @@ pub struct JobRow {
     pub error: Option<String>,
     pub created_at: String,
     pub updated_at: String,
+    /// On PostgreSQL, the worker that holds the job's lease (or last held it); none at rest.
+    pub worker: Option<String>,
 }
 
 impl FromRow<'_, AnyRow> for JobRow {
@@ -102,6 +104,7 @@ impl FromRow<'_, AnyRow> for JobRow {
             error: row.try_get("error")?,
             created_at: row.try_get("created_at")?,
             updated_at: row.try_get("updated_at")?,
+            worker: row.try_get("worker")?,
         })
     }
 }
@@ -109,7 +112,7 @@ impl FromRow<'_, AnyRow> for JobRow {
 /// A job with its number of results (what `job_of` reads).
 const JOB_SELECT: &str = "SELECT j.id, j.kind, j.input, j.status, j.total, \
      (SELECT COUNT(*) FROM job_results r WHERE r.job_id = j.id) AS done, j.error, j.created_at, \
-     j.updated_at FROM jobs j";
+     j.updated_at, j.lease_owner AS worker FROM jobs j";
 
 impl Store {
     /// Stores a queued job.

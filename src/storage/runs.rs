@@ -86,6 +86,9 @@ pub struct RunRow {
     /// The study the run belongs to, and its group there (its seeds' name), if any.
     pub study_id: Option<i64>,
     pub study_group: Option<String>,
+    /// On PostgreSQL, the worker (host:pid:tag) that holds the run's lease, or last held it if its
+    /// lease ran out; none at rest, and none on SQLite (the server executes).
+    pub worker: Option<String>,
 }
 
 /// Which runs a listing returns: all, or those with this status, this tag and/or of this study.
@@ -98,7 +101,7 @@ pub struct RunFilter {
 
 pub(super) const RUN_COLUMNS: &str =
     "id, name, tags, config, status, step, steps, dir, error, created_at, \
-     updated_at, study_id, study_group";
+     updated_at, study_id, study_group, lease_owner AS worker";
 
 impl FromRow<'_, AnyRow> for RunRow {
     fn from_row(row: &AnyRow) -> sqlx::Result<Self> {
@@ -121,6 +124,7 @@ impl FromRow<'_, AnyRow> for RunRow {
             updated_at: row.try_get("updated_at")?,
             study_id: row.try_get("study_id")?,
             study_group: row.try_get("study_group")?,
+            worker: row.try_get("worker")?,
         })
     }
 }

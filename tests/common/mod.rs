@@ -4,6 +4,9 @@
 
 use std::io::{BufRead, BufReader};
 use std::path::{Path, PathBuf};
+use std::time::{Duration, Instant};
+
+use serde_json::Value;
 use std::process::{Child, Command, Stdio};
 
 /// A directory of ../shared: `$variable`, else `../shared/<default>` beside the checkout, accepted when
@@ -101,11 +104,16 @@ impl Server {
     /// `fragflow serve` on this database and data directory, listening on `addr`, without
     /// `--proxy` (nor FRAGFLOW_PROXY): the caller says where the weights come from.
     pub fn command(dir: &Path, addr: &str) -> Command {
+        Self::command_on(dir, addr, &database(dir))
+    }
+
+    /// [`Server::command`] on the database `db`.
+    pub fn command_on(dir: &Path, addr: &str, db: &std::ffi::OsStr) -> Command {
         let mut command = Command::new(env!("CARGO_BIN_EXE_fragflow"));
         command
             .args(["serve", "--addr", addr, "--checkpoint-every", "2"])
             .arg("--db")
-            .arg(database(dir))
+            .arg(db)
             .arg("--data-dir")
             .arg(dir.join("data"))
             .env_remove("FRAGFLOW_PROXY")
@@ -177,5 +185,58 @@ impl Drop for Server {
     fn drop(&mut self) {
         let _ = self.child.kill();
         let _ = self.child.wait();
+    }
+}
+
+/// Reads an SSE stream until it ends (or `max` events): (id, event, data) triples.
+pub async fn read_events(
+    client: &reqwest::Client,
+    url: &str,
+    last_id: Option<i64>,
+    max: usize,
+) -> Vec<(i64, String, Value)> {
+    use futures_util::StreamExt;
+    let mut req = client.get(url);
+    if let Some(id) = last_id {
+        req = req.header("Last-Event-ID", id.to_string());
+    }
+    let resp = req.send().await.unwrap();
+    assert_eq!(resp.status(), 200);
+    let mut body = resp.bytes_stream();
+    let (mut text, mut out) = (String::new(), Vec::new());
+    while let Some(chunk) = body.next().await {
+        text.push_str(&String::from_utf8_lossy(&chunk.unwrap()));
+        while let Some(end) = text.find("\n\n") {
+            let block: String = text.drain(..end + 2).collect();
+            let (mut id, mut event, mut data) = (None, String::new(), String::new());
+            for line in block.lines() {
+                if let Some(v) = line.strip_prefix("id: ").or(line.strip_prefix("id:")) {
+                    id = v.trim().parse().ok();
+                } else if let Some(v) = line.strip_prefix("event: ").or(line.strip_prefix("event:"))
+                {
+                    event = v.trim().to_owned();
+                } else if let Some(v) = line.strip_prefix("data: ").or(line.strip_prefix("data:")) {
+                    data.push_str(v);
+                }
+            }
+            if let Some(id) = id {
+                out.push((id, event, serde_json::from_str(&data).unwrap()));
+                if out.len() >= max {
+                    return out;
+                }
+            }
+        }
+    }
+    out
+}
+
+pub async fn wait_for(mut done: impl AsyncFnMut() -> bool, what: &str) {
+    let start = Instant::now();
+    while !done().await {
+        assert!(
+            start.elapsed() < Duration::from_secs(180),
+            "timed out waiting for {what}"
+        );
+        tokio::time::sleep(Duration::from_millis(200)).await;
     }
 }
