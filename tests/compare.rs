@@ -231,6 +231,14 @@ async fn an_imported_study_shows_the_reports_numbers() {
             "{png}"
         );
     }
+    // The archive brings the runs' data along: `fragflow report` regenerates the same tables.
+    let unpacked = tempfile::tempdir().unwrap();
+    tar::Archive::new(flate2::read::GzDecoder::new(&bytes[..]))
+        .unpack(unpacked.path())
+        .unwrap();
+    let again = Report::load(&unpacked.path().join("paper-sEH-report")).unwrap();
+    assert_eq!(again.group_table(), report.group_table());
+    assert_eq!(again.run_table(), report.run_table());
 
     // And the report's markdown table prints these same columns (its IQM [min, max]).
     let table = report.group_table();

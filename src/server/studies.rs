@@ -199,7 +199,9 @@ pub async fn get(
 }
 
 /// The study's report as `fragflow report` writes it (report.md and its PNG figures), from its
-/// runs as they are now, in a gzipped tar archive: `<name>-report/report.md`, ...
+/// runs as they are now, in a gzipped tar archive: `<name>-report/report.md`, ...; with study.json
+/// and each run's config.toml, metrics.jsonl and summary.json, from which `fragflow report`
+/// regenerates it.
 #[utoipa::path(get, path = "/api/studies/{id}/report.tar.gz", tag = "studies",
     params(("id" = i64, Path, description = "The study's id")),
     responses(
@@ -225,6 +227,7 @@ pub async fn report(
     let archive = tokio::task::spawn_blocking(move || -> Result<Vec<u8>, String> {
         let dir = tempfile::tempdir().map_err(|e| e.to_string())?;
         write_report(&report, dir.path()).map_err(|e| e.to_string())?;
+        report.write_data(dir.path()).map_err(|e| e.to_string())?;
         let gz = flate2::write::GzEncoder::new(Vec::new(), flate2::Compression::default());
         let mut tar = tar::Builder::new(gz);
         tar.append_dir_all(format!("{name}-report"), dir.path())

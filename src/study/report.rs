@@ -9,7 +9,7 @@ use std::fmt::Write as _;
 use std::io::BufRead;
 use std::path::{Path, PathBuf};
 
-use serde::Deserialize;
+use serde::{Deserialize, Serialize};
 
 use super::{RunStatus, RunSummary, StudyRecord, StudyRun};
 use crate::train::{Mechanism, RunDir, RunDirError, TrainConfig};
@@ -38,7 +38,7 @@ fn io_error(path: &Path) -> impl FnOnce(std::io::Error) -> StudyError + '_ {
 }
 
 /// The fields of a `metrics.jsonl` line the report reads.
-#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct MetricsRow {
     pub step: usize,
     pub trajectories: usize,
@@ -252,6 +252,35 @@ impl Report {
             });
         }
         Ok(Report { record, runs })
+    }
+
+    /// Writes what [`Report::load`] reads back into `dir`: study.json, and per run with a step its
+    /// config.toml, metrics.jsonl (the fields the report reads) and summary.json. What a report
+    /// made elsewhere (the service's, of runs that workers trained) brings along, so that
+    /// `fragflow report` regenerates it.
+    pub fn write_data(&self, dir: &Path) -> Result<(), StudyError> {
+        self.record
+            .write(dir)
+            .map_err(io_error(&dir.join(StudyRecord::FILE)))?;
+        for data in &self.runs {
+            let run_dir = dir.join(&data.run.name);
+            std::fs::create_dir_all(&run_dir).map_err(io_error(&run_dir))?;
+            let config = run_dir.join(RunDir::CONFIG);
+            std::fs::write(&config, data.config.to_toml()).map_err(io_error(&config))?;
+            let mut lines = String::new();
+            for row in &data.metrics {
+                let line = serde_json::to_string(row).map_err(|e| StudyError::Invalid {
+                    path: run_dir.join(RunDir::METRICS),
+                    message: e.to_string(),
+                })?;
+                lines.push_str(&line);
+                lines.push('\n');
+            }
+            let metrics = run_dir.join(RunDir::METRICS);
+            std::fs::write(&metrics, lines).map_err(io_error(&metrics))?;
+            data.summary.write(&run_dir).map_err(io_error(&run_dir))?;
+        }
+        Ok(())
     }
 
     /// The groups, in the study's order.
