@@ -296,3 +296,61 @@ async fn a_fleet_finishes_everything_when_workers_die() {
     }
     assert!(server.terminate());
 }
+
+/// `fragflow study --submit URL` queues a study in the service (on PostgreSQL, its own worker
+/// executes it), follows it to the end and brings its data into --out, where `fragflow report`
+/// reports it as a study run here.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_study_submitted_to_the_service_reports_like_one_run_here() {
+    let Some(proxy) = common::proxy_dir() else {
+        return;
+    };
+    let Some(db) = fragflow::storage::temp_postgres::fresh_database_for_tests() else {
+        return;
+    };
+    let dir = tempfile::tempdir().unwrap();
+    let server = Server::spawn({
+        let mut command = Server::command_on(dir.path(), "127.0.0.1:0", db.as_ref());
+        command.arg("--proxy").arg(&proxy);
+        command
+    });
+    let config = dir.path().join("two.toml");
+    std::fs::write(
+        &config,
+        "name = \"two\"\nseeds = [0, 1]\n[base]\nsteps = 3\nbatch_size = 4\nmax_frags = 3\n\
+         [[methods]]\nname = \"tb\"\nalgo = \"tb\"\n",
+    )
+    .unwrap();
+    let out = dir.path().join("two");
+    let submitted = tokio::task::spawn_blocking({
+        let (config, out, base) = (config.clone(), out.clone(), server.base.clone());
+        move || {
+            Command::new(env!("CARGO_BIN_EXE_fragflow"))
+                .args(["study", "--submit", &base, "--config"])
+                .arg(&config)
+                .arg("--out")
+                .arg(&out)
+                .output()
+                .unwrap()
+        }
+    })
+    .await
+    .unwrap();
+    let stderr = String::from_utf8_lossy(&submitted.stderr);
+    assert!(submitted.status.success(), "{stderr}");
+    assert!(stderr.contains("fragflow report"), "{stderr}");
+    let report = Command::new(env!("CARGO_BIN_EXE_fragflow"))
+        .arg("report")
+        .arg(&out)
+        .output()
+        .unwrap();
+    assert!(report.status.success(), "{report:?}");
+    let table = String::from_utf8(report.stdout).unwrap();
+    assert!(table.contains("| tb | 2 |"), "{table}");
+    for seed in 0..2 {
+        let metrics = std::fs::read_to_string(out.join(format!("tb-seed{seed}/metrics.jsonl")));
+        assert_eq!(metrics.unwrap().lines().count(), 3);
+    }
+    assert!(out.join("report.md").is_file() && out.join("median_reward.png").is_file());
+    assert!(server.terminate());
+}

@@ -228,3 +228,101 @@ fn committed_reports_regenerate_from_their_summaries() {
         );
     }
 }
+
+const TWO_RUNS: &str = r#"
+name = "two"
+seeds = [0]
+checkpoint_every = 2
+
+[base]
+steps = 3
+batch_size = 4
+max_frags = 3
+
+[[methods]]
+name = "tb"
+algo = "tb"
+
+[[methods]]
+name = "pcl"
+algo = "pcl"
+alpha = 1.0
+"#;
+
+/// `--slurm --dry-run` writes the array script (one task per run, requeued when preempted) and
+/// study.json; the script itself, run by bash as Slurm would run it, once per task and both at
+/// once, trains each task's run; `fragflow report` then reports both.
+#[test]
+fn a_slurm_array_script_trains_one_run_per_task() {
+    let Some(proxy) = common::proxy_dir() else {
+        return;
+    };
+    let tmp = tempfile::tempdir().unwrap();
+    let config = tmp.path().join("two.toml");
+    std::fs::write(&config, TWO_RUNS).unwrap();
+    let out = tmp.path().join("study");
+    let dry = Command::new(env!("CARGO_BIN_EXE_fragflow"))
+        .args(["study", "--slurm", "--dry-run", "--config"])
+        .arg(&config)
+        .arg("--out")
+        .arg(&out)
+        .arg("--proxy")
+        .arg(&proxy)
+        .output()
+        .unwrap();
+    assert!(dry.status.success(), "{dry:?}");
+    let printed = String::from_utf8(dry.stdout).unwrap();
+    assert_eq!(printed, read(out.join("study.sbatch")));
+    for line in [
+        "#SBATCH --array=0-1",
+        "#SBATCH --requeue",
+        "#SBATCH --cpus-per-task=1",
+    ] {
+        assert!(printed.lines().any(|l| l == line), "{line}\n{printed}");
+    }
+    assert!(
+        printed.contains("--task \"$SLURM_ARRAY_TASK_ID\""),
+        "{printed}"
+    );
+    let record: serde_json::Value = serde_json::from_str(&read(out.join("study.json"))).unwrap();
+    assert_eq!(record["runs"][0]["status"], "pending");
+    assert_eq!(record["runs"][1]["name"], "pcl-seed0");
+
+    let tasks: Vec<_> = (0..2)
+        .map(|task| {
+            Command::new("bash")
+                .arg(out.join("study.sbatch"))
+                .env("SLURM_ARRAY_TASK_ID", task.to_string())
+                .stdout(Stdio::null())
+                .stderr(Stdio::piped())
+                .spawn()
+                .unwrap()
+        })
+        .collect();
+    for task in tasks {
+        let done = task.wait_with_output().unwrap();
+        assert!(
+            done.status.success(),
+            "{}",
+            String::from_utf8_lossy(&done.stderr)
+        );
+    }
+    let record: serde_json::Value = serde_json::from_str(&read(out.join("study.json"))).unwrap();
+    for run in 0..2 {
+        assert_eq!(record["runs"][run]["status"], "finished", "{record}");
+    }
+    for dir in ["tb-seed0", "pcl-seed0"] {
+        assert_eq!(steps(&read(out.join(dir).join("metrics.jsonl"))), [1, 2, 3]);
+    }
+    let report = Command::new(env!("CARGO_BIN_EXE_fragflow"))
+        .arg("report")
+        .arg(&out)
+        .output()
+        .unwrap();
+    assert!(report.status.success(), "{report:?}");
+    let table = String::from_utf8(report.stdout).unwrap();
+    assert!(
+        table.contains("| tb |") && table.contains("| pcl |"),
+        "{table}"
+    );
+}

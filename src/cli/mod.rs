@@ -23,6 +23,8 @@ mod score;
 mod serve;
 mod stop;
 mod study;
+mod study_slurm;
+mod study_submit;
 mod train;
 mod worker;
 

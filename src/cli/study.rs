@@ -4,6 +4,10 @@
 //! checkpoints. A stopped study (Ctrl-C, SIGTERM, or its process killed: the children get SIGTERM
 //! from the kernel when it dies) lets each child finish its iteration and checkpoint it, so no
 //! finished iteration is redone.
+//!
+//! Elsewhere: `--submit URL` queues the runs in a service for its workers (study_submit.rs);
+//! `--slurm` writes (and submits) a Slurm array whose task K runs `--task K`, this command for one
+//! run of the study (study_slurm.rs).
 
 use std::collections::VecDeque;
 use std::os::unix::process::CommandExt;
@@ -33,6 +37,23 @@ pub struct Args {
     /// The study directory (default runs/studies/<name>).
     #[arg(long)]
     out: Option<PathBuf>,
+    /// Queue the runs in the service at this URL (`fragflow serve`; its workers execute them),
+    /// follow them, then bring their data and report into --out.
+    #[arg(long, value_name = "URL", conflicts_with_all = ["jobs", "slurm", "task"])]
+    submit: Option<String>,
+    /// The service's bearer token, for --submit.
+    #[arg(long, env = "FRAGFLOW_TOKEN", hide_env_values = true)]
+    token: Option<String>,
+    /// Run the study as a Slurm job array (one task per run, requeued when preempted): writes
+    /// <out>/study.sbatch and submits it with sbatch.
+    #[arg(long, conflicts_with_all = ["task"])]
+    slurm: bool,
+    /// With --slurm: print the script (and write it) without submitting it.
+    #[arg(long, requires = "slurm")]
+    dry_run: bool,
+    /// Run only the study's run number K (from 0), as a --slurm array task does.
+    #[arg(long, value_name = "K")]
+    task: Option<usize>,
     #[command(flatten)]
     proxy: ProxyArgs,
 }
@@ -63,14 +84,28 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         .out
         .clone()
         .unwrap_or_else(|| PathBuf::from("runs/studies").join(&study.name));
+    if let Some(url) = &args.submit {
+        return super::study_submit::submit(url, args.token.clone(), &text, &out);
+    }
+    if let Some(task) = args.task {
+        anyhow::ensure!(
+            task < study.runs.len(),
+            "--task {task}: the study has runs 0 to {}",
+            study.runs.len() - 1
+        );
+    }
     std::fs::create_dir_all(&out).with_context(|| format!("creating {}", out.display()))?;
-    // Two study processes on one directory would train the same runs twice.
-    let _lock = lock_file(&out.join("study.lock"), || {
-        format!(
-            "another fragflow study is running in {}; wait for it or stop it first",
-            out.display()
-        )
-    })?;
+    // Two study processes on one directory would train the same runs twice; the tasks of a Slurm
+    // array each train their own run (`fragflow train` locks its run directory).
+    let _lock = match args.task {
+        None => Some(lock_file(&out.join("study.lock"), || {
+            format!(
+                "another fragflow study is running in {}; wait for it or stop it first",
+                out.display()
+            )
+        })?),
+        Some(_) => None,
+    };
     // Resolve (and if need be download) the proxy once, not in every child.
     args.proxy.device()?;
     let weights = args.proxy.weights()?;
@@ -91,7 +126,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let mut runs = Vec::new();
     for (index, planned) in study.runs.iter().enumerate() {
         let (status, step) = existing_state(&out.join(&planned.name), planned)?;
-        if status != RunStatus::Finished {
+        if status != RunStatus::Finished && args.task.is_none_or(|t| t == index) {
             queue.push_back(Job {
                 index,
                 resume: step > 0,
@@ -117,7 +152,18 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         elapsed_s: 0.0,
     });
     record.runs = runs;
-    record.write(&out).context("writing study.json")?;
+    if args.slurm {
+        return super::study_slurm::submit(
+            &record,
+            &args.config,
+            &out,
+            &weights,
+            args.proxy.device,
+            args.jobs,
+            args.dry_run,
+        );
+    }
+    persist(&record, &out, args.task)?;
 
     let finished = record.runs.len() - queue.len();
     eprintln!(
@@ -240,7 +286,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             if let Some(now) = record.invocations.last_mut() {
                 now.elapsed_s = started.elapsed().as_secs_f64();
             }
-            record.write(&out).context("writing study.json")?;
+            persist(&record, &out, args.task)?;
             last_write = Instant::now();
         }
         if done {
@@ -275,6 +321,25 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         out.display()
     );
     Ok(())
+}
+
+/// Writes study.json: the whole record, or for `--task K` only run K's entry, merged under a lock
+/// into what the array's other tasks wrote.
+fn persist(record: &StudyRecord, out: &Path, task: Option<usize>) -> anyhow::Result<()> {
+    let Some(task) = task else {
+        return record.write(out).context("writing study.json");
+    };
+    let lock = std::fs::File::create(out.join("study.json.lock"))
+        .with_context(|| format!("creating {}", out.join("study.json.lock").display()))?;
+    lock.lock().context("locking study.json")?;
+    let mut on_disk = StudyRecord::read(out)
+        .context("reading study.json")?
+        .unwrap_or_else(|| record.clone());
+    if on_disk.runs.len() != record.runs.len() {
+        on_disk.runs = record.runs.clone();
+    }
+    on_disk.runs[task] = record.runs[task].clone();
+    on_disk.write(out).context("writing study.json")
 }
 
 /// Where a run directory stands: its status and last step. Refuses a directory made with another
