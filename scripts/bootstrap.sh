@@ -19,8 +19,9 @@ cd "$(dirname "$0")/.."
 APT_PACKAGES=(librdkit-dev libboost-dev libboost-serialization-dev g++ pkg-config python3 python3-venv
     libfontconfig1-dev fonts-dejavu-core)
 # What only the tests need (`--tests`, as scripts/test.sh passes): the browser for the dashboard's
-# test, and a PostgreSQL server that the service tests start in a temporary directory.
-TEST_PACKAGES=(chromium chromium-driver postgresql)
+# test, a PostgreSQL server that the service tests start in a temporary directory, and Slurm
+# (slurmctld + slurmd) for the one-node cluster of tests/slurm.rs.
+TEST_PACKAGES=(chromium chromium-driver postgresql slurm-wlm)
 if [[ "${1:-}" == "--tests" ]]; then
     APT_PACKAGES+=("${TEST_PACKAGES[@]}")
 fi

@@ -202,7 +202,9 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let stop = StopFlag::install()?;
     let mut running: Vec<Running> = Vec::new();
     let mut last_write = Instant::now();
-    let mut forwarded = false;
+    // Under Slurm (a --slurm array task) the scheduler signals every process of the task, the
+    // run's own included: one more SIGTERM from here would make it exit without its checkpoint.
+    let mut forwarded = std::env::var_os("SLURM_JOB_ID").is_some();
     loop {
         if stop.is_set() && !forwarded {
             // The children are in their own process groups (a Ctrl-C or a group-wide signal
