@@ -18,6 +18,9 @@ pub enum Target {
     Serve(super::bench_serve::Args),
     /// The dashboard with 50 runs: bytes and time to its first meaningful paint.
     Dashboard(super::bench_dashboard::Args),
+    /// Scaling out: an iteration's database write on SQLite and PostgreSQL, and iterations/s with
+    /// 1 and 2 workers on PostgreSQL (scaling efficiency).
+    Fleet(super::bench_fleet::Args),
     /// Random-rollout states/s and tree → canonical SMILES molecules/s, on one thread and on all.
     Env {
         /// Seconds to spend on each measurement.
@@ -33,6 +36,7 @@ pub fn run(target: Target) -> anyhow::Result<()> {
         Target::Train(args) => super::bench_train::run(args),
         Target::Serve(args) => super::bench_serve::run(args),
         Target::Dashboard(args) => super::bench_dashboard::run(args),
+        Target::Fleet(args) => super::bench_fleet::run(args),
     }
 }
 

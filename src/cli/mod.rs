@@ -3,6 +3,7 @@
 mod assemble;
 mod bench;
 mod bench_dashboard;
+mod bench_fleet;
 mod bench_proxy;
 mod bench_serve;
 mod bench_train;
