@@ -1,7 +1,9 @@
-# fragflow's service in a Debian 12 image, built with the same bootstrap as the README:
-#   docker build -f docker/Dockerfile -t fragflow .   (or: docker compose -f docker/compose.yaml up)
-# It serves on 0.0.0.0:8080, so FRAGFLOW_TOKEN must be set; the database and run directories live on
-# the /data volume, the proxy weights in /data/proxy (downloaded there on first start when absent).
+# fragflow in a Debian 12 image, built with the same bootstrap as the README:
+#   docker build -f docker/Dockerfile -t fragflow .   (the fleet: docker compose -f docker/compose.yaml up)
+# By default it serves on 0.0.0.0:8080 with SQLite on the /data volume, so FRAGFLOW_TOKEN must be
+# set; any other command is a fragflow subcommand (compose.yaml runs `serve --no-execute` and
+# `worker` on PostgreSQL). The proxy weights are downloaded into /data/cache on first start when
+# FRAGFLOW_PROXY names none.
 # Not built on the development machines (they have no Docker engine): kept thin over the tested
 # scripts/bootstrap.sh and `cargo build`.
 FROM rust:1-bookworm AS build
@@ -21,4 +23,5 @@ COPY --from=build /out/fragflow /opt/fragflow/fragflow
 ENV LD_LIBRARY_PATH=/opt/fragflow/lib XDG_CACHE_HOME=/data/cache
 VOLUME /data
 EXPOSE 8080
-ENTRYPOINT ["/opt/fragflow/fragflow", "serve", "--addr", "0.0.0.0:8080", "--db", "/data/fragflow.sqlite", "--data-dir", "/data"]
+ENTRYPOINT ["/opt/fragflow/fragflow"]
+CMD ["serve", "--addr", "0.0.0.0:8080", "--db", "/data/fragflow.sqlite", "--data-dir", "/data"]
