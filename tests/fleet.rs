@@ -339,13 +339,7 @@ async fn a_study_submitted_to_the_service_reports_like_one_run_here() {
     let stderr = String::from_utf8_lossy(&submitted.stderr);
     assert!(submitted.status.success(), "{stderr}");
     assert!(stderr.contains("fragflow report"), "{stderr}");
-    let report = Command::new(env!("CARGO_BIN_EXE_fragflow"))
-        .arg("report")
-        .arg(&out)
-        .output()
-        .unwrap();
-    assert!(report.status.success(), "{report:?}");
-    let table = String::from_utf8(report.stdout).unwrap();
+    let table = common::report(&out, None);
     assert!(table.contains("| tb | 2 |"), "{table}");
     for seed in 0..2 {
         let metrics = std::fs::read_to_string(out.join(format!("tb-seed{seed}/metrics.jsonl")));

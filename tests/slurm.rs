@@ -122,10 +122,6 @@ fn a_study_runs_as_a_slurm_array_and_a_requeued_task_resumes() {
     let train_log = std::fs::read_to_string(pcl.join("train.log")).unwrap();
     assert!(train_log.contains("stopped by a signal"), "{train_log}");
 
-    let report = Command::new(env!("CARGO_BIN_EXE_fragflow"))
-        .arg("report")
-        .arg(&out)
-        .output()
-        .unwrap();
-    assert!(report.status.success(), "{report:?}");
+    let table = common::report(&out, None);
+    assert!(table.contains("| pcl | 1 |"), "{table}");
 }

@@ -158,24 +158,10 @@ fn a_killed_study_continues_where_it_stopped_and_its_report_regenerates() {
     assert!(String::from_utf8_lossy(&third.stderr).contains("2 runs (2 finished)"));
 
     // The report from the full runs, then from the copied summaries alone: the same report.
-    let report = |dir: &Path, to: &Path| {
-        let output = Command::new(env!("CARGO_BIN_EXE_fragflow"))
-            .arg("report")
-            .arg(dir)
-            .arg("--out")
-            .arg(to)
-            .output()
-            .unwrap();
-        assert!(
-            output.status.success(),
-            "{}",
-            String::from_utf8_lossy(&output.stderr)
-        );
-    };
     let (summaries, again) = (tmp.path().join("summaries"), tmp.path().join("again"));
-    report(&out, &summaries);
+    common::report(&out, Some(&summaries));
     assert!(!summaries.join("pcl-seed0/samples.jsonl").exists());
-    report(&summaries, &again);
+    common::report(&summaries, Some(&again));
     let md = read(summaries.join("report.md"));
     assert_eq!(read(again.join("report.md")), md);
     for needle in [
@@ -207,19 +193,7 @@ fn committed_reports_regenerate_from_their_summaries() {
             continue;
         }
         let tmp = tempfile::tempdir().unwrap();
-        let output = Command::new(env!("CARGO_BIN_EXE_fragflow"))
-            .arg("report")
-            .arg(&dir)
-            .arg("--out")
-            .arg(tmp.path())
-            .output()
-            .unwrap();
-        assert!(
-            output.status.success(),
-            "{}: {}",
-            dir.display(),
-            String::from_utf8_lossy(&output.stderr)
-        );
+        common::report(&dir, Some(tmp.path()));
         assert_eq!(
             read(tmp.path().join("report.md")),
             read(dir.join("report.md")),
@@ -314,13 +288,7 @@ fn a_slurm_array_script_trains_one_run_per_task() {
     for dir in ["tb-seed0", "pcl-seed0"] {
         assert_eq!(steps(&read(out.join(dir).join("metrics.jsonl"))), [1, 2, 3]);
     }
-    let report = Command::new(env!("CARGO_BIN_EXE_fragflow"))
-        .arg("report")
-        .arg(&out)
-        .output()
-        .unwrap();
-    assert!(report.status.success(), "{report:?}");
-    let table = String::from_utf8(report.stdout).unwrap();
+    let table = common::report(&out, None);
     assert!(
         table.contains("| tb |") && table.contains("| pcl |"),
         "{table}"

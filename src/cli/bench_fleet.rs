@@ -64,13 +64,19 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     ))?;
     let pg_url = postgres.create_database("write")?;
     let pg = runtime.block_on(write_times(&Database::Postgres(pg_url), &args))?;
-    for (name, t) in [("SQLite (synchronous=FULL)", &sqlite), ("PostgreSQL (fsync on)", &pg)] {
+    for (name, t) in [
+        ("SQLite (synchronous=FULL)", &sqlite),
+        ("PostgreSQL (fsync on)", &pg),
+    ] {
         println!(
             "  {name:28} mean {:6.2} ms   p50 {:6.2} ms   p95 {:6.2} ms",
             t.mean, t.p50, t.p95
         );
     }
-    println!("  PostgreSQL / SQLite (mean): {:.2}x", pg.mean / sqlite.mean);
+    println!(
+        "  PostgreSQL / SQLite (mean): {:.2}x",
+        pg.mean / sqlite.mean
+    );
 
     println!("\ntraining iterations per second with N workers (one run at a time each, 1 thread)");
     let mut rates = Vec::new();

@@ -3,7 +3,7 @@
 use std::path::PathBuf;
 
 use anyhow::Context;
-use fragflow::storage::{Database, Store};
+use fragflow::storage::Store;
 use fragflow::study::import::import_study;
 
 #[derive(Debug, clap::Args)]
@@ -11,15 +11,8 @@ pub struct Args {
     /// The study directory (the --out of `fragflow study`, or committed results such as
     /// docs/results/paper-sEH).
     dir: PathBuf,
-    /// The service's database, as `fragflow serve --db`: a SQLite file (created if missing) or a
-    /// PostgreSQL URL.
-    #[arg(
-        long,
-        env = "FRAGFLOW_DB",
-        hide_env_values = true,
-        default_value = "fragflow-data/fragflow.sqlite"
-    )]
-    db: Database,
+    #[command(flatten)]
+    database: super::database::DatabaseArgs,
     /// The service's data directory, as `fragflow serve --data-dir`.
     #[arg(long, default_value = "fragflow-data")]
     data_dir: PathBuf,
@@ -30,15 +23,10 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         .enable_all()
         .build()?;
     runtime.block_on(async {
-        if let Database::Sqlite(path) = &args.db {
-            if let Some(parent) = path.parent() {
-                std::fs::create_dir_all(parent)
-                    .with_context(|| format!("creating {}", parent.display()))?;
-            }
-        }
-        let store = Store::connect(&args.db)
+        let db = &args.database.db;
+        let store = Store::connect(db)
             .await
-            .with_context(|| format!("opening the database {}", args.db))?;
+            .with_context(|| format!("opening the database {db}"))?;
         let runs_dir = args.data_dir.join("runs");
         let ids = import_study(&store, &args.dir, |id| {
             runs_dir.join(id.to_string()).display().to_string()
@@ -49,7 +37,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             "imported {} runs of {} into {} (ids {})",
             ids.len(),
             args.dir.display(),
-            args.db,
+            db,
             ids.iter()
                 .map(i64::to_string)
                 .collect::<Vec<_>>()

@@ -7,6 +7,7 @@ mod bench_fleet;
 mod bench_proxy;
 mod bench_serve;
 mod bench_train;
+mod database;
 mod exact;
 mod fragments;
 mod hypergrid;

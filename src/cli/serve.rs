@@ -6,7 +6,6 @@ use std::path::PathBuf;
 use anyhow::Context;
 use fragflow::models::default_cache_path;
 use fragflow::server::{serve, ServeConfig};
-use fragflow::storage::Database;
 
 use super::proxy::ProxyArgs;
 
@@ -15,15 +14,8 @@ pub struct Args {
     /// Where to listen: IP:PORT or HOST:PORT (e.g. localhost:8080).
     #[arg(long, default_value = "127.0.0.1:8080")]
     addr: String,
-    /// The database: a SQLite file (created if missing) or a PostgreSQL URL
-    /// (postgres://user[:password]@host[:port]/database; the database must exist).
-    #[arg(
-        long,
-        env = "FRAGFLOW_DB",
-        hide_env_values = true,
-        default_value = "fragflow-data/fragflow.sqlite"
-    )]
-    db: Database,
+    #[command(flatten)]
+    database: super::database::DatabaseArgs,
     /// Where run directories (checkpoints) go.
     #[arg(long, default_value = "fragflow-data")]
     data_dir: PathBuf,
@@ -95,7 +87,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let proxy = args.proxy.weights().map_err(|e| format!("{e:#}"));
     let config = ServeConfig {
         addr,
-        db: args.db,
+        db: args.database.db,
         data_dir: args.data_dir,
         max_concurrent_runs: args.max_concurrent_runs,
         max_concurrent_jobs: args.max_concurrent_jobs,

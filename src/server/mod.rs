@@ -361,11 +361,6 @@ pub async fn serve(config: ServeConfig, ready: impl FnOnce(SocketAddr)) -> anyho
     use anyhow::Context;
     std::fs::create_dir_all(&config.data_dir)
         .with_context(|| format!("creating {}", config.data_dir.display()))?;
-    if let Database::Sqlite(path) = &config.db {
-        if let Some(parent) = path.parent() {
-            std::fs::create_dir_all(parent).ok();
-        }
-    }
     let store = Store::connect(&config.db)
         .await
         .with_context(|| format!("opening the database {}", config.db))?;

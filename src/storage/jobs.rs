@@ -5,7 +5,7 @@ use serde_json::Value;
 use sqlx::any::AnyRow;
 use sqlx::{FromRow, Row};
 
-use super::{json_column, Page, Result, StorageError, Store};
+use super::{by_name, json_column, status_column, Page, Result, Store};
 
 /// A job's lifecycle. Stored as its name; a name not listed here is a decoding error.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, utoipa::ToSchema)]
@@ -29,18 +29,13 @@ impl JobStatus {
 
     /// The status stored as `name`; an unknown name is an error.
     pub fn parse(name: &str) -> Result<Self> {
-        [
+        const ALL: [JobStatus; 4] = [
             JobStatus::Queued,
             JobStatus::Running,
             JobStatus::Finished,
             JobStatus::Failed,
-        ]
-        .into_iter()
-        .find(|s| s.as_str() == name)
-        .ok_or_else(|| StorageError::Unknown {
-            what: "job status",
-            value: name.to_owned(),
-        })
+        ];
+        by_name(&ALL, Self::as_str, "job status", name)
     }
 }
 
@@ -93,12 +88,7 @@ impl FromRow<'_, AnyRow> for JobRow {
             id: row.try_get("id")?,
             kind: row.try_get("kind")?,
             input: json_column(row, "input")?,
-            status: JobStatus::parse(row.try_get("status")?).map_err(|e| {
-                sqlx::Error::ColumnDecode {
-                    index: "status".into(),
-                    source: e.into(),
-                }
-            })?,
+            status: status_column(row, JobStatus::parse)?,
             total: row.try_get("total")?,
             done: row.try_get("done")?,
             error: row.try_get("error")?,

@@ -101,23 +101,19 @@ impl Store {
 
     /// Gives a run's lease back (if `owner` still holds it).
     pub async fn release_run(&self, id: i64, owner: &str) -> Result<()> {
-        sqlx::query(
-            "UPDATE runs SET lease_owner = NULL, lease_until = NULL \
-             WHERE id = $1 AND lease_owner = $2",
-        )
-        .bind(id)
-        .bind(owner)
-        .execute(&self.pool)
-        .await?;
-        Ok(())
+        self.release("runs", id, owner).await
     }
 
     /// Gives a job's lease back (if `owner` still holds it).
     pub async fn release_job(&self, id: i64, owner: &str) -> Result<()> {
-        sqlx::query(
-            "UPDATE jobs SET lease_owner = NULL, lease_until = NULL \
-             WHERE id = $1 AND lease_owner = $2",
-        )
+        self.release("jobs", id, owner).await
+    }
+
+    async fn release(&self, table: &str, id: i64, owner: &str) -> Result<()> {
+        sqlx::query(&format!(
+            "UPDATE {table} SET lease_owner = NULL, lease_until = NULL \
+             WHERE id = $1 AND lease_owner = $2"
+        ))
         .bind(id)
         .bind(owner)
         .execute(&self.pool)

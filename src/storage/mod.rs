@@ -38,6 +38,11 @@ pub enum StorageError {
     Migration(#[from] sqlx::migrate::MigrateError),
     #[error("stored JSON: {0}")]
     Json(#[from] serde_json::Error),
+    #[error("creating {path}: {source}")]
+    Directory {
+        path: PathBuf,
+        source: std::io::Error,
+    },
     #[error("stored {what} {value:?} is not one this build knows")]
     Unknown { what: &'static str, value: String },
 }
@@ -189,11 +194,19 @@ impl Store {
         Self::open_sqlite(path, Durability::BulkLoad).await
     }
 
-    /// Connects to `database` (a SQLite file is created if missing; a PostgreSQL database must
-    /// exist) and applies the migrations.
+    /// Connects to `database` (a SQLite file is created if missing, with its directory; a
+    /// PostgreSQL database must exist) and applies the migrations.
     pub async fn connect(database: &Database) -> Result<Self> {
         match database {
-            Database::Sqlite(path) => Self::open(path).await,
+            Database::Sqlite(path) => {
+                if let Some(parent) = path.parent().filter(|p| !p.as_os_str().is_empty()) {
+                    std::fs::create_dir_all(parent).map_err(|e| StorageError::Directory {
+                        path: parent.to_owned(),
+                        source: e,
+                    })?;
+                }
+                Self::open(path).await
+            }
             Database::Postgres(url) => {
                 sqlx::any::install_default_drivers();
                 let options = AnyConnectOptions::from_str(url)?;
@@ -291,6 +304,31 @@ impl Store {
         }
         Ok(())
     }
+}
+
+/// A stored name among `all` (a status), by `name_of`; a name this build does not know is an error,
+/// never taken for another.
+fn by_name<T: Copy>(
+    all: &[T],
+    name_of: fn(T) -> &'static str,
+    what: &'static str,
+    name: &str,
+) -> Result<T> {
+    all.iter()
+        .copied()
+        .find(|&x| name_of(x) == name)
+        .ok_or_else(|| StorageError::Unknown {
+            what,
+            value: name.to_owned(),
+        })
+}
+
+/// A status column decoded with `parse` (an unknown name is the column's decoding error).
+fn status_column<T>(row: &AnyRow, parse: fn(&str) -> Result<T>) -> sqlx::Result<T> {
+    parse(row.try_get("status")?).map_err(|e| sqlx::Error::ColumnDecode {
+        index: "status".into(),
+        source: e.into(),
+    })
 }
 
 /// A JSON text column, decoded.

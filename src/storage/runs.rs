@@ -7,7 +7,7 @@ use sqlx::any::AnyRow;
 use sqlx::{FromRow, Row};
 
 use super::events::insert_status;
-use super::{json_column, Page, Result, StorageError, Store};
+use super::{by_name, json_column, status_column, Page, Result, Store};
 use crate::train::TrainConfig;
 
 /// A run's lifecycle (the `status` events carry the same names). Stored as its name; a name not
@@ -46,13 +46,7 @@ impl RunStatus {
 
     /// The status stored as `name`; an unknown name is an error.
     pub fn parse(name: &str) -> Result<Self> {
-        Self::ALL
-            .into_iter()
-            .find(|s| s.as_str() == name)
-            .ok_or_else(|| StorageError::Unknown {
-                what: "run status",
-                value: name.to_owned(),
-            })
+        by_name(&Self::ALL, Self::as_str, "run status", name)
     }
 
     /// No further events follow this status unless the run is resumed.
@@ -110,12 +104,7 @@ impl FromRow<'_, AnyRow> for RunRow {
             name: row.try_get("name")?,
             tags: json_column(row, "tags")?,
             config: json_column(row, "config")?,
-            status: RunStatus::parse(row.try_get("status")?).map_err(|e| {
-                sqlx::Error::ColumnDecode {
-                    index: "status".into(),
-                    source: e.into(),
-                }
-            })?,
+            status: status_column(row, RunStatus::parse)?,
             step: row.try_get("step")?,
             steps: row.try_get("steps")?,
             dir: row.try_get("dir")?,

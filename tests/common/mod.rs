@@ -242,3 +242,20 @@ pub async fn wait_for(mut done: impl AsyncFnMut() -> bool, what: &str) {
         tokio::time::sleep(Duration::from_millis(200)).await;
     }
 }
+
+/// `fragflow report DIR [--out OUT]`, which must succeed: what it prints (the group table).
+pub fn report(dir: &Path, out: Option<&Path>) -> String {
+    let mut command = Command::new(env!("CARGO_BIN_EXE_fragflow"));
+    command.arg("report").arg(dir);
+    if let Some(out) = out {
+        command.arg("--out").arg(out);
+    }
+    let output = command.output().unwrap();
+    assert!(
+        output.status.success(),
+        "fragflow report {}: {}",
+        dir.display(),
+        String::from_utf8_lossy(&output.stderr)
+    );
+    String::from_utf8(output.stdout).unwrap()
+}
