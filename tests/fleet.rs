@@ -109,9 +109,17 @@ async fn a_fleet_finishes_everything_when_workers_die() {
     };
     let dir = tempfile::tempdir().unwrap();
     let data = dir.path().join("data");
+    // The API server has no proxy weights (and could not download them): only the workers
+    // need them.
     let server = Server::spawn({
         let mut command = Server::command_on(dir.path(), "127.0.0.1:0", db.as_ref());
-        command.arg("--no-execute").arg("--proxy").arg(&proxy);
+        command
+            .arg("--no-execute")
+            .env("XDG_CACHE_HOME", dir.path().join("cache"))
+            .env(
+                "FRAGFLOW_PROXY_URL",
+                "http://127.0.0.1:1/best_params.pkl.gz",
+            );
         command
     });
     let client = reqwest::Client::new();

@@ -102,7 +102,7 @@ pub async fn create(
             }
         }
     }
-    s.proxy.path()?;
+    s.can_execute()?;
     let job = s.store.create_job(&req.into()).await?;
     s.execution.launch_job(job.clone());
     let location = format!("/api/jobs/{}", job.id);

@@ -248,6 +248,17 @@ pub fn router(state: AppState) -> Router {
         .with_state(state)
 }
 
+impl AppState {
+    /// Whether queued work can execute: with this process executing, its proxy weights must be
+    /// installed (503 with the fix otherwise); with `--no-execute` the workers bring their own.
+    fn can_execute(&self) -> Result<(), ApiError> {
+        if self.config.execute {
+            self.proxy.path()?;
+        }
+        Ok(())
+    }
+}
+
 /// The token of an `Authorization` header: the `Bearer` scheme, in any case (RFC 9110 §11.1).
 fn bearer(value: &str) -> Option<&str> {
     let (scheme, token) = value.trim().split_once(' ')?;

@@ -143,7 +143,7 @@ pub async fn create(
 ) -> Result<Response, ApiError> {
     let config = req.config(s.config.threads)?;
     let (name, tags) = req.labels()?;
-    s.proxy.path()?;
+    s.can_execute()?;
     let unfinished = s.execution.unfinished_runs().await?;
     if unfinished >= s.config.max_queued_runs {
         return Err(ApiError::too_many_requests(
@@ -314,7 +314,7 @@ pub async fn resume(
             run.step
         )));
     }
-    s.proxy.path()?;
+    s.can_execute()?;
     s.store.set_run_steps(id, steps as i64).await?;
     s.store.set_stop_requested(id, false).await?;
     s.store.set_run_status(id, RunStatus::Queued, None).await?;

@@ -97,7 +97,7 @@ pub async fn create(
     JsonBody(req): JsonBody<StudyRequest>,
 ) -> Result<Response, ApiError> {
     let (study, spec) = req.study()?;
-    s.proxy.path()?;
+    s.can_execute()?;
     let unfinished = s.execution.unfinished_runs().await?;
     if unfinished + study.runs.len() > s.config.max_queued_runs {
         return Err(ApiError::too_many_requests(

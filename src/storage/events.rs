@@ -83,6 +83,9 @@ pub enum MoleculeOrder {
     Reward,
 }
 
+// The statements that bind an optional real (`Option<f64>`) are not kept prepared
+// (`persistent(false)`): sqlx 0.8's Any driver sends a missing f64 to PostgreSQL as a float4 NULL,
+// and a statement prepared that way then refuses a present f64 ("incorrect binary data format").
 const MOLECULE_FILTER: &str = "run_id = $1 AND ($2 IS NULL OR reward >= $2) \
      AND ($3 IS NULL OR step >= $3) AND ($4 IS NULL OR step <= $4)";
 
@@ -112,6 +115,7 @@ impl Store {
                     .bind(m.proxy_raw)
                     .bind(m.num_frags)
                     .bind(m.tree.to_string())
+                    .persistent(false)
                     .execute(&mut *tx)
                     .await?;
                 insert_event(
@@ -200,6 +204,7 @@ impl Store {
             .bind(filter.step_to)
             .bind(limit)
             .bind(offset)
+            .persistent(false)
             .fetch_all(&self.pool)
             .await?)
     }
@@ -213,6 +218,7 @@ impl Store {
         .bind(filter.min_reward)
         .bind(filter.step_from)
         .bind(filter.step_to)
+        .persistent(false)
         .fetch_one(&self.pool)
         .await?
         .get(0))
@@ -235,6 +241,7 @@ impl Store {
         Ok(sqlx::query_as("SELECT threshold, smiles, reward, step FROM modes WHERE run_id = $1 AND ($2 IS NULL OR threshold = $2) ORDER BY threshold, reward DESC, smiles")
             .bind(run)
             .bind(threshold)
+            .persistent(false)
             .fetch_all(&self.pool)
             .await?)
     }

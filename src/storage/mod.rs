@@ -620,4 +620,54 @@ mod tests {
         assert!(store.delete_run(runs[0].id).await.unwrap());
         assert!(store.summary(runs[0].id).await.unwrap().is_none());
     }
+
+    on_each_store!(missing_and_present_reals_bind_in_any_order, reals_on);
+    /// A missing real (NULL) and a present one go through the same statements in any order: a
+    /// molecule without a proxy value, then one with; listings without a reward bound, then with.
+    async fn reals_on(store: Store) {
+        let run = store
+            .create_run(None, &[], &TrainConfig::default(), 9, |id| {
+                format!("runs/{id}")
+            })
+            .await
+            .unwrap();
+        for step in 1..=6 {
+            let molecule = MoleculeRow {
+                step,
+                seq: 0,
+                smiles: "CC".into(),
+                reward: 0.5,
+                proxy_raw: (step % 2 == 0).then_some(4.0),
+                num_frags: 1,
+                tree: serde_json::json!({"frags": [1], "edges": []}),
+            };
+            let it = IterationRecord {
+                step,
+                metrics: serde_json::json!({ "step": step }),
+                molecules: vec![molecule],
+                modes: vec![NewMode {
+                    step: step as usize,
+                    threshold: 0.4,
+                    smiles: format!("C{step}"),
+                    reward: 0.5,
+                }],
+            };
+            store.insert_iteration(run.id, &it).await.unwrap();
+        }
+        for k in 0..6 {
+            let filter = MoleculeFilter {
+                min_reward: (k % 2 == 1).then_some(0.1),
+                ..MoleculeFilter::default()
+            };
+            let listed = store
+                .molecules(run.id, filter, MoleculeOrder::Step, 10, 0)
+                .await
+                .unwrap();
+            let raw: Vec<Option<f64>> = listed.iter().map(|m| m.proxy_raw).collect();
+            assert_eq!(raw, [None, Some(4.0), None, Some(4.0), None, Some(4.0)]);
+            assert_eq!(store.count_molecules(run.id, filter).await.unwrap(), 6);
+            let threshold = (k % 2 == 1).then_some(0.4);
+            assert_eq!(store.modes(run.id, threshold).await.unwrap().len(), 6);
+        }
+    }
 }
