@@ -380,7 +380,8 @@ function drawRunsTable() {
       el('td', {}, String(r.id)),
       el('td', {}, r.name || '', ...r.tags.map(t => el('span', {class: 'tag'}, t))),
       el('td', {}, method(r)),
-      el('td', {class: 'status'}, r.status),
+      // On a fleet (PostgreSQL), the worker that holds the run: host:pid:tag.
+      el('td', {class: 'status'}, r.status, r.worker ? el('span', {class: 'worker'}, r.worker) : ''),
       el('td', {}, `${r.step}/${r.steps}`),
       el('td', {}, l ? fmt(l.reward_median) : ''),
       el('td', {}, l && l.modes !== null ? String(l.modes) : ''),
@@ -435,6 +436,9 @@ async function refreshHealth() {
   try { h = await getJson('/api/health'); } catch { return; }
   const missing = h.proxy.status === 'missing';
   $('proxy-banner').hidden = !missing;
+  $('proxy-effect').textContent = h.executes
+    ? 'runs and scoring are off until they are installed.'
+    : "this server only queues runs and jobs (--no-execute), and its workers score with their own weights; sampling a run's checkpoint here is off until they are installed.";
   $('proxy-reason').textContent = missing ? `(${h.proxy.reason})` : '';
 }
 

@@ -123,6 +123,12 @@ async fn a_fleet_finishes_everything_when_workers_die() {
         command
     });
     let client = reqwest::Client::new();
+    let health = get(&client, &server.url("/api/health")).await;
+    assert_eq!(
+        (&health["executes"], &health["proxy"]["status"]),
+        (&json!(false), &json!("missing")),
+        "{health}"
+    );
     let mut workers: Vec<Worker> = (0..3).map(|_| Worker::start(&db, &data, &proxy)).collect();
 
     let mut runs = Vec::new();

@@ -446,6 +446,7 @@ async fn without_weights_the_service_starts_and_an_upload_enables_it() {
     let client = reqwest::Client::new();
     let health = get_json(&client, server.url("/api/health")).await;
     assert_eq!(health["proxy"]["status"], "missing", "{health}");
+    assert_eq!(health["executes"], true, "{health}");
     assert!(health["proxy"]["fix"]
         .as_str()
         .unwrap()

@@ -297,6 +297,9 @@ pub struct Health {
     pub device: String,
     /// The sEH proxy weights: ready, or missing with the reason and the fix.
     pub proxy: ProxyStatus,
+    /// Whether this process executes runs and jobs (false with `serve --no-execute`: the fleet's
+    /// workers do, with their own weights; this process still needs weights to sample).
+    pub executes: bool,
 }
 
 #[utoipa::path(get, path = "/api/health", tag = "service",
@@ -313,6 +316,7 @@ async fn health(
         runs: s.store.count_runs(&Default::default()).await?,
         device: crate::device::device_name(s.config.device),
         proxy: s.proxy.status(),
+        executes: s.config.execute,
     }))
 }
 
