@@ -236,24 +236,23 @@ impl Store {
         .bind(filter.study)
         .fetch_all(&mut *tx)
         .await?;
-        let total = sqlx::query(&format!(
-            "SELECT COUNT(*) FROM runs WHERE {}",
-            self.run_filter()
-        ))
-        .bind(filter.status.map(RunStatus::as_str))
-        .bind(filter.tag.as_deref())
-        .bind(None::<i64>)
-        .bind(None::<i64>)
-        .bind(filter.study)
-        .fetch_one(&mut *tx)
-        .await?
-        .get(0);
+        let total = self.count_with(&mut *tx, filter).await?;
         tx.commit().await?;
         Ok(Page { rows, total })
     }
 
     /// How many runs pass `filter`.
     pub async fn count_runs(&self, filter: &RunFilter) -> Result<i64> {
+        self.count_with(&self.pool, filter).await
+    }
+
+    /// How many runs pass `filter`, read through `executor` (the pool, or a listing's
+    /// transaction).
+    async fn count_with<'e>(
+        &self,
+        executor: impl sqlx::Executor<'e, Database = sqlx::Any>,
+        filter: &RunFilter,
+    ) -> Result<i64> {
         Ok(sqlx::query(&format!(
             "SELECT COUNT(*) FROM runs WHERE {}",
             self.run_filter()
@@ -263,7 +262,7 @@ impl Store {
         .bind(None::<i64>)
         .bind(None::<i64>)
         .bind(filter.study)
-        .fetch_one(&self.pool)
+        .fetch_one(executor)
         .await?
         .get(0))
     }
