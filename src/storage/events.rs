@@ -105,28 +105,32 @@ impl Store {
             == 1;
         if fresh {
             insert_event(&mut tx, run, "metrics", it.step, 0, &it.metrics).await?;
-            for m in &it.molecules {
-                sqlx::query("INSERT INTO molecules (run_id, step, seq, smiles, reward, proxy_raw, num_frags, tree) VALUES ($1, $2, $3, $4, $5, $6, $7, $8) ON CONFLICT DO NOTHING")
-                    .bind(run)
-                    .bind(m.step)
-                    .bind(m.seq)
-                    .bind(&m.smiles)
-                    .bind(m.reward)
-                    .bind(m.proxy_raw)
-                    .bind(m.num_frags)
-                    .bind(m.tree.to_string())
-                    .persistent(false)
-                    .execute(&mut *tx)
-                    .await?;
-                insert_event(
-                    &mut tx,
-                    run,
-                    "molecule",
-                    it.step,
-                    m.seq,
-                    &serde_json::to_value(m)?,
-                )
-                .await?;
+            // A batch's molecules, then their events, in as few statements as the parameter
+            // limit allows (a round trip per row dominated the write on PostgreSQL).
+            for chunk in it.molecules.chunks(ROWS_PER_STATEMENT) {
+                let sql = format!(
+                    "INSERT INTO molecules (run_id, step, seq, smiles, reward, proxy_raw, \
+                     num_frags, tree) VALUES {} ON CONFLICT DO NOTHING",
+                    placeholders(chunk.len(), 8)
+                );
+                let mut insert = sqlx::query(&sql);
+                for m in chunk {
+                    insert = insert
+                        .bind(run)
+                        .bind(m.step)
+                        .bind(m.seq)
+                        .bind(&m.smiles)
+                        .bind(m.reward)
+                        .bind(m.proxy_raw)
+                        .bind(m.num_frags)
+                        .bind(m.tree.to_string());
+                }
+                insert.persistent(false).execute(&mut *tx).await?;
+                let events = chunk
+                    .iter()
+                    .map(|m| Ok((m.seq, serde_json::to_value(m)?)))
+                    .collect::<Result<Vec<_>>>()?;
+                insert_events(&mut tx, run, "molecule", it.step, &events).await?;
             }
             for (k, mode) in it.modes.iter().enumerate() {
                 sqlx::query("INSERT INTO modes (run_id, threshold, smiles, reward, step) VALUES ($1, $2, $3, $4, $5) ON CONFLICT DO NOTHING")
@@ -376,6 +380,49 @@ impl Store {
             .map(|r| Ok(serde_json::from_str(r.get::<&str, _>(0))?))
             .collect()
     }
+}
+
+/// Rows per multi-row INSERT: 8 parameters each stays far below SQLite's 32,766 and
+/// PostgreSQL's 65,535.
+const ROWS_PER_STATEMENT: usize = 256;
+
+/// `($1, ..., $cols), ($cols+1, ...), ...`: the VALUES of a `rows`-row insert.
+fn placeholders(rows: usize, cols: usize) -> String {
+    (0..rows)
+        .map(|r| {
+            let row: Vec<String> = (1..=cols).map(|c| format!("${}", r * cols + c)).collect();
+            format!("({})", row.join(", "))
+        })
+        .collect::<Vec<_>>()
+        .join(", ")
+}
+
+/// Events of one kind and step, (seq, data) each, in one statement, ids in the given order.
+async fn insert_events(
+    tx: &mut sqlx::Transaction<'_, sqlx::Any>,
+    run: i64,
+    kind: &str,
+    step: i64,
+    events: &[(i64, Value)],
+) -> Result<()> {
+    if events.is_empty() {
+        return Ok(());
+    }
+    let sql = format!(
+        "INSERT INTO events (run_id, kind, step, seq, data) VALUES {} ON CONFLICT DO NOTHING",
+        placeholders(events.len(), 5)
+    );
+    let mut insert = sqlx::query(&sql);
+    for (seq, data) in events {
+        insert = insert
+            .bind(run)
+            .bind(kind)
+            .bind(step)
+            .bind(*seq)
+            .bind(data.to_string());
+    }
+    insert.execute(&mut **tx).await?;
+    Ok(())
 }
 
 pub(super) async fn insert_event(
