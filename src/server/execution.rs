@@ -54,6 +54,17 @@ impl Execution {
         }
     }
 
+    /// Whether a thread holds the run: this process's, or on the fleet a live lease's.
+    pub async fn holds(&self, run: i64) -> Result<bool> {
+        match self {
+            Execution::Local(executor) => Ok(executor.is_active(run)),
+            Execution::Fleet { store, local } => {
+                Ok(local.as_ref().is_some_and(|w| w.executor().is_active(run))
+                    || store.run_is_leased(run).await?)
+            }
+        }
+    }
+
     /// Whether the run is queued or running.
     pub fn is_active(&self, run: &RunRow) -> bool {
         match self {

@@ -330,14 +330,7 @@ async fn openapi(ApiQuery(_no_query): ApiQuery<NoQuery>) -> Json<utoipa::openapi
 /// proxy weights nothing can run; they wait, and this runs again when weights are installed.
 async fn continue_unfinished(s: &AppState) -> Result<(), ApiError> {
     for (id, dir) in s.store.runs_to_delete().await? {
-        let held = match &s.execution {
-            Execution::Local(executor) => executor.is_active(id),
-            Execution::Fleet { store, local } => {
-                local.as_ref().is_some_and(|w| w.executor().is_active(id))
-                    || store.run_is_leased(id).await?
-            }
-        };
-        if !held {
+        if !s.execution.holds(id).await? {
             tracing::info!("deleting run {id}, as asked before the last stop");
             executor::delete_run(&s.store, id, &dir)
                 .await
@@ -429,9 +422,7 @@ pub async fn serve(config: ServeConfig, ready: impl FnOnce(SocketAddr)) -> anyho
         },
         (None, None) => unreachable!("--no-execute is refused on SQLite above"),
     };
-    if shared {
-        forward_notifications(&store, events.clone()).await?;
-    }
+    forward_notifications(&store, events.clone()).await?;
     let listener = tokio::net::TcpListener::bind(config.addr)
         .await
         .with_context(|| format!("binding {}", config.addr))?;
@@ -476,7 +467,8 @@ pub async fn serve(config: ServeConfig, ready: impl FnOnce(SocketAddr)) -> anyho
 }
 
 /// Wakes this process's streams when any process writes events (PostgreSQL's NOTIFY, sent in the
-/// writing transaction); the streams also poll, so a lost notification only delays them.
+/// writing transaction; nothing to do on SQLite); the streams also poll, so a lost notification
+/// only delays them.
 async fn forward_notifications(
     store: &Store,
     events: broadcast::Sender<i64>,

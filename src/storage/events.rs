@@ -144,8 +144,6 @@ impl Store {
                 let data = serde_json::to_value(mode)?;
                 insert_event(&mut tx, run, "mode", it.step, k as i64, &data).await?;
             }
-        }
-        if fresh {
             self.notify_events(&mut tx, run).await?;
         }
         sqlx::query(&format!(
@@ -433,18 +431,7 @@ pub(super) async fn insert_event(
     seq: i64,
     data: &Value,
 ) -> Result<()> {
-    sqlx::query(
-        "INSERT INTO events (run_id, kind, step, seq, data) VALUES ($1, $2, $3, $4, $5) \
-         ON CONFLICT DO NOTHING",
-    )
-    .bind(run)
-    .bind(kind)
-    .bind(step)
-    .bind(seq)
-    .bind(data.to_string())
-    .execute(&mut **tx)
-    .await?;
-    Ok(())
+    insert_events(tx, run, kind, step, &[(seq, data.clone())]).await
 }
 
 /// Status events are never deduplicated: seq is one more than the run's status events so far.
