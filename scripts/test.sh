@@ -13,5 +13,5 @@ cargo test --locked "$@"
 # The service tests again on PostgreSQL (a throwaway server in a temporary directory; the store's
 # unit tests above ran on both engines already).
 FRAGFLOW_TEST_DB=postgres cargo test --locked --test server --test server_api --test compare "$@"
-cargo build --locked
+cargo build --locked --profile test
 scripts/schemathesis.sh target/debug/fragflow
