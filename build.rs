@@ -14,6 +14,7 @@ fn main() {
     check_web_libraries();
     link_rdkit();
     link_libtorch();
+    link_mujoco();
     embed_commit();
 }
 
@@ -115,6 +116,17 @@ fn link_libtorch() {
     let cuda_installed = site_packages.is_some_and(|site| site.join("nvidia/cublas").is_dir());
     if cuda_installed && lib.join("libtorch_cuda.so").is_file() {
         println!("cargo:rustc-link-arg=-Wl,--no-as-needed,-ltorch_cuda,--as-needed");
+    }
+}
+
+/// crates/dmc links MuJoCo's library from the wheel in the user's cache; like torch-sys it can pass
+/// the rpath only to its own targets, so this package's binaries get it here.
+fn link_mujoco() {
+    if let Some(dir) = std::env::var_os("DEP_MUJOCO_LIB_DIR") {
+        println!(
+            "cargo:rustc-link-arg=-Wl,-rpath,{}",
+            PathBuf::from(dir).display()
+        );
     }
 }
 

@@ -13,6 +13,7 @@
 #   the user's cache and linked into the checkout as .libtorch (read by .cargo/config.toml). With a
 #   GPU (nvidia-smi present) the full CUDA wheel is installed; otherwise only the CPU part and the two
 #   CUDA runtime libraries that libtorch_cpu.so itself links against (1.2 GB instead of 4.7 GB).
+#   MuJoCo 4.0.1 and dm_control 1.0.52's task files, from the same registry, linked as .mujoco.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
@@ -79,6 +80,25 @@ fi
 torch_dir="$(site_packages)/torch"
 if [[ "$(readlink .libtorch 2>/dev/null)" != "$torch_dir" ]]; then
     ln -sfn "$torch_dir" .libtorch
+fi
+
+# MuJoCo 4.0.1 and dm_control 1.0.52 (continuous control): the build compiles against the mujoco
+# wheel's headers and links its libmujoco.so.4.0.1, and the tasks load dm_control's MJCF files. Only
+# the wheels' files are needed (nothing imports them from Python), so they go without their
+# dependencies into a folder of the user's cache, linked into the checkout as .mujoco.
+MUJOCO_VERSION=4.0.1
+DM_CONTROL_VERSION=1.0.52
+MUJOCO_SITE="${XDG_CACHE_HOME:-$HOME/.cache}/fragflow/mujoco-$MUJOCO_VERSION-dm_control-$DM_CONTROL_VERSION"
+if [[ ! -f "$MUJOCO_SITE/mujoco/libmujoco.so.$MUJOCO_VERSION" || ! -f "$MUJOCO_SITE/dm_control/suite/cartpole.xml" ]]; then
+    echo "bootstrap: installing MuJoCo $MUJOCO_VERSION and dm_control $DM_CONTROL_VERSION's task files into $MUJOCO_SITE" >&2
+    rm -rf "$MUJOCO_SITE.partial"
+    "$TORCH_VENV/bin/pip" install -q --no-deps --target "$MUJOCO_SITE.partial" \
+        "mujoco==$MUJOCO_VERSION" "mujoco-core==$MUJOCO_VERSION" "dm-control==$DM_CONTROL_VERSION"
+    rm -rf "$MUJOCO_SITE"
+    mv "$MUJOCO_SITE.partial" "$MUJOCO_SITE"
+fi
+if [[ "$(readlink .mujoco 2>/dev/null)" != "$MUJOCO_SITE" ]]; then
+    ln -sfn "$MUJOCO_SITE" .mujoco
 fi
 
 # The dashboard's libraries: npm records what it installed in node_modules/.package-lock.json.

@@ -7,6 +7,7 @@ mod bench_fleet;
 mod bench_proxy;
 mod bench_serve;
 mod bench_train;
+mod control;
 mod database;
 mod exact;
 mod fragments;
@@ -81,6 +82,9 @@ enum Command {
     Hypergrid(hypergrid::Args),
     /// Re-derive the fragment atom and bond tables with RDKit (data/fragments).
     Fragments(fragments::Args),
+    /// Continuous control (SAC on DeepMind Control tasks with MuJoCo): the tasks' parity check.
+    #[command(subcommand)]
+    Control(control::Command),
     /// The sEH proxy weights: install a copy into the cache (for machines without the download).
     #[command(subcommand)]
     Proxy(proxy_install::Command),
@@ -104,6 +108,7 @@ impl Cli {
             Command::Exact(args) => exact::run(args),
             Command::Hypergrid(args) => hypergrid::run(args),
             Command::Fragments(args) => fragments::run(args),
+            Command::Control(command) => control::run(command),
             Command::Proxy(command) => proxy_install::run(command),
         }
     }
