@@ -4,6 +4,7 @@
 //! See ARCHITECTURE.md for a map of the modules.
 
 pub mod chem;
+pub mod control;
 pub mod device;
 pub mod env;
 pub mod models;

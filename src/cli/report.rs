@@ -3,8 +3,9 @@
 use std::path::{Path, PathBuf};
 
 use anyhow::Context;
+use fragflow::study::control_report::ControlReport;
 use fragflow::study::figures::write_report;
-use fragflow::study::{Report, RunSummary, StudyRecord};
+use fragflow::study::{Report, RunSummary, StudyKind, StudyRecord};
 use fragflow::train::RunDir;
 
 #[derive(Debug, clap::Args)]
@@ -19,6 +20,11 @@ pub struct Args {
 }
 
 pub fn run(args: Args) -> anyhow::Result<()> {
+    let record = StudyRecord::read(&args.dir)
+        .with_context(|| format!("reading {}", args.dir.join(StudyRecord::FILE).display()))?;
+    if record.is_some_and(|r| r.kind == StudyKind::Control) {
+        return control(args);
+    }
     let report = Report::load(&args.dir)
         .with_context(|| format!("reading the study in {}", args.dir.display()))?;
     let out = args.out.clone().unwrap_or_else(|| args.dir.clone());
@@ -34,12 +40,42 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     Ok(())
 }
 
+/// A control study's report: its runs' config.toml and metrics.jsonl are all it needs (and all
+/// that another --out receives, beside study.json).
+fn control(args: Args) -> anyhow::Result<()> {
+    let report = ControlReport::load(&args.dir)
+        .with_context(|| format!("reading the study in {}", args.dir.display()))?;
+    let out = args.out.clone().unwrap_or_else(|| args.dir.clone());
+    std::fs::create_dir_all(&out).with_context(|| format!("creating {}", out.display()))?;
+    if out != args.dir {
+        copy(args.dir.join(StudyRecord::FILE), out.join(StudyRecord::FILE))?;
+        for data in &report.runs {
+            let (from, to) = (args.dir.join(&data.run.name), out.join(&data.run.name));
+            std::fs::create_dir_all(&to).with_context(|| format!("creating {}", to.display()))?;
+            for file in ["config.toml", "metrics.jsonl"] {
+                copy(from.join(file), to.join(file))?;
+            }
+        }
+    }
+    let figures = report
+        .write(&out)
+        .with_context(|| format!("writing the report into {}", out.display()))?;
+    println!("{}", report.final_table());
+    eprintln!(
+        "wrote {} and {} figures",
+        out.join("report.md").display(),
+        figures.len()
+    );
+    Ok(())
+}
+
+fn copy(from: PathBuf, to: PathBuf) -> anyhow::Result<u64> {
+    std::fs::copy(&from, &to)
+        .with_context(|| format!("copying {} to {}", from.display(), to.display()))
+}
+
 /// Copies what regenerates the report into `out`: study.json and, per run, its small files.
 fn copy_summaries(dir: &Path, out: &Path, report: &Report) -> anyhow::Result<()> {
-    let copy = |from: PathBuf, to: PathBuf| {
-        std::fs::copy(&from, &to)
-            .with_context(|| format!("copying {} to {}", from.display(), to.display()))
-    };
     copy(dir.join(StudyRecord::FILE), out.join(StudyRecord::FILE))?;
     for data in &report.runs {
         let (from, to) = (dir.join(&data.run.name), out.join(&data.run.name));

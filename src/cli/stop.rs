@@ -28,4 +28,9 @@ impl StopFlag {
     pub fn is_set(&self) -> bool {
         self.0.load(Ordering::Relaxed)
     }
+
+    /// The flag itself, for library code that polls it.
+    pub fn flag(&self) -> &AtomicBool {
+        &self.0
+    }
 }

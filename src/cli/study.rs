@@ -1,4 +1,5 @@
-//! `fragflow study`: the runs of a study file as separate `fragflow train` processes, J at a time.
+//! `fragflow study`: the runs of a study file as separate `fragflow train` processes (`fragflow
+//! control train` for a control study), J at a time.
 //!
 //! Re-running the same command continues: finished runs are skipped, stopped ones resume from their
 //! checkpoints. A stopped study (Ctrl-C, SIGTERM, or its process killed: the children get SIGTERM
@@ -16,11 +17,13 @@ use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
 use anyhow::{bail, Context};
+use fragflow::control::ControlConfig;
 use fragflow::device::DeviceChoice;
 use fragflow::study::{
-    compatible, Invocation, PlannedRun, RunStatus, Study, StudyRecord, StudyRun,
+    kind_of, ControlStudy, Invocation, MoleculeStudy, PlannedRun, RunConfig, RunStatus,
+    StudyKind, StudyRecord, StudyRun,
 };
-use fragflow::train::RunDir;
+use fragflow::train::{RunDir, TrainConfig};
 
 use super::lock::lock_file;
 use super::proxy::ProxyArgs;
@@ -73,7 +76,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let started = Instant::now();
     let text = std::fs::read_to_string(&args.config)
         .with_context(|| format!("reading {}", args.config.display()))?;
-    let study = Study::from_toml(&text).with_context(|| format!("in {}", args.config.display()))?;
+    let study = Plan::parse(&text).with_context(|| format!("in {}", args.config.display()))?;
     let jobs = args
         .jobs
         .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
@@ -83,15 +86,19 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let out = args
         .out
         .clone()
-        .unwrap_or_else(|| PathBuf::from("runs/studies").join(&study.name));
+        .unwrap_or_else(|| PathBuf::from("runs/studies").join(study.name()));
     if let Some(url) = &args.submit {
+        anyhow::ensure!(
+            study.kind() == StudyKind::Molecule,
+            "the service runs molecule studies; run a control study here or with --slurm"
+        );
         return super::study_submit::submit(url, args.token.clone(), &text, &out);
     }
     if let Some(task) = args.task {
         anyhow::ensure!(
-            task < study.runs.len(),
+            task < study.len(),
             "--task {task}: the study has runs 0 to {}",
-            study.runs.len() - 1
+            study.len() - 1
         );
     }
     std::fs::create_dir_all(&out).with_context(|| format!("creating {}", out.display()))?;
@@ -106,42 +113,45 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         })?),
         Some(_) => None,
     };
-    // Resolve (and if need be download) the proxy once, not in every child.
+    // Resolve (and if need be download) the proxy once, not in every child; control runs have
+    // none.
     args.proxy.device()?;
-    let weights = args.proxy.weights()?;
+    let weights = match study.kind() {
+        StudyKind::Molecule => Some(args.proxy.weights()?),
+        StudyKind::Control => None,
+    };
 
     let mut record = StudyRecord::read(&out)
         .with_context(|| format!("reading {}", out.join(StudyRecord::FILE).display()))?;
     if let Some(r) = &record {
-        if r.name != study.name {
+        if r.name != study.name() {
             bail!(
                 "{} holds study {:?}, not {:?}; choose another --out",
                 out.display(),
                 r.name,
-                study.name
+                study.name()
             );
         }
     }
     let mut queue = VecDeque::new();
     let mut runs = Vec::new();
-    for (index, planned) in study.runs.iter().enumerate() {
-        let (status, step) = existing_state(&out.join(&planned.name), planned)?;
+    for index in 0..study.len() {
+        let run = study.run(index);
+        let (status, step) = study.existing_state(index, &out)?;
         if status != RunStatus::Finished && args.task.is_none_or(|t| t == index) {
             queue.push_back(Job {
                 index,
                 resume: step > 0,
             });
         }
-        runs.push(StudyRun {
-            name: planned.name.clone(),
-            group: planned.group.clone(),
-            status,
-            step,
-            steps: planned.config.steps,
-        });
+        runs.push(run);
+        let run = runs.last_mut().expect("just pushed");
+        run.status = status;
+        run.step = step;
     }
     let mut record = record.take().unwrap_or_else(|| StudyRecord {
-        name: study.name.clone(),
+        name: study.name().to_owned(),
+        kind: study.kind(),
         invocations: Vec::new(),
         runs: Vec::new(),
     });
@@ -157,7 +167,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             &record,
             &args.config,
             &out,
-            &weights,
+            weights.as_deref(),
             args.proxy.device,
             args.jobs,
             args.dry_run,
@@ -168,7 +178,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let finished = record.runs.len() - queue.len();
     eprintln!(
         "study {}: {} runs ({finished} finished), {jobs} at a time, in {}",
-        study.name,
+        study.name(),
         record.runs.len(),
         out.display()
     );
@@ -219,20 +229,19 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         let mut changed = false;
         while running.len() < jobs && !stop.is_set() {
             let Some(job) = queue.pop_front() else { break };
-            let planned = &study.runs[job.index];
-            let child = spawn(
+            let name = &record.runs[job.index].name;
+            let child = study.spawn(
+                job.index,
                 &out,
-                planned,
                 job.resume,
-                study.checkpoint_every,
-                &weights,
+                weights.as_deref(),
                 args.proxy.device,
             )?;
             say(format!(
                 "{} {} (log: {})",
                 if job.resume { "resuming" } else { "starting" },
-                planned.name,
-                out.join(&planned.name).join("train.log").display()
+                name,
+                out.join(name).join("train.log").display()
             ));
             record.runs[job.index].status = RunStatus::Running;
             changed = true;
@@ -247,12 +256,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             let run = &mut record.runs[r.index];
             if let Some(last) = last_metrics(&out.join(&run.name)) {
                 run.step = last["step"].as_u64().map_or(run.step, |s| s as usize);
-                bars[r.index].set_message(format!(
-                    "median reward {:.3}  modes ≥0.875 {}  ≥0.9375 {}",
-                    last["reward_median"].as_f64().unwrap_or(0.0),
-                    last["modes_0875"],
-                    last["modes"]
-                ));
+                bars[r.index].set_message(study.progress(&last));
             }
             bars[r.index].set_position(run.step as u64);
             match r
@@ -319,7 +323,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     }
     eprintln!(
         "study {} finished; write its report with: fragflow report {}",
-        study.name,
+        study.name(),
         out.display()
     );
     Ok(())
@@ -344,79 +348,217 @@ fn persist(record: &StudyRecord, out: &Path, task: Option<usize>) -> anyhow::Res
     on_disk.write(out).context("writing study.json")
 }
 
-/// Where a run directory stands: its status and last step. Refuses a directory made with another
-/// configuration, which the study would otherwise silently mix in.
-fn existing_state(dir: &Path, planned: &PlannedRun) -> anyhow::Result<(RunStatus, usize)> {
-    let run = RunDir::new(dir);
-    let Some(step) = run.checkpoint_step() else {
-        return Ok((RunStatus::Pending, 0));
-    };
-    let existing = run.read_config()?;
-    if !compatible(&existing, &planned.config) {
-        bail!(
-            "{} was trained with another configuration than the study now asks for; \
-             move it away or use another --out",
-            dir.display()
-        );
+/// A study's runs, by kind: each kind has its own training command and run directory.
+enum Plan {
+    Molecule(MoleculeStudy),
+    Control(ControlStudy),
+}
+
+impl Plan {
+    fn parse(text: &str) -> anyhow::Result<Plan> {
+        Ok(match kind_of(text)? {
+            StudyKind::Molecule => Plan::Molecule(MoleculeStudy::from_toml(text)?),
+            StudyKind::Control => Plan::Control(ControlStudy::from_toml(text)?),
+        })
     }
-    if step >= planned.config.steps {
-        Ok((RunStatus::Finished, step))
-    } else {
-        Ok((RunStatus::Interrupted, step))
+
+    fn name(&self) -> &str {
+        match self {
+            Plan::Molecule(study) => &study.name,
+            Plan::Control(study) => &study.name,
+        }
+    }
+
+    fn kind(&self) -> StudyKind {
+        match self {
+            Plan::Molecule(_) => StudyKind::Molecule,
+            Plan::Control(_) => StudyKind::Control,
+        }
+    }
+
+    fn len(&self) -> usize {
+        match self {
+            Plan::Molecule(study) => study.runs.len(),
+            Plan::Control(study) => study.runs.len(),
+        }
+    }
+
+    /// Run `index` as study.json records it before anything is known of its directory.
+    fn run(&self, index: usize) -> StudyRun {
+        fn pending<C: RunConfig>(planned: &PlannedRun<C>) -> StudyRun {
+            StudyRun {
+                name: planned.name.clone(),
+                group: planned.group.clone(),
+                status: RunStatus::Pending,
+                step: 0,
+                steps: planned.config.steps(),
+            }
+        }
+        match self {
+            Plan::Molecule(study) => pending(&study.runs[index]),
+            Plan::Control(study) => pending(&study.runs[index]),
+        }
+    }
+
+    /// Where run `index`'s directory in `out` stands: its status and last checkpointed step.
+    /// Refuses a directory made with another configuration, which the study would otherwise
+    /// silently mix in.
+    fn existing_state(&self, index: usize, out: &Path) -> anyhow::Result<(RunStatus, usize)> {
+        let (dir, saved, steps) = match self {
+            Plan::Molecule(study) => {
+                let planned = &study.runs[index];
+                let dir = out.join(&planned.name);
+                let run = RunDir::new(&dir);
+                let saved = match run.checkpoint_step() {
+                    Some(step) => Some(run.read_config()?.continues_as(&planned.config).then_some(step)),
+                    None => None,
+                };
+                (dir, saved, planned.config.steps)
+            }
+            Plan::Control(study) => {
+                let planned = &study.runs[index];
+                let dir = out.join(&planned.name);
+                let saved = fragflow::control::saved_state(&dir)?
+                    .map(|(config, step)| config.continues_as(&planned.config).then_some(step));
+                (dir, saved, planned.config.steps)
+            }
+        };
+        match saved {
+            None | Some(Some(0)) => Ok((RunStatus::Pending, 0)),
+            Some(None) => bail!(
+                "{} was trained with another configuration than the study now asks for; \
+                 move it away or use another --out",
+                dir.display()
+            ),
+            Some(Some(step)) if step >= steps => Ok((RunStatus::Finished, step)),
+            Some(Some(step)) => Ok((RunStatus::Interrupted, step)),
+        }
+    }
+
+    /// Starts run `index`'s training process, its stderr appended to the run's train.log.
+    fn spawn(
+        &self,
+        index: usize,
+        out: &Path,
+        resume: bool,
+        weights: Option<&Path>,
+        device: DeviceChoice,
+    ) -> anyhow::Result<Child> {
+        let exe = std::env::current_exe().context("finding the fragflow binary")?;
+        let (name, mut command) = match self {
+            Plan::Molecule(study) => {
+                let planned = &study.runs[index];
+                let weights = weights.context("a molecule study needs the proxy's weights")?;
+                let dir = out.join(&planned.name);
+                std::fs::create_dir_all(&dir)
+                    .with_context(|| format!("creating {}", dir.display()))?;
+                let mut command =
+                    train_command(exe, &dir, &planned.config, resume, study.checkpoint_every)?;
+                command.arg("--proxy").arg(weights);
+                (&planned.name, command)
+            }
+            Plan::Control(study) => {
+                let planned = &study.runs[index];
+                let dir = out.join(&planned.name);
+                std::fs::create_dir_all(&dir)
+                    .with_context(|| format!("creating {}", dir.display()))?;
+                (&planned.name, control_command(exe, &dir, &planned.config))
+            }
+        };
+        command.args(["--device", &device.to_string()]);
+        let dir = out.join(name);
+        let log = std::fs::OpenOptions::new()
+            .create(true)
+            .append(true)
+            .open(dir.join("train.log"))
+            .with_context(|| format!("opening {}", dir.join("train.log").display()))?;
+        command
+            .stdin(Stdio::null())
+            .stdout(Stdio::null())
+            .stderr(log)
+            .process_group(0);
+        // SAFETY: prctl is async-signal-safe, and the closure touches nothing else of the parent.
+        unsafe {
+            command.pre_exec(|| {
+                // If the study process dies, however it dies, the run gets SIGTERM and checkpoints.
+                if libc::prctl(libc::PR_SET_PDEATHSIG, libc::SIGTERM) != 0 {
+                    return Err(std::io::Error::last_os_error());
+                }
+                Ok(())
+            });
+        }
+        command
+            .spawn()
+            .with_context(|| format!("starting the training process of {name}"))
+    }
+
+    /// The progress bar's message from a run's last metrics line.
+    fn progress(&self, last: &serde_json::Value) -> String {
+        match self {
+            Plan::Molecule(_) => format!(
+                "median reward {:.3}  modes ≥0.875 {}  ≥0.9375 {}",
+                last["reward_median"].as_f64().unwrap_or(0.0),
+                last["modes_0875"],
+                last["modes"]
+            ),
+            Plan::Control(_) => format!(
+                "test reward {:.1}  temperature {:.3e}",
+                last["test_reward"].as_f64().unwrap_or(0.0),
+                last["temperature"].as_f64().unwrap_or(0.0)
+            ),
+        }
     }
 }
 
-/// Starts `fragflow train` for one run, its stderr appended to the run's train.log.
-fn spawn(
-    out: &Path,
-    planned: &PlannedRun,
+/// `fragflow train` for a molecule run: fresh from the study's configuration, or resumed.
+fn train_command(
+    exe: PathBuf,
+    dir: &Path,
+    config: &TrainConfig,
     resume: bool,
     checkpoint_every: usize,
-    weights: &Path,
-    device: DeviceChoice,
-) -> anyhow::Result<Child> {
-    let dir = out.join(&planned.name);
-    std::fs::create_dir_all(&dir).with_context(|| format!("creating {}", dir.display()))?;
-    let mut command = Command::new(std::env::current_exe().context("finding the fragflow binary")?);
+) -> anyhow::Result<Command> {
+    let mut command = Command::new(exe);
     command.arg("train");
     if resume {
-        command.arg("--resume").arg(&dir);
-        command.args(["--steps", &planned.config.steps.to_string()]);
+        command.arg("--resume").arg(dir);
+        command.args(["--steps", &config.steps.to_string()]);
     } else {
         let path = dir.join("study-config.toml");
-        std::fs::write(&path, planned.config.to_toml())
+        std::fs::write(&path, config.to_toml())
             .with_context(|| format!("writing {}", path.display()))?;
-        command.arg("--config").arg(&path).arg("--out").arg(&dir);
+        command.arg("--config").arg(&path).arg("--out").arg(dir);
     }
     command
-        .args(["--threads", &planned.config.threads.max(1).to_string()])
-        .args(["--checkpoint-every", &checkpoint_every.to_string()])
-        .args(["--device", &device.to_string()])
-        .arg("--proxy")
-        .arg(weights);
-    let log = std::fs::OpenOptions::new()
-        .create(true)
-        .append(true)
-        .open(dir.join("train.log"))
-        .with_context(|| format!("opening {}", dir.join("train.log").display()))?;
+        .args(["--threads", &config.threads.max(1).to_string()])
+        .args(["--checkpoint-every", &checkpoint_every.to_string()]);
+    Ok(command)
+}
+
+/// `fragflow control train` for a control run, every setting explicit (a number's text is its
+/// shortest exact form), always with --resume: that starts a directory without a run afresh, and
+/// continues one with a run from its checkpoint.
+fn control_command(exe: PathBuf, dir: &Path, config: &ControlConfig) -> Command {
+    let mut command = Command::new(exe);
     command
-        .stdin(Stdio::null())
-        .stdout(Stdio::null())
-        .stderr(log)
-        .process_group(0);
-    // SAFETY: prctl is async-signal-safe, and the closure touches nothing else of the parent.
-    unsafe {
-        command.pre_exec(|| {
-            // If the study process dies, however it dies, the run gets SIGTERM and checkpoints.
-            if libc::prctl(libc::PR_SET_PDEATHSIG, libc::SIGTERM) != 0 {
-                return Err(std::io::Error::last_os_error());
-            }
-            Ok(())
-        });
-    }
+        .args(["control", "train", "--resume", "--threads", "1"])
+        .args(["--task", config.task.as_str()])
+        .args(["--scale", &config.scale.to_string()])
+        .args(["--temperature", config.temperature.as_str()])
+        .args(["--tau", &config.tau.to_string()])
+        .args(["--alpha", &config.alpha.to_string()])
+        .args(["--initial-temperature", &config.initial_temperature.to_string()])
+        .args(["--steps", &config.steps.to_string()])
+        .args(["--seed", &config.seed.to_string()])
+        .args(["--epoch-steps", &config.epoch_steps.to_string()])
+        .args(["--random-steps", &config.random_steps.to_string()])
+        .args(["--start-training", &config.start_training.to_string()])
+        .args(["--batch-size", &config.batch_size.to_string()])
+        .args(["--eval-episodes", &config.eval_episodes.to_string()])
+        .args(["--checkpoint-episodes", &config.checkpoint_episodes.to_string()])
+        .arg("--out")
+        .arg(dir);
     command
-        .spawn()
-        .with_context(|| format!("starting the training process of {}", planned.name))
 }
 
 /// The last complete line of a run's metrics.jsonl.

@@ -20,7 +20,7 @@ pub fn submit(
     record: &StudyRecord,
     config: &Path,
     out: &Path,
-    weights: &Path,
+    weights: Option<&Path>,
     device: DeviceChoice,
     at_once: Option<usize>,
     dry_run: bool,
@@ -35,7 +35,7 @@ pub fn submit(
         exe: &std::env::current_exe().context("finding the fragflow binary")?,
         config: &absolute(config)?,
         out: &absolute(out)?,
-        weights: &absolute(weights)?,
+        weights: weights.map(absolute).transpose()?.as_deref(),
         device,
     });
     record.write(out).context("writing study.json")?;
@@ -82,7 +82,8 @@ struct ArrayJob<'a> {
     exe: &'a Path,
     config: &'a Path,
     out: &'a Path,
-    weights: &'a Path,
+    /// The proxy's weights (molecule studies; control runs have no proxy).
+    weights: Option<&'a Path>,
     device: DeviceChoice,
 }
 
@@ -103,7 +104,7 @@ fn script(job: &ArrayJob) -> String {
          #SBATCH --open-mode=append\n\
          #SBATCH --output={log}\n\
          exec {exe} study --config {config} --out {out} --task \"$SLURM_ARRAY_TASK_ID\" \\\n    \
-         --proxy {weights} --device {device}\n",
+         {proxy}--device {device}\n",
         name = job.name,
         job_name = shell_quote(&format!("fragflow-{}", job.name)),
         last = job.runs.saturating_sub(1),
@@ -111,7 +112,9 @@ fn script(job: &ArrayJob) -> String {
         exe = quote(job.exe),
         config = quote(job.config),
         out = quote(job.out),
-        weights = quote(job.weights),
+        proxy = job
+            .weights
+            .map_or(String::new(), |w| format!("--proxy {} ", quote(w))),
         device = job.device,
     )
 }
@@ -140,7 +143,7 @@ mod tests {
             exe: Path::new("/opt/fragflow/bin/fragflow"),
             config: Path::new("/shared/studies/paper sEH.toml"),
             out: Path::new("/shared/out"),
-            weights: Path::new("/shared/proxy.safetensors"),
+            weights: Some(Path::new("/shared/proxy.safetensors")),
             device: DeviceChoice::Cpu,
         });
         assert!(script.starts_with("#!/bin/bash\n"));
@@ -155,5 +158,22 @@ mod tests {
         ] {
             assert!(script.lines().any(|l| l == line), "{line}\n{script}");
         }
+    }
+
+    #[test]
+    fn a_control_studys_tasks_have_no_proxy() {
+        let script = script(&ArrayJob {
+            name: "dmc-static",
+            runs: 18,
+            at_once: None,
+            exe: Path::new("/opt/fragflow/bin/fragflow"),
+            config: Path::new("/shared/studies/dmc-static.toml"),
+            out: Path::new("/shared/out"),
+            weights: None,
+            device: DeviceChoice::Cpu,
+        });
+        assert!(script.lines().any(|l| l == "#SBATCH --array=0-17"), "{script}");
+        assert!(script.lines().any(|l| l == "    --device cpu"), "{script}");
+        assert!(!script.contains("--proxy"), "{script}");
     }
 }

@@ -539,6 +539,7 @@ pub(super) async fn report_of(s: &AppState, runs: &[RunRow]) -> Result<Report, A
     Ok(Report {
         record: StudyRecord {
             name: "service".into(),
+            kind: Default::default(),
             invocations: Vec::new(),
             runs: record,
         },

@@ -13,7 +13,7 @@ use super::error::{ApiError, ApiPath, ApiQuery, ErrorBody, JsonBody, JsonBodyRef
 use super::{located, AppState};
 use crate::storage::{NewRun, RunFilter, RunRow, StudyRow};
 use crate::study::figures::write_report;
-use crate::study::Study;
+use crate::study::{kind_of, MoleculeStudy, StudyKind};
 
 /// A study to launch: exactly one of `toml` and `study`.
 #[derive(Debug, Deserialize, utoipa::ToSchema)]
@@ -29,7 +29,7 @@ pub struct StudyRequest {
 
 impl StudyRequest {
     /// The expanded, validated study and its file as JSON (what is stored).
-    fn study(&self) -> Result<(Study, serde_json::Value), ApiError> {
+    fn study(&self) -> Result<(MoleculeStudy, serde_json::Value), ApiError> {
         let invalid = |e: &dyn std::fmt::Display| ApiError::bad_request(format!("study: {e}"));
         let text = match (&self.toml, &self.study) {
             (Some(text), None) => text.clone(),
@@ -40,7 +40,13 @@ impl StudyRequest {
                 ))
             }
         };
-        let study = Study::from_toml(&text).map_err(|e| invalid(&e))?;
+        if kind_of(&text).map_err(|e| invalid(&e))? == StudyKind::Control {
+            return Err(ApiError::bad_request(
+                "study: the service runs molecule studies; run a control study (kind = \"control\") \
+                 with `fragflow study --config FILE`, on this machine or with --slurm",
+            ));
+        }
+        let study = MoleculeStudy::from_toml(&text).map_err(|e| invalid(&e))?;
         let spec: serde_json::Value = toml::from_str(&text).map_err(|e| invalid(&e))?;
         Ok((study, spec))
     }

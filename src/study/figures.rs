@@ -59,7 +59,7 @@ pub fn write_report(
             .iter()
             .map(|g| (g.name, band(g, value, smooth)))
             .collect();
-        plots::curves(&out.join(file), title, y, &bands)
+        plots::curves(&out.join(file), title, "trajectories sampled", y, &bands)
     };
     curve(
         FIGURES[0].0,
@@ -139,7 +139,7 @@ fn mechanism_figures(
                 (g.name, band(g, value, 10))
             })
             .collect();
-        plots::curves(&out.join(file), title, y, &bands)
+        plots::curves(&out.join(file), title, "trajectories sampled", y, &bands)
     };
     curve(
         MECHANISM_FIGURES[0].0,

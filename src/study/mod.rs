@@ -6,6 +6,7 @@
 //! aggregates runs across seeds (interquartile mean and range) into tables; `mechanism` adds the
 //! mechanism metrics' table and late profiles; `plots` draws them.
 
+pub mod control_report;
 pub mod figures;
 pub mod grouping;
 pub mod import;
@@ -16,7 +17,9 @@ pub mod record;
 pub mod report;
 pub mod summary;
 
-pub use plan::{compatible, PlanError, PlannedRun, Study};
+pub use plan::{
+    kind_of, ControlStudy, MoleculeStudy, PlanError, PlannedRun, RunConfig, Study, StudyKind,
+};
 pub use record::{Invocation, RunStatus, StudyRecord, StudyRun};
 pub use report::{Report, StudyError};
 pub use summary::{RunSummary, SampledMolecule};

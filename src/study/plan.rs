@@ -14,9 +14,13 @@
 //! Every method expands to the product of its lists and of the seeds. A run is named
 //! `<method>[-<key><value>...]-seed<s>` (axes in alphabetical order of their keys), and runs that differ only in their seed
 //! form one *group*, which the report aggregates.
+//!
+//! `kind = "control"` makes it a study of continuous-control runs: the keys are then
+//! [`ControlConfig`]'s (task, scale, temperature, …), and each run is a `fragflow control train`.
 
-use serde::Deserialize;
+use serde::{Deserialize, Serialize};
 
+use crate::control::ControlConfig;
 use crate::train::{TrainConfig, TrainOverrides};
 
 /// The most runs a study may have.
@@ -35,47 +39,160 @@ pub enum PlanError {
     Study(String),
 }
 
+/// What a study's runs train.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum StudyKind {
+    /// Molecules: `fragflow train` runs (TrainConfig).
+    #[default]
+    Molecule,
+    /// Continuous control: `fragflow control train` runs (ControlConfig).
+    Control,
+}
+
+impl std::fmt::Display for StudyKind {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(match self {
+            StudyKind::Molecule => "molecule",
+            StudyKind::Control => "control",
+        })
+    }
+}
+
+/// The settings of one run of a study, as its kind defines them.
+pub trait RunConfig: Clone + PartialEq + Sized {
+    const KIND: StudyKind;
+
+    /// The run's settings from its keys (the seed included), validated.
+    fn from_table(table: toml::Table) -> Result<Self, String>;
+
+    fn steps(&self) -> usize;
+
+    /// Whether a run directory made with `self` may continue as `planned`: only the number of
+    /// steps (and for molecules the thread count, which changes nothing but speed) may differ.
+    fn continues_as(&self, planned: &Self) -> bool;
+}
+
+impl RunConfig for TrainConfig {
+    const KIND: StudyKind = StudyKind::Molecule;
+
+    fn from_table(table: toml::Table) -> Result<Self, String> {
+        TrainOverrides::from_table(table)
+            .and_then(|overrides| overrides.build())
+            .map_err(|e| e.to_string())
+    }
+
+    fn steps(&self) -> usize {
+        self.steps
+    }
+
+    fn continues_as(&self, planned: &Self) -> bool {
+        let normalise = |c: &TrainConfig| TrainConfig {
+            steps: 0,
+            threads: 0,
+            ..c.clone()
+        };
+        normalise(self) == normalise(planned)
+    }
+}
+
+impl RunConfig for ControlConfig {
+    const KIND: StudyKind = StudyKind::Control;
+
+    fn from_table(table: toml::Table) -> Result<Self, String> {
+        let config = ControlConfig::deserialize(toml::Value::Table(table))
+            .map_err(|e| e.to_string())?;
+        config.validate().map_err(|e| e.to_string())?;
+        Ok(config)
+    }
+
+    fn steps(&self) -> usize {
+        self.steps
+    }
+
+    fn continues_as(&self, planned: &Self) -> bool {
+        ControlConfig {
+            steps: planned.steps,
+            ..self.clone()
+        } == *planned
+    }
+}
+
 /// The study file as written.
 #[derive(Debug, Clone, Deserialize)]
 #[serde(deny_unknown_fields)]
 struct StudyFile {
     name: String,
+    #[serde(default)]
+    kind: StudyKind,
     seeds: Vec<u64>,
     /// Save a checkpoint every this many steps (a stopped run also saves one when it stops).
-    #[serde(default = "default_checkpoint_every")]
-    checkpoint_every: usize,
+    /// Molecule studies only: a control run checkpoints every `checkpoint_episodes` episodes.
+    checkpoint_every: Option<usize>,
     #[serde(default)]
     base: toml::Table,
     methods: Vec<toml::Table>,
 }
 
-fn default_checkpoint_every() -> usize {
-    25
-}
+/// Molecule runs checkpoint every this many steps unless the study says otherwise.
+const DEFAULT_CHECKPOINT_EVERY: usize = 25;
 
 /// One training run of a study.
 #[derive(Debug, Clone, PartialEq)]
-pub struct PlannedRun {
+pub struct PlannedRun<C = TrainConfig> {
     /// The directory name: `<group>-seed<s>`.
     pub name: String,
     /// The name without the seed: the runs the report aggregates across seeds.
     pub group: String,
-    pub config: TrainConfig,
+    pub config: C,
 }
 
 /// A parsed, expanded and validated study.
 #[derive(Debug, Clone)]
-pub struct Study {
+pub struct Study<C = TrainConfig> {
     pub name: String,
     pub checkpoint_every: usize,
-    pub runs: Vec<PlannedRun>,
+    pub runs: Vec<PlannedRun<C>>,
 }
 
-impl Study {
+/// A study of molecule runs (`fragflow train`).
+pub type MoleculeStudy = Study<TrainConfig>;
+/// A study of continuous-control runs (`fragflow control train`).
+pub type ControlStudy = Study<ControlConfig>;
+
+/// The kind a study file declares (molecule unless it says `kind = "control"`).
+pub fn kind_of(text: &str) -> Result<StudyKind, PlanError> {
+    #[derive(Deserialize)]
+    struct Kind {
+        #[serde(default)]
+        kind: StudyKind,
+    }
+    Ok(toml::from_str::<Kind>(text)?.kind)
+}
+
+impl<C: RunConfig> Study<C> {
     /// Parses a study file and expands its grid; every run's configuration is validated, so that
     /// a bad value is refused before any work starts.
-    pub fn from_toml(text: &str) -> Result<Study, PlanError> {
+    pub fn from_toml(text: &str) -> Result<Study<C>, PlanError> {
         let file: StudyFile = toml::from_str(text)?;
+        if file.kind != C::KIND {
+            return Err(PlanError::Study(format!(
+                "this is a {} study (kind = \"{}\"), not a {} study",
+                file.kind,
+                file.kind,
+                C::KIND
+            )));
+        }
+        let checkpoint_every = match (C::KIND, file.checkpoint_every) {
+            (StudyKind::Control, Some(_)) => {
+                return Err(PlanError::Study(
+                    "checkpoint_every counts molecule steps; a control study sets \
+                     checkpoint_episodes in [base]"
+                        .into(),
+                ))
+            }
+            (_, every) => every.unwrap_or(DEFAULT_CHECKPOINT_EVERY),
+        };
         if file.name.is_empty() || !is_plain_name(&file.name) {
             return Err(PlanError::Study(format!(
                 "name {:?} must be letters, digits, '-', '_' or '.'",
@@ -87,7 +204,7 @@ impl Study {
                 "a study needs at least one seed and one method".into(),
             ));
         }
-        if file.checkpoint_every == 0 {
+        if checkpoint_every == 0 {
             return Err(PlanError::Study(
                 "checkpoint_every must be at least 1".into(),
             ));
@@ -130,7 +247,7 @@ impl Study {
         }
         Ok(Study {
             name: file.name,
-            checkpoint_every: file.checkpoint_every,
+            checkpoint_every,
             runs,
         })
     }
@@ -153,11 +270,11 @@ fn is_plain_name(name: &str) -> bool {
 }
 
 /// The runs of one `[[methods]]` table: the product of its list-valued keys, times the seeds.
-fn expand_method(
+fn expand_method<C: RunConfig>(
     base: &toml::Table,
     method: &toml::Table,
     seeds: &[u64],
-) -> Result<Vec<PlannedRun>, PlanError> {
+) -> Result<Vec<PlannedRun<C>>, PlanError> {
     let label = match method.get("name") {
         Some(toml::Value::String(s)) if is_plain_name(s) && !s.is_empty() => s.clone(),
         _ => {
@@ -214,12 +331,10 @@ fn expand_method(
             let name = format!("{group}-seed{seed}");
             let mut table = table.clone();
             table.insert("seed".into(), toml::Value::Integer(seed as i64));
-            let config = TrainOverrides::from_table(table)
-                .and_then(|overrides| overrides.build())
-                .map_err(|e| PlanError::Run {
-                    run: name.clone(),
-                    message: e.to_string(),
-                })?;
+            let config = C::from_table(table).map_err(|message| PlanError::Run {
+                run: name.clone(),
+                message,
+            })?;
             runs.push(PlannedRun {
                 name,
                 group: group.clone(),
@@ -237,17 +352,6 @@ fn value_label(value: &toml::Value) -> String {
         toml::Value::Float(f) => format!("{f}"),
         other => other.to_string(),
     }
-}
-
-/// Whether a run directory made with `existing` may continue as `planned`: only the number of
-/// steps (and the thread count, which changes nothing but speed) may differ.
-pub fn compatible(existing: &TrainConfig, planned: &TrainConfig) -> bool {
-    let normalise = |c: &TrainConfig| TrainConfig {
-        steps: 0,
-        threads: 0,
-        ..c.clone()
-    };
-    normalise(existing) == normalise(planned)
 }
 
 #[cfg(test)]
@@ -273,7 +377,7 @@ batch_size = [8, 16]
 
     #[test]
     fn grid_expands_to_every_combination_and_seed() {
-        let study = Study::from_toml(SWEEP).unwrap();
+        let study = MoleculeStudy::from_toml(SWEEP).unwrap();
         let names: Vec<&str> = study.runs.iter().map(|r| r.name.as_str()).collect();
         assert_eq!(
             names,
@@ -339,7 +443,7 @@ batch_size = [8, 16]
                 "[base] alpha is a list",
             ),
         ] {
-            let err = Study::from_toml(text).unwrap_err().to_string();
+            let err = MoleculeStudy::from_toml(text).unwrap_err().to_string();
             assert!(err.contains(needle), "{text}: {err}");
         }
     }
@@ -356,8 +460,82 @@ batch_size = [8, 16]
             alpha: 0.5,
             ..a.clone()
         };
-        assert!(compatible(&a, &longer));
-        assert!(!compatible(&a, &other));
+        assert!(a.continues_as(&longer));
+        assert!(!a.continues_as(&other));
+    }
+
+    const CONTROL: &str = r#"
+name = "dmc"
+kind = "control"
+seeds = [107, 214]
+[base]
+task = "cartpole-swingup"
+steps = 100_000
+[[methods]]
+name = "decoupled"
+temperature = "decoupled"
+scale = [0.25, 4.0]
+"#;
+
+    #[test]
+    fn a_control_study_expands_to_control_runs_with_the_protocols_defaults() {
+        assert_eq!(kind_of(CONTROL).unwrap(), StudyKind::Control);
+        assert_eq!(kind_of(SWEEP).unwrap(), StudyKind::Molecule);
+        let study = ControlStudy::from_toml(CONTROL).unwrap();
+        let names: Vec<&str> = study.runs.iter().map(|r| r.name.as_str()).collect();
+        assert_eq!(
+            names,
+            [
+                "decoupled-scale0.25-seed107",
+                "decoupled-scale0.25-seed214",
+                "decoupled-scale4-seed107",
+                "decoupled-scale4-seed214",
+            ]
+        );
+        let run = &study.runs[3].config;
+        assert_eq!(
+            *run,
+            ControlConfig {
+                scale: 4.0,
+                temperature: crate::control::Regime::Decoupled,
+                steps: 100_000,
+                seed: 214,
+                ..ControlConfig::default()
+            }
+        );
+        // Only the steps may change between invocations.
+        let longer = ControlConfig {
+            steps: 200_000,
+            ..run.clone()
+        };
+        let other = ControlConfig {
+            tau: 0.5,
+            ..run.clone()
+        };
+        assert!(run.continues_as(&longer) && !run.continues_as(&other));
+    }
+
+    #[test]
+    fn a_study_of_the_other_kind_or_with_bad_control_keys_is_refused() {
+        let err = MoleculeStudy::from_toml(CONTROL).unwrap_err().to_string();
+        assert!(err.contains("this is a control study"), "{err}");
+        let err = ControlStudy::from_toml(SWEEP).unwrap_err().to_string();
+        assert!(err.contains("this is a molecule study"), "{err}");
+        for (extra, needle) in [
+            ("steps = 1500\n", "whole number of 1000-step episodes"),
+            ("algo = \"tb\"\n", "unknown field `algo`"),
+            ("scale = 0.0\n", "scale must be a finite number > 0"),
+        ] {
+            let text = format!(
+                "name = \"s\"\nkind = \"control\"\nseeds = [0]\n[[methods]]\nname = \"a\"\n{extra}"
+            );
+            let err = ControlStudy::from_toml(&text).unwrap_err().to_string();
+            assert!(err.contains(needle), "{text}: {err}");
+        }
+        let text = "name = \"s\"\nkind = \"control\"\nseeds = [0]\ncheckpoint_every = 5\n\
+                    [[methods]]\nname = \"a\"\n";
+        let err = ControlStudy::from_toml(text).unwrap_err().to_string();
+        assert!(err.contains("checkpoint_episodes"), "{err}");
     }
 
     #[test]
@@ -368,7 +546,7 @@ batch_size = [8, 16]
              alpha = [{0}]\nbeta = [{0}]\nlr = [{0}]\n",
             axis.join(", ")
         );
-        let err = Study::from_toml(&text).unwrap_err().to_string();
+        let err = MoleculeStudy::from_toml(&text).unwrap_err().to_string();
         assert!(err.contains("more than 10000 runs"), "{err}");
     }
 }

@@ -1,4 +1,4 @@
-//! The report's figures (plotters, PNG): curves against trajectories sampled with the
+//! The report's figures (plotters, PNG): curves (against trajectories sampled, or steps) with the
 //! interquartile range shaded, and the distribution of the number of fragments.
 
 use std::path::Path;
@@ -150,6 +150,7 @@ fn legend_and_present(
 pub fn curves(
     path: &Path,
     title: &str,
+    x_desc: &str,
     y_desc: &str,
     groups: &[(&str, Band)],
 ) -> Result<(), PlotError> {
@@ -184,7 +185,7 @@ pub fn curves(
         .map_err(|e| err(&e))?;
     chart
         .configure_mesh()
-        .x_desc("trajectories sampled")
+        .x_desc(x_desc)
         .y_desc(y_desc)
         .x_label_formatter(&|x| format!("{x:.0}"))
         .y_label_formatter(&|y| {
@@ -323,6 +324,7 @@ mod tests {
         curves(
             &path,
             "t",
+            "trajectories sampled",
             "y",
             &[("tb", band.clone()), ("decoupled-pcl", band)],
         )

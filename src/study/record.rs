@@ -4,6 +4,8 @@ use std::path::Path;
 
 use serde::{Deserialize, Serialize};
 
+use super::StudyKind;
+
 /// Where a run of the study stands.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
@@ -44,6 +46,9 @@ pub struct Invocation {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct StudyRecord {
     pub name: String,
+    /// Molecule runs or control runs (records from before control studies are molecule studies).
+    #[serde(default)]
+    pub kind: StudyKind,
     /// Every invocation so far, oldest first.
     pub invocations: Vec<Invocation>,
     pub runs: Vec<StudyRun>,

@@ -2,7 +2,7 @@
 //! EMA sampling model, score them with the sEH proxy, take one Adam step of TB, PCL or SQL on the
 //! online model, and update the sampling model.
 
-mod adam;
+pub mod adam;
 mod config;
 mod driver;
 pub mod exact;

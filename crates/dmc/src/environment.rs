@@ -3,8 +3,7 @@
 
 use std::path::{Path, PathBuf};
 
-use rand::SeedableRng;
-use rand_chacha::ChaCha8Rng;
+use rand::RngCore;
 
 use crate::mujoco::{Count, Field, Physics};
 use crate::task::{Task, TaskError, TaskName};
@@ -32,15 +31,14 @@ pub struct Environment {
     name: TaskName,
     physics: Physics,
     task: Box<dyn Task>,
-    rng: ChaCha8Rng,
     n_sub_steps: usize,
     step_limit: usize,
     steps: usize,
 }
 
 impl Environment {
-    /// The task compiled from `suite_dir/<domain>.xml`, with its reset randomness seeded by `seed`.
-    pub fn new(name: TaskName, suite_dir: &Path, seed: u64) -> Result<Self, TaskError> {
+    /// The task compiled from `suite_dir/<domain>.xml`.
+    pub fn new(name: TaskName, suite_dir: &Path) -> Result<Self, TaskError> {
         let physics = Physics::from_xml(&suite_dir.join(format!("{}.xml", name.domain())))?;
         let task = name.build(&physics)?;
         let timestep = physics.timestep();
@@ -51,7 +49,6 @@ impl Environment {
             step_limit: (name.time_limit() / control).round() as usize,
             physics,
             task,
-            rng: ChaCha8Rng::seed_from_u64(seed),
             steps: 0,
         })
     }
@@ -87,11 +84,12 @@ impl Environment {
         &mut self.physics
     }
 
-    /// A new episode from the task's start distribution; returns the first observation.
-    pub fn reset(&mut self) -> Result<Vec<f64>, TaskError> {
+    /// A new episode from the task's start distribution, drawn from `rng`; returns the first
+    /// observation. The physics is reset whole (`mj_resetData`), so an episode depends only on the
+    /// draws, not on the episodes before it.
+    pub fn reset(&mut self, rng: &mut dyn RngCore) -> Result<Vec<f64>, TaskError> {
         self.physics.reset();
-        self.task
-            .initialize_episode(&mut self.physics, &mut self.rng)?;
+        self.task.initialize_episode(&mut self.physics, rng)?;
         self.physics.forward();
         Ok(self.restart())
     }
@@ -140,6 +138,12 @@ impl ActionScale {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use rand::SeedableRng;
+    use rand_chacha::ChaCha8Rng;
+
+    fn rng(seed: u64) -> ChaCha8Rng {
+        ChaCha8Rng::seed_from_u64(seed)
+    }
 
     #[test]
     fn scaled_actions_are_divided_and_clipped() {
@@ -152,8 +156,8 @@ mod tests {
     fn every_task_resets_steps_and_ends_at_its_time_limit() {
         let suite = default_suite_dir();
         for name in TaskName::ALL {
-            let mut env = Environment::new(name, &suite, 7).unwrap();
-            let first = env.reset().unwrap();
+            let mut env = Environment::new(name, &suite).unwrap();
+            let first = env.reset(&mut rng(7)).unwrap();
             assert_eq!(first.len(), name.observation_size(), "{name}");
             assert!(first.iter().all(|x| x.is_finite()), "{name}");
             assert_eq!(env.step_limit(), 1000, "{name}");
@@ -166,13 +170,12 @@ mod tests {
             );
             assert!(!step.last);
         }
-        // The same seed gives the same start state; another seed another one.
-        let start = |seed| {
-            let mut env = Environment::new(TaskName::CartpoleSwingup, &suite, seed).unwrap();
-            env.reset().unwrap()
-        };
-        assert_eq!(start(3), start(3));
-        assert_ne!(start(3), start(4));
+        // The same draws give the same start state, whatever came before; others another one.
+        let mut env = Environment::new(TaskName::CartpoleSwingup, &suite).unwrap();
+        let first = env.reset(&mut rng(3)).unwrap();
+        env.step(&[1.0]);
+        assert_ne!(env.reset(&mut rng(4)).unwrap(), first);
+        assert_eq!(env.reset(&mut rng(3)).unwrap(), first);
     }
 
     #[test]

@@ -216,7 +216,7 @@ fn replay(
         )));
     }
 
-    let mut env = Environment::new(task, suite_dir, episode.seed)?;
+    let mut env = Environment::new(task, suite_dir)?;
     if env.physics().timestep() != episode.timestep || env.n_sub_steps() != episode.n_sub_steps {
         return Err(at(format!(
             "timestep {} × {} sub-steps recorded, {} × {} here",

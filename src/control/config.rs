@@ -1,0 +1,159 @@
+//! A continuous-control run's settings (written to the run directory as config.toml), with the
+//! paper's protocol as defaults (spec: continuous-control §5).
+
+use fragflow_dmc::TaskName;
+use serde::{Deserialize, Serialize};
+
+use super::temperature::{temperature, Regime, Temperature};
+
+/// Agent steps per episode: every task's episode is 1,000 steps (checkpoints fall between
+/// episodes, so a run is a whole number of them).
+pub const EPISODE_STEPS: usize = 1000;
+
+/// Keys left out take the protocol's defaults (a study's table names only what it varies).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct ControlConfig {
+    pub task: TaskName,
+    /// The agent's action box is [−scale, scale]^k.
+    pub scale: f64,
+    pub temperature: Regime,
+    /// The static regimes' temperature τ.
+    pub tau: f64,
+    /// The uniform target's mix α (the paper recommends 0.77; the released launch script used 0.1).
+    pub alpha: f64,
+    /// Where the dynamic regimes' temperature starts.
+    pub initial_temperature: f64,
+    /// Environment steps in all.
+    pub steps: usize,
+    pub seed: u64,
+    /// Steps per epoch: evaluation and one metrics line after each.
+    pub epoch_steps: usize,
+    /// Steps whose actions are uniform on the box instead of the policy's.
+    pub random_steps: usize,
+    /// The first step with an update (one per step from then on).
+    pub start_training: usize,
+    pub batch_size: usize,
+    /// Test episodes per evaluation, run side by side with deterministic actions.
+    pub eval_episodes: usize,
+    /// A checkpoint after every this many episodes (and at the end, and when stopped).
+    pub checkpoint_episodes: usize,
+}
+
+impl Default for ControlConfig {
+    fn default() -> Self {
+        ControlConfig {
+            task: TaskName::CartpoleSwingup,
+            scale: 1.0,
+            temperature: Regime::Decoupled,
+            tau: 0.25,
+            alpha: 0.77,
+            initial_temperature: 0.2,
+            steps: 1_000_000,
+            seed: 107,
+            epoch_steps: 10_000,
+            random_steps: 10_000,
+            start_training: 5_000,
+            batch_size: 256,
+            eval_episodes: 100,
+            checkpoint_episodes: 1,
+        }
+    }
+}
+
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[error("invalid control run settings: {0}")]
+pub struct ConfigError(pub String);
+
+impl ControlConfig {
+    pub fn validate(&self) -> Result<(), ConfigError> {
+        let bad = |message: String| Err(ConfigError(message));
+        let positive = |name: &str, value: f64| {
+            if value.is_finite() && value > 0.0 {
+                Ok(())
+            } else {
+                Err(ConfigError(format!(
+                    "{name} must be a finite number > 0, not {value}"
+                )))
+            }
+        };
+        positive("scale", self.scale)?;
+        positive("tau", self.tau)?;
+        positive("initial_temperature", self.initial_temperature)?;
+        if !self.alpha.is_finite() {
+            return bad(format!("alpha must be finite, not {}", self.alpha));
+        }
+        if self.steps == 0 || self.steps % EPISODE_STEPS != 0 {
+            return bad(format!(
+                "steps must be a positive whole number of {EPISODE_STEPS}-step episodes, not {}",
+                self.steps
+            ));
+        }
+        for (name, value) in [
+            ("epoch_steps", self.epoch_steps),
+            ("batch_size", self.batch_size),
+            ("eval_episodes", self.eval_episodes),
+            ("checkpoint_episodes", self.checkpoint_episodes),
+        ] {
+            if value == 0 {
+                return bad(format!("{name} must be at least 1"));
+            }
+        }
+        if self.start_training == 0 {
+            return bad("start_training must be at least 1 (updates need a transition)".into());
+        }
+        Ok(())
+    }
+
+    /// The regime's temperature for this task's k action dimensions.
+    pub fn temperature_for(&self, dimensions: usize) -> Temperature {
+        temperature(
+            self.temperature,
+            dimensions,
+            self.scale,
+            self.tau,
+            self.alpha,
+            self.initial_temperature,
+        )
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn defaults_are_the_papers_protocol_and_valid() {
+        let config = ControlConfig::default();
+        config.validate().unwrap();
+        assert_eq!((config.epoch_steps, config.random_steps), (10_000, 10_000));
+        assert_eq!((config.start_training, config.batch_size), (5_000, 256));
+        let text = toml::to_string(&config).unwrap();
+        assert!(text.contains("task = \"cartpole-swingup\""), "{text}");
+        assert_eq!(toml::from_str::<ControlConfig>(&text).unwrap(), config);
+    }
+
+    #[test]
+    fn bad_settings_are_refused_whole() {
+        for config in [
+            ControlConfig {
+                scale: 0.0,
+                ..ControlConfig::default()
+            },
+            ControlConfig {
+                tau: f64::NAN,
+                ..ControlConfig::default()
+            },
+            ControlConfig {
+                steps: 1500,
+                ..ControlConfig::default()
+            },
+            ControlConfig {
+                batch_size: 0,
+                ..ControlConfig::default()
+            },
+        ] {
+            assert!(config.validate().is_err(), "{config:?}");
+        }
+    }
+}

@@ -1,0 +1,538 @@
+//! A SAC run on one task (spec: continuous-control §5): uniform actions for the first
+//! `random_steps`, then the policy's; one update per step from `start_training` on; an evaluation
+//! of `eval_episodes` deterministic episodes after every epoch; checkpoints between episodes.
+//!
+//! Run directory:
+//! ```text
+//! config.toml            the ControlConfig
+//! metrics.jsonl          one EpochMetrics per epoch
+//! replay.bin             the replay buffer, append-only (see Replay)
+//! checkpoints/<step>/    networks and optimiser states at a step
+//! checkpoint.json        the current checkpoint: its step, counters and temperature, written last
+//!                        (atomically), so a checkpoint is whole once named here
+//! ```
+//!
+//! Exact resume: every random draw comes from a ChaCha stream named by its purpose and index
+//! (the step, the episode, the evaluation), none from libtorch's generator, and checkpoints fall
+//! where an episode ends, where the environment's next state is a reset. So resuming from a
+//! checkpoint repeats the straight run's draws and arithmetic, value for value.
+
+use std::fs;
+use std::io::Write;
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::Instant;
+
+use fragflow_dmc::{ActionScale, Environment, TaskError};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use serde::{Deserialize, Serialize};
+use tch::{Device, Tensor};
+
+use super::config::{ConfigError, ControlConfig};
+use super::networks::normal_noise;
+use super::replay::Replay;
+use super::sac::{Agent, TemperatureState, UpdateStats};
+
+#[derive(Debug, thiserror::Error)]
+pub enum RunError {
+    #[error(transparent)]
+    Config(#[from] ConfigError),
+    #[error(transparent)]
+    Task(#[from] TaskError),
+    #[error("{what} {path}: {source}")]
+    Io {
+        what: &'static str,
+        path: PathBuf,
+        source: std::io::Error,
+    },
+    #[error("{path}: {message}")]
+    Format { path: PathBuf, message: String },
+    #[error("the checkpoint's tensors: {0}")]
+    Torch(#[from] tch::TchError),
+    #[error(
+        "{dir} holds a run with other settings; resume it with its own (see its config.toml) or use \
+         another --out"
+    )]
+    OtherSettings { dir: PathBuf },
+    #[error("{dir} is checkpointed at step {step}; a resume can extend a run, not shorten it")]
+    Shorter { dir: PathBuf, step: usize },
+    #[error("{dir} already holds a run; pass --resume to continue it")]
+    Exists { dir: PathBuf },
+}
+
+/// The random streams of a run, one per purpose; the index (step, episode, …) picks the stream.
+#[derive(Debug, Clone, Copy)]
+enum Stream {
+    Init = 1,
+    Action = 2,
+    Update = 3,
+    Reset = 4,
+    Evaluation = 5,
+}
+
+fn rng(seed: u64, stream: Stream, index: u64) -> ChaCha8Rng {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    rng.set_stream(((stream as u64) << 48) | index);
+    rng
+}
+
+/// One line of metrics.jsonl.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct EpochMetrics {
+    pub epoch: usize,
+    /// Environment steps done at the end of the epoch.
+    pub step: usize,
+    /// Mean undiscounted return of the evaluation episodes (deterministic actions).
+    pub test_reward: f64,
+    pub test_reward_std: f64,
+    /// Mean return of the training episodes that ended in the epoch (None if none did).
+    pub train_reward: Option<f64>,
+    pub episodes: usize,
+    /// The temperature at the end of the epoch.
+    pub temperature: f64,
+    /// Means over the epoch's updates (None before the first update).
+    pub entropy: Option<f64>,
+    pub critic_loss: Option<f64>,
+    pub actor_loss: Option<f64>,
+    pub temperature_loss: Option<f64>,
+    pub updates: usize,
+    /// Wall-clock seconds since the run (or its resume) started: the only value a resume changes.
+    pub elapsed_s: f64,
+}
+
+/// The epoch so far (checkpointed with the run, so an epoch cut by a resume adds up the same).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
+struct EpochTotals {
+    updates: usize,
+    critic_loss: f64,
+    actor_loss: f64,
+    temperature_loss: f64,
+    entropy: f64,
+    episodes: usize,
+    /// The returns of the training episodes that ended in the epoch, summed.
+    returns: f64,
+}
+
+impl EpochTotals {
+    fn add(&mut self, stats: &UpdateStats) {
+        self.updates += 1;
+        self.critic_loss += stats.critic_loss;
+        self.actor_loss += stats.actor_loss;
+        self.temperature_loss += stats.temperature_loss;
+        self.entropy += stats.entropy;
+    }
+
+    fn mean(&self, sum: f64) -> Option<f64> {
+        (self.updates > 0).then(|| sum / self.updates as f64)
+    }
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+struct Checkpoint {
+    step: usize,
+    episodes: usize,
+    replay_rows: usize,
+    temperature: TemperatureState,
+    epoch: EpochTotals,
+}
+
+/// How a call to `train` ended.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Outcome {
+    Finished,
+    /// Stopped when asked, at a checkpoint.
+    Stopped { step: usize },
+}
+
+pub struct ControlRun {
+    config: ControlConfig,
+    dir: PathBuf,
+    device: Device,
+    env: Environment,
+    evaluation: Vec<Environment>,
+    scale: ActionScale,
+    agent: Agent,
+    replay: Replay,
+    step: usize,
+    episodes: usize,
+    epoch: EpochTotals,
+    observation: Vec<f64>,
+    /// The current training episode's return so far (0 at a checkpoint, which ends an episode).
+    episode_return: f64,
+    started: Instant,
+}
+
+fn io<'a>(what: &'static str, path: &'a Path) -> impl FnOnce(std::io::Error) -> RunError + 'a {
+    move |source| RunError::Io {
+        what,
+        path: path.to_owned(),
+        source,
+    }
+}
+
+fn to_f32(values: &[f64]) -> Vec<f32> {
+    values.iter().map(|&x| x as f32).collect()
+}
+
+/// The run's current checkpoint, if it has one.
+fn read_checkpoint(dir: &Path) -> Result<Option<Checkpoint>, RunError> {
+    let path = dir.join("checkpoint.json");
+    if !path.exists() {
+        return Ok(None);
+    }
+    let text = fs::read_to_string(&path).map_err(io("reading", &path))?;
+    serde_json::from_str(&text)
+        .map(Some)
+        .map_err(|e| RunError::Format {
+            path,
+            message: e.to_string(),
+        })
+}
+
+fn read_config(path: &Path) -> Result<ControlConfig, RunError> {
+    let text = fs::read_to_string(path).map_err(io("reading", path))?;
+    toml::from_str(&text).map_err(|e| RunError::Format {
+        path: path.to_owned(),
+        message: e.to_string(),
+    })
+}
+
+/// What a run directory holds: the run's settings and the step of its checkpoint (0 before the
+/// first), or None where no run was started.
+pub fn saved_state(dir: &Path) -> Result<Option<(ControlConfig, usize)>, RunError> {
+    let config_path = dir.join("config.toml");
+    if !config_path.exists() {
+        return Ok(None);
+    }
+    let config = read_config(&config_path)?;
+    let step = read_checkpoint(dir)?.map_or(0, |c| c.step);
+    Ok(Some((config, step)))
+}
+
+impl ControlRun {
+    /// A fresh run in `dir` (which must not hold one), or with `resume` the run there from its last
+    /// checkpoint (or from the start, if it has none yet). The settings must match the run's own.
+    pub fn open(
+        config: ControlConfig,
+        dir: &Path,
+        suite_dir: &Path,
+        device: Device,
+        resume: bool,
+    ) -> Result<Self, RunError> {
+        config.validate()?;
+        fs::create_dir_all(dir).map_err(io("creating", dir))?;
+        let config_path = dir.join("config.toml");
+        if config_path.exists() {
+            let existing = read_config(&config_path)?;
+            if !resume {
+                return Err(RunError::Exists { dir: dir.into() });
+            }
+            // Only the step count may change: a resume with more steps extends the run, which
+            // then is the straight run of that length (nothing before the end depends on it).
+            let same_run = ControlConfig {
+                steps: existing.steps,
+                ..config.clone()
+            };
+            if existing != same_run {
+                return Err(RunError::OtherSettings { dir: dir.into() });
+            }
+            if let Some(checkpoint) = read_checkpoint(dir)? {
+                if checkpoint.step > config.steps {
+                    return Err(RunError::Shorter {
+                        dir: dir.into(),
+                        step: checkpoint.step,
+                    });
+                }
+            }
+            if existing.steps != config.steps {
+                let text = toml::to_string(&config).expect("a ControlConfig serialises");
+                fs::write(&config_path, text).map_err(io("writing", &config_path))?;
+            }
+        } else {
+            let text = toml::to_string(&config).expect("a ControlConfig serialises");
+            fs::write(&config_path, text).map_err(io("writing", &config_path))?;
+        }
+
+        let env = Environment::new(config.task, suite_dir)?;
+        let evaluation = (0..config.eval_episodes)
+            .map(|_| Environment::new(config.task, suite_dir))
+            .collect::<Result<Vec<_>, _>>()?;
+        let (n, k) = (env.observation_size(), env.action_size());
+        let agent = Agent::new(
+            n,
+            k,
+            config.scale,
+            config.temperature_for(k),
+            device,
+            &mut rng(config.seed, Stream::Init, 0),
+        )?;
+        let mut run = ControlRun {
+            scale: ActionScale(config.scale),
+            dir: dir.to_owned(),
+            device,
+            env,
+            evaluation,
+            agent,
+            replay: Replay::new(n, k),
+            step: 0,
+            episodes: 0,
+            epoch: EpochTotals::default(),
+            observation: Vec::new(),
+            episode_return: 0.0,
+            started: Instant::now(),
+            config,
+        };
+        match read_checkpoint(&run.dir)? {
+            Some(checkpoint) => run.restore(checkpoint)?,
+            None => {
+                // Nothing from an earlier start without a checkpoint counts.
+                for file in ["metrics.jsonl", "replay.bin"] {
+                    let path = run.dir.join(file);
+                    if path.exists() {
+                        fs::remove_file(&path).map_err(io("removing", &path))?;
+                    }
+                }
+            }
+        }
+        run.observation = run.env.reset(&mut rng(
+            run.config.seed,
+            Stream::Reset,
+            run.episodes as u64,
+        ))?;
+        Ok(run)
+    }
+
+    pub fn step(&self) -> usize {
+        self.step
+    }
+
+    pub fn config(&self) -> &ControlConfig {
+        &self.config
+    }
+
+    fn restore(&mut self, checkpoint: Checkpoint) -> Result<(), RunError> {
+        let at = self.dir.join("checkpoints").join(checkpoint.step.to_string());
+        self.agent.load(&at, checkpoint.temperature)?;
+        let replay_path = self.dir.join("replay.bin");
+        self.replay = Replay::load(
+            &replay_path,
+            self.env.observation_size(),
+            self.env.action_size(),
+            checkpoint.replay_rows,
+        )
+        .map_err(io("reading", &replay_path))?;
+        // Epochs after the checkpoint are redone: their lines go.
+        let metrics = self.dir.join("metrics.jsonl");
+        let epochs = checkpoint.step / self.config.epoch_steps;
+        if metrics.exists() {
+            let text = fs::read_to_string(&metrics).map_err(io("reading", &metrics))?;
+            let kept: String = text
+                .lines()
+                .take(epochs)
+                .map(|line| format!("{line}\n"))
+                .collect();
+            fs::write(&metrics, kept).map_err(io("writing", &metrics))?;
+        }
+        self.step = checkpoint.step;
+        self.episodes = checkpoint.episodes;
+        self.epoch = checkpoint.epoch;
+        Ok(())
+    }
+
+    fn write_checkpoint(&mut self) -> Result<(), RunError> {
+        let checkpoints = self.dir.join("checkpoints");
+        let at = checkpoints.join(self.step.to_string());
+        fs::create_dir_all(&at).map_err(io("creating", &at))?;
+        self.agent.save(&at)?;
+        let replay_path = self.dir.join("replay.bin");
+        self.replay
+            .save(&replay_path)
+            .map_err(io("writing", &replay_path))?;
+        let checkpoint = Checkpoint {
+            step: self.step,
+            episodes: self.episodes,
+            replay_rows: self.replay.len(),
+            temperature: self.agent.temperature,
+            epoch: self.epoch,
+        };
+        let path = self.dir.join("checkpoint.json");
+        let partial = self.dir.join("checkpoint.json.partial");
+        let text = serde_json::to_string_pretty(&checkpoint).expect("a checkpoint serialises");
+        fs::write(&partial, text).map_err(io("writing", &partial))?;
+        fs::rename(&partial, &path).map_err(io("writing", &path))?;
+        // Older checkpoints are no longer named anywhere.
+        let current = self.step.to_string();
+        for entry in fs::read_dir(&checkpoints)
+            .map_err(io("reading", &checkpoints))?
+            .flatten()
+        {
+            if entry.file_name().to_str() != Some(current.as_str()) {
+                let _ = fs::remove_dir_all(entry.path());
+            }
+        }
+        Ok(())
+    }
+
+    fn observation_tensor(&self, rows: &[f32], count: usize) -> Tensor {
+        Tensor::from_slice(rows)
+            .view([count as i64, self.env.observation_size() as i64])
+            .to_device(self.device)
+    }
+
+    /// The agent's action for the current observation: uniform on the box during the random
+    /// period, then a policy sample.
+    fn action(&self) -> Vec<f32> {
+        let mut draws = rng(self.config.seed, Stream::Action, self.step as u64);
+        let k = self.env.action_size();
+        if self.step < self.config.random_steps {
+            let s = self.config.scale;
+            (0..k).map(|_| draws.gen_range(-s..=s) as f32).collect()
+        } else {
+            let observation = self.observation_tensor(&to_f32(&self.observation), 1);
+            let epsilon = normal_noise(&mut draws, 1, k, self.device);
+            self.agent.act(&observation, Some(&epsilon))
+        }
+    }
+
+    /// Runs to the configured steps, or until `stop` is set (then at the next episode's end, after
+    /// a checkpoint). Each epoch's metrics go to metrics.jsonl and to `on_epoch`; `on_step` sees the
+    /// step count after every step.
+    pub fn train(
+        &mut self,
+        stop: &AtomicBool,
+        mut on_step: impl FnMut(usize),
+        mut on_epoch: impl FnMut(&EpochMetrics),
+    ) -> Result<Outcome, RunError> {
+        while self.step < self.config.steps {
+            let action = self.action();
+            let task_action: Vec<f64> =
+                self.scale.to_task(&action.iter().map(|&a| a as f64).collect::<Vec<_>>());
+            let time_step = self.env.step(&task_action);
+            self.replay.push(
+                &to_f32(&self.observation),
+                &action,
+                time_step.reward as f32,
+                &to_f32(&time_step.observation),
+                time_step.discount == 0.0,
+            );
+            self.episode_return += time_step.reward;
+            if self.step >= self.config.start_training {
+                let mut draws = rng(self.config.seed, Stream::Update, self.step as u64);
+                let batch = self
+                    .replay
+                    .sample(self.config.batch_size, &mut draws, self.device);
+                let stats = self.agent.update(&batch, &mut draws);
+                self.epoch.add(&stats);
+            }
+            self.step += 1;
+            self.observation = time_step.observation;
+            let episode_over = time_step.last;
+            if episode_over {
+                self.episodes += 1;
+                self.epoch.episodes += 1;
+                self.epoch.returns += std::mem::take(&mut self.episode_return);
+                self.observation = self.env.reset(&mut rng(
+                    self.config.seed,
+                    Stream::Reset,
+                    self.episodes as u64,
+                ))?;
+            }
+            if self.step % self.config.epoch_steps == 0 {
+                let metrics = self.end_epoch()?;
+                on_epoch(&metrics);
+            }
+            on_step(self.step);
+            if episode_over {
+                let stopping = stop.load(Ordering::Relaxed);
+                if stopping
+                    || self.step == self.config.steps
+                    || self.episodes % self.config.checkpoint_episodes == 0
+                {
+                    self.write_checkpoint()?;
+                }
+                if stopping && self.step < self.config.steps {
+                    return Ok(Outcome::Stopped { step: self.step });
+                }
+            }
+        }
+        Ok(Outcome::Finished)
+    }
+
+    /// Evaluates, writes the epoch's line and starts the next epoch's totals.
+    fn end_epoch(&mut self) -> Result<EpochMetrics, RunError> {
+        let epoch = self.step / self.config.epoch_steps;
+        let returns = self.evaluate(epoch)?;
+        let count = returns.len() as f64;
+        let mean = returns.iter().sum::<f64>() / count;
+        let variance = returns.iter().map(|r| (r - mean).powi(2)).sum::<f64>() / count;
+        let totals = std::mem::take(&mut self.epoch);
+        let train_reward = (totals.episodes > 0).then(|| totals.returns / totals.episodes as f64);
+        let metrics = EpochMetrics {
+            epoch,
+            step: self.step,
+            test_reward: mean,
+            test_reward_std: variance.sqrt(),
+            train_reward,
+            episodes: totals.episodes,
+            temperature: self.agent.temperature.value(),
+            entropy: totals.mean(totals.entropy),
+            critic_loss: totals.mean(totals.critic_loss),
+            actor_loss: totals.mean(totals.actor_loss),
+            temperature_loss: totals.mean(totals.temperature_loss),
+            updates: totals.updates,
+            elapsed_s: self.started.elapsed().as_secs_f64(),
+        };
+        let path = self.dir.join("metrics.jsonl");
+        let mut file = fs::OpenOptions::new()
+            .create(true)
+            .append(true)
+            .open(&path)
+            .map_err(io("writing", &path))?;
+        let line = serde_json::to_string(&metrics).expect("metrics serialise");
+        writeln!(file, "{line}").map_err(io("writing", &path))?;
+        Ok(metrics)
+    }
+
+    /// The returns of `eval_episodes` episodes run side by side with deterministic actions, each
+    /// from its own start state for this epoch.
+    fn evaluate(&mut self, epoch: usize) -> Result<Vec<f64>, RunError> {
+        let count = self.evaluation.len();
+        let n = self.env.observation_size();
+        let mut observations = Vec::with_capacity(count * n);
+        for (i, env) in self.evaluation.iter_mut().enumerate() {
+            let index = (epoch * count + i) as u64;
+            let first = env.reset(&mut rng(self.config.seed, Stream::Evaluation, index))?;
+            observations.extend(first.iter().map(|&x| x as f32));
+        }
+        let mut returns = vec![0.0; count];
+        // An episode that has ended keeps its last observation in the batch and is not stepped
+        // again (none of the twelve tasks ends before its step limit, but a task may).
+        let mut running = vec![true; count];
+        let k = self.env.action_size();
+        while running.iter().any(|&r| r) {
+            let actions = self
+                .agent
+                .act(&self.observation_tensor(&observations, count), None);
+            for (i, env) in self.evaluation.iter_mut().enumerate() {
+                if !running[i] {
+                    continue;
+                }
+                let action: Vec<f64> = actions[i * k..(i + 1) * k]
+                    .iter()
+                    .map(|&a| a as f64)
+                    .collect();
+                let time_step = env.step(&self.scale.to_task(&action));
+                returns[i] += time_step.reward;
+                running[i] = !time_step.last;
+                for (slot, &x) in observations[i * n..(i + 1) * n]
+                    .iter_mut()
+                    .zip(&time_step.observation)
+                {
+                    *slot = x as f32;
+                }
+            }
+        }
+        Ok(returns)
+    }
+}

@@ -1,0 +1,242 @@
+//! One SAC agent and its gradient step (spec: continuous-control §3), as the reference does it:
+//!
+//! 1. critic target (no gradient), with a fresh sample a' ~ π(·|s') of the current actor:
+//!    y = r + γ (1 − terminal) (min_i Q̄_i(s', a') − t ln π(a'|s'))
+//! 2. critic loss Σ_i mean (Q_i(s, a) − y)², one Adam step (lr 10⁻³);
+//! 3. actor loss Σ_batch (t ln π(ã|s) − min_i Q_i(s, ã)) with ã reparameterised, through the
+//!    critics just updated (a batch *sum*, as the reference's broadcasting works out), one Adam
+//!    step (lr 3·10⁻⁴);
+//! 4. if the temperature is learned, a fresh sample of the updated actor gives mean(−ln π) for its
+//!    step (see `LogTemperature`);
+//! 5. target critics Q̄ ← 0.995 Q̄ + 0.005 Q.
+
+use std::path::Path;
+
+use rand_chacha::ChaCha8Rng;
+use serde::{Deserialize, Serialize};
+use tch::nn::VarStore;
+use tch::{Device, Kind, TchError, Tensor};
+
+use super::networks::{normal_noise, Actor, Critics};
+use super::replay::Batch;
+use super::temperature::{LogTemperature, Temperature};
+use crate::device::to_host;
+use crate::train::adam::{Adam, GroupConfig};
+
+pub const GAMMA: f64 = 0.99;
+/// The target critics' EMA factor.
+pub const EMA: f64 = 0.995;
+const CRITIC_LR: f64 = 1e-3;
+const ACTOR_LR: f64 = 3e-4;
+
+/// The temperature as training holds it: fixed, or learned towards a target entropy.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub enum TemperatureState {
+    Fixed(f64),
+    Learned {
+        log: LogTemperature,
+        target_entropy: f64,
+    },
+}
+
+impl TemperatureState {
+    pub fn new(temperature: Temperature) -> Self {
+        match temperature {
+            Temperature::Fixed(t) => TemperatureState::Fixed(t),
+            Temperature::Learned {
+                initial,
+                target_entropy,
+            } => TemperatureState::Learned {
+                log: LogTemperature::new(initial),
+                target_entropy,
+            },
+        }
+    }
+
+    pub fn value(&self) -> f64 {
+        match self {
+            TemperatureState::Fixed(t) => *t,
+            TemperatureState::Learned { log, .. } => log.value(),
+        }
+    }
+}
+
+/// What one update measured.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct UpdateStats {
+    pub critic_loss: f64,
+    /// The batch sum, as the reference logs it.
+    pub actor_loss: f64,
+    /// 0 for a fixed temperature.
+    pub temperature_loss: f64,
+    /// mean(−ln π(ã|s)) of the actor step's sample: the policy's entropy, estimated.
+    pub entropy: f64,
+    /// The temperature the update used.
+    pub temperature: f64,
+}
+
+pub struct Agent {
+    actor_vars: VarStore,
+    pub actor: Actor,
+    critic_vars: VarStore,
+    critics: Critics,
+    target_vars: VarStore,
+    targets: Critics,
+    actor_adam: Adam,
+    critic_adam: Adam,
+    pub temperature: TemperatureState,
+    dimensions: usize,
+}
+
+const FILES: [&str; 5] = [
+    "actor.safetensors",
+    "critics.safetensors",
+    "target_critics.safetensors",
+    "actor_adam.safetensors",
+    "critic_adam.safetensors",
+];
+
+impl Agent {
+    /// Fresh networks from `rng` (the actor first, then the critics; the targets start as copies).
+    pub fn new(
+        observations: usize,
+        dimensions: usize,
+        scale: f64,
+        temperature: Temperature,
+        device: Device,
+        rng: &mut ChaCha8Rng,
+    ) -> Result<Self, TchError> {
+        let (n, k) = (observations as i64, dimensions as i64);
+        let actor_vars = VarStore::new(device);
+        let actor = Actor::new(&actor_vars.root(), n, k, scale, rng);
+        let critic_vars = VarStore::new(device);
+        let critics = Critics::new(&critic_vars.root(), n, k, rng);
+        let mut target_vars = VarStore::new(device);
+        let targets = Critics::new(&target_vars.root(), n, k, rng);
+        target_vars.copy(&critic_vars)?;
+        target_vars.freeze();
+        let adam = |vars: &VarStore, lr| {
+            Adam::new(
+                vars,
+                vec![GroupConfig {
+                    lr,
+                    weight_decay: 0.0,
+                }],
+                |_| 0,
+            )
+        };
+        Ok(Agent {
+            actor_adam: adam(&actor_vars, ACTOR_LR),
+            critic_adam: adam(&critic_vars, CRITIC_LR),
+            actor_vars,
+            actor,
+            critic_vars,
+            critics,
+            target_vars,
+            targets,
+            temperature: TemperatureState::new(temperature),
+            dimensions,
+        })
+    }
+
+    pub fn device(&self) -> Device {
+        self.actor_vars.device()
+    }
+
+    /// One gradient step on `batch`, its noise drawn from `rng`.
+    pub fn update(&mut self, batch: &Batch, rng: &mut ChaCha8Rng) -> UpdateStats {
+        let t = self.temperature.value();
+        let size = batch.reward.size()[0] as usize;
+        let device = self.device();
+        let mut noise = || normal_noise(rng, size, self.dimensions, device);
+
+        let next_noise = noise();
+        let target = tch::no_grad(|| {
+            let next = self.actor.sample(&batch.next_observation, &next_noise);
+            let value = self.targets.min(&batch.next_observation, &next.action) - next.log_prob * t;
+            (-&batch.terminal + 1.0) * value * GAMMA + &batch.reward
+        });
+
+        self.critic_adam.zero_grad();
+        let (q0, q1) = self.critics.forward(&batch.observation, &batch.action);
+        let critic_loss = (&q0 - &target).square().mean(Kind::Float)
+            + (&q1 - &target).square().mean(Kind::Float);
+        critic_loss.backward();
+        self.critic_adam.step();
+
+        let actor_noise = noise();
+        self.actor_adam.zero_grad();
+        self.critic_vars.freeze();
+        let sample = self.actor.sample(&batch.observation, &actor_noise);
+        let q = self.critics.min(&batch.observation, &sample.action);
+        let actor_loss = (&sample.log_prob * t - q).sum(Kind::Float);
+        actor_loss.backward();
+        self.critic_vars.unfreeze();
+        self.actor_adam.step();
+        let entropy = -sample.log_prob.mean(Kind::Float).double_value(&[]);
+
+        let temperature_loss = match &mut self.temperature {
+            TemperatureState::Fixed(_) => 0.0,
+            TemperatureState::Learned {
+                log,
+                target_entropy,
+            } => {
+                let fresh = noise();
+                let mean_neg_log_prob = tch::no_grad(|| {
+                    -self
+                        .actor
+                        .sample(&batch.observation, &fresh)
+                        .log_prob
+                        .mean(Kind::Float)
+                        .double_value(&[])
+                });
+                log.update(mean_neg_log_prob, *target_entropy)
+            }
+        };
+
+        tch::no_grad(|| {
+            let online = self.critic_vars.variables();
+            for (name, mut target) in self.target_vars.variables() {
+                let _ = target.lerp_(&online[&name], 1.0 - EMA);
+            }
+        });
+
+        UpdateStats {
+            critic_loss: critic_loss.double_value(&[]),
+            actor_loss: actor_loss.double_value(&[]),
+            temperature_loss,
+            entropy,
+            temperature: t,
+        }
+    }
+
+    /// Actions for a batch of observations [B, n]: sampled with the noise `epsilon`, or the
+    /// deterministic s · tanh(μ) when `epsilon` is None.
+    pub fn act(&self, observation: &Tensor, epsilon: Option<&Tensor>) -> Vec<f32> {
+        let action = tch::no_grad(|| match epsilon {
+            Some(eps) => self.actor.sample(observation, eps).action,
+            None => self.actor.mode(observation),
+        });
+        Vec::<f32>::try_from(to_host(&action.flatten(0, -1))).expect("actions are f32")
+    }
+
+    /// Writes the networks and both optimisers' states into `dir` (the temperature travels in the
+    /// checkpoint's JSON).
+    pub fn save(&self, dir: &Path) -> Result<(), TchError> {
+        self.actor_vars.save(dir.join(FILES[0]))?;
+        self.critic_vars.save(dir.join(FILES[1]))?;
+        self.target_vars.save(dir.join(FILES[2]))?;
+        self.actor_adam.save(&dir.join(FILES[3]))?;
+        self.critic_adam.save(&dir.join(FILES[4]))
+    }
+
+    pub fn load(&mut self, dir: &Path, temperature: TemperatureState) -> Result<(), TchError> {
+        self.actor_vars.load(dir.join(FILES[0]))?;
+        self.critic_vars.load(dir.join(FILES[1]))?;
+        self.target_vars.load(dir.join(FILES[2]))?;
+        self.actor_adam.load(&dir.join(FILES[3]))?;
+        self.critic_adam.load(&dir.join(FILES[4]))?;
+        self.temperature = temperature;
+        Ok(())
+    }
+}
