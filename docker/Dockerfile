@@ -13,14 +13,16 @@ RUN scripts/bootstrap.sh
 COPY . .
 RUN scripts/bootstrap.sh && cargo build --release --locked \
     && mkdir -p /out/lib && cp -L .libtorch/lib/*.so* .libtorch/lib/../../nvidia/*/lib/*.so* /out/lib/ \
+    && cp -L .mujoco/mujoco/libmujoco.so.* /out/lib/ && cp -rL .mujoco/dm_control/suite /out/dmc-suite \
     && cp target/release/fragflow /out/
 
 FROM debian:bookworm-slim
 RUN apt-get update -qq && apt-get install -y -qq --no-install-recommends librdkit1 libboost-serialization1.74.0 \
         libfontconfig1 fonts-dejavu-core ca-certificates libgomp1 && rm -rf /var/lib/apt/lists/*
 COPY --from=build /out/lib /opt/fragflow/lib
+COPY --from=build /out/dmc-suite /opt/fragflow/dmc-suite
 COPY --from=build /out/fragflow /opt/fragflow/fragflow
-ENV LD_LIBRARY_PATH=/opt/fragflow/lib XDG_CACHE_HOME=/data/cache
+ENV LD_LIBRARY_PATH=/opt/fragflow/lib XDG_CACHE_HOME=/data/cache FRAGFLOW_DMC_SUITE=/opt/fragflow/dmc-suite
 VOLUME /data
 EXPOSE 8080
 ENTRYPOINT ["/opt/fragflow/fragflow"]

@@ -7,9 +7,9 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 
 scripts/bootstrap.sh --tests
-cargo fmt --check
-cargo clippy --all-targets --locked -- -D warnings
-cargo test --locked "$@"
+cargo fmt --all --check
+cargo clippy --workspace --all-targets --locked -- -D warnings
+cargo test --workspace --locked "$@"
 # The service tests again on PostgreSQL (a throwaway server in a temporary directory; the store's
 # unit tests above ran on both engines already).
 FRAGFLOW_TEST_DB=postgres cargo test --locked --test server --test server_api --test compare "$@"

@@ -218,7 +218,10 @@ fn a_control_study_runs_its_grid_and_reports_it() {
     let before = std::fs::read(scale4.join("checkpoint.json")).unwrap();
     let (_, err, ok) = fragflow(&study);
     assert!(ok && err.contains("2 runs (2 finished)"), "{err}");
-    assert_eq!(std::fs::read(scale4.join("checkpoint.json")).unwrap(), before);
+    assert_eq!(
+        std::fs::read(scale4.join("checkpoint.json")).unwrap(),
+        before
+    );
 
     let (out, err, ok) = fragflow(&[
         "report",
@@ -227,7 +230,10 @@ fn a_control_study_runs_its_grid_and_reports_it() {
         report_dir.to_str().unwrap(),
     ]);
     assert!(ok, "{out}\n{err}");
-    assert!(out.contains("| decoupled-scale4 | cartpole-swingup | 4 |"), "{out}");
+    assert!(
+        out.contains("| decoupled-scale4 | cartpole-swingup | 4 |"),
+        "{out}"
+    );
     let md = std::fs::read_to_string(report_dir.join("report.md")).unwrap();
     assert!(md.contains("| s = 1 | s = 4 |"), "{md}");
     for file in [

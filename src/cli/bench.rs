@@ -21,6 +21,9 @@ pub enum Target {
     /// Scaling out: an iteration's database write on SQLite and PostgreSQL, and iterations/s with
     /// 1 and 2 workers on PostgreSQL (scaling efficiency).
     Fleet(super::bench_fleet::Args),
+    /// SAC environment steps/s with one update per step on one thread, split into acting, physics,
+    /// replay, critic, actor and temperature; optionally against the JAX reference.
+    Control(super::bench_control::Args),
     /// Random-rollout states/s and tree → canonical SMILES molecules/s, on one thread and on all.
     Env {
         /// Seconds to spend on each measurement.
@@ -37,6 +40,7 @@ pub fn run(target: Target) -> anyhow::Result<()> {
         Target::Serve(args) => super::bench_serve::run(args),
         Target::Dashboard(args) => super::bench_dashboard::run(args),
         Target::Fleet(args) => super::bench_fleet::run(args),
+        Target::Control(args) => super::bench_control::run(args),
     }
 }
 

@@ -142,7 +142,11 @@ fn run_reference(
     smiles: &[String],
     threads: usize,
 ) -> anyhow::Result<f64> {
-    let reference = Reference::locate(args.reference_script.as_deref(), "reference_proxy.py")?;
+    let reference = Reference::locate(
+        args.reference_script.as_deref(),
+        "reference_proxy.py",
+        "setup_reference.sh",
+    )?;
     let weights = original_pickle(&args.proxy)?;
     let dir = tempfile::tempdir()?;
     let input = dir.path().join("smiles.txt");

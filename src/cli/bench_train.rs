@@ -314,7 +314,11 @@ fn initial_log_probs(
 /// Writes the timed batches for bench/reference_train.py, runs it, and returns its splits.
 fn run_reference(args: &Args, config: &TrainConfig, ours: &Timed) -> anyhow::Result<Vec<Split>> {
     let (timed, initial, threads) = (&ours.iterations, ours.initial.path(), config.threads);
-    let reference = Reference::locate(args.reference_script.as_deref(), "reference_train.py")?;
+    let reference = Reference::locate(
+        args.reference_script.as_deref(),
+        "reference_train.py",
+        "setup_reference.sh",
+    )?;
     let mdp = FragmentMdp::bengio2021().with_max_frags(config.max_frags)?;
     let iterations: Vec<Value> = timed
         .iter()

@@ -3,8 +3,12 @@
 use std::path::PathBuf;
 
 use anyhow::Context;
-use fragflow_dmc::default_suite_dir;
+use fragflow::control::{ControlConfig, ControlRun, Outcome, Regime};
+use fragflow::device::DeviceChoice;
 use fragflow_dmc::golden::check_dir;
+use fragflow_dmc::{default_suite_dir, TaskName};
+
+use super::stop::StopFlag;
 
 #[derive(Debug, clap::Subcommand)]
 pub enum Command {
@@ -143,11 +147,7 @@ fn train(args: TrainArgs) -> anyhow::Result<()> {
     )?;
     bar.finish();
     match outcome {
-        Outcome::Finished => println!(
-            "finished {} steps in {}",
-            run.step(),
-            args.out.display()
-        ),
+        Outcome::Finished => println!("finished {} steps in {}", run.step(), args.out.display()),
         Outcome::Stopped { step } => println!(
             "stopped at step {step}, checkpointed in {} (continue with --resume)",
             args.out.display()

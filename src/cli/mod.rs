@@ -2,6 +2,7 @@
 
 mod assemble;
 mod bench;
+mod bench_control;
 mod bench_dashboard;
 mod bench_fleet;
 mod bench_proxy;

@@ -17,8 +17,8 @@ pub struct Reference {
 
 impl Reference {
     /// The script `given`, else bench/`default` of this checkout; sets up its environment on first
-    /// use (bench/setup_reference.sh beside the script prints its python).
-    pub fn locate(given: Option<&Path>, default: &str) -> anyhow::Result<Reference> {
+    /// use (the script `setup` beside it, e.g. bench/setup_reference.sh, prints its python).
+    pub fn locate(given: Option<&Path>, default: &str, setup: &str) -> anyhow::Result<Reference> {
         let script = given.map_or_else(
             || {
                 Path::new(env!("CARGO_MANIFEST_DIR"))
@@ -27,7 +27,7 @@ impl Reference {
             },
             Path::to_owned,
         );
-        let setup = script.with_file_name("setup_reference.sh");
+        let setup = script.with_file_name(setup);
         let out = Command::new(&setup)
             .output()
             .with_context(|| format!("running {}", setup.display()))?;

@@ -48,7 +48,10 @@ fn control(args: Args) -> anyhow::Result<()> {
     let out = args.out.clone().unwrap_or_else(|| args.dir.clone());
     std::fs::create_dir_all(&out).with_context(|| format!("creating {}", out.display()))?;
     if out != args.dir {
-        copy(args.dir.join(StudyRecord::FILE), out.join(StudyRecord::FILE))?;
+        copy(
+            args.dir.join(StudyRecord::FILE),
+            out.join(StudyRecord::FILE),
+        )?;
         for data in &report.runs {
             let (from, to) = (args.dir.join(&data.run.name), out.join(&data.run.name));
             std::fs::create_dir_all(&to).with_context(|| format!("creating {}", to.display()))?;

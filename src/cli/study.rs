@@ -20,8 +20,8 @@ use anyhow::{bail, Context};
 use fragflow::control::ControlConfig;
 use fragflow::device::DeviceChoice;
 use fragflow::study::{
-    kind_of, ControlStudy, Invocation, MoleculeStudy, PlannedRun, RunConfig, RunStatus,
-    StudyKind, StudyRecord, StudyRun,
+    kind_of, ControlStudy, Invocation, MoleculeStudy, PlannedRun, RunConfig, RunStatus, StudyKind,
+    StudyRecord, StudyRun,
 };
 use fragflow::train::{RunDir, TrainConfig};
 
@@ -410,7 +410,11 @@ impl Plan {
                 let dir = out.join(&planned.name);
                 let run = RunDir::new(&dir);
                 let saved = match run.checkpoint_step() {
-                    Some(step) => Some(run.read_config()?.continues_as(&planned.config).then_some(step)),
+                    Some(step) => Some(
+                        run.read_config()?
+                            .continues_as(&planned.config)
+                            .then_some(step),
+                    ),
                     None => None,
                 };
                 (dir, saved, planned.config.steps)
@@ -547,7 +551,10 @@ fn control_command(exe: PathBuf, dir: &Path, config: &ControlConfig) -> Command 
         .args(["--temperature", config.temperature.as_str()])
         .args(["--tau", &config.tau.to_string()])
         .args(["--alpha", &config.alpha.to_string()])
-        .args(["--initial-temperature", &config.initial_temperature.to_string()])
+        .args([
+            "--initial-temperature",
+            &config.initial_temperature.to_string(),
+        ])
         .args(["--steps", &config.steps.to_string()])
         .args(["--seed", &config.seed.to_string()])
         .args(["--epoch-steps", &config.epoch_steps.to_string()])
@@ -555,7 +562,10 @@ fn control_command(exe: PathBuf, dir: &Path, config: &ControlConfig) -> Command 
         .args(["--start-training", &config.start_training.to_string()])
         .args(["--batch-size", &config.batch_size.to_string()])
         .args(["--eval-episodes", &config.eval_episodes.to_string()])
-        .args(["--checkpoint-episodes", &config.checkpoint_episodes.to_string()])
+        .args([
+            "--checkpoint-episodes",
+            &config.checkpoint_episodes.to_string(),
+        ])
         .arg("--out")
         .arg(dir);
     command

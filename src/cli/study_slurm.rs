@@ -172,7 +172,10 @@ mod tests {
             weights: None,
             device: DeviceChoice::Cpu,
         });
-        assert!(script.lines().any(|l| l == "#SBATCH --array=0-17"), "{script}");
+        assert!(
+            script.lines().any(|l| l == "#SBATCH --array=0-17"),
+            "{script}"
+        );
         assert!(script.lines().any(|l| l == "    --device cpu"), "{script}");
         assert!(!script.contains("--proxy"), "{script}");
     }

@@ -151,7 +151,8 @@ impl Actor {
             - epsilon.square().sum_dim_intlist(1, false, Kind::Float) * 0.5
             - 0.5 * k * (2.0 * std::f64::consts::PI).ln();
         let two_u = &u * 2.0;
-        let squash = (two_u.softplus() * 2.0 - &two_u - 4f64.ln()).sum_dim_intlist(1, false, Kind::Float);
+        let squash =
+            (two_u.softplus() * 2.0 - &two_u - 4f64.ln()).sum_dim_intlist(1, false, Kind::Float);
         Sample {
             action: u.tanh() * self.scale,
             log_prob: gaussian + squash - k * self.scale.ln(),
@@ -202,9 +203,10 @@ mod tests {
             - &log_std
             - 0.5 * (2.0 * std::f64::consts::PI).ln())
         .sum_dim_intlist(1, false, Kind::Float);
-        let jacobian = ((-u.tanh().square() + 1.0) * 0.25)
-            .log()
-            .sum_dim_intlist(1, false, Kind::Float);
+        let jacobian =
+            ((-u.tanh().square() + 1.0) * 0.25)
+                .log()
+                .sum_dim_intlist(1, false, Kind::Float);
         let direct = normal - jacobian;
         let diff = (&sample.log_prob - &direct).abs().max().double_value(&[]);
         assert!(diff < 1e-4, "{diff}");

@@ -91,7 +91,8 @@ impl Replay {
             terminal.push(row[2 * n + k + 1]);
         }
         let b = size as i64;
-        let tensor = |v: Vec<f32>, shape: &[i64]| Tensor::from_slice(&v).view(shape).to_device(device);
+        let tensor =
+            |v: Vec<f32>, shape: &[i64]| Tensor::from_slice(&v).view(shape).to_device(device);
         Batch {
             observation: tensor(observation, &[b, n as i64]),
             action: tensor(action, &[b, k as i64]),
@@ -158,7 +159,13 @@ mod tests {
         let mut replay = Replay::new(2, 1);
         for i in 0..count {
             let x = i as f32;
-            replay.push(&[x, -x], &[x / 10.0], x * 2.0, &[x + 1.0, -x - 1.0], i % 5 == 4);
+            replay.push(
+                &[x, -x],
+                &[x / 10.0],
+                x * 2.0,
+                &[x + 1.0, -x - 1.0],
+                i % 5 == 4,
+            );
         }
         replay
     }

@@ -142,7 +142,9 @@ struct Checkpoint {
 pub enum Outcome {
     Finished,
     /// Stopped when asked, at a checkpoint.
-    Stopped { step: usize },
+    Stopped {
+        step: usize,
+    },
 }
 
 pub struct ControlRun {
@@ -312,7 +314,10 @@ impl ControlRun {
     }
 
     fn restore(&mut self, checkpoint: Checkpoint) -> Result<(), RunError> {
-        let at = self.dir.join("checkpoints").join(checkpoint.step.to_string());
+        let at = self
+            .dir
+            .join("checkpoints")
+            .join(checkpoint.step.to_string());
         self.agent.load(&at, checkpoint.temperature)?;
         let replay_path = self.dir.join("replay.bin");
         self.replay = Replay::load(
@@ -406,8 +411,9 @@ impl ControlRun {
     ) -> Result<Outcome, RunError> {
         while self.step < self.config.steps {
             let action = self.action();
-            let task_action: Vec<f64> =
-                self.scale.to_task(&action.iter().map(|&a| a as f64).collect::<Vec<_>>());
+            let task_action: Vec<f64> = self
+                .scale
+                .to_task(&action.iter().map(|&a| a as f64).collect::<Vec<_>>());
             let time_step = self.env.step(&task_action);
             self.replay.push(
                 &to_f32(&self.observation),

@@ -143,71 +143,94 @@ impl Agent {
         self.actor_vars.device()
     }
 
-    /// One gradient step on `batch`, its noise drawn from `rng`.
+    /// One gradient step on `batch`, its noise drawn from `rng`: the four sub-steps below, in order.
     pub fn update(&mut self, batch: &Batch, rng: &mut ChaCha8Rng) -> UpdateStats {
-        let t = self.temperature.value();
-        let size = batch.reward.size()[0] as usize;
-        let device = self.device();
-        let mut noise = || normal_noise(rng, size, self.dimensions, device);
+        let temperature = self.temperature.value();
+        let critic_loss = self.critic_step(batch, rng);
+        let (actor_loss, entropy) = self.actor_step(batch, rng);
+        let temperature_loss = self.temperature_step(batch, rng);
+        self.update_targets();
+        UpdateStats {
+            critic_loss,
+            actor_loss,
+            temperature_loss,
+            entropy,
+            temperature,
+        }
+    }
 
-        let next_noise = noise();
+    fn noise(&self, batch: &Batch, rng: &mut ChaCha8Rng) -> Tensor {
+        let size = batch.reward.size()[0] as usize;
+        normal_noise(rng, size, self.dimensions, self.device())
+    }
+
+    /// Steps 1–2: the soft target y and one Adam step on Σ_i mean (Q_i(s, a) − y)²; the loss.
+    pub fn critic_step(&mut self, batch: &Batch, rng: &mut ChaCha8Rng) -> f64 {
+        let t = self.temperature.value();
+        let next_noise = self.noise(batch, rng);
         let target = tch::no_grad(|| {
             let next = self.actor.sample(&batch.next_observation, &next_noise);
             let value = self.targets.min(&batch.next_observation, &next.action) - next.log_prob * t;
             (-&batch.terminal + 1.0) * value * GAMMA + &batch.reward
         });
-
         self.critic_adam.zero_grad();
         let (q0, q1) = self.critics.forward(&batch.observation, &batch.action);
-        let critic_loss = (&q0 - &target).square().mean(Kind::Float)
-            + (&q1 - &target).square().mean(Kind::Float);
-        critic_loss.backward();
+        let loss =
+            (&q0 - &target).square().mean(Kind::Float) + (&q1 - &target).square().mean(Kind::Float);
+        loss.backward();
         self.critic_adam.step();
+        loss.double_value(&[])
+    }
 
-        let actor_noise = noise();
+    /// Step 3: one Adam step on Σ_batch (t ln π(ã|s) − min_i Q_i(s, ã)) with the critics frozen;
+    /// the loss and mean(−ln π(ã|s)).
+    pub fn actor_step(&mut self, batch: &Batch, rng: &mut ChaCha8Rng) -> (f64, f64) {
+        let t = self.temperature.value();
+        let noise = self.noise(batch, rng);
         self.actor_adam.zero_grad();
         self.critic_vars.freeze();
-        let sample = self.actor.sample(&batch.observation, &actor_noise);
+        let sample = self.actor.sample(&batch.observation, &noise);
         let q = self.critics.min(&batch.observation, &sample.action);
-        let actor_loss = (&sample.log_prob * t - q).sum(Kind::Float);
-        actor_loss.backward();
+        let loss = (&sample.log_prob * t - q).sum(Kind::Float);
+        loss.backward();
         self.critic_vars.unfreeze();
         self.actor_adam.step();
         let entropy = -sample.log_prob.mean(Kind::Float).double_value(&[]);
+        (loss.double_value(&[]), entropy)
+    }
 
-        let temperature_loss = match &mut self.temperature {
+    /// Step 4: a learned temperature's step on a fresh sample of the updated actor (its loss; 0 and
+    /// no draw for a fixed temperature).
+    pub fn temperature_step(&mut self, batch: &Batch, rng: &mut ChaCha8Rng) -> f64 {
+        if matches!(self.temperature, TemperatureState::Fixed(_)) {
+            return 0.0;
+        }
+        let fresh = self.noise(batch, rng);
+        let mean_neg_log_prob = tch::no_grad(|| {
+            -self
+                .actor
+                .sample(&batch.observation, &fresh)
+                .log_prob
+                .mean(Kind::Float)
+                .double_value(&[])
+        });
+        match &mut self.temperature {
             TemperatureState::Fixed(_) => 0.0,
             TemperatureState::Learned {
                 log,
                 target_entropy,
-            } => {
-                let fresh = noise();
-                let mean_neg_log_prob = tch::no_grad(|| {
-                    -self
-                        .actor
-                        .sample(&batch.observation, &fresh)
-                        .log_prob
-                        .mean(Kind::Float)
-                        .double_value(&[])
-                });
-                log.update(mean_neg_log_prob, *target_entropy)
-            }
-        };
+            } => log.update(mean_neg_log_prob, *target_entropy),
+        }
+    }
 
+    /// Step 5: Q̄ ← EMA · Q̄ + (1 − EMA) · Q.
+    pub fn update_targets(&mut self) {
         tch::no_grad(|| {
             let online = self.critic_vars.variables();
             for (name, mut target) in self.target_vars.variables() {
                 let _ = target.lerp_(&online[&name], 1.0 - EMA);
             }
         });
-
-        UpdateStats {
-            critic_loss: critic_loss.double_value(&[]),
-            actor_loss: actor_loss.double_value(&[]),
-            temperature_loss,
-            entropy,
-            temperature: t,
-        }
     }
 
     /// Actions for a batch of observations [B, n]: sampled with the noise `epsilon`, or the

@@ -66,7 +66,9 @@ impl FromStr for Regime {
         Regime::ALL
             .into_iter()
             .find(|r| r.as_str() == s)
-            .ok_or_else(|| format!("unknown temperature {s:?}: use static, decoupled, sac or uniform"))
+            .ok_or_else(|| {
+                format!("unknown temperature {s:?}: use static, decoupled, sac or uniform")
+            })
     }
 }
 
@@ -130,8 +132,9 @@ pub fn temperature(
 
 /// The learned temperature: ln t with its own Adam (lr 10⁻⁴, as optax's), clipped to [−30, 30].
 ///
-/// J(ln t) = t · (mean(−ln π) − H̄), so ∂J/∂ln t = t · (mean(−ln π) − H̄): the temperature falls
-/// while the policy's entropy is below the target and rises while it is above.
+/// J(ln t) = t · (mean(−ln π) − H̄), so ∂J/∂ln t = t · (mean(−ln π) − H̄): gradient descent
+/// raises the temperature while the policy's entropy is below the target and lowers it while it is
+/// above (so an unreachable target, such as SAC's −k at s = 0.1, makes it grow without bound).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct LogTemperature {
     pub log_t: f64,
@@ -186,11 +189,12 @@ mod tests {
     }
 
     /// Spec §4: CheetahRun (k = 6) at s = 1, decoupled static τ = 0.25 gives
-    /// t = 0.25 / (6 · ln 2000) = 0.25 / 45.606 = 0.005482.
+    /// t = 0.25 / (6 · ln 2000) = 0.25 / 45.606 = 0.005482. (6 · ln 2000 = 45.6054: the spec's
+    /// 45.606 is rounded up, hence the range's looser tolerance.)
     #[test]
     fn decoupled_static_temperature_of_cheetah_run() {
         let bounds = EntropyBounds::of_box(6, 1.0);
-        assert!(close(bounds.range(), 45.606, 5e-4), "{}", bounds.range());
+        assert!(close(bounds.range(), 45.606, 1e-3), "{}", bounds.range());
         let Temperature::Fixed(t) = temperature(Regime::Decoupled, 6, 1.0, 0.25, 0.77, 0.2) else {
             panic!("static");
         };
@@ -216,7 +220,10 @@ mod tests {
                 };
                 assert_eq!(initial, 0.2);
                 let per_dimension = target_entropy / k as f64;
-                assert!(close(per_dimension, expected, 5e-4), "s = {scale}: {per_dimension}");
+                assert!(
+                    close(per_dimension, expected, 5e-4),
+                    "s = {scale}: {per_dimension}"
+                );
             }
             assert_eq!(
                 temperature(Regime::Sac, 6, scale, 0.25, 0.77, 0.2),

@@ -355,9 +355,27 @@ mod tests {
                 runs: Vec::new(),
             },
             runs: vec![
-                run("decoupled-scale4", 0, 4.0, Regime::Decoupled, &[10.0, 100.0]),
-                run("decoupled-scale4", 1, 4.0, Regime::Decoupled, &[20.0, 300.0, 500.0]),
-                run("decoupled-scale0.25", 0, 0.25, Regime::Decoupled, &[1.0, 2.0]),
+                run(
+                    "decoupled-scale4",
+                    0,
+                    4.0,
+                    Regime::Decoupled,
+                    &[10.0, 100.0],
+                ),
+                run(
+                    "decoupled-scale4",
+                    1,
+                    4.0,
+                    Regime::Decoupled,
+                    &[20.0, 300.0, 500.0],
+                ),
+                run(
+                    "decoupled-scale0.25",
+                    0,
+                    0.25,
+                    Regime::Decoupled,
+                    &[1.0, 2.0],
+                ),
                 run("static-scale4", 0, 4.0, Regime::Static, &[5.0, 6.0]),
             ],
         }
@@ -409,6 +427,9 @@ mod tests {
         }
         let md = std::fs::read_to_string(dir.path().join("report.md")).unwrap();
         assert!(md.contains("| s = 0.25 | s = 4 |"), "{md}");
-        assert!(md.contains("(cartpole-swingup-scale4-temperature.png)"), "{md}");
+        assert!(
+            md.contains("(cartpole-swingup-scale4-temperature.png)"),
+            "{md}"
+        );
     }
 }

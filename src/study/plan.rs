@@ -100,8 +100,8 @@ impl RunConfig for ControlConfig {
     const KIND: StudyKind = StudyKind::Control;
 
     fn from_table(table: toml::Table) -> Result<Self, String> {
-        let config = ControlConfig::deserialize(toml::Value::Table(table))
-            .map_err(|e| e.to_string())?;
+        let config =
+            ControlConfig::deserialize(toml::Value::Table(table)).map_err(|e| e.to_string())?;
         config.validate().map_err(|e| e.to_string())?;
         Ok(config)
     }

@@ -180,8 +180,8 @@ mod tests {
 
     #[test]
     fn an_episode_is_last_after_its_step_limit() {
-        let mut env = Environment::new(TaskName::PointMassEasy, &default_suite_dir(), 1).unwrap();
-        env.reset().unwrap();
+        let mut env = Environment::new(TaskName::PointMassEasy, &default_suite_dir()).unwrap();
+        env.reset(&mut rng(1)).unwrap();
         let zero = vec![0.0; env.action_size()];
         let lasts: Vec<bool> = (0..env.step_limit())
             .map(|_| env.step(&zero).last)

@@ -1,0 +1,243 @@
+//! `fragflow bench control`: SAC environment steps per second with one update per step, on one
+//! thread, split into acting, physics, replay, critic, actor and temperature; optionally the same
+//! work done the reference's way (bench/reference_control.py: JAX with jit-compiled updates on
+//! dm_control's suite) in the same run, with the ratio.
+
+use std::path::PathBuf;
+use std::time::Instant;
+
+use anyhow::Context;
+use fragflow::control::networks::normal_noise;
+use fragflow::control::replay::Replay;
+use fragflow::control::sac::Agent;
+use fragflow::control::temperature::temperature;
+use fragflow::control::Regime;
+use fragflow::device::DeviceChoice;
+use fragflow_dmc::{default_suite_dir, ActionScale, Environment, TaskName};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use serde_json::Value;
+use tch::Tensor;
+
+use super::reference::Reference;
+
+#[derive(Debug, clap::Args)]
+pub struct Args {
+    #[arg(long, default_value = "cartpole-swingup")]
+    task: TaskName,
+    #[arg(long, default_value_t = 1.0)]
+    scale: f64,
+    /// The regime (a learned one times the temperature update too).
+    #[arg(long, default_value = "uniform")]
+    temperature: Regime,
+    /// Measured steps (each with one update).
+    #[arg(long, default_value_t = 2_000)]
+    steps: usize,
+    /// Random-action steps that fill the replay buffer first (not measured).
+    #[arg(long, default_value_t = 1_000)]
+    warmup: usize,
+    #[arg(long, default_value_t = 256)]
+    batch_size: usize,
+    #[arg(long, default_value_t = 107)]
+    seed: u64,
+    /// Also run bench/reference_control.py on the same work (its environment is set up on first use
+    /// by bench/setup_control_reference.sh) and print the ratio.
+    #[arg(long)]
+    vs_reference: bool,
+    /// Another reference script than bench/reference_control.py.
+    #[arg(long)]
+    reference_script: Option<PathBuf>,
+    #[arg(long, env = "FRAGFLOW_DEVICE", default_value_t = DeviceChoice::Cpu)]
+    device: DeviceChoice,
+    /// dm_control's suite folder (default: the one scripts/bootstrap.sh installed).
+    #[arg(long)]
+    suite: Option<PathBuf>,
+}
+
+const PARTS: [&str; 6] = [
+    "acting",
+    "physics",
+    "replay",
+    "critic",
+    "actor",
+    "temperature",
+];
+
+/// Seconds per step of each part, and steps per second over the whole.
+struct Figures {
+    split: [f64; 6],
+    steps_per_second: f64,
+}
+
+pub fn run(args: Args) -> anyhow::Result<()> {
+    anyhow::ensure!(
+        args.steps >= 1 && args.warmup >= 1 && args.batch_size >= 1,
+        "--steps, --warmup and --batch-size must be at least 1"
+    );
+    anyhow::ensure!(
+        args.scale.is_finite() && args.scale > 0.0,
+        "--scale must be a positive number, not {}",
+        args.scale
+    );
+    tch::set_num_threads(1);
+    let device = args.device.resolve()?;
+    let suite = args.suite.clone().unwrap_or_else(default_suite_dir);
+    println!(
+        "fragflow bench control: {} at scale {}, {} temperature, {} steps after {} random ones, \
+         one update of batch {} per step, 1 thread",
+        args.task, args.scale, args.temperature, args.steps, args.warmup, args.batch_size
+    );
+    let ours = measure(&args, &suite, device)?;
+    let reference = if args.vs_reference {
+        Some(reference(&args)?)
+    } else {
+        None
+    };
+
+    println!(
+        "\nseconds per step (ms)   fragflow{}",
+        if reference.is_some() {
+            "   reference   ratio"
+        } else {
+            ""
+        }
+    );
+    for (i, part) in PARTS.iter().enumerate() {
+        let mine = ours.split[i] * 1e3;
+        match &reference {
+            Some(r) => println!(
+                "  {part:<20} {mine:>9.3}   {:>9.3}   {:>5.2}x",
+                r.split[i] * 1e3,
+                r.split[i] / ours.split[i]
+            ),
+            None => println!("  {part:<20} {mine:>9.3}"),
+        }
+    }
+    println!(
+        "\nsteps per second with updates: fragflow {:.1}",
+        ours.steps_per_second
+    );
+    if let Some(r) = &reference {
+        println!(
+            "                               reference {:.1} (one jit-compiled update per step)\n\
+             ratio {:.2}x",
+            r.steps_per_second,
+            ours.steps_per_second / r.steps_per_second
+        );
+    }
+    Ok(())
+}
+
+fn measure(args: &Args, suite: &std::path::Path, device: tch::Device) -> anyhow::Result<Figures> {
+    let mut env = Environment::new(args.task, suite)
+        .with_context(|| format!("loading {} from {}", args.task, suite.display()))?;
+    let (n, k) = (env.observation_size(), env.action_size());
+    let mut rng = ChaCha8Rng::seed_from_u64(args.seed);
+    let regime = temperature(args.temperature, k, args.scale, 0.25, 0.77, 0.2);
+    let mut agent = Agent::new(n, k, args.scale, regime, device, &mut rng)?;
+    let observation = env.reset(&mut rng)?;
+    let mut rollout = Rollout {
+        env,
+        replay: Replay::new(n, k),
+        observation,
+        scale: ActionScale(args.scale),
+    };
+    for _ in 0..args.warmup {
+        let action: Vec<f32> = (0..k)
+            .map(|_| rng.gen_range(-args.scale..=args.scale) as f32)
+            .collect();
+        rollout.step(&action, &mut rng)?;
+    }
+
+    let mut split = [0.0; 6];
+    let start = Instant::now();
+    for _ in 0..args.steps {
+        let t0 = Instant::now();
+        let obs = Tensor::from_slice(&to_f32(&rollout.observation))
+            .view([1, n as i64])
+            .to_device(device);
+        let epsilon = normal_noise(&mut rng, 1, k, device);
+        let action = agent.act(&obs, Some(&epsilon));
+        let t1 = Instant::now();
+        rollout.step(&action, &mut rng)?;
+        let t2 = Instant::now();
+        let batch = rollout.replay.sample(args.batch_size, &mut rng, device);
+        let t3 = Instant::now();
+        agent.critic_step(&batch, &mut rng);
+        agent.update_targets();
+        let t4 = Instant::now();
+        agent.actor_step(&batch, &mut rng);
+        let t5 = Instant::now();
+        agent.temperature_step(&batch, &mut rng);
+        let t6 = Instant::now();
+        for (i, (a, b)) in [(t0, t1), (t1, t2), (t2, t3), (t3, t4), (t4, t5), (t5, t6)]
+            .into_iter()
+            .enumerate()
+        {
+            split[i] += (b - a).as_secs_f64();
+        }
+    }
+    let seconds = start.elapsed().as_secs_f64();
+    Ok(Figures {
+        split: split.map(|s| s / args.steps as f64),
+        steps_per_second: args.steps as f64 / seconds,
+    })
+}
+
+/// The environment and the buffer its transitions go to.
+struct Rollout {
+    env: Environment,
+    replay: Replay,
+    observation: Vec<f64>,
+    scale: ActionScale,
+}
+
+impl Rollout {
+    fn step(&mut self, action: &[f32], rng: &mut ChaCha8Rng) -> anyhow::Result<()> {
+        let agent_action: Vec<f64> = action.iter().map(|&a| a as f64).collect();
+        let time_step = self.env.step(&self.scale.to_task(&agent_action));
+        let next = to_f32(&time_step.observation);
+        let reward = time_step.reward as f32;
+        self.replay
+            .push(&to_f32(&self.observation), action, reward, &next, false);
+        self.observation = if time_step.last {
+            self.env.reset(rng)?
+        } else {
+            time_step.observation
+        };
+        Ok(())
+    }
+}
+
+fn to_f32(values: &[f64]) -> Vec<f32> {
+    values.iter().map(|&x| x as f32).collect()
+}
+
+fn reference(args: &Args) -> anyhow::Result<Figures> {
+    let script = Reference::locate(
+        args.reference_script.as_deref(),
+        "reference_control.py",
+        "setup_control_reference.sh",
+    )?;
+    let report = script.run(|c| {
+        c.args(["--task", args.task.as_str()])
+            .args(["--scale", &args.scale.to_string()])
+            .args(["--steps", &args.steps.to_string()])
+            .args(["--warmup", &args.warmup.to_string()])
+            .args(["--batch-size", &args.batch_size.to_string()])
+            .args(["--seed", &args.seed.to_string()]);
+        if args.temperature.is_dynamic() {
+            c.arg("--learned");
+        }
+        c
+    })?;
+    let number = |v: &Value| v.as_f64().context("the reference's report lacks a figure");
+    let mut split = [0.0; 6];
+    for (i, part) in PARTS.iter().enumerate() {
+        split[i] = number(&report["split_seconds_per_step"][part])?;
+    }
+    Ok(Figures {
+        split,
+        steps_per_second: number(&report["steps_per_second"])?,
+    })
+}
