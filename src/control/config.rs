@@ -83,7 +83,7 @@ impl ControlConfig {
         if !self.alpha.is_finite() {
             return bad(format!("alpha must be finite, not {}", self.alpha));
         }
-        if self.steps == 0 || self.steps % EPISODE_STEPS != 0 {
+        if self.steps == 0 || !self.steps.is_multiple_of(EPISODE_STEPS) {
             return bad(format!(
                 "steps must be a positive whole number of {EPISODE_STEPS}-step episodes, not {}",
                 self.steps

@@ -444,7 +444,7 @@ impl ControlRun {
                     self.episodes as u64,
                 ))?;
             }
-            if self.step % self.config.epoch_steps == 0 {
+            if self.step.is_multiple_of(self.config.epoch_steps) {
                 let metrics = self.end_epoch()?;
                 on_epoch(&metrics);
             }
@@ -453,7 +453,9 @@ impl ControlRun {
                 let stopping = stop.load(Ordering::Relaxed);
                 if stopping
                     || self.step == self.config.steps
-                    || self.episodes % self.config.checkpoint_episodes == 0
+                    || self
+                        .episodes
+                        .is_multiple_of(self.config.checkpoint_episodes)
                 {
                     self.write_checkpoint()?;
                 }

@@ -61,6 +61,13 @@ impl ControlGroup<'_> {
     }
 }
 
+/// One panel's figure files in report.md's table.
+struct PanelFiles {
+    scale: f64,
+    reward: String,
+    temperature: String,
+}
+
 /// A loaded control study directory.
 #[derive(Debug, Clone)]
 pub struct ControlReport {
@@ -163,7 +170,7 @@ impl ControlReport {
     pub fn write(&self, out: &Path) -> Result<Vec<PathBuf>, FiguresError> {
         let groups = self.groups();
         let mut written = Vec::new();
-        let mut rows: Vec<(String, Vec<(f64, String, String)>)> = Vec::new();
+        let mut rows: Vec<(String, Vec<PanelFiles>)> = Vec::new();
         for (task, scale) in self.panels() {
             let in_panel: Vec<&ControlGroup> = groups
                 .iter()
@@ -195,9 +202,14 @@ impl ControlReport {
             )?;
             written.push(out.join(&reward_file));
             written.push(out.join(&temperature_file));
+            let files = PanelFiles {
+                scale,
+                reward: reward_file,
+                temperature: temperature_file,
+            };
             match rows.iter_mut().find(|(t, _)| *t == task) {
-                Some((_, cells)) => cells.push((scale, reward_file, temperature_file)),
-                None => rows.push((task, vec![(scale, reward_file, temperature_file)])),
+                Some((_, cells)) => cells.push(files),
+                None => rows.push((task, vec![files])),
             }
         }
         let path = out.join("report.md");
@@ -208,7 +220,7 @@ impl ControlReport {
         Ok(written)
     }
 
-    fn markdown(&self, rows: &[(String, Vec<(f64, String, String)>)]) -> String {
+    fn markdown(&self, rows: &[(String, Vec<PanelFiles>)]) -> String {
         let mut md = format!("# Study {}\n\n", self.record.name);
         let _ = writeln!(
             md,
@@ -219,19 +231,19 @@ impl ControlReport {
         );
         for (task, cells) in rows {
             let _ = writeln!(md, "## {task}\n");
-            let header: Vec<String> = cells.iter().map(|(s, _, _)| format!("s = {s}")).collect();
+            let header: Vec<String> = cells.iter().map(|c| format!("s = {}", c.scale)).collect();
             let _ = writeln!(md, "| {} |", header.join(" | "));
             let _ = writeln!(md, "|{}", "---|".repeat(cells.len()));
             for pick in [0, 1] {
                 let images: Vec<String> = cells
                     .iter()
-                    .map(|(s, reward, temperature)| {
+                    .map(|c| {
                         let (file, what) = if pick == 0 {
-                            (reward, "test reward")
+                            (&c.reward, "test reward")
                         } else {
-                            (temperature, "temperature")
+                            (&c.temperature, "temperature")
                         };
-                        format!("![{task} s = {s}: {what}]({file})")
+                        format!("![{task} s = {}: {what}]({file})", c.scale)
                     })
                     .collect();
                 let _ = writeln!(md, "| {} |", images.join(" | "));
