@@ -175,11 +175,18 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     }
     persist(&record, &out, args.task)?;
 
-    let finished = record.runs.len() - queue.len();
+    let finished = |record: &StudyRecord| {
+        record
+            .runs
+            .iter()
+            .filter(|r| r.status == RunStatus::Finished)
+            .count()
+    };
     eprintln!(
-        "study {}: {} runs ({finished} finished), {jobs} at a time, in {}",
+        "study {}: {} runs ({} finished), {jobs} at a time, in {}",
         study.name(),
         record.runs.len(),
+        finished(&record),
         out.display()
     );
     let multi = indicatif::MultiProgress::new();
@@ -309,7 +316,12 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         .filter(|r| r.status == RunStatus::Failed)
         .map(|r| r.name.as_str())
         .collect();
-    let unfinished = record.runs.iter().any(|r| r.status != RunStatus::Finished);
+    // With --task K only run K is this process's to finish.
+    let unfinished = record
+        .runs
+        .iter()
+        .enumerate()
+        .any(|(i, r)| args.task.is_none_or(|t| t == i) && r.status != RunStatus::Finished);
     if stop.is_set() && unfinished {
         bail!(
             "study stopped; every run saved a checkpoint; run the same command again to continue"
@@ -321,11 +333,20 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             failed.join(", ")
         );
     }
-    eprintln!(
-        "study {} finished; write its report with: fragflow report {}",
-        study.name(),
-        out.display()
-    );
+    match args.task {
+        Some(task) => eprintln!(
+            "run {task} ({}) of study {} finished; {} of its {} runs are",
+            record.runs[task].name,
+            study.name(),
+            finished(&record),
+            record.runs.len()
+        ),
+        None => eprintln!(
+            "study {} finished; write its report with: fragflow report {}",
+            study.name(),
+            out.display()
+        ),
+    }
     Ok(())
 }
 

@@ -229,6 +229,19 @@ impl ControlReport {
              evaluation episodes, deterministic actions) and of the temperature, against \
              environment steps, with the interquartile range shaded.\n"
         );
+        let complete = self
+            .runs
+            .iter()
+            .filter(|r| r.metrics.last().is_some_and(|m| m.step >= r.config.steps))
+            .count();
+        let _ = writeln!(
+            md,
+            "Runs drawn: {} of the study's {} have metrics, {complete} of them all their steps \
+             (the final table's `steps` is where a group's shortest run is); runs not started are \
+             not drawn.\n",
+            self.runs.len(),
+            self.record.runs.len(),
+        );
         for (task, cells) in rows {
             let _ = writeln!(md, "## {task}\n");
             let header: Vec<String> = cells.iter().map(|c| format!("s = {}", c.scale)).collect();
