@@ -266,16 +266,27 @@ impl ControlReport {
         let _ = writeln!(md, "## Final numbers\n");
         md.push_str(&self.final_table());
         let elapsed = self.record.elapsed_s();
-        let _ = writeln!(
-            md,
-            "\nWall time of the study: {:.1} h over {} invocation(s); machine: {}.",
-            elapsed / 3600.0,
-            self.record.invocations.len(),
-            self.record
-                .invocations
-                .last()
-                .map_or("unknown", |i| i.machine.as_str())
-        );
+        let machine = self
+            .record
+            .invocations
+            .last()
+            .map_or("unknown", |i| i.machine.as_str());
+        if elapsed > 0.0 {
+            let _ = writeln!(
+                md,
+                "\nWall time of the study: {:.1} h over {} invocation(s); machine: {machine}.",
+                elapsed / 3600.0,
+                self.record.invocations.len(),
+            );
+        } else {
+            // Runs started one at a time (`--task K`, as a Slurm array does) record their own
+            // time only.
+            let _ = writeln!(
+                md,
+                "\nThe runs were started one by one (`--task K`), so the study's wall time is not \
+                 recorded (each run's is in the table); machine: {machine}."
+            );
+        }
         md
     }
 
