@@ -11,12 +11,17 @@ use crate::tasks;
 /// One DeepMind Control task on its domain's physics. Each implementation resolves the names it
 /// reads (bodies, sites, sensors) once, when it is built for a model.
 pub trait Task: Send {
-    /// The task's part of a reset, between `mj_resetData` and the `mj_forward` that ends it.
+    /// The task's part of a reset, between `mj_resetData` and the `mj_forward` that ends it. By
+    /// default every limited or rotational joint starts at random, as hopper, point_mass and
+    /// walker do.
     fn initialize_episode(
         &mut self,
         physics: &mut Physics,
         rng: &mut dyn RngCore,
-    ) -> Result<(), TaskError>;
+    ) -> Result<(), TaskError> {
+        tasks::randomize_limited_and_rotational_joints(physics, rng);
+        Ok(())
+    }
 
     /// Appends the flattened observation (the observation dict's values in its key order, each in
     /// C order) to `out`.

@@ -1,12 +1,10 @@
 //! hopper-stand: a one-legged hopper rewarded for keeping its torso 0.6–2 m above its foot, with
 //! little control.
 
-use rand::RngCore;
-
-use super::{randomize_limited_and_rotational_joints, sensor};
+use super::sensor;
 use crate::mujoco::{Field, MujocoError, Object, Physics};
 use crate::rewards::{small_control, Tolerance};
-use crate::task::{Task, TaskError};
+use crate::task::Task;
 
 const STAND_HEIGHT: f64 = 0.6;
 
@@ -27,15 +25,6 @@ impl Stand {
 }
 
 impl Task for Stand {
-    fn initialize_episode(
-        &mut self,
-        physics: &mut Physics,
-        rng: &mut dyn RngCore,
-    ) -> Result<(), TaskError> {
-        randomize_limited_and_rotational_joints(physics, rng);
-        Ok(())
-    }
-
     fn observe(&self, physics: &Physics, out: &mut Vec<f64>) {
         out.extend_from_slice(&physics.array(Field::Qpos)[1..]);
         out.extend_from_slice(physics.array(Field::Qvel));

@@ -1,11 +1,9 @@
 //! point_mass-easy: a mass in a plane driven by two actuators towards the target at the centre.
 
-use rand::RngCore;
-
-use super::{norm, randomize_limited_and_rotational_joints};
+use super::norm;
 use crate::mujoco::{Field, MujocoError, Object, Physics};
 use crate::rewards::{small_control, Tolerance};
-use crate::task::{Task, TaskError};
+use crate::task::Task;
 
 pub struct Easy {
     target: usize,
@@ -22,15 +20,6 @@ impl Easy {
 }
 
 impl Task for Easy {
-    fn initialize_episode(
-        &mut self,
-        physics: &mut Physics,
-        rng: &mut dyn RngCore,
-    ) -> Result<(), TaskError> {
-        randomize_limited_and_rotational_joints(physics, rng);
-        Ok(())
-    }
-
     fn observe(&self, physics: &Physics, out: &mut Vec<f64>) {
         out.extend_from_slice(physics.array(Field::Qpos));
         out.extend_from_slice(physics.array(Field::Qvel));

@@ -1,12 +1,10 @@
 //! walker-walk and walker-run: a planar walker rewarded for standing tall and upright and for
 //! moving forward at 1 m/s (walk) or 8 m/s (run).
 
-use rand::RngCore;
-
-use super::{randomize_limited_and_rotational_joints, sensor, xmat, XX, XZ, ZZ};
+use super::{sensor, xmat, XX, XZ, ZZ};
 use crate::mujoco::{Count, Field, MujocoError, Object, Physics};
 use crate::rewards::{Sigmoid, Tolerance};
-use crate::task::{Task, TaskError};
+use crate::task::Task;
 
 const STAND_HEIGHT: f64 = 1.2;
 
@@ -31,15 +29,6 @@ impl Walker {
 }
 
 impl Task for Walker {
-    fn initialize_episode(
-        &mut self,
-        physics: &mut Physics,
-        rng: &mut dyn RngCore,
-    ) -> Result<(), TaskError> {
-        randomize_limited_and_rotational_joints(physics, rng);
-        Ok(())
-    }
-
     fn observe(&self, physics: &Physics, out: &mut Vec<f64>) {
         for body in 1..physics.count(Count::Nbody) {
             out.extend([xmat(physics, body, XX), xmat(physics, body, XZ)]);
