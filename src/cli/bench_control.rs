@@ -8,7 +8,7 @@ use std::time::Instant;
 
 use anyhow::Context;
 use fragflow::control::networks::normal_noise;
-use fragflow::control::replay::Replay;
+use fragflow::control::replay::{to_f32, Replay};
 use fragflow::control::sac::Agent;
 use fragflow::control::temperature::temperature;
 use fragflow::control::Regime;
@@ -207,10 +207,6 @@ impl Rollout {
         };
         Ok(())
     }
-}
-
-fn to_f32(values: &[f64]) -> Vec<f32> {
-    values.iter().map(|&x| x as f32).collect()
 }
 
 fn reference(args: &Args) -> anyhow::Result<Figures> {

@@ -13,6 +13,11 @@ use rand::Rng;
 use rand_chacha::ChaCha8Rng;
 use tch::{Device, Tensor};
 
+/// Values in the buffer's (and the networks') precision.
+pub fn to_f32(values: &[f64]) -> Vec<f32> {
+    values.iter().map(|&x| x as f32).collect()
+}
+
 /// A sampled batch as tensors: observations [B, n], actions [B, k], rewards [B], next
 /// observations [B, n], terminal flags [B] (1 when the episode ended by termination).
 #[derive(Debug)]

@@ -31,7 +31,7 @@ use tch::{Device, Tensor};
 
 use super::config::{ConfigError, ControlConfig};
 use super::networks::normal_noise;
-use super::replay::Replay;
+use super::replay::{to_f32, Replay};
 use super::sac::{Agent, TemperatureState, UpdateStats};
 
 #[derive(Debug, thiserror::Error)]
@@ -173,10 +173,6 @@ fn io<'a>(what: &'static str, path: &'a Path) -> impl FnOnce(std::io::Error) -> 
     }
 }
 
-fn to_f32(values: &[f64]) -> Vec<f32> {
-    values.iter().map(|&x| x as f32).collect()
-}
-
 /// The run's current checkpoint, if it has one.
 fn read_checkpoint(dir: &Path) -> Result<Option<Checkpoint>, RunError> {
     let path = dir.join("checkpoint.json");
@@ -225,8 +221,12 @@ impl ControlRun {
         config.validate()?;
         fs::create_dir_all(dir).map_err(io("creating", dir))?;
         let config_path = dir.join("config.toml");
-        if config_path.exists() {
-            let existing = read_config(&config_path)?;
+        let existing = if config_path.exists() {
+            Some(read_config(&config_path)?)
+        } else {
+            None
+        };
+        if let Some(existing) = &existing {
             if !resume {
                 return Err(RunError::Exists { dir: dir.into() });
             }
@@ -236,7 +236,7 @@ impl ControlRun {
                 steps: existing.steps,
                 ..config.clone()
             };
-            if existing != same_run {
+            if *existing != same_run {
                 return Err(RunError::OtherSettings { dir: dir.into() });
             }
             if let Some(checkpoint) = read_checkpoint(dir)? {
@@ -247,11 +247,9 @@ impl ControlRun {
                     });
                 }
             }
-            if existing.steps != config.steps {
-                let text = toml::to_string(&config).expect("a ControlConfig serialises");
-                fs::write(&config_path, text).map_err(io("writing", &config_path))?;
-            }
-        } else {
+        }
+        // A new run's settings, or an extended run's new step count.
+        if existing.is_none_or(|e| e.steps != config.steps) {
             let text = toml::to_string(&config).expect("a ControlConfig serialises");
             fs::write(&config_path, text).map_err(io("writing", &config_path))?;
         }

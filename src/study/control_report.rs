@@ -8,7 +8,7 @@ use std::path::{Path, PathBuf};
 
 use super::figures::FiguresError;
 use super::plots;
-use super::report::{iqm, quantile, Band, Column, StudyError};
+use super::report::{io_error, iqm, quantile, Band, Column, StudyError};
 use super::{StudyRecord, StudyRun};
 use crate::control::{ControlConfig, EpochMetrics, Regime};
 
@@ -78,13 +78,6 @@ pub struct ControlReport {
 /// The file names a control run's directory holds (see control::run).
 const CONFIG: &str = "config.toml";
 const METRICS: &str = "metrics.jsonl";
-
-fn io_error(path: &Path) -> impl FnOnce(std::io::Error) -> StudyError + '_ {
-    move |source| StudyError::Io {
-        path: path.to_owned(),
-        source,
-    }
-}
 
 fn invalid(path: &Path, message: impl ToString) -> StudyError {
     StudyError::Invalid {

@@ -30,7 +30,7 @@ pub enum StudyError {
     RunDir(#[from] RunDirError),
 }
 
-fn io_error(path: &Path) -> impl FnOnce(std::io::Error) -> StudyError + '_ {
+pub(super) fn io_error(path: &Path) -> impl FnOnce(std::io::Error) -> StudyError + '_ {
     move |source| StudyError::Io {
         path: path.to_owned(),
         source,
