@@ -198,6 +198,9 @@ fn time_training(args: &Args, config: TrainConfig) -> anyhow::Result<Timed> {
         args.warmup,
         args.iterations
     );
+    if let Some(why) = config.precision.slowdown(device) {
+        println!("warning: {why}");
+    }
     let mut timed: Vec<Iteration> = Vec::new();
     let bar = super::progress_bar((args.warmup + args.iterations) as u64, "iterations");
     for i in 0..args.warmup + args.iterations {

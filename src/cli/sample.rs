@@ -39,6 +39,9 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         args.precision,
     )
     .with_context(|| format!("loading the run in {}", args.checkpoint.display()))?;
+    if let Some(why) = generator.config.precision.slowdown(proxy.device()) {
+        eprintln!("warning: {why}");
+    }
     let samples = generator.generate(args.n, args.seed, &proxy);
     let mut out: Box<dyn Write> = match &args.out {
         Some(path) => Box::new(BufWriter::new(

@@ -87,6 +87,9 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let stop = StopFlag::install()?;
     let proxy = args.proxy.load()?;
     let device = proxy.device();
+    if let Some(why) = config.precision.slowdown(device) {
+        eprintln!("warning: {why}");
+    }
     let steps = config.steps;
     let mut sink = JsonlSink::new(dir.clone());
     let mut driver = Driver::open(

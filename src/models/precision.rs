@@ -15,7 +15,7 @@
 use std::fmt;
 
 use serde::{Deserialize, Serialize};
-use tch::{nn, Kind, Tensor};
+use tch::{nn, Device, Kind, Tensor};
 
 /// The precision of the policy network's matrix products.
 #[derive(
@@ -46,6 +46,40 @@ impl fmt::Display for Precision {
             Precision::Fp32 => "fp32",
             Precision::Bf16 => "bf16",
         })
+    }
+}
+
+impl Precision {
+    /// Why this precision would be slower than float32 on `device`, where it would: bf16 on a CPU
+    /// without bfloat16 instructions (AVX-512 BF16 on x86, which every CPU with AMX also has; BF16
+    /// on Arm). There oneDNN emulates the products in float32 and converts on every call. Measured
+    /// on an Ice Lake Xeon (AVX-512, no BF16), `bench train --algo tb`: 3.57 s an iteration in bf16
+    /// against 1.46 s in fp32.
+    pub fn slowdown(self, device: Device) -> Option<String> {
+        let native = match device {
+            Device::Cuda(_) => true,
+            _ => cpu_has_bf16_instructions(),
+        };
+        (self == Precision::Bf16 && !native).then(|| {
+            "this CPU has no bfloat16 instructions (AVX-512 BF16 or AMX): bf16 products are \
+             emulated and run slower than fp32 here; use --precision fp32"
+                .to_string()
+        })
+    }
+}
+
+fn cpu_has_bf16_instructions() -> bool {
+    #[cfg(target_arch = "x86_64")]
+    {
+        std::arch::is_x86_feature_detected!("avx512bf16")
+    }
+    #[cfg(target_arch = "aarch64")]
+    {
+        std::arch::is_aarch64_feature_detected!("bf16")
+    }
+    #[cfg(not(any(target_arch = "x86_64", target_arch = "aarch64")))]
+    {
+        false
     }
 }
 
@@ -127,6 +161,20 @@ impl Rows {
 mod tests {
     use super::*;
     use tch::Device;
+
+    /// fp32 is never slower than itself; bf16 is flagged on a CPU exactly when it lacks the
+    /// instructions, and never on a GPU.
+    #[test]
+    fn bf16_is_flagged_where_it_is_emulated() {
+        assert_eq!(Precision::Fp32.slowdown(Device::Cpu), None);
+        assert_eq!(Precision::Fp32.slowdown(Device::Cuda(0)), None);
+        assert_eq!(Precision::Bf16.slowdown(Device::Cuda(0)), None);
+        let warning = Precision::Bf16.slowdown(Device::Cpu);
+        assert_eq!(warning.is_none(), cpu_has_bf16_instructions());
+        if let Some(w) = warning {
+            assert!(w.contains("--precision fp32"), "{w}");
+        }
+    }
 
     #[test]
     fn buckets_hold_the_rows_with_bounded_padding() {
