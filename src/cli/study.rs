@@ -335,7 +335,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     }
     match args.task {
         Some(task) => eprintln!(
-            "run {task} ({}) of study {} finished; {} of its {} runs are",
+            "run {task} ({}) of study {} finished; {} of its {} runs are done",
             record.runs[task].name,
             study.name(),
             finished(&record),
