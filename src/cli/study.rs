@@ -334,13 +334,19 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         );
     }
     match args.task {
-        Some(task) => eprintln!(
-            "run {task} ({}) of study {} finished; {} of its {} runs are done",
-            record.runs[task].name,
-            study.name(),
-            finished(&record),
-            record.runs.len()
-        ),
+        Some(task) => {
+            // Other tasks may have finished meanwhile: count what study.json says now.
+            let now = StudyRecord::read(&out)
+                .context("reading study.json")?
+                .unwrap_or(record.clone());
+            eprintln!(
+                "run {task} ({}) of study {} finished; {} of its {} runs are done",
+                record.runs[task].name,
+                study.name(),
+                finished(&now),
+                now.runs.len()
+            )
+        }
         None => eprintln!(
             "study {} finished; write its report with: fragflow report {}",
             study.name(),
