@@ -52,7 +52,7 @@ impl fmt::Display for Precision {
 impl Precision {
     /// Why this precision would be slower than float32 on `device`, where it would: bf16 on a CPU
     /// without bfloat16 instructions (AVX-512 BF16 on x86, which every CPU with AMX also has; BF16
-    /// on Arm). There oneDNN emulates the products in float32 and converts on every call. Measured
+    /// on Arm). There oneDNN has no bfloat16 kernel that pays, and emulates the products. Measured
     /// on an Ice Lake Xeon (AVX-512, no BF16), `bench train --algo tb`: 3.57 s an iteration in bf16
     /// against 1.46 s in fp32.
     pub fn slowdown(self, device: Device) -> Option<String> {
@@ -62,7 +62,7 @@ impl Precision {
         };
         (self == Precision::Bf16 && !native).then(|| {
             "this CPU has no bfloat16 instructions (AVX-512 BF16 or AMX): bf16 products are \
-             emulated and run slower than fp32 here; use --precision fp32"
+             emulated and run slower than fp32 here; use fp32 (--precision fp32)"
                 .to_string()
         })
     }
