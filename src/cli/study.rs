@@ -336,14 +336,13 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     match args.task {
         Some(task) => {
             // Other tasks may have finished meanwhile: count what study.json says now.
-            let now = StudyRecord::read(&out)
-                .context("reading study.json")?
-                .unwrap_or(record.clone());
+            let on_disk = StudyRecord::read(&out).context("reading study.json")?;
+            let now = on_disk.as_ref().unwrap_or(&record);
             eprintln!(
                 "run {task} ({}) of study {} finished; {} of its {} runs are done",
                 record.runs[task].name,
                 study.name(),
-                finished(&now),
+                finished(now),
                 now.runs.len()
             )
         }
