@@ -1,13 +1,15 @@
 //! `fragflow bench control`: SAC environment steps per second with one update per step, on one
 //! thread, split into acting, physics, replay, critic, actor and temperature; optionally the same
 //! work done the reference's way (bench/reference_control.py: JAX with jit-compiled updates on
-//! dm_control's suite) in the same run, with the ratio.
+//! dm_control's suite) in the same run, with the ratio. It also times the update's large matrix
+//! products on their own: an implementation of the spec's update in float32 on the same BLAS cannot
+//! take less time per step than they do, so their time bounds the ratio it could reach.
 
 use std::path::PathBuf;
 use std::time::Instant;
 
 use anyhow::Context;
-use fragflow::control::networks::normal_noise;
+use fragflow::control::networks::{normal_noise, HIDDEN};
 use fragflow::control::replay::{to_f32, Replay};
 use fragflow::control::sac::Agent;
 use fragflow::control::temperature::temperature;
@@ -17,7 +19,7 @@ use fragflow_dmc::{default_suite_dir, ActionScale, Environment, TaskName};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde_json::Value;
-use tch::Tensor;
+use tch::{Device, Kind, Tensor};
 
 use super::reference::Reference;
 
@@ -88,6 +90,8 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         args.task, args.scale, args.temperature, args.steps, args.warmup, args.batch_size
     );
     let ours = measure(&args, &suite, device)?;
+    let products = Products::of_update(args.temperature.is_dynamic());
+    let floor = products.seconds(args.batch_size as i64, device);
     let reference = if args.vs_reference {
         Some(reference(&args)?)
     } else {
@@ -125,7 +129,90 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             ours.steps_per_second / r.steps_per_second
         );
     }
+    let flops = 2.0 * (args.batch_size as f64) * (HIDDEN * HIDDEN) as f64 * products.total() as f64;
+    println!(
+        "\nthe update's {} products of [{}, {HIDDEN}] by [{HIDDEN}, {HIDDEN}] alone, in libtorch's BLAS \
+         with nothing else: {:.3} ms per step ({:.0} GFLOP/s), so at most {:.1} steps/s for an \
+         implementation of this update in float32 on this BLAS",
+        products.total(),
+        args.batch_size,
+        floor * 1e3,
+        flops / floor / 1e9,
+        1.0 / floor
+    );
+    if let Some(r) = &reference {
+        println!(
+            "the reference's whole step over these products alone: {:.2}x, the highest ratio an \
+             implementation in float32 on this BLAS could reach against it on this machine",
+            1.0 / r.steps_per_second / floor
+        );
+    }
     Ok(())
+}
+
+/// The update's products of a hidden layer by a hidden layer, [B, 256] × [256, 256], which every
+/// implementation of the spec's update must do whatever it fuses around them (the first and last
+/// layers' products, [B, n + k] × [n + k, 256] and [B, 256] × [256, 2k], are small beside them):
+/// - critic step: the actor on s′ and both target critics (3 forward), both critics on (s, a)
+///   (2 forward), and back through both (2 weight gradients, 2 gradients of the first hidden layer);
+/// - actor step: the actor and both critics on (s, ã) (3 forward), back through both critics to ã
+///   (2 hidden-layer gradients) and through the actor (1 weight gradient, 1 hidden-layer gradient);
+/// - a learned temperature: the updated actor on s (1 forward).
+struct Products {
+    /// h Wᵀ.
+    forward: usize,
+    /// ∂L/∂h = ∂L/∂z · W.
+    hidden_gradient: usize,
+    /// ∂L/∂W = (∂L/∂z)ᵀ h.
+    weight_gradient: usize,
+}
+
+impl Products {
+    fn of_update(learned_temperature: bool) -> Self {
+        Products {
+            forward: 8 + usize::from(learned_temperature),
+            hidden_gradient: 5,
+            weight_gradient: 3,
+        }
+    }
+
+    fn total(&self) -> usize {
+        self.forward + self.hidden_gradient + self.weight_gradient
+    }
+
+    /// Seconds per update for these products alone, each written into a buffer allocated once.
+    fn seconds(&self, batch: i64, device: Device) -> f64 {
+        let options = (Kind::Float, device);
+        let h = Tensor::randn([batch, HIDDEN], options);
+        let dz = Tensor::randn([batch, HIDDEN], options);
+        let w = Tensor::randn([HIDDEN, HIDDEN], options);
+        let out = Tensor::zeros([batch, HIDDEN], options);
+        let dw = Tensor::zeros([HIDDEN, HIDDEN], options);
+        let update = || {
+            for _ in 0..self.forward {
+                let _ = h.mm_out(&out, &w.tr());
+            }
+            for _ in 0..self.hidden_gradient {
+                let _ = dz.mm_out(&out, &w);
+            }
+            for _ in 0..self.weight_gradient {
+                let _ = dz.tr().mm_out(&dw, &h);
+            }
+            // Reading one value waits for a GPU's queue; on the CPU it costs nothing.
+            out.double_value(&[0, 0])
+        };
+        tch::no_grad(|| {
+            for _ in 0..20 {
+                update();
+            }
+            let repeats = 300;
+            let start = Instant::now();
+            for _ in 0..repeats {
+                update();
+            }
+            start.elapsed().as_secs_f64() / repeats as f64
+        })
+    }
 }
 
 fn measure(args: &Args, suite: &std::path::Path, device: tch::Device) -> anyhow::Result<Figures> {

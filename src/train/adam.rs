@@ -7,13 +7,110 @@
 use std::collections::BTreeMap;
 use std::path::Path;
 
-use tch::{nn::VarStore, TchError, Tensor};
+use tch::{nn::VarStore, Device, Kind, TchError, Tensor};
 
 /// One parameter group's settings.
 #[derive(Debug, Clone, Copy)]
 pub struct GroupConfig {
     pub lr: f64,
     pub weight_decay: f64,
+}
+
+/// One tensor's update, with the step's scalars.
+#[derive(Debug, Clone, Copy)]
+struct Step {
+    beta1: f64,
+    beta2: f64,
+    eps: f64,
+    weight_decay: f64,
+    /// √(1 − β2^t).
+    sqrt_bc2: f64,
+    /// lr / (1 − β1^t).
+    step_size: f64,
+}
+
+impl Step {
+    /// The update as libtorch operations, on any device: thirteen passes over the tensor, each
+    /// rounding to float32 as the fused loop below does.
+    fn by_operations(&self, theta: &Tensor, g: &Tensor, m: &mut Tensor, v: &mut Tensor) {
+        let g = if self.weight_decay != 0.0 {
+            g + theta * self.weight_decay
+        } else {
+            g.shallow_clone()
+        };
+        let _ = m
+            .g_mul_scalar_(self.beta1)
+            .g_add_(&(&g * (1.0 - self.beta1)));
+        let _ = v
+            .g_mul_scalar_(self.beta2)
+            .g_add_(&(&g * &g * (1.0 - self.beta2)));
+        let denom = v.sqrt() / self.sqrt_bc2 + self.eps;
+        let mut theta = theta.shallow_clone();
+        let _ = theta.g_sub_(&(&*m / denom * self.step_size));
+    }
+
+    /// The same update in three passes over contiguous float32 tensors in CPU memory, where the
+    /// thirteen passes and their temporaries cost more than the arithmetic (SAC's two Adam steps
+    /// took about 2.3 ms of a 12 ms environment step that way). Every operation is the one
+    /// libtorch does, in the same order and rounded to float32 the same way (scalars taken as
+    /// float32, no fused multiply-add), so the result is bit for bit that of `by_operations`.
+    /// Unlike the operations it does not bump θ's version counter, which is safe because no graph
+    /// that saved θ outlives the backward pass before a step. Returns false, touching nothing, for
+    /// tensors it does not take.
+    fn fused_on_cpu(&self, theta: &Tensor, g: &Tensor, m: &mut Tensor, v: &mut Tensor) -> bool {
+        let numel = theta.numel();
+        let takes = |t: &Tensor| {
+            t.device() == Device::Cpu
+                && t.kind() == Kind::Float
+                && t.is_contiguous()
+                && t.numel() == numel
+        };
+        if ![theta, g, &*m, &*v].into_iter().all(takes) {
+            return false;
+        }
+        let [b1, b2, eps, wd, sqrt_bc2, step_size] = [
+            self.beta1,
+            self.beta2,
+            self.eps,
+            self.weight_decay,
+            self.sqrt_bc2,
+            self.step_size,
+        ]
+        .map(|x| x as f32);
+        let (one_minus_b1, one_minus_b2) = ((1.0 - self.beta1) as f32, (1.0 - self.beta2) as f32);
+        let decay = self.weight_decay != 0.0;
+        // SAFETY (both blocks): the tensors are contiguous float32 CPU tensors of `numel` elements,
+        // so each data pointer addresses `numel` valid f32s. θ, m and v are distinct allocations (a
+        // variable and the moments made for it by `zeros_like`), the gradient is autograd's own
+        // tensor and √v a fresh one, so the mutable slices alias neither each other nor what is
+        // read. Nothing else touches them meanwhile: the update holds `&mut` to the moments, and
+        // no other thread uses variables or gradients during an optimiser step.
+        unsafe {
+            let g = std::slice::from_raw_parts(g.data_ptr() as *const f32, numel);
+            let theta = std::slice::from_raw_parts(theta.data_ptr() as *const f32, numel);
+            let m = std::slice::from_raw_parts_mut(m.data_ptr() as *mut f32, numel);
+            let v = std::slice::from_raw_parts_mut(v.data_ptr() as *mut f32, numel);
+            for (((&theta, &g), m), v) in theta.iter().zip(g).zip(m).zip(v) {
+                let g = if decay { g + theta * wd } else { g };
+                *m = *m * b1 + g * one_minus_b1;
+                *v = *v * b2 + g * g * one_minus_b2;
+            }
+        }
+        // libtorch's √v, from MKL's vector square root, which is within an ulp of the correctly
+        // rounded one but not always it (about 0.7% of values): taking it as it is keeps the
+        // update the operations' bit for bit.
+        let root = v.sqrt();
+        unsafe {
+            let root = std::slice::from_raw_parts(root.data_ptr() as *const f32, numel);
+            let m = std::slice::from_raw_parts(m.data_ptr() as *const f32, numel);
+            let theta = std::slice::from_raw_parts_mut(theta.data_ptr() as *mut f32, numel);
+            for ((theta, &m), &root) in theta.iter_mut().zip(m).zip(root) {
+                let denom = root / sqrt_bc2 + eps;
+                *theta -= m / denom * step_size;
+            }
+        }
+        true
+    }
 }
 
 /// Adam over the variables of a VarStore, in two groups chosen by name.
@@ -69,24 +166,21 @@ impl Adam {
                     continue;
                 }
                 let GroupConfig { lr, weight_decay } = self.groups[*group];
-                let g = if weight_decay != 0.0 {
-                    g + theta * weight_decay
-                } else {
-                    g
+                let step = Step {
+                    beta1: self.beta1,
+                    beta2: self.beta2,
+                    eps: self.eps,
+                    weight_decay,
+                    sqrt_bc2: bc2.sqrt(),
+                    step_size: lr / bc1,
                 };
                 let (m, v) = (
                     self.m.get_mut(name).expect("moments per variable"),
                     self.v.get_mut(name).expect("moments per variable"),
                 );
-                let _ = m
-                    .g_mul_scalar_(self.beta1)
-                    .g_add_(&(&g * (1.0 - self.beta1)));
-                let _ = v
-                    .g_mul_scalar_(self.beta2)
-                    .g_add_(&(&g * &g * (1.0 - self.beta2)));
-                let denom = v.sqrt() / bc2.sqrt() + self.eps;
-                let mut theta = theta.shallow_clone();
-                let _ = theta.g_sub_(&(&*m / denom * (lr / bc1)));
+                if !step.fused_on_cpu(theta, &g, m, v) {
+                    step.by_operations(theta, &g, m, v);
+                }
             }
         });
     }
@@ -138,7 +232,7 @@ impl Adam {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use tch::{nn, nn::OptimizerConfig, Device, Kind};
+    use tch::{nn, nn::OptimizerConfig};
 
     /// The same updates as libtorch's own Adam (with weight decay), step for step.
     #[test]
@@ -178,5 +272,63 @@ mod tests {
         assert!(diff < 1e-6, "{diff}");
         drop(vs_a);
         drop(vs_b);
+    }
+
+    fn step_at(t: i32, weight_decay: f64) -> Step {
+        let (beta1, beta2): (f64, f64) = (0.9, 0.999);
+        Step {
+            beta1,
+            beta2,
+            eps: 1e-8,
+            weight_decay,
+            sqrt_bc2: (1.0 - beta2.powi(t)).sqrt(),
+            step_size: 1e-3 / (1.0 - beta1.powi(t)),
+        }
+    }
+
+    /// The fused CPU loops are libtorch's operations bit for bit, with and without weight
+    /// decay, on a length that leaves a remainder after any vector width and on gradients from
+    /// 1e-6 to 10 in size (so that ε and the bias corrections matter).
+    #[test]
+    fn fused_update_is_the_operations_bit_for_bit() {
+        tch::manual_seed(11);
+        let n = 1027;
+        for weight_decay in [0.0, 0.1] {
+            let theta = Tensor::randn([n], (Kind::Float, Device::Cpu));
+            let (fused, ops) = (theta.copy(), theta.copy());
+            let (mut m_fused, mut v_fused) = (theta.zeros_like(), theta.zeros_like());
+            let (mut m_ops, mut v_ops) = (theta.zeros_like(), theta.zeros_like());
+            for t in 1..=30 {
+                let magnitude = Tensor::randint_low(-6, 2, [n], (Kind::Float, Device::Cpu));
+                let g = Tensor::randn([n], (Kind::Float, Device::Cpu)) * magnitude.exp2();
+                let step = step_at(t, weight_decay);
+                assert!(step.fused_on_cpu(&fused, &g, &mut m_fused, &mut v_fused));
+                step.by_operations(&ops, &g, &mut m_ops, &mut v_ops);
+                assert!(
+                    fused.equal(&ops),
+                    "θ differs at step {t}, wd {weight_decay}"
+                );
+                assert!(
+                    m_fused.equal(&m_ops) && v_fused.equal(&v_ops),
+                    "moments, step {t}"
+                );
+            }
+            assert!(!fused.equal(&theta), "the updates moved θ");
+        }
+    }
+
+    /// Tensors the loop does not take (strided, double) are left to the operations, untouched.
+    #[test]
+    fn fused_update_declines_what_it_cannot_take() {
+        let step = step_at(1, 0.0);
+        let strided = Tensor::ones([4, 6], (Kind::Float, Device::Cpu)).tr();
+        let g = Tensor::ones([6, 4], (Kind::Float, Device::Cpu));
+        let (mut m, mut v) = (g.zeros_like(), g.zeros_like());
+        assert!(!step.fused_on_cpu(&strided, &g, &mut m, &mut v));
+        let double = Tensor::ones([24], (Kind::Double, Device::Cpu));
+        let (mut m, mut v) = (double.zeros_like(), double.zeros_like());
+        assert!(!step.fused_on_cpu(&double, &double, &mut m, &mut v));
+        assert_eq!(m.abs().sum(Kind::Double).double_value(&[]), 0.0);
+        assert_eq!(strided.sum(Kind::Double).double_value(&[]), 24.0);
     }
 }
