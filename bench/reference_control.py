@@ -18,6 +18,11 @@ import os
 import time
 
 os.environ.setdefault("MUJOCO_GL", "disable")
+# One core, as fragflow is measured (`fragflow bench control` pins itself, and so this child, to one
+# CPU; run alone, the script pins itself the same way): unpinned, JAX runs XLA's work on a second
+# core beside Python's, at about 150 % CPU. Set before jax starts its threads, which inherit it.
+if hasattr(os, "sched_setaffinity"):
+    os.sched_setaffinity(0, {min(os.sched_getaffinity(0))})
 # One thread, as fragflow is measured: XLA's CPU backend otherwise uses every core.
 os.environ.setdefault("XLA_FLAGS", "--xla_cpu_multi_thread_eigen=false intra_op_parallelism_threads=1")
 

@@ -40,6 +40,9 @@ pub struct Args {
     warmup: usize,
     #[arg(long, default_value_t = 256)]
     batch_size: usize,
+    /// Measure this many times, alternating with the reference, and report the median round.
+    #[arg(long, default_value_t = 1)]
+    rounds: usize,
     #[arg(long, default_value_t = 107)]
     seed: u64,
     /// Also run bench/reference_control.py on the same work (its environment is set up on first use
@@ -73,8 +76,8 @@ struct Figures {
 
 pub fn run(args: Args) -> anyhow::Result<()> {
     anyhow::ensure!(
-        args.steps >= 1 && args.warmup >= 1 && args.batch_size >= 1,
-        "--steps, --warmup and --batch-size must be at least 1"
+        args.steps >= 1 && args.warmup >= 1 && args.batch_size >= 1 && args.rounds >= 1,
+        "--steps, --warmup, --batch-size and --rounds must be at least 1"
     );
     anyhow::ensure!(
         args.scale.is_finite() && args.scale > 0.0,
@@ -82,22 +85,60 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         args.scale
     );
     tch::set_num_threads(1);
+    let pinned = pin_to_one_cpu().context("pinning the benchmark to one CPU")?;
     let device = args.device.resolve()?;
     let suite = args.suite.clone().unwrap_or_else(default_suite_dir);
     println!(
         "fragflow bench control: {} at scale {}, {} temperature, {} steps after {} random ones, \
-         one update of batch {} per step, 1 thread",
-        args.task, args.scale, args.temperature, args.steps, args.warmup, args.batch_size
+         one update of batch {} per step, 1 thread{}",
+        args.task,
+        args.scale,
+        args.temperature,
+        args.steps,
+        args.warmup,
+        args.batch_size,
+        match pinned {
+            Some(cpu) => format!(" on CPU {cpu} (the reference too)"),
+            None => String::new(),
+        }
     );
-    let ours = measure(&args, &suite, device)?;
     let products = Products::of_update(args.temperature.is_dynamic());
-    let floor = products.seconds(args.batch_size as i64, device);
-    let reference = if args.vs_reference {
-        Some(reference(&args)?)
-    } else {
-        None
+    let mut rounds = Vec::with_capacity(args.rounds);
+    for round in 1..=args.rounds {
+        let ours = measure(&args, &suite, device)?;
+        let floor = products.seconds(args.batch_size as i64, device);
+        let reference = if args.vs_reference {
+            Some(reference(&args)?)
+        } else {
+            None
+        };
+        if args.rounds > 1 {
+            match &reference {
+                Some(r) => println!(
+                    "round {round}: fragflow {:.1} steps/s, reference {:.1}, ratio {:.2}x",
+                    ours.steps_per_second,
+                    r.steps_per_second,
+                    ours.steps_per_second / r.steps_per_second
+                ),
+                None => println!(
+                    "round {round}: fragflow {:.1} steps/s",
+                    ours.steps_per_second
+                ),
+            }
+        }
+        rounds.push((ours, floor, reference));
+    }
+    // The round with the median ratio (or fragflow's median speed), reported whole: a shared
+    // machine's speed drifts by tens of percent over minutes, and each round's figures were taken
+    // minutes apart at most.
+    let key = |(ours, _, reference): &(Figures, f64, Option<Figures>)| {
+        ours.steps_per_second / reference.as_ref().map_or(1.0, |r| r.steps_per_second)
     };
-
+    rounds.sort_by(|a, b| key(a).total_cmp(&key(b)));
+    let (ours, floor, reference) = rounds.swap_remove(rounds.len() / 2);
+    if args.rounds > 1 {
+        println!("\nthe median round:");
+    }
     println!(
         "\nseconds per step (ms)   fragflow{}",
         if reference.is_some() {
@@ -148,6 +189,37 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         );
     }
     Ok(())
+}
+
+/// Pins this thread, and so the reference it starts (a child inherits the mask), to the first CPU
+/// it may run on; the CPU's number. Without it the reference is not on one thread: JAX runs XLA's
+/// work beside Python's on a second core (about 150 % CPU), which a one-thread comparison must not
+/// allow. None where Linux's affinity calls do not exist.
+fn pin_to_one_cpu() -> std::io::Result<Option<usize>> {
+    #[cfg(target_os = "linux")]
+    {
+        let size = std::mem::size_of::<libc::cpu_set_t>();
+        // SAFETY: cpu_set_t is a plain bit set for which all zeros is the empty set; the calls
+        // read and write exactly `size` bytes of the sets passed, and pid 0 is this thread.
+        unsafe {
+            let mut allowed: libc::cpu_set_t = std::mem::zeroed();
+            if libc::sched_getaffinity(0, size, &mut allowed) != 0 {
+                return Err(std::io::Error::last_os_error());
+            }
+            let Some(cpu) = (0..libc::CPU_SETSIZE as usize).find(|&c| libc::CPU_ISSET(c, &allowed))
+            else {
+                return Ok(None);
+            };
+            let mut one: libc::cpu_set_t = std::mem::zeroed();
+            libc::CPU_SET(cpu, &mut one);
+            if libc::sched_setaffinity(0, size, &one) != 0 {
+                return Err(std::io::Error::last_os_error());
+            }
+            Ok(Some(cpu))
+        }
+    }
+    #[cfg(not(target_os = "linux"))]
+    Ok(None)
 }
 
 /// The update's products of a hidden layer by a hidden layer, [B, 256] × [256, 256], which every
