@@ -96,6 +96,12 @@ pub fn to_host(t: &Tensor) -> Tensor {
     t.to_device(Device::Cpu)
 }
 
+/// Whether tensors on `device` live in host memory, where Rust may read and write them through
+/// their data pointers.
+pub fn is_host(device: Device) -> bool {
+    device == Device::Cpu
+}
+
 /// A device as users write it (`cpu`, `cuda:0`).
 pub fn device_name(device: Device) -> String {
     match device {
@@ -145,5 +151,6 @@ mod tests {
         assert!(beyond.contains("cuda:0 to cuda:1"), "{beyond}");
         assert_eq!(device_name(Device::Cuda(1)), "cuda:1");
         assert_eq!(device_name(Device::Cpu), "cpu");
+        assert!(is_host(Device::Cpu) && !is_host(Device::Cuda(0)) && !is_host(Device::Mps));
     }
 }

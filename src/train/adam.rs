@@ -7,7 +7,9 @@
 use std::collections::BTreeMap;
 use std::path::Path;
 
-use tch::{nn::VarStore, Device, Kind, TchError, Tensor};
+use tch::{nn::VarStore, Kind, TchError, Tensor};
+
+use crate::device::is_host;
 
 /// One parameter group's settings.
 #[derive(Debug, Clone, Copy)]
@@ -60,7 +62,7 @@ impl Step {
     fn fused_on_cpu(&self, theta: &Tensor, g: &Tensor, m: &mut Tensor, v: &mut Tensor) -> bool {
         let numel = theta.numel();
         let takes = |t: &Tensor| {
-            t.device() == Device::Cpu
+            is_host(t.device())
                 && t.kind() == Kind::Float
                 && t.is_contiguous()
                 && t.numel() == numel
@@ -232,7 +234,7 @@ impl Adam {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use tch::{nn, nn::OptimizerConfig};
+    use tch::{nn, nn::OptimizerConfig, Device};
 
     /// The same updates as libtorch's own Adam (with weight decay), step for step.
     #[test]
