@@ -161,21 +161,25 @@ impl Adam {
         self.step += 1;
         let bc1 = 1.0 - self.beta1.powi(self.step as i32);
         let bc2 = 1.0 - self.beta2.powi(self.step as i32);
+        let steps: Vec<Step> = self
+            .groups
+            .iter()
+            .map(|&GroupConfig { lr, weight_decay }| Step {
+                beta1: self.beta1,
+                beta2: self.beta2,
+                eps: self.eps,
+                weight_decay,
+                sqrt_bc2: bc2.sqrt(),
+                step_size: lr / bc1,
+            })
+            .collect();
         tch::no_grad(|| {
             for (name, (theta, group)) in &self.params {
                 let g = theta.grad();
                 if !g.defined() {
                     continue;
                 }
-                let GroupConfig { lr, weight_decay } = self.groups[*group];
-                let step = Step {
-                    beta1: self.beta1,
-                    beta2: self.beta2,
-                    eps: self.eps,
-                    weight_decay,
-                    sqrt_bc2: bc2.sqrt(),
-                    step_size: lr / bc1,
-                };
+                let step = steps[*group];
                 let (m, v) = (
                     self.m.get_mut(name).expect("moments per variable"),
                     self.v.get_mut(name).expect("moments per variable"),
@@ -289,8 +293,8 @@ mod tests {
     }
 
     /// The fused CPU loops are libtorch's operations bit for bit, with and without weight
-    /// decay, on a length that leaves a remainder after any vector width and on gradients from
-    /// 1e-6 to 10 in size (so that ε and the bias corrections matter).
+    /// decay, on a length that leaves a remainder after any vector width and on gradients of
+    /// standard normals scaled by 2⁻⁶ to 2 (so that ε and the bias corrections matter).
     #[test]
     fn fused_update_is_the_operations_bit_for_bit() {
         tch::manual_seed(11);
