@@ -13,7 +13,7 @@ use fragflow::control::networks::{normal_noise, HIDDEN};
 use fragflow::control::replay::{to_f32, Replay};
 use fragflow::control::sac::Agent;
 use fragflow::control::temperature::temperature;
-use fragflow::control::Regime;
+use fragflow::control::{Regime, Update};
 use fragflow::device::DeviceChoice;
 use fragflow_dmc::{default_suite_dir, ActionScale, Environment, TaskName};
 use rand::{Rng, SeedableRng};
@@ -40,6 +40,9 @@ pub struct Args {
     warmup: usize,
     #[arg(long, default_value_t = 256)]
     batch_size: usize,
+    /// The update's gradients: auto (fused on the CPU, as `control train` does), fused or autograd.
+    #[arg(long, default_value = "auto")]
+    update: Update,
     /// Measure this many times, alternating with the reference, and report the median round.
     #[arg(long, default_value_t = 1)]
     rounds: usize,
@@ -293,7 +296,8 @@ fn measure(args: &Args, suite: &std::path::Path, device: tch::Device) -> anyhow:
     let (n, k) = (env.observation_size(), env.action_size());
     let mut rng = ChaCha8Rng::seed_from_u64(args.seed);
     let regime = temperature(args.temperature, k, args.scale, 0.25, 0.77, 0.2);
-    let mut agent = Agent::new(n, k, args.scale, regime, device, &mut rng)?;
+    let fused = args.update.is_fused_on(device);
+    let mut agent = Agent::new(n, k, args.scale, regime, device, fused, &mut rng)?;
     let observation = env.reset(&mut rng)?;
     let mut rollout = Rollout {
         env,

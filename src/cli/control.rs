@@ -3,7 +3,7 @@
 use std::path::PathBuf;
 
 use anyhow::Context;
-use fragflow::control::{ControlConfig, ControlRun, Outcome, Regime};
+use fragflow::control::{ControlConfig, ControlRun, Outcome, Regime, Update};
 use fragflow::device::DeviceChoice;
 use fragflow_dmc::golden::check_dir;
 use fragflow_dmc::{default_suite_dir, TaskName};
@@ -65,6 +65,10 @@ pub struct TrainArgs {
     /// A checkpoint every this many episodes (and at the end).
     #[arg(long, default_value_t = 1)]
     checkpoint_episodes: usize,
+    /// How the update computes its gradients: fused (written out, CPU only), autograd (libtorch's,
+    /// any device) or auto (fused on the CPU). The two agree to float32 rounding, not bit for bit.
+    #[arg(long, default_value = "auto")]
+    update: Update,
     /// The run directory.
     #[arg(long)]
     out: PathBuf,
@@ -120,6 +124,7 @@ fn train(args: TrainArgs) -> anyhow::Result<()> {
         batch_size: args.batch_size,
         eval_episodes: args.eval_episodes,
         checkpoint_episodes: args.checkpoint_episodes,
+        update: args.update,
     };
     tch::set_num_threads(args.threads.max(1) as i32);
     let device = args.device.resolve()?;

@@ -592,6 +592,7 @@ fn control_command(exe: PathBuf, dir: &Path, config: &ControlConfig) -> Command 
             "--checkpoint-episodes",
             &config.checkpoint_episodes.to_string(),
         ])
+        .args(["--update", config.update.as_str()])
         .arg("--out")
         .arg(dir);
     command

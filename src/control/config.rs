@@ -1,10 +1,14 @@
 //! A continuous-control run's settings (written to the run directory as config.toml), with the
 //! paper's protocol as defaults (spec: continuous-control §5).
 
+use std::str::FromStr;
+
 use fragflow_dmc::TaskName;
 use serde::{Deserialize, Serialize};
+use tch::Device;
 
 use super::temperature::{temperature, Regime, Temperature};
+use crate::device::is_host;
 
 /// Agent steps per episode: every task's episode is 1,000 steps (checkpoints fall between
 /// episodes, so a run is a whole number of them).
@@ -38,6 +42,54 @@ pub struct ControlConfig {
     pub eval_episodes: usize,
     /// A checkpoint after every this many episodes (and at the end, and when stopped).
     pub checkpoint_episodes: usize,
+    /// How the update computes its gradients (the two agree to float32 rounding, so a run keeps
+    /// the one it started with).
+    pub update: Update,
+}
+
+/// SAC's update: `fused` (`control::fused`: the gradients written out, in host memory), `autograd`
+/// (libtorch's, on any device), or `auto`: fused on the CPU, autograd elsewhere.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Update {
+    #[default]
+    Auto,
+    Autograd,
+    Fused,
+}
+
+impl Update {
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Update::Auto => "auto",
+            Update::Autograd => "autograd",
+            Update::Fused => "fused",
+        }
+    }
+
+    /// Whether a run on `device` takes the fused update.
+    pub fn is_fused_on(self, device: Device) -> bool {
+        match self {
+            Update::Auto => is_host(device),
+            Update::Autograd => false,
+            Update::Fused => true,
+        }
+    }
+}
+
+impl FromStr for Update {
+    type Err = ConfigError;
+
+    fn from_str(s: &str) -> Result<Self, ConfigError> {
+        match s {
+            "auto" => Ok(Update::Auto),
+            "autograd" => Ok(Update::Autograd),
+            "fused" => Ok(Update::Fused),
+            _ => Err(ConfigError(format!(
+                "unknown update {s:?}: use auto, autograd or fused"
+            ))),
+        }
+    }
 }
 
 impl Default for ControlConfig {
@@ -57,6 +109,7 @@ impl Default for ControlConfig {
             batch_size: 256,
             eval_episodes: 100,
             checkpoint_episodes: 1,
+            update: Update::Auto,
         }
     }
 }

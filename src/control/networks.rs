@@ -11,8 +11,8 @@ use tch::{Device, Kind, Tensor};
 pub const HIDDEN: i64 = 256;
 
 /// log σ = MIN + (MAX − MIN)/2 · (tanh(x_σ) + 1) ∈ [−3, 2].
-const MIN_LOG_STD: f64 = -3.0;
-const MAX_LOG_STD: f64 = 2.0;
+pub(super) const MIN_LOG_STD: f64 = -3.0;
+pub(super) const MAX_LOG_STD: f64 = 2.0;
 
 /// A linear layer under `path`, initialised from `rng` as Haiku does.
 fn linear(path: nn::Path, inputs: i64, outputs: i64, rng: &mut ChaCha8Rng) -> nn::Linear {
@@ -59,6 +59,11 @@ impl Mlp {
         }
     }
 
+    pub fn layers(&self) -> [&nn::Linear; 3] {
+        let [l0, l1, l2] = &self.layers;
+        [l0, l1, l2]
+    }
+
     pub fn forward(&self, x: &Tensor) -> Tensor {
         let [l0, l1, l2] = &self.layers;
         l2.forward(&l1.forward(&l0.forward(x).relu()).relu())
@@ -89,6 +94,11 @@ impl Critics {
             q0.forward(&input).squeeze_dim(1),
             q1.forward(&input).squeeze_dim(1),
         )
+    }
+
+    pub fn mlps(&self) -> [&Mlp; 2] {
+        let [q0, q1] = &self.q;
+        [q0, q1]
     }
 
     /// min(Q0, Q1), [B].
@@ -129,6 +139,25 @@ impl Actor {
             dimensions,
             scale,
         }
+    }
+
+    pub fn mlp(&self) -> &Mlp {
+        &self.mlp
+    }
+
+    /// n, the observation's length.
+    pub fn observations(&self) -> usize {
+        self.mlp.layers[0].ws.size()[1] as usize
+    }
+
+    /// k, the action's.
+    pub fn dimensions(&self) -> usize {
+        self.dimensions as usize
+    }
+
+    /// s: actions lie in [−s, s]^k.
+    pub fn scale(&self) -> f64 {
+        self.scale
     }
 
     /// (μ, log σ), each [B, k].

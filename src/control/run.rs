@@ -265,6 +265,7 @@ impl ControlRun {
             config.scale,
             config.temperature_for(k),
             device,
+            config.update.is_fused_on(device),
             &mut rng(config.seed, Stream::Init, 0),
         )?;
         let mut run = ControlRun {

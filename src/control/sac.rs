@@ -17,10 +17,11 @@ use serde::{Deserialize, Serialize};
 use tch::nn::VarStore;
 use tch::{Device, Kind, TchError, Tensor};
 
+use super::fused::Fused;
 use super::networks::{normal_noise, Actor, Critics};
 use super::replay::Batch;
 use super::temperature::{LogTemperature, Temperature};
-use crate::device::to_host;
+use crate::device::{is_host, to_host};
 use crate::train::adam::{Adam, GroupConfig};
 
 pub const GAMMA: f64 = 0.99;
@@ -86,6 +87,9 @@ pub struct Agent {
     critic_adam: Adam,
     pub temperature: TemperatureState,
     dimensions: usize,
+    /// The CPU update with written-out gradients (`fused`), when the agent takes it; its buffers
+    /// are made for the first batch's size.
+    fused: Option<Option<Box<Fused>>>,
 }
 
 const FILES: [&str; 5] = [
@@ -98,14 +102,21 @@ const FILES: [&str; 5] = [
 
 impl Agent {
     /// Fresh networks from `rng` (the actor first, then the critics; the targets start as copies).
+    /// With `fused` (host memory only) the update's gradients are `fused`'s, else autograd's.
     pub fn new(
         observations: usize,
         dimensions: usize,
         scale: f64,
         temperature: Temperature,
         device: Device,
+        fused: bool,
         rng: &mut ChaCha8Rng,
     ) -> Result<Self, TchError> {
+        if fused && !is_host(device) {
+            return Err(TchError::Kind(format!(
+                "the fused SAC update runs in host memory, not on {device:?}"
+            )));
+        }
         let (n, k) = (observations as i64, dimensions as i64);
         let actor_vars = VarStore::new(device);
         let actor = Actor::new(&actor_vars.root(), n, k, scale, rng);
@@ -136,6 +147,7 @@ impl Agent {
             targets,
             temperature: TemperatureState::new(temperature),
             dimensions,
+            fused: fused.then_some(None),
         })
     }
 
@@ -159,6 +171,21 @@ impl Agent {
         }
     }
 
+    /// The fused update's buffers for `batch`, when the agent takes that update.
+    fn fused<'a>(
+        fused: &'a mut Option<Option<Box<Fused>>>,
+        actor: &Actor,
+        critics: &Critics,
+        batch: &Batch,
+    ) -> Option<&'a mut Fused> {
+        let size = batch.reward.size()[0] as usize;
+        let buffers = fused.as_mut()?;
+        if buffers.as_ref().is_none_or(|f| f.batch() != size) {
+            *buffers = Some(Box::new(Fused::new(actor, critics, size)));
+        }
+        buffers.as_deref_mut()
+    }
+
     fn noise(&self, batch: &Batch, rng: &mut ChaCha8Rng) -> Tensor {
         let size = batch.reward.size()[0] as usize;
         normal_noise(rng, size, self.dimensions, self.device())
@@ -168,6 +195,20 @@ impl Agent {
     pub fn critic_step(&mut self, batch: &Batch, rng: &mut ChaCha8Rng) -> f64 {
         let t = self.temperature.value();
         let next_noise = self.noise(batch, rng);
+        if let Some(fused) = Self::fused(&mut self.fused, &self.actor, &self.critics, batch) {
+            let loss = tch::no_grad(|| {
+                fused.critic_gradients_of(
+                    &self.actor,
+                    &self.critics,
+                    &self.targets,
+                    batch,
+                    t,
+                    &next_noise,
+                )
+            });
+            self.critic_adam.step_with(&fused.critic_gradients());
+            return loss;
+        }
         let target = tch::no_grad(|| {
             let next = self.actor.sample(&batch.next_observation, &next_noise);
             let value = self.targets.min(&batch.next_observation, &next.action) - next.log_prob * t;
@@ -187,6 +228,13 @@ impl Agent {
     pub fn actor_step(&mut self, batch: &Batch, rng: &mut ChaCha8Rng) -> (f64, f64) {
         let t = self.temperature.value();
         let noise = self.noise(batch, rng);
+        if let Some(fused) = Self::fused(&mut self.fused, &self.actor, &self.critics, batch) {
+            let outcome = tch::no_grad(|| {
+                fused.actor_gradients_of(&self.actor, &self.critics, batch, t, &noise)
+            });
+            self.actor_adam.step_with(&fused.actor_gradients());
+            return (outcome.loss, outcome.entropy);
+        }
         self.actor_adam.zero_grad();
         self.critic_vars.freeze();
         let sample = self.actor.sample(&batch.observation, &noise);
@@ -207,12 +255,15 @@ impl Agent {
         }
         let fresh = self.noise(batch, rng);
         let mean_neg_log_prob = tch::no_grad(|| {
-            -self
-                .actor
-                .sample(&batch.observation, &fresh)
-                .log_prob
-                .mean(Kind::Float)
-                .double_value(&[])
+            match Self::fused(&mut self.fused, &self.actor, &self.critics, batch) {
+                Some(fused) => fused.mean_negative_log_prob(&self.actor, batch, &fresh),
+                None => -self
+                    .actor
+                    .sample(&batch.observation, &fresh)
+                    .log_prob
+                    .mean(Kind::Float)
+                    .double_value(&[]),
+            }
         });
         match &mut self.temperature {
             TemperatureState::Fixed(_) => 0.0,
@@ -261,5 +312,73 @@ impl Agent {
         self.critic_adam.load(&dir.join(FILES[4]))?;
         self.temperature = temperature;
         Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::control::replay::Replay;
+    use crate::control::temperature::Temperature;
+    use rand::{Rng, SeedableRng};
+
+    /// The fused update and autograd's take the same steps: after 30 updates of two agents from one
+    /// seed on the same batches and noise, their losses and deterministic actions agree to float32
+    /// rounding (a learned temperature, so that all four sub-steps run).
+    #[test]
+    fn fused_and_autograd_agents_train_alike() {
+        let (n, k, scale) = (4, 2, 0.5);
+        let temperature = Temperature::Learned {
+            initial: 0.2,
+            target_entropy: -1.0,
+        };
+        let agent = |fused| {
+            let mut rng = ChaCha8Rng::seed_from_u64(9);
+            Agent::new(n, k, scale, temperature, Device::Cpu, fused, &mut rng).unwrap()
+        };
+        let (mut fused, mut autograd) = (agent(true), agent(false));
+        let mut rng = ChaCha8Rng::seed_from_u64(10);
+        let mut replay = Replay::new(n, k);
+        for i in 0..500 {
+            let mut draw =
+                |len| -> Vec<f32> { (0..len).map(|_| rng.gen_range(-1.0..1.0)).collect() };
+            let (s, a, s2) = (draw(n), draw(k), draw(n));
+            replay.push(&s, &a, s[0] - a[1], &s2, i % 50 == 49);
+        }
+        let observation = normal_noise(&mut rng, 16, n, Device::Cpu);
+        for step in 0..30 {
+            let batch = replay.sample(128, &mut ChaCha8Rng::seed_from_u64(step), Device::Cpu);
+            let a = fused.update(&batch, &mut ChaCha8Rng::seed_from_u64(100 + step));
+            let b = autograd.update(&batch, &mut ChaCha8Rng::seed_from_u64(100 + step));
+            for (x, y) in [
+                (a.critic_loss, b.critic_loss),
+                (a.actor_loss, b.actor_loss),
+                (a.temperature_loss, b.temperature_loss),
+                (a.entropy, b.entropy),
+                (a.temperature, b.temperature),
+            ] {
+                assert!(
+                    (x - y).abs() <= 1e-4 * y.abs().max(1.0),
+                    "step {step}: {a:?} vs {b:?}"
+                );
+            }
+        }
+        let (a, b) = (
+            fused.act(&observation, None),
+            autograd.act(&observation, None),
+        );
+        let diff = a
+            .iter()
+            .zip(&b)
+            .map(|(x, y)| (x - y).abs())
+            .fold(0.0, f32::max);
+        assert!(diff < 1e-4, "actions differ by {diff}");
+    }
+
+    #[test]
+    fn the_fused_update_refuses_devices_other_than_the_host() {
+        let mut rng = ChaCha8Rng::seed_from_u64(1);
+        let temperature = Temperature::Fixed(0.1);
+        assert!(Agent::new(3, 1, 1.0, temperature, Device::Cuda(0), true, &mut rng).is_err());
     }
 }

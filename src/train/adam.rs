@@ -158,6 +158,21 @@ impl Adam {
 
     /// One update from the current gradients (variables without a gradient are left alone).
     pub fn step(&mut self) {
+        self.step_from(|theta, _| theta.grad());
+    }
+
+    /// One update from gradients computed elsewhere, by variable name (variables not in
+    /// `gradients` are left alone): `control::fused` writes its own.
+    pub fn step_with(&mut self, gradients: &BTreeMap<String, Tensor>) {
+        self.step_from(|_, name| {
+            gradients
+                .get(name)
+                .map_or_else(Tensor::new, Tensor::shallow_clone)
+        });
+    }
+
+    /// The update with `gradient(θ, name)` as θ's gradient (undefined: none).
+    fn step_from(&mut self, gradient: impl Fn(&Tensor, &str) -> Tensor) {
         self.step += 1;
         let bc1 = 1.0 - self.beta1.powi(self.step as i32);
         let bc2 = 1.0 - self.beta2.powi(self.step as i32);
@@ -175,7 +190,7 @@ impl Adam {
             .collect();
         tch::no_grad(|| {
             for (name, (theta, group)) in &self.params {
-                let g = theta.grad();
+                let g = gradient(theta, name);
                 if !g.defined() {
                     continue;
                 }
