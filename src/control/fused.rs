@@ -77,12 +77,26 @@ fn column_sums(g: &[f32], out: &mut [f32]) {
     }
 }
 
-/// g ← g ⊙ [h > 0]: ReLU's backward pass, from its output as autograd takes it (a select, not a
-/// branch: the signs are as good as random, and a mispredicted branch per value costs more than
-/// the rest of the pass).
-fn relu_mask(g: &mut [f32], h: &[f32]) {
-    for (g, &h) in g.iter_mut().zip(h) {
-        *g = if h > 0.0 { *g } else { 0.0 };
+/// g ← g ⊙ [h > 0] on a row-major [rows, width] matrix: ReLU's backward pass, from its output as
+/// autograd takes it, and with `sums` (of length width) the column sums of the result, the bias's
+/// gradient, in the same pass. A select, not a branch: the signs are as good as random, and a
+/// mispredicted branch per value costs more than the rest of the pass.
+fn relu_backward(g: &mut [f32], h: &[f32], width: usize, sums: Option<&mut [f32]>) {
+    match sums {
+        None => {
+            for (g, &h) in g.iter_mut().zip(h) {
+                *g = if h > 0.0 { *g } else { 0.0 };
+            }
+        }
+        Some(sums) => {
+            sums.fill(0.0);
+            for (g, h) in g.chunks_exact_mut(width).zip(h.chunks_exact(width)) {
+                for ((g, &h), sum) in g.iter_mut().zip(h).zip(sums.iter_mut()) {
+                    *g = if h > 0.0 { *g } else { 0.0 };
+                    *sum += *g;
+                }
+            }
+        }
     }
 }
 
@@ -194,17 +208,26 @@ impl Backward {
     /// is given (`x` is the pass's input).
     fn run(&mut self, mlp: &Mlp, pass: &Pass, x: &Tensor, gradients: Option<&mut Gradients>) {
         let [_, l1, l2] = mlp.layers();
+        let width = HIDDEN as usize;
         let _ = self.g_out.mm_out(&self.g1, &l2.ws);
-        relu_mask(values_mut(&mut self.g1), values(&pass.h1));
-        let _ = self.g1.mm_out(&self.g0, &l1.ws);
-        relu_mask(values_mut(&mut self.g0), values(&pass.h0));
-        if let Some(g) = gradients {
-            let _ = self.g_out.tr().mm_out(&g.weights[2], &pass.h1);
-            let _ = self.g1.tr().mm_out(&g.weights[1], &pass.h0);
-            let _ = self.g0.tr().mm_out(&g.weights[0], x);
-            column_sums(values(&self.g_out), values_mut(&mut g.biases[2]));
-            column_sums(values(&self.g1), values_mut(&mut g.biases[1]));
-            column_sums(values(&self.g0), values_mut(&mut g.biases[0]));
+        match gradients {
+            None => {
+                relu_backward(values_mut(&mut self.g1), values(&pass.h1), width, None);
+                let _ = self.g1.mm_out(&self.g0, &l1.ws);
+                relu_backward(values_mut(&mut self.g0), values(&pass.h0), width, None);
+            }
+            Some(g) => {
+                let [b0, b1, b2] = &mut g.biases;
+                column_sums(values(&self.g_out), values_mut(b2));
+                let _ = self.g_out.tr().mm_out(&g.weights[2], &pass.h1);
+                let h1 = values(&pass.h1);
+                relu_backward(values_mut(&mut self.g1), h1, width, Some(values_mut(b1)));
+                let _ = self.g1.tr().mm_out(&g.weights[1], &pass.h0);
+                let _ = self.g1.mm_out(&self.g0, &l1.ws);
+                let h0 = values(&pass.h0);
+                relu_backward(values_mut(&mut self.g0), h0, width, Some(values_mut(b0)));
+                let _ = self.g0.tr().mm_out(&g.weights[0], x);
+            }
         }
     }
 }

@@ -51,15 +51,23 @@ impl Step {
         let _ = theta.g_sub_(&(&*m / denom * self.step_size));
     }
 
-    /// The same update in three passes over contiguous float32 tensors in CPU memory, where the
+    /// The same update in fused passes over contiguous float32 tensors in CPU memory, where the
     /// thirteen passes and their temporaries cost more than the arithmetic (SAC's two Adam steps
     /// took about 2.3 ms of a 12 ms environment step that way). Every operation is the one
     /// libtorch does, in the same order and rounded to float32 the same way (scalars taken as
-    /// float32, no fused multiply-add), so the result is bit for bit that of `by_operations`.
+    /// float32, no fused multiply-add), so with `Root::Libtorch` the result is bit for bit that of
+    /// `by_operations`; with `Root::Rust` it is one pass, its √v within an ulp of libtorch's.
     /// Unlike the operations it does not bump θ's version counter, which is safe because no graph
     /// that saved θ outlives the backward pass before a step. Returns false, touching nothing, for
     /// tensors it does not take.
-    fn fused_on_cpu(&self, theta: &Tensor, g: &Tensor, m: &mut Tensor, v: &mut Tensor) -> bool {
+    fn fused_on_cpu(
+        &self,
+        theta: &Tensor,
+        g: &Tensor,
+        m: &mut Tensor,
+        v: &mut Tensor,
+        root: Root,
+    ) -> bool {
         let numel = theta.numel();
         let takes = |t: &Tensor| {
             is_host(t.device())
@@ -81,6 +89,23 @@ impl Step {
         .map(|x| x as f32);
         let (one_minus_b1, one_minus_b2) = ((1.0 - self.beta1) as f32, (1.0 - self.beta2) as f32);
         let decay = self.weight_decay != 0.0;
+        if root == Root::Rust {
+            // SAFETY: as below.
+            unsafe {
+                let g = std::slice::from_raw_parts(g.data_ptr() as *const f32, numel);
+                let theta = std::slice::from_raw_parts_mut(theta.data_ptr() as *mut f32, numel);
+                let m = std::slice::from_raw_parts_mut(m.data_ptr() as *mut f32, numel);
+                let v = std::slice::from_raw_parts_mut(v.data_ptr() as *mut f32, numel);
+                for (((theta, &g), m), v) in theta.iter_mut().zip(g).zip(m).zip(v) {
+                    let g = if decay { g + *theta * wd } else { g };
+                    *m = *m * b1 + g * one_minus_b1;
+                    *v = *v * b2 + g * g * one_minus_b2;
+                    let denom = v.sqrt() / sqrt_bc2 + eps;
+                    *theta -= *m / denom * step_size;
+                }
+            }
+            return true;
+        }
         // SAFETY (both blocks): the tensors are contiguous float32 CPU tensors of `numel` elements,
         // so each data pointer addresses `numel` valid f32s. θ, m and v are distinct allocations (a
         // variable and the moments made for it by `zeros_like`), the gradient is autograd's own
@@ -113,6 +138,19 @@ impl Step {
         }
         true
     }
+}
+
+/// Which √v the fused CPU update takes.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Root {
+    /// libtorch's, from MKL's vector square root, which is within an ulp of the correctly rounded
+    /// one but not always it: two passes around it, and the update is the operations' bit for bit
+    /// (what `Adam::step` keeps, so that runs made before the fused loops reproduce).
+    Libtorch,
+    /// `f32::sqrt`, correctly rounded, in the same single pass as the moments: what
+    /// `Adam::step_with` takes, for gradients that are not autograd's anyway (SAC's fused update),
+    /// where one pass instead of three over the moments saved about 0.5 ms a SAC step.
+    Rust,
 }
 
 /// Adam over the variables of a VarStore, in two groups chosen by name.
@@ -158,21 +196,25 @@ impl Adam {
 
     /// One update from the current gradients (variables without a gradient are left alone).
     pub fn step(&mut self) {
-        self.step_from(|theta, _| theta.grad());
+        self.step_from(|theta, _| theta.grad(), Root::Libtorch);
     }
 
     /// One update from gradients computed elsewhere, by variable name (variables not in
-    /// `gradients` are left alone): `control::fused` writes its own.
+    /// `gradients` are left alone): `control::fused` writes its own. On the CPU its √v is Rust's
+    /// (see `Root::Rust`), so it equals `step` to an ulp of √v, not bit for bit.
     pub fn step_with(&mut self, gradients: &BTreeMap<String, Tensor>) {
-        self.step_from(|_, name| {
-            gradients
-                .get(name)
-                .map_or_else(Tensor::new, Tensor::shallow_clone)
-        });
+        self.step_from(
+            |_, name| {
+                gradients
+                    .get(name)
+                    .map_or_else(Tensor::new, Tensor::shallow_clone)
+            },
+            Root::Rust,
+        );
     }
 
     /// The update with `gradient(θ, name)` as θ's gradient (undefined: none).
-    fn step_from(&mut self, gradient: impl Fn(&Tensor, &str) -> Tensor) {
+    fn step_from(&mut self, gradient: impl Fn(&Tensor, &str) -> Tensor, root: Root) {
         self.step += 1;
         let bc1 = 1.0 - self.beta1.powi(self.step as i32);
         let bc2 = 1.0 - self.beta2.powi(self.step as i32);
@@ -199,7 +241,7 @@ impl Adam {
                     self.m.get_mut(name).expect("moments per variable"),
                     self.v.get_mut(name).expect("moments per variable"),
                 );
-                if !step.fused_on_cpu(theta, &g, m, v) {
+                if !step.fused_on_cpu(theta, &g, m, v, root) {
                     step.by_operations(theta, &g, m, v);
                 }
             }
@@ -323,7 +365,7 @@ mod tests {
                 let magnitude = Tensor::randint_low(-6, 2, [n], (Kind::Float, Device::Cpu));
                 let g = Tensor::randn([n], (Kind::Float, Device::Cpu)) * magnitude.exp2();
                 let step = step_at(t, weight_decay);
-                assert!(step.fused_on_cpu(&fused, &g, &mut m_fused, &mut v_fused));
+                assert!(step.fused_on_cpu(&fused, &g, &mut m_fused, &mut v_fused, Root::Libtorch));
                 step.by_operations(&ops, &g, &mut m_ops, &mut v_ops);
                 assert!(
                     fused.equal(&ops),
@@ -338,6 +380,36 @@ mod tests {
         }
     }
 
+    /// The one-pass loop with Rust's √v: the operations' update to float32 rounding (θ within
+    /// 10⁻⁶ of theirs at each of 30 steps of size about 10⁻³), its moments the same bit for bit.
+    #[test]
+    fn one_pass_update_is_the_operations_to_rounding() {
+        tch::manual_seed(12);
+        let n = 1027;
+        for weight_decay in [0.0, 0.1] {
+            let theta = Tensor::randn([n], (Kind::Float, Device::Cpu));
+            let (mut fused, ops) = (theta.copy(), theta.copy());
+            let (mut m_fused, mut v_fused) = (theta.zeros_like(), theta.zeros_like());
+            let (mut m_ops, mut v_ops) = (theta.zeros_like(), theta.zeros_like());
+            for t in 1..=30 {
+                let magnitude = Tensor::randint_low(-6, 2, [n], (Kind::Float, Device::Cpu));
+                let g = Tensor::randn([n], (Kind::Float, Device::Cpu)) * magnitude.exp2();
+                let step = step_at(t, weight_decay);
+                // The same θ for both each step, so the moments see the same gradients.
+                let _ = fused.copy_(&ops);
+                assert!(step.fused_on_cpu(&fused, &g, &mut m_fused, &mut v_fused, Root::Rust));
+                step.by_operations(&ops, &g, &mut m_ops, &mut v_ops);
+                assert!(m_fused.equal(&m_ops) && v_fused.equal(&v_ops), "step {t}");
+                let diff = (&fused - &ops).abs().max().double_value(&[]);
+                assert!(
+                    diff <= 1e-6,
+                    "θ differs by {diff} at step {t}, wd {weight_decay}"
+                );
+            }
+            assert!(!ops.equal(&theta), "the updates moved θ");
+        }
+    }
+
     /// Tensors the loop does not take (strided, double) are left to the operations, untouched.
     #[test]
     fn fused_update_declines_what_it_cannot_take() {
@@ -345,10 +417,10 @@ mod tests {
         let strided = Tensor::ones([4, 6], (Kind::Float, Device::Cpu)).tr();
         let g = Tensor::ones([6, 4], (Kind::Float, Device::Cpu));
         let (mut m, mut v) = (g.zeros_like(), g.zeros_like());
-        assert!(!step.fused_on_cpu(&strided, &g, &mut m, &mut v));
+        assert!(!step.fused_on_cpu(&strided, &g, &mut m, &mut v, Root::Rust));
         let double = Tensor::ones([24], (Kind::Double, Device::Cpu));
         let (mut m, mut v) = (double.zeros_like(), double.zeros_like());
-        assert!(!step.fused_on_cpu(&double, &double, &mut m, &mut v));
+        assert!(!step.fused_on_cpu(&double, &double, &mut m, &mut v, Root::Rust));
         assert_eq!(m.abs().sum(Kind::Double).double_value(&[]), 0.0);
         assert_eq!(strided.sum(Kind::Double).double_value(&[]), 24.0);
     }
