@@ -175,14 +175,16 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     }
     let flops = 2.0 * (args.batch_size as f64) * (HIDDEN * HIDDEN) as f64 * products.total() as f64;
     println!(
-        "\nthe update's {} products of [{}, {HIDDEN}] by [{HIDDEN}, {HIDDEN}] alone, in libtorch's BLAS \
-         with nothing else: {:.3} ms per step ({:.0} GFLOP/s), so at most {:.1} steps/s for an \
-         implementation of this update in float32 on this BLAS",
+        "\nthe update's {} products of [{}, {HIDDEN}] by [{HIDDEN}, {HIDDEN}] alone, each on operands \
+         of its own, in libtorch's BLAS with nothing else: {:.3} ms per step ({:.0} GFLOP/s), so at \
+         most {:.1} steps/s for an implementation of this update in float32 on this BLAS; \
+         fragflow's whole step is {:.2}x these products",
         products.total(),
         args.batch_size,
         floor * 1e3,
         flops / floor / 1e9,
-        1.0 / floor
+        1.0 / floor,
+        1.0 / ours.steps_per_second / floor
     );
     if let Some(r) = &reference {
         println!(
@@ -255,26 +257,41 @@ impl Products {
         self.forward + self.hidden_gradient + self.weight_gradient
     }
 
-    /// Seconds per update for these products alone, each written into a buffer allocated once.
+    /// Seconds per update for these products alone, each with operands and an output of its own
+    /// (allocated once), as in an update: the same two operands over and over would stay in the
+    /// core's cache, which an update's seventeen different ones (about 13 MB) do not, and measured
+    /// about 20 % faster than an update can ever run them.
     fn seconds(&self, batch: i64, device: Device) -> f64 {
         let options = (Kind::Float, device);
-        let h = Tensor::randn([batch, HIDDEN], options);
-        let dz = Tensor::randn([batch, HIDDEN], options);
-        let w = Tensor::randn([HIDDEN, HIDDEN], options);
-        let out = Tensor::zeros([batch, HIDDEN], options);
-        let dw = Tensor::zeros([HIDDEN, HIDDEN], options);
+        let total = self.total();
+        let inputs: Vec<Tensor> = (0..total)
+            .map(|_| Tensor::randn([batch, HIDDEN], options))
+            .collect();
+        let weights: Vec<Tensor> = (0..total)
+            .map(|_| Tensor::randn([HIDDEN, HIDDEN], options))
+            .collect();
+        let outputs: Vec<Tensor> = (0..total)
+            .map(|_| Tensor::zeros([batch, HIDDEN], options))
+            .collect();
+        let weight_gradients: Vec<Tensor> = (0..self.weight_gradient)
+            .map(|_| Tensor::zeros([HIDDEN, HIDDEN], options))
+            .collect();
         let update = || {
+            let mut i = 0;
             for _ in 0..self.forward {
-                let _ = h.mm_out(&out, &w.tr());
+                let _ = inputs[i].mm_out(&outputs[i], &weights[i].tr());
+                i += 1;
             }
             for _ in 0..self.hidden_gradient {
-                let _ = dz.mm_out(&out, &w);
+                let _ = inputs[i].mm_out(&outputs[i], &weights[i]);
+                i += 1;
             }
-            for _ in 0..self.weight_gradient {
-                let _ = dz.tr().mm_out(&dw, &h);
+            for dw in &weight_gradients {
+                let _ = inputs[i].tr().mm_out(dw, &outputs[i]);
+                i += 1;
             }
             // Reading one value waits for a GPU's queue; on the CPU it costs nothing.
-            out.double_value(&[0, 0])
+            outputs[0].double_value(&[0, 0])
         };
         tch::no_grad(|| {
             for _ in 0..20 {

@@ -251,6 +251,56 @@ impl Squashed {
     }
 }
 
+/// The actor's forward pass for acting, with buffers kept per row count (one for training's
+/// steps, the evaluation episodes' count for tests): a few products and one loop, where autograd's
+/// way was about twenty libtorch operations for one row.
+#[derive(Default)]
+pub struct Acting {
+    passes: Vec<(usize, Pass)>,
+}
+
+impl Acting {
+    /// Actions for observations [rows, n], row after row: s · tanh(μ + σ ε) with the noise
+    /// `epsilon` [rows, k], or the deterministic s · tanh(μ) without.
+    pub fn act(
+        &mut self,
+        actor: &Actor,
+        observation: &Tensor,
+        epsilon: Option<&Tensor>,
+    ) -> Vec<f32> {
+        let rows = observation.size()[0] as usize;
+        let k = actor.dimensions();
+        let at = match self.passes.iter().position(|(r, _)| *r == rows) {
+            Some(at) => at,
+            None => {
+                self.passes
+                    .push((rows, Pass::new(rows as i64, 2 * k as i64)));
+                self.passes.len() - 1
+            }
+        };
+        let pass = &mut self.passes[at].1;
+        pass.forward(actor.mlp(), observation);
+        let out = values(&pass.out);
+        let epsilon = epsilon.map(values);
+        let scale = actor.scale() as f32;
+        let half_range = ((MAX_LOG_STD - MIN_LOG_STD) / 2.0) as f32;
+        let mut actions = Vec::with_capacity(rows * k);
+        for (b, row) in out.chunks_exact(2 * k).enumerate() {
+            for i in 0..k {
+                let u = match epsilon {
+                    Some(eps) => {
+                        let log_std = (row[k + i].tanh() + 1.0) * half_range + MIN_LOG_STD as f32;
+                        row[i] + log_std.exp() * eps[b * k + i]
+                    }
+                    None => row[i],
+                };
+                actions.push(u.tanh() * scale);
+            }
+        }
+        actions
+    }
+}
+
 /// The fused update's buffers for one agent and batch size.
 pub struct Fused {
     batch: usize,

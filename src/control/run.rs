@@ -386,7 +386,7 @@ impl ControlRun {
 
     /// The agent's action for the current observation: uniform on the box during the random
     /// period, then a policy sample.
-    fn action(&self) -> Vec<f32> {
+    fn action(&mut self) -> Vec<f32> {
         let mut draws = rng(self.config.seed, Stream::Action, self.step as u64);
         let k = self.env.action_size();
         if self.step < self.config.random_steps {

@@ -17,7 +17,7 @@ use serde::{Deserialize, Serialize};
 use tch::nn::VarStore;
 use tch::{Device, Kind, TchError, Tensor};
 
-use super::fused::Fused;
+use super::fused::{Acting, Fused};
 use super::networks::{normal_noise, Actor, Critics};
 use super::replay::Batch;
 use super::temperature::{LogTemperature, Temperature};
@@ -90,6 +90,8 @@ pub struct Agent {
     /// The CPU update with written-out gradients (`fused`), when the agent takes it; its buffers
     /// are made for the first batch's size.
     fused: Option<Option<Box<Fused>>>,
+    /// The fused update's way to act, when the agent takes that update.
+    acting: Option<Acting>,
 }
 
 const FILES: [&str; 5] = [
@@ -148,6 +150,7 @@ impl Agent {
             temperature: TemperatureState::new(temperature),
             dimensions,
             fused: fused.then_some(None),
+            acting: fused.then(Acting::default),
         })
     }
 
@@ -286,7 +289,10 @@ impl Agent {
 
     /// Actions for a batch of observations [B, n]: sampled with the noise `epsilon`, or the
     /// deterministic s · tanh(μ) when `epsilon` is None.
-    pub fn act(&self, observation: &Tensor, epsilon: Option<&Tensor>) -> Vec<f32> {
+    pub fn act(&mut self, observation: &Tensor, epsilon: Option<&Tensor>) -> Vec<f32> {
+        if let Some(acting) = &mut self.acting {
+            return tch::no_grad(|| acting.act(&self.actor, observation, epsilon));
+        }
         let action = tch::no_grad(|| match epsilon {
             Some(eps) => self.actor.sample(observation, eps).action,
             None => self.actor.mode(observation),
@@ -363,16 +369,20 @@ mod tests {
                 );
             }
         }
-        let (a, b) = (
-            fused.act(&observation, None),
-            autograd.act(&observation, None),
-        );
-        let diff = a
-            .iter()
-            .zip(&b)
-            .map(|(x, y)| (x - y).abs())
-            .fold(0.0, f32::max);
-        assert!(diff < 1e-4, "actions differ by {diff}");
+        let epsilon = normal_noise(&mut rng, 16, k, Device::Cpu);
+        for noise in [None, Some(&epsilon)] {
+            let (a, b) = (
+                fused.act(&observation, noise),
+                autograd.act(&observation, noise),
+            );
+            assert_eq!(a.len(), 16 * k);
+            let diff = a
+                .iter()
+                .zip(&b)
+                .map(|(x, y)| (x - y).abs())
+                .fold(0.0, f32::max);
+            assert!(diff < 1e-4, "actions differ by {diff}");
+        }
     }
 
     #[test]
