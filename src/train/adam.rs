@@ -396,7 +396,7 @@ mod tests {
                 let g = Tensor::randn([n], (Kind::Float, Device::Cpu)) * magnitude.exp2();
                 let step = step_at(t, weight_decay);
                 // The same θ for both each step, so the moments see the same gradients.
-                let _ = fused.copy_(&ops);
+                fused.copy_(&ops);
                 assert!(step.fused_on_cpu(&fused, &g, &mut m_fused, &mut v_fused, Root::Rust));
                 step.by_operations(&ops, &g, &mut m_ops, &mut v_ops);
                 assert!(m_fused.equal(&m_ops) && v_fused.equal(&v_ops), "step {t}");
