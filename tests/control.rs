@@ -60,7 +60,8 @@ fn check_fails_and_names_the_task_that_drifts() {
 }
 
 /// The settings of the short cartpole-swingup runs below: two 1,000-step episodes, an epoch (and
-/// an evaluation) after each, updates from step 200 on with a small batch.
+/// an evaluation) after each, updates from step 200 on with a small batch (the default update:
+/// fused on this CPU).
 fn train_args<'a>(out: &'a str, steps: &'a str) -> Vec<&'a str> {
     vec![
         "control",
@@ -118,6 +119,36 @@ fn checkpoint_files(dir: &std::path::Path) -> Vec<(String, Vec<u8>)> {
         files.push((file.into(), std::fs::read(dir.join(file)).unwrap()));
     }
     files
+}
+
+/// With autograd's update too, a resume is exact; and a run cannot be resumed with the other
+/// update, whose results agree only to rounding.
+#[test]
+fn a_resumed_autograd_run_is_the_straight_run_and_keeps_its_update() {
+    let tmp = tempfile::tempdir().unwrap();
+    let (straight, resumed) = (tmp.path().join("straight"), tmp.path().join("resumed"));
+    let (s, r) = (straight.to_str().unwrap(), resumed.to_str().unwrap());
+    let with = |out, steps, extra: &[&'static str]| {
+        let mut args = train_args(out, steps);
+        args.extend(["--update", "autograd"]);
+        args.extend(extra);
+        args
+    };
+    let (out, err, ok) = fragflow(&with(s, "2000", &[]));
+    assert!(ok, "{out}\n{err}");
+    let (out, err, ok) = fragflow(&with(r, "1000", &[]));
+    assert!(ok, "{out}\n{err}");
+    let mut fused = train_args(r, "2000");
+    fused.push("--resume");
+    let (_, err, ok) = fragflow(&fused);
+    assert!(!ok && err.contains("other settings"), "{err}");
+    let (out, err, ok) = fragflow(&with(r, "2000", &["--resume"]));
+    assert!(ok, "{out}\n{err}");
+    assert_eq!(metrics(&resumed), metrics(&straight));
+    assert!(
+        checkpoint_files(&straight) == checkpoint_files(&resumed),
+        "the checkpoints at step 2,000 differ"
+    );
 }
 
 #[test]

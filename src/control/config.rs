@@ -186,6 +186,22 @@ mod tests {
         assert_eq!(toml::from_str::<ControlConfig>(&text).unwrap(), config);
     }
 
+    /// `auto` is the fused update on the CPU only; every name parses back, and others are refused.
+    #[test]
+    fn updates_parse_and_auto_is_fused_on_the_host_only() {
+        for update in [Update::Auto, Update::Autograd, Update::Fused] {
+            assert_eq!(update.as_str().parse::<Update>().unwrap(), update);
+        }
+        assert!("Fused".parse::<Update>().is_err() && "".parse::<Update>().is_err());
+        assert!(
+            Update::Auto.is_fused_on(Device::Cpu) && !Update::Auto.is_fused_on(Device::Cuda(0))
+        );
+        assert!(!Update::Autograd.is_fused_on(Device::Cpu));
+        let text = "update = \"autograd\"";
+        let config: ControlConfig = toml::from_str(text).unwrap();
+        assert_eq!(config.update, Update::Autograd);
+    }
+
     #[test]
     fn bad_settings_are_refused_whole() {
         for config in [
