@@ -111,6 +111,32 @@ fn add_bias(z: &mut [f32], b: &[f32], relu: bool) {
     }
 }
 
+/// o = h W2ᵀ + b2 for the last layer's few outputs (one for a critic, 2k for the actor): a dot
+/// product of length 256 per row and output, in sixteen running sums that the compiler keeps in
+/// vector registers. BLAS pads so narrow a product to its kernel's width: this took a third of the
+/// time of its call.
+fn output_layer(h: &[f32], w: &[f32], b: &[f32], out: &mut [f32]) {
+    const LANES: usize = 16;
+    let width = w.len() / b.len();
+    for (row, out) in h.chunks_exact(width).zip(out.chunks_exact_mut(b.len())) {
+        for ((o, weights), &bias) in out.iter_mut().zip(w.chunks_exact(width)).zip(b) {
+            let mut sums = [0f32; LANES];
+            let (head, tail) = row.split_at(width - width % LANES);
+            for (x, y) in head.chunks_exact(LANES).zip(weights.chunks_exact(LANES)) {
+                for lane in 0..LANES {
+                    sums[lane] += x[lane] * y[lane];
+                }
+            }
+            let rest: f32 = tail
+                .iter()
+                .zip(&weights[head.len()..])
+                .map(|(x, y)| x * y)
+                .sum();
+            *o = sums.iter().sum::<f32>() + rest + bias;
+        }
+    }
+}
+
 /// libtorch's softplus (β = 1, threshold 20).
 fn softplus(x: f32) -> f32 {
     if x > 20.0 {
@@ -154,8 +180,12 @@ impl Pass {
         add_bias(values_mut(&mut self.h0), values(b0), true);
         let _ = self.h0.mm_out(&self.h1, &w1.tr());
         add_bias(values_mut(&mut self.h1), values(b1), true);
-        let _ = self.h1.mm_out(&self.out, &w2.tr());
-        add_bias(values_mut(&mut self.out), values(b2), false);
+        output_layer(
+            values(&self.h1),
+            values(w2),
+            values(b2),
+            values_mut(&mut self.out),
+        );
     }
 }
 
