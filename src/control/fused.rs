@@ -18,11 +18,15 @@
 //!   ∂L/∂u = ∂L/∂a · s (1 − tanh² u) + ∂L/∂ln π · 2 tanh u,  ∂L/∂μ = ∂L/∂u,
 //!   ∂L/∂log σ = ∂L/∂u · σ ε − ∂L/∂ln π,  ∂L/∂x_σ = ∂L/∂log σ · 2.5 (1 − tanh² x_σ).
 //!
-//! The results equal autograd's to float32 rounding, not bit for bit (sums run in other orders, and
+//! The loops are compiled for the vector extensions the CPU has (`multiversion`, picked at run
+//! time); as Rust never fuses a multiply and an add by itself, each version computes the same
+//! floats. The results equal autograd's to float32 rounding, not bit for bit (sums run in other orders, and
 //! tanh and exp are Rust's), so a run's config names which update it takes
 //! (`ControlConfig::update`).
 
 use std::collections::BTreeMap;
+
+use multiversion::multiversion;
 
 use tch::{nn, Kind, Tensor};
 
@@ -68,6 +72,7 @@ fn zeros(shape: &[i64]) -> Tensor {
 }
 
 /// `out[j] = Σ_r g[r, j]` over a row-major [rows, out.len()] matrix.
+#[multiversion(targets = "simd")]
 fn column_sums(g: &[f32], out: &mut [f32]) {
     out.fill(0.0);
     for row in g.chunks_exact(out.len()) {
@@ -81,6 +86,7 @@ fn column_sums(g: &[f32], out: &mut [f32]) {
 /// autograd takes it, and with `sums` (of length width) the column sums of the result, the bias's
 /// gradient, in the same pass. A select, not a branch: the signs are as good as random, and a
 /// mispredicted branch per value costs more than the rest of the pass.
+#[multiversion(targets = "simd")]
 fn relu_backward(g: &mut [f32], h: &[f32], width: usize, sums: Option<&mut [f32]>) {
     match sums {
         None => {
@@ -102,6 +108,7 @@ fn relu_backward(g: &mut [f32], h: &[f32], width: usize, sums: Option<&mut [f32]
 
 /// z ← z + b on every row of a row-major [rows, b.len()] matrix, then with `relu` z ← max(z, 0):
 /// a layer's bias (and activation) in the pass after its product.
+#[multiversion(targets = "simd")]
 fn add_bias(z: &mut [f32], b: &[f32], relu: bool) {
     for row in z.chunks_exact_mut(b.len()) {
         for (z, &b) in row.iter_mut().zip(b) {
@@ -115,6 +122,7 @@ fn add_bias(z: &mut [f32], b: &[f32], relu: bool) {
 /// product of length 256 per row and output, in sixteen running sums that the compiler keeps in
 /// vector registers. BLAS pads so narrow a product to its kernel's width: this took a third of the
 /// time of its call.
+#[multiversion(targets = "simd")]
 fn output_layer(h: &[f32], w: &[f32], b: &[f32], out: &mut [f32]) {
     const LANES: usize = 16;
     let width = w.len() / b.len();

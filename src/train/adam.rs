@@ -7,6 +7,7 @@
 use std::collections::BTreeMap;
 use std::path::Path;
 
+use multiversion::multiversion;
 use tch::{nn::VarStore, Kind, TchError, Tensor};
 
 use crate::device::is_host;
@@ -78,50 +79,39 @@ impl Step {
         if ![theta, g, &*m, &*v].into_iter().all(takes) {
             return false;
         }
-        let [b1, b2, eps, wd, sqrt_bc2, step_size] = [
-            self.beta1,
-            self.beta2,
-            self.eps,
-            self.weight_decay,
-            self.sqrt_bc2,
-            self.step_size,
-        ]
-        .map(|x| x as f32);
-        let (one_minus_b1, one_minus_b2) = ((1.0 - self.beta1) as f32, (1.0 - self.beta2) as f32);
-        let decay = self.weight_decay != 0.0;
+        let scalars = Scalars {
+            b1: self.beta1 as f32,
+            b2: self.beta2 as f32,
+            one_minus_b1: (1.0 - self.beta1) as f32,
+            one_minus_b2: (1.0 - self.beta2) as f32,
+            eps: self.eps as f32,
+            decay: (self.weight_decay != 0.0).then_some(self.weight_decay as f32),
+            sqrt_bc2: self.sqrt_bc2 as f32,
+            step_size: self.step_size as f32,
+        };
+        // SAFETY (all blocks): the tensors are contiguous float32 CPU tensors of `numel` elements,
+        // so each data pointer addresses `numel` valid f32s. θ, m and v are distinct allocations (a
+        // variable and the moments made for it by `zeros_like`), the gradient is autograd's own
+        // tensor (or the fused SAC update's buffer) and √v a fresh one, so the mutable slices alias
+        // neither each other nor what is read. Nothing else touches them meanwhile: the update
+        // holds `&mut` to the moments, and no other thread uses variables or gradients during an
+        // optimiser step.
         if root == Root::Rust {
-            // SAFETY: as below.
             unsafe {
                 let g = std::slice::from_raw_parts(g.data_ptr() as *const f32, numel);
                 let theta = std::slice::from_raw_parts_mut(theta.data_ptr() as *mut f32, numel);
                 let m = std::slice::from_raw_parts_mut(m.data_ptr() as *mut f32, numel);
                 let v = std::slice::from_raw_parts_mut(v.data_ptr() as *mut f32, numel);
-                for (((theta, &g), m), v) in theta.iter_mut().zip(g).zip(m).zip(v) {
-                    let g = if decay { g + *theta * wd } else { g };
-                    *m = *m * b1 + g * one_minus_b1;
-                    *v = *v * b2 + g * g * one_minus_b2;
-                    let denom = v.sqrt() / sqrt_bc2 + eps;
-                    *theta -= *m / denom * step_size;
-                }
+                one_pass(scalars, theta, g, m, v);
             }
             return true;
         }
-        // SAFETY (both blocks): the tensors are contiguous float32 CPU tensors of `numel` elements,
-        // so each data pointer addresses `numel` valid f32s. θ, m and v are distinct allocations (a
-        // variable and the moments made for it by `zeros_like`), the gradient is autograd's own
-        // tensor and √v a fresh one, so the mutable slices alias neither each other nor what is
-        // read. Nothing else touches them meanwhile: the update holds `&mut` to the moments, and
-        // no other thread uses variables or gradients during an optimiser step.
         unsafe {
             let g = std::slice::from_raw_parts(g.data_ptr() as *const f32, numel);
             let theta = std::slice::from_raw_parts(theta.data_ptr() as *const f32, numel);
             let m = std::slice::from_raw_parts_mut(m.data_ptr() as *mut f32, numel);
             let v = std::slice::from_raw_parts_mut(v.data_ptr() as *mut f32, numel);
-            for (((&theta, &g), m), v) in theta.iter().zip(g).zip(m).zip(v) {
-                let g = if decay { g + theta * wd } else { g };
-                *m = *m * b1 + g * one_minus_b1;
-                *v = *v * b2 + g * g * one_minus_b2;
-            }
+            moments(scalars, theta, g, m, v);
         }
         // libtorch's √v, from MKL's vector square root, which is within an ulp of the correctly
         // rounded one but not always it (about 0.7% of values): taking it as it is keeps the
@@ -131,12 +121,71 @@ impl Step {
             let root = std::slice::from_raw_parts(root.data_ptr() as *const f32, numel);
             let m = std::slice::from_raw_parts(m.data_ptr() as *const f32, numel);
             let theta = std::slice::from_raw_parts_mut(theta.data_ptr() as *mut f32, numel);
-            for ((theta, &m), &root) in theta.iter_mut().zip(m).zip(root) {
-                let denom = root / sqrt_bc2 + eps;
-                *theta -= m / denom * step_size;
-            }
+            apply(scalars, theta, m, root);
         }
         true
+    }
+}
+
+/// A step's scalars as the fused loops take them: float32, as libtorch takes a scalar operand of
+/// a float32 tensor.
+#[derive(Debug, Clone, Copy)]
+struct Scalars {
+    b1: f32,
+    b2: f32,
+    one_minus_b1: f32,
+    one_minus_b2: f32,
+    eps: f32,
+    /// The weight decay, when there is one.
+    decay: Option<f32>,
+    /// √(1 − β2^t).
+    sqrt_bc2: f32,
+    /// lr / (1 − β1^t).
+    step_size: f32,
+}
+
+impl Scalars {
+    /// g + wd θ, when there is weight decay.
+    fn decayed(&self, g: f32, theta: f32) -> f32 {
+        match self.decay {
+            Some(wd) => g + theta * wd,
+            None => g,
+        }
+    }
+}
+
+// The fused loops are compiled for the vector extensions the CPU has (`multiversion`, picked at
+// run time). Each operation is IEEE float32 at any vector width, and Rust never fuses a multiply
+// and an add by itself, so every version computes the same bits.
+
+/// m ← β1 m + (1 − β1) g; v ← β2 v + (1 − β2) g² (g with its weight decay).
+#[multiversion(targets = "simd")]
+fn moments(s: Scalars, theta: &[f32], g: &[f32], m: &mut [f32], v: &mut [f32]) {
+    for (((&theta, &g), m), v) in theta.iter().zip(g).zip(m).zip(v) {
+        let g = s.decayed(g, theta);
+        *m = *m * s.b1 + g * s.one_minus_b1;
+        *v = *v * s.b2 + g * g * s.one_minus_b2;
+    }
+}
+
+/// θ ← θ − step_size · m / (√v / √(1 − β2^t) + ε), with √v given.
+#[multiversion(targets = "simd")]
+fn apply(s: Scalars, theta: &mut [f32], m: &[f32], root: &[f32]) {
+    for ((theta, &m), &root) in theta.iter_mut().zip(m).zip(root) {
+        let denom = root / s.sqrt_bc2 + s.eps;
+        *theta -= m / denom * s.step_size;
+    }
+}
+
+/// `moments` and `apply` in one pass, with Rust's √v.
+#[multiversion(targets = "simd")]
+fn one_pass(s: Scalars, theta: &mut [f32], g: &[f32], m: &mut [f32], v: &mut [f32]) {
+    for (((theta, &g), m), v) in theta.iter_mut().zip(g).zip(m).zip(v) {
+        let g = s.decayed(g, *theta);
+        *m = *m * s.b1 + g * s.one_minus_b1;
+        *v = *v * s.b2 + g * g * s.one_minus_b2;
+        let denom = v.sqrt() / s.sqrt_bc2 + s.eps;
+        *theta -= *m / denom * s.step_size;
     }
 }
 
