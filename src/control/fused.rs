@@ -3,10 +3,10 @@
 //! buffers allocated once plus Rust loops for everything elementwise.
 //!
 //! Why: at batch 256 the update's arithmetic is seventeen 256 × 256 by 256 × 256 products, about
-//! 3.7 ms on one core, but the autograd update took three times that: a few hundred libtorch
-//! operations, each with its own allocation and dispatch and a pass over memory. Here every
-//! product is one `addmm_out`/`mm_out` into its buffer, and the rest fuses into a handful of
-//! passes.
+//! 4.5 ms on one core, but the autograd update took twice that again: a few hundred libtorch
+//! operations, each with its own allocation, dispatch and pass over memory. Here every large
+//! product is one `mm_out` into its buffer and the rest fuses into a few passes, so that a whole
+//! environment step costs about 1.3 times its products (`fragflow bench control`).
 //!
 //! Each MLP (spec §2) is h0 = relu(x W0ᵀ + b0), h1 = relu(h0 W1ᵀ + b1), o = h1 W2ᵀ + b2, and its
 //! backward pass from g = ∂L/∂o is
@@ -20,15 +20,15 @@
 //!
 //! The loops are compiled for the vector extensions the CPU has (`multiversion`, picked at run
 //! time); as Rust never fuses a multiply and an add by itself, each version computes the same
-//! floats. The results equal autograd's to float32 rounding, not bit for bit (sums run in other orders, and
-//! tanh and exp are Rust's), so a run's config names which update it takes
+//! floats. The results equal autograd's to float32 rounding, not bit for bit (sums run in other
+//! orders, and tanh and exp are Rust's), so a run's config names which update it takes
 //! (`ControlConfig::update`).
 
 use std::collections::BTreeMap;
 
 use multiversion::multiversion;
 
-use tch::{nn, Kind, Tensor};
+use tch::{nn, Device, Kind, Tensor};
 
 use super::networks::{Actor, Critics, Mlp, HIDDEN, MAX_LOG_STD, MIN_LOG_STD};
 use super::replay::Batch;
@@ -67,8 +67,9 @@ fn values_mut(t: &mut Tensor) -> &mut [f32] {
     unsafe { std::slice::from_raw_parts_mut(t.data_ptr() as *mut f32, numel) }
 }
 
-fn zeros(shape: &[i64]) -> Tensor {
-    Tensor::zeros(shape, (Kind::Float, tch::Device::Cpu))
+/// A float32 buffer on `device` (the host: `sac::Agent` takes the fused update there only).
+fn zeros(shape: &[i64], device: Device) -> Tensor {
+    Tensor::zeros(shape, (Kind::Float, device))
 }
 
 /// `out[j] = Σ_r g[r, j]` over a row-major [rows, out.len()] matrix.
@@ -170,11 +171,11 @@ struct Pass {
 }
 
 impl Pass {
-    fn new(batch: i64, outputs: i64) -> Self {
+    fn new(batch: i64, outputs: i64, device: Device) -> Self {
         Pass {
-            h0: zeros(&[batch, HIDDEN]),
-            h1: zeros(&[batch, HIDDEN]),
-            out: zeros(&[batch, outputs]),
+            h0: zeros(&[batch, HIDDEN], device),
+            h1: zeros(&[batch, HIDDEN], device),
+            out: zeros(&[batch, outputs], device),
         }
     }
 
@@ -205,7 +206,7 @@ struct Gradients {
 
 impl Gradients {
     fn new(mlp: &Mlp) -> Self {
-        let shaped = |t: &Tensor| zeros(&t.size());
+        let shaped = |t: &Tensor| zeros(&t.size(), t.device());
         let [l0, l1, l2] = mlp.layers();
         Gradients {
             weights: [&l0.ws, &l1.ws, &l2.ws].map(shaped),
@@ -234,11 +235,11 @@ struct Backward {
 }
 
 impl Backward {
-    fn new(batch: i64, outputs: i64) -> Self {
+    fn new(batch: i64, outputs: i64, device: Device) -> Self {
         Backward {
-            g_out: zeros(&[batch, outputs]),
-            g1: zeros(&[batch, HIDDEN]),
-            g0: zeros(&[batch, HIDDEN]),
+            g_out: zeros(&[batch, outputs], device),
+            g1: zeros(&[batch, HIDDEN], device),
+            g0: zeros(&[batch, HIDDEN], device),
         }
     }
 
@@ -311,8 +312,9 @@ impl Acting {
         let at = match self.passes.iter().position(|(r, _)| *r == rows) {
             Some(at) => at,
             None => {
+                let device = observation.device();
                 self.passes
-                    .push((rows, Pass::new(rows as i64, 2 * k as i64)));
+                    .push((rows, Pass::new(rows as i64, 2 * k as i64, device)));
                 self.passes.len() - 1
             }
         };
@@ -369,18 +371,19 @@ impl Fused {
         let (n, k) = (actor.observations(), actor.dimensions());
         let b = batch as i64;
         let [q0, q1] = critics.mlps();
+        let device = actor.mlp().layers()[0].ws.device();
         Fused {
             batch,
             observations: n,
             dimensions: k,
-            actor_pass: Pass::new(b, 2 * k as i64),
-            actor_backward: Backward::new(b, 2 * k as i64),
+            actor_pass: Pass::new(b, 2 * k as i64, device),
+            actor_backward: Backward::new(b, 2 * k as i64, device),
             actor_gradients: Gradients::new(actor.mlp()),
-            critic_passes: [Pass::new(b, 1), Pass::new(b, 1)],
-            critic_backward: [Backward::new(b, 1), Backward::new(b, 1)],
+            critic_passes: [Pass::new(b, 1, device), Pass::new(b, 1, device)],
+            critic_backward: [Backward::new(b, 1, device), Backward::new(b, 1, device)],
             critic_gradients: [Gradients::new(q0), Gradients::new(q1)],
-            action_gradients: [zeros(&[b, k as i64]), zeros(&[b, k as i64])],
-            input: zeros(&[b, (n + k) as i64]),
+            action_gradients: [zeros(&[b, k as i64], device), zeros(&[b, k as i64], device)],
+            input: zeros(&[b, (n + k) as i64], device),
             squashed: Squashed::new(batch, k),
             target: vec![0.0; batch],
         }
