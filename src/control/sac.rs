@@ -9,6 +9,9 @@
 //! 4. if the temperature is learned, a fresh sample of the updated actor gives mean(−ln π) for its
 //!    step (see `LogTemperature`);
 //! 5. target critics Q̄ ← 0.995 Q̄ + 0.005 Q.
+//!
+//! Steps 1–4 run through autograd, or on the CPU through `fused`, the same update with its
+//! gradients written out (about 1.4 times as fast; the two agree to float32 rounding).
 
 use std::path::Path;
 
@@ -87,11 +90,19 @@ pub struct Agent {
     critic_adam: Adam,
     pub temperature: TemperatureState,
     dimensions: usize,
-    /// The CPU update with written-out gradients (`fused`), when the agent takes it; its buffers
-    /// are made for the first batch's size.
-    fused: Option<Option<Box<Fused>>>,
-    /// The fused update's way to act, when the agent takes that update.
-    acting: Option<Acting>,
+    gradients: Gradients,
+}
+
+/// How the agent's update computes its gradients.
+enum Gradients {
+    /// libtorch's autograd, on any device.
+    Autograd,
+    /// `fused`'s, written out, on the CPU: its buffers (made for the first batch's size) and its
+    /// way to act.
+    Fused {
+        buffers: Option<Box<Fused>>,
+        acting: Acting,
+    },
 }
 
 const FILES: [&str; 5] = [
@@ -149,8 +160,14 @@ impl Agent {
             targets,
             temperature: TemperatureState::new(temperature),
             dimensions,
-            fused: fused.then_some(None),
-            acting: fused.then(Acting::default),
+            gradients: if fused {
+                Gradients::Fused {
+                    buffers: None,
+                    acting: Acting::default(),
+                }
+            } else {
+                Gradients::Autograd
+            },
         })
     }
 
@@ -176,13 +193,15 @@ impl Agent {
 
     /// The fused update's buffers for `batch`, when the agent takes that update.
     fn fused<'a>(
-        fused: &'a mut Option<Option<Box<Fused>>>,
+        gradients: &'a mut Gradients,
         actor: &Actor,
         critics: &Critics,
         batch: &Batch,
     ) -> Option<&'a mut Fused> {
+        let Gradients::Fused { buffers, .. } = gradients else {
+            return None;
+        };
         let size = batch.reward.size()[0] as usize;
-        let buffers = fused.as_mut()?;
         if buffers.as_ref().is_none_or(|f| f.batch() != size) {
             *buffers = Some(Box::new(Fused::new(actor, critics, size)));
         }
@@ -198,7 +217,7 @@ impl Agent {
     pub fn critic_step(&mut self, batch: &Batch, rng: &mut ChaCha8Rng) -> f64 {
         let t = self.temperature.value();
         let next_noise = self.noise(batch, rng);
-        if let Some(fused) = Self::fused(&mut self.fused, &self.actor, &self.critics, batch) {
+        if let Some(fused) = Self::fused(&mut self.gradients, &self.actor, &self.critics, batch) {
             let loss = tch::no_grad(|| {
                 fused.critic_gradients_of(
                     &self.actor,
@@ -231,7 +250,7 @@ impl Agent {
     pub fn actor_step(&mut self, batch: &Batch, rng: &mut ChaCha8Rng) -> (f64, f64) {
         let t = self.temperature.value();
         let noise = self.noise(batch, rng);
-        if let Some(fused) = Self::fused(&mut self.fused, &self.actor, &self.critics, batch) {
+        if let Some(fused) = Self::fused(&mut self.gradients, &self.actor, &self.critics, batch) {
             let outcome = tch::no_grad(|| {
                 fused.actor_gradients_of(&self.actor, &self.critics, batch, t, &noise)
             });
@@ -258,7 +277,7 @@ impl Agent {
         }
         let fresh = self.noise(batch, rng);
         let mean_neg_log_prob = tch::no_grad(|| {
-            match Self::fused(&mut self.fused, &self.actor, &self.critics, batch) {
+            match Self::fused(&mut self.gradients, &self.actor, &self.critics, batch) {
                 Some(fused) => fused.mean_negative_log_prob(&self.actor, batch, &fresh),
                 None => -self
                     .actor
@@ -290,7 +309,7 @@ impl Agent {
     /// Actions for a batch of observations [B, n]: sampled with the noise `epsilon`, or the
     /// deterministic s · tanh(μ) when `epsilon` is None.
     pub fn act(&mut self, observation: &Tensor, epsilon: Option<&Tensor>) -> Vec<f32> {
-        if let Some(acting) = &mut self.acting {
+        if let Gradients::Fused { acting, .. } = &mut self.gradients {
             return tch::no_grad(|| acting.act(&self.actor, observation, epsilon));
         }
         let action = tch::no_grad(|| match epsilon {
