@@ -96,22 +96,18 @@ impl Step {
         // neither each other nor what is read. Nothing else touches them meanwhile: the update
         // holds `&mut` to the moments, and no other thread uses variables or gradients during an
         // optimiser step.
-        if root == Root::Rust {
-            unsafe {
-                let g = std::slice::from_raw_parts(g.data_ptr() as *const f32, numel);
-                let theta = std::slice::from_raw_parts_mut(theta.data_ptr() as *mut f32, numel);
-                let m = std::slice::from_raw_parts_mut(m.data_ptr() as *mut f32, numel);
-                let v = std::slice::from_raw_parts_mut(v.data_ptr() as *mut f32, numel);
-                one_pass(scalars, theta, g, m, v);
-            }
-            return true;
-        }
         unsafe {
             let g = std::slice::from_raw_parts(g.data_ptr() as *const f32, numel);
-            let theta = std::slice::from_raw_parts(theta.data_ptr() as *const f32, numel);
+            let theta = std::slice::from_raw_parts_mut(theta.data_ptr() as *mut f32, numel);
             let m = std::slice::from_raw_parts_mut(m.data_ptr() as *mut f32, numel);
             let v = std::slice::from_raw_parts_mut(v.data_ptr() as *mut f32, numel);
-            moments(scalars, theta, g, m, v);
+            match root {
+                Root::Rust => {
+                    one_pass(scalars, theta, g, m, v);
+                    return true;
+                }
+                Root::Libtorch => moments(scalars, theta, g, m, v),
+            }
         }
         // libtorch's √v, from MKL's vector square root, which is within an ulp of the correctly
         // rounded one but not always it (about 0.7% of values): taking it as it is keeps the
