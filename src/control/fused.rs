@@ -352,6 +352,9 @@ pub struct Fused {
     critic_passes: [Pass; 2],
     critic_backward: [Backward; 2],
     critic_gradients: [Gradients; 2],
+    /// The same buffers by variable name, for `Adam::step_with` (made once, not per step).
+    critic_named: BTreeMap<String, Tensor>,
+    actor_named: BTreeMap<String, Tensor>,
     /// ∂L/∂a from each critic, [B, k].
     action_gradients: [Tensor; 2],
     /// concat(s, a), [B, n + k].
@@ -372,16 +375,23 @@ impl Fused {
         let b = batch as i64;
         let [q0, q1] = critics.mlps();
         let device = actor.mlp().layers()[0].ws.device();
+        let actor_gradients = Gradients::new(actor.mlp());
+        let critic_gradients = [Gradients::new(q0), Gradients::new(q1)];
+        let [g0, g1] = &critic_gradients;
+        let critic_named = g0.named("q0").chain(g1.named("q1")).collect();
+        let actor_named = actor_gradients.named("pi").collect();
         Fused {
             batch,
             observations: n,
             dimensions: k,
             actor_pass: Pass::new(b, 2 * k as i64, device),
             actor_backward: Backward::new(b, 2 * k as i64, device),
-            actor_gradients: Gradients::new(actor.mlp()),
+            actor_gradients,
             critic_passes: [Pass::new(b, 1, device), Pass::new(b, 1, device)],
             critic_backward: [Backward::new(b, 1, device), Backward::new(b, 1, device)],
-            critic_gradients: [Gradients::new(q0), Gradients::new(q1)],
+            critic_gradients,
+            critic_named,
+            actor_named,
             action_gradients: [zeros(&[b, k as i64], device), zeros(&[b, k as i64], device)],
             input: zeros(&[b, (n + k) as i64], device),
             squashed: Squashed::new(batch, k),
@@ -394,14 +404,13 @@ impl Fused {
     }
 
     /// The critics' gradients under their variables' names.
-    pub fn critic_gradients(&self) -> BTreeMap<String, Tensor> {
-        let [g0, g1] = &self.critic_gradients;
-        g0.named("q0").chain(g1.named("q1")).collect()
+    pub fn critic_gradients(&self) -> &BTreeMap<String, Tensor> {
+        &self.critic_named
     }
 
     /// The actor's gradients under its variables' names.
-    pub fn actor_gradients(&self) -> BTreeMap<String, Tensor> {
-        self.actor_gradients.named("pi").collect()
+    pub fn actor_gradients(&self) -> &BTreeMap<String, Tensor> {
+        &self.actor_named
     }
 
     /// The actor's forward pass on `observation` and its samples with the noise `epsilon`, the
@@ -711,7 +720,7 @@ mod tests {
             (loss - expected).abs() <= 1e-5 * expected,
             "{loss} vs {expected}"
         );
-        assert_same_gradients(&s.critic_vars, &fused.critic_gradients());
+        assert_same_gradients(&s.critic_vars, fused.critic_gradients());
     }
 
     #[test]
@@ -738,7 +747,7 @@ mod tests {
             outcome.loss
         );
         assert!((outcome.entropy - entropy).abs() <= 1e-5 * entropy.abs());
-        assert_same_gradients(&s.actor_vars, &fused.actor_gradients());
+        assert_same_gradients(&s.actor_vars, fused.actor_gradients());
         let mut negative = 0.0;
         let estimate = tch::no_grad(|| {
             negative = -s

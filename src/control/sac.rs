@@ -228,7 +228,7 @@ impl Agent {
                     &next_noise,
                 )
             });
-            self.critic_adam.step_with(&fused.critic_gradients());
+            self.critic_adam.step_with(fused.critic_gradients());
             return loss;
         }
         let target = tch::no_grad(|| {
@@ -254,7 +254,7 @@ impl Agent {
             let outcome = tch::no_grad(|| {
                 fused.actor_gradients_of(&self.actor, &self.critics, batch, t, &noise)
             });
-            self.actor_adam.step_with(&fused.actor_gradients());
+            self.actor_adam.step_with(fused.actor_gradients());
             return (outcome.loss, outcome.entropy);
         }
         self.actor_adam.zero_grad();
