@@ -5,9 +5,11 @@
 
 pub mod chem;
 pub mod control;
+pub mod csv_cell;
 pub mod device;
 pub mod env;
 pub mod models;
+pub mod names;
 pub mod scoring;
 pub mod server;
 pub mod storage;

@@ -2,11 +2,16 @@
 //! SMILES, raw proxy value and flat reward out, in input order, with an error in place of each
 //! molecule that cannot be read. The one scoring path: `fragflow score`, score jobs, and (through
 //! `train::score`) the molecules that training and sampling build from fragment trees.
+//!
+//! Input SMILES are bounded ([`InputBounds`]): their size before RDKit's work starts, and in the
+//! service the time their preparation may take, so that no one input holds a worker.
+
+use std::time::Duration;
 
 use rayon::prelude::*;
 use serde::Serialize;
 
-use crate::chem::Molecule;
+use crate::chem::{Molecule, SmilesLimits};
 use crate::models::{flat_reward, ProxyGraph, SehProxy};
 
 /// Default number of molecules per forward pass.
@@ -80,18 +85,69 @@ pub fn smiles_of_line(line: &str, names: bool) -> Result<InputLine, String> {
     }
 }
 
+/// What one input molecule may cost: its size ([`SmilesLimits`]), and optionally the time its
+/// preparation (parsing, canonical SMILES, featurisation) may take.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct InputBounds {
+    pub limits: SmilesLimits,
+    /// With a budget each molecule is prepared on a thread of its own; one that takes longer is an
+    /// error in its place, and its thread is left to finish alone (its size bounds how long), so
+    /// the caller moves on.
+    pub budget: Option<Duration>,
+}
+
+impl InputBounds {
+    /// The service's default: [`SmilesLimits::DEFAULT`], and 10 s to prepare one molecule (the
+    /// largest allowed take well under a second).
+    pub const SERVICE: InputBounds = InputBounds {
+        limits: SmilesLimits::DEFAULT,
+        budget: Some(Duration::from_secs(10)),
+    };
+}
+
 /// Scores SMILES strings with `proxy`, `batch` molecules per forward pass; parsing and featurisation
 /// run in parallel on rayon's threads. One result per input, in order.
 pub fn score_smiles(
     proxy: &SehProxy,
     smiles: &[String],
     batch: usize,
+    bounds: &InputBounds,
 ) -> Vec<Result<Scored, String>> {
-    let prepared = map_parallel(smiles, |s| {
-        let mol = Molecule::from_smiles(s).map_err(|e| e.to_string())?;
-        Ok((mol.canonical_smiles(), ProxyGraph::from_molecule(&mol)))
-    });
+    let prepared = map_parallel(smiles, |s| prepare_input(s, bounds));
     score_prepared(proxy, prepared, batch)
+}
+
+/// One input SMILES ready for the proxy, within `bounds`, or why not.
+pub fn prepare_input(smiles: &str, bounds: &InputBounds) -> Prepared {
+    let limits = bounds.limits;
+    let prepare = move |smiles: &str| {
+        let mol = Molecule::from_input_smiles(smiles, &limits).map_err(|e| e.to_string())?;
+        Ok((mol.canonical_smiles(), ProxyGraph::from_molecule(&mol)))
+    };
+    let Some(budget) = bounds.budget else {
+        return prepare(smiles);
+    };
+    let (tx, rx) = std::sync::mpsc::sync_channel(1);
+    let owned = smiles.to_owned();
+    let spawned = std::thread::Builder::new()
+        .name("prepare-molecule".into())
+        .spawn(move || {
+            let _ = tx.send(prepare(&owned));
+        });
+    if let Err(e) = spawned {
+        return Err(format!(
+            "could not start a thread to prepare the molecule: {e}"
+        ));
+    }
+    rx.recv_timeout(budget).unwrap_or_else(|e| match e {
+        std::sync::mpsc::RecvTimeoutError::Timeout => Err(format!(
+            "preparing this molecule took longer than the per-item budget of {:.1} s",
+            budget.as_secs_f64()
+        )),
+        std::sync::mpsc::RecvTimeoutError::Disconnected => {
+            Err("preparing this molecule failed (its thread panicked; see the log)".into())
+        }
+    })
 }
 
 /// `items.map(f)` on rayon's threads, or inline when rayon has a single thread (a one-thread pool adds

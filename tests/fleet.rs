@@ -282,7 +282,7 @@ async fn a_fleet_finishes_everything_when_workers_die() {
     for (&run, follower) in runs.iter().zip(followers) {
         let followed = tokio::time::timeout(Duration::from_secs(60), follower)
             .await
-            .expect("a followed stream ends after the run's final status")
+            .expect("hang guard: a followed stream ends after the run's final status, within 60 s")
             .unwrap();
         let url = server.url(&format!("/api/runs/{run}/events"));
         let replay = read_events(&client, &url, None, usize::MAX).await;

@@ -119,9 +119,9 @@ async fn a_run_streams_what_the_database_holds_and_streams_resume_without_gaps()
     let open_stream = |after, count| {
         let read = read_events(&client, &progress_url, after, count);
         async move {
-            tokio::time::timeout(Duration::from_secs(30), read)
+            tokio::time::timeout(Duration::from_secs(120), read)
                 .await
-                .expect("the progress stream sends every event")
+                .expect("hang guard: the progress stream sent every event within 120 s")
         }
     };
     assert_eq!(open_stream(None, progress.len()).await, progress);

@@ -4,58 +4,10 @@
 
 mod common;
 
-use std::time::{Duration, Instant};
-
-use common::{wait_for, Server};
+use common::{
+    finished_job, finished_run, get_json, long_run, post_json, tiny_run, wait_for, Server,
+};
 use serde_json::{json, Value};
-
-async fn get_json(client: &reqwest::Client, url: impl reqwest::IntoUrl) -> Value {
-    client.get(url).send().await.unwrap().json().await.unwrap()
-}
-
-async fn post_json(
-    client: &reqwest::Client,
-    url: impl reqwest::IntoUrl,
-    body: Value,
-) -> reqwest::Response {
-    client.post(url).json(&body).send().await.unwrap()
-}
-
-fn tiny_run(steps: u64) -> Value {
-    json!({"algo": "pcl", "decoupled": true, "alpha": 1.0, "steps": steps, "batch_size": 4, "max_frags": 3, "seed": 3})
-}
-
-/// Launches a run and waits for it to finish; its JSON.
-async fn finished_run(client: &reqwest::Client, server: &Server, body: Value) -> Value {
-    let run: Value = post_json(client, server.url("/api/runs"), body)
-        .await
-        .json()
-        .await
-        .unwrap();
-    let url = server.url(&format!("/api/runs/{}", run["id"]));
-    wait_for(
-        async || get_json(client, &url).await["status"] == "finished",
-        "the run",
-    )
-    .await;
-    get_json(client, &url).await
-}
-
-/// Submits a job and waits for it to finish; its id.
-async fn finished_job(client: &reqwest::Client, server: &Server, body: Value) -> i64 {
-    let resp = post_json(client, server.url("/api/jobs"), body).await;
-    assert_eq!(resp.status(), 202);
-    let location = resp.headers()["location"].to_str().unwrap().to_owned();
-    let job: Value = resp.json().await.unwrap();
-    assert_eq!(location, format!("/api/jobs/{}", job["id"]));
-    let url = server.url(&location);
-    wait_for(
-        async || get_json(client, &url).await["status"] == "finished",
-        "the job",
-    )
-    .await;
-    job["id"].as_i64().unwrap()
-}
 
 fn csv_rows(text: &str) -> Vec<Vec<String>> {
     csv::ReaderBuilder::new()
@@ -276,27 +228,15 @@ async fn a_score_job_runs_beside_a_training_run() {
     let dir = tempfile::tempdir().unwrap();
     let server = Server::start(dir.path(), &proxy, &[]);
     let client = reqwest::Client::new();
-    let run: Value = post_json(&client, server.url("/api/runs"), tiny_run(100_000))
-        .await
-        .json()
-        .await
-        .unwrap();
-    let run_url = server.url(&format!("/api/runs/{}", run["id"]));
-    wait_for(
-        async || get_json(&client, &run_url).await["status"] == "running",
-        "the run to start",
-    )
-    .await;
-    let start = Instant::now();
+    let run_url = long_run(&client, &server, 0).await;
     finished_job(
         &client,
         &server,
         json!({"kind": "score", "smiles": ["CCO", "c1ccccc1"]}),
     )
     .await;
-    let waited = start.elapsed();
+    // The job finished while the run, far from its 100,000 steps, still trains: it did not wait.
     assert_eq!(get_json(&client, &run_url).await["status"], "running");
-    assert!(waited < Duration::from_secs(20), "the job took {waited:?}");
 }
 
 /// `serve --device auto` computes where `/api/health` says: the GPU when libtorch sees one, else the CPU;
@@ -803,4 +743,44 @@ fn a_blank_token_is_refused() {
     assert!(!out.status.success());
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(err.contains("--token"), "{err}");
+}
+
+/// The queue cap holds under concurrency: 50 creations at once with `--max-queued-runs 4` make
+/// exactly 4 runs (the cap is checked in the creating transaction), the rest 429 with a JSON body.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn fifty_parallel_creates_never_pass_the_queue_cap() {
+    let Some(proxy) = common::proxy_dir() else {
+        return;
+    };
+    let dir = tempfile::tempdir().unwrap();
+    let server = Server::start(dir.path(), &proxy, &["--max-queued-runs", "4"]);
+    let client = reqwest::Client::new();
+    let creates = (0..50).map(|_| post_json(&client, server.url("/api/runs"), tiny_run(100_000)));
+    let responses = futures_util::future::join_all(creates).await;
+    let mut created = 0;
+    for resp in responses {
+        match resp.status().as_u16() {
+            201 => created += 1,
+            429 => {
+                let body: Value = resp.json().await.unwrap();
+                assert_eq!(body["error"], "too_many_runs", "{body}");
+            }
+            other => panic!("status {other}: {}", resp.text().await.unwrap()),
+        }
+    }
+    assert_eq!(created, 4);
+    let runs = get_json(&client, server.url("/api/runs")).await;
+    assert_eq!(runs.as_array().unwrap().len(), 4, "{runs}");
+    // A study that would pass the cap is refused whole.
+    let study = json!({"toml": "name = \"s\"\nseeds = [0]\n[[methods]]\nname = \"tb\"\nalgo = \"tb\"\nsteps = 2\n"});
+    let resp = post_json(&client, server.url("/api/studies"), study).await;
+    assert_eq!(resp.status(), 429);
+    assert_eq!(
+        get_json(&client, server.url("/api/runs"))
+            .await
+            .as_array()
+            .unwrap()
+            .len(),
+        4
+    );
 }

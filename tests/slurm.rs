@@ -45,7 +45,7 @@ fn wait(what: &str, slurm: &Slurm, mut done: impl FnMut() -> bool) {
     while !done() {
         assert!(
             start.elapsed() < Duration::from_secs(300),
-            "timed out waiting for {what}; the cluster's logs are in {}",
+            "hang guard: still waiting after 300 s for {what}; the cluster's logs are in {}",
             slurm.dir().display()
         );
         std::thread::sleep(Duration::from_millis(100));

@@ -64,7 +64,10 @@ fn steps(metrics: &str) -> Vec<u64> {
 fn wait_for(what: &str, timeout: Duration, mut done: impl FnMut() -> bool) {
     let start = Instant::now();
     while !done() {
-        assert!(start.elapsed() < timeout, "timed out waiting for {what}");
+        assert!(
+            start.elapsed() < timeout,
+            "hang guard: still waiting after {timeout:?} for {what}"
+        );
         std::thread::sleep(Duration::from_millis(50));
     }
 }

@@ -8,6 +8,16 @@ pub enum ChemError {
     #[error("empty SMILES")]
     EmptySmiles,
     #[error(
+        "SMILES of {chars} characters: at most {max} are taken (the limit on input molecules; \
+         see `--max-smiles-chars`)"
+    )]
+    TooLong { chars: usize, max: usize },
+    #[error(
+        "molecule of {atoms} heavy atoms: at most {max} are taken (the limit on input molecules; \
+         see `--max-heavy-atoms`)"
+    )]
+    TooManyAtoms { atoms: usize, max: usize },
+    #[error(
         "invalid SMILES {smiles:?}: {found} at character {position} is not part of a SMILES \
          (a SMILES is printable ASCII without spaces); give one whole SMILES"
     )]

@@ -12,11 +12,13 @@
 mod error;
 mod ffi;
 mod fingerprint;
+mod limits;
 mod molecule;
 mod templates;
 
 pub use error::ChemError;
 pub use fingerprint::{mean_pairwise_tanimoto, tanimoto, Fingerprint};
+pub use limits::SmilesLimits;
 pub use molecule::{Atom, Bond, BondType, Hybridization, Molecule};
 pub use templates::FragmentTemplates;
 

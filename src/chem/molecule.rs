@@ -5,7 +5,7 @@ use cxx::{let_cxx_string, SharedPtr};
 use rdkit_sys::{fingerprint_ffi, ro_mol_ffi};
 
 use super::ffi::bridge;
-use super::{silence_rdkit, ChemError, Fingerprint};
+use super::{silence_rdkit, ChemError, Fingerprint, SmilesLimits};
 
 /// Atom hybridisation as RDKit perceives it (RDKit's `Atom::HybridizationType`).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
@@ -172,6 +172,29 @@ impl Molecule {
             });
         }
         Ok(Molecule { mol })
+    }
+
+    /// [`Molecule::from_smiles`] for a molecule given from outside: refused without parsing when the
+    /// SMILES is longer than `limits.max_chars`, and right after parsing when it has more than
+    /// `limits.max_heavy_atoms` heavy atoms, so that no input costs more than a bounded amount of
+    /// RDKit's work.
+    pub fn from_input_smiles(smiles: &str, limits: &SmilesLimits) -> Result<Self, ChemError> {
+        let chars = smiles.chars().count();
+        if chars > limits.max_chars {
+            return Err(ChemError::TooLong {
+                chars,
+                max: limits.max_chars,
+            });
+        }
+        let mol = Self::from_smiles(smiles)?;
+        let atoms = mol.num_atoms();
+        if atoms > limits.max_heavy_atoms {
+            return Err(ChemError::TooManyAtoms {
+                atoms,
+                max: limits.max_heavy_atoms,
+            });
+        }
+        Ok(mol)
     }
 
     /// Wraps a molecule produced by the bridge; `None` if RDKit returned nothing.

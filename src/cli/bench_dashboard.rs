@@ -3,7 +3,11 @@
 //! without proxy weights (so nothing trains), and the requests the page makes before its first
 //! meaningful paint (the page, its one script and one style sheet, health, the run and study
 //! lists, the comparison) are timed and weighed in the page's order on one connection, as the page's request
-//! queue does; then what it loads after the paint (final table, modes, distributions).
+//! queue does; then what it loads after the paint (final table, modes, distributions). Last, where
+//! chromedriver is installed, the page itself in headless Chromium: the time from navigation to the
+//! first chart (the page's `first-chart` performance mark) and the bytes transferred before it, each
+//! load in a fresh browser session (an empty cache). The browser test (tests/dashboard.rs) checks
+//! the same page's behaviour; this is where its speed is measured.
 
 use std::path::PathBuf;
 use std::time::{Duration, Instant};
@@ -22,7 +26,17 @@ pub struct Args {
     /// Times to repeat the page load after the first (the server's caches warm).
     #[arg(long, default_value_t = 3)]
     repeat: usize,
+    /// chromedriver for the headless-Chromium figures (default: Debian's, where installed; without
+    /// one those figures are skipped).
+    #[arg(long)]
+    chromedriver: Option<PathBuf>,
+    /// Page loads in headless Chromium, each in a fresh browser session.
+    #[arg(long, default_value_t = 5)]
+    browser_loads: usize,
 }
+
+/// Where Debian's chromium-driver package puts chromedriver.
+const DEBIAN_CHROMEDRIVER: [&str; 2] = ["/usr/bin/chromedriver", "/usr/lib/chromium/chromedriver"];
 
 /// The requests before the first meaningful paint, in the page's order.
 const FIRST_PAINT: [&str; 7] = [
@@ -85,6 +99,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         max_body_bytes: 1 << 20,
         execute: true,
         lease: fragflow::server::DEFAULT_LEASE,
+        input: fragflow::scoring::InputBounds::SERVICE,
     };
     let base = super::bench::serve_in_background(&runtime, config)?;
     println!(
@@ -151,5 +166,136 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         cold_bytes as f64 / 1e3,
         cold.as_secs_f64() * 1e3
     );
+    let chromedriver = args.chromedriver.clone().or_else(|| {
+        DEBIAN_CHROMEDRIVER
+            .iter()
+            .map(PathBuf::from)
+            .find(|p| p.is_file())
+    });
+    match chromedriver {
+        Some(exe) => runtime.block_on(browser_paints(&exe, &base, args.browser_loads))?,
+        None => println!(
+            "\nheadless Chromium: skipped (no chromedriver; apt-get install chromium chromium-driver, or --chromedriver PATH)"
+        ),
+    }
     Ok(())
+}
+
+/// Loads the page `loads` times in headless Chromium, each in a new session, and prints the time
+/// from navigation to the first chart and the bytes transferred before it (the page's document and
+/// every resource that started before the mark), then their median.
+async fn browser_paints(
+    chromedriver: &std::path::Path,
+    base: &str,
+    loads: usize,
+) -> anyhow::Result<()> {
+    let port = std::net::TcpListener::bind("127.0.0.1:0")?
+        .local_addr()?
+        .port();
+    let mut driver = std::process::Command::new(chromedriver)
+        .arg(format!("--port={port}"))
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::null())
+        .spawn()
+        .with_context(|| format!("starting {}", chromedriver.display()))?;
+    let result = async {
+        println!(
+            "\nheadless Chromium (each load a fresh session; {}):",
+            chromedriver.display()
+        );
+        let mut paints = Vec::with_capacity(loads);
+        for load in 0..loads {
+            let client = chromium_session(port).await?;
+            let paint = first_chart(&client, base).await;
+            client.close().await?;
+            let (ms, bytes) = paint?;
+            println!(
+                "  load {:>2}: first chart after {ms:>7.1} ms on {:>7.1} kB",
+                load + 1,
+                bytes / 1e3
+            );
+            paints.push((ms, bytes));
+        }
+        if !paints.is_empty() {
+            let median = |mut v: Vec<f64>| {
+                v.sort_by(f64::total_cmp);
+                v[v.len() / 2]
+            };
+            println!(
+                "  median:  first chart after {:>7.1} ms on {:>7.1} kB",
+                median(paints.iter().map(|p| p.0).collect()),
+                median(paints.iter().map(|p| p.1).collect()) / 1e3
+            );
+        }
+        anyhow::Ok(())
+    }
+    .await;
+    let _ = driver.kill();
+    let _ = driver.wait();
+    result
+}
+
+/// A headless Chromium session through the chromedriver on `port`, retried while it starts.
+async fn chromium_session(port: u16) -> anyhow::Result<fantoccini::Client> {
+    // Two TLS back ends are compiled in (ureq's and fantoccini's); chromedriver is plain HTTP anyway.
+    let _ = rustls::crypto::aws_lc_rs::default_provider().install_default();
+    let capabilities: serde_json::Map<String, serde_json::Value> = serde_json::from_value(
+        serde_json::json!({
+            "goog:chromeOptions": {
+                "args": ["--headless=new", "--no-sandbox", "--disable-dev-shm-usage", "--window-size=1200,1400",
+                    "--disable-background-networking", "--disable-component-update", "--disable-sync", "--no-first-run"],
+                "binary": "/usr/bin/chromium"
+            }
+        }),
+    )?;
+    let start = Instant::now();
+    loop {
+        match fantoccini::ClientBuilder::rustls()?
+            .capabilities(capabilities.clone())
+            .connect(&format!("http://127.0.0.1:{port}"))
+            .await
+        {
+            Ok(client) => return Ok(client),
+            Err(_) if start.elapsed() < Duration::from_secs(30) => {
+                tokio::time::sleep(Duration::from_millis(200)).await;
+            }
+            Err(e) => {
+                return Err(e).context("chromedriver did not open a Chromium session in 30 s")
+            }
+        }
+    }
+}
+
+/// Navigates to the dashboard and waits for its `first-chart` mark; (ms after navigation, bytes).
+async fn first_chart(client: &fantoccini::Client, base: &str) -> anyhow::Result<(f64, f64)> {
+    client.goto(&format!("{base}/")).await?;
+    let start = Instant::now();
+    loop {
+        let marked = client
+            .execute(
+                "return performance.getEntriesByName('first-chart').length == 1",
+                vec![],
+            )
+            .await?;
+        if marked.as_bool() == Some(true) {
+            break;
+        }
+        anyhow::ensure!(
+            start.elapsed() < Duration::from_secs(120),
+            "the dashboard drew no chart within 120 s"
+        );
+        tokio::time::sleep(Duration::from_millis(20)).await;
+    }
+    let paint = client
+        .execute(
+            "const t = performance.getEntriesByName('first-chart')[0].startTime; \
+             const nav = performance.getEntriesByType('navigation')[0]; \
+             const bytes = nav.transferSize + performance.getEntriesByType('resource') \
+               .filter(e => e.startTime <= t).reduce((s, e) => s + e.transferSize, 0); \
+             return [t, bytes]",
+            vec![],
+        )
+        .await?;
+    let number = |i: usize| paint[i].as_f64().context("the page's performance entries");
+    Ok((number(0)?, number(1)?))
 }

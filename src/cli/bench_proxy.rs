@@ -8,7 +8,7 @@ use anyhow::Context;
 use fragflow::chem::Molecule;
 use fragflow::env::{random_trajectory, FragmentMdp, MoleculeBuilder};
 use fragflow::models::{ProxyGraph, SehProxy};
-use fragflow::scoring::{map_parallel, score_smiles};
+use fragflow::scoring::{map_parallel, score_smiles, InputBounds};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 
@@ -65,7 +65,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     });
     println!("fragflow, featurisation included   {with_features:>10.0} molecules/s");
     let scoring = throughput(budget, &smiles, args.batch, |batch| {
-        score_smiles(&proxy, batch, batch.len());
+        score_smiles(&proxy, batch, batch.len(), &InputBounds::default());
     });
     println!("fragflow score (+ canonical SMILES) {scoring:>9.0} molecules/s");
 
@@ -86,7 +86,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             break;
         }
         let t = Instant::now();
-        score_smiles(&proxy, std::slice::from_ref(s), 1);
+        score_smiles(&proxy, std::slice::from_ref(s), 1, &InputBounds::default());
         latencies.push(t.elapsed());
     }
     latencies.sort();
@@ -165,7 +165,7 @@ fn run_reference(
             .arg(&predictions)
     })?;
     let theirs: Vec<f64> = serde_json::from_str(&std::fs::read_to_string(&predictions)?)?;
-    let ours = score_smiles(proxy, smiles, args.batch);
+    let ours = score_smiles(proxy, smiles, args.batch, &InputBounds::default());
     let worst = ours
         .iter()
         .zip(&theirs)

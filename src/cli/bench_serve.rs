@@ -45,6 +45,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         max_body_bytes: 1 << 20,
         execute: true,
         lease: fragflow::server::DEFAULT_LEASE,
+        input: fragflow::scoring::InputBounds::SERVICE,
     };
     let runtime = tokio::runtime::Runtime::new()?;
     let base = super::bench::serve_in_background(&runtime, config)?;

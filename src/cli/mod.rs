@@ -14,6 +14,7 @@ mod exact;
 mod fragments;
 mod hypergrid;
 mod import;
+mod input_bounds;
 mod lines;
 mod lock;
 mod modes;

@@ -5,7 +5,10 @@ use std::io::{BufWriter, Stdout, Write};
 use std::path::PathBuf;
 
 use anyhow::Context;
-use fragflow::scoring::{score_smiles, smiles_of_line, InputLine, Scored, DEFAULT_BATCH};
+use fragflow::csv_cell::cell;
+use fragflow::scoring::{
+    score_smiles, smiles_of_line, InputBounds, InputLine, Scored, DEFAULT_BATCH,
+};
 use serde_json::json;
 
 use super::proxy::ProxyArgs;
@@ -32,6 +35,8 @@ pub struct Args {
     #[arg(long, default_value_t = DEFAULT_BATCH)]
     batch: usize,
     #[command(flatten)]
+    limits: super::input_bounds::SmilesLimitArgs,
+    #[command(flatten)]
     proxy: ProxyArgs,
 }
 
@@ -40,6 +45,10 @@ const CHUNK: usize = 4096;
 
 pub fn run(args: Args) -> anyhow::Result<()> {
     anyhow::ensure!(args.batch >= 1, "--batch must be at least 1");
+    let bounds = InputBounds {
+        limits: args.limits.limits()?,
+        budget: None,
+    };
     let proxy = args.proxy.load()?;
     let (mut reader, size) = super::lines::open_input(args.input.as_deref())?;
     let bar = match size {
@@ -61,7 +70,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             .iter()
             .filter_map(|(_, s)| s.as_ref().ok().map(|l| l.smiles.clone()))
             .collect();
-        let mut scored = score_smiles(&proxy, &smiles, args.batch).into_iter();
+        let mut scored = score_smiles(&proxy, &smiles, args.batch, &bounds).into_iter();
         for (k, input) in inputs {
             let name = input.as_ref().ok().and_then(|l| l.name.clone());
             let result = input.and_then(|_| scored.next().expect("one score per SMILES"));
@@ -140,7 +149,7 @@ impl Output {
                 if *names {
                     row.insert(1, name.unwrap_or_default());
                 }
-                writer.write_record(row)?;
+                writer.write_record(row.iter().map(|f| cell(f).into_owned()))?;
             }
         }
         Ok(())

@@ -46,6 +46,8 @@ pub struct Args {
     #[arg(long, default_value_t = fragflow::server::DEFAULT_LEASE.as_secs_f64())]
     lease_seconds: f64,
     #[command(flatten)]
+    input: super::input_bounds::InputBoundArgs,
+    #[command(flatten)]
     proxy: ProxyArgs,
 }
 
@@ -101,6 +103,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         max_body_bytes: args.max_body_bytes,
         execute: !args.no_execute,
         lease: super::lease_duration(args.lease_seconds)?,
+        input: args.input.bounds()?,
     };
     let runtime = tokio::runtime::Runtime::new().context("starting the async runtime")?;
     runtime.block_on(serve(config, |addr| {

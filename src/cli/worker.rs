@@ -29,6 +29,8 @@ pub struct Args {
     #[arg(long, default_value_t = DEFAULT_LEASE.as_secs_f64())]
     lease_seconds: f64,
     #[command(flatten)]
+    input: super::input_bounds::InputBoundArgs,
+    #[command(flatten)]
     proxy: ProxyArgs,
 }
 
@@ -48,7 +50,10 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         },
         device: args.proxy.device()?,
         proxy: args.proxy.weights()?,
-        checkpoint_every: args.checkpoint_every,
+        work: fragflow::server::WorkSettings {
+            checkpoint_every: args.checkpoint_every,
+            input: args.input.bounds()?,
+        },
         lease: super::lease_duration(args.lease_seconds)?,
     };
     let runtime = tokio::runtime::Runtime::new()?;

@@ -133,7 +133,12 @@ impl IntoResponse for ApiError {
 
 impl From<crate::storage::StorageError> for ApiError {
     fn from(e: crate::storage::StorageError) -> Self {
-        ApiError::internal(e)
+        match e {
+            crate::storage::StorageError::TooManyRuns { .. } => {
+                ApiError::too_many_requests("too_many_runs", e.to_string())
+            }
+            e => ApiError::internal(e),
+        }
     }
 }
 

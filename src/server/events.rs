@@ -4,6 +4,9 @@
 //! what a page that follows many runs needs, since a browser holds at most 6 connections to a host.
 //! Every event has the database id as its SSE `id`; a client that connects late first gets what it
 //! missed, and `Last-Event-ID` (or `?after=`) resumes without gaps or duplicates.
+//!
+//! When the server shuts down every stream ends at once with a last `shutdown` event (no id, data
+//! `{"reconnect": true}`): the client reconnects with its `Last-Event-ID` once the server is back.
 
 use std::collections::VecDeque;
 use std::convert::Infallible;
@@ -32,7 +35,7 @@ pub struct EventsQuery {
 pub struct StreamEvent {
     /// The event's database id (for `Last-Event-ID`).
     pub id: String,
-    /// `status`, `metrics`, `molecule` or `mode`.
+    /// `status`, `metrics`, `molecule` or `mode`; last, `shutdown` when the server stops.
     #[schema(example = "metrics")]
     pub event: String,
     /// The event's JSON: a status and step; a step's metrics; a molecule; a mode.
@@ -61,6 +64,23 @@ struct Cursor {
     buffer: VecDeque<EventRow>,
     ending: bool,
     updates: tokio::sync::broadcast::Receiver<i64>,
+    /// The server's shutdown; once it is true the stream sends its `shutdown` event and ends.
+    stopping: tokio::sync::watch::Receiver<bool>,
+    /// Whether the `shutdown` event went out.
+    said_shutdown: bool,
+}
+
+impl Cursor {
+    fn stopping(&self) -> bool {
+        *self.stopping.borrow()
+    }
+}
+
+/// The last event of a stream that the server's shutdown ends.
+fn shutdown_event() -> Event {
+    Event::default()
+        .event("shutdown")
+        .data(r#"{"reconnect":true}"#)
 }
 
 /// The run's events as Server-Sent Events (`status`, `metrics`, `molecule`, `mode`), history first.
@@ -122,6 +142,8 @@ fn stream(
 ) -> Sse<impl Stream<Item = Result<Event, Infallible>>> {
     let cursor = Cursor {
         updates: state.events.subscribe(),
+        stopping: state.stopping.clone(),
+        said_shutdown: false,
         state,
         scope,
         last: after,
@@ -130,6 +152,13 @@ fn stream(
     };
     let events = stream::unfold(cursor, |mut c| async move {
         loop {
+            if c.stopping() {
+                if c.said_shutdown {
+                    return None;
+                }
+                c.said_shutdown = true;
+                return Some((Ok(shutdown_event()), c));
+            }
             if let Some(e) = c.buffer.pop_front() {
                 c.last = e.id;
                 let mut data = e.data;
@@ -169,7 +198,8 @@ fn stream(
                     return None;
                 }
             }
-            // Wait for news of this run, or of any run (or poll again after a while).
+            // Wait for news of this run, or of any run (or poll again after a while), or the
+            // server's shutdown.
             let wait = async {
                 loop {
                     match (c.updates.recv().await, c.scope) {
@@ -178,7 +208,11 @@ fn stream(
                     }
                 }
             };
-            let _ = tokio::time::timeout(Duration::from_secs(1), wait).await;
+            let mut stopping = c.stopping.clone();
+            tokio::select! {
+                _ = tokio::time::timeout(Duration::from_secs(1), wait) => {}
+                _ = stopping.wait_for(|&s| s) => {}
+            }
         }
     });
     Sse::new(events).keep_alive(KeepAlive::default())

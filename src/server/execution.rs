@@ -22,14 +22,6 @@ pub enum Execution {
 type Result<T> = std::result::Result<T, StorageError>;
 
 impl Execution {
-    /// Runs queued or running (in this process, or of every worker).
-    pub async fn unfinished_runs(&self) -> Result<usize> {
-        match self {
-            Execution::Local(executor) => Ok(executor.active_runs()),
-            Execution::Fleet { store, .. } => Ok(store.count_unfinished_runs().await? as usize),
-        }
-    }
-
     /// Starts a queued run (or has a worker claim it).
     pub fn launch(&self, run: RunRow) {
         match self {
@@ -107,6 +99,23 @@ impl Execution {
                 store.run_is_leased(run).await
             }
         }
+    }
+
+    /// Cancels a queued or running job; false if it is neither. Its status is stored first; a
+    /// thread of this process that executes it stops before its next item, a worker elsewhere
+    /// before its next chunk of 64. Its results so far are kept.
+    pub async fn cancel_job(&self, job: i64) -> Result<bool> {
+        let (store, executor) = match self {
+            Execution::Local(executor) => (executor.store(), Some(executor)),
+            Execution::Fleet { store, local } => (store, local.as_ref().map(|w| w.executor())),
+        };
+        if !store.cancel_job(job).await? {
+            return Ok(false);
+        }
+        if let Some(executor) = executor {
+            executor.cancel_job(job);
+        }
+        Ok(true)
     }
 
     /// Whether an evaluate job queued or running samples from `run`.

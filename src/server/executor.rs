@@ -21,7 +21,7 @@ use tokio::sync::broadcast;
 use super::proxy::ProxyWeights;
 use super::slots::{Slots, Ticket};
 use crate::models::SehProxy;
-use crate::scoring::score_smiles;
+use crate::scoring::{map_parallel, prepare_input, score_prepared, InputBounds, Prepared};
 use crate::storage::{
     IterationRecord, JobRow, JobSpec, JobStatus, MoleculeRow, RunRow, RunStatus, Store,
 };
@@ -83,6 +83,8 @@ pub struct Executor {
     /// Where runs and jobs compute.
     device: tch::Device,
     checkpoint_every: usize,
+    /// What one input molecule of a score job may cost.
+    input: InputBounds,
     /// New events of a run: its id (the SSE streams then read the database).
     events: broadcast::Sender<i64>,
     /// The runs that are queued or running.
@@ -97,6 +99,8 @@ pub struct Executor {
     lease: Option<LeaseHolder>,
     /// Jobs whose lease was lost: they stop after their current chunk and write nothing more.
     lost_jobs: Mutex<HashSet<i64>>,
+    /// Jobs cancelled here (`POST /api/jobs/{id}/cancel`): they stop before their next item.
+    cancelled_jobs: Mutex<HashSet<i64>>,
 }
 
 /// A process that executes work leased from a shared database (`fragflow worker`, or `serve` on
@@ -117,13 +121,21 @@ pub struct Capacity {
     pub jobs: usize,
 }
 
+/// How runs and jobs execute: how often a run checkpoints, and what one input molecule of a score
+/// job may cost.
+#[derive(Debug, Clone, Copy)]
+pub struct WorkSettings {
+    pub checkpoint_every: usize,
+    pub input: InputBounds,
+}
+
 impl Executor {
     pub fn new(
         store: Store,
         capacity: Capacity,
         proxy: Arc<ProxyWeights>,
         device: tch::Device,
-        checkpoint_every: usize,
+        work: WorkSettings,
         events: broadcast::Sender<i64>,
         lease: Option<LeaseHolder>,
     ) -> Arc<Self> {
@@ -134,7 +146,8 @@ impl Executor {
             job_slots: Slots::new(capacity.jobs),
             proxy,
             device,
-            checkpoint_every: checkpoint_every.max(1),
+            checkpoint_every: work.checkpoint_every.max(1),
+            input: work.input,
             events,
             active: Mutex::new(ActiveRuns::default()),
             active_jobs: Mutex::new(HashSet::new()),
@@ -143,7 +156,12 @@ impl Executor {
             shutting_down: AtomicBool::new(false),
             lease,
             lost_jobs: Mutex::new(HashSet::new()),
+            cancelled_jobs: Mutex::new(HashSet::new()),
         })
+    }
+
+    pub fn store(&self) -> &Store {
+        &self.store
     }
 
     /// The ids of the runs queued or running here.
@@ -172,6 +190,24 @@ impl Executor {
 
     fn job_lost(&self, job: i64) -> bool {
         self.lost_jobs.lock().expect("not poisoned").contains(&job)
+    }
+
+    /// The job was cancelled (its status is stored already): if it executes here, it stops before
+    /// its next item, keeping the results it has.
+    pub fn cancel_job(&self, job: i64) {
+        if self.is_job_active(job) {
+            self.cancelled_jobs
+                .lock()
+                .expect("not poisoned")
+                .insert(job);
+        }
+    }
+
+    fn job_cancelled_here(&self, job: i64) -> bool {
+        self.cancelled_jobs
+            .lock()
+            .expect("not poisoned")
+            .contains(&job)
     }
 
     /// Where this process finds a run's directory: the one stored, or under its own data
@@ -396,17 +432,36 @@ impl Executor {
                 }
             }
             me.lost_jobs.lock().expect("not poisoned").remove(&id);
+            me.cancelled_jobs.lock().expect("not poisoned").remove(&id);
             me.evaluating.lock().expect("not poisoned").remove(&id);
             me.active_jobs.lock().expect("not poisoned").remove(&id);
         });
         self.threads.lock().expect("not poisoned").push(thread);
     }
 
+    /// Whether the job was cancelled: here (checked before every item), or in the database by
+    /// another process (checked before every chunk, on the fleet).
+    fn job_cancelled(&self, job: i64) -> anyhow::Result<bool> {
+        if self.job_cancelled_here(job) {
+            return Ok(true);
+        }
+        let stored = self.handle.block_on(self.store.job(job))?;
+        Ok(stored.is_none_or(|j| j.status == JobStatus::Cancelled))
+    }
+
     fn job_thread(&self, job: &JobRow, ticket: Ticket) -> anyhow::Result<()> {
         let shutting_down = || self.shutting_down.load(Ordering::SeqCst) || self.job_lost(job.id);
-        let Some(_slot) = self.job_slots.wait(ticket, shutting_down) else {
-            anyhow::bail!("shutting down");
+        let cancelled_here = || self.job_cancelled_here(job.id);
+        let Some(_slot) = self
+            .job_slots
+            .wait(ticket, || shutting_down() || cancelled_here())
+        else {
+            anyhow::ensure!(cancelled_here(), "shutting down");
+            return Ok(());
         };
+        if self.job_cancelled(job.id)? {
+            return Ok(());
+        }
         let proxy_path = self.proxy.path().map_err(|e| anyhow::anyhow!(e.detail))?;
         self.handle
             .block_on(self.store.set_job_status(job.id, JobStatus::Running, None))?;
@@ -418,8 +473,22 @@ impl Executor {
             JobSpec::Score { smiles } => {
                 while done < total {
                     anyhow::ensure!(!shutting_down(), "shutting down");
+                    if self.job_cancelled(job.id)? {
+                        return Ok(());
+                    }
                     let end = (done + CHUNK).min(total);
-                    let scored = score_smiles(&proxy, &smiles[done..end], CHUNK);
+                    // Each item first asks whether the job was cancelled meanwhile; the chunk then
+                    // keeps the items prepared before that, in order.
+                    let prepared: Vec<Option<Prepared>> = map_parallel(&smiles[done..end], |s| {
+                        (!cancelled_here()).then(|| prepare_input(s, &self.input))
+                    });
+                    let ready = prepared.iter().take_while(|p| p.is_some()).count();
+                    let end = done + ready;
+                    let scored = score_prepared(
+                        &proxy,
+                        prepared.into_iter().flatten().take(ready).collect(),
+                        CHUNK,
+                    );
                     let results: Vec<(i64, Value)> = scored
                         .into_iter()
                         .enumerate()
@@ -435,6 +504,9 @@ impl Executor {
                     self.handle
                         .block_on(self.store.insert_job_results(job.id, &results))?;
                     done = end;
+                    if cancelled_here() {
+                        return Ok(());
+                    }
                 }
             }
             JobSpec::Evaluate { run, .. } => {
@@ -449,6 +521,9 @@ impl Executor {
                 )?;
                 while done < total {
                     anyhow::ensure!(!shutting_down(), "shutting down");
+                    if self.job_cancelled(job.id)? {
+                        return Ok(());
+                    }
                     let n = CHUNK.min(total - done);
                     // Each chunk's seed is its position, so a resumed job draws what it would have.
                     let samples = generator.generate(n, done as i64, &proxy);

@@ -20,6 +20,7 @@ use utoipa::openapi::schema::ArrayBuilder;
 use utoipa::openapi::{ContentBuilder, Ref, RefOr, ResponseBuilder};
 
 use super::error::{ApiError, ErrorBody};
+use crate::csv_cell::cell;
 use crate::storage::{JobRow, MoleculeRow, Page, RunRow, StorageError};
 
 /// Rows fetched per database query while streaming.
@@ -254,11 +255,11 @@ where
         .into_response()
 }
 
-/// One CSV line (quoted where needed), as bytes.
+/// One CSV line (quoted where needed, formula-like cells escaped: `csv_cell`), as bytes.
 fn record(fields: impl IntoIterator<Item = String>) -> Bytes {
     let mut writer = ::csv::Writer::from_writer(Vec::new());
     writer
-        .write_record(fields.into_iter().collect::<Vec<_>>())
+        .write_record(fields.into_iter().map(|f| cell(&f).into_owned()))
         .expect("writing to memory");
     Bytes::from(writer.into_inner().expect("writing to memory"))
 }

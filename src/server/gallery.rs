@@ -246,14 +246,18 @@ pub struct MoleculeDetail {
 #[utoipa::path(get, path = "/api/molecule", tag = "compare", params(MoleculeQuery),
     responses(
         (status = 200, body = MoleculeDetail, description = "The molecule"),
-        (status = 400, body = ErrorBody, description = "Unknown or missing parameter, or a SMILES over 1000 characters"),
+        (status = 400, body = ErrorBody, description = "Unknown or missing parameter, or a SMILES longer than the server takes (500 characters by default)"),
         (status = 404, body = ErrorBody, description = "No such run, or the run has neither sampled this SMILES nor counted it as a mode")))]
 pub async fn molecule(
     State(s): State<AppState>,
     ApiQuery(q): ApiQuery<MoleculeQuery>,
 ) -> Result<Json<MoleculeDetail>, ApiError> {
-    if q.smiles.chars().count() > 1000 {
-        return Err(ApiError::bad_request("SMILES longer than 1000 characters"));
+    let max = s.config.input.limits.max_chars;
+    let chars = q.smiles.chars().count();
+    if chars > max {
+        return Err(ApiError::bad_request(
+            crate::chem::ChemError::TooLong { chars, max }.to_string(),
+        ));
     }
     super::runs::find(&s, q.run).await?;
     let found = s.store.modes_with_smiles(&q.smiles).await?;

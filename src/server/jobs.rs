@@ -223,3 +223,46 @@ pub async fn results(
         }
     }
 }
+
+/// Cancels a queued or running job: it stops before its next item (a worker of the fleet before
+/// its next chunk of 64) and keeps the results it has; `DELETE /api/jobs/{id}` does the same.
+#[utoipa::path(post, path = "/api/jobs/{id}/cancel", tag = "jobs",
+    params(("id" = i64, Path, description = "The job's id")),
+    responses(
+        (status = 200, body = JobRow, description = "Cancelled; its results so far are kept"),
+        (status = 400, body = ErrorBody, description = "Unknown parameter or bad id"),
+        (status = 401, body = ErrorBody, description = "No or wrong bearer token"),
+        (status = 404, body = ErrorBody, description = "No such job"),
+        (status = 409, body = ErrorBody, description = "The job is finished, failed or cancelled already")))]
+pub async fn cancel(
+    State(s): State<AppState>,
+    ApiPath(id): ApiPath<i64>,
+    ApiQuery(_no_query): ApiQuery<NoQuery>,
+) -> Result<Json<JobRow>, ApiError> {
+    let job = find(&s, id).await?;
+    if !s.execution.cancel_job(id).await? {
+        return Err(ApiError::conflict(format!(
+            "job {id} is {}, not queued or running",
+            job.status.as_str()
+        )));
+    }
+    Ok(Json(find(&s, id).await?))
+}
+
+/// `DELETE /api/jobs/{id}`: cancels the job as `POST /api/jobs/{id}/cancel` does (a job's row and
+/// results stay, as a record of what ran).
+#[utoipa::path(delete, path = "/api/jobs/{id}", tag = "jobs",
+    params(("id" = i64, Path, description = "The job's id")),
+    responses(
+        (status = 200, body = JobRow, description = "Cancelled; its results so far are kept"),
+        (status = 400, body = ErrorBody, description = "Unknown parameter or bad id"),
+        (status = 401, body = ErrorBody, description = "No or wrong bearer token"),
+        (status = 404, body = ErrorBody, description = "No such job"),
+        (status = 409, body = ErrorBody, description = "The job is finished, failed or cancelled already")))]
+pub async fn delete(
+    state: State<AppState>,
+    id: ApiPath<i64>,
+    query: ApiQuery<NoQuery>,
+) -> Result<Json<JobRow>, ApiError> {
+    cancel(state, id, query).await
+}

@@ -19,6 +19,7 @@ mod slots;
 mod studies;
 mod worker;
 
+use std::future::IntoFuture;
 use std::net::SocketAddr;
 use std::path::PathBuf;
 use std::sync::Arc;
@@ -37,7 +38,7 @@ use utoipa::OpenApi;
 pub use error::ApiError;
 use error::{ApiQuery, NoQuery};
 use execution::Execution;
-pub use executor::Capacity;
+pub use executor::{Capacity, WorkSettings};
 use executor::{Executor, LeaseHolder};
 pub use proxy::ProxyStatus;
 use proxy::ProxyWeights;
@@ -75,6 +76,8 @@ pub struct ServeConfig {
     pub execute: bool,
     /// How long a worker's claim on a run or job lasts without a heartbeat (PostgreSQL).
     pub lease: std::time::Duration,
+    /// What one input molecule may cost (score jobs, depictions, the molecule view).
+    pub input: crate::scoring::InputBounds,
 }
 
 /// How long a claim on a run or job lasts without a heartbeat, by default: long beside the
@@ -106,6 +109,8 @@ pub struct AppState {
     events: broadcast::Sender<i64>,
     /// Runs' parsed metrics, for the comparison.
     cache: Arc<run_cache::RunCache>,
+    /// Becomes true when the server shuts down: every open event stream then ends at once.
+    stopping: tokio::sync::watch::Receiver<bool>,
 }
 
 #[derive(OpenApi)]
@@ -136,6 +141,8 @@ pub struct AppState {
         jobs::list,
         jobs::get,
         jobs::results,
+        jobs::cancel,
+        jobs::delete,
         proxy::status,
         proxy::upload,
         studies::create,
@@ -231,7 +238,8 @@ pub fn router(state: AppState) -> Router {
         .route("/api/compare/distributions", get(gallery::distributions))
         .route("/api/molecule", get(gallery::molecule))
         .route("/api/jobs", post(jobs::create).get(jobs::list))
-        .route("/api/jobs/{id}", get(jobs::get))
+        .route("/api/jobs/{id}", get(jobs::get).delete(jobs::delete))
+        .route("/api/jobs/{id}/cancel", post(jobs::cancel))
         .route("/api/jobs/{id}/results", get(jobs::results))
         .fallback(|| async { ApiError::not_found("no such endpoint") })
         .method_not_allowed_fallback(|| async { ApiError::method_not_allowed() })
@@ -400,7 +408,10 @@ pub async fn serve(config: ServeConfig, ready: impl FnOnce(SocketAddr)) -> anyho
             capacity,
             proxy.clone(),
             config.device,
-            config.checkpoint_every,
+            WorkSettings {
+                checkpoint_every: config.checkpoint_every,
+                input: config.input,
+            },
             events.clone(),
             holder.clone(),
         )
@@ -423,6 +434,7 @@ pub async fn serve(config: ServeConfig, ready: impl FnOnce(SocketAddr)) -> anyho
         (None, None) => unreachable!("--no-execute is refused on SQLite above"),
     };
     forward_notifications(&store, events.clone()).await?;
+    let (stopping, stopped) = tokio::sync::watch::channel(false);
     let listener = tokio::net::TcpListener::bind(config.addr)
         .await
         .with_context(|| format!("binding {}", config.addr))?;
@@ -435,11 +447,17 @@ pub async fn serve(config: ServeConfig, ready: impl FnOnce(SocketAddr)) -> anyho
         samplers: Arc::new(Semaphore::new(MAX_CONCURRENT_SAMPLES)),
         events,
         cache: Arc::default(),
+        stopping: stopped.clone(),
     };
+    if let Execution::Local(_) = &state.execution {
+        // On its own database only this process executes, and it has started nothing yet: what
+        // is stored `running` was cut off when the last one was killed. It waits in the queue
+        // (for a slot, or for the weights) instead of claiming to run.
+        requeue_orphans(&state.store).await?;
+    }
     continue_unfinished(&state)
         .await
         .map_err(|e| anyhow::anyhow!("continuing unfinished work: {}", e.detail))?;
-    let (stopping, stopped) = tokio::sync::watch::channel(false);
     let worker = match &execution {
         Execution::Fleet {
             local: Some(worker),
@@ -453,15 +471,49 @@ pub async fn serve(config: ServeConfig, ready: impl FnOnce(SocketAddr)) -> anyho
         _ => None,
     };
     ready(addr);
-    axum::serve(listener, router(state))
-        .with_graceful_shutdown(shutdown_signal())
-        .await?;
-    tracing::info!("shutting down: checkpointing the runs");
+    let mut http_stopped = stopped.clone();
+    let mut http = tokio::spawn(
+        axum::serve(listener, router(state))
+            .with_graceful_shutdown(async move {
+                let _ = http_stopped.wait_for(|&s| s).await;
+            })
+            .into_future(),
+    );
+    tokio::select! {
+        served = &mut http => return Ok(served??),
+        _ = shutdown_signal() => {}
+    }
+    // Streams end now (each with a `shutdown` event), whatever clients hold them open; the runs
+    // checkpoint and are marked `interrupted` meanwhile.
+    tracing::info!("shutting down: ending the event streams, checkpointing the runs");
     let _ = stopping.send(true);
     match (worker, executor) {
         (Some(worker), _) => worker.await?,
         (None, Some(executor)) => tokio::task::spawn_blocking(move || executor.shutdown()).await?,
         (None, None) => {}
+    }
+    // Requests still in flight get a bounded time to finish; a client that holds on longer is cut.
+    if tokio::time::timeout(HTTP_DRAIN, http).await.is_err() {
+        tracing::warn!(
+            "requests still open {} s after the runs stopped; exiting without them",
+            HTTP_DRAIN.as_secs()
+        );
+    }
+    Ok(())
+}
+
+/// How long requests in flight may take to finish once a shutdown has stopped the work.
+const HTTP_DRAIN: std::time::Duration = std::time::Duration::from_secs(5);
+
+/// Puts back in the queue what is stored as running but executed by nothing (see
+/// [`Store::requeue_orphaned_work`]), saying so in the log.
+pub(crate) async fn requeue_orphans(store: &Store) -> Result<(), crate::storage::StorageError> {
+    let (runs, jobs) = store.requeue_orphaned_work().await?;
+    for (run, step) in runs {
+        tracing::info!("run {run} was cut off at step {step}; queued again");
+    }
+    for job in jobs {
+        tracing::info!("job {job} was cut off; queued again");
     }
     Ok(())
 }

@@ -3,12 +3,13 @@
 //! only their own script files (no inline script, so no injected markup can run), and an SVG, even
 //! opened by itself, runs nothing.
 
-use axum::extract::Path;
+use axum::extract::{Path, State};
 use axum::http::header;
 use axum::response::{IntoResponse, Response};
 use serde::Deserialize;
 
 use super::error::{ApiError, ApiQuery, ErrorBody};
+use super::AppState;
 
 /// The pages' policy: scripts, styles, images and requests from this server only (`blob:`: the
 /// dashboard fetches depictions itself, one at a time on its own connection, and shows them from
@@ -73,7 +74,8 @@ pub async fn asset(Path(file): Path<String>) -> Result<Response, ApiError> {
 #[serde(deny_unknown_fields)]
 #[into_params(parameter_in = Query)]
 pub struct DepictQuery {
-    /// One whole SMILES (at most 1000 characters).
+    /// One whole SMILES (at most 500 characters and 150 heavy atoms by default: `serve
+    /// --max-smiles-chars`, `--max-heavy-atoms`).
     smiles: String,
 }
 
@@ -82,12 +84,13 @@ pub struct DepictQuery {
     responses(
         (status = 200, content_type = "image/svg+xml", body = String, description = "The depiction"),
         (status = 400, body = ErrorBody, description = "Not one valid SMILES, or a parameter missing or unknown")))]
-pub async fn depict(ApiQuery(q): ApiQuery<DepictQuery>) -> Result<Response, ApiError> {
-    if q.smiles.chars().count() > 1000 {
-        return Err(ApiError::bad_request("SMILES longer than 1000 characters"));
-    }
+pub async fn depict(
+    State(s): State<AppState>,
+    ApiQuery(q): ApiQuery<DepictQuery>,
+) -> Result<Response, ApiError> {
+    let limits = s.config.input.limits;
     let svg = tokio::task::spawn_blocking(move || {
-        crate::chem::Molecule::from_smiles(&q.smiles).map(|m| m.to_svg(240, 180))
+        crate::chem::Molecule::from_input_smiles(&q.smiles, &limits).map(|m| m.to_svg(240, 180))
     })
     .await
     .map_err(ApiError::internal)?

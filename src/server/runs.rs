@@ -12,6 +12,7 @@ use super::error::{
 use super::export::{paged, PageQuery, PageResponses, Paged};
 use super::{located, AppState};
 use crate::models::Precision;
+use crate::names::{check_label, MAX_NAME_CHARS, MAX_TAG_CHARS};
 use crate::storage::{RunFilter, RunRow, RunStatus};
 use crate::train::{Algo, Generator, RunDir, Sample, TrainConfig, TrainOverrides};
 
@@ -20,9 +21,7 @@ pub const MAX_STEPS: usize = 100_000;
 pub const MAX_BATCH: usize = 256;
 /// Most molecules one sample request or one page returns.
 pub const MAX_SAMPLE: usize = 1000;
-/// Longest run name and tag, most tags per run.
-pub const MAX_NAME_CHARS: usize = 100;
-pub const MAX_TAG_CHARS: usize = 50;
+/// Most tags per run (their length and the name's: `crate::names`).
 pub const MAX_TAGS: usize = 16;
 
 /// A training run to launch; absent fields take the training defaults (`fragflow train`'s).
@@ -103,13 +102,7 @@ impl RunRequest {
     /// The name and tags, checked: shown as text, but still bounded and free of control characters.
     fn labels(&self) -> Result<(Option<&str>, &[String]), ApiError> {
         let plain = |what: &str, s: &str, max: usize| {
-            if s.trim().is_empty() || s.chars().count() > max || s.chars().any(char::is_control) {
-                Err(ApiError::bad_request(format!(
-                    "{what} must be 1 to {max} characters without control characters, got {s:?}"
-                )))
-            } else {
-                Ok(())
-            }
+            check_label(what, s, max).map_err(|e| ApiError::bad_request(e.to_string()))
         };
         if let Some(name) = &self.name {
             plain("name", name, MAX_NAME_CHARS)?;
@@ -144,19 +137,17 @@ pub async fn create(
     let config = req.config(s.config.threads)?;
     let (name, tags) = req.labels()?;
     s.can_execute()?;
-    let unfinished = s.execution.unfinished_runs().await?;
-    if unfinished >= s.config.max_queued_runs {
-        return Err(ApiError::too_many_requests(
-            "too_many_runs",
-            format!("{unfinished} runs are queued or running; stop one or wait"),
-        ));
-    }
     let runs_dir = s.config.data_dir.join("runs");
     let run = s
         .store
-        .create_run(name, tags, &config, config.steps as i64, |id| {
-            runs_dir.join(id.to_string()).display().to_string()
-        })
+        .create_run_within(
+            s.config.max_queued_runs,
+            name,
+            tags,
+            &config,
+            config.steps as i64,
+            |id| runs_dir.join(id.to_string()).display().to_string(),
+        )
         .await?;
     s.execution.launch(run.clone());
     let location = format!("/api/runs/{}", run.id);

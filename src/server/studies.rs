@@ -104,17 +104,6 @@ pub async fn create(
 ) -> Result<Response, ApiError> {
     let (study, spec) = req.study()?;
     s.can_execute()?;
-    let unfinished = s.execution.unfinished_runs().await?;
-    if unfinished + study.runs.len() > s.config.max_queued_runs {
-        return Err(ApiError::too_many_requests(
-            "too_many_runs",
-            format!(
-                "the study has {} runs and {unfinished} are queued or running; at most {} may be",
-                study.runs.len(),
-                s.config.max_queued_runs
-            ),
-        ));
-    }
     let tags = vec![format!("study:{}", study.name)];
     // A run in the service trains with the server's thread count, as every run here does.
     let configs: Vec<_> = study
@@ -140,7 +129,7 @@ pub async fn create(
     let runs_dir = s.config.data_dir.join("runs");
     let (row, created) = s
         .store
-        .create_study(&study.name, &spec, &runs, |id| {
+        .create_study_within(s.config.max_queued_runs, &study.name, &spec, &runs, |id| {
             runs_dir.join(id.to_string()).display().to_string()
         })
         .await?;

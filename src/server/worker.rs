@@ -12,7 +12,7 @@ use std::time::Duration;
 
 use tokio::sync::Notify;
 
-use super::executor::{Capacity, Executor};
+use super::executor::{Capacity, Executor, WorkSettings};
 use super::proxy::ProxyWeights;
 use crate::storage::{StorageError, Store};
 
@@ -123,6 +123,8 @@ impl Worker {
                 self.store.release_job(job, &self.owner).await?;
             }
         }
+        // Whoever ticks first puts back what a killed process left running.
+        super::requeue_orphans(&self.store).await?;
         if self.proxy.path().is_err() {
             return Ok(());
         }
@@ -176,7 +178,7 @@ pub struct WorkerConfig {
     pub device: tch::Device,
     /// The sEH proxy weights.
     pub proxy: std::path::PathBuf,
-    pub checkpoint_every: usize,
+    pub work: WorkSettings,
     pub lease: Duration,
 }
 
@@ -208,7 +210,7 @@ pub async fn work(config: WorkerConfig) -> anyhow::Result<()> {
         config.capacity,
         proxy.clone(),
         config.device,
-        config.checkpoint_every,
+        config.work,
         events,
         Some(holder.clone()),
     );

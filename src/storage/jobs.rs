@@ -15,6 +15,8 @@ pub enum JobStatus {
     Running,
     Finished,
     Failed,
+    /// Cancelled by a user: final, with the results it had.
+    Cancelled,
 }
 
 impl JobStatus {
@@ -24,16 +26,18 @@ impl JobStatus {
             JobStatus::Running => "running",
             JobStatus::Finished => "finished",
             JobStatus::Failed => "failed",
+            JobStatus::Cancelled => "cancelled",
         }
     }
 
     /// The status stored as `name`; an unknown name is an error.
     pub fn parse(name: &str) -> Result<Self> {
-        const ALL: [JobStatus; 4] = [
+        const ALL: [JobStatus; 5] = [
             JobStatus::Queued,
             JobStatus::Running,
             JobStatus::Finished,
             JobStatus::Failed,
+            JobStatus::Cancelled,
         ];
         by_name(&ALL, Self::as_str, "job status", name)
     }
@@ -160,6 +164,8 @@ impl Store {
         .await?)
     }
 
+    /// Sets a job's status; a cancelled job keeps its status (what its thread writes after a cancel
+    /// is not stored).
     pub async fn set_job_status(
         &self,
         id: i64,
@@ -167,7 +173,8 @@ impl Store {
         error: Option<&str>,
     ) -> Result<()> {
         sqlx::query(&format!(
-            "UPDATE jobs SET status = $1, error = $2, updated_at = {} WHERE id = $3",
+            "UPDATE jobs SET status = $1, error = $2, updated_at = {} \
+             WHERE id = $3 AND status <> 'cancelled'",
             self.dialect.now()
         ))
         .bind(status.as_str())
@@ -176,6 +183,20 @@ impl Store {
         .execute(&self.pool)
         .await?;
         Ok(())
+    }
+
+    /// Cancels a queued or running job (its results so far are kept); false if it is neither.
+    pub async fn cancel_job(&self, id: i64) -> Result<bool> {
+        let changed = sqlx::query(&format!(
+            "UPDATE jobs SET status = 'cancelled', updated_at = {} \
+             WHERE id = $1 AND status IN ('queued', 'running')",
+            self.dialect.now()
+        ))
+        .bind(id)
+        .execute(&self.pool)
+        .await?
+        .rows_affected();
+        Ok(changed == 1)
     }
 
     /// Stores results (index, value) of a job; existing indices are kept.

@@ -121,6 +121,54 @@ impl Store {
         Ok(())
     }
 
+    /// Puts back in the queue the runs and jobs stored as `running` that no live lease holds (a
+    /// killed process left them so: on PostgreSQL once its lease ran out, on SQLite, which uses no
+    /// leases, every one; call it there only before this process starts any). Each run gets its
+    /// `queued` status event. Returns the runs (with their steps) and jobs requeued.
+    pub async fn requeue_orphaned_work(&self) -> Result<(Vec<(i64, i64)>, Vec<i64>)> {
+        let now = self.dialect.now_ms();
+        let orphaned =
+            format!("status = 'running' AND (lease_owner IS NULL OR lease_until < {now})");
+        // Checked first without the event log's lock, which every worker's heartbeat would take.
+        let any: i64 = sqlx::query(&format!(
+            "SELECT (SELECT COUNT(*) FROM runs WHERE deleting = 0 AND {orphaned}) + \
+             (SELECT COUNT(*) FROM jobs WHERE {orphaned})"
+        ))
+        .fetch_one(&self.pool)
+        .await?
+        .get(0);
+        if any == 0 {
+            return Ok((Vec::new(), Vec::new()));
+        }
+        let mut tx = self.begin_events().await?;
+        let runs: Vec<(i64, i64)> = sqlx::query(&format!(
+            "UPDATE runs SET status = 'queued', lease_owner = NULL, lease_until = NULL, \
+             updated_at = {} WHERE deleting = 0 AND {orphaned} RETURNING id, step",
+            self.dialect.now()
+        ))
+        .fetch_all(&mut *tx)
+        .await?
+        .iter()
+        .map(|r| (r.get(0), r.get(1)))
+        .collect();
+        for &(id, step) in &runs {
+            insert_status(&mut tx, id, step, RunStatus::Queued).await?;
+            self.notify_events(&mut tx, id).await?;
+        }
+        let jobs: Vec<i64> = sqlx::query(&format!(
+            "UPDATE jobs SET status = 'queued', lease_owner = NULL, lease_until = NULL, \
+             updated_at = {} WHERE {orphaned} RETURNING id",
+            self.dialect.now()
+        ))
+        .fetch_all(&mut *tx)
+        .await?
+        .iter()
+        .map(|r| r.get(0))
+        .collect();
+        tx.commit().await?;
+        Ok((runs, jobs))
+    }
+
     /// Whether a live lease holds the run (some process executes it now).
     pub async fn run_is_leased(&self, id: i64) -> Result<bool> {
         let now = self.dialect.now_ms();
@@ -168,16 +216,6 @@ impl Store {
         tx.commit().await?;
         Ok(step.is_some())
     }
-
-    /// How many runs are queued or running (of every process).
-    pub async fn count_unfinished_runs(&self) -> Result<i64> {
-        Ok(sqlx::query(
-            "SELECT COUNT(*) FROM runs WHERE deleting = 0 AND status IN ('queued', 'running')",
-        )
-        .fetch_one(&self.pool)
-        .await?
-        .get(0))
-    }
 }
 
 #[cfg(test)]
@@ -185,6 +223,7 @@ mod tests {
     use super::super::tests::test_stores;
     use super::super::JobSpec;
     use super::RunStatus;
+    use crate::storage::StorageError;
     use crate::train::TrainConfig;
 
     /// Two workers never hold one run; a lease that runs out passes to the next claimant, who
@@ -226,9 +265,23 @@ mod tests {
                 .unwrap();
             store.release_run(a.id, "w1").await.unwrap();
             assert!(store.claim_run("w4", 60_000).await.unwrap().is_none());
-            assert_eq!(store.count_unfinished_runs().await.unwrap(), 1);
+            // One run (b) is unfinished: a cap of 1 refuses another, rolled back; a cap of 2 takes it.
+            let refused = store
+                .create_run_within(1, None, &[], &config, 3, |id| format!("runs/{id}"))
+                .await;
+            assert!(
+                matches!(
+                    refused,
+                    Err(StorageError::TooManyRuns {
+                        unfinished: 1,
+                        adding: 1,
+                        cap: 1
+                    })
+                ),
+                "{refused:?}"
+            );
             let c = store
-                .create_run(None, &[], &config, 3, |id| format!("runs/{id}"))
+                .create_run_within(2, None, &[], &config, 3, |id| format!("runs/{id}"))
                 .await
                 .unwrap();
             assert!(

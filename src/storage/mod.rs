@@ -45,6 +45,14 @@ pub enum StorageError {
     },
     #[error("stored {what} {value:?} is not one this build knows")]
     Unknown { what: &'static str, value: String },
+    /// Creating these runs would put more than the cap queued or running (checked in the creating
+    /// transaction, so concurrent creations cannot pass it together).
+    #[error("{unfinished} runs are queued or running and {adding} more would exceed the limit of {cap}; stop one or wait")]
+    TooManyRuns {
+        unfinished: i64,
+        adding: usize,
+        cap: usize,
+    },
 }
 
 pub type Result<T> = std::result::Result<T, StorageError>;

@@ -7,7 +7,7 @@ use sqlx::any::AnyRow;
 use sqlx::{FromRow, Row};
 
 use super::events::insert_status;
-use super::{by_name, json_column, status_column, Page, Result, Store};
+use super::{by_name, json_column, status_column, Page, Result, StorageError, Store};
 use crate::train::TrainConfig;
 
 /// A run's lifecycle (the `status` events carry the same names). Stored as its name; a name not
@@ -137,6 +137,21 @@ impl Store {
         steps: i64,
         dir_of: impl Fn(i64) -> String,
     ) -> Result<RunRow> {
+        self.create_run_within(usize::MAX, name, tags, config, steps, dir_of)
+            .await
+    }
+
+    /// [`Store::create_run`], refused ([`StorageError::TooManyRuns`]) if it would put more than
+    /// `cap` runs queued or running.
+    pub async fn create_run_within(
+        &self,
+        cap: usize,
+        name: Option<&str>,
+        tags: &[String],
+        config: &TrainConfig,
+        steps: i64,
+        dir_of: impl Fn(i64) -> String,
+    ) -> Result<RunRow> {
         let mut tx = self.begin_events().await?;
         let new = NewRun {
             name,
@@ -146,6 +161,7 @@ impl Store {
             group: None,
         };
         let id = insert_run(&mut tx, &new, None, &dir_of).await?;
+        within_cap(&mut tx, cap, 1).await?;
         self.notify_events(&mut tx, id).await?;
         tx.commit().await?;
         Ok(self.run(id).await?.expect("just created"))
@@ -154,6 +170,20 @@ impl Store {
     /// Stores a study and its runs, queued, in one transaction: all of them or none.
     pub async fn create_study(
         &self,
+        name: &str,
+        spec: &serde_json::Value,
+        runs: &[NewRun<'_>],
+        dir_of: impl Fn(i64) -> String,
+    ) -> Result<(StudyRow, Vec<RunRow>)> {
+        self.create_study_within(usize::MAX, name, spec, runs, dir_of)
+            .await
+    }
+
+    /// [`Store::create_study`], refused ([`StorageError::TooManyRuns`]) if its runs would put more
+    /// than `cap` runs queued or running.
+    pub async fn create_study_within(
+        &self,
+        cap: usize,
         name: &str,
         spec: &serde_json::Value,
         runs: &[NewRun<'_>],
@@ -173,6 +203,7 @@ impl Store {
             self.notify_events(&mut tx, id).await?;
             ids.push(id);
         }
+        within_cap(&mut tx, cap, runs.len()).await?;
         tx.commit().await?;
         let study = self.study(study).await?.expect("just created");
         let mut rows = Vec::with_capacity(ids.len());
@@ -390,6 +421,31 @@ impl FromRow<'_, AnyRow> for StudyRow {
 }
 
 /// Inserts a queued run (of `study`, if any) and its `queued` event; its id.
+/// Refuses the transaction's `adding` new runs if, with them, more than `cap` runs are queued or
+/// running. Called after the inserts: on SQLite the first insert took the database's one write
+/// lock, on PostgreSQL [`Store::begin_events`] took the event log's, so no other creation can commit
+/// between this count and the commit (the transaction is rolled back when dropped).
+async fn within_cap(
+    tx: &mut sqlx::Transaction<'_, sqlx::Any>,
+    cap: usize,
+    adding: usize,
+) -> Result<()> {
+    let unfinished: i64 = sqlx::query(
+        "SELECT COUNT(*) FROM runs WHERE deleting = 0 AND status IN ('queued', 'running')",
+    )
+    .fetch_one(&mut **tx)
+    .await?
+    .get(0);
+    if usize::try_from(unfinished).unwrap_or(usize::MAX) > cap {
+        return Err(StorageError::TooManyRuns {
+            unfinished: unfinished - adding as i64,
+            adding,
+            cap,
+        });
+    }
+    Ok(())
+}
+
 async fn insert_run(
     tx: &mut sqlx::Transaction<'_, sqlx::Any>,
     run: &NewRun<'_>,

@@ -21,6 +21,7 @@
 use serde::{Deserialize, Serialize};
 
 use crate::control::ControlConfig;
+use crate::names::check_file_name;
 use crate::train::{TrainConfig, TrainOverrides};
 
 /// The most runs a study may have.
@@ -37,6 +38,8 @@ pub enum PlanError {
     Run { run: String, message: String },
     #[error("{0}")]
     Study(String),
+    #[error(transparent)]
+    Name(#[from] crate::names::NameError),
 }
 
 /// What a study's runs train.
@@ -193,12 +196,7 @@ impl<C: RunConfig> Study<C> {
             }
             (_, every) => every.unwrap_or(DEFAULT_CHECKPOINT_EVERY),
         };
-        if file.name.is_empty() || !is_plain_name(&file.name) {
-            return Err(PlanError::Study(format!(
-                "name {:?} must be letters, digits, '-', '_' or '.'",
-                file.name
-            )));
-        }
+        check_file_name("the study's name", &file.name)?;
         if file.seeds.is_empty() || file.methods.is_empty() {
             return Err(PlanError::Study(
                 "a study needs at least one seed and one method".into(),
@@ -264,11 +262,6 @@ impl<C: RunConfig> Study<C> {
     }
 }
 
-fn is_plain_name(name: &str) -> bool {
-    name.chars()
-        .all(|c| c.is_ascii_alphanumeric() || matches!(c, '-' | '_' | '.'))
-}
-
 /// The runs of one `[[methods]]` table: the product of its list-valued keys, times the seeds.
 fn expand_method<C: RunConfig>(
     base: &toml::Table,
@@ -276,10 +269,13 @@ fn expand_method<C: RunConfig>(
     seeds: &[u64],
 ) -> Result<Vec<PlannedRun<C>>, PlanError> {
     let label = match method.get("name") {
-        Some(toml::Value::String(s)) if is_plain_name(s) && !s.is_empty() => s.clone(),
+        Some(toml::Value::String(s)) => {
+            check_file_name("a [[methods]] name", s)?;
+            s.clone()
+        }
         _ => {
             return Err(PlanError::Study(
-                "every [[methods]] needs a name of letters, digits, '-', '_' or '.'".into(),
+                "every [[methods]] needs a name (letters, digits, '-', '_' or '.')".into(),
             ))
         }
     };
@@ -437,7 +433,10 @@ batch_size = [8, 16]
                 "name = \"s\"\nseeds = [0]\n[[methods]]\nname = \"a\"\nalgo = \"tb\"\ndecoupled = true\n",
                 "no temperature",
             ),
-            ("name = \"a b\"\nseeds = [0]\n[[methods]]\nname = \"a\"\n", "must be letters"),
+            ("name = \"a b\"\nseeds = [0]\n[[methods]]\nname = \"a\"\n", "the study's name must be 1 to 100 letters"),
+            ("name = \"..\"\nseeds = [0]\n[[methods]]\nname = \"a\"\n", "(not \".\" or \"..\"); got \"..\""),
+            ("name = \".\"\nseeds = [0]\n[[methods]]\nname = \"a\"\n", "the study's name must"),
+            ("name = \"s\"\nseeds = [0]\n[[methods]]\nname = \"..\"\n", "a [[methods]] name must"),
             (
                 "name = \"s\"\nseeds = [0]\n[base]\nalpha = [1.0]\n[[methods]]\nname = \"a\"\n",
                 "[base] alpha is a list",

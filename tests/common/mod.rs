@@ -8,7 +8,7 @@ use std::io::{BufRead, BufReader};
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
-use serde_json::Value;
+use serde_json::{json, Value};
 use std::process::{Child, Command, Stdio};
 
 /// A directory of ../shared: `$variable`, else `../shared/<default>` beside the checkout, accepted when
@@ -171,7 +171,7 @@ impl Server {
             }
             assert!(
                 start.elapsed() < std::time::Duration::from_secs(60),
-                "no exit after SIGTERM"
+                "hang guard: no exit 60 s after SIGTERM"
             );
             std::thread::sleep(std::time::Duration::from_millis(100));
         }
@@ -232,12 +232,80 @@ pub async fn read_events(
     out
 }
 
+pub async fn get_json(client: &reqwest::Client, url: impl reqwest::IntoUrl) -> Value {
+    client.get(url).send().await.unwrap().json().await.unwrap()
+}
+
+pub async fn post_json(
+    client: &reqwest::Client,
+    url: impl reqwest::IntoUrl,
+    body: Value,
+) -> reqwest::Response {
+    client.post(url).json(&body).send().await.unwrap()
+}
+
+pub fn tiny_run(steps: u64) -> Value {
+    json!({"algo": "pcl", "decoupled": true, "alpha": 1.0, "steps": steps, "batch_size": 4, "max_frags": 3, "seed": 3})
+}
+
+/// Launches a run and waits for it to finish; its JSON.
+pub async fn finished_run(client: &reqwest::Client, server: &Server, body: Value) -> Value {
+    let run: Value = post_json(client, server.url("/api/runs"), body)
+        .await
+        .json()
+        .await
+        .unwrap();
+    let url = server.url(&format!("/api/runs/{}", run["id"]));
+    wait_for(
+        async || get_json(client, &url).await["status"] == "finished",
+        "the run",
+    )
+    .await;
+    get_json(client, &url).await
+}
+
+/// Submits a job and waits for it to finish; its id.
+pub async fn finished_job(client: &reqwest::Client, server: &Server, body: Value) -> i64 {
+    let resp = post_json(client, server.url("/api/jobs"), body).await;
+    assert_eq!(resp.status(), 202);
+    let location = resp.headers()["location"].to_str().unwrap().to_owned();
+    let job: Value = resp.json().await.unwrap();
+    assert_eq!(location, format!("/api/jobs/{}", job["id"]));
+    let url = server.url(&location);
+    wait_for(
+        async || get_json(client, &url).await["status"] == "finished",
+        "the job",
+    )
+    .await;
+    job["id"].as_i64().unwrap()
+}
+
+/// Launches a run of 100,000 steps (longer than any test) and waits until it has stored
+/// `min_step` steps; the run's URL.
+pub async fn long_run(client: &reqwest::Client, server: &Server, min_step: i64) -> String {
+    let run: Value = post_json(client, server.url("/api/runs"), tiny_run(100_000))
+        .await
+        .json()
+        .await
+        .unwrap();
+    let url = server.url(&format!("/api/runs/{}", run["id"]));
+    wait_for(
+        async || {
+            let run = get_json(client, &url).await;
+            run["status"] == "running" && run["step"].as_i64() >= Some(min_step)
+        },
+        "the run to start",
+    )
+    .await;
+    url
+}
+
 pub async fn wait_for(mut done: impl AsyncFnMut() -> bool, what: &str) {
     let start = Instant::now();
     while !done().await {
         assert!(
             start.elapsed() < Duration::from_secs(180),
-            "timed out waiting for {what}"
+            "hang guard: still waiting after 180 s for {what}"
         );
         tokio::time::sleep(Duration::from_millis(200)).await;
     }

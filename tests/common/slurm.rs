@@ -107,7 +107,7 @@ impl Slurm {
             }
             assert!(
                 start.elapsed() < Duration::from_secs(60),
-                "the Slurm node is not idle after 60 s; see {}",
+                "hang guard: the Slurm node is not idle after 60 s; see {}",
                 slurm.dir.path().display()
             );
             std::thread::sleep(Duration::from_millis(200));
