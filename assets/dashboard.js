@@ -89,6 +89,12 @@ const state = {
 const charts = {};   // container id -> {plot, key}
 
 function color(i) { return COLORS[i % COLORS.length]; }
+// A group keeps the colour it was first drawn in, whatever is ticked or hidden later.
+const groupColors = new Map();
+function groupColor(name) {
+  if (!groupColors.has(name)) groupColors.set(name, groupColors.size);
+  return color(groupColors.get(name));
+}
 function alpha(hex, a) {
   const n = parseInt(hex.slice(1), 16);
   return `rgba(${n >> 16},${(n >> 8) & 255},${n & 255},${a})`;
@@ -155,11 +161,11 @@ async function refreshComparison() {
 
 function drawGroups() {
   const c = state.comparison;
-  $('groups').replaceChildren(...c.groups.map((g, i) => {
+  $('groups').replaceChildren(...c.groups.map(g => {
     const box = el('input', {type: 'checkbox', class: 'check', 'data-group': g.name});
     box.checked = !state.hidden.has(g.name);
     const swatch = el('span', {class: 'swatch'});
-    swatch.style.background = color(i);
+    swatch.style.background = groupColor(g.name);
     const seeds = `${g.runs.length} run${g.runs.length > 1 ? 's' : ''}: #${g.runs.join(', #')}`;
     const missing = g.not_counted.length ? ` (#${g.not_counted.join(', #')} not counted at ${c.threshold})` : '';
     return el('label', {class: 'group'}, box, swatch, el('strong', {}, g.name), ` ${seeds}${missing}`);
@@ -178,12 +184,12 @@ function drawCurves(id, chart, c) {
     tables.push([b.x, b.q25, b.q75, b.iqm]);
     series.push({label: `${g.name} q25`, stroke: 'transparent', points: {show: false}},
       {label: `${g.name} q75`, stroke: 'transparent', points: {show: false}},
-      {label: g.name, stroke: color(gi), width: 2, points: {show: false}, spanGaps: true});
-    bands.push({series: [base + 1, base], fill: alpha(color(gi), 0.18)});
-    meta.push({group: g.name, iqm: base + 2, q25: base, q75: base + 1, color: color(gi)});
+      {label: g.name, stroke: groupColor(g.name), width: 2, points: {show: false}, spanGaps: true});
+    bands.push({series: [base + 1, base], fill: alpha(groupColor(g.name), 0.18)});
+    meta.push({group: g.name, iqm: base + 2, q25: base, q75: base + 1, color: groupColor(g.name)});
     for (const line of curve.lines) {
       tables.push([line.x, line.y]);
-      series.push({label: `#${line.run}`, stroke: alpha(color(gi), 0.55), width: 1, dash: [4, 3], points: {show: false}, spanGaps: true});
+      series.push({label: `#${line.run}`, stroke: alpha(groupColor(g.name), 0.55), width: 1, dash: [4, 3], points: {show: false}, spanGaps: true});
     }
   });
   const box = $(id);
@@ -216,8 +222,9 @@ function drawCurves(id, chart, c) {
     width: CHART_W, height: CHART_H,
     legend: {show: false},
     series, bands,
-    scales: {x: {time: false}, y: log ? {distr: 4, log: 10} : {}},
-    axes: [{label: X_LABELS[c.x], size: 40}, {label: title, size: 60}],
+    scales: {x: {time: false}, y: log ? {distr: 4, log: 10, range: nonNegativeRange} : {}},
+    axes: [{label: X_LABELS[c.x], size: 40},
+      {label: title, size: 60, values: tickLabels, ...(log ? {splits: symlogSplits} : {})}],
     cursor: {drag: {x: true, y: false}},
     hooks: {setCursor: [u => showReadout(u, entry, readout)]},
   };
@@ -227,6 +234,50 @@ function drawCurves(id, chart, c) {
   charts[id] = entry;
   // The first meaningful paint, for the load test (tests/dashboard.rs).
   if (!performance.getEntriesByName('first-chart').length) performance.mark('first-chart');
+}
+
+/** Tick labels, all with the decimals that the most precise tick needs (a flat curve's ticks
+ *  0.1899, 0.19, 0.1901 would otherwise all read 0.19). */
+function tickLabels(u, splits) {
+  const exact = v => {
+    for (let d = 0; d <= 6; d++) if (Math.abs(Number(v.toFixed(d)) - v) <= 1e-9 * Math.max(1, Math.abs(v))) return d;
+    return 6;
+  };
+  const d = Math.max(0, ...splits.filter(v => v !== null).map(exact));
+  return splits.map(v => v === null ? '' : v.toFixed(d));
+}
+
+/** Log-scale ticks (uPlot's asinh scale, nearly linear within ±1): evenly spaced ones within ±1,
+ *  1, 2 and 5 times each power of ten beyond, keeping only ticks a tenth of the axis apart so that
+ *  none overlap. */
+function symlogSplits(u, axisIdx, min, max) {
+  const ticks = new Set();
+  const lo = Math.max(min, -1), hi = Math.min(max, 1);
+  if (lo < hi) {
+    const step = [0.01, 0.02, 0.05, 0.1, 0.2, 0.25, 0.5].find(s => (hi - lo) / s <= 5) ?? 0.5;
+    for (let k = Math.ceil(lo / step); k * step <= hi + 1e-12; k++) ticks.add(Number((k * step).toFixed(6)));
+  }
+  for (let e = 0; 10 ** e <= Math.max(Math.abs(min), Math.abs(max)); e++) {
+    for (const m of [1, 2, 5]) {
+      const v = m * 10 ** e;
+      if (v >= min && v <= max) ticks.add(v);
+      if (-v >= min && -v <= max) ticks.add(-v);
+    }
+  }
+  const gap = (Math.asinh(max) - Math.asinh(min)) / 10;
+  const kept = [];
+  for (const t of [...ticks].sort((a, b) => a - b)) {
+    if (!kept.length || Math.asinh(t) - Math.asinh(kept[kept.length - 1]) >= gap) kept.push(t);
+  }
+  return kept;
+}
+
+/** The y range of a log-scale chart: from 0 when every value is at least 0 (counts and rewards are
+ *  never negative, so no tick below 0). */
+function nonNegativeRange(u, min, max) {
+  const lo = min >= 0 ? 0 : min - 0.05 * Math.abs(min);
+  const hi = max > lo ? max + 0.05 * Math.abs(max - lo) : lo + 1;
+  return [lo, hi];
 }
 
 /** The values under the cursor: x, then per group IQM [q25, q75]. */
@@ -268,10 +319,10 @@ async function refreshGallery() {
     return;
   }
   $('gallery-threshold').textContent = `(reward ≥ ${state.threshold}, diverse across seeds, best first)`;
-  const names = state.comparison ? state.comparison.groups.map(g => g.name) : [];
-  $('gallery').replaceChildren(...groups.map(g => {
+  // A hidden group is hidden here as in the charts.
+  $('gallery').replaceChildren(...groups.filter(g => !state.hidden.has(g.name)).map(g => {
     const head = el('h3', {}, g.name);
-    head.style.color = color(Math.max(0, names.indexOf(g.name)));
+    head.style.color = groupColor(g.name);
     const items = g.modes.map(m => {
       const smiles = el('code', {class: 'smiles'}, m.smiles);
       const copy = el('button', {type: 'button', class: 'copy', title: 'copy the SMILES'}, 'copy');
@@ -291,6 +342,7 @@ async function showMolecule(smiles, run) {
   try { d = await getJson(`/api/molecule?smiles=${encodeURIComponent(smiles)}&run=${run}`); } catch (err) {
     $('detail').replaceChildren(err.message);
     $('detail').hidden = false;
+    $('detail').scrollIntoView({block: 'start'});
     return;
   }
   const frags = d.fragments.map((f, i) => el('li', {}, `node ${i}: fragment ${f.fragment} `, el('code', {}, f.smiles)));
@@ -308,23 +360,24 @@ async function showMolecule(smiles, run) {
     el('h4', {}, 'Found as a mode by'),
     el('table', {}, el('tr', {}, el('th', {}, 'run'), el('th', {}, 'threshold'), el('th', {}, 'step'), el('th', {}, 'reward')), ...found));
   $('detail').hidden = false;
+  // The panel is below the galleries: bring it into view, as a click on a card asks.
+  $('detail').scrollIntoView({block: 'start'});
 }
 
 async function refreshDistributions() {
   let groups;
   try { groups = await getJson(`/api/compare/distributions${runsParam() ? '?' + runsParam() : ''}`); } catch { return; }
-  const names = state.comparison ? state.comparison.groups.map(g => g.name) : [];
   const bins = Math.max(1, ...groups.map(g => g.reward_share.length));
   const width = groups[0]?.reward_bin_width ?? 0.05;
   const rewardX = Array.from({length: bins}, (_, k) => +(k * width).toFixed(4));
   distribution('chart-rewards', 'reward (bin start)', 'share of molecules', rewardX,
-    groups.map(g => ({name: g.name, y: rewardX.map((_, k) => g.reward_share[k] ?? 0), empty: g.molecules === 0})), names);
+    groups.map(g => ({name: g.name, y: rewardX.map((_, k) => g.reward_share[k] ?? 0), empty: g.molecules === 0})));
   const fragX = Array.from({length: 10}, (_, k) => k);
   distribution('chart-fragments', 'fragments per molecule', 'share of molecules', fragX,
-    groups.map(g => ({name: g.name, y: fragX.map(k => g.fragment_share[k] ?? 0), empty: false})), names);
+    groups.map(g => ({name: g.name, y: fragX.map(k => g.fragment_share[k] ?? 0), empty: g.molecules === 0})));
 }
 
-function distribution(id, xlabel, ylabel, xs, groups, names) {
+function distribution(id, xlabel, ylabel, xs, groups) {
   const shown = groups.filter(g => !g.empty && !state.hidden.has(g.name));
   charts[id]?.plot.destroy();
   delete charts[id];
@@ -333,7 +386,7 @@ function distribution(id, xlabel, ylabel, xs, groups, names) {
   box.replaceChildren(el('div', {class: 'chart-title'}, title));
   if (!shown.length) { box.append(el('div', {class: 'empty'}, 'no molecules stored')); return; }
   const series = [{label: xlabel}, ...shown.map(g => {
-    const c = color(Math.max(0, names.indexOf(g.name)));
+    const c = groupColor(g.name);
     return {label: g.name, stroke: c, width: 2, points: {show: true, size: 6, fill: c}};
   })];
   const plot = new uPlot({width: CHART_W, height: CHART_H, series, legend: {show: true},
@@ -372,7 +425,8 @@ function drawRunsTable() {
     const include = el('input', {type: 'checkbox', class: 'check', 'data-include': r.id});
     include.checked = !state.excluded.has(r.id);
     const swatch = el('span', {class: 'swatch'});
-    if (l) swatch.style.background = color(l.group);
+    const group = l && state.comparison?.groups[l.group];
+    if (group) swatch.style.background = groupColor(group.name);
     const actions = el('td');
     if (r.status === 'queued' || r.status === 'running') actions.append(el('button', {'data-stop': r.id}, 'stop'));
     return el('tr', {},
@@ -465,6 +519,7 @@ $('groups').addEventListener('change', async e => {
   if (e.target.checked) state.hidden.delete(name); else state.hidden.add(name);
   for (const id of Object.keys(charts)) { charts[id].plot.destroy(); delete charts[id]; }
   await refreshComparison();
+  await refreshGallery();
   await refreshDistributions();
 });
 
@@ -543,10 +598,17 @@ $('job').addEventListener('submit', async e => {
   const r = await request('/api/jobs', {method: 'POST', headers: headers(), body: JSON.stringify({kind: 'score', smiles})});
   if (!r.ok) { $('job-msg').textContent = await errorText(r); return; }
   const job = await r.json();
+  // Cancelling keeps what the job has scored so far; the poll below then shows it.
+  $('job-cancel').hidden = false;
+  $('job-cancel').onclick = async () => {
+    const c = await request(`/api/jobs/${job.id}/cancel`, {method: 'POST', headers: headers()});
+    if (!c.ok) $('job-msg').textContent = await errorText(c);
+  };
   const poll = async () => {
     const j = await getJson(`/api/jobs/${job.id}`);
     $('job-msg').textContent = `job ${j.id}: ${j.status} ${j.done}/${j.total}`;
-    if (j.status !== 'finished' && j.status !== 'failed') { setTimeout(poll, 500); return; }
+    if (j.status === 'queued' || j.status === 'running') { setTimeout(poll, 500); return; }
+    $('job-cancel').hidden = true;
     const rows = await getJson(`/api/jobs/${job.id}/results?limit=1000`);
     $('job-results').replaceChildren(
       el('tr', {}, el('th', {}, 'input'), el('th', {}, 'smiles'), el('th', {}, 'reward'), el('th', {}, 'error')),

@@ -691,3 +691,99 @@ fn a_missing_gpu_is_a_clear_error() {
         "{stderr}"
     );
 }
+
+/// `train --help` documents every run flag with the default a run gets (the training defaults).
+#[test]
+fn train_help_states_each_default() {
+    let (help, _, ok) = fragflow(&["train", "--help"], "");
+    assert!(ok);
+    let defaults = fragflow::train::TrainConfig::default();
+    for (flag, default) in [
+        ("--algo", "tb".to_owned()),
+        ("--steps", defaults.steps.to_string()),
+        ("--seed", defaults.seed.to_string()),
+        ("--batch-size", defaults.batch_size.to_string()),
+        ("--max-frags", defaults.max_frags.to_string()),
+    ] {
+        // Each flag's entry: its line, then its description, up to the next flag's.
+        let line = help
+            .split("\n\n")
+            .find(|entry| entry.trim_start().starts_with(&format!("{flag} ")))
+            .unwrap_or_else(|| panic!("{flag} is not documented:\n{help}"));
+        assert!(
+            line.contains(&format!("[default: {default}]")),
+            "{flag}: {line}"
+        );
+    }
+}
+
+/// A run that cannot start (no weights) leaves nothing behind; without a terminal, a run logs
+/// its progress line by line, and `--max-frags` bounds its molecules.
+#[test]
+fn train_without_a_terminal_logs_progress_and_a_failed_start_leaves_nothing() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("never");
+    let (_, err, ok) = fragflow(
+        &[
+            "train",
+            "--steps",
+            "2",
+            "--out",
+            out.to_str().unwrap(),
+            "--proxy",
+            "/no/such/proxy.safetensors",
+        ],
+        "",
+    );
+    assert!(!ok, "{err}");
+    assert!(
+        !out.exists(),
+        "a run that never started left {}",
+        out.display()
+    );
+    let Some(proxy) = common::proxy_dir() else {
+        return;
+    };
+    let out = dir.path().join("run");
+    let (_, err, ok) = fragflow(
+        &[
+            "train",
+            "--steps",
+            "3",
+            "--batch-size",
+            "2",
+            "--max-frags",
+            "2",
+            "--out",
+            out.to_str().unwrap(),
+            "--proxy",
+            proxy.to_str().unwrap(),
+        ],
+        "",
+    );
+    assert!(ok, "{err}");
+    for step in 1..=3 {
+        assert!(
+            err.lines()
+                .any(|l| l.starts_with(&format!("step {step}/3  loss "))),
+            "{err}"
+        );
+    }
+    for sample in common::read_jsonl(&out, "samples.jsonl") {
+        assert!(sample["num_frags"].as_u64().unwrap() <= 2, "{sample}");
+    }
+}
+
+#[test]
+fn serve_says_when_a_host_name_does_not_resolve() {
+    let (_, err, ok) = fragflow(&["serve", "--addr", "no-such-host.invalid:8110"], "");
+    assert!(!ok);
+    assert!(
+        err.contains("the host name \"no-such-host.invalid\" does not resolve")
+            && err.contains("[::1]:8110"),
+        "{err}"
+    );
+    let (_, err, ok) = fragflow(&["serve", "--addr", "localhost:port"], "");
+    assert!(!ok);
+    assert!(err.contains("the port \"port\" is not a number"), "{err}");
+}

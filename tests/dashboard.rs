@@ -423,14 +423,89 @@ async fn methods_are_compared_with_seed_bands_and_mode_galleries() {
         "document.getElementById('comparison')",
     )
     .await;
-    click(&client, "#gallery .mode").await;
-    wait(&client, "const d = document.getElementById('detail'); return !d.hidden && d.textContent.includes('Fragment tree') && d.textContent.includes('Found as a mode by')").await;
     screenshot_at(
         &client,
         "dashboard-gallery.png",
         "document.getElementById('gallery')",
     )
     .await;
+    // A mode card opens the molecule's panel and scrolls it into view.
+    script(&client, "window.scrollTo(0, 0); return true").await;
+    click(&client, "#gallery .mode").await;
+    wait(&client, "const d = document.getElementById('detail'); return !d.hidden && d.textContent.includes('Fragment tree') && d.textContent.includes('Found as a mode by')").await;
+    wait(&client, "const r = document.getElementById('detail').getBoundingClientRect(); return r.top >= 0 && r.top < window.innerHeight").await;
+    let shot = client.screenshot().await.unwrap();
+    std::fs::write(
+        std::path::Path::new(env!("CARGO_TARGET_TMPDIR"))
+            .join("../test-output/dashboard-molecule.png"),
+        &shot,
+    )
+    .unwrap();
+    // A group keeps its colour when runs are ticked out: the first run (tb's) is unticked.
+    let colours = "return Object.fromEntries([...document.querySelectorAll('#groups .group')].map(l => [l.querySelector('strong').textContent, l.querySelector('.swatch').style.background]))";
+    let before = script(&client, colours).await;
+    script(
+        &client,
+        "document.querySelector(\"#runs input[data-include='1']\").click(); return true",
+    )
+    .await;
+    wait(&client, "return [...document.querySelectorAll('#groups .group')].some(l => l.textContent.startsWith('tb 3 runs'))").await;
+    let after = script(&client, colours).await;
+    for (group, colour) in after.as_object().unwrap() {
+        assert_eq!(
+            Some(colour),
+            before.get(group),
+            "{group}: {before} then {after}"
+        );
+    }
+    // A hidden group is hidden in the gallery too.
+    script(
+        &client,
+        "document.querySelector(\"#groups input[data-group='tb']\").click(); return true",
+    )
+    .await;
+    wait(&client, "const cols = [...document.querySelectorAll('#gallery .column')]; return cols.length == 1 && cols[0].dataset.group != 'tb'").await;
+    script(
+        &client,
+        "document.querySelector(\"#groups input[data-group='tb']\").click(); return true",
+    )
+    .await;
+    // On log scale the ticks are several, distinct, and never below 0 for counts and rewards.
+    let ticks = script(&client, "return [tickLabels(null, symlogSplits(null, 1, 0.15, 0.9)), symlogSplits(null, 1, ...nonNegativeRange(null, 0, 7)), tickLabels(null, [0.1899, 0.19, 0.1901])]").await;
+    let ticks: Vec<Vec<serde_json::Value>> = serde_json::from_value(ticks).unwrap();
+    assert!(ticks[0].len() >= 3, "{ticks:?}");
+    assert!(
+        ticks[1].iter().all(|v| v.as_f64().unwrap() >= 0.0) && ticks[1].len() >= 3,
+        "{ticks:?}"
+    );
+    assert_eq!(ticks[2], ["0.1899", "0.1900", "0.1901"]);
+    script(
+        &client,
+        "document.getElementById('logscale').click(); return true",
+    )
+    .await;
+    wait(
+        &client,
+        "return document.querySelector('#chart-0 .chart-title').textContent.endsWith('log scale')",
+    )
+    .await;
+    screenshot_at(
+        &client,
+        "dashboard-log-scale.png",
+        "document.getElementById('comparison')",
+    )
+    .await;
+    script(
+        &client,
+        "document.getElementById('logscale').click(); return true",
+    )
+    .await;
+    script(
+        &client,
+        "document.querySelector(\"#runs input[data-include='1']\").click(); return true",
+    )
+    .await;
+    wait(&client, "return [...document.querySelectorAll('#groups .group')].some(l => l.textContent.startsWith('tb 4 runs'))").await;
 
     // A study launched from the page: its runs train, and compared alone they are its groups.
     let study = "name = \"tiny\"\nseeds = [0, 1]\n[base]\nsteps = 3\nbatch_size = 4\nmax_frags = 3\n\

@@ -289,3 +289,61 @@ async fn csv_cells_never_run_as_formulas() {
     let reward: f64 = rows[4][3].parse().unwrap();
     assert!(reward > 0.0);
 }
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn values_that_make_no_sense_are_refused_with_json_errors() {
+    let Some(proxy) = common::proxy_dir() else {
+        return;
+    };
+    let dir = tempfile::tempdir().unwrap();
+    let server = Server::start(dir.path(), &proxy, &[]);
+    let client = reqwest::Client::new();
+    let refused = async |body: Value, needle: &str| {
+        let resp = post_json(&client, server.url("/api/runs"), body.clone()).await;
+        assert_eq!(resp.status(), 400, "{body}");
+        let error: Value = resp.json().await.unwrap();
+        let detail = error["detail"].as_str().unwrap();
+        assert!(detail.contains(needle), "{body}: {detail}");
+    };
+    for threshold in [-1.0, 0.0, 1e30] {
+        let mut body = tiny_run(3);
+        body["mode_threshold"] = json!(threshold);
+        refused(
+            body,
+            "mode_threshold is a flat reward: it must be in (0, 100]",
+        )
+        .await;
+    }
+    let mut body = tiny_run(3);
+    body["alpha"] = json!(1e-320);
+    refused(body, "alpha must be between 1e-6 and 1e6").await;
+    // Resuming to more steps than any run may have is a bad request, not a conflict.
+    let run = common::finished_run(&client, &server, tiny_run(2)).await;
+    let resume = server.url(&format!("/api/runs/{}/resume", run["id"]));
+    let resp = post_json(&client, &resume, json!({"steps": 100_001})).await;
+    assert_eq!(resp.status(), 400);
+    // Wrong fields are 422 there as in every JSON body; a body that is not JSON is 400.
+    let resp = post_json(&client, &resume, json!({"steps": "many"})).await;
+    assert_eq!(resp.status(), 422);
+    let resp = client.post(&resume).body("{").send().await.unwrap();
+    assert_eq!(resp.status(), 400);
+    // An upload over the limit is refused with a JSON error like every other refusal.
+    let resp = client
+        .post(server.url("/api/proxy"))
+        .header("content-type", "application/octet-stream")
+        .body(vec![0u8; 17 << 20])
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(resp.status(), 413);
+    let error: Value = resp.json().await.unwrap();
+    assert_eq!(error["error"], "payload_too_large", "{error}");
+    // Health says which weights file, never where it is.
+    let health = get_json(&client, server.url("/api/health")).await;
+    assert_eq!(health["proxy"]["status"], "ready", "{health}");
+    assert!(health["proxy"].get("path").is_none(), "{health}");
+    assert!(
+        !health.to_string().contains(proxy.to_str().unwrap()),
+        "{health}"
+    );
+}

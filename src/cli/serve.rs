@@ -11,7 +11,8 @@ use super::proxy::ProxyArgs;
 
 #[derive(Debug, clap::Args)]
 pub struct Args {
-    /// Where to listen: IP:PORT or HOST:PORT (e.g. localhost:8080).
+    /// Where to listen: IP:PORT, [IPv6]:PORT or HOST:PORT (e.g. localhost:8080; a host name is
+    /// resolved once, at start, to its first address).
     #[arg(long, default_value = "127.0.0.1:8080")]
     addr: String,
     #[command(flatten)]
@@ -57,10 +58,23 @@ fn resolve(addr: &str) -> anyhow::Result<SocketAddr> {
     if let Ok(a) = addr.parse() {
         return Ok(a);
     }
+    let Some((host, port)) = addr.rsplit_once(':') else {
+        anyhow::bail!("--addr {addr}: expected IP:PORT, [IPv6]:PORT or HOST:PORT");
+    };
+    anyhow::ensure!(
+        port.parse::<u16>().is_ok(),
+        "--addr {addr}: the port {port:?} is not a number from 0 to 65535"
+    );
     addr.to_socket_addrs()
-        .with_context(|| format!("--addr {addr}: expected IP:PORT or HOST:PORT"))?
+        .with_context(|| {
+            format!(
+                "--addr {addr}: the host name {host:?} does not resolve on this machine (it is \
+                 looked up in /etc/hosts and DNS); give an address such as 127.0.0.1:{port} or \
+                 [::1]:{port}"
+            )
+        })?
         .next()
-        .with_context(|| format!("--addr {addr}: the host name resolves to no address"))
+        .with_context(|| format!("--addr {addr}: the host name {host:?} resolves to no address"))
 }
 
 pub fn run(args: Args) -> anyhow::Result<()> {

@@ -18,20 +18,27 @@ pub struct Args {
     /// TOML file with any of the run's hyperparameters (the flags below override it).
     #[arg(long)]
     config: Option<PathBuf>,
+    /// The objective [default: tb].
     #[arg(long, value_enum)]
     algo: Option<Algo>,
     /// Decoupled temperature τ / max(1, ln |A(s)|) (PCL, SQL).
     #[arg(long)]
     decoupled: bool,
-    /// Reward scale α, the paper's temperature (PCL, SQL).
+    /// Reward scale α, the paper's temperature (PCL, SQL) [default: PCL 1, decoupled PCL 10].
     #[arg(long, allow_hyphen_values = true)]
     alpha: Option<f64>,
+    /// Training iterations [default: 1000].
     #[arg(long)]
     steps: Option<usize>,
+    /// Seed of the sampler and the initial weights [default: 0].
     #[arg(long)]
     seed: Option<u64>,
+    /// Trajectories per iteration [default: 64].
     #[arg(long)]
     batch_size: Option<usize>,
+    /// Most fragments per molecule, 1 to 9 [default: 9].
+    #[arg(long)]
+    max_frags: Option<usize>,
     /// Sample the next batch on a second thread while the current one is learned (one update
     /// staler; off by default).
     #[arg(long)]
@@ -45,7 +52,7 @@ pub struct Args {
     out: PathBuf,
     /// Continue the run in this directory from its last checkpoint (its config.toml; --steps may
     /// raise the total).
-    #[arg(long, conflicts_with_all = ["config", "algo", "decoupled", "alpha", "seed", "batch_size", "pipeline", "precision"])]
+    #[arg(long, conflicts_with_all = ["config", "algo", "decoupled", "alpha", "seed", "batch_size", "max_frags", "pipeline", "precision"])]
     resume: Option<PathBuf>,
     /// Save a checkpoint every this many steps (and at the end).
     #[arg(long, default_value_t = 100)]
@@ -77,6 +84,8 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         (true, Some(step)) => eprintln!("resuming {} at step {step}", dir.path().display()),
         (false, None) => {}
     }
+    // The weights first: a run that cannot start leaves no directory behind.
+    let proxy = args.proxy.load()?;
     dir.create()?;
     let _lock = lock_file(&dir.file(RunDir::LOCK), || {
         format!(
@@ -85,7 +94,6 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         )
     })?;
     let stop = StopFlag::install()?;
-    let proxy = args.proxy.load()?;
     let device = proxy.device();
     if let Some(why) = config.precision.slowdown(device) {
         eprintln!("warning: {why}");
@@ -102,11 +110,19 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     )?;
     let bar = super::progress_bar(steps as u64, "steps");
     bar.set_position(driver.step() as u64);
+    // Without a terminal (a log file, a pipe, a batch job) the bar is hidden: a line every 1 % of
+    // the run says how it goes instead.
+    let log_every =
+        (!std::io::IsTerminal::is_terminal(&std::io::stderr())).then(|| steps.div_ceil(100).max(1));
     let outcome = driver.run(&mut sink, &|| stop.is_set(), &mut |m| {
-        bar.set_message(format!(
+        let progress = format!(
             "loss {:.3}  median reward {:.3}  modes {}  unique {}",
             m.loss, m.reward_median, m.modes, m.unique_molecules
-        ));
+        );
+        if log_every.is_some_and(|every| m.step % every == 0 || m.step == steps) {
+            eprintln!("step {}/{steps}  {progress}", m.step);
+        }
+        bar.set_message(progress);
         bar.inc(1);
     })?;
     match outcome {
@@ -201,6 +217,7 @@ fn configure(args: &Args) -> anyhow::Result<TrainConfig> {
         steps: args.steps,
         seed: args.seed,
         batch_size: args.batch_size,
+        max_frags: args.max_frags,
         precision: args.precision,
         threads: Some(args.proxy.threads),
         ..TrainOverrides::default()

@@ -28,7 +28,7 @@ pub use proxy::{
     ProxyError, ProxyGraph, ProxySource, SehProxy, ATOM_FEATURES, BOND_CLASSES, CONVERSION_SHA256,
     NO_BOND, ORIGINAL_SHA256, ORIGINAL_URL, PARAMETERS,
 };
-pub use reward::{flat_reward, log_reward, ILLEGAL_LOG_REWARD};
+pub use reward::{flat_reward, log_reward, ILLEGAL_LOG_REWARD, MAX_FLAT_REWARD};
 
 #[cfg(test)]
 mod tests {

@@ -9,10 +9,14 @@ pub const ILLEGAL_LOG_REWARD: f32 = -75.0;
 /// a zero from elsewhere against −∞).
 const MIN_REWARD_FOR_LOG: f64 = 1e-30;
 
+/// The flat reward's bounds: r = clip(y / 8, MIN_FLAT_REWARD, MAX_FLAT_REWARD).
+pub const MIN_FLAT_REWARD: f32 = 1e-4;
+pub const MAX_FLAT_REWARD: f32 = 100.0;
+
 /// The task's flat reward r = clip(y / 8, 1e-4, 100), with NaN → 0 first.
 pub fn flat_reward(proxy_raw: f32) -> f32 {
     let y = if proxy_raw.is_nan() { 0.0 } else { proxy_raw };
-    (y / 8.0).clamp(1e-4, 100.0)
+    (y / 8.0).clamp(MIN_FLAT_REWARD, MAX_FLAT_REWARD)
 }
 
 /// ℓ = β ln r of a molecule's flat reward, or [`ILLEGAL_LOG_REWARD`] when the trajectory built no

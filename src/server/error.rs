@@ -61,6 +61,19 @@ impl ApiError {
         }
     }
 
+    /// A body that `serde_json` refused, by the rule every JSON body follows ([`JsonBody`]'s, which
+    /// is axum's): 400 when it is not JSON, 422 when it is JSON with the wrong fields or types.
+    pub fn from_json(e: serde_json::Error) -> Self {
+        match e.classify() {
+            serde_json::error::Category::Data => ApiError {
+                status: StatusCode::UNPROCESSABLE_ENTITY,
+                error: "invalid_body",
+                detail: e.to_string(),
+            },
+            _ => ApiError::bad_request(e.to_string()),
+        }
+    }
+
     pub fn not_found(what: impl Into<String>) -> Self {
         ApiError {
             status: StatusCode::NOT_FOUND,
@@ -159,6 +172,28 @@ impl From<JsonRejection> for ApiError {
             },
             detail: rejection.body_text(),
         }
+    }
+}
+
+/// A raw request body (bytes) whose rejection (too large, unreadable) is an [`ApiError`] too, so a
+/// refused upload gets the same JSON error as everything else.
+pub struct RawBody(pub axum::body::Bytes);
+
+impl<S: Send + Sync> axum::extract::FromRequest<S> for RawBody {
+    type Rejection = ApiError;
+
+    async fn from_request(req: axum::extract::Request, state: &S) -> Result<Self, ApiError> {
+        axum::body::Bytes::from_request(req, state)
+            .await
+            .map(RawBody)
+            .map_err(|rejection| ApiError {
+                status: rejection.status(),
+                error: match rejection.status() {
+                    StatusCode::PAYLOAD_TOO_LARGE => "payload_too_large",
+                    _ => "bad_request",
+                },
+                detail: rejection.body_text(),
+            })
     }
 }
 

@@ -63,10 +63,14 @@ impl PageQuery {
     /// The rows of a CSV download: all of them after `offset`, or `limit` of them.
     pub fn window(&self) -> Result<Window, ApiError> {
         let offset = self.offset.unwrap_or(0);
-        if offset < 0 || self.limit.is_some_and(|l| l < 1) {
+        if let Some(limit) = self.limit.filter(|&l| l < 1) {
             return Err(ApiError::bad_request(format!(
-                "limit must be at least 1 and offset at least 0, got {:?} and {offset}",
-                self.limit
+                "limit must be at least 1, got {limit}"
+            )));
+        }
+        if offset < 0 {
+            return Err(ApiError::bad_request(format!(
+                "offset must be at least 0, got {offset}"
             )));
         }
         Ok(Window {

@@ -5,21 +5,21 @@
 use std::path::PathBuf;
 use std::sync::RwLock;
 
-use axum::body::Bytes;
 use axum::extract::State;
 use axum::Json;
 use serde::Serialize;
 
-use super::error::{ApiError, ErrorBody};
+use super::error::{ApiError, ErrorBody, RawBody};
 use super::AppState;
 use crate::models::{install_weights, ProxyError};
 
-/// Where the weights stand.
+/// Where the weights stand, as anyone may see it: the file's name, never where on the server's
+/// disk it is (`/api/health` and `GET /api/proxy` need no token).
 #[derive(Debug, Clone, PartialEq, Serialize, utoipa::ToSchema)]
 #[serde(tag = "status", rename_all = "lowercase")]
 pub enum ProxyStatus {
-    /// Found (given, cached, downloaded or installed) at `path`.
-    Ready { path: String },
+    /// Found (given, cached, downloaded or installed): the weights file's name.
+    Ready { file: String },
     /// Not found: why, and what an operator can do.
     Missing { reason: String, fix: String },
 }
@@ -32,7 +32,8 @@ pub const FIX: &str = "upload the original best_params.pkl.gz (or bengio2021flow
 /// The weights' state, shared by the handlers and the executor.
 #[derive(Debug)]
 pub struct ProxyWeights {
-    state: RwLock<ProxyStatus>,
+    /// The weights' path, or why there are none.
+    state: RwLock<Result<PathBuf, String>>,
     /// The original's path in the cache (`locate_weights`' cache); installs go beside it.
     cache: PathBuf,
 }
@@ -40,30 +41,31 @@ pub struct ProxyWeights {
 impl ProxyWeights {
     /// `found` is the outcome of looking for the weights at start.
     pub fn new(found: Result<PathBuf, String>, cache: PathBuf) -> Self {
-        let state = match found {
-            Ok(path) => ProxyStatus::Ready {
-                path: path.display().to_string(),
-            },
-            Err(reason) => ProxyStatus::Missing {
-                reason,
-                fix: FIX.into(),
-            },
-        };
         ProxyWeights {
-            state: RwLock::new(state),
+            state: RwLock::new(found),
             cache,
         }
     }
 
     pub fn status(&self) -> ProxyStatus {
-        self.state.read().expect("not poisoned").clone()
+        match &*self.state.read().expect("not poisoned") {
+            Ok(path) => ProxyStatus::Ready {
+                file: path
+                    .file_name()
+                    .map_or_else(String::new, |n| n.to_string_lossy().into_owned()),
+            },
+            Err(reason) => ProxyStatus::Missing {
+                reason: reason.clone(),
+                fix: FIX.into(),
+            },
+        }
     }
 
     /// The weights file, or why there is none (a 503 naming the fix).
     pub fn path(&self) -> Result<PathBuf, ApiError> {
-        match self.status() {
-            ProxyStatus::Ready { path } => Ok(PathBuf::from(path)),
-            ProxyStatus::Missing { reason, .. } => Err(ApiError::unavailable(
+        match &*self.state.read().expect("not poisoned") {
+            Ok(path) => Ok(path.clone()),
+            Err(reason) => Err(ApiError::unavailable(
                 "proxy_missing",
                 format!("the sEH proxy weights are not installed ({reason}); {FIX}"),
             )),
@@ -74,9 +76,7 @@ impl ProxyWeights {
     pub fn install(&self, bytes: &[u8]) -> Result<PathBuf, ProxyError> {
         let installed = install_weights(bytes, &self.cache)?;
         let path = installed.path().to_owned();
-        *self.state.write().expect("not poisoned") = ProxyStatus::Ready {
-            path: path.display().to_string(),
-        };
+        *self.state.write().expect("not poisoned") = Ok(path.clone());
         Ok(path)
     }
 }
@@ -102,7 +102,7 @@ pub async fn status(State(s): State<AppState>) -> Json<ProxyStatus> {
 pub async fn upload(
     State(s): State<AppState>,
     headers: axum::http::HeaderMap,
-    body: Bytes,
+    RawBody(body): RawBody,
 ) -> Result<Json<ProxyStatus>, ApiError> {
     let octets = headers
         .get(axum::http::header::CONTENT_TYPE)

@@ -7,7 +7,7 @@ use axum::Json;
 use serde::Deserialize;
 
 use super::error::{
-    whole, ApiError, ApiPath, ApiQuery, ErrorBody, JsonBody, JsonBodyRefusals, NoQuery,
+    whole, ApiError, ApiPath, ApiQuery, ErrorBody, JsonBody, JsonBodyRefusals, NoQuery, RawBody,
 };
 use super::export::{paged, PageQuery, PageResponses, Paged};
 use super::{located, AppState};
@@ -37,9 +37,9 @@ pub struct RunRequest {
     /// Temperature α / max(1, ln |A(s)|) per state (PCL and SQL only).
     #[serde(default)]
     pub decoupled: bool,
-    /// The reward scale α (PCL, SQL); default the objective's own (`default_alpha`: PCL 1,
-    /// decoupled PCL 10).
-    #[schema(exclusive_minimum = 0.0)]
+    /// The reward scale α (PCL, SQL), 1e-6 to 1e6 (where float32 losses stay finite); default the
+    /// objective's own (`default_alpha`: PCL 1, decoupled PCL 10).
+    #[schema(minimum = 1e-6, maximum = 1e6)]
     pub alpha: Option<f64>,
     #[serde(deserialize_with = "whole::required")]
     #[schema(minimum = 1, maximum = 100_000)]
@@ -50,9 +50,10 @@ pub struct RunRequest {
     #[serde(default, deserialize_with = "whole::optional")]
     #[schema(minimum = 1, maximum = 256)]
     pub batch_size: Option<usize>,
-    /// Flat-reward threshold of the primary mode count (default 0.9375, raw proxy 7.5). `threshold`
-    /// is accepted for it too.
+    /// Flat-reward threshold of the primary mode count, in (0, 100] (default 0.9375, raw proxy
+    /// 7.5). `threshold` is accepted for it too.
     #[serde(alias = "threshold")]
+    #[schema(exclusive_minimum = 0.0, maximum = 100.0)]
     pub mode_threshold: Option<f64>,
     #[serde(default, deserialize_with = "whole::optional")]
     #[schema(minimum = 1, maximum = 9)]
@@ -274,22 +275,23 @@ pub struct ResumeRequest {
     request_body(content = Option<ResumeRequest>, description = "Optional: a new total number of steps"),
     responses(
         (status = 202, body = RunRow, description = "Queued again"),
-        (status = 400, body = ErrorBody, description = "Malformed body or id"),
+        (status = 400, body = ErrorBody, description = "Malformed JSON or id, or steps out of 1 to 100,000"),
+        (status = 422, body = ErrorBody, description = "Wrong fields or types"),
         (status = 401, body = ErrorBody, description = "No or wrong bearer token"),
         (status = 404, body = ErrorBody, description = "No such run"),
-        (status = 409, body = ErrorBody, description = "Already active, or no steps left"),
+        (status = 409, body = ErrorBody, description = "Already active, or no steps beyond its own"),
         (status = 503, body = ErrorBody, description = "The sEH proxy weights are not installed")))]
 pub async fn resume(
     State(s): State<AppState>,
     ApiPath(id): ApiPath<i64>,
     ApiQuery(_no_query): ApiQuery<NoQuery>,
-    body: axum::body::Bytes,
+    RawBody(body): RawBody,
 ) -> Result<(StatusCode, Json<RunRow>), ApiError> {
     // The body is optional: empty means the run's own number of steps.
     let req: ResumeRequest = if body.is_empty() {
         ResumeRequest::default()
     } else {
-        serde_json::from_slice(&body).map_err(|e| ApiError::bad_request(e.to_string()))?
+        serde_json::from_slice(&body).map_err(ApiError::from_json)?
     };
     let run = find(&s, id).await?;
     if s.execution.is_active(&run) {
@@ -299,7 +301,12 @@ pub async fn resume(
         )));
     }
     let steps = req.steps.unwrap_or(run.steps as usize);
-    if !(1..=MAX_STEPS).contains(&steps) || (steps as i64) <= run.step {
+    if !(1..=MAX_STEPS).contains(&steps) {
+        return Err(ApiError::bad_request(format!(
+            "steps must be 1 to {MAX_STEPS}, got {steps}"
+        )));
+    }
+    if (steps as i64) <= run.step {
         return Err(ApiError::conflict(format!(
             "run {id} is at step {}; resuming needs more steps than that (at most {MAX_STEPS}), got {steps}",
             run.step

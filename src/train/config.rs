@@ -120,6 +120,11 @@ impl Default for TrainConfig {
 /// (docs/results/alpha-sweep, the values studies/paper-sEH.toml uses): PCL 1 and decoupled PCL 10
 /// (decoupling divides α by ln |A(s)| ≈ 4.3-5, so the two are the same order per state). One-step
 /// SQL shares PCL's reward scale ℓ / α, so it takes PCL's values. Trajectory balance has no α.
+/// The α a run may have. The losses compute in float32 with the log-rewards (up to β ln 100 ≈ 147)
+/// divided by α and soft values multiplied by it: below 1e-6 the quotients leave float32's range
+/// (1e-320 becomes 0 and the loss infinite), above 1e6 the rewards vanish beside the entropy.
+pub const ALPHA_RANGE: (f64, f64) = (1e-6, 1e6);
+
 pub fn default_alpha(algo: Algo, decoupled: bool) -> f64 {
     match (algo, decoupled) {
         (Algo::Tb, _) => TrainConfig::default().alpha,
@@ -259,6 +264,27 @@ impl TrainConfig {
     pub fn validate(&self) -> Result<(), ConfigError> {
         let invalid =
             |field: &'static str, message: String| Err(ConfigError::Invalid { field, message });
+        if !(ALPHA_RANGE.0..=ALPHA_RANGE.1).contains(&self.alpha) {
+            return invalid(
+                "alpha",
+                format!(
+                    "alpha must be between {:e} and {:e} (outside, float32 losses overflow or \
+                     underflow), got {}",
+                    ALPHA_RANGE.0, ALPHA_RANGE.1, self.alpha
+                ),
+            );
+        }
+        // A flat reward is at most MAX_FLAT_REWARD: a threshold above it counts nothing.
+        let max_reward = f64::from(crate::models::MAX_FLAT_REWARD);
+        if !(self.mode_threshold > 0.0 && self.mode_threshold <= max_reward) {
+            return invalid(
+                "mode_threshold",
+                format!(
+                    "mode_threshold is a flat reward: it must be in (0, {max_reward}], got {}",
+                    self.mode_threshold
+                ),
+            );
+        }
         for (field, v) in [
             ("alpha", self.alpha),
             ("beta", self.beta),

@@ -16,7 +16,7 @@ mod sampler;
 mod score;
 mod trainer;
 
-pub use config::{default_alpha, Algo, ConfigError, TrainConfig, TrainOverrides};
+pub use config::{default_alpha, Algo, ConfigError, TrainConfig, TrainOverrides, ALPHA_RANGE};
 pub use driver::{Driver, DriverError, Outcome, Sink};
 pub use generator::Generator;
 pub use mechanism::{Mechanism, LN_ACTION_BINS};

@@ -135,6 +135,20 @@ pub fn install_weights(bytes: &[u8], cache: &Path) -> Result<ProxySource, ProxyE
     Ok(ProxySource::Installed(dest))
 }
 
+/// Why a download failed, in words and once: ureq's own message repeats the URL (which the error
+/// names already) and speaks of DNS.
+fn describe(e: &ureq::Error) -> String {
+    match e {
+        ureq::Error::Status(code, _) => format!("the server answered HTTP {code}"),
+        ureq::Error::Transport(t) => match t.kind() {
+            ureq::ErrorKind::Dns => "this machine cannot look up the host (no network?)".into(),
+            ureq::ErrorKind::ConnectionFailed => "this machine cannot connect to the host".into(),
+            ureq::ErrorKind::Io => "the connection broke off".into(),
+            kind => kind.to_string(),
+        },
+    }
+}
+
 fn download(url: &str, dest: &Path) -> Result<(), ProxyError> {
     let failed = |reason: String| ProxyError::Download {
         url: url.to_owned(),
@@ -143,7 +157,7 @@ fn download(url: &str, dest: &Path) -> Result<(), ProxyError> {
     let response = ureq::get(url)
         .timeout(std::time::Duration::from_secs(60))
         .call()
-        .map_err(|e| failed(e.to_string()))?;
+        .map_err(|e| failed(describe(&e)))?;
     let mut bytes = Vec::new();
     response
         .into_reader()
