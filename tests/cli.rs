@@ -787,3 +787,58 @@ fn serve_says_when_a_host_name_does_not_resolve() {
     assert!(!ok);
     assert!(err.contains("the port \"port\" is not a number"), "{err}");
 }
+
+/// `fragflow metrics` recomputes from a run's samples exactly what its trainer logged: the one
+/// metric code that measures fragflow's runs and the paper code's alike.
+#[test]
+fn metrics_from_samples_are_the_trainers_own() {
+    let Some(proxy) = common::proxy_dir() else {
+        return;
+    };
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("run");
+    let (_, err, ok) = fragflow(
+        &[
+            "train",
+            "--algo",
+            "pcl",
+            "--decoupled",
+            "--steps",
+            "4",
+            "--batch-size",
+            "16",
+            "--max-frags",
+            "4",
+            "--out",
+            out.to_str().unwrap(),
+            "--proxy",
+            proxy.to_str().unwrap(),
+        ],
+        "",
+    );
+    assert!(ok, "{err}");
+    let samples = out.join("samples.jsonl");
+    let (text, err, ok) = fragflow(&["metrics", "--samples", samples.to_str().unwrap()], "");
+    assert!(ok, "{err}");
+    let recomputed = lines(&text);
+    let logged = common::read_jsonl(&out, "metrics.jsonl");
+    assert_eq!(recomputed.len(), logged.len());
+    for (ours, theirs) in recomputed.iter().zip(&logged) {
+        for (key, logged_key) in [
+            ("step", "step"),
+            ("modes_0875", "modes_0875"),
+            ("modes_09375", "modes"),
+            ("batch_similarity", "batch_similarity"),
+            ("reward_median", "reward_median"),
+            ("mean_frags", "mean_frags"),
+            ("unique_molecules", "unique_molecules"),
+        ] {
+            assert_eq!(ours[key], theirs[logged_key], "{key}: {ours} vs {theirs}");
+        }
+        let (a, b) = (
+            ours["reward_mean"].as_f64().unwrap(),
+            theirs["reward_mean"].as_f64().unwrap(),
+        );
+        assert!((a - b).abs() < 1e-12, "reward_mean {a} vs {b}");
+    }
+}

@@ -17,6 +17,7 @@ mod import;
 mod input_bounds;
 mod lines;
 mod lock;
+mod metrics;
 mod modes;
 mod proxy;
 mod proxy_install;
@@ -66,6 +67,9 @@ enum Command {
     Score(score::Args),
     /// The diverse high-reward modes (RDKit fingerprint, Tanimoto) of a JSONL file of molecules.
     Modes(modes::Args),
+    /// Per-iteration metrics (modes at 0.875 and 0.9375, batch similarity, rewards, fragments,
+    /// unique molecules) recomputed from a samples file, fragflow's or the paper code's, as JSONL.
+    Metrics(metrics::Args),
     /// Run a study: a grid of training runs (methods × hyperparameters × seeds), J at a time;
     /// re-running it continues where it stopped.
     Study(study::Args),
@@ -103,6 +107,7 @@ impl Cli {
             Command::Serve(args) => serve::run(args),
             Command::Worker(args) => worker::run(args),
             Command::Modes(args) => modes::run(args),
+            Command::Metrics(args) => metrics::run(args),
             Command::Study(args) => study::run(args),
             Command::Report(args) => report::run(args),
             Command::Import(args) => import::run(args),

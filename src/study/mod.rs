@@ -6,6 +6,7 @@
 //! aggregates runs across seeds (interquartile mean and range) into tables; `mechanism` adds the
 //! mechanism metrics' table and late profiles; `plots` draws them.
 
+pub mod batch_metrics;
 pub mod control_report;
 pub mod figures;
 pub mod grouping;
