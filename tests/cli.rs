@@ -392,7 +392,7 @@ fn train_writes_a_run_directory() {
     assert!(!ok && err.contains("/no/such.toml"), "{err}");
     // Bad values are refused before any work (no proxy is even looked for).
     for (flags, needle) in [
-        (&["--alpha", "-1"][..], "alpha must be positive"),
+        (&["--alpha", "-1"][..], "alpha must be between 1e-6 and 1e6"),
         (&["--batch-size", "0"][..], "batch_size"),
         (&["--algo", "ppo"][..], "invalid value 'ppo'"),
     ] {

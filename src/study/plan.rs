@@ -414,7 +414,7 @@ batch_size = [8, 16]
             ("name = \"s\"\nseeds = [0]\nmethods = []\n", "at least one seed and one method"),
             (
                 "name = \"s\"\nseeds = [0]\n[[methods]]\nname = \"a\"\nalpha = -1.0\nalgo = \"pcl\"\n",
-                "alpha must be positive",
+                "alpha must be between 1e-6 and 1e6",
             ),
             (
                 "name = \"s\"\nseeds = [0]\n[[methods]]\nname = \"a\"\nalhpa = 1.0\n",
