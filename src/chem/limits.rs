@@ -13,6 +13,18 @@ pub struct SmilesLimits {
 }
 
 impl SmilesLimits {
+    /// Refuses a SMILES longer than `max_chars`, without reading it further.
+    pub fn check_length(&self, smiles: &str) -> Result<(), super::ChemError> {
+        let chars = smiles.chars().count();
+        if chars > self.max_chars {
+            return Err(super::ChemError::TooLong {
+                chars,
+                max: self.max_chars,
+            });
+        }
+        Ok(())
+    }
+
     /// 500 characters and 150 heavy atoms: several times the largest drug-like molecule.
     pub const DEFAULT: SmilesLimits = SmilesLimits {
         max_chars: 500,

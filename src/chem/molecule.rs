@@ -179,13 +179,7 @@ impl Molecule {
     /// `limits.max_heavy_atoms` heavy atoms, so that no input costs more than a bounded amount of
     /// RDKit's work.
     pub fn from_input_smiles(smiles: &str, limits: &SmilesLimits) -> Result<Self, ChemError> {
-        let chars = smiles.chars().count();
-        if chars > limits.max_chars {
-            return Err(ChemError::TooLong {
-                chars,
-                max: limits.max_chars,
-            });
-        }
+        limits.check_length(smiles)?;
         let mol = Self::from_smiles(smiles)?;
         let atoms = mol.num_atoms();
         if atoms > limits.max_heavy_atoms {

@@ -160,16 +160,21 @@ impl From<crate::storage::StorageError> for ApiError {
 #[from_request(via(axum::Json), rejection(ApiError))]
 pub struct JsonBody<T>(pub T);
 
+/// The `error` of a refused body, by its status (JSON and raw bodies alike).
+fn body_refusal(status: StatusCode) -> &'static str {
+    match status {
+        StatusCode::PAYLOAD_TOO_LARGE => "payload_too_large",
+        StatusCode::UNSUPPORTED_MEDIA_TYPE => "unsupported_media_type",
+        StatusCode::UNPROCESSABLE_ENTITY => "invalid_body",
+        _ => "bad_request",
+    }
+}
+
 impl From<JsonRejection> for ApiError {
     fn from(rejection: JsonRejection) -> Self {
         ApiError {
             status: rejection.status(),
-            error: match rejection.status() {
-                StatusCode::PAYLOAD_TOO_LARGE => "payload_too_large",
-                StatusCode::UNSUPPORTED_MEDIA_TYPE => "unsupported_media_type",
-                StatusCode::UNPROCESSABLE_ENTITY => "invalid_body",
-                _ => "bad_request",
-            },
+            error: body_refusal(rejection.status()),
             detail: rejection.body_text(),
         }
     }
@@ -188,10 +193,7 @@ impl<S: Send + Sync> axum::extract::FromRequest<S> for RawBody {
             .map(RawBody)
             .map_err(|rejection| ApiError {
                 status: rejection.status(),
-                error: match rejection.status() {
-                    StatusCode::PAYLOAD_TOO_LARGE => "payload_too_large",
-                    _ => "bad_request",
-                },
+                error: body_refusal(rejection.status()),
                 detail: rejection.body_text(),
             })
     }

@@ -252,13 +252,11 @@ pub async fn molecule(
     State(s): State<AppState>,
     ApiQuery(q): ApiQuery<MoleculeQuery>,
 ) -> Result<Json<MoleculeDetail>, ApiError> {
-    let max = s.config.input.limits.max_chars;
-    let chars = q.smiles.chars().count();
-    if chars > max {
-        return Err(ApiError::bad_request(
-            crate::chem::ChemError::TooLong { chars, max }.to_string(),
-        ));
-    }
+    s.config
+        .input
+        .limits
+        .check_length(&q.smiles)
+        .map_err(|e| ApiError::bad_request(e.to_string()))?;
     super::runs::find(&s, q.run).await?;
     let found = s.store.modes_with_smiles(&q.smiles).await?;
     // The run's first sample of it; a run imported without its molecules has only its modes.
