@@ -8,6 +8,7 @@ pub mod control;
 pub mod csv_cell;
 pub mod device;
 pub mod env;
+pub mod execution;
 pub mod models;
 pub mod names;
 pub mod scoring;

@@ -3,7 +3,8 @@
 
 use std::path::PathBuf;
 
-use fragflow::server::{work, WorkerConfig, DEFAULT_LEASE};
+use fragflow::execution::{work, WorkerConfig};
+use fragflow::server::DEFAULT_LEASE;
 use fragflow::storage::Database;
 
 use super::proxy::ProxyArgs;
@@ -44,13 +45,13 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let config = WorkerConfig {
         db: args.db,
         data_dir: args.data_dir,
-        capacity: fragflow::server::Capacity {
+        capacity: fragflow::execution::Capacity {
             runs: args.slots,
             jobs: args.job_slots,
         },
         device: args.proxy.device()?,
         proxy: args.proxy.weights()?,
-        work: fragflow::server::WorkSettings {
+        work: fragflow::execution::WorkSettings {
             checkpoint_every: args.checkpoint_every,
             input: args.input.bounds()?,
         },

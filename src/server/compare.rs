@@ -6,16 +6,25 @@
 use std::collections::BTreeSet;
 
 use axum::extract::State;
+use axum::routing::get;
 use axum::Json;
+use axum::Router;
 use serde::{Deserialize, Serialize};
 
 use super::error::{ApiError, ApiQuery, ErrorBody};
-use super::AppState;
+use super::state::AppState;
 use crate::storage::RunRow;
 use crate::study::grouping::group_names;
 use crate::study::report::{band_of, smoothed, GroupFinals, MetricsRow, RunData, Seed, XAxis};
 use crate::study::{Report, StudyRecord, StudyRun};
 use crate::train::EXTRA_MODE_THRESHOLDS;
+
+/// This resource's routes: `/api/compare`, `/api/compare/finals`.
+pub fn router() -> Router<AppState> {
+    Router::new()
+        .route("/api/compare", get(compare))
+        .route("/api/compare/finals", get(finals))
+}
 
 /// Runs one comparison takes at most.
 pub const MAX_RUNS: usize = 200;

@@ -155,6 +155,12 @@ impl From<crate::storage::StorageError> for ApiError {
     }
 }
 
+impl From<crate::execution::WeightsMissing> for ApiError {
+    fn from(e: crate::execution::WeightsMissing) -> Self {
+        ApiError::unavailable("proxy_missing", e.to_string())
+    }
+}
+
 /// JSON bodies whose rejection (bad JSON, wrong types, too large) is an [`ApiError`] too.
 #[derive(axum::extract::FromRequest)]
 #[from_request(via(axum::Json), rejection(ApiError))]

@@ -15,12 +15,21 @@ use std::time::Duration;
 use axum::extract::State;
 use axum::http::HeaderMap;
 use axum::response::sse::{Event, KeepAlive, Sse};
+use axum::routing::get;
+use axum::Router;
 use futures_util::stream::{self, Stream};
 use serde::Deserialize;
 
 use super::error::{ApiError, ApiPath, ApiQuery, ErrorBody};
-use super::AppState;
+use super::state::AppState;
 use crate::storage::{EventRow, RunStatus};
+
+/// This resource's routes: `/api/runs/{id}/events`, `/api/events`.
+pub fn router() -> Router<AppState> {
+    Router::new()
+        .route("/api/runs/{id}/events", get(stream_events))
+        .route("/api/events", get(stream_progress))
+}
 
 #[derive(Debug, Deserialize, utoipa::IntoParams)]
 #[serde(deny_unknown_fields)]

@@ -5,16 +5,26 @@
 use std::collections::HashMap;
 
 use axum::extract::State;
+use axum::routing::get;
 use axum::Json;
+use axum::Router;
 use serde::{Deserialize, Serialize};
 
 use super::compare::{grouped, selected_runs};
 use super::error::{ApiError, ApiQuery, ErrorBody};
-use super::AppState;
+use super::state::AppState;
 use crate::chem::Molecule;
 use crate::env::MAX_FRAGS;
 use crate::storage::ModeRow;
 use crate::train::ModeTracker;
+
+/// This resource's routes: `/api/compare/modes`, `/api/compare/distributions`, `/api/molecule`.
+pub fn router() -> Router<AppState> {
+    Router::new()
+        .route("/api/compare/modes", get(modes))
+        .route("/api/compare/distributions", get(distributions))
+        .route("/api/molecule", get(molecule))
+}
 
 /// Reward histogram bin width.
 const REWARD_BIN: f64 = 0.05;

@@ -5,7 +5,9 @@
 use axum::extract::State;
 use axum::http::StatusCode;
 use axum::response::Response;
+use axum::routing;
 use axum::Json;
+use axum::Router;
 use serde::{Deserialize, Serialize};
 
 use super::error::{
@@ -13,8 +15,17 @@ use super::error::{
 };
 use super::export::{self, counted, field, paged, PageQuery, PageResponses, Paged};
 use super::runs::MAX_SAMPLE;
-use super::{located, AppState};
+use super::state::{located, AppState};
 use crate::storage::{JobRow, JobSpec, JobStatus};
+
+/// This resource's routes: `/api/jobs`, `/api/jobs/{id}`, `/api/jobs/{id}/cancel`, `/api/jobs/{id}/results`.
+pub fn router() -> Router<AppState> {
+    Router::new()
+        .route("/api/jobs", routing::post(create).get(list))
+        .route("/api/jobs/{id}", routing::get(get).delete(delete))
+        .route("/api/jobs/{id}/cancel", routing::post(cancel))
+        .route("/api/jobs/{id}/results", routing::get(results))
+}
 
 /// Most SMILES per score job and most molecules per evaluate job.
 pub const MAX_JOB_ITEMS: usize = 10_000;

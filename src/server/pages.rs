@@ -6,10 +6,21 @@
 use axum::extract::{Path, State};
 use axum::http::header;
 use axum::response::{IntoResponse, Response};
+use axum::routing::get;
+use axum::Router;
 use serde::Deserialize;
 
 use super::error::{ApiError, ApiQuery, ErrorBody};
-use super::AppState;
+use super::state::AppState;
+
+/// This resource's routes: `/`, `/assets/{file}`, `/api/docs`, `/api/depict`.
+pub fn router() -> Router<AppState> {
+    Router::new()
+        .route("/", get(dashboard))
+        .route("/assets/{file}", get(asset))
+        .route("/api/docs", get(docs))
+        .route("/api/depict", get(depict))
+}
 
 /// The pages' policy: scripts, styles, images and requests from this server only (`blob:`: the
 /// dashboard fetches depictions itself, one at a time on its own connection, and shows them from

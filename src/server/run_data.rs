@@ -3,15 +3,28 @@
 
 use axum::extract::State;
 use axum::response::Response;
+use axum::routing::get;
 use axum::Json;
+use axum::Router;
 use serde::Deserialize;
 
 use super::error::{ApiError, ApiPath, ApiQuery, ErrorBody, NoQuery};
 use super::export::{self, counted, field, PageQuery, PageResponses, Paged, Window};
 use super::runs::{find, MAX_SAMPLE};
-use super::AppState;
+use super::state::AppState;
 use crate::storage::{ModeRow, MoleculeFilter, MoleculeOrder, MoleculeRow, RunRow};
 use crate::train::{IterationMetrics, EXTRA_MODE_THRESHOLDS};
+
+/// This resource's routes: `/api/runs/{id}/modes`, `/api/runs/{id}/modes.csv`, `/api/runs/{id}/metrics`, `/api/runs/{id}/metrics.csv`, `/api/runs/{id}/molecules`, `/api/runs/{id}/molecules.csv`.
+pub fn router() -> Router<AppState> {
+    Router::new()
+        .route("/api/runs/{id}/modes", get(modes))
+        .route("/api/runs/{id}/modes.csv", get(modes_csv))
+        .route("/api/runs/{id}/metrics", get(metrics))
+        .route("/api/runs/{id}/metrics.csv", get(metrics_csv))
+        .route("/api/runs/{id}/molecules", get(molecules))
+        .route("/api/runs/{id}/molecules.csv", get(molecules_csv))
+}
 
 /// Which molecules, in which order, which page.
 #[derive(Debug, Deserialize, utoipa::IntoParams)]

@@ -3,18 +3,30 @@
 use axum::extract::State;
 use axum::http::StatusCode;
 use axum::response::Response;
+use axum::routing;
 use axum::Json;
+use axum::Router;
 use serde::Deserialize;
 
 use super::error::{
     whole, ApiError, ApiPath, ApiQuery, ErrorBody, JsonBody, JsonBodyRefusals, NoQuery, RawBody,
 };
 use super::export::{paged, PageQuery, PageResponses, Paged};
-use super::{located, AppState};
+use super::state::{located, AppState};
 use crate::models::Precision;
 use crate::names::{check_label, MAX_NAME_CHARS, MAX_TAG_CHARS};
 use crate::storage::{RunFilter, RunRow, RunStatus};
 use crate::train::{Algo, Generator, RunDir, Sample, TrainConfig, TrainOverrides};
+
+/// This resource's routes: `/api/runs`, `/api/runs/{id}`, `/api/runs/{id}/stop`, `/api/runs/{id}/resume`, `/api/runs/{id}/sample`.
+pub fn router() -> Router<AppState> {
+    Router::new()
+        .route("/api/runs", routing::post(create).get(list))
+        .route("/api/runs/{id}", routing::get(get).delete(delete))
+        .route("/api/runs/{id}/stop", routing::post(stop))
+        .route("/api/runs/{id}/resume", routing::post(resume))
+        .route("/api/runs/{id}/sample", routing::post(sample))
+}
 
 /// Most steps a run may ask for, and most trajectories per batch.
 pub const MAX_STEPS: usize = 100_000;
@@ -254,7 +266,7 @@ pub async fn delete(
     if s.execution.delete_when_stopped(id).await? {
         return Ok(StatusCode::ACCEPTED);
     }
-    super::executor::delete_run(&s.store, id, &run.dir)
+    crate::execution::delete_run(&s.store, id, &run.dir)
         .await
         .map_err(ApiError::internal)?;
     Ok(StatusCode::NO_CONTENT)

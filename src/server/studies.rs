@@ -5,15 +5,25 @@
 use axum::extract::State;
 use axum::http::{header, StatusCode};
 use axum::response::{IntoResponse, Response};
+use axum::routing;
 use axum::Json;
+use axum::Router;
 use serde::{Deserialize, Serialize};
 
 use super::compare::report_of;
 use super::error::{ApiError, ApiPath, ApiQuery, ErrorBody, JsonBody, JsonBodyRefusals, NoQuery};
-use super::{located, AppState};
+use super::state::{located, AppState};
 use crate::storage::{NewRun, RunFilter, RunRow, StudyRow};
 use crate::study::figures::write_report;
 use crate::study::{kind_of, MoleculeStudy, StudyKind};
+
+/// This resource's routes: `/api/studies`, `/api/studies/{id}`, `/api/studies/{id}/report.tar.gz`.
+pub fn router() -> Router<AppState> {
+    Router::new()
+        .route("/api/studies", routing::post(create).get(list))
+        .route("/api/studies/{id}", routing::get(get))
+        .route("/api/studies/{id}/report.tar.gz", routing::get(report))
+}
 
 /// A study to launch: exactly one of `toml` and `study`.
 #[derive(Debug, Deserialize, utoipa::ToSchema)]

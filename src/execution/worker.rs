@@ -13,7 +13,9 @@ use std::time::Duration;
 use tokio::sync::Notify;
 
 use super::executor::{Capacity, Executor, WorkSettings};
-use super::proxy::ProxyWeights;
+use super::recovery::requeue_orphans;
+use super::shutdown::shutdown_signal;
+use super::weights::ProxyWeights;
 use crate::storage::{StorageError, Store};
 
 /// How often a worker looks for work when nothing wakes it (and renews its leases).
@@ -124,7 +126,7 @@ impl Worker {
             }
         }
         // Whoever ticks first puts back what a killed process left running.
-        super::requeue_orphans(&self.store).await?;
+        requeue_orphans(&self.store).await?;
         if self.proxy.path().is_err() {
             return Ok(());
         }
@@ -223,6 +225,6 @@ pub async fn work(config: WorkerConfig) -> anyhow::Result<()> {
         proxy,
     );
     eprintln!("fragflow worker {} is working", worker.owner);
-    worker.run(super::shutdown_signal()).await;
+    worker.run(shutdown_signal()).await;
     Ok(())
 }

@@ -18,8 +18,8 @@ use serde_json::{json, Value};
 use tokio::runtime::Handle;
 use tokio::sync::broadcast;
 
-use super::proxy::ProxyWeights;
 use super::slots::{Slots, Ticket};
+use super::weights::ProxyWeights;
 use crate::models::SehProxy;
 use crate::scoring::{map_parallel, prepare_input, score_prepared, InputBounds, Prepared};
 use crate::storage::{
@@ -351,7 +351,7 @@ impl Executor {
         if let Some(reason) = stop.reason() {
             return Ok(Some(reason));
         }
-        let proxy_path = self.proxy.path().map_err(|e| anyhow::anyhow!(e.detail))?;
+        let proxy_path = self.proxy.path()?;
         self.handle
             .block_on(self.store.set_run_status(run.id, RunStatus::Running, None))?;
         let _ = self.events.send(run.id);
@@ -462,7 +462,7 @@ impl Executor {
         if self.job_cancelled(job.id)? {
             return Ok(());
         }
-        let proxy_path = self.proxy.path().map_err(|e| anyhow::anyhow!(e.detail))?;
+        let proxy_path = self.proxy.path()?;
         self.handle
             .block_on(self.store.set_job_status(job.id, JobStatus::Running, None))?;
         let proxy = SehProxy::load(&proxy_path, self.device)?;
