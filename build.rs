@@ -51,7 +51,7 @@ fn embed_commit() {
     };
     for path in [
         "src",
-        "assets",
+        "web/pages",
         "data",
         "migrations",
         "Cargo.toml",

@@ -5,6 +5,6 @@ mod cli;
 use clap::Parser;
 
 fn main() -> anyhow::Result<()> {
-    fragflow::models::keep_freed_memory();
+    fragflow::runtime::keep_freed_memory();
     cli::Cli::parse().run()
 }

@@ -599,8 +599,8 @@ async fn fifty_runs_load_completely_on_two_connections() {
         let store = fragflow::storage::Store::open_for_bulk_load(&dir.path().join("db.sqlite"))
             .await
             .unwrap();
-        let spec = fragflow::storage::fixture::FixtureSpec::dashboard();
-        fragflow::storage::fixture::store_fixture(&store, &spec, || {})
+        let spec = fragflow::test_support::fixture::FixtureSpec::dashboard();
+        fragflow::test_support::fixture::store_fixture(&store, &spec, || {})
             .await
             .unwrap();
     }

@@ -1,6 +1,6 @@
 //! The paper's mechanism on a real molecule MDP, exactly (issue 21): fragments 1, 15, 58 and 65 of
 //! the library, at most two and three of them, the sEH proxy reward with β = 32. No training: the
-//! optimal policies come from dynamic programming over the enumerated states (src/train/exact.rs).
+//! optimal policies come from dynamic programming over the enumerated states (src/exact.rs).
 //!
 //! * Without decoupling, the soft-optimal PCL policy ends in x with probability
 //!   n(x) e^{ℓ(x)/α} / Z for every terminal tree x, n(x) its number of construction orders — the
@@ -10,8 +10,8 @@
 
 mod common;
 
+use fragflow::exact::{small_mdp, Molecules, StateSpace};
 use fragflow::models::SehProxy;
-use fragflow::train::exact::{small_mdp, Molecules, StateSpace};
 
 const FRAGMENTS: [usize; 4] = [1, 15, 58, 65];
 const BETA: f64 = 32.0;

@@ -1,17 +1,15 @@
 //! Exactness on a small MDP (issue: training, item 6): three fragments (Br, C, C=C; 1, 1 and 2 stems),
 //! at most two nodes, a synthetic reward per terminal tree and β = 1. The exact targets come from
-//! dynamic programming over the enumerated states (src/train/exact.rs); a small graph transformer
+//! dynamic programming over the enumerated states (src/exact.rs); a small graph transformer
 //! trained on-policy with each objective must reach them within total variation 0.05. The learned
 //! distributions are computed exactly from the network's policy, not from samples.
 
 use fragflow::env::{random_trajectory, FragmentMdp, PolicyBatch};
-use fragflow::models::objectives::{
-    path_consistency_loss, trajectory_balance_loss, TrajectoryBatch,
-};
+use fragflow::exact::{small_mdp, total_variation, StateSpace};
 use fragflow::models::{
     ActionCategorical, GraphTransformerConfig, GraphTransformerGfn, LOG_Z_GROUP,
 };
-use fragflow::train::exact::{small_mdp, total_variation, StateSpace};
+use fragflow::objectives::{path_consistency_loss, trajectory_balance_loss, TrajectoryBatch};
 use fragflow::train::sample_trajectories;
 use rand::SeedableRng;
 use tch::nn::{self, OptimizerConfig};

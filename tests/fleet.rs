@@ -104,7 +104,7 @@ async fn a_fleet_finishes_everything_when_workers_die() {
     let Some(proxy) = common::proxy_dir() else {
         return;
     };
-    let Some(db) = fragflow::storage::temp_postgres::fresh_database_for_tests() else {
+    let Some(db) = fragflow::test_support::temp_postgres::fresh_database_for_tests() else {
         return;
     };
     let dir = tempfile::tempdir().unwrap();
@@ -319,7 +319,7 @@ async fn a_study_submitted_to_the_service_reports_like_one_run_here() {
     let Some(proxy) = common::proxy_dir() else {
         return;
     };
-    let Some(db) = fragflow::storage::temp_postgres::fresh_database_for_tests() else {
+    let Some(db) = fragflow::test_support::temp_postgres::fresh_database_for_tests() else {
         return;
     };
     let dir = tempfile::tempdir().unwrap();

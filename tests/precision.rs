@@ -12,8 +12,8 @@
 //! 64-trajectory batch, whose learning the precision study compares (docs/results/precision).
 
 use fragflow::env::{random_trajectory, FragmentMdp, PolicyBatch};
-use fragflow::models::objectives::TrajectoryBatch;
 use fragflow::models::{ActionCategorical, GraphTransformerConfig, GraphTransformerGfn, Precision};
+use fragflow::objectives::TrajectoryBatch;
 use rand::SeedableRng;
 use tch::{nn::VarStore, Device};
 

@@ -44,28 +44,6 @@ pub fn run(target: Target) -> anyhow::Result<()> {
     }
 }
 
-/// Starts `fragflow serve` with `config` on `runtime` and returns its base URL once it listens.
-pub(super) fn serve_in_background(
-    runtime: &tokio::runtime::Runtime,
-    config: fragflow::server::ServeConfig,
-) -> anyhow::Result<String> {
-    use anyhow::Context;
-    let (tx, rx) = std::sync::mpsc::channel();
-    runtime.spawn(async move {
-        if let Err(e) = fragflow::server::serve(config, move |addr| {
-            let _ = tx.send(addr);
-        })
-        .await
-        {
-            eprintln!("server: {e:#}");
-        }
-    });
-    let addr = rx
-        .recv_timeout(Duration::from_secs(60))
-        .context("the server did not start")?;
-    Ok(format!("http://{addr}"))
-}
-
 fn bench_env(budget: Duration) -> anyhow::Result<()> {
     let mdp = FragmentMdp::bengio2021();
     let threads = rayon::current_num_threads();

@@ -259,8 +259,8 @@ impl Products {
 
     /// Seconds per update for these products alone, each with operands and an output of its own
     /// (allocated once), as in an update: the same two operands over and over would stay in the
-    /// core's cache, which an update's seventeen different ones (about 13 MB) do not, and measured
-    /// about 20 % faster than an update can ever run them.
+    /// core's cache, which an update's seventeen different ones (about 13 MB) do not, and would
+    /// run faster than an update ever can (the README gives the difference).
     fn seconds(&self, batch: i64, device: Device) -> f64 {
         let options = (Kind::Float, device);
         let total = self.total();

@@ -15,8 +15,8 @@ use std::time::{Duration, Instant};
 use anyhow::Context;
 use fragflow::models::default_cache_path;
 use fragflow::server::ServeConfig;
-use fragflow::storage::fixture::{store_fixture, FixtureSpec};
 use fragflow::storage::{Database, Store};
+use fragflow::test_support::fixture::{store_fixture, FixtureSpec};
 
 #[derive(Debug, clap::Args)]
 pub struct Args {
@@ -66,7 +66,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     if !db.is_file() {
         let iterations =
             spec.long * spec.long_steps + (spec.runs - spec.long - spec.queued) * spec.short_steps;
-        let bar = super::progress_bar(iterations as u64, "fixture iterations");
+        let bar = super::output::progress_bar(iterations as u64, "fixture iterations");
         let started = Instant::now();
         runtime.block_on(async {
             let store = Store::open_for_bulk_load(&db).await?;
@@ -101,7 +101,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         lease: fragflow::server::DEFAULT_LEASE,
         input: fragflow::scoring::InputBounds::SERVICE,
     };
-    let base = super::bench::serve_in_background(&runtime, config)?;
+    let base = super::background_server::serve_in_background(&runtime, config)?;
     println!(
         "fragflow bench dashboard: {} runs ({} of {} steps × {} molecules, {} running, {} queued), loopback, one connection",
         spec.runs, spec.long, spec.long_steps, spec.batch, spec.running, spec.queued

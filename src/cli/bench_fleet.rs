@@ -9,9 +9,9 @@ use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
 use anyhow::Context;
-use fragflow::storage::fixture::{store_fixture, FixtureSpec};
-use fragflow::storage::temp_postgres::TempPostgres;
 use fragflow::storage::{Database, RunStatus, Store};
+use fragflow::test_support::fixture::{store_fixture, FixtureSpec};
+use fragflow::test_support::temp_postgres::TempPostgres;
 use fragflow::train::TrainConfig;
 
 use super::proxy::ProxyArgs;
@@ -162,7 +162,7 @@ async fn fleet_rate(
         ids.push(run.id);
     }
     let total = (args.runs * args.steps) as u64;
-    let bar = super::progress_bar(total, "iterations");
+    let bar = super::output::progress_bar(total, "iterations");
     let started = Instant::now();
     let mut children: Vec<Child> = (0..workers)
         .map(|_| spawn_worker(url, &data, weights))

@@ -48,7 +48,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         input: fragflow::scoring::InputBounds::SERVICE,
     };
     let runtime = tokio::runtime::Runtime::new()?;
-    let base = super::bench::serve_in_background(&runtime, config)?;
+    let base = super::background_server::serve_in_background(&runtime, config)?;
     let body = serde_json::json!({"algo": "pcl", "decoupled": true, "alpha": 1.0, "steps": 100000, "batch_size": 16, "max_frags": 5});
     let run: serde_json::Value = serde_json::from_str(
         &ureq::post(&format!("{base}/api/runs"))

@@ -7,10 +7,10 @@ use std::path::{Path, PathBuf};
 use anyhow::Context;
 use fragflow::device::to_host;
 use fragflow::env::{FragmentMdp, PolicyBatch, State, Trajectory};
-use fragflow::models::objectives::TrajectoryBatch;
 use fragflow::models::{
     log_reward, ActionCategorical, GraphTransformerConfig, GraphTransformerGfn, Precision,
 };
+use fragflow::objectives::TrajectoryBatch;
 use fragflow::train::{Algo, Iteration, RunDir, TrainConfig, TrainOverrides, Trainer};
 use serde_json::{json, Value};
 use tch::nn::VarStore;
@@ -202,7 +202,7 @@ fn time_training(args: &Args, config: TrainConfig) -> anyhow::Result<Timed> {
         println!("warning: {why}");
     }
     let mut timed: Vec<Iteration> = Vec::new();
-    let bar = super::progress_bar((args.warmup + args.iterations) as u64, "iterations");
+    let bar = super::output::progress_bar((args.warmup + args.iterations) as u64, "iterations");
     for i in 0..args.warmup + args.iterations {
         let it = trainer.iterate()?;
         bar.inc(1);

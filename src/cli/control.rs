@@ -138,7 +138,7 @@ fn train(args: TrainArgs) -> anyhow::Result<()> {
         .with_context(|| format!("opening the run in {}", args.out.display()))?;
     let stop = StopFlag::install()?;
     let total = run.config().steps as u64;
-    let bar = super::progress_bar(total, "steps");
+    let bar = super::output::progress_bar(total, "steps");
     bar.set_position(run.step() as u64);
     let outcome = run.train(
         stop.flag(),

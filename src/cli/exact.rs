@@ -7,7 +7,7 @@ use std::fmt::Write as _;
 use std::path::PathBuf;
 
 use anyhow::Context;
-use fragflow::train::exact::{small_mdp, Molecules, PolicyProfile, StateSpace};
+use fragflow::exact::{small_mdp, Molecules, PolicyProfile, StateSpace};
 use fragflow::train::TrainConfig;
 
 use super::proxy::ProxyArgs;

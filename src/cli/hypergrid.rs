@@ -63,7 +63,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         bail!("the dense solver holds 4^n states; use --solver reduced for n > 10");
     }
     let start = std::time::Instant::now();
-    let bar = super::progress_bar(2 * (hi - lo + 1) as u64, "solves");
+    let bar = super::output::progress_bar(2 * (hi - lo + 1) as u64, "solves");
     let mut rows: Vec<Row> = Vec::new();
     for n in lo..=hi {
         for (method, t) in [

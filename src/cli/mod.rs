@@ -1,6 +1,7 @@
 //! Subcommands of the `fragflow` binary; each file holds one, and each is a thin layer over the library.
 
 mod assemble;
+mod background_server;
 mod bench;
 mod bench_control;
 mod bench_dashboard;
@@ -15,10 +16,12 @@ mod fragments;
 mod hypergrid;
 mod import;
 mod input_bounds;
+mod lease;
 mod lines;
 mod lock;
 mod metrics;
 mod modes;
+mod output;
 mod proxy;
 mod proxy_install;
 mod random;
@@ -119,37 +122,4 @@ impl Cli {
             Command::Proxy(command) => proxy_install::run(command),
         }
     }
-}
-
-/// A progress bar on stderr (hidden when stderr is not a terminal).
-fn progress_bar(len: u64, what: &str) -> indicatif::ProgressBar {
-    let bar = indicatif::ProgressBar::new(len);
-    bar.set_style(
-        indicatif::ProgressStyle::with_template(&format!(
-            "{{elapsed_precise}} [{{bar:40}}] {{pos}}/{{len}} {what} ({{per_sec}}, eta {{eta}}) {{msg}}"
-        ))
-        .expect("the progress template is valid")
-        .progress_chars("=> "),
-    );
-    bar
-}
-
-/// Logs to stderr, `fragflow=info` unless RUST_LOG says otherwise (the service and workers).
-fn init_logging() {
-    tracing_subscriber::fmt()
-        .with_env_filter(
-            tracing_subscriber::EnvFilter::try_from_default_env()
-                .unwrap_or_else(|_| "fragflow=info".into()),
-        )
-        .with_writer(std::io::stderr)
-        .init();
-}
-
-/// `--lease-seconds`, checked: a claim shorter than a second would be lost to a slow write.
-fn lease_duration(seconds: f64) -> anyhow::Result<std::time::Duration> {
-    anyhow::ensure!(
-        seconds.is_finite() && (1.0..=86_400.0).contains(&seconds),
-        "--lease-seconds must be between 1 and 86400, got {seconds}"
-    );
-    Ok(std::time::Duration::from_secs_f64(seconds))
 }

@@ -32,7 +32,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         .context("invalid --max-frags")?;
     let stdout = std::io::stdout();
     let mut out = BufWriter::new(stdout.lock());
-    let bar = super::progress_bar(args.n as u64, "molecules");
+    let bar = super::output::progress_bar(args.n as u64, "molecules");
     for start in (0..args.n).step_by(CHUNK) {
         let lines: Vec<String> = (start..(start + CHUNK).min(args.n))
             .into_par_iter()

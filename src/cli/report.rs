@@ -5,8 +5,9 @@ use std::path::{Path, PathBuf};
 use anyhow::Context;
 use fragflow::study::control_report::ControlReport;
 use fragflow::study::figures::write_report;
-use fragflow::study::{Report, RunSummary, StudyKind, StudyRecord};
+use fragflow::study::{Report, StudyKind, StudyRecord};
 use fragflow::train::RunDir;
+use fragflow::train::RunSummary;
 
 #[derive(Debug, clap::Args)]
 pub struct Args {

@@ -52,7 +52,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let proxy = args.proxy.load()?;
     let (mut reader, size) = super::lines::open_input(args.input.as_deref())?;
     let bar = match size {
-        Some(bytes) => super::progress_bar(bytes, "bytes"),
+        Some(bytes) => super::output::progress_bar(bytes, "bytes"),
         None => indicatif::ProgressBar::new_spinner(),
     };
     let mut out = Output::new(args.format, args.names)?;

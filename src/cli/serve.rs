@@ -96,7 +96,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         args.max_concurrent_runs >= 1 && args.max_concurrent_jobs >= 1,
         "--max-concurrent-runs and --max-concurrent-jobs must be at least 1"
     );
-    super::init_logging();
+    super::output::init_logging();
     tch::set_num_threads(args.proxy.threads.max(1) as i32);
     let device = args.proxy.device()?;
     // Without weights the service still starts: it says what is missing and takes an upload.
@@ -116,7 +116,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         checkpoint_every: args.checkpoint_every,
         max_body_bytes: args.max_body_bytes,
         execute: !args.no_execute,
-        lease: super::lease_duration(args.lease_seconds)?,
+        lease: super::lease::lease_duration(args.lease_seconds)?,
         input: args.input.bounds()?,
     };
     let runtime = tokio::runtime::Runtime::new().context("starting the async runtime")?;

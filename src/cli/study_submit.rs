@@ -94,7 +94,7 @@ pub fn submit(url: &str, token: Option<String>, toml: &str, out: &Path) -> anyho
          (Ctrl-C stops following, not the study)",
         runs(&created).len()
     );
-    let bar = super::progress_bar(total, "steps");
+    let bar = super::output::progress_bar(total, "steps");
     let view = loop {
         let view = service.json("GET", &format!("/api/studies/{id}"), None)?;
         let runs = runs(&view);

@@ -108,7 +108,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         args.checkpoint_every,
         &mut sink,
     )?;
-    let bar = super::progress_bar(steps as u64, "steps");
+    let bar = super::output::progress_bar(steps as u64, "steps");
     bar.set_position(driver.step() as u64);
     // Without a terminal (a log file, a pipe, a batch job) the bar is hidden: a line every 1 % of
     // the run says how it goes instead.

@@ -40,7 +40,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         args.slots >= 1 && args.job_slots >= 1,
         "--slots and --job-slots must be at least 1"
     );
-    super::init_logging();
+    super::output::init_logging();
     tch::set_num_threads(args.proxy.threads.max(1) as i32);
     let config = WorkerConfig {
         db: args.db,
@@ -55,7 +55,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             checkpoint_every: args.checkpoint_every,
             input: args.input.bounds()?,
         },
-        lease: super::lease_duration(args.lease_seconds)?,
+        lease: super::lease::lease_duration(args.lease_seconds)?,
     };
     let runtime = tokio::runtime::Runtime::new()?;
     runtime.block_on(work(config))

@@ -2,11 +2,11 @@
 //! losses, samples and Adam steps as `sac`'s autograd update, computed as BLAS products into
 //! buffers allocated once plus Rust loops for everything elementwise.
 //!
-//! Why: at batch 256 the update's arithmetic is seventeen 256 × 256 by 256 × 256 products, about
-//! 4.5 ms on one core, but the autograd update took twice that again: a few hundred libtorch
+//! Why: at batch 256 the update's arithmetic is seventeen 256 × 256 by 256 × 256 products, but the
+//! autograd update took about twice their time again: a few hundred libtorch
 //! operations, each with its own allocation, dispatch and pass over memory. Here every large
-//! product is one `mm_out` into its buffer and the rest fuses into a few passes, so that a whole
-//! environment step costs about 1.3 times its products (`fragflow bench control`).
+//! product is one `mm_out` into its buffer and the rest fuses into a few passes, (`fragflow bench control`
+//! measures both against the products alone; the README has the figures).
 //!
 //! Each MLP (spec §2) is h0 = relu(x W0ᵀ + b0), h1 = relu(h0 W1ᵀ + b1), o = h1 W2ᵀ + b2, and its
 //! backward pass from g = ∂L/∂o is
@@ -30,9 +30,9 @@ use multiversion::multiversion;
 
 use tch::{nn, Device, Kind, Tensor};
 
+use super::hyperparameters::GAMMA;
 use super::networks::{Actor, Critics, Mlp, HIDDEN, MAX_LOG_STD, MIN_LOG_STD};
 use super::replay::Batch;
-use super::sac::GAMMA;
 use crate::device::is_host;
 
 /// The values of a contiguous float32 tensor in host memory.

@@ -9,6 +9,7 @@
 
 pub mod config;
 pub mod fused;
+pub mod hyperparameters;
 pub mod networks;
 pub mod replay;
 pub mod run;

@@ -25,13 +25,9 @@ use super::networks::{normal_noise, Actor, Critics};
 use super::replay::Batch;
 use super::temperature::{LogTemperature, Temperature};
 use crate::device::{is_host, to_host};
-use crate::train::adam::{Adam, GroupConfig};
+use crate::optim::adam::{Adam, GroupConfig};
 
-pub const GAMMA: f64 = 0.99;
-/// The target critics' EMA factor.
-pub const EMA: f64 = 0.995;
-const CRITIC_LR: f64 = 1e-3;
-const ACTOR_LR: f64 = 3e-4;
+use super::hyperparameters::{ACTOR_LR, CRITIC_LR, EMA, GAMMA};
 
 /// The temperature as training holds it: fixed, or learned towards a target entropy.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]

@@ -11,9 +11,9 @@ mod fragments;
 mod masks;
 mod mdp;
 mod molecule;
-mod random;
 mod record;
 mod state;
+mod trajectory;
 
 pub use action::{Action, ActionIndex, ActionType, Side};
 pub use backward::num_parents;
@@ -25,9 +25,9 @@ pub use fragments::{
 pub use masks::{decoupled_temperature, temperature_divisor, temperature_factor_f32, Masks};
 pub use mdp::FragmentMdp;
 pub use molecule::MoleculeBuilder;
-pub use random::{random_trajectory, Trajectory};
 pub use record::{ActionRecord, EdgeRecord, TreeRecord};
 pub use state::{Edge, State};
+pub use trajectory::{random_trajectory, Trajectory};
 
 /// Number of fragments in the library (the AddNode columns).
 pub const NUM_FRAGMENTS: usize = 72;

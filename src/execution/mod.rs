@@ -4,16 +4,16 @@
 //! service's handlers call these, and these report through the database and a broadcast of run ids.
 
 mod executor;
+mod orphans;
 mod place;
-mod recovery;
 mod shutdown;
 mod slots;
 mod weights;
 mod worker;
 
 pub use executor::{delete_run, Capacity, Executor, LeaseHolder, WorkSettings};
+pub use orphans::requeue_orphans;
 pub use place::Execution;
-pub use recovery::{continue_unfinished, requeue_orphans};
 pub use shutdown::shutdown_signal;
 pub use weights::{ProxyStatus, ProxyWeights, WeightsMissing, FIX};
 pub use worker::{lease_owner, work, Worker, WorkerConfig};

@@ -4,7 +4,8 @@
 
 use std::sync::Arc;
 
-use super::executor::Executor;
+use super::executor::{delete_run, Executor};
+use super::weights::ProxyWeights;
 use super::worker::Worker;
 use crate::storage::{JobSpec, RunRow, RunStatus, StorageError, Store};
 
@@ -128,5 +129,48 @@ impl Execution {
                 .iter()
                 .any(|j| matches!(j.input, JobSpec::Evaluate { run: r, .. } if r == run))),
         }
+    }
+}
+
+impl Execution {
+    /// Continues what is unfinished: deletes the runs whose deletion a previous process left undone
+    /// (and that no worker holds); on its own (SQLite) database, relaunches queued, running (a crash)
+    /// and interrupted runs and queued and running jobs (workers claim those on PostgreSQL). Without
+    /// proxy weights nothing can run; they wait, and this runs again when weights are installed.
+    pub async fn continue_unfinished(
+        &self,
+        store: &Store,
+        proxy: &ProxyWeights,
+    ) -> anyhow::Result<()> {
+        for (id, dir) in store.runs_to_delete().await? {
+            if !self.holds(id).await? {
+                tracing::info!("deleting run {id}, as asked before the last stop");
+                delete_run(store, id, &dir).await?;
+            }
+        }
+        let Execution::Local(executor) = self else {
+            return Ok(());
+        };
+        if proxy.path().is_err() {
+            tracing::warn!("no sEH proxy weights: unfinished runs and jobs wait for them");
+            return Ok(());
+        }
+        for run in store.runs().await? {
+            let unfinished = matches!(
+                run.status,
+                RunStatus::Queued | RunStatus::Running | RunStatus::Interrupted
+            );
+            if unfinished && !executor.is_active(run.id) {
+                tracing::info!("continuing run {} from step {}", run.id, run.step);
+                executor.launch(run);
+            }
+        }
+        for job in store.unfinished_jobs().await? {
+            if !executor.is_job_active(job.id) {
+                tracing::info!("continuing job {} ({}/{})", job.id, job.done, job.total);
+                executor.launch_job(job);
+            }
+        }
+        Ok(())
     }
 }

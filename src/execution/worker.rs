@@ -13,7 +13,7 @@ use std::time::Duration;
 use tokio::sync::Notify;
 
 use super::executor::{Capacity, Executor, WorkSettings};
-use super::recovery::requeue_orphans;
+use super::orphans::requeue_orphans;
 use super::shutdown::shutdown_signal;
 use super::weights::ProxyWeights;
 use crate::storage::{StorageError, Store};

@@ -65,7 +65,9 @@ impl GraphTransformerGfn {
 mod tests {
     use super::*;
     use crate::env::{random_trajectory, FragmentMdp};
-    use crate::models::gradient_check::{assert_same_gradients, random_functional, take_gradients};
+    use crate::test_support::gradient_check::{
+        assert_same_gradients, random_functional, take_gradients,
+    };
     use rand::SeedableRng;
     use tch::{nn, Device};
 

@@ -587,7 +587,9 @@ impl Graph {
 mod tests {
     use super::*;
     use crate::env::{random_trajectory, FragmentMdp, State};
-    use crate::models::gradient_check::{assert_same_gradients, random_functional, take_gradients};
+    use crate::test_support::gradient_check::{
+        assert_same_gradients, random_functional, take_gradients,
+    };
     use rand::SeedableRng;
 
     fn count(vs: &nn::VarStore, prefix: &str) -> i64 {

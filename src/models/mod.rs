@@ -3,21 +3,14 @@
 //! its output into a log-reward (`reward`).
 
 mod action_categorical;
-mod allocator;
-mod denormals;
 mod distinct_states;
-#[cfg(test)]
-mod gradient_check;
 mod graph_transformer;
-pub mod objectives;
 mod precision;
 mod proxy;
 mod reward;
 pub(crate) mod scatter;
 
 pub use action_categorical::{ActionCategorical, MASKED_LOGIT};
-pub use allocator::keep_freed_memory;
-pub use denormals::flush_denormals;
 pub use graph_transformer::{
     GraphTransformerConfig, GraphTransformerGfn, PolicyOutput, LOG_Z_GROUP, NUM_EMB, NUM_HEADS,
     NUM_LAYERS,

@@ -6,8 +6,8 @@
 //! oneDNN). Everything else — graph LayerNorm, the residual stream, attention's softmax, the heads
 //! that make the logits, log-probabilities and losses — stays float32.
 //!
-//! oneDNN compiles a kernel for every new matrix shape (about 2 ms each, as long as the product
-//! itself at these sizes), and a batch's row count changes with every batch. So the rows of a bf16
+//! oneDNN compiles a kernel for every new matrix shape (as long as the product itself takes, at
+//! these sizes), and a batch's row count changes with every batch. So the rows of a bf16
 //! product are padded with zeros to a [`bucket`]: a fixed ladder of row counts, 2^(k/4) apart, so
 //! that each layer meets a few dozen shapes over a run and compiles each once. The zero rows add
 //! nothing to the weights' gradient, and their outputs are dropped before anything reads them.
@@ -52,9 +52,8 @@ impl fmt::Display for Precision {
 impl Precision {
     /// Why this precision would be slower than float32 on `device`, where it would: bf16 on a CPU
     /// without bfloat16 instructions (AVX-512 BF16 on x86, which every CPU with AMX also has; BF16
-    /// on Arm). There oneDNN has no bfloat16 kernel that pays, and emulates the products. Measured
-    /// on an Ice Lake Xeon (AVX-512, no BF16), `bench train --algo tb`: 3.57 s an iteration in bf16
-    /// against 1.46 s in fp32.
+    /// on Arm). There oneDNN has no bfloat16 kernel that pays, and emulates the products (the
+    /// README's Precision section has the slowdown measured).
     pub fn slowdown(self, device: Device) -> Option<String> {
         let native = match device {
             Device::Cuda(_) => true,

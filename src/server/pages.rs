@@ -43,11 +43,11 @@ fn page(html: &'static str) -> Response {
 }
 
 pub async fn dashboard() -> Response {
-    page(include_str!("../../assets/dashboard.html"))
+    page(include_str!("../../web/pages/dashboard.html"))
 }
 
 pub async fn docs() -> Response {
-    page(include_str!("../../assets/docs.html"))
+    page(include_str!("../../web/pages/docs.html"))
 }
 
 /// The pages' scripts and styles.
@@ -60,7 +60,7 @@ pub async fn asset(Path(file): Path<String>) -> Result<Response, ApiError> {
             concat!(
                 include_str!("../../web/node_modules/uplot/dist/uPlot.iife.min.js"),
                 "\n",
-                include_str!("../../assets/dashboard.js")
+                include_str!("../../web/pages/dashboard.js")
             ),
         ),
         "dashboard.css" => (
@@ -68,13 +68,13 @@ pub async fn asset(Path(file): Path<String>) -> Result<Response, ApiError> {
             concat!(
                 include_str!("../../web/node_modules/uplot/dist/uPlot.min.css"),
                 "\n",
-                include_str!("../../assets/dashboard.css")
+                include_str!("../../web/pages/dashboard.css")
             ),
         ),
-        "icon.svg" => ("image/svg+xml", include_str!("../../assets/icon.svg")),
+        "icon.svg" => ("image/svg+xml", include_str!("../../web/pages/icon.svg")),
         "docs.js" => (
             "text/javascript; charset=utf-8",
-            include_str!("../../assets/docs.js"),
+            include_str!("../../web/pages/docs.js"),
         ),
         _ => return Err(ApiError::not_found(format!("no asset {file:?}"))),
     };

@@ -10,7 +10,7 @@ use axum::{Json, Router};
 use super::config::MAX_UPLOAD_BYTES;
 use super::error::{ApiError, ErrorBody, RawBody};
 use super::state::AppState;
-use crate::execution::{continue_unfinished, ProxyStatus};
+use crate::execution::ProxyStatus;
 use crate::models::ProxyError;
 
 /// This resource's routes: `/api/proxy`.
@@ -65,7 +65,8 @@ pub async fn upload(
     match installed {
         Ok(path) => {
             tracing::info!("installed the sEH proxy weights as {}", path.display());
-            continue_unfinished(&s.store, &s.execution, &s.proxy)
+            s.execution
+                .continue_unfinished(&s.store, &s.proxy)
                 .await
                 .map_err(ApiError::internal)?;
             Ok(Json(s.proxy.status()))

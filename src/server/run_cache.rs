@@ -8,7 +8,7 @@ use std::sync::{Arc, Mutex};
 
 use crate::storage::{RunRow, RunStatus, Store};
 use crate::study::report::MetricsRow;
-use crate::study::RunSummary;
+use crate::train::RunSummary;
 
 use super::ApiError;
 

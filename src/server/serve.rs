@@ -11,8 +11,8 @@ use super::config::{ServeConfig, MAX_CONCURRENT_SAMPLES};
 use super::router::router;
 use super::state::AppState;
 use crate::execution::{
-    continue_unfinished, lease_owner, requeue_orphans, shutdown_signal, Capacity, Execution,
-    Executor, LeaseHolder, ProxyStatus, ProxyWeights, WorkSettings, Worker,
+    lease_owner, requeue_orphans, shutdown_signal, Capacity, Execution, Executor, LeaseHolder,
+    ProxyStatus, ProxyWeights, WorkSettings, Worker,
 };
 use crate::storage::{Dialect, Store};
 
@@ -100,7 +100,9 @@ pub async fn serve(config: ServeConfig, ready: impl FnOnce(SocketAddr)) -> anyho
         // (for a slot, or for the weights) instead of claiming to run.
         requeue_orphans(&state.store).await?;
     }
-    continue_unfinished(&state.store, &state.execution, &state.proxy)
+    state
+        .execution
+        .continue_unfinished(&state.store, &state.proxy)
         .await
         .context("continuing unfinished work")?;
     let worker = match &execution {

@@ -6,9 +6,10 @@ use serde_json::Value;
 use sqlx::any::AnyRow;
 use sqlx::{FromRow, Row};
 
-use super::{json_column, Result, RunStatus, Store};
-use crate::study::{RunSummary, SampledMolecule};
+use super::status::RunStatus;
+use super::{json_column, Result, Store};
 use crate::train::NewMode;
+use crate::train::{RunSummary, SampledMolecule};
 
 /// One event of a run's stream.
 #[derive(Debug, Clone, Serialize)]

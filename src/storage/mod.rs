@@ -21,14 +21,13 @@ mod events;
 mod jobs;
 mod leases;
 mod runs;
-
-pub mod fixture;
-pub mod temp_postgres;
+mod status;
 
 pub use events::{EventRow, IterationRecord, ModeRow, MoleculeFilter, MoleculeOrder, MoleculeRow};
 pub use jobs::{JobRow, JobSpec, JobStatus};
 pub use leases::HeldRun;
-pub use runs::{NewRun, RunFilter, RunRow, RunStatus, StudyRow};
+pub use runs::{NewRun, RunFilter, RunRow, StudyRow};
+pub use status::RunStatus;
 
 #[derive(Debug, thiserror::Error)]
 pub enum StorageError {
@@ -359,7 +358,7 @@ mod tests {
     /// A fresh SQLite store in `dir`, and a fresh PostgreSQL one when a server can start.
     pub(super) async fn test_stores(dir: &Path) -> Vec<Store> {
         let mut stores = vec![Store::open(&dir.join("db.sqlite")).await.unwrap()];
-        if let Some(url) = temp_postgres::fresh_database_for_tests() {
+        if let Some(url) = crate::test_support::temp_postgres::fresh_database_for_tests() {
             stores.push(Store::connect(&Database::Postgres(url)).await.unwrap());
         }
         stores
@@ -622,7 +621,7 @@ mod tests {
         assert_eq!(store.runs_page(&of_study, 10, 0).await.unwrap().total, 3);
         assert_eq!(store.count_runs(&of_study).await.unwrap(), 3);
         assert_eq!(store.studies().await.unwrap().len(), 1);
-        let summary = crate::study::RunSummary::from_molecules(&[]);
+        let summary = crate::train::RunSummary::from_molecules(&[]);
         store.put_summary(runs[0].id, &summary).await.unwrap();
         assert!(store.summary(runs[0].id).await.unwrap().is_some());
         assert!(store.delete_run(runs[0].id).await.unwrap());

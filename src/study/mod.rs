@@ -16,11 +16,9 @@ pub mod plan;
 pub mod plots;
 pub mod record;
 pub mod report;
-pub mod summary;
 
 pub use plan::{
     kind_of, ControlStudy, MoleculeStudy, PlanError, PlannedRun, RunConfig, Study, StudyKind,
 };
 pub use record::{Invocation, RunStatus, StudyRecord, StudyRun};
 pub use report::{Report, StudyError};
-pub use summary::{RunSummary, SampledMolecule};

@@ -11,7 +11,8 @@ use std::path::{Path, PathBuf};
 
 use serde::{Deserialize, Serialize};
 
-use super::{RunStatus, RunSummary, StudyRecord, StudyRun};
+use super::{RunStatus, StudyRecord, StudyRun};
+use crate::train::RunSummary;
 use crate::train::{Mechanism, RunDir, RunDirError, TrainConfig};
 
 /// Why a study directory cannot be reported.

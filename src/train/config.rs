@@ -4,8 +4,8 @@
 
 use serde::{Deserialize, Serialize};
 
-use crate::models::objectives::{Objective, SqlConfig};
 use crate::models::{GraphTransformerConfig, Precision};
+use crate::objectives::{Objective, SqlConfig};
 
 /// Which objective trains the network.
 #[derive(

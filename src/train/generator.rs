@@ -52,7 +52,7 @@ impl Generator {
     /// `n` molecules sampled in batches of the run's batch size with libtorch's generator seeded by
     /// `seed`, scored with `proxy` (reward 0 and empty SMILES for a tree that is not a molecule).
     pub fn generate(&self, n: usize, seed: i64, proxy: &SehProxy) -> Vec<Sample> {
-        crate::models::flush_denormals();
+        crate::runtime::flush_denormals();
         let decoupled = self.config.decoupled && self.config.algo != Algo::Tb;
         // All batches are drawn first, in one turn at libtorch's generator; scoring needs none.
         let batches: Vec<Vec<Trajectory>> = super::rng::with_seed(seed, || {

@@ -2,11 +2,11 @@
 //! EMA sampling model, score them with the sEH proxy, take one Adam step of TB, PCL or SQL on the
 //! online model, and update the sampling model.
 
-pub mod adam;
 mod config;
 mod driver;
-pub mod exact;
+mod error;
 mod generator;
+mod iteration;
 mod mechanism;
 mod modes;
 mod pipeline;
@@ -14,15 +14,17 @@ pub mod rng;
 mod run_dir;
 mod sampler;
 mod score;
+mod summary;
 mod trainer;
 
 pub use config::{default_alpha, Algo, ConfigError, TrainConfig, TrainOverrides, ALPHA_RANGE};
 pub use driver::{Driver, DriverError, Outcome, Sink};
+pub use error::TrainError;
 pub use generator::Generator;
+pub use iteration::{Iteration, IterationMetrics, Sample, EXTRA_MODE_THRESHOLDS};
 pub use mechanism::{Mechanism, LN_ACTION_BINS};
 pub use modes::{diverse_modes, Mode, ModeTracker, ModesReport, NewMode};
 pub use run_dir::{RunDir, RunDirError};
 pub use sampler::{sample_batch, sample_trajectories, SampledBatch, StepPolicy};
-pub use trainer::{
-    Iteration, IterationMetrics, Sample, TrainError, Trainer, EXTRA_MODE_THRESHOLDS,
-};
+pub use summary::{RunSummary, SampledMolecule};
+pub use trainer::Trainer;

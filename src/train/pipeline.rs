@@ -15,7 +15,8 @@ use std::time::Instant;
 use tch::nn::VarStore;
 use tch::{Device, Tensor};
 
-use super::{sample_batch, SampledBatch, TrainError};
+use super::error::TrainError;
+use super::sampler::{sample_batch, SampledBatch};
 use crate::env::FragmentMdp;
 use crate::models::{GraphTransformerConfig, GraphTransformerGfn};
 
@@ -42,7 +43,7 @@ impl BackgroundSampler {
         let (requests, inbox) = channel::<Request>();
         let (outbox, results) = channel::<Batch>();
         let thread = std::thread::spawn(move || {
-            crate::models::flush_denormals();
+            crate::runtime::flush_denormals();
             let vars = VarStore::new(device);
             let net = GraphTransformerGfn::with_config(&vars.root(), network);
             // Shallow handles on the network's own storage.

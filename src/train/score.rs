@@ -7,7 +7,7 @@ use crate::env::{FragmentMdp, MoleculeBuilder, Trajectory, TreeRecord};
 use crate::models::{ProxyGraph, SehProxy};
 use crate::scoring::{score_prepared, Prepared};
 
-use super::Sample;
+use super::iteration::Sample;
 
 /// Scores each trajectory's terminal tree: canonical SMILES, raw proxy value and flat reward
 /// (empty SMILES, NaN and reward 0 for a tree that is not a valid molecule), with the molecule's

@@ -83,7 +83,7 @@ pub fn database(dir: &Path) -> std::ffi::OsString {
     if let Some((_, url)) = databases.iter().find(|(d, _)| d == dir) {
         return url.into();
     }
-    let url = fragflow::storage::temp_postgres::fresh_database_for_tests()
+    let url = fragflow::test_support::temp_postgres::fresh_database_for_tests()
         .expect("FRAGFLOW_TEST_DB=postgres, but PostgreSQL could not start");
     databases.push((dir.to_owned(), url.clone()));
     url.into()

@@ -7,11 +7,11 @@ mod numpy_pickle;
 mod weights;
 
 pub use features::{ProxyGraph, ATOM_FEATURES, BOND_CLASSES, NO_BOND};
-pub use network::{SehProxy, PARAMETERS};
+pub use network::SehProxy;
 pub use numpy_pickle::{read_array_list, NpArray};
 pub use weights::{
     default_cache_path, install_weights, locate_weights, read_weights, ProxySource,
-    CONVERSION_SHA256, ORIGINAL_SHA256, ORIGINAL_URL,
+    CONVERSION_SHA256, ORIGINAL_SHA256, ORIGINAL_URL, PARAMETERS,
 };
 
 use std::path::PathBuf;

@@ -26,34 +26,13 @@
 use tch::{Device, Kind, Tensor};
 
 use super::features::{ProxyGraph, ATOM_FEATURES, BOND_CLASSES};
+use super::weights::{read_weights, PARAMETERS};
 use super::ProxyError;
 use crate::device::to_host;
 
 const DIM: i64 = 64;
 const STEPS: usize = 12;
 const SET2SET_STEPS: usize = 3;
-
-/// The names and shapes of the 18 tensors the proxy uses (PyTorch names of the reference's MPNNet).
-pub const PARAMETERS: [(&str, &[i64]); 18] = [
-    ("lin0.weight", &[64, 71]),
-    ("lin0.bias", &[64]),
-    ("conv.lin.weight", &[64, 64]),
-    ("conv.bias", &[64]),
-    ("conv.nn.0.weight", &[128, 4]),
-    ("conv.nn.0.bias", &[128]),
-    ("conv.nn.2.weight", &[4096, 128]),
-    ("conv.nn.2.bias", &[4096]),
-    ("gru.weight_ih_l0", &[192, 64]),
-    ("gru.weight_hh_l0", &[192, 64]),
-    ("gru.bias_ih_l0", &[192]),
-    ("gru.bias_hh_l0", &[192]),
-    ("set2set.lstm.weight_ih_l0", &[256, 128]),
-    ("set2set.lstm.weight_hh_l0", &[256, 64]),
-    ("set2set.lstm.bias_ih_l0", &[256]),
-    ("set2set.lstm.bias_hh_l0", &[256]),
-    ("lin3.weight", &[1, 128]),
-    ("lin3.bias", &[1]),
-];
 
 /// The loaded proxy, ready to score batches of molecules.
 #[derive(Debug)]
@@ -122,7 +101,7 @@ impl SehProxy {
 
     /// Loads the weights file (safetensors or the original pickle) onto `device`.
     pub fn load(path: &std::path::Path, device: Device) -> Result<Self, ProxyError> {
-        Self::from_tensors(super::read_weights(path)?, device)
+        Self::from_tensors(read_weights(path)?, device)
     }
 
     pub fn device(&self) -> Device {

@@ -10,7 +10,29 @@ use std::path::{Path, PathBuf};
 use sha2::{Digest, Sha256};
 use tch::Tensor;
 
-use super::{read_array_list, ProxyError, PARAMETERS};
+use super::{read_array_list, ProxyError};
+
+/// The names and shapes of the 18 tensors the proxy uses (PyTorch names of the reference's MPNNet).
+pub const PARAMETERS: [(&str, &[i64]); 18] = [
+    ("lin0.weight", &[64, 71]),
+    ("lin0.bias", &[64]),
+    ("conv.lin.weight", &[64, 64]),
+    ("conv.bias", &[64]),
+    ("conv.nn.0.weight", &[128, 4]),
+    ("conv.nn.0.bias", &[128]),
+    ("conv.nn.2.weight", &[4096, 128]),
+    ("conv.nn.2.bias", &[4096]),
+    ("gru.weight_ih_l0", &[192, 64]),
+    ("gru.weight_hh_l0", &[192, 64]),
+    ("gru.bias_ih_l0", &[192]),
+    ("gru.bias_hh_l0", &[192]),
+    ("set2set.lstm.weight_ih_l0", &[256, 128]),
+    ("set2set.lstm.weight_hh_l0", &[256, 64]),
+    ("set2set.lstm.bias_ih_l0", &[256]),
+    ("set2set.lstm.bias_hh_l0", &[256]),
+    ("lin3.weight", &[1, 128]),
+    ("lin3.bias", &[1]),
+];
 
 /// Where the authors of Bengio et al. 2021 publish the trained proxy (GFNOrg/gflownet).
 pub const ORIGINAL_URL: &str =

@@ -2,8 +2,7 @@
 //!
 //! Why: once training drives logits far apart (PCL at small α has losses of 10⁴–10⁵), the softmax
 //! and its backward pass produce subnormal floats (|x| < 1.2e-38), which x86 CPUs process in
-//! microcode, dozens of times slower. Measured on a PCL α = 0.03 checkpoint: learning 6.3 s per
-//! iteration, 2.4 s with flushing, the same loss. Values that small are 0 for every purpose here.
+//! microcode, dozens of times slower (README, Measured). Values that small are 0 for every purpose here.
 //! The setting is per thread (the MXCSR register), so each thread that runs the network sets it.
 
 /// Sets flush-to-zero and denormals-are-zero for SSE / AVX arithmetic on this thread. A no-op on

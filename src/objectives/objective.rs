@@ -1,18 +1,12 @@
-//! Training objectives on batches of complete trajectories (objectives.md §1-4): trajectory balance
-//! for the GFlowNet, path consistency (trajectory soft-Q) for SQL and decoupled SQL, and the
-//! reference's one-step SQL with an n-step soft backup.
-
-mod one_step_sql;
-mod pcl;
-mod trajectory_balance;
-
-pub use one_step_sql::{one_step_sql_loss, SqlConfig};
-pub use pcl::path_consistency_loss;
-pub use trajectory_balance::{trajectory_balance_loss, TB_LOG_REWARD_CLAMP};
+//! The one contract every training objective keeps: its loss on a chunk of a batch, and the chunk's
+//! weight in the batch's loss.
 
 use tch::Tensor;
 
-use crate::env::{num_parents, Action, State, Trajectory};
+use super::batch::TrajectoryBatch;
+use super::one_step_sql::{one_step_sql_loss, SqlConfig};
+use super::pcl::path_consistency_loss;
+use super::trajectory_balance::trajectory_balance_loss;
 use crate::models::ActionCategorical;
 
 /// A training objective: its loss on a chunk of a batch, and the chunk's weight in the batch's loss,
@@ -60,86 +54,12 @@ impl Objective {
     }
 }
 
-/// Complete trajectories concatenated in order: every (state, action) pair, with what the losses need.
-#[derive(Debug, Clone)]
-pub struct TrajectoryBatch {
-    pub states: Vec<State>,
-    pub actions: Vec<Action>,
-    /// Number of (state, action) pairs of each trajectory.
-    pub traj_lens: Vec<usize>,
-    /// ln P_B of each step: −ln max(1, n_back(s_{t+1})), 0 for the Stop step.
-    pub log_pb: Vec<f32>,
-    /// ℓ_k = β ln r_k per trajectory (−75 for invalid ones).
-    pub log_rewards: Vec<f32>,
-}
-
-impl TrajectoryBatch {
-    /// Concatenates trajectories (each ending with Stop) with their log-rewards.
-    pub fn new(trajectories: &[Trajectory], log_rewards: Vec<f32>) -> Self {
-        let mut states = Vec::new();
-        let mut actions = Vec::new();
-        let mut log_pb = Vec::new();
-        for t in trajectories {
-            for (i, (s, &a)) in t.states.iter().zip(&t.actions).enumerate() {
-                states.push(s.clone());
-                actions.push(a);
-                log_pb.push(match t.states.get(i + 1) {
-                    Some(next) if a != Action::Stop => -(num_parents(next).max(1) as f32).ln(),
-                    _ => 0.0,
-                });
-            }
-        }
-        TrajectoryBatch {
-            states,
-            actions,
-            traj_lens: trajectories.iter().map(|t| t.actions.len()).collect(),
-            log_pb,
-            log_rewards,
-        }
-    }
-
-    pub fn num_trajectories(&self) -> usize {
-        self.traj_lens.len()
-    }
-
-    /// Index of the first state of each trajectory (its s0) in `states`.
-    pub fn first_states(&self) -> Vec<i64> {
-        let mut at = 0;
-        self.traj_lens
-            .iter()
-            .map(|&len| {
-                let first = at as i64;
-                at += len;
-                first
-            })
-            .collect()
-    }
-
-    /// Trajectory of each step, for per-trajectory sums.
-    pub(crate) fn step_trajectory(&self) -> Vec<i64> {
-        self.traj_lens
-            .iter()
-            .enumerate()
-            .flat_map(|(k, &len)| std::iter::repeat_n(k as i64, len))
-            .collect()
-    }
-
-    /// Σ over each trajectory's steps of a per-step tensor (S,) → (K,).
-    pub(crate) fn per_trajectory_sum(&self, per_step: &Tensor) -> Tensor {
-        let index = Tensor::from_slice(&self.step_trajectory()).to_device(per_step.device());
-        Tensor::zeros(
-            [self.num_trajectories() as i64],
-            (per_step.kind(), per_step.device()),
-        )
-        .index_add(0, &index, per_step)
-    }
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::env::{random_trajectory, FragmentMdp, PolicyBatch};
+    use crate::env::{random_trajectory, FragmentMdp, PolicyBatch, Trajectory};
     use crate::models::{ActionCategorical, GraphTransformerGfn};
+    use crate::objectives::TB_LOG_REWARD_CLAMP;
     use rand::SeedableRng;
     use tch::{nn, nn::OptimizerConfig, Device, Kind};
 

@@ -3,7 +3,7 @@
 
 use tch::Tensor;
 
-use super::TrajectoryBatch;
+use super::batch::TrajectoryBatch;
 use crate::models::ActionCategorical;
 
 /// Settings of one-step soft Q-learning (objectives.md §4).

@@ -118,11 +118,6 @@ impl StateSpace {
         self.flow(policy).1
     }
 
-    /// The probability that a trajectory of `policy` passes through each state.
-    pub fn visit_distribution(&self, policy: &[Vec<f64>]) -> Vec<f64> {
-        self.flow(policy).0
-    }
-
     /// The flow through each state and the flow that stops there, pushed from s0 in topological
     /// order.
     fn flow(&self, policy: &[Vec<f64>]) -> (Vec<f64>, Vec<f64>) {

@@ -2,7 +2,7 @@
 
 use tch::Tensor;
 
-use super::TrajectoryBatch;
+use super::batch::TrajectoryBatch;
 use crate::models::ActionCategorical;
 
 /// Trajectory balance clamps log-rewards from below at −75.

@@ -1,4 +1,4 @@
-//! `summary.json`: what the report needs from a run's samples, so that the committed results keep a
+//! `summary.json`: what a study's report and the service's comparison need from a run's samples, so that the committed results keep a
 //! few kilobytes per run instead of the full `samples.jsonl` (tens of megabytes).
 
 use std::collections::HashMap;

@@ -2,7 +2,7 @@
 
 use rand::Rng;
 
-use super::{num_parents, Action, FragmentMdp, State};
+use super::{Action, FragmentMdp, State};
 
 /// A finished episode: the states s0..s_T and the action taken in each (the last is Stop).
 #[derive(Debug, Clone, PartialEq, Eq)]
@@ -15,14 +15,6 @@ impl Trajectory {
     /// The terminal object s_T, the state on which Stop was taken.
     pub fn terminal(&self) -> &State {
         self.states.last().expect("a trajectory has at least s0")
-    }
-
-    /// log P_B(τ) = Σ_t −ln max(1, n_back(s_{t+1})) under the uniform backward policy (Stop adds 0).
-    pub fn log_backward_probability(&self) -> f64 {
-        self.states[1..]
-            .iter()
-            .map(|s| -(num_parents(s).max(1) as f64).ln())
-            .sum()
     }
 }
 

@@ -7,8 +7,8 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde_json::json;
 
-use super::{IterationRecord, MoleculeRow, Result, RunStatus, Store};
 use crate::env::{random_trajectory, FragmentMdp, MoleculeBuilder, TreeRecord};
+use crate::storage::{IterationRecord, MoleculeRow, Result, RunStatus, Store};
 use crate::train::{Algo, NewMode, TrainConfig};
 
 /// How many runs, and how large.

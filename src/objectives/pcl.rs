@@ -2,7 +2,7 @@
 
 use tch::Tensor;
 
-use super::TrajectoryBatch;
+use super::batch::TrajectoryBatch;
 use crate::models::ActionCategorical;
 
 /// loss_PCL = mean_k (V0 + Σ_t T_{s_t} ln π(a_t|s_t) − ℓ_k / α)²: path consistency of the undiscounted,

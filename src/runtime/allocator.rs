@@ -3,10 +3,10 @@
 //!
 //! Why: by default glibc serves such blocks with fresh mmap'd pages, or trims the heap after they
 //! are freed, so the next tensor of the same size faults its pages in again and the kernel zeroes
-//! each one. Measured on `fragflow bench train`: 4 % of fp32's time and 10 % of bf16's was the
-//! kernel clearing pages. Keeping freed memory in the process (up to a 1 GiB trim margin, and
-//! blocks below 32 MB, glibc's largest mmap threshold, on the heap) removes that, for a few
-//! hundred MB of address space the process would have reused anyway.
+//! each one (the README's Measured section has what that cost). Keeping freed memory in the
+//! process (up to a 1 GiB trim margin, and blocks below 32 MB, glibc's largest mmap threshold, on
+//! the heap) removes that, for a few hundred MB of address space the process would have reused
+//! anyway.
 
 /// Applies the setting process-wide; call once, early in `main`. A no-op where malloc is not glibc's.
 pub fn keep_freed_memory() {

@@ -1,0 +1,105 @@
+//! What one training iteration produces: its metrics (metrics.md §1, §3), its sampled molecules and
+//! the modes it found. These are what runs store, stream and report.
+
+use serde::Serialize;
+
+use super::mechanism::Mechanism;
+use super::modes::NewMode;
+use crate::env::{Trajectory, TreeRecord};
+
+/// Flat-reward thresholds whose mode counts are reported besides the configured one: raw proxy
+/// ≥ 7 and ≥ 8.
+pub const EXTRA_MODE_THRESHOLDS: [f64; 2] = [0.875, 1.0];
+
+/// One sampled molecule of a training batch.
+#[derive(Debug, Clone, Serialize, utoipa::ToSchema)]
+pub struct Sample {
+    pub step: usize,
+    /// Canonical SMILES ("" if the tree did not make a valid molecule).
+    pub smiles: String,
+    pub reward: f64,
+    /// The raw proxy value (null, NaN inside, for a tree that is not a valid molecule).
+    #[schema(value_type = Option<f64>)]
+    pub proxy_raw: f64,
+    pub num_frags: usize,
+    pub traj_len: usize,
+    /// The terminal tree (`frags`, `edges` in the golden format).
+    #[schema(value_type = Object)]
+    pub tree: TreeRecord,
+}
+
+/// What one iteration measured (metrics.md §1, §3).
+#[derive(Debug, Clone, Serialize, utoipa::ToSchema)]
+pub struct IterationMetrics {
+    pub step: usize,
+    pub loss: f64,
+    /// log Z (TB) or V(s0) (PCL, SQL); null (NaN) if the batch had none.
+    #[schema(value_type = Option<f64>)]
+    pub log_z: f64,
+    /// The batch's upper median flat reward (index ⌊B/2⌋ of the sorted rewards), mean and max.
+    pub reward_median: f64,
+    pub reward_mean: f64,
+    pub reward_max: f64,
+    pub mean_frags: f64,
+    pub sample_len: f64,
+    pub trajectories: usize,
+    pub unique_molecules: usize,
+    pub modes: usize,
+    pub modes_0875: usize,
+    pub modes_1: usize,
+    /// The mean RDKit-fingerprint Tanimoto similarity over the pairs of the batch's valid molecules
+    /// (`mean_pairwise_tanimoto`); None (null) with fewer than two. Lower is more diverse.
+    pub batch_similarity: Option<f64>,
+    /// (state, action) pairs learned from: the batch's total trajectory length.
+    pub states: usize,
+    /// Seconds sampling (with `pipeline`, waiting for the sampler thread), scoring, learning.
+    pub sample_s: f64,
+    pub reward_s: f64,
+    pub learn_s: f64,
+    /// Where the sampler went and how it chose (absent from runs made before they existed).
+    #[serde(flatten)]
+    pub mechanism: Mechanism,
+}
+
+impl IterationMetrics {
+    /// The serialised field names in order: the columns of a metrics CSV.
+    pub const FIELDS: &'static [&'static str] = &[
+        "step",
+        "loss",
+        "log_z",
+        "reward_median",
+        "reward_mean",
+        "reward_max",
+        "mean_frags",
+        "sample_len",
+        "trajectories",
+        "unique_molecules",
+        "modes",
+        "modes_0875",
+        "modes_1",
+        "batch_similarity",
+        "states",
+        "sample_s",
+        "reward_s",
+        "learn_s",
+        "ln_actions",
+        "ln_actions_stop",
+        "ln_actions_add_node",
+        "ln_actions_set_edge",
+        "stop_prob_by_size",
+        "frags_distribution",
+        "entropy",
+        "entropy_ratio",
+        "entropy_by_ln_actions",
+    ];
+}
+
+/// What one iteration produced.
+#[derive(Debug)]
+pub struct Iteration {
+    pub metrics: IterationMetrics,
+    pub samples: Vec<Sample>,
+    pub trajectories: Vec<Trajectory>,
+    /// Molecules of this batch that became modes, per threshold.
+    pub new_modes: Vec<NewMode>,
+}
