@@ -14,6 +14,7 @@ pub mod models;
 pub mod names;
 pub mod objectives;
 pub mod optim;
+pub mod run_dir;
 pub mod runtime;
 pub mod scoring;
 pub mod server;

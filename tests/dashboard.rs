@@ -110,14 +110,20 @@ async fn fill(client: &fantoccini::Client, css: &str, value: &str) {
     field.send_keys(value).await.unwrap();
 }
 
+/// Clicks the element `css` selects. The dashboard redraws parts of itself as data arrives, so an
+/// element found may be replaced before the click lands (a stale reference): then it is found again.
 async fn click(client: &fantoccini::Client, css: &str) {
-    client
-        .find(Locator::Css(css))
-        .await
-        .unwrap()
-        .click()
-        .await
-        .unwrap();
+    for _ in 0..10 {
+        let found = client.find(Locator::Css(css)).await.unwrap();
+        match found.click().await {
+            Ok(()) => return,
+            Err(e) if e.is_stale_element_reference() => {
+                tokio::time::sleep(Duration::from_millis(100)).await;
+            }
+            Err(e) => panic!("clicking {css}: {e}"),
+        }
+    }
+    panic!("{css} was replaced ten times in a row before a click could land");
 }
 
 /// The browser console's errors so far (chromedriver's log endpoint, which fantoccini lacks).

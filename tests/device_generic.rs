@@ -172,7 +172,9 @@ fn production_sources(dir: &Path) -> Vec<(std::path::PathBuf, String)> {
                 let lines: Vec<&str> = text.lines().collect();
                 for pair in lines.windows(2) {
                     if pair[0].trim() == "#[cfg(test)]" {
-                        if let Some(m) = pair[1].trim().strip_prefix("mod ") {
+                        let declared = pair[1].trim();
+                        let declared = declared.strip_prefix("pub(crate) ").unwrap_or(declared);
+                        if let Some(m) = declared.strip_prefix("mod ") {
                             let m = m.trim_end_matches(';');
                             test_modules.push(path.with_file_name(format!("{m}.rs")));
                         }

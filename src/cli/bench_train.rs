@@ -11,7 +11,8 @@ use fragflow::models::{
     log_reward, ActionCategorical, GraphTransformerConfig, GraphTransformerGfn, Precision,
 };
 use fragflow::objectives::TrajectoryBatch;
-use fragflow::train::{Algo, Iteration, RunDir, TrainConfig, TrainOverrides, Trainer};
+use fragflow::run_dir::RunDir;
+use fragflow::train::{Algo, Iteration, TrainConfig, TrainOverrides, Trainer};
 use serde_json::{json, Value};
 use tch::nn::VarStore;
 

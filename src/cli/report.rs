@@ -3,10 +3,11 @@
 use std::path::{Path, PathBuf};
 
 use anyhow::Context;
+use fragflow::run_dir::RunDir;
+use fragflow::run_dir::RunKind;
 use fragflow::study::control_report::ControlReport;
 use fragflow::study::figures::write_report;
-use fragflow::study::{Report, StudyKind, StudyRecord};
-use fragflow::train::RunDir;
+use fragflow::study::{Report, StudyRecord};
 use fragflow::train::RunSummary;
 
 #[derive(Debug, clap::Args)]
@@ -23,7 +24,7 @@ pub struct Args {
 pub fn run(args: Args) -> anyhow::Result<()> {
     let record = StudyRecord::read(&args.dir)
         .with_context(|| format!("reading {}", args.dir.join(StudyRecord::FILE).display()))?;
-    if record.is_some_and(|r| r.kind == StudyKind::Control) {
+    if record.is_some_and(|r| r.kind == RunKind::Control) {
         return control(args);
     }
     let report = Report::load(&args.dir)

@@ -5,7 +5,8 @@ use std::path::PathBuf;
 
 use anyhow::Context;
 use fragflow::models::Precision;
-use fragflow::train::{Generator, RunDir};
+use fragflow::run_dir::RunDir;
+use fragflow::train::Generator;
 
 use super::proxy::ProxyArgs;
 

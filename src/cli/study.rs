@@ -19,11 +19,11 @@ use std::time::{Duration, Instant};
 use anyhow::{bail, Context};
 use fragflow::control::ControlConfig;
 use fragflow::device::DeviceChoice;
+use fragflow::run_dir::{RunConfig, RunDir, RunKind};
 use fragflow::study::{
-    kind_of, ControlStudy, Invocation, MoleculeStudy, PlannedRun, RunConfig, RunStatus, StudyKind,
-    StudyRecord, StudyRun,
+    kind_of, ControlStudy, Invocation, MoleculeStudy, PlannedRun, RunStatus, StudyRecord, StudyRun,
 };
-use fragflow::train::{RunDir, TrainConfig};
+use fragflow::train::TrainConfig;
 
 use super::lock::lock_file;
 use super::proxy::ProxyArgs;
@@ -89,7 +89,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         .unwrap_or_else(|| PathBuf::from("runs/studies").join(study.name()));
     if let Some(url) = &args.submit {
         anyhow::ensure!(
-            study.kind() == StudyKind::Molecule,
+            study.kind() == RunKind::Molecule,
             "the service runs molecule studies; run a control study here or with --slurm"
         );
         return super::study_submit::submit(url, args.token.clone(), &text, &out);
@@ -117,8 +117,8 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     // none.
     args.proxy.device()?;
     let weights = match study.kind() {
-        StudyKind::Molecule => Some(args.proxy.weights()?),
-        StudyKind::Control => None,
+        RunKind::Molecule => Some(args.proxy.weights()?),
+        RunKind::Control => None,
     };
 
     let mut record = StudyRecord::read(&out)
@@ -383,8 +383,8 @@ enum Plan {
 impl Plan {
     fn parse(text: &str) -> anyhow::Result<Plan> {
         Ok(match kind_of(text)? {
-            StudyKind::Molecule => Plan::Molecule(MoleculeStudy::from_toml(text)?),
-            StudyKind::Control => Plan::Control(ControlStudy::from_toml(text)?),
+            RunKind::Molecule => Plan::Molecule(MoleculeStudy::from_toml(text)?),
+            RunKind::Control => Plan::Control(ControlStudy::from_toml(text)?),
         })
     }
 
@@ -395,10 +395,10 @@ impl Plan {
         }
     }
 
-    fn kind(&self) -> StudyKind {
+    fn kind(&self) -> RunKind {
         match self {
-            Plan::Molecule(_) => StudyKind::Molecule,
-            Plan::Control(_) => StudyKind::Control,
+            Plan::Molecule(_) => RunKind::Molecule,
+            Plan::Control(_) => RunKind::Control,
         }
     }
 
@@ -437,7 +437,7 @@ impl Plan {
                 let run = RunDir::new(&dir);
                 let saved = match run.checkpoint_step() {
                     Some(step) => Some(
-                        run.read_config()?
+                        run.read_config::<TrainConfig>()?
                             .continues_as(&planned.config)
                             .then_some(step),
                     ),

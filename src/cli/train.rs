@@ -5,8 +5,9 @@ use std::path::PathBuf;
 
 use anyhow::Context;
 use fragflow::models::Precision;
+use fragflow::run_dir::RunDir;
 use fragflow::train::{
-    Algo, Driver, DriverError, Iteration, Outcome, RunDir, Sink, TrainConfig, TrainOverrides,
+    Algo, Driver, DriverError, Iteration, Outcome, Sink, TrainConfig, TrainOverrides,
 };
 
 use super::lock::lock_file;
@@ -67,7 +68,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let (config, dir) = match &args.resume {
         Some(path) => {
             let dir = RunDir::new(path);
-            let mut config = dir.read_config()?;
+            let mut config: TrainConfig = dir.read_config()?;
             config.steps = args.steps.unwrap_or(config.steps);
             config.validate().context("invalid configuration")?;
             (config, dir)

@@ -9,6 +9,7 @@ use tch::Device;
 
 use super::temperature::{temperature, Regime, Temperature};
 use crate::device::is_host;
+use crate::run_dir::{RunConfig, RunKind};
 
 /// Agent steps per episode: every task's episode is 1,000 steps (checkpoints fall between
 /// episodes, so a run is a whole number of them).
@@ -168,6 +169,36 @@ impl ControlConfig {
             self.alpha,
             self.initial_temperature,
         )
+    }
+}
+
+impl RunConfig for ControlConfig {
+    const KIND: RunKind = RunKind::Control;
+
+    fn from_table(table: toml::Table) -> Result<Self, String> {
+        let config =
+            ControlConfig::deserialize(toml::Value::Table(table)).map_err(|e| e.to_string())?;
+        config.validate().map_err(|e| e.to_string())?;
+        Ok(config)
+    }
+
+    fn steps(&self) -> usize {
+        self.steps
+    }
+
+    fn continues_as(&self, planned: &Self) -> bool {
+        ControlConfig {
+            steps: planned.steps,
+            ..self.clone()
+        } == *planned
+    }
+
+    fn to_toml(&self) -> String {
+        toml::to_string(self).expect("a ControlConfig serialises")
+    }
+
+    fn from_toml(text: &str) -> Result<Self, String> {
+        toml::from_str(text).map_err(|e| e.to_string())
     }
 }
 

@@ -2,15 +2,10 @@
 //! `random_steps`, then the policy's; one update per step from `start_training` on; an evaluation
 //! of `eval_episodes` deterministic episodes after every epoch; checkpoints between episodes.
 //!
-//! Run directory:
-//! ```text
-//! config.toml            the ControlConfig
-//! metrics.jsonl          one EpochMetrics per epoch
-//! replay.bin             the replay buffer, append-only (see Replay)
-//! checkpoints/<step>/    networks and optimiser states at a step
-//! checkpoint.json        the current checkpoint: its step, counters and temperature, written last
-//!                        (atomically), so a checkpoint is whole once named here
-//! ```
+//! Its directory is a [`RunDir`] (the layout of both kinds of run): config.toml the
+//! ControlConfig, metrics.jsonl one EpochMetrics per epoch, replay.bin the replay buffer,
+//! checkpoints/<step>/ the networks and optimiser states, and checkpoint.json (its step, counters
+//! and temperature) written last.
 //!
 //! Exact resume: every random draw comes from a ChaCha stream named by its purpose and index
 //! (the step, the episode, the evaluation), none from libtorch's generator, and checkpoints fall
@@ -18,7 +13,6 @@
 //! checkpoint repeats the straight run's draws and arithmetic, value for value.
 
 use std::fs;
-use std::io::Write;
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Instant;
@@ -33,6 +27,7 @@ use super::config::{ConfigError, ControlConfig};
 use super::networks::normal_noise;
 use super::replay::{to_f32, Replay};
 use super::sac::{Agent, TemperatureState, UpdateStats};
+use crate::run_dir::{RunConfig, RunDir, RunDirError};
 
 #[derive(Debug, thiserror::Error)]
 pub enum RunError {
@@ -46,8 +41,8 @@ pub enum RunError {
         path: PathBuf,
         source: std::io::Error,
     },
-    #[error("{path}: {message}")]
-    Format { path: PathBuf, message: String },
+    #[error(transparent)]
+    RunDir(#[from] RunDirError),
     #[error("the checkpoint's tensors: {0}")]
     Torch(#[from] tch::TchError),
     #[error(
@@ -149,7 +144,7 @@ pub enum Outcome {
 
 pub struct ControlRun {
     config: ControlConfig,
-    dir: PathBuf,
+    dir: RunDir,
     device: Device,
     env: Environment,
     evaluation: Vec<Environment>,
@@ -173,38 +168,15 @@ fn io<'a>(what: &'static str, path: &'a Path) -> impl FnOnce(std::io::Error) -> 
     }
 }
 
-/// The run's current checkpoint, if it has one.
-fn read_checkpoint(dir: &Path) -> Result<Option<Checkpoint>, RunError> {
-    let path = dir.join("checkpoint.json");
-    if !path.exists() {
-        return Ok(None);
-    }
-    let text = fs::read_to_string(&path).map_err(io("reading", &path))?;
-    serde_json::from_str(&text)
-        .map(Some)
-        .map_err(|e| RunError::Format {
-            path,
-            message: e.to_string(),
-        })
-}
-
-fn read_config(path: &Path) -> Result<ControlConfig, RunError> {
-    let text = fs::read_to_string(path).map_err(io("reading", path))?;
-    toml::from_str(&text).map_err(|e| RunError::Format {
-        path: path.to_owned(),
-        message: e.to_string(),
-    })
-}
-
 /// What a run directory holds: the run's settings and the step of its checkpoint (0 before the
 /// first), or None where no run was started.
 pub fn saved_state(dir: &Path) -> Result<Option<(ControlConfig, usize)>, RunError> {
-    let config_path = dir.join("config.toml");
-    if !config_path.exists() {
+    let dir = RunDir::new(dir);
+    if !dir.has_config() {
         return Ok(None);
     }
-    let config = read_config(&config_path)?;
-    let step = read_checkpoint(dir)?.map_or(0, |c| c.step);
+    let config = dir.read_config()?;
+    let step = dir.read_checkpoint::<Checkpoint>()?.map_or(0, |c| c.step);
     Ok(Some((config, step)))
 }
 
@@ -219,30 +191,27 @@ impl ControlRun {
         resume: bool,
     ) -> Result<Self, RunError> {
         config.validate()?;
-        fs::create_dir_all(dir).map_err(io("creating", dir))?;
-        let config_path = dir.join("config.toml");
-        let existing = if config_path.exists() {
-            Some(read_config(&config_path)?)
+        let path = dir;
+        let dir = RunDir::new(path);
+        dir.create()?;
+        let existing: Option<ControlConfig> = if dir.has_config() {
+            Some(dir.read_config()?)
         } else {
             None
         };
         if let Some(existing) = &existing {
             if !resume {
-                return Err(RunError::Exists { dir: dir.into() });
+                return Err(RunError::Exists { dir: path.into() });
             }
             // Only the step count may change: a resume with more steps extends the run, which
             // then is the straight run of that length (nothing before the end depends on it).
-            let same_run = ControlConfig {
-                steps: existing.steps,
-                ..config.clone()
-            };
-            if *existing != same_run {
-                return Err(RunError::OtherSettings { dir: dir.into() });
+            if !existing.continues_as(&config) {
+                return Err(RunError::OtherSettings { dir: path.into() });
             }
-            if let Some(checkpoint) = read_checkpoint(dir)? {
+            if let Some(checkpoint) = dir.read_checkpoint::<Checkpoint>()? {
                 if checkpoint.step > config.steps {
                     return Err(RunError::Shorter {
-                        dir: dir.into(),
+                        dir: path.into(),
                         step: checkpoint.step,
                     });
                 }
@@ -250,8 +219,7 @@ impl ControlRun {
         }
         // A new run's settings, or an extended run's new step count.
         if existing.is_none_or(|e| e.steps != config.steps) {
-            let text = toml::to_string(&config).expect("a ControlConfig serialises");
-            fs::write(&config_path, text).map_err(io("writing", &config_path))?;
+            dir.write_config(&config)?;
         }
 
         let env = Environment::new(config.task, suite_dir)?;
@@ -270,7 +238,7 @@ impl ControlRun {
         )?;
         let mut run = ControlRun {
             scale: ActionScale(config.scale),
-            dir: dir.to_owned(),
+            dir,
             device,
             env,
             evaluation,
@@ -284,12 +252,12 @@ impl ControlRun {
             started: Instant::now(),
             config,
         };
-        match read_checkpoint(&run.dir)? {
+        match run.dir.read_checkpoint::<Checkpoint>()? {
             Some(checkpoint) => run.restore(checkpoint)?,
             None => {
                 // Nothing from an earlier start without a checkpoint counts.
-                for file in ["metrics.jsonl", "replay.bin"] {
-                    let path = run.dir.join(file);
+                for file in [RunDir::METRICS, RunDir::REPLAY] {
+                    let path = run.dir.file(file);
                     if path.exists() {
                         fs::remove_file(&path).map_err(io("removing", &path))?;
                     }
@@ -315,10 +283,10 @@ impl ControlRun {
     fn restore(&mut self, checkpoint: Checkpoint) -> Result<(), RunError> {
         let at = self
             .dir
-            .join("checkpoints")
+            .file(RunDir::CHECKPOINTS)
             .join(checkpoint.step.to_string());
         self.agent.load(&at, checkpoint.temperature)?;
-        let replay_path = self.dir.join("replay.bin");
+        let replay_path = self.dir.file(RunDir::REPLAY);
         self.replay = Replay::load(
             &replay_path,
             self.env.observation_size(),
@@ -327,17 +295,7 @@ impl ControlRun {
         )
         .map_err(io("reading", &replay_path))?;
         // Epochs after the checkpoint are redone: their lines go.
-        let metrics = self.dir.join("metrics.jsonl");
-        let epochs = checkpoint.step / self.config.epoch_steps;
-        if metrics.exists() {
-            let text = fs::read_to_string(&metrics).map_err(io("reading", &metrics))?;
-            let kept: String = text
-                .lines()
-                .take(epochs)
-                .map(|line| format!("{line}\n"))
-                .collect();
-            fs::write(&metrics, kept).map_err(io("writing", &metrics))?;
-        }
+        self.dir.trim_log(RunDir::METRICS, checkpoint.step)?;
         self.step = checkpoint.step;
         self.episodes = checkpoint.episodes;
         self.epoch = checkpoint.epoch;
@@ -345,11 +303,11 @@ impl ControlRun {
     }
 
     fn write_checkpoint(&mut self) -> Result<(), RunError> {
-        let checkpoints = self.dir.join("checkpoints");
+        let checkpoints = self.dir.file(RunDir::CHECKPOINTS);
         let at = checkpoints.join(self.step.to_string());
         fs::create_dir_all(&at).map_err(io("creating", &at))?;
         self.agent.save(&at)?;
-        let replay_path = self.dir.join("replay.bin");
+        let replay_path = self.dir.file(RunDir::REPLAY);
         self.replay
             .save(&replay_path)
             .map_err(io("writing", &replay_path))?;
@@ -360,11 +318,7 @@ impl ControlRun {
             temperature: self.agent.temperature,
             epoch: self.epoch,
         };
-        let path = self.dir.join("checkpoint.json");
-        let partial = self.dir.join("checkpoint.json.partial");
-        let text = serde_json::to_string_pretty(&checkpoint).expect("a checkpoint serialises");
-        fs::write(&partial, text).map_err(io("writing", &partial))?;
-        fs::rename(&partial, &path).map_err(io("writing", &path))?;
+        self.dir.write_checkpoint(&checkpoint)?;
         // Older checkpoints are no longer named anywhere.
         let current = self.step.to_string();
         for entry in fs::read_dir(&checkpoints)
@@ -490,14 +444,7 @@ impl ControlRun {
             updates: totals.updates,
             elapsed_s: self.started.elapsed().as_secs_f64(),
         };
-        let path = self.dir.join("metrics.jsonl");
-        let mut file = fs::OpenOptions::new()
-            .create(true)
-            .append(true)
-            .open(&path)
-            .map_err(io("writing", &path))?;
-        let line = serde_json::to_string(&metrics).expect("metrics serialise");
-        writeln!(file, "{line}").map_err(io("writing", &path))?;
+        self.dir.append_line(RunDir::METRICS, &metrics)?;
         Ok(metrics)
     }
 

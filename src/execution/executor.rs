@@ -21,11 +21,12 @@ use tokio::sync::broadcast;
 use super::slots::{Slots, Ticket};
 use super::weights::ProxyWeights;
 use crate::models::SehProxy;
+use crate::run_dir::RunDir;
 use crate::scoring::{map_parallel, prepare_input, score_prepared, InputBounds, Prepared};
 use crate::storage::{
     IterationRecord, JobRow, JobSpec, JobStatus, MoleculeRow, RunRow, RunStatus, Store,
 };
-use crate::train::{Driver, DriverError, Generator, Iteration, Outcome, RunDir, Sink};
+use crate::train::{Driver, DriverError, Generator, Iteration, Outcome, Sink};
 
 /// Why a run thread stops early.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]

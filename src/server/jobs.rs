@@ -103,7 +103,7 @@ pub async fn create(
                 )));
             }
             let found = super::runs::find(&s, *run).await?;
-            if crate::train::RunDir::new(&found.dir)
+            if crate::run_dir::RunDir::new(&found.dir)
                 .checkpoint_step()
                 .is_none()
             {

@@ -15,8 +15,9 @@ use super::export::{paged, PageQuery, PageResponses, Paged};
 use super::state::{located, AppState};
 use crate::models::Precision;
 use crate::names::{check_label, MAX_NAME_CHARS, MAX_TAG_CHARS};
+use crate::run_dir::RunDir;
 use crate::storage::{RunFilter, RunRow, RunStatus};
-use crate::train::{Algo, Generator, RunDir, Sample, TrainConfig, TrainOverrides};
+use crate::train::{Algo, Generator, Sample, TrainConfig, TrainOverrides};
 
 /// This resource's routes: `/api/runs`, `/api/runs/{id}`, `/api/runs/{id}/stop`, `/api/runs/{id}/resume`, `/api/runs/{id}/sample`.
 pub fn router() -> Router<AppState> {

@@ -13,9 +13,10 @@ use serde::{Deserialize, Serialize};
 use super::compare::report_of;
 use super::error::{ApiError, ApiPath, ApiQuery, ErrorBody, JsonBody, JsonBodyRefusals, NoQuery};
 use super::state::{located, AppState};
+use crate::run_dir::RunKind;
 use crate::storage::{NewRun, RunFilter, RunRow, StudyRow};
 use crate::study::figures::write_report;
-use crate::study::{kind_of, MoleculeStudy, StudyKind};
+use crate::study::{kind_of, MoleculeStudy};
 
 /// This resource's routes: `/api/studies`, `/api/studies/{id}`, `/api/studies/{id}/report.tar.gz`.
 pub fn router() -> Router<AppState> {
@@ -50,7 +51,7 @@ impl StudyRequest {
                 ))
             }
         };
-        if kind_of(&text).map_err(|e| invalid(&e))? == StudyKind::Control {
+        if kind_of(&text).map_err(|e| invalid(&e))? == RunKind::Control {
             return Err(ApiError::bad_request(
                 "study: the service runs molecule studies; run a control study (kind = \"control\") \
                  with `fragflow study --config FILE`, on this machine or with --slurm",

@@ -7,8 +7,9 @@
 use std::io::BufRead;
 use std::path::Path;
 
+use crate::run_dir::RunDir;
 use crate::storage::{IterationRecord, NewRun, RunFilter, RunStatus, StorageError, Store};
-use crate::train::{NewMode, RunDir};
+use crate::train::NewMode;
 
 use super::{Report, StudyError};
 

@@ -17,8 +17,6 @@ pub mod plots;
 pub mod record;
 pub mod report;
 
-pub use plan::{
-    kind_of, ControlStudy, MoleculeStudy, PlanError, PlannedRun, RunConfig, Study, StudyKind,
-};
+pub use plan::{kind_of, ControlStudy, MoleculeStudy, PlanError, PlannedRun, Study};
 pub use record::{Invocation, RunStatus, StudyRecord, StudyRun};
 pub use report::{Report, StudyError};

@@ -18,11 +18,12 @@
 //! `kind = "control"` makes it a study of continuous-control runs: the keys are then
 //! [`ControlConfig`]'s (task, scale, temperature, …), and each run is a `fragflow control train`.
 
-use serde::{Deserialize, Serialize};
+use serde::Deserialize;
 
 use crate::control::ControlConfig;
 use crate::names::check_file_name;
-use crate::train::{TrainConfig, TrainOverrides};
+use crate::run_dir::{RunConfig, RunKind};
+use crate::train::TrainConfig;
 
 /// The most runs a study may have.
 pub const MAX_RUNS: usize = 10_000;
@@ -42,92 +43,13 @@ pub enum PlanError {
     Name(#[from] crate::names::NameError),
 }
 
-/// What a study's runs train.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
-#[serde(rename_all = "lowercase")]
-pub enum StudyKind {
-    /// Molecules: `fragflow train` runs (TrainConfig).
-    #[default]
-    Molecule,
-    /// Continuous control: `fragflow control train` runs (ControlConfig).
-    Control,
-}
-
-impl std::fmt::Display for StudyKind {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.write_str(match self {
-            StudyKind::Molecule => "molecule",
-            StudyKind::Control => "control",
-        })
-    }
-}
-
-/// The settings of one run of a study, as its kind defines them.
-pub trait RunConfig: Clone + PartialEq + Sized {
-    const KIND: StudyKind;
-
-    /// The run's settings from its keys (the seed included), validated.
-    fn from_table(table: toml::Table) -> Result<Self, String>;
-
-    fn steps(&self) -> usize;
-
-    /// Whether a run directory made with `self` may continue as `planned`: only the number of
-    /// steps (and for molecules the thread count, which changes nothing but speed) may differ.
-    fn continues_as(&self, planned: &Self) -> bool;
-}
-
-impl RunConfig for TrainConfig {
-    const KIND: StudyKind = StudyKind::Molecule;
-
-    fn from_table(table: toml::Table) -> Result<Self, String> {
-        TrainOverrides::from_table(table)
-            .and_then(|overrides| overrides.build())
-            .map_err(|e| e.to_string())
-    }
-
-    fn steps(&self) -> usize {
-        self.steps
-    }
-
-    fn continues_as(&self, planned: &Self) -> bool {
-        let normalise = |c: &TrainConfig| TrainConfig {
-            steps: 0,
-            threads: 0,
-            ..c.clone()
-        };
-        normalise(self) == normalise(planned)
-    }
-}
-
-impl RunConfig for ControlConfig {
-    const KIND: StudyKind = StudyKind::Control;
-
-    fn from_table(table: toml::Table) -> Result<Self, String> {
-        let config =
-            ControlConfig::deserialize(toml::Value::Table(table)).map_err(|e| e.to_string())?;
-        config.validate().map_err(|e| e.to_string())?;
-        Ok(config)
-    }
-
-    fn steps(&self) -> usize {
-        self.steps
-    }
-
-    fn continues_as(&self, planned: &Self) -> bool {
-        ControlConfig {
-            steps: planned.steps,
-            ..self.clone()
-        } == *planned
-    }
-}
-
 /// The study file as written.
 #[derive(Debug, Clone, Deserialize)]
 #[serde(deny_unknown_fields)]
 struct StudyFile {
     name: String,
     #[serde(default)]
-    kind: StudyKind,
+    kind: RunKind,
     seeds: Vec<u64>,
     /// Save a checkpoint every this many steps (a stopped run also saves one when it stops).
     /// Molecule studies only: a control run checkpoints every `checkpoint_episodes` episodes.
@@ -164,11 +86,11 @@ pub type MoleculeStudy = Study<TrainConfig>;
 pub type ControlStudy = Study<ControlConfig>;
 
 /// The kind a study file declares (molecule unless it says `kind = "control"`).
-pub fn kind_of(text: &str) -> Result<StudyKind, PlanError> {
+pub fn kind_of(text: &str) -> Result<RunKind, PlanError> {
     #[derive(Deserialize)]
     struct Kind {
         #[serde(default)]
-        kind: StudyKind,
+        kind: RunKind,
     }
     Ok(toml::from_str::<Kind>(text)?.kind)
 }
@@ -187,7 +109,7 @@ impl<C: RunConfig> Study<C> {
             )));
         }
         let checkpoint_every = match (C::KIND, file.checkpoint_every) {
-            (StudyKind::Control, Some(_)) => {
+            (RunKind::Control, Some(_)) => {
                 return Err(PlanError::Study(
                     "checkpoint_every counts molecule steps; a control study sets \
                      checkpoint_episodes in [base]"
@@ -478,8 +400,8 @@ scale = [0.25, 4.0]
 
     #[test]
     fn a_control_study_expands_to_control_runs_with_the_protocols_defaults() {
-        assert_eq!(kind_of(CONTROL).unwrap(), StudyKind::Control);
-        assert_eq!(kind_of(SWEEP).unwrap(), StudyKind::Molecule);
+        assert_eq!(kind_of(CONTROL).unwrap(), RunKind::Control);
+        assert_eq!(kind_of(SWEEP).unwrap(), RunKind::Molecule);
         let study = ControlStudy::from_toml(CONTROL).unwrap();
         let names: Vec<&str> = study.runs.iter().map(|r| r.name.as_str()).collect();
         assert_eq!(

@@ -4,7 +4,7 @@ use std::path::Path;
 
 use serde::{Deserialize, Serialize};
 
-use super::StudyKind;
+use crate::run_dir::RunKind;
 
 /// Where a run of the study stands.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
@@ -48,7 +48,7 @@ pub struct StudyRecord {
     pub name: String,
     /// Molecule runs or control runs (records from before control studies are molecule studies).
     #[serde(default)]
-    pub kind: StudyKind,
+    pub kind: RunKind,
     /// Every invocation so far, oldest first.
     pub invocations: Vec<Invocation>,
     pub runs: Vec<StudyRun>,

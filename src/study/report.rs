@@ -12,8 +12,9 @@ use std::path::{Path, PathBuf};
 use serde::{Deserialize, Serialize};
 
 use super::{RunStatus, StudyRecord, StudyRun};
+use crate::run_dir::{RunDir, RunDirError};
 use crate::train::RunSummary;
-use crate::train::{Mechanism, RunDir, RunDirError, TrainConfig};
+use crate::train::{Mechanism, TrainConfig};
 
 /// Why a study directory cannot be reported.
 #[derive(Debug, thiserror::Error)]

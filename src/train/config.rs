@@ -6,6 +6,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::models::{GraphTransformerConfig, Precision};
 use crate::objectives::{Objective, SqlConfig};
+use crate::run_dir::{RunConfig, RunKind};
 
 /// Which objective trains the network.
 #[derive(
@@ -394,6 +395,37 @@ impl TrainConfig {
     /// The config as TOML. Every value `validate` accepts serialises (the seed fits an i64).
     pub fn to_toml(&self) -> String {
         toml::to_string(self).expect("a validated config serialises")
+    }
+}
+
+impl RunConfig for TrainConfig {
+    const KIND: RunKind = RunKind::Molecule;
+
+    fn from_table(table: toml::Table) -> Result<Self, String> {
+        TrainOverrides::from_table(table)
+            .and_then(|overrides| overrides.build())
+            .map_err(|e| e.to_string())
+    }
+
+    fn steps(&self) -> usize {
+        self.steps
+    }
+
+    fn continues_as(&self, planned: &Self) -> bool {
+        let normalise = |c: &TrainConfig| TrainConfig {
+            steps: 0,
+            threads: 0,
+            ..c.clone()
+        };
+        normalise(self) == normalise(planned)
+    }
+
+    fn to_toml(&self) -> String {
+        TrainConfig::to_toml(self)
+    }
+
+    fn from_toml(text: &str) -> Result<Self, String> {
+        TrainConfig::from_toml(text).map_err(|e| e.to_string())
     }
 }
 

@@ -5,8 +5,9 @@
 
 use tch::Device;
 
-use super::{Iteration, IterationMetrics, RunDir, RunDirError, TrainConfig, TrainError, Trainer};
+use super::{Iteration, IterationMetrics, TrainConfig, TrainError, Trainer};
 use crate::models::SehProxy;
+use crate::run_dir::{RunDir, RunDirError};
 
 /// Where a run's iterations go.
 pub trait Sink {

@@ -1,8 +1,8 @@
 //! Why training stops with an error.
 
 use super::config::ConfigError;
-use super::run_dir::RunDirError;
 use crate::env::EnvError;
+use crate::run_dir::RunDirError;
 
 /// Why training stopped.
 #[derive(Debug, thiserror::Error)]

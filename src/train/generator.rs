@@ -6,9 +6,10 @@ use tch::nn::VarStore;
 use tch::Device;
 
 use super::score::score_trajectories;
-use super::{sample_trajectories, Algo, RunDir, Sample, TrainConfig, TrainError};
+use super::{sample_trajectories, Algo, Sample, TrainConfig, TrainError};
 use crate::env::{EnvError, FragmentMdp, MoleculeBuilder, Trajectory};
 use crate::models::{GraphTransformerGfn, Precision, SehProxy};
+use crate::run_dir::RunDir;
 
 /// A run's sampling model, ready to generate.
 pub struct Generator {
@@ -32,7 +33,7 @@ impl Generator {
         let step = dir
             .checkpoint_step()
             .ok_or_else(|| TrainError::Io(format!("no checkpoint in {}", dir.path().display())))?;
-        let mut config = dir.read_config()?;
+        let mut config: TrainConfig = dir.read_config()?;
         config.precision = precision.unwrap_or(config.precision);
         let mdp = FragmentMdp::bengio2021().with_max_frags(config.max_frags)?;
         let mut vars = VarStore::new(device);

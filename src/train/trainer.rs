@@ -12,12 +12,13 @@ use super::error::TrainError;
 use super::iteration::{Iteration, IterationMetrics, Sample, EXTRA_MODE_THRESHOLDS};
 use super::pipeline::BackgroundSampler;
 use super::score::score_trajectories;
-use super::{sample_batch, Mechanism, ModeTracker, NewMode, RunDir, SampledBatch, TrainConfig};
+use super::{sample_batch, Mechanism, ModeTracker, NewMode, SampledBatch, TrainConfig};
 use crate::chem::mean_pairwise_tanimoto;
 use crate::env::{EnvError, FragmentMdp, MoleculeBuilder, PolicyBatch, Trajectory};
 use crate::models::{log_reward, ActionCategorical, GraphTransformerGfn, SehProxy, LOG_Z_GROUP};
 use crate::objectives::TrajectoryBatch;
 use crate::optim::{Adam, GroupConfig};
+use crate::run_dir::RunDir;
 
 /// A batch's molecules, scored: the samples, the new modes among them and the batch's mean
 /// pairwise similarity.
@@ -349,8 +350,8 @@ impl Trainer {
     }
 
     /// Writes a checkpoint into `dir`: the online and sampling weights, the optimiser state, then
-    /// `checkpoint.json` with the step. Each file is written beside and renamed into place, and
-    /// `checkpoint.json` last, so a run killed while saving keeps its previous checkpoint whole.
+    /// `checkpoint.json` with the step (`RunDir::write_checkpoint`). Each file is written beside and
+    /// renamed into place, and `checkpoint.json` last, so a run killed while saving keeps its previous checkpoint whole.
     pub fn save(&self, dir: &RunDir) -> Result<(), TrainError> {
         let put = |name: &str,
                    write: &dyn Fn(&Path) -> Result<(), TrainError>|
@@ -366,10 +367,7 @@ impl Trainer {
             Ok(self.sampling_vars.save(p)?)
         })?;
         put(RunDir::OPTIMIZER, &|p| Ok(self.optimizer.save(p)?))?;
-        put(RunDir::CHECKPOINT, &|p| {
-            std::fs::write(p, serde_json::json!({"step": self.step}).to_string())
-                .map_err(|e| TrainError::Io(e.to_string()))
-        })
+        Ok(dir.write_checkpoint(&serde_json::json!({"step": self.step}))?)
     }
 
     /// Loads the checkpoint in `dir` and the molecules sampled up to it (SMILES and reward, in

@@ -1,15 +1,22 @@
-//! A run directory: the one place that knows its layout.
+//! A run directory: the one place that knows its layout, for both kinds of run.
 //!
 //! ```text
-//! config.toml                 the run's TrainConfig (written at start, read to resume or report)
-//! metrics.jsonl               one IterationMetrics per line, step 1, 2, ...
+//! config.toml                 the run's settings (RunConfig: written at start, read to resume or report)
+//! metrics.jsonl               one line per iteration (molecules) or epoch (control), each with its step
+//! checkpoint.json             the checkpoint's record (its step first), written last and renamed
+//!                             into place: the checkpoint is whole once this names it
+//! lock                        held by the process training in the directory
+//!
+//! molecule runs:
 //! samples.jsonl               every sampled molecule (Sample), in generation order
 //! modes.jsonl                 each new mode: step, threshold, smiles, reward
 //! model.safetensors           the checkpoint: online weights,
 //! sampling_model.safetensors  the EMA sampling weights,
-//! optimizer.safetensors       Adam's state,
-//! checkpoint.json             and its step, written last: the checkpoint is whole once this exists
-//! lock                        held by the process training in the directory
+//! optimizer.safetensors       Adam's state
+//!
+//! control runs:
+//! replay.bin                  the replay buffer, append-only (control::replay)
+//! checkpoints/<step>/         networks and optimiser states at the checkpoint's step
 //! ```
 //!
 //! The JSONL files may run ahead of the checkpoint (a run killed between checkpoints); resuming
@@ -18,7 +25,10 @@
 use std::io::BufRead;
 use std::path::{Path, PathBuf};
 
-use super::TrainConfig;
+use serde::de::DeserializeOwned;
+use serde::Serialize;
+
+use super::config::RunConfig;
 
 /// Why a run directory cannot be read or written.
 #[derive(Debug, thiserror::Error)]
@@ -55,8 +65,10 @@ impl RunDir {
     pub const OPTIMIZER: &'static str = "optimizer.safetensors";
     pub const CHECKPOINT: &'static str = "checkpoint.json";
     pub const LOCK: &'static str = "lock";
-    /// The JSONL logs, trimmed together on resume.
+    /// A molecule run's JSONL logs, trimmed together on resume.
     pub const LOGS: [&'static str; 3] = [Self::METRICS, Self::SAMPLES, Self::MODES];
+    pub const REPLAY: &'static str = "replay.bin";
+    pub const CHECKPOINTS: &'static str = "checkpoints";
 
     pub fn new(path: impl Into<PathBuf>) -> RunDir {
         RunDir { path: path.into() }
@@ -75,17 +87,22 @@ impl RunDir {
         std::fs::create_dir_all(&self.path).map_err(io_error(&self.path))
     }
 
+    /// Whether a run was started here (its config.toml exists).
+    pub fn has_config(&self) -> bool {
+        self.file(Self::CONFIG).exists()
+    }
+
     /// The run's configuration, from `config.toml`.
-    pub fn read_config(&self) -> Result<TrainConfig, RunDirError> {
+    pub fn read_config<C: RunConfig>(&self) -> Result<C, RunDirError> {
         let path = self.file(Self::CONFIG);
         let text = std::fs::read_to_string(&path).map_err(io_error(&path))?;
-        TrainConfig::from_toml(&text).map_err(|e| RunDirError::Invalid {
+        C::from_toml(&text).map_err(|message| RunDirError::Invalid {
             path: path.clone(),
-            message: e.to_string(),
+            message,
         })
     }
 
-    pub fn write_config(&self, config: &TrainConfig) -> Result<(), RunDirError> {
+    pub fn write_config<C: RunConfig>(&self, config: &C) -> Result<(), RunDirError> {
         let path = self.file(Self::CONFIG);
         std::fs::write(&path, config.to_toml()).map_err(io_error(&path))
     }
@@ -95,6 +112,51 @@ impl RunDir {
         let text = std::fs::read_to_string(self.file(Self::CHECKPOINT)).ok()?;
         let value: serde_json::Value = serde_json::from_str(&text).ok()?;
         value["step"].as_u64().map(|s| s as usize)
+    }
+
+    /// The checkpoint's record, if the run has a checkpoint.
+    pub fn read_checkpoint<T: DeserializeOwned>(&self) -> Result<Option<T>, RunDirError> {
+        let path = self.file(Self::CHECKPOINT);
+        let text = match std::fs::read_to_string(&path) {
+            Ok(text) => text,
+            Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(None),
+            Err(e) => return Err(io_error(&path)(e)),
+        };
+        serde_json::from_str(&text)
+            .map(Some)
+            .map_err(|e| RunDirError::Invalid {
+                path,
+                message: e.to_string(),
+            })
+    }
+
+    /// Names a checkpoint whole: its record (with its `step`) written beside and renamed into place.
+    /// Call it after every file of the checkpoint is written.
+    pub fn write_checkpoint<T: Serialize>(&self, record: &T) -> Result<(), RunDirError> {
+        let path = self.file(Self::CHECKPOINT);
+        let partial = self.file("checkpoint.json.partial");
+        let text = serde_json::to_string(record).expect("a checkpoint record serialises");
+        std::fs::write(&partial, text)
+            .and_then(|()| std::fs::rename(&partial, &path))
+            .map_err(io_error(&path))
+    }
+
+    /// Appends one line to a JSONL log (`RunDir::METRICS`, ...).
+    pub fn append_line<T: Serialize>(&self, name: &str, line: &T) -> Result<(), RunDirError> {
+        use std::io::Write;
+        let path = self.file(name);
+        let text = serde_json::to_string(line).expect("a log line serialises");
+        std::fs::OpenOptions::new()
+            .create(true)
+            .append(true)
+            .open(&path)
+            .and_then(|mut file| writeln!(file, "{text}"))
+            .map_err(io_error(&path))
+    }
+
+    /// Keeps the lines of one JSONL log whose `step` is at most `step` (see [`RunDir::trim_logs`]).
+    pub fn trim_log(&self, name: &str, step: usize) -> Result<(), RunDirError> {
+        keep_up_to(&self.file(name), step).map(drop)
     }
 
     /// Keeps the lines of the JSONL logs whose `step` is at most `step` (0: none), rewriting each
@@ -158,12 +220,15 @@ mod tests {
         let tmp = tempfile::tempdir().unwrap();
         let dir = RunDir::new(tmp.path().join("run"));
         dir.create().unwrap();
-        let config = TrainConfig {
+        let config = crate::train::TrainConfig {
             steps: 7,
-            ..TrainConfig::default()
+            ..Default::default()
         };
         dir.write_config(&config).unwrap();
-        assert_eq!(dir.read_config().unwrap(), config);
+        assert_eq!(
+            dir.read_config::<crate::train::TrainConfig>().unwrap(),
+            config
+        );
         assert_eq!(dir.checkpoint_step(), None);
         let samples = "{\"step\":1,\"smiles\":\"CC\",\"reward\":0.5}\n\
                        {\"step\":2,\"smiles\":\"\",\"reward\":0.0}\n\
@@ -186,5 +251,32 @@ mod tests {
             std::fs::read_to_string(dir.file(RunDir::METRICS)).unwrap(),
             ""
         );
+    }
+
+    #[test]
+    fn checkpoint_records_are_whole_and_logs_append_and_trim_by_step() {
+        let tmp = tempfile::tempdir().unwrap();
+        let dir = RunDir::new(tmp.path());
+        assert_eq!(dir.read_checkpoint::<serde_json::Value>().unwrap(), None);
+        dir.write_checkpoint(&serde_json::json!({"step": 30, "episodes": 3}))
+            .unwrap();
+        assert_eq!(dir.checkpoint_step(), Some(30));
+        let record: serde_json::Value = dir.read_checkpoint().unwrap().unwrap();
+        assert_eq!(record["episodes"], 3);
+        assert!(!dir.file("checkpoint.json.partial").exists());
+        for step in [10, 20, 30, 40] {
+            dir.append_line(RunDir::METRICS, &serde_json::json!({ "step": step }))
+                .unwrap();
+        }
+        dir.trim_log(RunDir::METRICS, 30).unwrap();
+        assert_eq!(
+            std::fs::read_to_string(dir.file(RunDir::METRICS)).unwrap(),
+            "{\"step\":10}\n{\"step\":20}\n{\"step\":30}\n"
+        );
+        std::fs::write(dir.file(RunDir::CHECKPOINT), "{\"step\":").unwrap();
+        assert!(matches!(
+            dir.read_checkpoint::<serde_json::Value>(),
+            Err(RunDirError::Invalid { .. })
+        ));
     }
 }
