@@ -7,17 +7,14 @@
 
 mod common;
 
-use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
-use fantoccini::{ClientBuilder, Locator};
+use fantoccini::Locator;
+use fragflow::test_support::browser::{find_chromedriver, Chromedriver};
 
 /// chromedriver on a free port, or None (loudly) outside CI when it is not installed.
-fn chromedriver() -> Option<(std::process::Child, u16)> {
-    let exe = ["/usr/bin/chromedriver", "/usr/lib/chromium/chromedriver"]
-        .into_iter()
-        .find(|p| std::path::Path::new(p).is_file());
-    let Some(exe) = exe else {
+fn chromedriver() -> Option<Chromedriver> {
+    let Some(exe) = find_chromedriver() else {
         assert!(
             std::env::var_os("CI").is_none(),
             "chromedriver is missing; scripts/bootstrap.sh installs Debian's chromium-driver"
@@ -27,48 +24,15 @@ fn chromedriver() -> Option<(std::process::Child, u16)> {
         );
         return None;
     };
-    let port = std::net::TcpListener::bind("127.0.0.1:0")
-        .unwrap()
-        .local_addr()
-        .unwrap()
-        .port();
-    let child = Command::new(exe)
-        .arg(format!("--port={port}"))
-        .stdout(Stdio::null())
-        .stderr(Stdio::null())
-        .spawn()
-        .unwrap();
-    Some((child, port))
+    Some(Chromedriver::start(&exe).unwrap())
 }
 
-/// A headless Chromium session through chromedriver on `port`.
-async fn browser(port: u16) -> fantoccini::Client {
-    // Two TLS back ends are compiled in (ureq's and fantoccini's); chromedriver is plain HTTP anyway.
-    let _ = rustls::crypto::aws_lc_rs::default_provider().install_default();
-    let caps: serde_json::Map<String, serde_json::Value> = serde_json::from_value(serde_json::json!({
-        "goog:loggingPrefs": {"browser": "ALL"},
-        "goog:chromeOptions": {
-            "args": ["--headless=new", "--no-sandbox", "--disable-dev-shm-usage", "--window-size=1200,1400",
-                "--disable-background-networking", "--disable-component-update", "--disable-sync", "--no-first-run"],
-            "binary": "/usr/bin/chromium"
-        }
-    }))
-    .unwrap();
-    let start = Instant::now();
-    loop {
-        match ClientBuilder::rustls()
-            .unwrap()
-            .capabilities(caps.clone())
-            .connect(&format!("http://127.0.0.1:{port}"))
-            .await
-        {
-            Ok(c) => return c,
-            Err(_) if start.elapsed() < Duration::from_secs(120) => {
-                tokio::time::sleep(Duration::from_millis(300)).await;
-            }
-            Err(e) => panic!("hang guard: chromedriver opened no session in 120 s: {e}"),
-        }
-    }
+/// A headless Chromium session through `driver`.
+async fn browser(driver: &Chromedriver) -> fantoccini::Client {
+    driver
+        .session(Duration::from_secs(120))
+        .await
+        .unwrap_or_else(|e| panic!("hang guard: {e}"))
 }
 
 /// Waits until `js` returns true in the page (the bound is a hang guard, not a speed check).
@@ -166,12 +130,12 @@ async fn launching_a_run_from_the_dashboard_draws_its_chart_and_molecules() {
     let Some(proxy) = common::proxy_dir() else {
         return;
     };
-    let Some((mut driver, port)) = chromedriver() else {
+    let Some(driver) = chromedriver() else {
         return;
     };
     let dir = tempfile::tempdir().unwrap();
     let server = common::Server::start(dir.path(), &proxy, &[]);
-    let client = browser(port).await;
+    let client = browser(&driver).await;
     client.goto(&server.url("/")).await.unwrap();
     fill(&client, "#launch [name=steps]", "6").await;
     fill(&client, "#launch [name=batch_size]", "8").await;
@@ -270,7 +234,6 @@ async fn launching_a_run_from_the_dashboard_draws_its_chart_and_molecules() {
         "{text}"
     );
     client.close().await.unwrap();
-    let _ = driver.kill();
 }
 
 /// Without weights the dashboard says so and how to fix it; uploading the file from the page
@@ -280,12 +243,12 @@ async fn without_weights_the_dashboard_shows_a_banner_and_takes_an_upload() {
     let Some(proxy) = common::proxy_dir() else {
         return;
     };
-    let Some((mut driver, port)) = chromedriver() else {
+    let Some(driver) = chromedriver() else {
         return;
     };
     let dir = tempfile::tempdir().unwrap();
     let server = common::Server::spawn(common::Server::command_without_weights(dir.path()));
-    let client = browser(port).await;
+    let client = browser(&driver).await;
     client.goto(&server.url("/")).await.unwrap();
     wait(
         &client,
@@ -336,7 +299,6 @@ async fn without_weights_the_dashboard_shows_a_banner_and_takes_an_upload() {
     .await;
     wait(&client, "return [...document.querySelectorAll('#runs .status')].some(td => td.textContent == 'finished')").await;
     client.close().await.unwrap();
-    let _ = driver.kill();
 }
 
 /// Launches a run over REST; its id.
@@ -360,7 +322,7 @@ async fn methods_are_compared_with_seed_bands_and_mode_galleries() {
     let Some(proxy) = common::proxy_dir() else {
         return;
     };
-    let Some((mut driver, port)) = chromedriver() else {
+    let Some(driver) = chromedriver() else {
         return;
     };
     let dir = tempfile::tempdir().unwrap();
@@ -379,7 +341,7 @@ async fn methods_are_compared_with_seed_bands_and_mode_galleries() {
             launch(&server, body).await;
         }
     }
-    let client = browser(port).await;
+    let client = browser(&driver).await;
     client.goto(&server.url("/")).await.unwrap();
     // Live: every run finishes on the page, each in its group's colour.
     wait(&client, "const s = [...document.querySelectorAll('#runs .status')]; return s.length == 8 && s.every(td => td.textContent == 'finished')").await;
@@ -564,10 +526,9 @@ async fn methods_are_compared_with_seed_bands_and_mode_galleries() {
         names.contains(&"tiny-report/median_reward.png".to_owned()),
         "{names:?}"
     );
-    let errors = console_errors(&client, port).await;
+    let errors = console_errors(&client, driver.port()).await;
     assert!(errors.is_empty(), "console errors: {errors:?}");
     client.close().await.unwrap();
-    let _ = driver.kill();
 }
 
 /// The server's established connections on `port` (its side of each, from /proc/net/tcp{,6}).
@@ -597,7 +558,7 @@ fn connections(port: u16) -> usize {
 /// two connections. The time to the first chart is `fragflow bench dashboard`'s figure.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn fifty_runs_load_completely_on_two_connections() {
-    let Some((mut driver, port)) = chromedriver() else {
+    let Some(driver) = chromedriver() else {
         return;
     };
     let dir = tempfile::tempdir().unwrap();
@@ -613,7 +574,7 @@ async fn fifty_runs_load_completely_on_two_connections() {
     // Without weights nothing trains: the fixture's running and queued runs stay as stored.
     let server = common::Server::spawn(common::Server::command_without_weights(dir.path()));
     let server_port: u16 = server.base.rsplit(':').next().unwrap().parse().unwrap();
-    let client = browser(port).await;
+    let client = browser(&driver).await;
     let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
     let sampler = {
         let stop = stop.clone();
@@ -661,9 +622,8 @@ async fn fifty_runs_load_completely_on_two_connections() {
         "the page held {most} connections to the server"
     );
     screenshot(&client, "dashboard-50-runs.png").await;
-    let errors = console_errors(&client, port).await;
+    let errors = console_errors(&client, driver.port()).await;
     // The proxy banner's 503s are not errors of the page; nothing else may be.
     assert!(errors.is_empty(), "console errors: {errors:?}");
     client.close().await.unwrap();
-    let _ = driver.kill();
 }

@@ -276,10 +276,7 @@ async fn csv_cells_never_run_as_formulas() {
         .text()
         .await
         .unwrap();
-    let rows: Vec<Vec<String>> = csv::Reader::from_reader(text.as_bytes())
-        .records()
-        .map(|r| r.unwrap().iter().map(str::to_owned).collect())
-        .collect();
+    let rows = common::csv_rows(&text)[1..].to_vec();
     let written: Vec<&str> = rows.iter().map(|r| r[1].as_str()).collect();
     assert_eq!(
         written,

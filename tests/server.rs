@@ -6,25 +6,13 @@ mod common;
 
 use std::time::Duration;
 
-use common::{read_events, wait_for, Server};
+use common::{get_as, read_events, tiny_run, wait_for, Server};
 
 use serde_json::{json, Value};
 
-fn small_run(steps: u64) -> Value {
-    json!({"algo": "pcl", "decoupled": true, "alpha": 1.0, "steps": steps, "batch_size": 4, "max_frags": 3, "seed": 3})
-}
-
-/// GET `url` and its JSON body (any failure fails the test).
-async fn get_json<T: serde::de::DeserializeOwned>(
-    client: &reqwest::Client,
-    url: impl reqwest::IntoUrl,
-) -> T {
-    client.get(url).send().await.unwrap().json().await.unwrap()
-}
-
 async fn all_molecules(client: &reqwest::Client, server: &Server, run: i64) -> Vec<Value> {
     let url = server.url(&format!("/api/runs/{run}/molecules?limit=1000"));
-    get_json(client, url).await
+    get_as(client, url).await
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
@@ -37,7 +25,7 @@ async fn a_run_streams_what_the_database_holds_and_streams_resume_without_gaps()
     let client = reqwest::Client::new();
     let run: Value = client
         .post(server.url("/api/runs"))
-        .json(&small_run(8))
+        .json(&tiny_run(8))
         .send()
         .await
         .unwrap()
@@ -50,7 +38,7 @@ async fn a_run_streams_what_the_database_holds_and_streams_resume_without_gaps()
     // Mid-run: the first connection leaves after a few events, the second resumes from the last id
     // it saw and follows the run to its end.
     let first = read_events(&client, &events_url, None, 6).await;
-    let running: Value = get_json(&client, server.url(&format!("/api/runs/{id}"))).await;
+    let running: Value = get_as(&client, server.url(&format!("/api/runs/{id}"))).await;
     let second = read_events(
         &client,
         &events_url,
@@ -156,13 +144,13 @@ async fn a_run_streams_what_the_database_holds_and_streams_resume_without_gaps()
     let job_url = server.url(&format!("/api/jobs/{}", job["id"]));
     wait_for(
         async || {
-            let j: Value = get_json(&client, &job_url).await;
+            let j: Value = get_as(&client, &job_url).await;
             j["status"] == "finished"
         },
         "the score job",
     )
     .await;
-    let results: Vec<Value> = get_json(&client, format!("{job_url}/results")).await;
+    let results: Vec<Value> = get_as(&client, format!("{job_url}/results")).await;
     assert_eq!(results.len(), inputs.len());
     for (i, (r, input)) in results.iter().zip(inputs).enumerate() {
         assert_eq!(
@@ -183,7 +171,7 @@ async fn nothing_acknowledged_is_lost_when_the_server_is_killed() {
     let server = Server::start(dir.path(), &proxy, &[]);
     let run: Value = client
         .post(server.url("/api/runs"))
-        .json(&small_run(40))
+        .json(&tiny_run(40))
         .send()
         .await
         .unwrap()
@@ -194,7 +182,7 @@ async fn nothing_acknowledged_is_lost_when_the_server_is_killed() {
     let run_url = server.url(&format!("/api/runs/{id}"));
     wait_for(
         async || {
-            let r: Value = get_json(&client, &run_url).await;
+            let r: Value = get_as(&client, &run_url).await;
             r["step"].as_i64().unwrap() >= 3
         },
         "three steps",
@@ -219,13 +207,13 @@ async fn nothing_acknowledged_is_lost_when_the_server_is_killed() {
     let job_path = format!("/api/jobs/{}", job["id"]);
     wait_for(
         async || {
-            let j: Value = get_json(&client, server.url(&job_path)).await;
+            let j: Value = get_as(&client, server.url(&job_path)).await;
             j["done"].as_i64().unwrap() >= 64
         },
         "the first results",
     )
     .await;
-    let partial: Vec<Value> = get_json(
+    let partial: Vec<Value> = get_as(
         &client,
         server.url(&format!("{job_path}/results?limit=1000")),
     )
@@ -236,8 +224,8 @@ async fn nothing_acknowledged_is_lost_when_the_server_is_killed() {
     let server = Server::start(dir.path(), &proxy, &[]);
     wait_for(
         async || {
-            let r: Value = get_json(&client, server.url(&format!("/api/runs/{id}"))).await;
-            let j: Value = get_json(&client, server.url(&job_path)).await;
+            let r: Value = get_as(&client, server.url(&format!("/api/runs/{id}"))).await;
+            let j: Value = get_as(&client, server.url(&job_path)).await;
             r["status"] == "finished" && j["status"] == "finished"
         },
         "the run and the job to finish after the restart",
@@ -250,7 +238,7 @@ async fn nothing_acknowledged_is_lost_when_the_server_is_killed() {
     }
     let mut results = Vec::new();
     for offset in (0..3000).step_by(1000) {
-        let page: Vec<Value> = get_json(
+        let page: Vec<Value> = get_as(
             &client,
             server.url(&format!("{job_path}/results?limit=1000&offset={offset}")),
         )
@@ -275,7 +263,7 @@ async fn sigterm_checkpoints_runs_as_interrupted_and_a_restart_continues_them() 
     let server = Server::start(dir.path(), &proxy, &[]);
     let run: Value = client
         .post(server.url("/api/runs"))
-        .json(&small_run(30))
+        .json(&tiny_run(30))
         .send()
         .await
         .unwrap()
@@ -285,7 +273,7 @@ async fn sigterm_checkpoints_runs_as_interrupted_and_a_restart_continues_them() 
     let id = run["id"].as_i64().unwrap();
     wait_for(
         async || {
-            let r: Value = get_json(&client, server.url(&format!("/api/runs/{id}"))).await;
+            let r: Value = get_as(&client, server.url(&format!("/api/runs/{id}"))).await;
             r["step"].as_i64().unwrap() >= 2
         },
         "two steps",
@@ -296,7 +284,7 @@ async fn sigterm_checkpoints_runs_as_interrupted_and_a_restart_continues_them() 
     let run_url = server.url(&format!("/api/runs/{id}"));
     wait_for(
         async || {
-            let r: Value = get_json(&client, &run_url).await;
+            let r: Value = get_as(&client, &run_url).await;
             r["status"] == "finished"
         },
         "the continued run",
@@ -518,11 +506,11 @@ async fn malformed_requests_get_json_errors_and_the_server_keeps_serving() {
     let ok = client
         .post(server.url("/api/runs"))
         .header("Authorization", auth)
-        .json(&small_run(1))
+        .json(&tiny_run(1))
         .send()
         .await
         .unwrap();
     assert_eq!(ok.status(), 201);
-    let runs: Vec<Value> = get_json(&client, server.url("/api/runs")).await;
+    let runs: Vec<Value> = get_as(&client, server.url("/api/runs")).await;
     assert_eq!(runs.len(), 1);
 }

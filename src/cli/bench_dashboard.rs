@@ -16,6 +16,7 @@ use anyhow::Context;
 use fragflow::models::default_cache_path;
 use fragflow::server::ServeConfig;
 use fragflow::storage::{Database, Store};
+use fragflow::test_support::browser::{find_chromedriver, Chromedriver};
 use fragflow::test_support::fixture::{store_fixture, FixtureSpec};
 
 #[derive(Debug, clap::Args)]
@@ -34,9 +35,6 @@ pub struct Args {
     #[arg(long, default_value_t = 5)]
     browser_loads: usize,
 }
-
-/// Where Debian's chromium-driver package puts chromedriver.
-const DEBIAN_CHROMEDRIVER: [&str; 2] = ["/usr/bin/chromedriver", "/usr/lib/chromium/chromedriver"];
 
 /// The requests before the first meaningful paint, in the page's order.
 const FIRST_PAINT: [&str; 7] = [
@@ -166,12 +164,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         cold_bytes as f64 / 1e3,
         cold.as_secs_f64() * 1e3
     );
-    let chromedriver = args.chromedriver.clone().or_else(|| {
-        DEBIAN_CHROMEDRIVER
-            .iter()
-            .map(PathBuf::from)
-            .find(|p| p.is_file())
-    });
+    let chromedriver = args.chromedriver.clone().or_else(find_chromedriver);
     match chromedriver {
         Some(exe) => runtime.block_on(browser_paints(&exe, &base, args.browser_loads))?,
         None => println!(
@@ -189,23 +182,15 @@ async fn browser_paints(
     base: &str,
     loads: usize,
 ) -> anyhow::Result<()> {
-    let port = std::net::TcpListener::bind("127.0.0.1:0")?
-        .local_addr()?
-        .port();
-    let mut driver = std::process::Command::new(chromedriver)
-        .arg(format!("--port={port}"))
-        .stdout(std::process::Stdio::null())
-        .stderr(std::process::Stdio::null())
-        .spawn()
-        .with_context(|| format!("starting {}", chromedriver.display()))?;
-    let result = async {
+    let driver = Chromedriver::start(chromedriver)?;
+    {
         println!(
             "\nheadless Chromium (each load a fresh session; {}):",
             chromedriver.display()
         );
         let mut paints = Vec::with_capacity(loads);
         for load in 0..loads {
-            let client = chromium_session(port).await?;
+            let client = driver.session(Duration::from_secs(30)).await?;
             let paint = first_chart(&client, base).await;
             client.close().await?;
             let (ms, bytes) = paint?;
@@ -227,43 +212,8 @@ async fn browser_paints(
                 median(paints.iter().map(|p| p.1).collect()) / 1e3
             );
         }
-        anyhow::Ok(())
     }
-    .await;
-    let _ = driver.kill();
-    let _ = driver.wait();
-    result
-}
-
-/// A headless Chromium session through the chromedriver on `port`, retried while it starts.
-async fn chromium_session(port: u16) -> anyhow::Result<fantoccini::Client> {
-    // Two TLS back ends are compiled in (ureq's and fantoccini's); chromedriver is plain HTTP anyway.
-    let _ = rustls::crypto::aws_lc_rs::default_provider().install_default();
-    let capabilities: serde_json::Map<String, serde_json::Value> = serde_json::from_value(
-        serde_json::json!({
-            "goog:chromeOptions": {
-                "args": ["--headless=new", "--no-sandbox", "--disable-dev-shm-usage", "--window-size=1200,1400",
-                    "--disable-background-networking", "--disable-component-update", "--disable-sync", "--no-first-run"],
-                "binary": "/usr/bin/chromium"
-            }
-        }),
-    )?;
-    let start = Instant::now();
-    loop {
-        match fantoccini::ClientBuilder::rustls()?
-            .capabilities(capabilities.clone())
-            .connect(&format!("http://127.0.0.1:{port}"))
-            .await
-        {
-            Ok(client) => return Ok(client),
-            Err(_) if start.elapsed() < Duration::from_secs(30) => {
-                tokio::time::sleep(Duration::from_millis(200)).await;
-            }
-            Err(e) => {
-                return Err(e).context("chromedriver did not open a Chromium session in 30 s")
-            }
-        }
-    }
+    Ok(())
 }
 
 /// Navigates to the dashboard and waits for its `first-chart` mark; (ms after navigation, bytes).

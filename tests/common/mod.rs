@@ -232,8 +232,37 @@ pub async fn read_events(
     out
 }
 
-pub async fn get_json(client: &reqwest::Client, url: impl reqwest::IntoUrl) -> Value {
+/// GET `url` and its JSON body as a `T` (any failure fails the test).
+pub async fn get_as<T: serde::de::DeserializeOwned>(
+    client: &reqwest::Client,
+    url: impl reqwest::IntoUrl,
+) -> T {
     client.get(url).send().await.unwrap().json().await.unwrap()
+}
+
+/// GET `url` and its JSON body.
+pub async fn get_json(client: &reqwest::Client, url: impl reqwest::IntoUrl) -> Value {
+    get_as(client, url).await
+}
+
+/// Every row of a CSV text, its header first.
+pub fn csv_rows(text: &str) -> Vec<Vec<String>> {
+    csv::ReaderBuilder::new()
+        .has_headers(false)
+        .from_reader(text.as_bytes())
+        .records()
+        .map(|r| r.unwrap().iter().map(str::to_owned).collect())
+        .collect()
+}
+
+/// Waits until run `id` is `finished`.
+pub async fn wait_until_finished(client: &reqwest::Client, server: &Server, id: i64) {
+    let url = server.url(&format!("/api/runs/{id}"));
+    wait_for(
+        async || get_json(client, &url).await["status"] == "finished",
+        "the run",
+    )
+    .await;
 }
 
 pub async fn post_json(
