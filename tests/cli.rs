@@ -304,6 +304,60 @@ fn hypergrid_writes_csv_png_and_table() {
     assert!(!ok && err.contains("A <= B"), "{err}");
 }
 
+/// The bf16 slowdown is told once by each front door that builds a network (train, sample), from
+/// the one place in the library, and only on a CPU that would emulate bf16.
+#[test]
+fn train_and_sample_warn_once_where_bf16_is_emulated() {
+    let Some(proxy) = common::proxy_dir() else {
+        return;
+    };
+    let emulated = !std::fs::read_to_string("/proc/cpuinfo")
+        .unwrap_or_default()
+        .contains("avx512_bf16");
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("run");
+    let (out_s, proxy_s) = (out.to_str().unwrap(), proxy.to_str().unwrap());
+    let warning = "no bfloat16 instructions";
+    let (_, err, ok) = fragflow(
+        &[
+            "train",
+            "--algo",
+            "tb",
+            "--steps",
+            "1",
+            "--batch-size",
+            "2",
+            "--max-frags",
+            "2",
+            "--precision",
+            "bf16",
+            "--out",
+            out_s,
+            "--proxy",
+            proxy_s,
+        ],
+        "",
+    );
+    assert!(ok, "{err}");
+    assert_eq!(err.matches(warning).count(), usize::from(emulated), "{err}");
+    let (_, err, ok) = fragflow(
+        &[
+            "sample",
+            "--checkpoint",
+            out_s,
+            "-n",
+            "2",
+            "--precision",
+            "bf16",
+            "--proxy",
+            proxy_s,
+        ],
+        "",
+    );
+    assert!(ok, "{err}");
+    assert_eq!(err.matches(warning).count(), usize::from(emulated), "{err}");
+}
+
 #[test]
 fn train_writes_a_run_directory() {
     let Some(proxy) = common::proxy_dir() else {

@@ -103,6 +103,8 @@ impl Split {
 }
 
 pub fn run(args: Args) -> anyhow::Result<()> {
+    // Library warnings (a bf16 run on a CPU that emulates it) go to stderr.
+    super::output::init_logging();
     let threads = args.proxy.threads.max(1);
     // A run's own configuration, or the flags'; the benchmark's seed, threads and pipeline on top.
     let base = match &args.from_checkpoint {
@@ -199,9 +201,6 @@ fn time_training(args: &Args, config: TrainConfig) -> anyhow::Result<Timed> {
         args.warmup,
         args.iterations
     );
-    if let Some(why) = config.precision.slowdown(device) {
-        println!("warning: {why}");
-    }
     let mut timed: Vec<Iteration> = Vec::new();
     let bar = super::output::progress_bar((args.warmup + args.iterations) as u64, "iterations");
     for i in 0..args.warmup + args.iterations {

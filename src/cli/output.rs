@@ -13,7 +13,8 @@ pub fn progress_bar(len: u64, what: &str) -> indicatif::ProgressBar {
     bar
 }
 
-/// Logs to stderr, `fragflow=info` unless RUST_LOG says otherwise (the service and workers).
+/// Logs to stderr, `fragflow=info` unless RUST_LOG says otherwise (the service, workers, and the
+/// commands that train or sample, for the library's warnings).
 pub fn init_logging() {
     tracing_subscriber::fmt()
         .with_env_filter(

@@ -31,6 +31,8 @@ pub struct Args {
 }
 
 pub fn run(args: Args) -> anyhow::Result<()> {
+    // Library warnings (a bf16 run on a CPU that emulates it) go to stderr.
+    super::output::init_logging();
     anyhow::ensure!(args.n >= 1, "-n must be at least 1");
     let proxy = args.proxy.load()?;
     tch::set_num_threads(args.proxy.threads.max(1) as i32);
@@ -40,9 +42,6 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         args.precision,
     )
     .with_context(|| format!("loading the run in {}", args.checkpoint.display()))?;
-    if let Some(why) = generator.config.precision.slowdown(proxy.device()) {
-        eprintln!("warning: {why}");
-    }
     let samples = generator.generate(args.n, args.seed, &proxy);
     let mut out: Box<dyn Write> = match &args.out {
         Some(path) => Box::new(BufWriter::new(

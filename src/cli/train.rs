@@ -63,6 +63,8 @@ pub struct Args {
 }
 
 pub fn run(args: Args) -> anyhow::Result<()> {
+    // Library warnings (a bf16 run on a CPU that emulates it) go to stderr.
+    super::output::init_logging();
     // A device that is not there fails before anything is written.
     args.proxy.device()?;
     let (config, dir) = match &args.resume {
@@ -96,9 +98,6 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     })?;
     let stop = StopFlag::install()?;
     let device = proxy.device();
-    if let Some(why) = config.precision.slowdown(device) {
-        eprintln!("warning: {why}");
-    }
     let steps = config.steps;
     let mut sink = JsonlSink::new(dir.clone());
     let mut driver = Driver::open(

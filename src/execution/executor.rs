@@ -360,9 +360,6 @@ impl Executor {
         // The run's `steps` column is what resume raises (and keeps `config.steps` equal to).
         config.steps = run.steps as usize;
         let proxy = SehProxy::load(&proxy_path, self.device)?;
-        if let Some(why) = config.precision.slowdown(self.device) {
-            tracing::warn!("run {}: {why}", run.id);
-        }
         let mut sink = StoreSink {
             executor: self,
             run: run.id,

@@ -4,6 +4,7 @@
 
 mod action_categorical;
 mod distinct_states;
+mod graph;
 mod graph_transformer;
 mod precision;
 mod proxy;

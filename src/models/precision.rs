@@ -65,6 +65,15 @@ impl Precision {
                 .to_string()
         })
     }
+
+    /// The one place the slowdown is told: a warning in the log where a network of this precision
+    /// is put on `device` (by `Trainer::new` and `Generator::from_checkpoint`, so every front door:
+    /// `train`, `sample`, `bench train`, the service's runs).
+    pub fn warn_if_slow(self, device: Device) {
+        if let Some(why) = self.slowdown(device) {
+            tracing::warn!("{why}");
+        }
+    }
 }
 
 fn cpu_has_bf16_instructions() -> bool {

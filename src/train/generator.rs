@@ -35,6 +35,7 @@ impl Generator {
             .ok_or_else(|| TrainError::Io(format!("no checkpoint in {}", dir.path().display())))?;
         let mut config: TrainConfig = dir.read_config()?;
         config.precision = precision.unwrap_or(config.precision);
+        config.precision.warn_if_slow(device);
         let mdp = FragmentMdp::bengio2021().with_max_frags(config.max_frags)?;
         let mut vars = VarStore::new(device);
         let net = GraphTransformerGfn::with_config(&vars.root(), config.network());

@@ -50,6 +50,7 @@ pub struct Trainer {
 impl Trainer {
     pub fn new(config: TrainConfig, proxy: SehProxy, device: Device) -> Result<Self, TrainError> {
         config.validate()?;
+        config.precision.warn_if_slow(device);
         let mdp = FragmentMdp::bengio2021().with_max_frags(config.max_frags)?;
         let vars = nn::VarStore::new(device);
         let mut sampling_vars = nn::VarStore::new(device);
