@@ -62,6 +62,7 @@ pub struct Args {
 }
 
 /// A run to start: fresh, or resumed from its checkpoint.
+#[derive(Clone, Copy)]
 struct Job {
     index: usize,
     resume: bool,
@@ -102,17 +103,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         );
     }
     std::fs::create_dir_all(&out).with_context(|| format!("creating {}", out.display()))?;
-    // Two study processes on one directory would train the same runs twice; the tasks of a Slurm
-    // array each train their own run (`fragflow train` locks its run directory).
-    let _lock = match args.task {
-        None => Some(lock_file(&out.join("study.lock"), || {
-            format!(
-                "another fragflow study is running in {}; wait for it or stop it first",
-                out.display()
-            )
-        })?),
-        Some(_) => None,
-    };
+    let _lock = lock_study(&out, args.task)?;
     // Resolve (and if need be download) the proxy once, not in every child; control runs have
     // none.
     args.proxy.device()?;
@@ -120,8 +111,63 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         RunKind::Molecule => Some(args.proxy.weights()?),
         RunKind::Control => None,
     };
+    let (mut record, mut queue) = plan_record(&study, &out, args.task)?;
+    if args.slurm {
+        return super::study_slurm::submit(
+            &record,
+            &args.config,
+            &out,
+            weights.as_deref(),
+            args.proxy.device,
+            args.jobs,
+            args.dry_run,
+        );
+    }
+    persist(&record, &out, args.task)?;
+    eprintln!(
+        "study {}: {} runs ({} finished), {jobs} at a time, in {}",
+        study.name(),
+        record.runs.len(),
+        finished(&record),
+        out.display()
+    );
+    let supervisor = Supervisor {
+        study: &study,
+        out: &out,
+        task: args.task,
+        weights: weights.as_deref(),
+        device: args.proxy.device,
+        jobs,
+        started,
+    };
+    let stop = StopFlag::install()?;
+    supervisor.train(&mut record, &mut queue, &stop)?;
+    supervisor.conclude(&record, stop.is_set())
+}
 
-    let mut record = StudyRecord::read(&out)
+/// Two study processes on one directory would train the same runs twice, so a study holds
+/// study.lock; the tasks of a Slurm array each train their own run (`fragflow train` locks its run
+/// directory) and take none.
+fn lock_study(out: &Path, task: Option<usize>) -> anyhow::Result<Option<std::fs::File>> {
+    match task {
+        None => Ok(Some(lock_file(&out.join("study.lock"), || {
+            format!(
+                "another fragflow study is running in {}; wait for it or stop it first",
+                out.display()
+            )
+        })?)),
+        Some(_) => Ok(None),
+    }
+}
+
+/// The study's record (study.json as found, this invocation added, every run's state read from its
+/// directory) and the queue of runs this process is to train.
+fn plan_record(
+    study: &Plan,
+    out: &Path,
+    task: Option<usize>,
+) -> anyhow::Result<(StudyRecord, VecDeque<Job>)> {
+    let record = StudyRecord::read(out)
         .with_context(|| format!("reading {}", out.join(StudyRecord::FILE).display()))?;
     if let Some(r) = &record {
         if r.name != study.name() {
@@ -136,20 +182,19 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let mut queue = VecDeque::new();
     let mut runs = Vec::new();
     for index in 0..study.len() {
-        let run = study.run(index);
-        let (status, step) = study.existing_state(index, &out)?;
-        if status != RunStatus::Finished && args.task.is_none_or(|t| t == index) {
+        let mut run = study.run(index);
+        let (status, step) = study.existing_state(index, out)?;
+        if status != RunStatus::Finished && task.is_none_or(|t| t == index) {
             queue.push_back(Job {
                 index,
                 resume: step > 0,
             });
         }
-        runs.push(run);
-        let run = runs.last_mut().expect("just pushed");
         run.status = status;
         run.step = step;
+        runs.push(run);
     }
-    let mut record = record.take().unwrap_or_else(|| StudyRecord {
+    let mut record = record.unwrap_or_else(|| StudyRecord {
         name: study.name().to_owned(),
         kind: study.kind(),
         invocations: Vec::new(),
@@ -162,35 +207,23 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         elapsed_s: 0.0,
     });
     record.runs = runs;
-    if args.slurm {
-        return super::study_slurm::submit(
-            &record,
-            &args.config,
-            &out,
-            weights.as_deref(),
-            args.proxy.device,
-            args.jobs,
-            args.dry_run,
-        );
-    }
-    persist(&record, &out, args.task)?;
+    Ok((record, queue))
+}
 
-    let finished = |record: &StudyRecord| {
-        record
-            .runs
-            .iter()
-            .filter(|r| r.status == RunStatus::Finished)
-            .count()
-    };
-    eprintln!(
-        "study {}: {} runs ({} finished), {jobs} at a time, in {}",
-        study.name(),
-        record.runs.len(),
-        finished(&record),
-        out.display()
-    );
-    let multi = indicatif::MultiProgress::new();
-    let bars: Vec<indicatif::ProgressBar> = record
+fn finished(record: &StudyRecord) -> usize {
+    record
+        .runs
+        .iter()
+        .filter(|r| r.status == RunStatus::Finished)
+        .count()
+}
+
+/// One progress bar per run, under one MultiProgress.
+fn progress_bars(
+    multi: &indicatif::MultiProgress,
+    record: &StudyRecord,
+) -> Vec<indicatif::ProgressBar> {
+    record
         .runs
         .iter()
         .map(|run| {
@@ -207,152 +240,203 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             bar.set_message(format!("{:?}", run.status).to_lowercase());
             bar
         })
-        .collect();
-    let say = |line: String| {
-        if multi.is_hidden() {
-            eprintln!("{line}");
-        } else {
-            multi.suspend(|| eprintln!("{line}"));
-        }
-    };
+        .collect()
+}
 
-    let stop = StopFlag::install()?;
-    let mut running: Vec<Running> = Vec::new();
-    let mut last_write = Instant::now();
-    // Under Slurm (a --slurm array task) the scheduler signals every process of the task, the
-    // run's own included: one more SIGTERM from here would make it exit without its checkpoint.
-    let mut forwarded = std::env::var_os("SLURM_JOB_ID").is_some();
-    loop {
-        if stop.is_set() && !forwarded {
-            // The children are in their own process groups (a Ctrl-C or a group-wide signal
-            // reaches only the study), so each gets exactly one SIGTERM, from here: a second one
-            // would make it exit at once, without its checkpoint.
-            for r in &running {
-                // SAFETY: kill has no memory effects; the pid is our own, not yet reaped child.
-                unsafe { libc::kill(r.child.id() as libc::pid_t, libc::SIGTERM) };
+/// What the study process needs to start, follow and stop its runs.
+struct Supervisor<'a> {
+    study: &'a Plan,
+    out: &'a Path,
+    task: Option<usize>,
+    weights: Option<&'a Path>,
+    device: DeviceChoice,
+    jobs: usize,
+    started: Instant,
+}
+
+impl Supervisor<'_> {
+    /// Runs the queue `jobs` at a time until it is empty or a stop is asked, following each run's
+    /// progress; study.json is on disk at each status change and every 10 s.
+    fn train(
+        &self,
+        record: &mut StudyRecord,
+        queue: &mut VecDeque<Job>,
+        stop: &StopFlag,
+    ) -> anyhow::Result<()> {
+        let multi = indicatif::MultiProgress::new();
+        let bars = progress_bars(&multi, record);
+        let say = |line: String| {
+            if multi.is_hidden() {
+                eprintln!("{line}");
+            } else {
+                multi.suspend(|| eprintln!("{line}"));
             }
-            forwarded = true;
-        }
-        let mut changed = false;
-        while running.len() < jobs && !stop.is_set() {
-            let Some(job) = queue.pop_front() else { break };
-            let name = &record.runs[job.index].name;
-            let child = study.spawn(
-                job.index,
-                &out,
-                job.resume,
-                weights.as_deref(),
-                args.proxy.device,
-            )?;
-            say(format!(
-                "{} {} (log: {})",
-                if job.resume { "resuming" } else { "starting" },
-                name,
-                out.join(name).join("train.log").display()
-            ));
-            record.runs[job.index].status = RunStatus::Running;
-            changed = true;
-            bars[job.index].set_message("running");
-            running.push(Running {
-                index: job.index,
-                child,
-            });
-        }
-        let mut still = Vec::new();
-        for mut r in running.drain(..) {
-            let run = &mut record.runs[r.index];
-            if let Some(last) = last_metrics(&out.join(&run.name)) {
-                run.step = last["step"].as_u64().map_or(run.step, |s| s as usize);
-                bars[r.index].set_message(study.progress(&last));
+        };
+        let mut running: Vec<Running> = Vec::new();
+        let mut last_write = Instant::now();
+        // Under Slurm (a --slurm array task) the scheduler signals every process of the task, the
+        // run's own included: one more SIGTERM from here would make it exit without its checkpoint.
+        let mut forwarded = std::env::var_os("SLURM_JOB_ID").is_some();
+        loop {
+            if stop.is_set() && !forwarded {
+                // The children are in their own process groups (a Ctrl-C or a group-wide signal
+                // reaches only the study), so each gets exactly one SIGTERM, from here: a second
+                // one would make it exit at once, without its checkpoint.
+                for r in &running {
+                    // SAFETY: kill has no memory effects; the pid is our own, not yet reaped child.
+                    unsafe { libc::kill(r.child.id() as libc::pid_t, libc::SIGTERM) };
+                }
+                forwarded = true;
             }
-            bars[r.index].set_position(run.step as u64);
-            match r
-                .child
-                .try_wait()
-                .context("waiting for a training process")?
-            {
-                None => still.push(r),
-                Some(exit) => {
+            let mut changed = false;
+            while running.len() < self.jobs && !stop.is_set() {
+                let Some(job) = queue.pop_front() else { break };
+                let bar = &bars[job.index];
+                running.push(self.start(job, record, bar, &say)?);
+                changed = true;
+            }
+            let mut still = Vec::new();
+            for mut r in running.drain(..) {
+                let bar = &bars[r.index];
+                if self.poll(&mut r, record, bar, stop, &say)? {
                     changed = true;
-                    run.status = if exit.success() {
-                        RunStatus::Finished
-                    } else if stop.is_set() {
-                        RunStatus::Interrupted
-                    } else {
-                        RunStatus::Failed
-                    };
-                    bars[r.index].set_message(format!("{:?}", run.status).to_lowercase());
-                    if run.status == RunStatus::Failed {
-                        say(format!(
-                            "{} failed ({exit}); see {}",
-                            run.name,
-                            out.join(&run.name).join("train.log").display()
-                        ));
-                    }
+                } else {
+                    still.push(r);
                 }
             }
-        }
-        running = still;
-        let done = running.is_empty() && (queue.is_empty() || stop.is_set());
-        // A status change is on disk at once; step counts every 10 s.
-        if done || changed || last_write.elapsed() > Duration::from_secs(10) {
-            if let Some(now) = record.invocations.last_mut() {
-                now.elapsed_s = started.elapsed().as_secs_f64();
+            running = still;
+            let done = running.is_empty() && (queue.is_empty() || stop.is_set());
+            // A status change is on disk at once; step counts every 10 s.
+            if done || changed || last_write.elapsed() > Duration::from_secs(10) {
+                if let Some(now) = record.invocations.last_mut() {
+                    now.elapsed_s = self.started.elapsed().as_secs_f64();
+                }
+                persist(record, self.out, self.task)?;
+                last_write = Instant::now();
             }
-            persist(&record, &out, args.task)?;
-            last_write = Instant::now();
+            if done {
+                break;
+            }
+            std::thread::sleep(Duration::from_millis(500));
         }
-        if done {
-            break;
+        for bar in &bars {
+            bar.abandon();
         }
-        std::thread::sleep(Duration::from_millis(500));
+        Ok(())
     }
-    for bar in &bars {
-        bar.abandon();
+
+    /// Starts one run's process (fresh, or resumed from its checkpoint).
+    fn start(
+        &self,
+        job: Job,
+        record: &mut StudyRecord,
+        bar: &indicatif::ProgressBar,
+        say: &dyn Fn(String),
+    ) -> anyhow::Result<Running> {
+        let name = &record.runs[job.index].name;
+        let child = self
+            .study
+            .spawn(job.index, self.out, job.resume, self.weights, self.device)?;
+        say(format!(
+            "{} {} (log: {})",
+            if job.resume { "resuming" } else { "starting" },
+            name,
+            self.out.join(name).join("train.log").display()
+        ));
+        record.runs[job.index].status = RunStatus::Running;
+        bar.set_message("running");
+        Ok(Running {
+            index: job.index,
+            child,
+        })
     }
-    let failed: Vec<&str> = record
-        .runs
-        .iter()
-        .filter(|r| r.status == RunStatus::Failed)
-        .map(|r| r.name.as_str())
-        .collect();
-    // With --task K only run K is this process's to finish.
-    let unfinished = record
-        .runs
-        .iter()
-        .enumerate()
-        .any(|(i, r)| args.task.is_none_or(|t| t == i) && r.status != RunStatus::Finished);
-    if stop.is_set() && unfinished {
-        bail!(
-            "study stopped; every run saved a checkpoint; run the same command again to continue"
-        );
-    }
-    if !failed.is_empty() {
-        bail!(
-            "runs failed: {}; their train.log says why",
-            failed.join(", ")
-        );
-    }
-    match args.task {
-        Some(task) => {
-            // Other tasks may have finished meanwhile: count what study.json says now.
-            let on_disk = StudyRecord::read(&out).context("reading study.json")?;
-            let now = on_disk.as_ref().unwrap_or(&record);
-            eprintln!(
-                "run {task} ({}) of study {} finished; {} of its {} runs are done",
-                record.runs[task].name,
-                study.name(),
-                finished(now),
-                now.runs.len()
-            )
+
+    /// Reads a running run's progress; whether its process has ended (its status then set).
+    fn poll(
+        &self,
+        r: &mut Running,
+        record: &mut StudyRecord,
+        bar: &indicatif::ProgressBar,
+        stop: &StopFlag,
+        say: &dyn Fn(String),
+    ) -> anyhow::Result<bool> {
+        let run = &mut record.runs[r.index];
+        if let Some(last) = last_metrics(&self.out.join(&run.name)) {
+            run.step = last["step"].as_u64().map_or(run.step, |s| s as usize);
+            bar.set_message(self.study.progress(&last));
         }
-        None => eprintln!(
-            "study {} finished; write its report with: fragflow report {}",
-            study.name(),
-            out.display()
-        ),
+        bar.set_position(run.step as u64);
+        let Some(exit) = r
+            .child
+            .try_wait()
+            .context("waiting for a training process")?
+        else {
+            return Ok(false);
+        };
+        run.status = if exit.success() {
+            RunStatus::Finished
+        } else if stop.is_set() {
+            RunStatus::Interrupted
+        } else {
+            RunStatus::Failed
+        };
+        bar.set_message(format!("{:?}", run.status).to_lowercase());
+        if run.status == RunStatus::Failed {
+            say(format!(
+                "{} failed ({exit}); see {}",
+                run.name,
+                self.out.join(&run.name).join("train.log").display()
+            ));
+        }
+        Ok(true)
     }
-    Ok(())
+
+    /// How the study ended, said plainly: an error where it stopped or a run failed.
+    fn conclude(&self, record: &StudyRecord, stopped: bool) -> anyhow::Result<()> {
+        let failed: Vec<&str> = record
+            .runs
+            .iter()
+            .filter(|r| r.status == RunStatus::Failed)
+            .map(|r| r.name.as_str())
+            .collect();
+        // With --task K only run K is this process's to finish.
+        let unfinished = record
+            .runs
+            .iter()
+            .enumerate()
+            .any(|(i, r)| self.task.is_none_or(|t| t == i) && r.status != RunStatus::Finished);
+        if stopped && unfinished {
+            bail!(
+                "study stopped; every run saved a checkpoint; run the same command again to continue"
+            );
+        }
+        if !failed.is_empty() {
+            bail!(
+                "runs failed: {}; their train.log says why",
+                failed.join(", ")
+            );
+        }
+        match self.task {
+            Some(task) => {
+                // Other tasks may have finished meanwhile: count what study.json says now.
+                let on_disk = StudyRecord::read(self.out).context("reading study.json")?;
+                let now = on_disk.as_ref().unwrap_or(record);
+                eprintln!(
+                    "run {task} ({}) of study {} finished; {} of its {} runs are done",
+                    record.runs[task].name,
+                    self.study.name(),
+                    finished(now),
+                    now.runs.len()
+                )
+            }
+            None => eprintln!(
+                "study {} finished; write its report with: fragflow report {}",
+                self.study.name(),
+                self.out.display()
+            ),
+        }
+        Ok(())
+    }
 }
 
 /// Writes study.json: the whole record, or for `--task K` only run K's entry, merged under a lock
