@@ -317,6 +317,25 @@ struct Drawing {
 }
 
 impl Drawing {
+    /// A group's curve of `metric` over the seeds that have it: runs without a step yet (queued)
+    /// would cut every band to nothing, and runs that count no modes at the threshold have no
+    /// modes curve.
+    fn group_curve<'a>(
+        &self,
+        metric: &str,
+        members: &[&'a RunRow],
+        rows: impl Fn(&RunRow) -> &'a [MetricsRow],
+    ) -> GroupCurve {
+        let seeds: Vec<(&RunRow, &[MetricsRow])> = members
+            .iter()
+            .map(|r| (*r, rows(r)))
+            .filter(|(r, rows)| {
+                !rows.is_empty() && (metric != "modes" || ModesAt::of(r, self.threshold).is_some())
+            })
+            .collect();
+        self.curve(metric, &seeds)
+    }
+
     /// One metric of a group: the band across `seeds` (each run with its metrics), thinned to
     /// at most `points`, and each run's own line when asked for.
     fn curve(&self, metric: &str, seeds: &[(&RunRow, &[MetricsRow])]) -> GroupCurve {
@@ -390,31 +409,7 @@ pub async fn compare(
     State(s): State<AppState>,
     ApiQuery(q): ApiQuery<CompareQuery>,
 ) -> Result<Json<Comparison>, ApiError> {
-    let metrics: Vec<&str> = match q.metrics.as_deref() {
-        None => vec!["reward_median", "modes"],
-        Some(list) => list.split(',').map(str::trim).collect(),
-    };
-    if (1..metrics.len()).any(|i| metrics[..i].contains(&metrics[i])) {
-        return Err(ApiError::bad_request(
-            "metrics: name each metric at most once",
-        ));
-    }
-    let titles = metrics
-        .iter()
-        .map(|m| {
-            METRICS
-                .iter()
-                .find(|(name, _)| name == m)
-                .map(|(_, title)| *title)
-                .ok_or_else(|| {
-                    let known: Vec<&str> = METRICS.iter().map(|(n, _)| *n).collect();
-                    ApiError::bad_request(format!(
-                        "metrics: no metric {m:?} (known: {})",
-                        known.join(", ")
-                    ))
-                })
-        })
-        .collect::<Result<Vec<_>, _>>()?;
+    let (metrics, titles) = chosen_metrics(q.metrics.as_deref())?;
     let smooth = q.smooth.unwrap_or(1);
     let points = q.points.unwrap_or(400);
     if !(1..=1000).contains(&smooth) || !(10..=5000).contains(&points) {
@@ -427,10 +422,7 @@ pub async fn compare(
     // Read before the data, so that a stream from here misses nothing the data lacks.
     let last_event = s.store.last_event_id().await?;
     let runs = selected_runs(&s, q.runs.as_deref()).await?;
-    let mut thresholds: Vec<f64> = EXTRA_MODE_THRESHOLDS.to_vec();
-    thresholds.extend(runs.iter().map(|r| r.config.mode_threshold));
-    thresholds.sort_by(f64::total_cmp);
-    thresholds.dedup();
+    let thresholds = counted_thresholds(&runs);
     if metrics.contains(&"modes")
         && !runs.is_empty()
         && runs.iter().all(|r| ModesAt::of(r, threshold).is_none())
@@ -463,38 +455,25 @@ pub async fn compare(
     let mut group_runs = Vec::new();
     let mut latest = Vec::new();
     for (g, (name, members)) in groups.iter().enumerate() {
-        let of = |run: &RunRow| &data[&run.id];
-        let not_counted: Vec<i64> = members
-            .iter()
-            .filter(|r| ModesAt::of(r, threshold).is_none())
-            .map(|r| r.id)
-            .collect();
+        let of = |run: &RunRow| &data[&run.id][..];
         for chart in &mut charts {
-            // Runs without a step yet (queued) would cut every band to nothing.
-            let seeds: Vec<(&RunRow, &[MetricsRow])> = members
+            chart
+                .curves
+                .push(drawing.group_curve(&chart.metric, members, of));
+        }
+        latest.extend(
+            members
                 .iter()
-                .map(|r| (*r, &of(r)[..]))
-                .filter(|(r, rows)| {
-                    !rows.is_empty()
-                        && (chart.metric != "modes" || ModesAt::of(r, threshold).is_some())
-                })
-                .collect();
-            chart.curves.push(drawing.curve(&chart.metric, &seeds));
-        }
-        for run in members {
-            let last = of(run).last();
-            latest.push(RunLatest {
-                run: run.id,
-                group: g,
-                step: last.map_or(0, |m| m.step),
-                reward_median: last.map(|m| m.reward_median),
-                modes: last.and_then(|m| ModesAt::of(run, threshold)?.count(m)),
-            });
-        }
+                .map(|run| RunLatest::of(run, g, of(run), threshold)),
+        );
         group_runs.push(GroupRuns {
             name: name.clone(),
             runs: members.iter().map(|r| r.id).collect(),
-            not_counted,
+            not_counted: members
+                .iter()
+                .filter(|r| ModesAt::of(r, threshold).is_none())
+                .map(|r| r.id)
+                .collect(),
         });
     }
     Ok(Json(Comparison {
@@ -510,6 +489,60 @@ pub async fn compare(
             latest
         },
     }))
+}
+
+/// The metrics asked for (`reward_median,modes` by default), each named once and known, with their
+/// titles.
+fn chosen_metrics(list: Option<&str>) -> Result<(Vec<&str>, Vec<&'static str>), ApiError> {
+    let metrics: Vec<&str> = match list {
+        None => vec!["reward_median", "modes"],
+        Some(list) => list.split(',').map(str::trim).collect(),
+    };
+    if (1..metrics.len()).any(|i| metrics[..i].contains(&metrics[i])) {
+        return Err(ApiError::bad_request(
+            "metrics: name each metric at most once",
+        ));
+    }
+    let titles = metrics
+        .iter()
+        .map(|m| {
+            METRICS
+                .iter()
+                .find(|(name, _)| name == m)
+                .map(|(_, title)| *title)
+                .ok_or_else(|| {
+                    let known: Vec<&str> = METRICS.iter().map(|(n, _)| *n).collect();
+                    ApiError::bad_request(format!(
+                        "metrics: no metric {m:?} (known: {})",
+                        known.join(", ")
+                    ))
+                })
+        })
+        .collect::<Result<Vec<_>, _>>()?;
+    Ok((metrics, titles))
+}
+
+/// Every threshold some run counts modes at, in order: the fixed ones and each run's own.
+fn counted_thresholds(runs: &[RunRow]) -> Vec<f64> {
+    let mut thresholds: Vec<f64> = EXTRA_MODE_THRESHOLDS.to_vec();
+    thresholds.extend(runs.iter().map(|r| r.config.mode_threshold));
+    thresholds.sort_by(f64::total_cmp);
+    thresholds.dedup();
+    thresholds
+}
+
+impl RunLatest {
+    /// Where a run stands: its last step's median reward and modes at `threshold`.
+    fn of(run: &RunRow, group: usize, rows: &[MetricsRow], threshold: f64) -> RunLatest {
+        let last = rows.last();
+        RunLatest {
+            run: run.id,
+            group,
+            step: last.map_or(0, |m| m.step),
+            reward_median: last.map(|m| m.reward_median),
+            modes: last.and_then(|m| ModesAt::of(run, threshold)?.count(m)),
+        }
+    }
 }
 
 /// The runs as a study report sees them: grouped by method, with their metrics and summaries.
