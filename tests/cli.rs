@@ -213,14 +213,8 @@ fn score_refuses_what_is_not_one_whole_smiles() {
         return;
     };
     let proxy = proxy.to_str().unwrap();
-    let inputs = [
-        "c1ccccc1\u{0}O",
-        "CCéO",
-        "CC\u{a0}O",
-        "CCO c1ccccc1",
-        "CCO\tjunk",
-        "CéC",
-    ];
+    let mut inputs = common::NOT_ONE_WHOLE_SMILES.to_vec();
+    inputs.push("CéC");
     let text: String = inputs.iter().map(|s| format!("{s}\n")).collect();
     let jsonl: String = inputs
         .iter()

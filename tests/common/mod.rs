@@ -356,3 +356,13 @@ pub fn report(dir: &Path, out: Option<&Path>) -> String {
     );
     String::from_utf8(output.stdout).unwrap()
 }
+
+/// Inputs that are not one whole SMILES, though RDKit alone would read a molecule from their
+/// first part (before a NUL, a non-ASCII byte, a space or a tab): each must be refused whole.
+pub const NOT_ONE_WHOLE_SMILES: [&str; 5] = [
+    "c1ccccc1\u{0}O",
+    "CCéO",
+    "CC\u{a0}O",
+    "CCO c1ccccc1",
+    "CCO\tjunk",
+];

@@ -13,14 +13,8 @@ async fn score_jobs_and_depictions_take_one_whole_smiles_or_refuse_it() {
     let dir = tempfile::tempdir().unwrap();
     let server = Server::start(dir.path(), &proxy, &[]);
     let client = reqwest::Client::new();
-    let inputs = [
-        "c1ccccc1\u{0}O",
-        "CCéO",
-        "CC\u{a0}O",
-        "CCO c1ccccc1",
-        "CCO\tjunk",
-        "CCO",
-    ];
+    let mut inputs = common::NOT_ONE_WHOLE_SMILES.to_vec();
+    inputs.push("CCO");
     let job = finished_job(&client, &server, json!({"kind": "score", "smiles": inputs})).await;
     let results = get_json(&client, server.url(&format!("/api/jobs/{job}/results"))).await;
     let results = results.as_array().unwrap();
