@@ -10,6 +10,7 @@
 # environment's interpreter (../shared/reference/setup.sh builds it; default
 # ~/.cache/fragflow-reference/venv/bin/python). Resumable at the run: one whose metrics.jsonl holds
 # STEPS iterations is skipped, a partial one starts again (the trainer cannot resume).
+# FRAGFLOW_PAPER_RUNS="tb-seed1 dpcl-seed2" picks runs of that list (in its order), e.g. one per free core.
 set -euo pipefail
 out=${1:?usage: paper_code_runs.sh OUT [PYTHON] [STEPS]}
 python=${2:-$HOME/.cache/fragflow-reference/venv/bin/python}
@@ -19,7 +20,13 @@ trainer=${FRAGFLOW_REFERENCE_TRAINER:-$here/../../shared/reference/train_paper_c
 [ -x "$python" ] || { echo "paper_code_runs.sh: no reference interpreter at $python (run ../shared/reference/setup.sh)" >&2; exit 1; }
 [ -f "$trainer" ] || { echo "paper_code_runs.sh: no $trainer (set FRAGFLOW_REFERENCE_TRAINER)" >&2; exit 1; }
 mkdir -p "$out"
-for run in dpcl-seed1 tb-seed1 dpcl-seed2 tb-seed2 dpcl-seed3 tb-seed3 dpcl-seed4 dpcl-seed5; do
+all="dpcl-seed1 tb-seed1 dpcl-seed2 tb-seed2 dpcl-seed3 tb-seed3 dpcl-seed4 dpcl-seed5"
+runs=${FRAGFLOW_PAPER_RUNS:-$all}
+for run in $runs; do
+  case " $all " in
+    *" $run "*) ;;
+    *) echo "paper_code_runs.sh: no run $run (the runs: $all)" >&2; exit 1 ;;
+  esac
   dir=$out/$run
   if [ -f "$dir/metrics.jsonl" ] && [ "$(wc -l < "$dir/metrics.jsonl")" -ge "$steps" ]; then
     echo "paper_code_runs.sh: $run has $steps iterations; skipped" >&2

@@ -245,6 +245,23 @@ pub async fn get_json(client: &reqwest::Client, url: impl reqwest::IntoUrl) -> V
     get_as(client, url).await
 }
 
+/// GETs a CSV download and its rows, header first; where `file` is given, the response must name
+/// it as an attachment.
+pub async fn download_csv(
+    client: &reqwest::Client,
+    url: impl reqwest::IntoUrl,
+    file: Option<&str>,
+) -> Vec<Vec<String>> {
+    let resp = client.get(url).send().await.unwrap();
+    if let Some(file) = file {
+        assert_eq!(
+            resp.headers()["content-disposition"],
+            format!("attachment; filename=\"{file}\"").as_str()
+        );
+    }
+    csv_rows(&resp.text().await.unwrap())
+}
+
 /// Every row of a CSV text, its header first.
 pub fn csv_rows(text: &str) -> Vec<Vec<String>> {
     csv::ReaderBuilder::new()

@@ -3,8 +3,8 @@
 use serde_json::{json, Value};
 
 use crate::common::{
-    self, csv_rows, finished_job, finished_run, get_json, post_json, tiny_run, wait_until_finished,
-    Server,
+    self, csv_rows, download_csv, finished_job, finished_run, get_json, post_json, tiny_run,
+    wait_until_finished, Server,
 };
 
 /// Defects 3 and 4: each job kind has its own CSV columns; CSV is the whole result, streamed, with
@@ -19,16 +19,12 @@ async fn csv_exports_are_whole_with_each_kind_s_columns() {
     let client = reqwest::Client::new();
     let smiles: Vec<String> = (0..1500).map(|i| "C".repeat(1 + i % 9)).collect();
     let job = finished_job(&client, &server, json!({"kind": "score", "smiles": smiles})).await;
-    let resp = client
-        .get(server.url(&format!("/api/jobs/{job}/results?format=csv")))
-        .send()
-        .await
-        .unwrap();
-    assert_eq!(
-        resp.headers()["content-disposition"],
-        format!("attachment; filename=\"job-{job}-results.csv\"")
-    );
-    let rows = csv_rows(&resp.text().await.unwrap());
+    let rows = download_csv(
+        &client,
+        server.url(&format!("/api/jobs/{job}/results?format=csv")),
+        Some(&format!("job-{job}-results.csv")),
+    )
+    .await;
     assert_eq!(
         rows[0],
         ["index", "input", "smiles", "reward", "proxy_raw", "error"]
@@ -66,16 +62,12 @@ async fn csv_exports_are_whole_with_each_kind_s_columns() {
         json!({"kind": "evaluate", "run": id, "n": 5}),
     )
     .await;
-    let rows = csv_rows(
-        &client
-            .get(server.url(&format!("/api/jobs/{eval}/results?format=csv")))
-            .send()
-            .await
-            .unwrap()
-            .text()
-            .await
-            .unwrap(),
-    );
+    let rows = download_csv(
+        &client,
+        server.url(&format!("/api/jobs/{eval}/results?format=csv")),
+        None,
+    )
+    .await;
     assert_eq!(
         rows[0],
         [
@@ -102,29 +94,21 @@ async fn csv_exports_are_whole_with_each_kind_s_columns() {
     }
 
     // A run's molecules: the whole CSV by default, and its order and filters as in JSON.
-    let all = csv_rows(
-        &client
-            .get(server.url(&format!("/api/runs/{id}/molecules.csv")))
-            .send()
-            .await
-            .unwrap()
-            .text()
-            .await
-            .unwrap(),
-    );
+    let all = download_csv(
+        &client,
+        server.url(&format!("/api/runs/{id}/molecules.csv")),
+        None,
+    )
+    .await;
     assert_eq!(all.len(), 1 + 3 * 4);
-    let best = csv_rows(
-        &client
-            .get(server.url(&format!(
-                "/api/runs/{id}/molecules.csv?order=reward&limit=2"
-            )))
-            .send()
-            .await
-            .unwrap()
-            .text()
-            .await
-            .unwrap(),
-    );
+    let best = download_csv(
+        &client,
+        server.url(&format!(
+            "/api/runs/{id}/molecules.csv?order=reward&limit=2"
+        )),
+        None,
+    )
+    .await;
     let mut rewards: Vec<f64> = all[1..].iter().map(|r| r[3].parse().unwrap()).collect();
     rewards.sort_by(|a, b| b.total_cmp(a));
     let top: Vec<f64> = best[1..].iter().map(|r| r[3].parse().unwrap()).collect();

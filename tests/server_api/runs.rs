@@ -3,7 +3,7 @@
 use serde_json::{json, Value};
 
 use crate::common::{
-    self, csv_rows, get_json, post_json, tiny_run, wait_for, wait_until_finished, Server,
+    self, download_csv, get_json, post_json, tiny_run, wait_for, wait_until_finished, Server,
 };
 
 /// Defects 9 and 10: Location headers, one source of truth for steps, the config's own names,
@@ -92,28 +92,20 @@ async fn runs_are_managed_as_users_expect() {
         .to_owned();
     assert!(!detail.contains("--"), "CLI wording over HTTP: {detail}");
 
-    let metrics = client
-        .get(server.url(&format!("/api/runs/{id}/metrics.csv")))
-        .send()
-        .await
-        .unwrap();
-    assert_eq!(
-        metrics.headers()["content-disposition"],
-        format!("attachment; filename=\"run-{id}-metrics.csv\"")
-    );
-    let rows = csv_rows(&metrics.text().await.unwrap());
+    let rows = download_csv(
+        &client,
+        server.url(&format!("/api/runs/{id}/metrics.csv")),
+        Some(&format!("run-{id}-metrics.csv")),
+    )
+    .await;
     assert_eq!(rows[0][..3], ["step", "loss", "log_z"]);
     assert_eq!(rows.len(), 1 + 3);
-    let modes = csv_rows(
-        &client
-            .get(server.url(&format!("/api/runs/{id}/modes.csv")))
-            .send()
-            .await
-            .unwrap()
-            .text()
-            .await
-            .unwrap(),
-    );
+    let modes = download_csv(
+        &client,
+        server.url(&format!("/api/runs/{id}/modes.csv")),
+        None,
+    )
+    .await;
     assert_eq!(modes[0], ["threshold", "smiles", "reward", "step"]);
 
     finished_job_with(
