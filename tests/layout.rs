@@ -344,6 +344,26 @@ fn relative(file: &Path) -> String {
         .to_string()
 }
 
+/// The edges `keep` selects, one line each: from file, to file, and the path that makes it.
+fn edge_lines(
+    modules: &[FileModule],
+    edges: &BTreeMap<(usize, usize), String>,
+    keep: impl Fn(usize, usize) -> bool,
+) -> String {
+    edges
+        .iter()
+        .filter(|((a, b), _)| keep(*a, *b))
+        .map(|((a, b), path)| {
+            format!(
+                "    {} -> {} ({path})",
+                relative(&modules[*a].file),
+                relative(&modules[*b].file)
+            )
+        })
+        .collect::<Vec<_>>()
+        .join("\n")
+}
+
 #[test]
 fn no_import_cycle_between_folders_or_files() {
     let mut problems = Vec::new();
@@ -353,18 +373,10 @@ fn no_import_cycle_between_folders_or_files() {
         let files: BTreeSet<(usize, usize)> = edges.keys().copied().collect();
         for component in cycles(&files) {
             let members: BTreeSet<usize> = component.iter().copied().collect();
-            let lines: Vec<String> = edges
-                .iter()
-                .filter(|((a, b), _)| members.contains(a) && members.contains(b))
-                .map(|((a, b), path)| {
-                    format!(
-                        "    {} -> {} ({path})",
-                        relative(&modules[*a].file),
-                        relative(&modules[*b].file)
-                    )
-                })
-                .collect();
-            problems.push(format!("a cycle between files:\n{}", lines.join("\n")));
+            let lines = edge_lines(&modules, &edges, |a, b| {
+                members.contains(&a) && members.contains(&b)
+            });
+            problems.push(format!("a cycle between files:\n{lines}"));
         }
         let folder = |m: &FileModule| m.path.first().cloned();
         let folders: BTreeSet<(String, String)> = edges
@@ -374,28 +386,15 @@ fn no_import_cycle_between_folders_or_files() {
             .collect();
         for component in cycles(&folders) {
             let members: BTreeSet<&String> = component.iter().collect();
-            let lines: Vec<String> = edges
-                .iter()
-                .filter(
-                    |((a, b), _)| match (folder(&modules[*a]), folder(&modules[*b])) {
-                        (Some(fa), Some(fb)) => {
-                            fa != fb && members.contains(&fa) && members.contains(&fb)
-                        }
-                        _ => false,
-                    },
-                )
-                .map(|((a, b), path)| {
-                    format!(
-                        "    {} -> {} ({path})",
-                        relative(&modules[*a].file),
-                        relative(&modules[*b].file)
-                    )
-                })
-                .collect();
-            problems.push(format!(
-                "a cycle between folders {component:?}:\n{}",
-                lines.join("\n")
-            ));
+            let lines = edge_lines(&modules, &edges, |a, b| {
+                match (folder(&modules[a]), folder(&modules[b])) {
+                    (Some(fa), Some(fb)) => {
+                        fa != fb && members.contains(&fa) && members.contains(&fb)
+                    }
+                    _ => false,
+                }
+            });
+            problems.push(format!("a cycle between folders {component:?}:\n{lines}"));
         }
     }
     assert!(problems.is_empty(), "{}", problems.join("\n"));

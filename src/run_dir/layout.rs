@@ -109,9 +109,8 @@ impl RunDir {
 
     /// The step of the last whole checkpoint, if there is one.
     pub fn checkpoint_step(&self) -> Option<usize> {
-        let text = std::fs::read_to_string(self.file(Self::CHECKPOINT)).ok()?;
-        let value: serde_json::Value = serde_json::from_str(&text).ok()?;
-        value["step"].as_u64().map(|s| s as usize)
+        let record: serde_json::Value = self.read_checkpoint().ok()??;
+        record["step"].as_u64().map(|s| s as usize)
     }
 
     /// The checkpoint's record, if the run has a checkpoint.
