@@ -1,7 +1,8 @@
 //! Builds fragflow's own RDKit bridge (src/chem) against the system RDKit (Debian's librdkit-dev),
 //! and makes the binaries find libtorch at run time.
 //!
-//! It also embeds the commit the binary is built from (`FRAGFLOW_BUILD_COMMIT`), which studies record.
+//! It also embeds the commit the binary is built from (`FRAGFLOW_BUILD_COMMIT`), which studies record,
+//! and names the font the plots embed (`FRAGFLOW_FONT_FILE`).
 //!
 //! `rdkit-sys` links the core RDKit libraries; this adds the ones the bridge needs on top. `torch-sys`
 //! passes libtorch's rpath only to its own wrapper library, so the final binaries would not find
@@ -16,6 +17,24 @@ fn main() {
     link_libtorch();
     link_mujoco();
     embed_commit();
+    find_font();
+}
+
+/// FRAGFLOW_FONT_FILE: the TrueType font the report plots embed (`study::plots`), DejaVu Sans from
+/// Debian's fonts-dejavu-core unless FRAGFLOW_FONT names another. Embedded, a report draws the same
+/// on any machine, with no font or fontconfig installed where it runs.
+fn find_font() {
+    const DEBIAN: &str = "/usr/share/fonts/truetype/dejavu/DejaVuSans.ttf";
+    println!("cargo:rerun-if-env-changed=FRAGFLOW_FONT");
+    let font = std::env::var("FRAGFLOW_FONT").unwrap_or_else(|_| DEBIAN.to_owned());
+    if !Path::new(&font).is_file() {
+        panic!(
+            "no font file at {font}: install Debian's fonts-dejavu-core (scripts/bootstrap.sh \
+             does), or set FRAGFLOW_FONT to a TrueType file"
+        );
+    }
+    println!("cargo:rerun-if-changed={font}");
+    println!("cargo:rustc-env=FRAGFLOW_FONT_FILE={font}");
 }
 
 /// The dashboard's libraries (web/package.json) are embedded into the binary: without them the

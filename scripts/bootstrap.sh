@@ -3,7 +3,7 @@
 # only checks and returns in well under a second.
 #
 #   System packages: RDKit (librdkit-dev, 2022.09) and the Boost headers its headers include, a C++
-#   compiler for the cxx bridge, fontconfig and a font for the plots; npm (Debian's, unless one is
+#   compiler for the cxx bridge, the font the plots embed (DejaVu Sans); npm (Debian's, unless one is
 #   installed already). With --tests also Debian's Chromium and chromedriver for the dashboard's
 #   browser test (tests/dashboard.rs) and PostgreSQL (the service tests' second engine).
 #   The dashboard's front-end libraries (uPlot): `npm ci` from web/package-lock.json into
@@ -18,7 +18,7 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 
 APT_PACKAGES=(librdkit-dev libboost-dev libboost-serialization-dev g++ pkg-config python3 python3-venv
-    libfontconfig1-dev fonts-dejavu-core)
+    fonts-dejavu-core)
 # What only the tests need (`--tests`, as scripts/test.sh passes): the browser for the dashboard's
 # test, a PostgreSQL server that the service tests start in a temporary directory, and Slurm
 # (slurmctld + slurmd) for the one-node cluster of tests/slurm.rs.

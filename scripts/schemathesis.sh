@@ -1,8 +1,10 @@
 #!/usr/bin/env bash
 # The published OpenAPI document against the running service: Schemathesis (from PyPI, in a
 # throwaway virtual environment in the user's cache) generates requests from /api/openapi.json and
-# fails on any server error or any response whose status, content type or body the document does not
-# describe. Part of the README's test command (scripts/test.sh).
+# runs every check it has: no server error; every status, content type, header and body as the
+# document describes; schema-valid requests accepted (but for the four semantic refusals that
+# scripts/schemathesis.toml names) and invalid ones refused; no use of a deleted resource. Part of
+# the README's test command (scripts/test.sh). FRAGFLOW_SCHEMATHESIS_SEED picks another seed.
 #
 #   scripts/schemathesis.sh FRAGFLOW_BINARY
 #
@@ -50,9 +52,11 @@ for _ in $(seq 1 100); do
 done
 [[ -n "$url" ]] || { echo "schemathesis: the server did not start:" >&2; cat "$tmp/server.log" >&2; exit 1; }
 
-"$VENV/bin/st" run "$url/api/openapi.json" \
-    --checks not_a_server_error,status_code_conformance,content_type_conformance,response_schema_conformance \
-    --max-examples 5 --seed 1 --request-timeout 60 --no-color \
+# From the temporary directory: schemathesis keeps its cache (.schemathesis/) in the working directory.
+config="$(pwd)/scripts/schemathesis.toml"
+cd "$tmp"
+"$VENV/bin/st" --config-file "$config" run "$url/api/openapi.json" \
+    --checks all --max-examples 5 --seed "${FRAGFLOW_SCHEMATHESIS_SEED:-1}" --request-timeout 60 --no-color \
     --exclude-path /api/events \
     --report-dir "$tmp/report" \
     || { echo "schemathesis: failures above; the server's log:" >&2; tail -50 "$tmp/server.log" >&2; exit 1; }

@@ -35,6 +35,11 @@ impl NameError {
     }
 }
 
+/// A label's rule ([`check_label`], less its length) as a JSON Schema pattern: something not blank,
+/// and no control character (Unicode Cc: U+0000 to U+001F, U+007F to U+009F).
+pub const LABEL_PATTERN: &str = "^[^\\u0000-\\u001f\\u007f-\\u009f]*\
+    [^\\s\\u0000-\\u001f\\u007f-\\u009f][^\\u0000-\\u001f\\u007f-\\u009f]*$";
+
 /// Checks a label: 1 to `max` characters, not blank, no control characters.
 pub fn check_label(what: &str, value: &str, max: usize) -> Result<(), NameError> {
     let ok = !value.trim().is_empty()

@@ -230,7 +230,11 @@ async fn launching_a_run_from_the_dashboard_draws_its_chart_and_molecules() {
     let runs_post = script(&client, "return [...document.querySelectorAll('section')].find(s => s.querySelector('h2').textContent == 'POST /api/runs').textContent").await;
     let text = runs_post.as_str().unwrap();
     assert!(
-        text.contains("Request body") && text.contains("mode_threshold") && text.contains("503"),
+        text.contains("Request body")
+            && text.contains("mode_threshold")
+            && text.contains("503")
+            && text.contains("rule: algo tb takes no alpha")
+            && text.contains("maxLength 100"),
         "{text}"
     );
     client.close().await.unwrap();
@@ -500,6 +504,8 @@ async fn methods_are_compared_with_seed_bands_and_mode_galleries() {
     )
     .await;
     wait(&client, "const g = [...document.querySelectorAll('#groups .group')].map(l => l.textContent); return g.length == 2 && g[0].startsWith('tb 2 runs') && g[1].startsWith('decoupled-pcl 2 runs') && document.getElementById('compare-scope').textContent == '(study tiny)'").await;
+    // One name per method: the runs table names the study's runs by their groups, as the legend does.
+    wait(&client, "const compared = [...document.querySelectorAll('#runs tbody tr')].filter(tr => tr.querySelector('.swatch').style.background); return compared.map(tr => tr.children[3].textContent).sort().join() == 'decoupled-pcl,decoupled-pcl,tb,tb'").await;
     wait(&client, "return document.getElementById('chart-0').dataset.bands == '2' && document.querySelectorAll('#finals tr.final').length == 2 && [...document.querySelectorAll('#finals tr.final td:nth-child(2)')].every(td => td.textContent == '2')").await;
     screenshot_at(
         &client,

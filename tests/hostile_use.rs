@@ -314,6 +314,22 @@ async fn values_that_make_no_sense_are_refused_with_json_errors() {
     let mut body = tiny_run(3);
     body["alpha"] = json!(1e-320);
     refused(body, "alpha must be between 1e-6 and 1e6").await;
+    // Trajectory balance has no α: one given for it is refused, not stored unused.
+    refused(
+        json!({"algo": "tb", "alpha": 0.5, "steps": 3}),
+        "trajectory balance has no temperature: alpha needs algo pcl or sql",
+    )
+    .await;
+    // A wrong field is told in words: the field and what it must be, no line and column.
+    let mut body = tiny_run(3);
+    body["steps"] = json!(-5);
+    let resp = post_json(&client, server.url("/api/runs"), body).await;
+    assert_eq!(resp.status(), 422);
+    let error: Value = resp.json().await.unwrap();
+    assert_eq!(
+        error["detail"], "steps: must be a whole number, at least 0, got -5",
+        "{error}"
+    );
     // Resuming to more steps than any run may have is a bad request, not a conflict.
     let run = common::finished_run(&client, &server, tiny_run(2)).await;
     let resume = server.url(&format!("/api/runs/{}/resume", run["id"]));
@@ -333,6 +349,8 @@ async fn values_that_make_no_sense_are_refused_with_json_errors() {
         .await
         .unwrap();
     assert_eq!(resp.status(), 413);
+    // The rest of the body was read and thrown away, and the connection is not reused.
+    assert_eq!(resp.headers()["connection"], "close");
     let error: Value = resp.json().await.unwrap();
     assert_eq!(error["error"], "payload_too_large", "{error}");
     // Health says which weights file, never where it is.

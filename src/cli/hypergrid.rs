@@ -153,6 +153,7 @@ fn plot(rows: &[Row], path: &Path, gamma: f64, tau: f64) -> anyhow::Result<()> {
         rows.iter().map(|r| r.0).min().unwrap_or(1),
         rows.iter().map(|r| r.0).max().unwrap_or(1),
     );
+    fragflow::study::plots::register_font(path)?;
     let root = BitMapBackend::new(path, (800, 560)).into_drawing_area();
     root.fill(&WHITE)?;
     let mut chart = ChartBuilder::on(&root)

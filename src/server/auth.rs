@@ -7,7 +7,6 @@ use axum::response::{IntoResponse, Response};
 
 use super::error::ApiError;
 use super::state::AppState;
-use super::MAX_UPLOAD_BYTES;
 
 /// The token of an `Authorization` header: the `Bearer` scheme, in any case (RFC 9110 §11.1).
 fn bearer(value: &str) -> Option<&str> {
@@ -27,9 +26,7 @@ pub(super) async fn authorize(State(s): State<AppState>, req: Request, next: Nex
             .and_then(|v| v.to_str().ok())
             .and_then(bearer);
         if given != Some(token.as_str()) {
-            // Read the body first (within the upload limit): a client still sending it would
-            // otherwise see the connection close instead of the 401.
-            let _ = axum::body::to_bytes(req.into_body(), MAX_UPLOAD_BYTES).await;
+            // The unread body is drained by `linger`, so the client reads this 401.
             return ApiError::unauthorized().into_response();
         }
     }

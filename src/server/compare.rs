@@ -147,10 +147,19 @@ pub(super) async fn selected_runs(
     Ok(chosen)
 }
 
+/// The runs in groups ([`grouped`]), with the service's study names.
+pub(super) async fn groups_of<'a>(
+    s: &AppState,
+    runs: &'a [RunRow],
+) -> Result<Vec<(String, Vec<&'a RunRow>)>, ApiError> {
+    Ok(grouped(runs, &s.store.study_names().await?))
+}
+
 /// The runs in groups, in the order of their first run: a study's runs by their group in the
 /// study (its seeds), other runs by method (`study::grouping`). Two groups of the same name (two
-/// studies' `tb`) are told apart by their study's id.
-pub(super) fn grouped(runs: &[RunRow]) -> Vec<(String, Vec<&RunRow>)> {
+/// studies' `tb`) are told apart by their study's name from `studies` (id, name), and by its id
+/// where two studies share a name too.
+fn grouped<'a>(runs: &'a [RunRow], studies: &[(i64, String)]) -> Vec<(String, Vec<&'a RunRow>)> {
     let by_method = group_names(&runs.iter().map(|r| &r.config).collect::<Vec<_>>());
     // Keyed by (study, group name): a study's groups are its own.
     type Key = (Option<i64>, String);
@@ -167,11 +176,20 @@ pub(super) fn grouped(runs: &[RunRow]) -> Vec<(String, Vec<&RunRow>)> {
     }
     let names: Vec<&String> = groups.iter().map(|((_, name), _)| name).collect();
     let shared = |name: &String| names.iter().filter(|n| **n == name).count() > 1;
+    let study_name = |id: i64| studies.iter().find(|(s, _)| *s == id).map(|(_, n)| n);
+    let name_taken_twice = |name: &String| studies.iter().filter(|(_, n)| n == name).count() > 1;
     groups
         .iter()
-        .map(|((study, name), members)| match study {
-            Some(id) if shared(name) => (format!("{name} (study {id})"), members.clone()),
-            _ => (name.clone(), members.clone()),
+        .map(|((study, name), members)| {
+            let name = match study.map(|id| (id, study_name(id))) {
+                Some((_, Some(study))) if shared(name) && !name_taken_twice(study) => {
+                    format!("{name} ({study})")
+                }
+                Some((id, Some(study))) if shared(name) => format!("{name} ({study} #{id})"),
+                Some((id, None)) if shared(name) => format!("{name} (study {id})"),
+                _ => name.clone(),
+            };
+            (name, members.clone())
         })
         .collect()
 }
@@ -199,6 +217,7 @@ pub struct CompareQuery {
     /// Comma-separated metrics, one chart each (default `reward_median,modes`): reward_median,
     /// modes, reward_max, reward_mean, unique_molecules, mean_frags, loss, log_z,
     /// batch_similarity, ln_actions, entropy, entropy_ratio.
+    #[param(pattern = "^[a-z_]+(,[a-z_]+)*$")]
     pub metrics: Option<String>,
     /// The flat-reward threshold of `modes` (default 0.875): 0.875 and 1 are counted by every run,
     /// any other by the runs launched with it as their `mode_threshold`.
@@ -435,7 +454,7 @@ pub async fn compare(
     for run in &runs {
         data.insert(run.id, s.cache.metrics(&s.store, run.id).await?);
     }
-    let groups = grouped(&runs);
+    let groups = groups_of(&s, &runs).await?;
     let mut charts: Vec<Chart> = metrics
         .iter()
         .zip(&titles)
@@ -493,6 +512,11 @@ pub async fn compare(
 
 /// The metrics asked for (`reward_median,modes` by default), each named once and known, with their
 /// titles.
+/// The names a comparison's `metrics` takes.
+pub(super) fn metric_names() -> Vec<&'static str> {
+    METRICS.iter().map(|(name, _)| *name).collect()
+}
+
 fn chosen_metrics(list: Option<&str>) -> Result<(Vec<&str>, Vec<&'static str>), ApiError> {
     let metrics: Vec<&str> = match list {
         None => vec!["reward_median", "modes"],
@@ -511,10 +535,9 @@ fn chosen_metrics(list: Option<&str>) -> Result<(Vec<&str>, Vec<&'static str>), 
                 .find(|(name, _)| name == m)
                 .map(|(_, title)| *title)
                 .ok_or_else(|| {
-                    let known: Vec<&str> = METRICS.iter().map(|(n, _)| *n).collect();
                     ApiError::bad_request(format!(
                         "metrics: no metric {m:?} (known: {})",
-                        known.join(", ")
+                        metric_names().join(", ")
                     ))
                 })
         })
@@ -549,7 +572,7 @@ impl RunLatest {
 pub(super) async fn report_of(s: &AppState, runs: &[RunRow]) -> Result<Report, ApiError> {
     let mut data = Vec::new();
     let mut record = Vec::new();
-    for (group, members) in grouped(runs) {
+    for (group, members) in groups_of(s, runs).await? {
         for run in members {
             // A study's runs keep their names there (unique in the study); others go by id.
             let name = match (&run.study_id, &run.name) {
@@ -628,6 +651,7 @@ mod tests {
             updated_at: String::new(),
             study_id: study.map(|(s, _)| s),
             study_group: study.map(|(_, g)| g.to_owned()),
+            method: String::new(),
             worker: None,
         }
     }
@@ -643,20 +667,26 @@ mod tests {
             row(5, Tb, Some((1, "tb"))),
             row(6, Pcl, None),
         ];
-        let groups: Vec<(String, Vec<i64>)> = grouped(&runs)
-            .into_iter()
-            .map(|(name, members)| (name, members.iter().map(|r| r.id).collect()))
-            .collect();
+        let groups = |studies: &[(i64, String)]| -> Vec<(String, Vec<i64>)> {
+            grouped(&runs, studies)
+                .into_iter()
+                .map(|(name, members)| (name, members.iter().map(|r| r.id).collect()))
+                .collect()
+        };
         let expected = [
             ("tb", vec![1, 2]),
-            ("tb (study 1)", vec![3, 5]),
+            ("tb (paper)", vec![3, 5]),
             ("pcl-a", vec![4]),
             ("pcl α=0.01", vec![6]),
         ];
-        assert_eq!(groups.len(), expected.len());
-        for ((name, ids), (want, want_ids)) in groups.iter().zip(&expected) {
+        let found = groups(&[(1, "paper".into())]);
+        assert_eq!(found.len(), expected.len());
+        for ((name, ids), (want, want_ids)) in found.iter().zip(&expected) {
             assert_eq!((name.as_str(), ids), (*want, want_ids));
         }
+        // Two studies of one name: the id tells them apart.
+        let found = groups(&[(1, "paper".into()), (2, "paper".into())]);
+        assert_eq!(found[1].0, "tb (paper #1)");
     }
 
     #[test]

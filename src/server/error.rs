@@ -68,7 +68,7 @@ impl ApiError {
             serde_json::error::Category::Data => ApiError {
                 status: StatusCode::UNPROCESSABLE_ENTITY,
                 error: "invalid_body",
-                detail: e.to_string(),
+                detail: without_position(&e.to_string()).to_owned(),
             },
             _ => ApiError::bad_request(e.to_string()),
         }
@@ -176,12 +176,42 @@ fn body_refusal(status: StatusCode) -> &'static str {
     }
 }
 
+/// A JSON body's wrong field in words: `steps: must be a whole number, at least 0, got -5`, not
+/// axum's preamble and serde's `at line 1 column 41` (a form's user has no lines and columns; a
+/// syntax error keeps them, since there they say where).
+fn data_error_in_words(text: &str) -> &str {
+    let text = text
+        .strip_prefix("Failed to deserialize the JSON body into the target type: ")
+        .unwrap_or(text);
+    without_position(text)
+}
+
+/// `text` less serde_json's trailing ` at line L column C`.
+fn without_position(text: &str) -> &str {
+    let Some((message, position)) = text.rsplit_once(" at line ") else {
+        return text;
+    };
+    let numbers = position
+        .split_once(" column ")
+        .is_some_and(|(l, c)| [l, c].iter().all(|n| n.parse::<u64>().is_ok()));
+    if numbers {
+        message
+    } else {
+        text
+    }
+}
+
 impl From<JsonRejection> for ApiError {
     fn from(rejection: JsonRejection) -> Self {
+        let text = rejection.body_text();
+        let detail = match rejection {
+            JsonRejection::JsonDataError(_) => data_error_in_words(&text).to_owned(),
+            _ => text,
+        };
         ApiError {
             status: rejection.status(),
             error: body_refusal(rejection.status()),
-            detail: rejection.body_text(),
+            detail,
         }
     }
 }
@@ -249,11 +279,17 @@ pub mod whole {
             let f = n.as_f64().unwrap_or(f64::NAN);
             // Whole and exactly representable: |f| < 2^63 holds every value i64 can take.
             if f.fract() != 0.0 || !f.is_finite() || f.abs() >= 9.2e18 {
-                return Err(D::Error::custom(format!("expected an integer, got {n}")));
+                return Err(D::Error::custom(format!("must be a whole number, got {n}")));
             }
             f as i128
         };
-        T::try_from(value).map_err(|_| D::Error::custom(format!("integer {n} is out of range")))
+        T::try_from(value).map_err(|_| {
+            D::Error::custom(if value < 0 {
+                format!("must be a whole number, at least 0, got {n}")
+            } else {
+                format!("is too large, got {n}")
+            })
+        })
     }
 
     pub fn required<'de, D: Deserializer<'de>, T: TryFrom<i128>>(d: D) -> Result<T, D::Error> {
@@ -300,5 +336,30 @@ pub mod whole {
                 assert!(parse(bad).is_err(), "{bad}");
             }
         }
+
+        #[test]
+        fn refusals_say_what_is_wanted() {
+            let words = |json| parse(json).unwrap_err().to_string();
+            assert!(words(r#"{"n": -5}"#).starts_with("must be a whole number, at least 0, got -5"));
+            assert!(words(r#"{"n": 2.5}"#).starts_with("must be a whole number, got 2.5"));
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_wrong_field_is_told_in_words_and_a_syntax_error_keeps_its_place() {
+        let data = "Failed to deserialize the JSON body into the target type: steps: must be a \
+                    whole number, at least 0, got -5 at line 1 column 41";
+        assert_eq!(
+            data_error_in_words(data),
+            "steps: must be a whole number, at least 0, got -5"
+        );
+        // Only serde's own suffix goes.
+        assert_eq!(without_position("name: at line 3"), "name: at line 3");
+        assert_eq!(without_position("x at line 1 column 2"), "x");
     }
 }

@@ -29,38 +29,38 @@ const PAGE: i64 = 2000;
 /// The header of a paginated JSON listing that carries the number of items of all its pages.
 pub static TOTAL_COUNT: HeaderName = HeaderName::from_static("x-total-count");
 
-/// The page of a listing: `limit` and `offset` (each endpoint says its default and maximum).
+/// The most items a page of a JSON listing holds.
+pub const MAX_PAGE: i64 = 1000;
+
+/// The page of a JSON listing: `limit` (1 to [`MAX_PAGE`]) and `offset` (each endpoint says its
+/// default).
 #[derive(Debug, Deserialize, utoipa::IntoParams)]
 #[serde(deny_unknown_fields)]
 #[into_params(parameter_in = Query)]
 pub struct PageQuery {
-    /// At most this many items.
-    #[param(minimum = 1)]
+    /// At most this many items (1 to 1000).
+    #[param(minimum = 1, maximum = 1000)]
     pub limit: Option<i64>,
     /// Skip this many items first.
     #[param(minimum = 0)]
     pub offset: Option<i64>,
 }
 
-impl PageQuery {
-    /// The bounds of a listing of runs or jobs: 1000 a page at most, the default.
-    pub fn listing(&self) -> Result<(i64, i64), ApiError> {
-        self.bounds(1000, 1000)
-    }
+/// The rows of a CSV download: all of them from `offset`, or `limit` of them (no maximum).
+#[derive(Debug, Deserialize, utoipa::IntoParams)]
+#[serde(deny_unknown_fields)]
+#[into_params(parameter_in = Query)]
+pub struct WindowQuery {
+    /// At most this many rows (default: all of them).
+    #[param(minimum = 1)]
+    pub limit: Option<i64>,
+    /// Skip this many rows first.
+    #[param(minimum = 0)]
+    pub offset: Option<i64>,
+}
 
-    /// `limit` (1 to `max`, default `default`) and `offset` (at least 0) of a JSON listing.
-    pub fn bounds(&self, default: i64, max: i64) -> Result<(i64, i64), ApiError> {
-        let limit = self.limit.unwrap_or(default);
-        let offset = self.offset.unwrap_or(0);
-        if !(1..=max).contains(&limit) || offset < 0 {
-            return Err(ApiError::bad_request(format!(
-                "limit must be 1 to {max} and offset at least 0, got {limit} and {offset}"
-            )));
-        }
-        Ok((limit, offset))
-    }
-
-    /// The rows of a CSV download: all of them after `offset`, or `limit` of them.
+impl WindowQuery {
+    /// The rows asked for: all of them after `offset`, or `limit` of them.
     pub fn window(&self) -> Result<Window, ApiError> {
         let offset = self.offset.unwrap_or(0);
         if let Some(limit) = self.limit.filter(|&l| l < 1) {
@@ -80,16 +80,51 @@ impl PageQuery {
     }
 }
 
-/// A listing's query string: its page, and the endpoint's own parameters `F`. As everywhere, a
-/// parameter that is neither is refused (400).
-pub struct Paged<F> {
-    pub page: PageQuery,
+impl PageQuery {
+    /// The bounds of a listing of runs or jobs: [`MAX_PAGE`] a page at most, the default.
+    pub fn listing(&self) -> Result<(i64, i64), ApiError> {
+        self.bounds(MAX_PAGE, MAX_PAGE)
+    }
+
+    /// `limit` (1 to `max`, default `default`) and `offset` (at least 0) of a JSON listing.
+    pub fn bounds(&self, default: i64, max: i64) -> Result<(i64, i64), ApiError> {
+        let limit = self.limit.unwrap_or(default);
+        let offset = self.offset.unwrap_or(0);
+        if !(1..=max).contains(&limit) || offset < 0 {
+            return Err(ApiError::bad_request(format!(
+                "limit must be 1 to {max} and offset at least 0, got {limit} and {offset}"
+            )));
+        }
+        Ok((limit, offset))
+    }
+
+    /// The rows of a CSV download of an endpoint that pages its JSON with these bounds: all of them
+    /// after `offset`, or `limit` (at most [`MAX_PAGE`], as in JSON) of them.
+    pub fn window(&self) -> Result<Window, ApiError> {
+        if let Some(limit) = self.limit.filter(|&l| l > MAX_PAGE) {
+            return Err(ApiError::bad_request(format!(
+                "limit must be 1 to {MAX_PAGE} (leave it out for every row), got {limit}"
+            )));
+        }
+        WindowQuery {
+            limit: self.limit,
+            offset: self.offset,
+        }
+        .window()
+    }
+}
+
+/// A listing's query string: its page `P` ([`PageQuery`], or [`WindowQuery`] for a CSV download),
+/// and the endpoint's own parameters `F`. As everywhere, a parameter that is neither is refused (400).
+pub struct Paged<F, P = PageQuery> {
+    pub page: P,
     pub query: F,
 }
 
-impl<S, F> FromRequestParts<S> for Paged<F>
+impl<S, F, P> FromRequestParts<S> for Paged<F, P>
 where
     F: DeserializeOwned,
+    P: DeserializeOwned,
     S: Send + Sync,
 {
     type Rejection = ApiError;
@@ -274,5 +309,24 @@ pub fn field(value: Option<&serde_json::Value>) -> String {
         None | Some(serde_json::Value::Null) => String::new(),
         Some(serde_json::Value::String(s)) => s.clone(),
         Some(other) => other.to_string(),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use utoipa::IntoParams;
+
+    #[test]
+    fn the_documented_page_maximum_is_the_one_applied() {
+        let params = PageQuery::into_params(|| None);
+        let limit = params.iter().find(|p| p.name == "limit").unwrap();
+        let schema = serde_json::to_value(&limit.schema).unwrap();
+        assert_eq!(schema["maximum"], MAX_PAGE, "{schema}");
+        let over = PageQuery {
+            limit: Some(MAX_PAGE + 1),
+            offset: None,
+        };
+        assert!(over.listing().is_err());
     }
 }

@@ -10,7 +10,7 @@ use axum::Json;
 use axum::Router;
 use serde::{Deserialize, Serialize};
 
-use super::compare::{grouped, selected_runs};
+use super::compare::{groups_of, selected_runs};
 use super::error::{ApiError, ApiQuery, ErrorBody};
 use super::state::AppState;
 use crate::chem::Molecule;
@@ -84,7 +84,7 @@ pub async fn modes(
     }
     let runs = selected_runs(&s, q.runs.as_deref()).await?;
     let mut out = Vec::new();
-    for (name, members) in grouped(&runs) {
+    for (name, members) in groups_of(&s, &runs).await? {
         // The best find of each SMILES over the group's runs (ties: earliest step).
         let mut best: HashMap<String, GalleryMode> = HashMap::new();
         for run in &members {
@@ -171,7 +171,7 @@ pub async fn distributions(
 ) -> Result<Json<Vec<GroupDistributions>>, ApiError> {
     let runs = selected_runs(&s, q.runs.as_deref()).await?;
     let mut out = Vec::new();
-    for (name, members) in grouped(&runs) {
+    for (name, members) in groups_of(&s, &runs).await? {
         let mut rewards: Vec<usize> = Vec::new();
         let mut frags = vec![0usize; MAX_FRAGS + 1];
         for run in &members {
@@ -210,7 +210,9 @@ pub async fn distributions(
 #[serde(deny_unknown_fields)]
 #[into_params(parameter_in = Query)]
 pub struct MoleculeQuery {
-    /// The molecule's canonical SMILES (as the runs store it; at most 1000 characters).
+    /// The molecule's canonical SMILES (as the runs store it; at most 500 characters by default,
+    /// `serve --max-smiles-chars`).
+    #[param(min_length = 1, max_length = 500)]
     pub smiles: String,
     /// The run whose first sample of it gives the fragment tree.
     pub run: i64,

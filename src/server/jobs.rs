@@ -14,7 +14,6 @@ use super::error::{
     whole, ApiError, ApiPath, ApiQuery, ErrorBody, JsonBody, JsonBodyRefusals, NoQuery,
 };
 use super::export::{self, counted, field, paged, PageQuery, PageResponses, Paged};
-use super::runs::MAX_SAMPLE;
 use super::state::{located, AppState};
 use crate::storage::{JobRow, JobSpec, JobStatus};
 
@@ -176,7 +175,7 @@ pub enum Format {
 }
 
 /// A job's results in input order, each with its `index`. JSON is paginated (`X-Total-Count`: the
-/// results so far); `format=csv` is all of them (unless `limit` is given), with the job kind's
+/// results so far); `format=csv` is all of them (or `limit`, at most 1000, of them), with the job kind's
 /// columns: score `index,input,smiles,reward,proxy_raw,error`, evaluate
 /// `index,step,smiles,reward,proxy_raw,num_frags,traj_len`.
 #[utoipa::path(get, path = "/api/jobs/{id}/results", tag = "jobs",
@@ -201,7 +200,7 @@ pub async fn results(
     };
     match q.format.unwrap_or(Format::Json) {
         Format::Json => {
-            let (limit, offset) = page.bounds(100, MAX_SAMPLE as i64)?;
+            let (limit, offset) = page.bounds(100, export::MAX_PAGE)?;
             let rows: Vec<serde_json::Value> = s
                 .store
                 .job_results(id, limit, offset)

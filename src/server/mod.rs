@@ -12,6 +12,7 @@ mod export;
 mod gallery;
 mod health;
 mod jobs;
+mod linger;
 mod openapi;
 mod pages;
 mod proxy;

@@ -3,6 +3,7 @@
 
 use axum::routing::get;
 use axum::{Json, Router};
+use serde_json::{json, Value};
 use utoipa::OpenApi;
 
 use super::error::{self, ApiQuery, NoQuery};
@@ -103,6 +104,104 @@ pub fn router() -> Router<AppState> {
 )]
 struct ApiDoc;
 
-async fn openapi(ApiQuery(_no_query): ApiQuery<NoQuery>) -> Json<utoipa::openapi::OpenApi> {
-    Json(ApiDoc::openapi())
+async fn openapi(ApiQuery(_no_query): ApiQuery<NoQuery>) -> Json<Value> {
+    Json(document())
+}
+
+/// The document: what utoipa derives, then the rules the server applies that its attributes
+/// cannot state, so that every request the document allows is one the server takes.
+fn document() -> Value {
+    let mut doc = serde_json::to_value(ApiDoc::openapi()).unwrap_or_default();
+    // Trajectory balance has no temperature: neither an α nor the decoupled one (runs.rs, and
+    // TrainConfig::validate).
+    let tb_with = |key: &str, value: Value, words: &str| {
+        json!({"description": words, "not": {"required": ["algo", key],
+            "properties": {"algo": {"const": "tb"}, key: value}}})
+    };
+    if let Some(run) = doc.pointer_mut("/components/schemas/RunRequest") {
+        run["allOf"] = json!([
+            tb_with("alpha", json!({}), "algo tb takes no alpha"),
+            tb_with(
+                "decoupled",
+                json!({"const": true}),
+                "algo tb cannot be decoupled"
+            )
+        ]);
+    }
+    // Each job kind takes its own fields only (serde's deny_unknown_fields on the enum).
+    if let Some(Value::Array(kinds)) = doc.pointer_mut("/components/schemas/JobRequest/oneOf") {
+        for kind in kinds {
+            kind["additionalProperties"] = json!(false);
+        }
+    }
+    // The metrics a comparison draws, from the one list (compare::METRICS).
+    let names = compare::metric_names().join("|");
+    let pattern = format!("^({names})(,({names}))*$");
+    // A Last-Event-ID is an event id: absent, never null (utoipa makes an optional header nullable).
+    let event_id = json!({"type": "integer", "format": "int64"});
+    if let Some(Value::Object(paths)) = doc.get_mut("paths") {
+        for (path, operations) in paths {
+            let Value::Object(operations) = operations else {
+                continue;
+            };
+            for operation in operations.values_mut() {
+                let Some(Value::Array(params)) = operation.get_mut("parameters") else {
+                    continue;
+                };
+                for param in params {
+                    match param["name"].as_str() {
+                        Some("Last-Event-ID") => param["schema"] = event_id.clone(),
+                        Some("metrics") if path == "/api/compare" => {
+                            param["schema"]["pattern"] = json!(pattern)
+                        }
+                        _ => {}
+                    }
+                }
+            }
+        }
+    }
+    doc
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_document_states_the_rules_utoipa_cannot() {
+        let doc = document();
+        let rules = doc.pointer("/components/schemas/RunRequest/allOf");
+        assert_eq!(rules.and_then(Value::as_array).map(Vec::len), Some(2));
+        let kinds = doc.pointer("/components/schemas/JobRequest/oneOf").unwrap();
+        for kind in kinds.as_array().unwrap() {
+            assert_eq!(kind["additionalProperties"], false, "{kind}");
+        }
+        let params: Vec<&Value> = doc["paths"]
+            .as_object()
+            .unwrap()
+            .values()
+            .flat_map(|ops| ops.as_object().unwrap().values())
+            .filter_map(|op| op["parameters"].as_array())
+            .flatten()
+            .collect();
+        let event_ids: Vec<&&Value> = params
+            .iter()
+            .filter(|p| p["name"] == "Last-Event-ID")
+            .collect();
+        assert_eq!(event_ids.len(), 2);
+        assert!(event_ids.iter().all(|p| p["schema"]["type"] == "integer"));
+        let metrics = &doc["paths"]["/api/compare"]["get"]["parameters"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .find(|p| p["name"] == "metrics")
+            .unwrap()["schema"]["pattern"];
+        assert!(
+            metrics
+                .as_str()
+                .unwrap()
+                .starts_with("^(reward_median|modes|"),
+            "{metrics}"
+        );
+    }
 }

@@ -86,7 +86,8 @@ pub async fn asset(Path(file): Path<String>) -> Result<Response, ApiError> {
 #[into_params(parameter_in = Query)]
 pub struct DepictQuery {
     /// One whole SMILES (at most 500 characters and 150 heavy atoms by default: `serve
-    /// --max-smiles-chars`, `--max-heavy-atoms`).
+    /// --max-smiles-chars`, `--max-heavy-atoms`; the document states the default).
+    #[param(min_length = 1, max_length = 500)]
     smiles: String,
 }
 

@@ -1,5 +1,5 @@
 //! The service's router: every resource's routes, then what applies to all of them (the token,
-//! the body limit, the security headers, the JSON answers to unknown paths and methods).
+//! the body limit, the lingering close of refused bodies, the security headers, the JSON answers to unknown paths and methods).
 
 use axum::extract::DefaultBodyLimit;
 use axum::http::{header, HeaderValue};
@@ -8,6 +8,7 @@ use tower_http::set_header::SetResponseHeaderLayer;
 
 use super::auth::authorize;
 use super::error::ApiError;
+use super::linger::linger;
 use super::state::AppState;
 use super::{
     compare, events, gallery, health, jobs, openapi, pages, proxy, run_data, runs, studies,
@@ -32,6 +33,7 @@ pub fn router(state: AppState) -> Router {
         .method_not_allowed_fallback(|| async { ApiError::method_not_allowed() })
         .layer(middleware::from_fn_with_state(state.clone(), authorize))
         .layer(DefaultBodyLimit::max(limit))
+        .layer(middleware::from_fn(linger))
         .layer(SetResponseHeaderLayer::if_not_present(
             header::X_CONTENT_TYPE_OPTIONS,
             HeaderValue::from_static("nosniff"),

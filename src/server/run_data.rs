@@ -9,8 +9,8 @@ use axum::Router;
 use serde::Deserialize;
 
 use super::error::{ApiError, ApiPath, ApiQuery, ErrorBody, NoQuery};
-use super::export::{self, counted, field, PageQuery, PageResponses, Paged, Window};
-use super::runs::{find, MAX_SAMPLE};
+use super::export::{self, counted, field, PageQuery, PageResponses, Paged, Window, WindowQuery};
+use super::runs::find;
 use super::state::AppState;
 use crate::storage::{ModeRow, MoleculeFilter, MoleculeOrder, MoleculeRow, RunRow};
 use crate::train::{IterationMetrics, EXTRA_MODE_THRESHOLDS};
@@ -76,7 +76,7 @@ pub async fn molecules(
     ApiPath(id): ApiPath<i64>,
     Paged { page, query: q }: Paged<MoleculesQuery>,
 ) -> Result<Response, ApiError> {
-    let (limit, offset) = page.bounds(100, MAX_SAMPLE as i64)?;
+    let (limit, offset) = page.bounds(100, export::MAX_PAGE)?;
     let (filter, order) = q.filter()?;
     find(&s, id).await?;
     let rows = s.store.molecules(id, filter, order, limit, offset).await?;
@@ -86,7 +86,7 @@ pub async fn molecules(
 /// The run's molecules as CSV (step, seq, smiles, reward, proxy_raw, num_frags): all of them unless
 /// `limit` is given, filtered and ordered as `/molecules` is.
 #[utoipa::path(get, path = "/api/runs/{id}/molecules.csv", tag = "run data",
-    params(("id" = i64, Path, description = "The run's id"), MoleculesQuery, PageQuery),
+    params(("id" = i64, Path, description = "The run's id"), MoleculesQuery, WindowQuery),
     responses(
         (status = 200, content_type = "text/csv", body = String, description = "The molecules"),
         (status = 400, body = ErrorBody, description = "Unknown parameter or bad value"),
@@ -94,7 +94,7 @@ pub async fn molecules(
 pub async fn molecules_csv(
     State(s): State<AppState>,
     ApiPath(id): ApiPath<i64>,
-    Paged { page, query: q }: Paged<MoleculesQuery>,
+    Paged { page, query: q }: Paged<MoleculesQuery, WindowQuery>,
 ) -> Result<Response, ApiError> {
     let window = page.window()?;
     let (filter, order) = q.filter()?;

@@ -14,7 +14,7 @@ use super::error::{
 use super::export::{paged, PageQuery, PageResponses, Paged};
 use super::state::{located, AppState};
 use crate::models::Precision;
-use crate::names::{check_label, MAX_NAME_CHARS, MAX_TAG_CHARS};
+use crate::names::{check_label, LABEL_PATTERN, MAX_NAME_CHARS, MAX_TAG_CHARS};
 use crate::run_dir::RunDir;
 use crate::storage::{RunFilter, RunRow, RunStatus};
 use crate::train::{Algo, Generator, Sample, TrainConfig, TrainOverrides};
@@ -42,16 +42,18 @@ pub const MAX_TAGS: usize = 16;
 #[serde(deny_unknown_fields)]
 pub struct RunRequest {
     /// A name to show for the run (at most 100 characters, no control characters).
+    #[schema(schema_with = name_schema)]
     pub name: Option<String>,
     /// Free-form labels (at most 16 of at most 50 characters each); `GET /api/runs?tag=` filters by one.
     #[serde(default)]
+    #[schema(schema_with = tags_schema)]
     pub tags: Vec<String>,
     pub algo: Algo,
-    /// Temperature α / max(1, ln |A(s)|) per state (PCL and SQL only).
+    /// Temperature α / max(1, ln |A(s)|) per state (PCL and SQL only; refused for TB).
     #[serde(default)]
     pub decoupled: bool,
-    /// The reward scale α (PCL, SQL), 1e-6 to 1e6 (where float32 losses stay finite); default the
-    /// objective's own (`default_alpha`: PCL 1, decoupled PCL 10).
+    /// The reward scale α (PCL, SQL; refused for TB, which has none), 1e-6 to 1e6 (where float32
+    /// losses stay finite); default the objective's own (`default_alpha`: PCL 1, decoupled PCL 10).
     #[schema(minimum = 1e-6, maximum = 1e6)]
     pub alpha: Option<f64>,
     #[serde(deserialize_with = "whole::required")]
@@ -79,6 +81,32 @@ pub struct RunRequest {
     pub precision: Option<Precision>,
 }
 
+/// A label's schema: [`check_label`]'s rule, up to `max` characters.
+fn label_schema(max: usize) -> utoipa::openapi::schema::Object {
+    use utoipa::openapi::schema::{ObjectBuilder, Type};
+    ObjectBuilder::new()
+        .schema_type(Type::String)
+        .min_length(Some(1))
+        .max_length(Some(max))
+        .pattern(Some(LABEL_PATTERN))
+        .build()
+}
+
+/// The run's name: a label, or null for none.
+fn name_schema() -> utoipa::openapi::schema::Object {
+    use utoipa::openapi::schema::{SchemaType, Type};
+    let mut name = label_schema(MAX_NAME_CHARS);
+    name.schema_type = SchemaType::from_iter([Type::String, Type::Null]);
+    name
+}
+
+fn tags_schema() -> utoipa::openapi::schema::Array {
+    utoipa::openapi::schema::ArrayBuilder::new()
+        .items(label_schema(MAX_TAG_CHARS))
+        .max_items(Some(MAX_TAGS))
+        .build()
+}
+
 impl RunRequest {
     /// The run's configuration: these fields over the training defaults (α: the objective's own
     /// default unless given), run with the server's thread count.
@@ -94,6 +122,13 @@ impl RunRequest {
                 "batch_size must be at most {MAX_BATCH}, got {}",
                 self.batch_size.unwrap_or_default()
             )));
+        }
+        // A TB config keeps α at its unused default; an α given for TB would be stored beside it
+        // and never used, so it is refused rather than ignored (as `decoupled` is, by validate).
+        if self.algo == Algo::Tb && self.alpha.is_some() {
+            return Err(ApiError::bad_request(
+                "trajectory balance has no temperature: alpha needs algo pcl or sql",
+            ));
         }
         TrainOverrides {
             algo: Some(self.algo),
@@ -300,11 +335,13 @@ pub async fn resume(
     ApiQuery(_no_query): ApiQuery<NoQuery>,
     RawBody(body): RawBody,
 ) -> Result<(StatusCode, Json<RunRow>), ApiError> {
-    // The body is optional: empty means the run's own number of steps.
+    // The body is optional: empty (or JSON null) means the run's own number of steps.
     let req: ResumeRequest = if body.is_empty() {
         ResumeRequest::default()
     } else {
-        serde_json::from_slice(&body).map_err(ApiError::from_json)?
+        serde_json::from_slice::<Option<ResumeRequest>>(&body)
+            .map_err(ApiError::from_json)?
+            .unwrap_or_default()
     };
     let run = find(&s, id).await?;
     if s.execution.is_active(&run) {

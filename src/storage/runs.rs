@@ -33,6 +33,9 @@ pub struct RunRow {
     /// The study the run belongs to, and its group there (its seeds' name), if any.
     pub study_id: Option<i64>,
     pub study_group: Option<String>,
+    /// The method's one name, as the comparison and the runs table show it: the run's group in its
+    /// study, else its settings (`tb`, `pcl decoupled α=10`: `TrainConfig::method_name`).
+    pub method: String,
     /// On PostgreSQL, the worker (host:pid:tag) that holds the run's lease, or last held it if its
     /// lease ran out; none at rest, and none on SQLite (the server executes).
     pub worker: Option<String>,
@@ -52,11 +55,14 @@ pub(super) const RUN_COLUMNS: &str =
 
 impl FromRow<'_, AnyRow> for RunRow {
     fn from_row(row: &AnyRow) -> sqlx::Result<Self> {
+        let config: TrainConfig = json_column(row, "config")?;
+        let study_group: Option<String> = row.try_get("study_group")?;
         Ok(RunRow {
             id: row.try_get("id")?,
             name: row.try_get("name")?,
             tags: json_column(row, "tags")?,
-            config: json_column(row, "config")?,
+            method: study_group.clone().unwrap_or_else(|| config.method_name()),
+            config,
             status: status_column(row, RunStatus::parse)?,
             step: row.try_get("step")?,
             steps: row.try_get("steps")?,
@@ -65,7 +71,7 @@ impl FromRow<'_, AnyRow> for RunRow {
             created_at: row.try_get("created_at")?,
             updated_at: row.try_get("updated_at")?,
             study_id: row.try_get("study_id")?,
-            study_group: row.try_get("study_group")?,
+            study_group,
             worker: row.try_get("worker")?,
         })
     }
@@ -173,6 +179,13 @@ impl Store {
                 .fetch_optional(&self.pool)
                 .await?,
         )
+    }
+
+    /// Every study's id and name, oldest first.
+    pub async fn study_names(&self) -> Result<Vec<(i64, String)>> {
+        Ok(sqlx::query_as("SELECT id, name FROM studies ORDER BY id")
+            .fetch_all(&self.pool)
+            .await?)
     }
 
     /// Every study, oldest first.

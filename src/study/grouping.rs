@@ -5,7 +5,7 @@
 
 use serde_json::{Map, Value};
 
-use crate::train::{Algo, TrainConfig};
+use crate::train::TrainConfig;
 
 /// Keys that do not make a different method: the seed, how long, thread count and memory
 /// chunking (the same update), and the threshold modes are counted at (a measurement).
@@ -18,26 +18,6 @@ const NOT_A_METHOD: [&str; 5] = [
 ];
 /// The keys the method's own name shows.
 const METHOD_KEYS: [&str; 3] = ["algo", "decoupled", "alpha"];
-
-/// The method's name: `tb`, or `pcl α=1`, `pcl decoupled α=10` (trajectory balance has no α).
-pub fn method_name(config: &TrainConfig) -> String {
-    match config.algo {
-        Algo::Tb => "tb".into(),
-        algo => format!(
-            "{}{} α={}",
-            algo_name(algo),
-            if config.decoupled { " decoupled" } else { "" },
-            config.alpha
-        ),
-    }
-}
-
-fn algo_name(algo: Algo) -> String {
-    serde_json::to_value(algo)
-        .ok()
-        .and_then(|v| v.as_str().map(str::to_owned))
-        .unwrap_or_default()
-}
 
 /// Each configuration's group name, in order: its method, then `key=value` for every other key
 /// whose value differs among `configs`.
@@ -61,7 +41,7 @@ pub fn group_names(configs: &[&TrainConfig]) -> Vec<String> {
         .iter()
         .zip(&maps)
         .map(|(config, map)| {
-            let mut name = method_name(config);
+            let mut name = config.method_name();
             for key in &differing {
                 let value = match map.get(*key) {
                     Some(Value::String(s)) => s.clone(),
@@ -78,6 +58,7 @@ pub fn group_names(configs: &[&TrainConfig]) -> Vec<String> {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::train::Algo;
 
     fn config(algo: Algo, decoupled: bool, alpha: f64, seed: u64) -> TrainConfig {
         TrainConfig {

@@ -38,6 +38,26 @@ fn plot_error(path: &Path) -> impl Fn(&dyn std::fmt::Display) -> PlotError + '_ 
     }
 }
 
+/// The font of every figure's text, embedded at build time (build.rs names it:
+/// `FRAGFLOW_FONT_FILE`), so that a report draws the same wherever it is made.
+static FONT: &[u8] = include_bytes!(env!("FRAGFLOW_FONT_FILE"));
+
+/// Makes [`FONT`] plotters' `sans-serif` (once per process); every figure calls this before it
+/// draws text, `path` being the figure's, for the error.
+pub fn register_font(path: &Path) -> Result<(), PlotError> {
+    static REGISTERED: std::sync::OnceLock<bool> = std::sync::OnceLock::new();
+    let ok = *REGISTERED.get_or_init(|| {
+        plotters::style::register_font("sans-serif", FontStyle::Normal, FONT).is_ok()
+    });
+    ok.then_some(()).ok_or_else(|| PlotError {
+        path: path.display().to_string(),
+        message: format!(
+            "the embedded font ({}) is not a TrueType font plotters can read",
+            env!("FRAGFLOW_FONT_FILE")
+        ),
+    })
+}
+
 /// Both figures' axes: f64 against f64 on a bitmap.
 type Chart<'a, 'b> =
     ChartContext<'a, BitMapBackend<'b>, Cartesian2d<RangedCoordf64, RangedCoordf64>>;
@@ -76,6 +96,7 @@ fn canvas<'b>(
     names: &[&str],
     err: &dyn Fn(&dyn std::fmt::Display) -> PlotError,
 ) -> Result<(Area<'b>, Area<'b>, Area<'b>), PlotError> {
+    register_font(path)?;
     let longest = names.iter().map(|n| n.chars().count()).max().unwrap_or(0);
     let legend_width = 60 + 8 * longest as u32;
     let root =

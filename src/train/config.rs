@@ -43,7 +43,8 @@ pub struct TrainConfig {
     pub algo: Algo,
     /// Temperature τ / max(1, ln |A(s)|) per state (PCL and SQL).
     pub decoupled: bool,
-    /// α = sql_alpha, the paper's τ: rewards ℓ / α (PCL and SQL).
+    /// α = sql_alpha, the paper's τ: rewards ℓ / α (PCL and SQL). Trajectory balance has no α: its
+    /// configs keep the default here, unused, so that every config has every key.
     pub alpha: f64,
     pub steps: usize,
     pub seed: u64,
@@ -256,6 +257,18 @@ impl TrainOverrides {
 }
 
 impl TrainConfig {
+    /// The method's name: `tb`, or `pcl α=1`, `pcl decoupled α=10` (trajectory balance has no α).
+    /// A study's runs go by their group's name instead (`RunRow::method`).
+    pub fn method_name(&self) -> String {
+        let algo = match self.algo {
+            Algo::Tb => return "tb".into(),
+            Algo::Pcl => "pcl",
+            Algo::Sql => "sql",
+        };
+        let decoupled = if self.decoupled { " decoupled" } else { "" };
+        format!("{algo}{decoupled} α={}", self.alpha)
+    }
+
     /// Reads a TOML config; absent keys keep their defaults, unknown keys are errors.
     pub fn from_toml(text: &str) -> Result<Self, toml::de::Error> {
         toml::from_str(text)

@@ -42,6 +42,8 @@ async fn runs_are_managed_as_users_expect() {
         (&run["name"], &run["tags"]),
         (&json!("<b>first</b>"), &json!(["sweep", "α=1"]))
     );
+    // The method's one name, as the comparison and the dashboard show it.
+    assert_eq!(run["method"], "pcl decoupled α=1");
     wait_until_finished(&client, &server, id).await;
     let resumed: Value = client
         .post(server.url(&format!("/api/runs/{id}/resume")))

@@ -99,10 +99,6 @@ function alpha(hex, a) {
   const n = parseInt(hex.slice(1), 16);
   return `rgba(${n >> 16},${(n >> 8) & 255},${n & 255},${a})`;
 }
-function method(r) {
-  const c = r.config;
-  return c.algo === 'tb' ? 'tb' : `${c.algo}${c.decoupled ? ' decoupled' : ''} α=${c.alpha}`;
-}
 function fmt(v, digits = 3) {
   if (v === null || v === undefined || !Number.isFinite(v)) return '–';
   return Number.isInteger(v) ? String(v) : v.toFixed(digits);
@@ -433,7 +429,8 @@ function drawRunsTable() {
       el('td', {}, include, swatch),
       el('td', {}, String(r.id)),
       el('td', {}, r.name || '', ...r.tags.map(t => el('span', {class: 'tag'}, t))),
-      el('td', {}, method(r)),
+      // The method's one name: the comparison's group where the run is compared, else the service's.
+      el('td', {}, group ? group.name : r.method),
       // On a fleet (PostgreSQL), the worker that holds the run: host:pid:tag.
       el('td', {class: 'status'}, r.status, r.worker ? el('span', {class: 'worker'}, r.worker) : ''),
       el('td', {}, `${r.step}/${r.steps}`),

@@ -17,8 +17,14 @@ function describe(doc, schema, indent = '', seen = new Set()) {
     if (seen.has(name)) return [`${indent}(${name}, see above)`];
     return describe(doc, doc.components.schemas[name], indent, new Set([...seen, name]));
   }
+  // A rule across fields (a `not` the server applies): its words.
+  if (schema.not && !schema.type && !schema.properties) {
+    return [`${indent}rule: ${schema.description || 'not ' + describe(doc, schema.not).join(' ').trim()}`];
+  }
+  // An object of its own with rules beside it (allOf) is drawn as the object, then its rules.
+  const own = schema.type !== undefined || schema.properties !== undefined;
   for (const key of ['oneOf', 'anyOf', 'allOf']) {
-    if (schema[key]) {
+    if (schema[key] && !own) {
       const parts = schema[key].filter(s => s.type !== 'null');
       const nullable = parts.length < schema[key].length ? ' (or null)' : '';
       if (parts.length === 1) return describe(doc, parts[0], indent, seen).map((l, i) => i ? l : l + nullable);
@@ -26,8 +32,9 @@ function describe(doc, schema, indent = '', seen = new Set()) {
     }
   }
   const type = Array.isArray(schema.type) ? schema.type.join(' | ') : (schema.type || 'any');
-  const limits = ['minimum', 'maximum', 'exclusiveMinimum', 'minItems', 'maxItems', 'format']
-    .filter(k => schema[k] !== undefined).map(k => `${k} ${schema[k]}`);
+  const limits = ['minimum', 'maximum', 'exclusiveMinimum', 'minLength', 'maxLength', 'minItems', 'maxItems',
+    'pattern', 'format'].filter(k => schema[k] !== undefined).map(k => `${k} ${schema[k]}`);
+  if (schema.const !== undefined) limits.unshift(`= ${JSON.stringify(schema.const)}`);
   if (schema.enum) limits.unshift(`one of ${schema.enum.map(v => JSON.stringify(v)).join(', ')}`);
   const head = `${type}${limits.length ? ' (' + limits.join(', ') + ')' : ''}${schema.description ? ' — ' + schema.description : ''}`;
   const lines = [`${indent}${head}`];
@@ -44,6 +51,7 @@ function describe(doc, schema, indent = '', seen = new Set()) {
     sub[0] = `${indent}  items: ${sub[0].trimStart()}`;
     lines.push(...sub);
   }
+  for (const rule of (own && schema.allOf) || []) lines.push(...describe(doc, rule, indent + '  ', seen));
   return lines;
 }
 
