@@ -53,10 +53,12 @@ done
 [[ -n "$url" ]] || { echo "schemathesis: the server did not start:" >&2; cat "$tmp/server.log" >&2; exit 1; }
 
 # From the temporary directory: schemathesis keeps its cache (.schemathesis/) in the working directory.
+# Every check; the response-time one only as a hang guard at the request timeout (its default, 10 s,
+# would time a loaded machine: speed is measured by `fragflow bench`).
 config="$(pwd)/scripts/schemathesis.toml"
 cd "$tmp"
 "$VENV/bin/st" --config-file "$config" run "$url/api/openapi.json" \
-    --checks all --max-examples 5 --seed "${FRAGFLOW_SCHEMATHESIS_SEED:-1}" --request-timeout 60 --no-color \
+    --checks all --max-response-time 60 --max-examples 5 --seed "${FRAGFLOW_SCHEMATHESIS_SEED:-1}" --request-timeout 60 --no-color \
     --exclude-path /api/events \
     --report-dir "$tmp/report" \
     || { echo "schemathesis: failures above; the server's log:" >&2; tail -50 "$tmp/server.log" >&2; exit 1; }

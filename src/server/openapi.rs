@@ -112,7 +112,7 @@ async fn openapi(ApiQuery(_no_query): ApiQuery<NoQuery>) -> Json<Value> {
 /// cannot state, so that every request the document allows is one the server takes.
 fn document() -> Value {
     let mut doc = serde_json::to_value(ApiDoc::openapi()).unwrap_or_default();
-    // Trajectory balance has no temperature: neither an α nor the decoupled one (runs.rs, and
+    // Trajectory balance has no temperature: neither an α (null is none) nor the decoupled one (runs.rs, and
     // TrainConfig::validate).
     let tb_with = |key: &str, value: Value, words: &str| {
         json!({"description": words, "not": {"required": ["algo", key],
@@ -120,7 +120,7 @@ fn document() -> Value {
     };
     if let Some(run) = doc.pointer_mut("/components/schemas/RunRequest") {
         run["allOf"] = json!([
-            tb_with("alpha", json!({}), "algo tb takes no alpha"),
+            tb_with("alpha", json!({"type": "number"}), "algo tb takes no alpha"),
             tb_with(
                 "decoupled",
                 json!({"const": true}),
