@@ -8,7 +8,7 @@
 #   browser test (tests/dashboard.rs) and PostgreSQL (the service tests' second engine).
 #   The dashboard's front-end libraries (uPlot): `npm ci` from web/package-lock.json into
 #   web/node_modules, which the build embeds into the binary; again only when the lockfile changed.
-#   Rust: an existing toolchain with rustfmt and clippy (https://rustup.rs if missing).
+#   Rust: an existing toolchain, with rustfmt and clippy for --tests (https://rustup.rs if missing).
 #   libtorch 2.13 (for tch 0.26): the PyPI torch wheel, installed once into a virtual environment in
 #   the user's cache and linked into the checkout as .libtorch (read by .cargo/config.toml). With a
 #   GPU (nvidia-smi present) the full CUDA wheel is installed; otherwise only the CPU part and the two
@@ -54,7 +54,10 @@ if ! command -v cargo >/dev/null; then
     echo "bootstrap: no Rust toolchain found; install one with rustup (https://rustup.rs), then re-run" >&2
     exit 1
 fi
-for tool in rustfmt clippy; do
+# The checks need rustfmt and clippy; a build does not (the rust image has a minimal toolchain).
+rust_tools=()
+[[ "${1:-}" == "--tests" ]] && rust_tools=(rustfmt clippy)
+for tool in "${rust_tools[@]}"; do
     if ! cargo "${tool/rustfmt/fmt}" --version >/dev/null 2>&1; then
         if command -v rustup >/dev/null; then
             rustup component add "$tool"
