@@ -8,7 +8,9 @@
 # scripts/bootstrap.sh and `cargo build`.
 FROM rust:1-bookworm AS build
 WORKDIR /fragflow
+# What bootstrap installs first, in a layer of its own (kept while only the code changes).
 COPY scripts/bootstrap.sh scripts/bootstrap.sh
+COPY web/package.json web/package-lock.json web/
 RUN scripts/bootstrap.sh
 COPY . .
 RUN scripts/bootstrap.sh && cargo build --release --locked \
