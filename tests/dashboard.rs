@@ -379,8 +379,9 @@ async fn methods_are_compared_with_seed_bands_and_mode_galleries() {
     )
     .await;
     assert_ne!(at_0875, at_025, "the threshold changes the modes curves");
-    // The gallery: a column per method, each with depicted modes.
-    wait(&client, "const cols = [...document.querySelectorAll('#gallery .column')]; return cols.length == 2 && cols.every(c => c.querySelectorAll('.mode').length > 0 && [...c.querySelectorAll('img')].some(i => i.complete && i.naturalWidth > 0))").await;
+    // The gallery: a column per method, each with modes, every one depicted (depictions come one
+    // at a time through the page's queue).
+    wait(&client, "const cols = [...document.querySelectorAll('#gallery .column')]; return cols.length == 2 && cols.every(c => c.querySelectorAll('.mode').length > 0 && [...c.querySelectorAll('.mode img')].every(i => i.complete && i.naturalWidth > 0))").await;
     // Hovering a chart reads out each group's IQM there.
     script(&client, "const o = document.querySelector('#chart-0 .u-over'); const r = o.getBoundingClientRect(); \
              o.dispatchEvent(new MouseEvent('mousemove', {clientX: r.left + r.width * 0.9, clientY: r.top + r.height / 2, bubbles: true})); return true").await;
