@@ -216,8 +216,7 @@ pub struct CompareQuery {
     pub runs: Option<String>,
     /// Comma-separated metrics, one chart each (default `reward_median,modes`): reward_median,
     /// modes, reward_max, reward_mean, unique_molecules, mean_frags, loss, log_z,
-    /// batch_similarity, ln_actions, entropy, entropy_ratio.
-    #[param(pattern = "^[a-z_]+(,[a-z_]+)*$")]
+    /// batch_similarity, ln_actions, entropy, entropy_ratio. (Its pattern, from the list: `openapi`.)
     pub metrics: Option<String>,
     /// The flat-reward threshold of `modes` (default 0.875): 0.875 and 1 are counted by every run,
     /// any other by the runs launched with it as their `mode_threshold`.
@@ -510,13 +509,13 @@ pub async fn compare(
     }))
 }
 
-/// The metrics asked for (`reward_median,modes` by default), each named once and known, with their
-/// titles.
 /// The names a comparison's `metrics` takes.
 pub(super) fn metric_names() -> Vec<&'static str> {
     METRICS.iter().map(|(name, _)| *name).collect()
 }
 
+/// The metrics asked for (`reward_median,modes` by default), each named once and known, with their
+/// titles.
 fn chosen_metrics(list: Option<&str>) -> Result<(Vec<&str>, Vec<&'static str>), ApiError> {
     let metrics: Vec<&str> = match list {
         None => vec!["reward_median", "modes"],

@@ -121,52 +121,46 @@ mod tests {
         body.len().to_string()
     }
 
-    fn app() -> Router {
-        Router::new()
-            .route("/refuse", post(refuse_unread))
-            .route("/read", post(read_all))
-            .layer(axum::middleware::from_fn(linger))
-    }
-
-    /// A body that yields `chunks` chunks of 1 KiB and counts how many were taken from it.
-    fn counted(chunks: usize) -> (Body, std::sync::Arc<std::sync::atomic::AtomicUsize>) {
-        let taken = std::sync::Arc::new(std::sync::atomic::AtomicUsize::new(0));
+    /// POSTs a body of `chunks` chunks of 1 KiB to `path` through [`linger`]: the response, and
+    /// how many chunks were taken from the body.
+    async fn post_chunks(path: &str, chunks: usize) -> (Response, usize) {
+        use std::sync::atomic::{AtomicUsize, Ordering};
+        let taken = std::sync::Arc::new(AtomicUsize::new(0));
         let seen = taken.clone();
         let stream = futures_util::stream::iter(0..chunks).map(move |_| {
-            seen.fetch_add(1, std::sync::atomic::Ordering::SeqCst);
+            seen.fetch_add(1, Ordering::SeqCst);
             Ok::<_, std::io::Error>(Bytes::from(vec![0u8; 1024]))
         });
-        (Body::from_stream(stream), taken)
+        let app = Router::new()
+            .route("/refuse", post(refuse_unread))
+            .route("/read", post(read_all))
+            .layer(axum::middleware::from_fn(linger));
+        let req = Request::post(path).body(Body::from_stream(stream)).unwrap();
+        let resp = app.oneshot(req).await.unwrap();
+        (resp, taken.load(Ordering::SeqCst))
     }
 
     #[tokio::test]
     async fn an_unread_body_is_drained_and_the_connection_closed() {
-        let (body, taken) = counted(100);
-        let req = Request::post("/refuse").body(body).unwrap();
-        let resp = app().oneshot(req).await.unwrap();
+        let (resp, taken) = post_chunks("/refuse", 100).await;
         assert_eq!(resp.status(), 401);
         assert_eq!(resp.headers()[header::CONNECTION], "close");
-        assert_eq!(taken.load(std::sync::atomic::Ordering::SeqCst), 100);
+        assert_eq!(taken, 100);
     }
 
     #[tokio::test]
     async fn a_read_body_keeps_the_connection() {
-        let (body, taken) = counted(3);
-        let req = Request::post("/read").body(body).unwrap();
-        let resp = app().oneshot(req).await.unwrap();
+        let (resp, taken) = post_chunks("/read", 3).await;
         assert_eq!(resp.status(), 200);
         assert!(resp.headers().get(header::CONNECTION).is_none());
-        assert_eq!(taken.load(std::sync::atomic::Ordering::SeqCst), 3);
+        assert_eq!(taken, 3);
     }
 
     #[tokio::test]
     async fn draining_stops_at_its_bound() {
         let chunks = DRAIN_BYTES / 1024 + 10;
-        let (body, taken) = counted(chunks);
-        let req = Request::post("/refuse").body(body).unwrap();
-        let resp = app().oneshot(req).await.unwrap();
+        let (resp, taken) = post_chunks("/refuse", chunks).await;
         assert_eq!(resp.headers()[header::CONNECTION], "close");
-        let taken = taken.load(std::sync::atomic::Ordering::SeqCst);
         assert!(taken > DRAIN_BYTES / 1024 && taken < chunks, "{taken}");
     }
 }

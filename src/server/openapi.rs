@@ -112,8 +112,8 @@ async fn openapi(ApiQuery(_no_query): ApiQuery<NoQuery>) -> Json<Value> {
 /// cannot state, so that every request the document allows is one the server takes.
 fn document() -> Value {
     let mut doc = serde_json::to_value(ApiDoc::openapi()).unwrap_or_default();
-    // Trajectory balance has no temperature: neither an α (null is none) nor the decoupled one (runs.rs, and
-    // TrainConfig::validate).
+    // Trajectory balance has no temperature: neither an α (null is none) nor the decoupled one
+    // (runs.rs, and TrainConfig::validate).
     let tb_with = |key: &str, value: Value, words: &str| {
         json!({"description": words, "not": {"required": ["algo", key],
             "properties": {"algo": {"const": "tb"}, key: value}}})
