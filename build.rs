@@ -161,6 +161,8 @@ fn link_rdkit() {
 
     for lib in [
         "MolDraw2D",
+        "Descriptors",
+        "SubstructMatch",
         "Depictor",
         "RDGeometryLib",
         "Fingerprints",

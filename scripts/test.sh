@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
 # Installs what is missing, then runs every check CI runs: formatting, clippy, all tests (the
-# service's on SQLite and on PostgreSQL), and the service against its own OpenAPI document
+# service's on SQLite and on PostgreSQL; the reward components against Python RDKit, whose values
+# scripts/rdkit-reference.sh computes first), and the service against its own OpenAPI document
 # (scripts/schemathesis.sh).
 # Every check runs even when an earlier one fails (and every test file, with --no-fail-fast), so one
 # report shows everything that failed; the script then exits non-zero and names the failed checks.
@@ -16,6 +17,14 @@ check() {
     echo "test.sh: $*" >&2
     "$@" || failed+=("$*")
 }
+# Python RDKit's values of the reward components, for tests/descriptors.rs.
+reference_dir="$(mktemp -d)"
+trap 'rm -rf "$reference_dir"' EXIT
+if scripts/rdkit-reference.sh "$reference_dir/rdkit.jsonl"; then
+    export FRAGFLOW_RDKIT_REFERENCE="$reference_dir/rdkit.jsonl"
+else
+    failed+=("scripts/rdkit-reference.sh (tests/descriptors.rs fails without it)")
+fi
 check cargo fmt --all --check
 check cargo clippy --workspace --all-targets --locked -- -D warnings
 check cargo test --workspace --locked --no-fail-fast "$@"

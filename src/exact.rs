@@ -35,8 +35,7 @@ use crate::chem::ChemError;
 use crate::env::{
     num_parents, temperature_divisor, Action, EnvError, FragmentMdp, MoleculeBuilder, State,
 };
-use crate::models::{log_reward, ProxyGraph, SehProxy};
-use crate::scoring::{score_prepared, Prepared};
+use crate::reward::{log_reward, score_prepared, Objective, Prepared};
 
 /// Every state reachable from the empty tree, with its legal actions and their successors.
 #[derive(Debug, Clone)]
@@ -309,26 +308,30 @@ impl Molecules {
 }
 
 impl Molecules {
-    /// The molecule of every terminal tree of `space`, scored with the sEH proxy (ℓ = β ln r).
+    /// The molecule of every terminal tree of `space`, scored under `objective` (ℓ = β ln r).
     pub fn score(
         mdp: &FragmentMdp,
         space: &StateSpace,
-        proxy: &SehProxy,
+        objective: &Objective,
         beta: f64,
     ) -> Result<Molecules, ChemError> {
         let builder = MoleculeBuilder::new(mdp.library())?;
         let terminals: Vec<usize> = (0..space.len()).filter(|&i| space.is_terminal(i)).collect();
+        let preparer = objective.preparer();
         let prepared: Vec<Prepared> = terminals
             .iter()
             .map(|&i| {
                 builder
                     .canonical_smiles(&space.states[i])
-                    .map(|(mol, smiles)| (smiles, ProxyGraph::from_molecule(&mol)))
+                    .map(|(mol, smiles)| preparer.prepare(&mol, smiles))
                     .map_err(|e| e.to_string())
             })
             .collect();
         let mut scored = vec![None; space.len()];
-        for (&i, s) in terminals.iter().zip(score_prepared(proxy, prepared, 256)) {
+        for (&i, s) in terminals
+            .iter()
+            .zip(score_prepared(objective, prepared, 256))
+        {
             scored[i] = s.ok().map(|s| (s.smiles, f64::from(s.reward)));
         }
         Ok(Molecules::new(&scored, beta))

@@ -14,10 +14,9 @@ use std::path::Path;
 
 use fragflow::chem::Molecule;
 use fragflow::env::{random_trajectory, FragmentMdp, PolicyBatch, State};
-use fragflow::models::{
-    ActionCategorical, GraphTransformerConfig, GraphTransformerGfn, Precision, ProxyGraph, SehProxy,
-};
+use fragflow::models::{ActionCategorical, GraphTransformerConfig, GraphTransformerGfn, Precision};
 use fragflow::objectives::{Objective, TrajectoryBatch};
+use fragflow::reward::{ProxyGraph, SehProxy};
 use fragflow::train::{Algo, TrainConfig, Trainer};
 use rand::SeedableRng;
 use tch::{nn::VarStore, Device, Kind, Tensor};
@@ -140,7 +139,7 @@ fn library_code_hard_codes_no_device() {
         }
         // Host data that stays on the host on purpose: checkpoint state written to a file, and
         // weights read from one (copied onto the device where they are used).
-        if name == "optim/adam.rs" || name == "models/proxy/weights.rs" {
+        if name == "optim/adam.rs" || name == "reward/proxy/weights.rs" {
             continue;
         }
         for (at, _) in code.match_indices("Tensor::from_slice(") {

@@ -11,36 +11,36 @@
 mod common;
 
 use fragflow::exact::{small_mdp, Molecules, StateSpace};
-use fragflow::models::SehProxy;
+use fragflow::reward::{Objective, SehProxy};
 
 const FRAGMENTS: [usize; 4] = [1, 15, 58, 65];
 const BETA: f64 = 32.0;
 const ALPHAS: [f64; 5] = [0.3, 1.0, 3.0, 10.0, 30.0];
 
-fn analyse(proxy: &SehProxy, max_frags: usize) -> (StateSpace, Molecules) {
+fn analyse(objective: &Objective, max_frags: usize) -> (StateSpace, Molecules) {
     let mdp = small_mdp(&FRAGMENTS, max_frags).unwrap();
     let space = StateSpace::enumerate(&mdp, 100_000).unwrap();
-    let molecules = Molecules::score(&mdp, &space, proxy, BETA).unwrap();
+    let molecules = Molecules::score(&mdp, &space, objective, BETA).unwrap();
     (space, molecules)
 }
 
-fn proxy() -> Option<SehProxy> {
+fn objective() -> Option<Objective> {
     let dir = common::proxy_dir()?;
-    Some(
+    Some(Objective::seh(
         SehProxy::load(
             &dir.join("bengio2021flow_proxy.safetensors"),
             tch::Device::Cpu,
         )
         .unwrap(),
-    )
+    ))
 }
 
 #[test]
 fn pcl_optimum_is_construction_orders_times_the_tempered_reward_and_decoupling_visits_fewer_actions(
 ) {
-    let Some(proxy) = proxy() else { return };
+    let Some(objective) = objective() else { return };
     for (max_frags, states) in [(2, 261), (3, 32_517)] {
-        let (space, molecules) = analyse(&proxy, max_frags);
+        let (space, molecules) = analyse(&objective, max_frags);
         let log_reward = &molecules.log_reward;
         assert_eq!(space.len(), states);
         let orders = space.construction_orders();

@@ -6,7 +6,7 @@ use fragflow::chem::Molecule;
 use fragflow::env::{
     num_parents, temperature_factor_f32, ActionRecord, FragmentMdp, MoleculeBuilder, TreeRecord,
 };
-use fragflow::models::{ProxyGraph, ATOM_FEATURES, NO_BOND};
+use fragflow::reward::{ProxyGraph, ATOM_FEATURES, NO_BOND};
 use fragflow::train::{diverse_modes, Mode};
 use serde_json::Value;
 

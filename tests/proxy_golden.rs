@@ -4,7 +4,7 @@ mod common;
 
 use fragflow::chem::Molecule;
 use fragflow::env::{FragmentMdp, MoleculeBuilder, TreeRecord};
-use fragflow::models::{flat_reward, ProxyGraph, SehProxy};
+use fragflow::reward::{flat_reward, ProxyGraph, SehProxy};
 use tch::Device;
 
 fn proxy(file: &str) -> Option<SehProxy> {

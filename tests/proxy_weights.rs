@@ -7,7 +7,7 @@ use std::io::{Read, Write};
 use std::net::TcpListener;
 use std::path::Path;
 
-use fragflow::models::{
+use fragflow::reward::{
     install_weights, locate_weights, ProxyError, ProxySource, SehProxy, ORIGINAL_SHA256,
 };
 

@@ -2,7 +2,7 @@
 
 mod common;
 
-use fragflow::models::SehProxy;
+use fragflow::reward::SehProxy;
 use fragflow::train::{Algo, TrainConfig, Trainer};
 use tch::Device;
 

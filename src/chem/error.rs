@@ -31,6 +31,8 @@ pub enum ChemError {
     SmilesSyntax { smiles: String },
     #[error("invalid SMILES {smiles:?}: {reason}")]
     Sanitization { smiles: String, reason: String },
+    #[error("invalid SMARTS {smarts:?}: {reason}")]
+    Smarts { smarts: String, reason: String },
     #[error("the assembled molecule does not sanitize: {reason}")]
     Assembly { reason: String },
     #[error("the canonical SMILES {smiles:?} of the assembled molecule does not parse back")]

@@ -25,12 +25,25 @@ pub(crate) mod bridge {
         order: u8,
     }
 
+    /// RDKit's descriptors of one molecule (see `descriptors` in bridge.h).
+    #[derive(Debug, Clone, Copy, PartialEq)]
+    struct DescriptorValues {
+        mol_wt: f64,
+        logp: f64,
+        tpsa: f64,
+        hbd: u32,
+        hba: u32,
+        rotatable_bonds: u32,
+        rings: u32,
+    }
+
     unsafe extern "C++" {
         include!("fragflow/src/chem/cpp/bridge.h");
 
         #[namespace = "RDKit"]
         type ROMol = rdkit_sys::ro_mol_ffi::ROMol;
         type FragmentTemplates;
+        type SmartsQuery;
 
         fn disable_rdkit_logging();
         fn atoms(mol: &ROMol) -> Vec<AtomInfo>;
@@ -45,5 +58,8 @@ pub(crate) mod bridge {
         ) -> Result<SharedPtr<ROMol>>;
         fn morgan_bits(mol: &ROMol, radius: u32, n_bits: u32) -> Vec<u64>;
         fn mol_to_svg(mol: &ROMol, width: u32, height: u32) -> Vec<u8>;
+        fn descriptors(mol: &ROMol) -> DescriptorValues;
+        fn parse_smarts(smarts: &str) -> Result<UniquePtr<SmartsQuery>>;
+        fn has_substructure(mol: &ROMol, query: &SmartsQuery) -> bool;
     }
 }

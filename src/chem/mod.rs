@@ -1,5 +1,6 @@
 //! Chemistry over RDKit: parsing and sanitising SMILES, canonical SMILES, per-atom perception, RDKit and
-//! Morgan fingerprints, Tanimoto similarity, SVG depiction, and assembling molecules from fragments.
+//! Morgan fingerprints, Tanimoto similarity, descriptors, SMARTS matching, SVG depiction, and assembling
+//! molecules from fragments.
 //!
 //! This module is the only place that talks to RDKit. Parsing, canonical SMILES and the RDKit fingerprint go
 //! through `rdkit-sys`; everything it lacks goes through the project's own small cxx bridge (`ffi.rs`,
@@ -9,6 +10,7 @@
 //! so [`Molecule`] and [`FragmentTemplates`] are neither `Send` nor `Sync`: parallel code builds its own
 //! per thread and sends plain results (strings, fingerprints, atom tables) across threads.
 
+mod descriptors;
 mod error;
 mod ffi;
 mod fingerprint;
@@ -16,6 +18,7 @@ mod limits;
 mod molecule;
 mod templates;
 
+pub use descriptors::{Descriptors, SmartsPattern};
 pub use error::ChemError;
 pub use fingerprint::{mean_pairwise_tanimoto, tanimoto, Fingerprint};
 pub use limits::SmilesLimits;

@@ -196,7 +196,7 @@ impl Molecule {
         (!mol.is_null()).then_some(Molecule { mol })
     }
 
-    fn rd(&self) -> &ro_mol_ffi::ROMol {
+    pub(super) fn rd(&self) -> &ro_mol_ffi::ROMol {
         self.mol
             .as_ref()
             .expect("Molecule always holds a non-null RDKit molecule")
@@ -276,7 +276,7 @@ fn describe_character(c: char) -> String {
     }
 }
 
-fn abbreviate(smiles: &str) -> String {
+pub(super) fn abbreviate(smiles: &str) -> String {
     const SHOWN: usize = 80;
     match smiles.char_indices().nth(SHOWN) {
         None => smiles.to_owned(),

@@ -13,7 +13,7 @@ use std::path::PathBuf;
 use std::time::{Duration, Instant};
 
 use anyhow::Context;
-use fragflow::models::default_cache_path;
+use fragflow::reward::default_cache_path;
 use fragflow::server::ServeConfig;
 use fragflow::storage::{Database, Store};
 use fragflow::test_support::browser::{find_chromedriver, Chromedriver};
@@ -97,7 +97,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         max_body_bytes: 1 << 20,
         execute: true,
         lease: fragflow::server::DEFAULT_LEASE,
-        input: fragflow::scoring::InputBounds::SERVICE,
+        input: fragflow::reward::InputBounds::SERVICE,
     };
     let base = super::background_server::serve_in_background(&runtime, config)?;
     println!(

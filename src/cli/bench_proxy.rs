@@ -7,8 +7,7 @@ use std::time::{Duration, Instant};
 use anyhow::Context;
 use fragflow::chem::Molecule;
 use fragflow::env::{random_trajectory, FragmentMdp, MoleculeBuilder};
-use fragflow::models::{ProxyGraph, SehProxy};
-use fragflow::scoring::{map_parallel, score_smiles, InputBounds};
+use fragflow::reward::{map_parallel, score_smiles, InputBounds, Objective, ProxyGraph};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 
@@ -46,7 +45,10 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         .num_threads(threads)
         .build_global()
         .context("setting up the thread pool")?;
-    let proxy = args.proxy.load()?;
+    let objective = Objective::seh(args.proxy.load()?);
+    let proxy = objective
+        .proxy()
+        .context("the sEH objective has its proxy")?;
     let smiles = random_smiles(args.molecules)?;
     let budget = Duration::from_secs_f64(args.seconds);
     println!(
@@ -65,7 +67,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     });
     println!("fragflow, featurisation included   {with_features:>10.0} molecules/s");
     let scoring = throughput(budget, &smiles, args.batch, |batch| {
-        score_smiles(&proxy, batch, batch.len(), &InputBounds::default());
+        score_smiles(&objective, batch, batch.len(), &InputBounds::default());
     });
     println!("fragflow score (+ canonical SMILES) {scoring:>9.0} molecules/s");
 
@@ -86,7 +88,12 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             break;
         }
         let t = Instant::now();
-        score_smiles(&proxy, std::slice::from_ref(s), 1, &InputBounds::default());
+        score_smiles(
+            &objective,
+            std::slice::from_ref(s),
+            1,
+            &InputBounds::default(),
+        );
         latencies.push(t.elapsed());
     }
     latencies.sort();
@@ -97,7 +104,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     );
 
     if args.vs_reference {
-        let reference = run_reference(&args, &proxy, &smiles, threads)?;
+        let reference = run_reference(&args, &objective, &smiles, threads)?;
         println!("reference, featurisation included  {reference:>10.0} molecules/s");
         println!(
             "ratio fragflow / reference         {:>10.1}x",
@@ -138,7 +145,7 @@ fn random_smiles(n: usize) -> anyhow::Result<Vec<String>> {
 /// returns its molecules/s.
 fn run_reference(
     args: &Args,
-    proxy: &SehProxy,
+    objective: &Objective,
     smiles: &[String],
     threads: usize,
 ) -> anyhow::Result<f64> {
@@ -165,7 +172,7 @@ fn run_reference(
             .arg(&predictions)
     })?;
     let theirs: Vec<f64> = serde_json::from_str(&std::fs::read_to_string(&predictions)?)?;
-    let ours = score_smiles(proxy, smiles, args.batch, &InputBounds::default());
+    let ours = score_smiles(objective, smiles, args.batch, &InputBounds::default());
     let worst = ours
         .iter()
         .zip(&theirs)

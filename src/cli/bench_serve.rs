@@ -8,7 +8,7 @@ use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
 use anyhow::Context;
-use fragflow::models::default_cache_path;
+use fragflow::reward::default_cache_path;
 use fragflow::server::ServeConfig;
 use fragflow::storage::Database;
 
@@ -45,7 +45,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         max_body_bytes: 1 << 20,
         execute: true,
         lease: fragflow::server::DEFAULT_LEASE,
-        input: fragflow::scoring::InputBounds::SERVICE,
+        input: fragflow::reward::InputBounds::SERVICE,
     };
     let runtime = tokio::runtime::Runtime::new()?;
     let base = super::background_server::serve_in_background(&runtime, config)?;

@@ -7,10 +7,9 @@ use std::path::{Path, PathBuf};
 use anyhow::Context;
 use fragflow::device::to_host;
 use fragflow::env::{FragmentMdp, PolicyBatch, State, Trajectory};
-use fragflow::models::{
-    log_reward, ActionCategorical, GraphTransformerConfig, GraphTransformerGfn, Precision,
-};
+use fragflow::models::{ActionCategorical, GraphTransformerConfig, GraphTransformerGfn, Precision};
 use fragflow::objectives::TrajectoryBatch;
+use fragflow::reward::log_reward;
 use fragflow::run_dir::RunDir;
 use fragflow::train::{Algo, Iteration, TrainConfig, TrainOverrides, Trainer};
 use serde_json::{json, Value};

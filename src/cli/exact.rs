@@ -8,6 +8,7 @@ use std::path::PathBuf;
 
 use anyhow::Context;
 use fragflow::exact::{small_mdp, Molecules, PolicyProfile, StateSpace};
+use fragflow::reward::Objective;
 use fragflow::train::TrainConfig;
 
 use super::proxy::ProxyArgs;
@@ -41,7 +42,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         anyhow::bail!("--alpha takes positive numbers, got {bad}");
     }
     let beta = args.beta.unwrap_or(TrainConfig::default().beta);
-    let proxy = args.proxy.load()?;
+    let objective = Objective::seh(args.proxy.load()?);
     let mut md = format!(
         "# Exact optimal policies on small fragment MDPs\n\n\
          Fragments {:?}, β = {beta}. Each row is a policy computed exactly (no training): TB's \
@@ -66,7 +67,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             "at most {max_frags} fragments: scoring the molecules of {} states",
             space.len()
         ));
-        let molecules = Molecules::score(&mdp, &space, &proxy, beta)?;
+        let molecules = Molecules::score(&mdp, &space, &objective, beta)?;
         stage.set_message(format!(
             "at most {max_frags} fragments: the optimal policies"
         ));

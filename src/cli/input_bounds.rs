@@ -1,7 +1,7 @@
 //! The flags that bound what one input molecule may cost (`score`, `serve`, `worker`).
 
 use fragflow::chem::SmilesLimits;
-use fragflow::scoring::InputBounds;
+use fragflow::reward::InputBounds;
 
 /// How large an input SMILES may be.
 #[derive(Debug, Clone, clap::Args)]

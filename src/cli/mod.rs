@@ -21,6 +21,7 @@ mod lines;
 mod lock;
 mod metrics;
 mod modes;
+mod objective;
 mod output;
 mod proxy;
 mod proxy_install;

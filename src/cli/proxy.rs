@@ -5,7 +5,7 @@ use std::path::PathBuf;
 
 use anyhow::Context;
 use fragflow::device::DeviceChoice;
-use fragflow::models::{default_cache_path, locate_weights, ProxySource, SehProxy, ORIGINAL_URL};
+use fragflow::reward::{default_cache_path, locate_weights, ProxySource, SehProxy, ORIGINAL_URL};
 use tch::Device;
 
 #[derive(Debug, Clone, clap::Args)]

@@ -4,7 +4,7 @@
 use std::path::PathBuf;
 
 use anyhow::Context;
-use fragflow::models::{default_cache_path, install_weights};
+use fragflow::reward::{default_cache_path, install_weights};
 
 #[derive(Debug, clap::Subcommand)]
 pub enum Command {

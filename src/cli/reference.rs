@@ -5,7 +5,7 @@ use std::path::{Path, PathBuf};
 use std::process::Command;
 
 use anyhow::{bail, Context};
-use fragflow::models::{default_cache_path, locate_weights, ORIGINAL_URL};
+use fragflow::reward::{default_cache_path, locate_weights, ORIGINAL_URL};
 
 use super::proxy::ProxyArgs;
 

@@ -1,16 +1,18 @@
-//! `fragflow score`: SMILES lines (or JSONL records) → canonical SMILES, proxy value and reward,
-//! as JSONL or CSV, one output line per input line.
+//! `fragflow score`: SMILES lines (or JSONL records) → canonical SMILES, proxy value and reward
+//! (and with `--objective`, each component's raw value and value), as JSONL or CSV, one output line
+//! per input line.
 
 use std::io::{BufWriter, Stdout, Write};
 use std::path::PathBuf;
 
 use anyhow::Context;
 use fragflow::csv_cell::cell;
-use fragflow::scoring::{
+use fragflow::reward::{
     score_smiles, smiles_of_line, InputBounds, InputLine, Scored, DEFAULT_BATCH,
 };
 use serde_json::json;
 
+use super::objective::ObjectiveArgs;
 use super::proxy::ProxyArgs;
 
 #[derive(Debug, Clone, Copy, clap::ValueEnum)]
@@ -37,6 +39,8 @@ pub struct Args {
     #[command(flatten)]
     limits: super::input_bounds::SmilesLimitArgs,
     #[command(flatten)]
+    objective: ObjectiveArgs,
+    #[command(flatten)]
     proxy: ProxyArgs,
 }
 
@@ -49,13 +53,18 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         limits: args.limits.limits()?,
         budget: None,
     };
-    let proxy = args.proxy.load()?;
+    let objective = args.objective.load(&args.proxy)?;
+    let components: Vec<String> = if objective.is_explicit() {
+        objective.component_names().map(str::to_owned).collect()
+    } else {
+        Vec::new()
+    };
     let (mut reader, size) = super::lines::open_input(args.input.as_deref())?;
     let bar = match size {
         Some(bytes) => super::output::progress_bar(bytes, "bytes"),
         None => indicatif::ProgressBar::new_spinner(),
     };
-    let mut out = Output::new(args.format, args.names)?;
+    let mut out = Output::new(args.format, args.names, &components)?;
     let (mut line_no, mut bytes_read) = (0, 0);
     loop {
         let chunk = super::lines::read_chunk(&mut reader, CHUNK, &mut line_no, &mut bytes_read)?;
@@ -70,7 +79,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             .iter()
             .filter_map(|(_, s)| s.as_ref().ok().map(|l| l.smiles.clone()))
             .collect();
-        let mut scored = score_smiles(&proxy, &smiles, args.batch, &bounds).into_iter();
+        let mut scored = score_smiles(&objective, &smiles, args.batch, &bounds).into_iter();
         for (k, input) in inputs {
             let name = input.as_ref().ok().and_then(|l| l.name.clone());
             let result = input.and_then(|_| scored.next().expect("one score per SMILES"));
@@ -83,28 +92,39 @@ pub fn run(args: Args) -> anyhow::Result<()> {
 }
 
 /// Records in the chosen format on standard output; with `--names`, each carries its line's name.
+/// With a user's objective, each also carries its components' values: in JSONL as `components`
+/// (`{"<name>": {"raw": x, "value": y}}`), in CSV as the columns `<name>_raw` and `<name>_value`
+/// after today's.
 enum Output {
     Jsonl(BufWriter<Stdout>),
     Csv {
         writer: Box<csv::Writer<Stdout>>,
         names: bool,
+        components: usize,
     },
 }
 
 impl Output {
-    fn new(format: Format, names: bool) -> anyhow::Result<Self> {
+    fn new(format: Format, names: bool, components: &[String]) -> anyhow::Result<Self> {
         Ok(match format {
             Format::Jsonl => Output::Jsonl(BufWriter::new(std::io::stdout())),
             Format::Csv => {
                 let mut writer = csv::Writer::from_writer(std::io::stdout());
-                let mut header = vec!["line", "smiles", "proxy_raw", "reward", "error"];
+                let mut header: Vec<String> = ["line", "smiles", "proxy_raw", "reward", "error"]
+                    .map(str::to_owned)
+                    .into();
                 if names {
-                    header.insert(1, "name");
+                    header.insert(1, "name".into());
+                }
+                for name in components {
+                    header.push(format!("{name}_raw"));
+                    header.push(format!("{name}_value"));
                 }
                 writer.write_record(header)?;
                 Output::Csv {
                     writer: Box::new(writer),
                     names,
+                    components: components.len(),
                 }
             }
         })
@@ -120,7 +140,11 @@ impl Output {
             Output::Jsonl(w) => {
                 let mut record = match result {
                     Ok(s) => {
-                        json!({"line": line, "smiles": s.smiles, "proxy_raw": s.proxy_raw, "reward": s.reward})
+                        let mut record = json!({"line": line, "smiles": s.smiles, "proxy_raw": s.proxy_raw, "reward": s.reward});
+                        if let Some(components) = s.components_json() {
+                            record["components"] = components;
+                        }
+                        record
                     }
                     Err(e) => json!({"line": line, "error": e}),
                 };
@@ -129,22 +153,37 @@ impl Output {
                 }
                 writeln!(w, "{record}")?;
             }
-            Output::Csv { writer, names } => {
+            Output::Csv {
+                writer,
+                names,
+                components,
+            } => {
                 let mut row = match result {
-                    Ok(s) => vec![
-                        line.to_string(),
-                        s.smiles,
-                        s.proxy_raw.to_string(),
-                        s.reward.to_string(),
-                        String::new(),
-                    ],
-                    Err(e) => vec![
-                        line.to_string(),
-                        String::new(),
-                        String::new(),
-                        String::new(),
-                        e,
-                    ],
+                    Ok(s) => {
+                        let mut row = vec![
+                            line.to_string(),
+                            s.smiles,
+                            s.proxy_raw.to_string(),
+                            s.reward.to_string(),
+                            String::new(),
+                        ];
+                        for (_, v) in s.components.iter().flatten() {
+                            row.push(v.raw.to_string());
+                            row.push(v.value.to_string());
+                        }
+                        row
+                    }
+                    Err(e) => {
+                        let mut row = vec![
+                            line.to_string(),
+                            String::new(),
+                            String::new(),
+                            String::new(),
+                            e,
+                        ];
+                        row.resize(row.len() + 2 * *components, String::new());
+                        row
+                    }
                 };
                 if *names {
                     row.insert(1, name.unwrap_or_default());

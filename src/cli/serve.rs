@@ -4,7 +4,7 @@ use std::net::{SocketAddr, ToSocketAddrs};
 use std::path::PathBuf;
 
 use anyhow::Context;
-use fragflow::models::default_cache_path;
+use fragflow::reward::default_cache_path;
 use fragflow::server::{serve, ServeConfig};
 
 use super::proxy::ProxyArgs;

@@ -20,9 +20,10 @@ use tokio::sync::broadcast;
 
 use super::slots::{Slots, Ticket};
 use super::weights::ProxyWeights;
-use crate::models::SehProxy;
+use crate::reward::{
+    map_parallel, prepare_input, score_prepared, InputBounds, Objective, Prepared, SehProxy,
+};
 use crate::run_dir::RunDir;
-use crate::scoring::{map_parallel, prepare_input, score_prepared, InputBounds, Prepared};
 use crate::storage::{
     IterationRecord, JobRow, JobSpec, JobStatus, MoleculeRow, RunRow, RunStatus, Store,
 };
@@ -463,7 +464,8 @@ impl Executor {
         let proxy_path = self.proxy.path()?;
         self.handle
             .block_on(self.store.set_job_status(job.id, JobStatus::Running, None))?;
-        let proxy = SehProxy::load(&proxy_path, self.device)?;
+        let objective = Objective::seh(SehProxy::load(&proxy_path, self.device)?);
+        let preparer = objective.preparer();
         let mut done = self.handle.block_on(self.store.job_done(job.id))? as usize;
         let total = job.total as usize;
         const CHUNK: usize = 64;
@@ -478,12 +480,12 @@ impl Executor {
                     // Each item first asks whether the job was cancelled meanwhile; the chunk then
                     // keeps the items prepared before that, in order.
                     let prepared: Vec<Option<Prepared>> = map_parallel(&smiles[done..end], |s| {
-                        (!cancelled_here()).then(|| prepare_input(s, &self.input))
+                        (!cancelled_here()).then(|| prepare_input(&preparer, s, &self.input))
                     });
                     let ready = prepared.iter().take_while(|p| p.is_some()).count();
                     let end = done + ready;
                     let scored = score_prepared(
-                        &proxy,
+                        &objective,
                         prepared.into_iter().flatten().take(ready).collect(),
                         CHUNK,
                     );
@@ -524,7 +526,7 @@ impl Executor {
                     }
                     let n = CHUNK.min(total - done);
                     // Each chunk's seed is its position, so a resumed job draws what it would have.
-                    let samples = generator.generate(n, done as i64, &proxy);
+                    let samples = generator.generate(n, done as i64, &objective);
                     let results: Vec<(i64, Value)> = samples
                         .iter()
                         .enumerate()

@@ -6,7 +6,7 @@ use std::sync::RwLock;
 
 use serde::Serialize;
 
-use crate::models::{install_weights, ProxyError};
+use crate::reward::{install_weights, ProxyError};
 
 /// Where the weights stand, as anyone may see it: the file's name, never where on the server's
 /// disk it is (`/api/health` and `GET /api/proxy` need no token).

@@ -35,7 +35,7 @@ pub struct ServeConfig {
     /// How long a worker's claim on a run or job lasts without a heartbeat (PostgreSQL).
     pub lease: std::time::Duration,
     /// What one input molecule may cost (score jobs, depictions, the molecule view).
-    pub input: crate::scoring::InputBounds,
+    pub input: crate::reward::InputBounds,
 }
 
 /// How long a claim on a run or job lasts without a heartbeat, by default: long beside the

@@ -11,7 +11,7 @@ use super::config::MAX_UPLOAD_BYTES;
 use super::error::{ApiError, ErrorBody, RawBody};
 use super::state::AppState;
 use crate::execution::ProxyStatus;
-use crate::models::ProxyError;
+use crate::reward::ProxyError;
 
 /// This resource's routes: `/api/proxy`.
 pub fn router() -> Router<AppState> {

@@ -289,7 +289,7 @@ impl TrainConfig {
             );
         }
         // A flat reward is at most MAX_FLAT_REWARD: a threshold above it counts nothing.
-        let max_reward = f64::from(crate::models::MAX_FLAT_REWARD);
+        let max_reward = f64::from(crate::reward::MAX_FLAT_REWARD);
         if !(self.mode_threshold > 0.0 && self.mode_threshold <= max_reward) {
             return invalid(
                 "mode_threshold",

@@ -6,7 +6,7 @@
 use tch::Device;
 
 use super::{Iteration, IterationMetrics, TrainConfig, TrainError, Trainer};
-use crate::models::SehProxy;
+use crate::reward::SehProxy;
 use crate::run_dir::{RunDir, RunDirError};
 
 /// Where a run's iterations go.

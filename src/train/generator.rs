@@ -1,5 +1,5 @@
 //! Sampling molecules from a trained run: the EMA sampling model of a run directory's last
-//! checkpoint, at the run's temperature, scored with the proxy (`fragflow sample`, and the service's
+//! checkpoint, at the run's temperature, scored under an objective (`fragflow sample`, and the service's
 //! sample endpoint).
 
 use tch::nn::VarStore;
@@ -8,7 +8,8 @@ use tch::Device;
 use super::score::score_trajectories;
 use super::{sample_trajectories, Algo, Sample, TrainConfig, TrainError};
 use crate::env::{EnvError, FragmentMdp, MoleculeBuilder, Trajectory};
-use crate::models::{GraphTransformerGfn, Precision, SehProxy};
+use crate::models::{GraphTransformerGfn, Precision};
+use crate::reward::Objective;
 use crate::run_dir::RunDir;
 
 /// A run's sampling model, ready to generate.
@@ -52,8 +53,8 @@ impl Generator {
     }
 
     /// `n` molecules sampled in batches of the run's batch size with libtorch's generator seeded by
-    /// `seed`, scored with `proxy` (reward 0 and empty SMILES for a tree that is not a molecule).
-    pub fn generate(&self, n: usize, seed: i64, proxy: &SehProxy) -> Vec<Sample> {
+    /// `seed`, scored under `objective` (reward 0 and empty SMILES for a tree that is not a molecule).
+    pub fn generate(&self, n: usize, seed: i64, objective: &Objective) -> Vec<Sample> {
         crate::runtime::flush_denormals();
         let decoupled = self.config.decoupled && self.config.algo != Algo::Tb;
         // All batches are drawn first, in one turn at libtorch's generator; scoring needs none.
@@ -70,7 +71,7 @@ impl Generator {
         batches
             .iter()
             .flat_map(|trajectories| {
-                score_trajectories(&self.mdp, &self.builder, proxy, trajectories, self.step)
+                score_trajectories(&self.mdp, &self.builder, objective, trajectories, self.step)
             })
             .map(|(sample, _)| sample)
             .collect()

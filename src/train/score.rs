@@ -1,11 +1,10 @@
-//! Terminal trees of sampled trajectories → molecules → proxy rewards, for the trainer and the
+//! Terminal trees of sampled trajectories → molecules → rewards, for the trainer and the
 //! generator: the trees' molecules go through the same scoring as SMILES do
-//! ([`crate::scoring::score_prepared`]), all in one forward pass.
+//! ([`crate::reward::score_prepared`]), all in one forward pass.
 
 use crate::chem::Fingerprint;
 use crate::env::{FragmentMdp, MoleculeBuilder, Trajectory, TreeRecord};
-use crate::models::{ProxyGraph, SehProxy};
-use crate::scoring::{score_prepared, Prepared};
+use crate::reward::{score_prepared, Objective, Prepared};
 
 use super::iteration::Sample;
 
@@ -15,21 +14,22 @@ use super::iteration::Sample;
 pub fn score_trajectories(
     mdp: &FragmentMdp,
     builder: &MoleculeBuilder,
-    proxy: &SehProxy,
+    objective: &Objective,
     trajectories: &[Trajectory],
     step: usize,
 ) -> Vec<(Sample, Option<Fingerprint>)> {
-    let (prepared, fingerprints): (Vec<Prepared>, Vec<Option<Fingerprint>>) = trajectories
+    let preparer = objective.preparer();
+    let (fingerprints, prepared): (Vec<Option<Fingerprint>>, Vec<Prepared>) = trajectories
         .iter()
         .map(|t| match builder.canonical_smiles(t.terminal()) {
             Ok((mol, smiles)) => (
-                Ok((smiles, ProxyGraph::from_molecule(&mol))),
                 Some(mol.rdkit_fingerprint()),
+                Ok(preparer.prepare(&mol, smiles)),
             ),
-            Err(e) => (Err(e.to_string()), None),
+            Err(e) => (None, Err(e.to_string())),
         })
         .unzip();
-    let scored = score_prepared(proxy, prepared, usize::MAX);
+    let scored = score_prepared(objective, prepared, usize::MAX);
     trajectories
         .iter()
         .zip(scored)

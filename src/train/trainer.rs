@@ -15,9 +15,10 @@ use super::score::score_trajectories;
 use super::{sample_batch, Mechanism, ModeTracker, NewMode, SampledBatch, TrainConfig};
 use crate::chem::mean_pairwise_tanimoto;
 use crate::env::{EnvError, FragmentMdp, MoleculeBuilder, PolicyBatch, Trajectory};
-use crate::models::{log_reward, ActionCategorical, GraphTransformerGfn, SehProxy, LOG_Z_GROUP};
+use crate::models::{ActionCategorical, GraphTransformerGfn, LOG_Z_GROUP};
 use crate::objectives::TrajectoryBatch;
 use crate::optim::{Adam, GroupConfig};
+use crate::reward::{log_reward, Objective, SehProxy};
 use crate::run_dir::RunDir;
 
 /// A batch's molecules, scored: the samples, the new modes among them and the batch's mean
@@ -37,7 +38,8 @@ pub struct Trainer {
     sampling_vars: nn::VarStore,
     sampling_net: GraphTransformerGfn,
     optimizer: Adam,
-    proxy: SehProxy,
+    /// The sEH task's objective (the reward of every sampled molecule).
+    objective: Objective,
     builder: MoleculeBuilder,
     step: usize,
     seen: HashSet<String>,
@@ -93,7 +95,7 @@ impl Trainer {
             sampling_vars,
             sampling_net,
             optimizer,
-            proxy,
+            objective: Objective::seh(proxy),
             builder,
             step: 0,
             seen: HashSet::new(),
@@ -289,7 +291,7 @@ impl Trainer {
     /// the running unique-molecule and mode counts, and the batch's mean pairwise similarity.
     fn score(&mut self, trajs: &[Trajectory]) -> ScoredBatch {
         let step = self.step + 1;
-        let scored = score_trajectories(&self.mdp, &self.builder, &self.proxy, trajs, step);
+        let scored = score_trajectories(&self.mdp, &self.builder, &self.objective, trajs, step);
         let mut new_modes = Vec::new();
         let mut samples = Vec::with_capacity(scored.len());
         let mut fingerprints = Vec::with_capacity(scored.len());

@@ -57,6 +57,31 @@ pub fn proxy_dir() -> Option<PathBuf> {
     )
 }
 
+/// Python RDKit's values of the built-in reward components on the golden molecules
+/// (`FRAGFLOW_RDKIT_REFERENCE`, written by scripts/rdkit-reference.sh, which scripts/test.sh runs).
+/// Missing: a failure in CI or when the variable names no file, else a loud skip.
+pub fn rdkit_reference() -> Option<PathBuf> {
+    let Some(path) = std::env::var_os("FRAGFLOW_RDKIT_REFERENCE").map(PathBuf::from) else {
+        if std::env::var_os("CI").is_some() {
+            panic!(
+                "FRAGFLOW_RDKIT_REFERENCE is not set: run scripts/rdkit-reference.sh OUT.jsonl \
+                 and set it to OUT.jsonl (scripts/test.sh does both)"
+            );
+        }
+        eprintln!(
+            "\n!!!!!!!! SKIPPED: FRAGFLOW_RDKIT_REFERENCE is not set — run \
+             scripts/rdkit-reference.sh OUT.jsonl and set it to run these tests !!!!!!!!\n"
+        );
+        return None;
+    };
+    assert!(
+        path.is_file(),
+        "FRAGFLOW_RDKIT_REFERENCE names {}, which is not a file",
+        path.display()
+    );
+    Some(path)
+}
+
 /// The lines of a golden JSONL file, parsed.
 pub fn read_jsonl(dir: &std::path::Path, name: &str) -> Vec<serde_json::Value> {
     let text =

@@ -1,12 +1,17 @@
 #include "fragflow/src/chem/cpp/bridge.h"
 
 #include <DataStructs/ExplicitBitVect.h>
+#include <GraphMol/Descriptors/Crippen.h>
+#include <GraphMol/Descriptors/Lipinski.h>
+#include <GraphMol/Descriptors/MolDescriptors.h>
+#include <GraphMol/Descriptors/MolSurf.h>
 #include <GraphMol/Fingerprints/MorganFingerprints.h>
 #include <GraphMol/GraphMol.h>
 #include <GraphMol/MolDraw2D/MolDraw2DSVG.h>
 #include <GraphMol/MolDraw2D/MolDraw2DUtils.h>
 #include <GraphMol/MolOps.h>
 #include <GraphMol/SmilesParse/SmilesParse.h>
+#include <GraphMol/Substruct/SubstructMatch.h>
 #include <RDGeneral/RDLog.h>
 
 #include <stdexcept>
@@ -116,6 +121,35 @@ rust::Vec<uint8_t> mol_to_svg(const ROMol &mol, uint32_t width, uint32_t height)
     bytes.push_back(static_cast<uint8_t>(c));
   }
   return bytes;
+}
+
+DescriptorValues descriptors(const ROMol &mol) {
+  DescriptorValues out;
+  out.mol_wt = RDKit::Descriptors::calcAMW(mol);
+  double logp = 0.0;
+  double molar_refractivity = 0.0;
+  RDKit::Descriptors::calcCrippenDescriptors(mol, logp, molar_refractivity);
+  out.logp = logp;
+  out.tpsa = RDKit::Descriptors::calcTPSA(mol);
+  out.hbd = RDKit::Descriptors::calcNumHBD(mol);
+  out.hba = RDKit::Descriptors::calcNumHBA(mol);
+  out.rotatable_bonds = RDKit::Descriptors::calcNumRotatableBonds(mol);
+  out.rings = RDKit::Descriptors::calcNumRings(mol);
+  return out;
+}
+
+std::unique_ptr<SmartsQuery> parse_smarts(rust::Str smarts) {
+  auto query = std::make_unique<SmartsQuery>();
+  query->mol.reset(RDKit::SmartsToMol(std::string(smarts)));
+  if (!query->mol) {
+    throw std::invalid_argument("RDKit does not parse this SMARTS");
+  }
+  return query;
+}
+
+bool has_substructure(const ROMol &mol, const SmartsQuery &query) {
+  RDKit::MatchVectType match;
+  return RDKit::SubstructMatch(mol, *query.mol, match);
 }
 
 }  // namespace fragflow

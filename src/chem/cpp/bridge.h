@@ -1,5 +1,6 @@
 // fragflow's own bridge to RDKit, for what rdkit-sys 0.3 does not expose: per-atom perception, molecule
-// assembly from fragments, Morgan bits and SVG depiction. Only src/chem talks to RDKit.
+// assembly from fragments, Morgan bits, SVG depiction, descriptors and SMARTS matching. Only src/chem
+// talks to RDKit.
 #pragma once
 
 #include <memory>
@@ -16,6 +17,7 @@ using RDKit::ROMol;
 
 struct AtomInfo;
 struct BondInfo;
+struct DescriptorValues;
 
 // Silences RDKit's error/warning log on stderr; fragflow reports failures through its own typed errors.
 void disable_rdkit_logging();
@@ -44,5 +46,21 @@ rust::Vec<uint64_t> morgan_bits(const ROMol &mol, uint32_t radius, uint32_t n_bi
 
 // An SVG picture of the molecule (2D coordinates computed by RDKit's depictor).
 rust::Vec<uint8_t> mol_to_svg(const ROMol &mol, uint32_t width, uint32_t height);
+
+// RDKit's descriptors as its Python functions compute them by default: MolWt (calcAMW), MolLogP
+// (Crippen, hydrogens included), TPSA (N and O only), NumHDonors, NumHAcceptors, NumRotatableBonds
+// (the default definition) and RingCount.
+DescriptorValues descriptors(const ROMol &mol);
+
+// A parsed SMARTS pattern.
+class SmartsQuery {
+ public:
+  std::unique_ptr<ROMol> mol;
+};
+
+// Parses a SMARTS pattern; throws if RDKit does not take it.
+std::unique_ptr<SmartsQuery> parse_smarts(rust::Str smarts);
+// Whether the molecule contains the pattern (HasSubstructMatch with its defaults: chirality ignored).
+bool has_substructure(const ROMol &mol, const SmartsQuery &query);
 
 }  // namespace fragflow

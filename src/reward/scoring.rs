@@ -1,30 +1,53 @@
-//! Batch scoring of molecules with the sEH proxy: SMILES (or molecules already built) in, canonical
-//! SMILES, raw proxy value and flat reward out, in input order, with an error in place of each
-//! molecule that cannot be read. The one scoring path: `fragflow score`, score jobs, and (through
-//! `train::score`) the molecules that training and sampling build from fragment trees.
+//! Batch scoring of molecules under an [`Objective`]: SMILES (or molecules already built) in,
+//! canonical SMILES, the components' values and the flat reward out, in input order, with an error in
+//! place of each molecule that cannot be read. The one scoring path: `fragflow score`, score jobs, and
+//! (through `train::score`) the molecules that training and sampling build from fragment trees.
 //!
 //! Input SMILES are bounded ([`InputBounds`]): their size before RDKit's work starts, and in the
 //! service the time their preparation may take, so that no one input holds a worker.
 
+use std::sync::Arc;
 use std::time::Duration;
 
 use rayon::prelude::*;
-use serde::Serialize;
 
 use crate::chem::{Molecule, SmilesLimits};
-use crate::models::{flat_reward, ProxyGraph, SehProxy};
+
+use super::objective::{ComponentValue, Objective, PreparedMolecule, Preparer};
+use super::ProxyGraph;
 
 /// Default number of molecules per forward pass.
 pub const DEFAULT_BATCH: usize = 64;
 
 /// One scored molecule.
-#[derive(Debug, Clone, PartialEq, Serialize)]
+#[derive(Debug, Clone, PartialEq)]
 pub struct Scored {
     /// RDKit canonical SMILES.
     pub smiles: String,
+    /// The sEH proxy's output y; NaN when the objective does not use the proxy.
     pub proxy_raw: f32,
-    /// clip(proxy_raw / 8, 1e-4, 100).
+    /// The objective's flat reward (for the sEH task, clip(proxy_raw / 8, 1e-4, 100)).
     pub reward: f32,
+    /// Each component's name and values, in the objective's order, when a user gave the objective.
+    pub components: Option<Vec<(String, ComponentValue)>>,
+}
+
+impl Scored {
+    /// `{"<name>": {"raw": x, "value": y}, ...}`, when the objective was a user's.
+    pub fn components_json(&self) -> Option<serde_json::Value> {
+        self.components.as_ref().map(|components| {
+            components
+                .iter()
+                .map(|(name, v)| {
+                    (
+                        name.clone(),
+                        serde_json::json!({"raw": v.raw, "value": v.value}),
+                    )
+                })
+                .collect::<serde_json::Map<_, _>>()
+                .into()
+        })
+    }
 }
 
 /// One input line's molecule: its SMILES, and the name a `SMILES name` line or a JSON `name` field
@@ -105,34 +128,37 @@ impl InputBounds {
     };
 }
 
-/// Scores SMILES strings with `proxy`, `batch` molecules per forward pass; parsing and featurisation
-/// run in parallel on rayon's threads. One result per input, in order.
+/// Scores SMILES strings under `objective`, `batch` molecules per forward pass of the proxy; parsing,
+/// featurisation and RDKit's components run in parallel on rayon's threads. One result per input,
+/// in order.
 pub fn score_smiles(
-    proxy: &SehProxy,
+    objective: &Objective,
     smiles: &[String],
     batch: usize,
     bounds: &InputBounds,
 ) -> Vec<Result<Scored, String>> {
-    let prepared = map_parallel(smiles, |s| prepare_input(s, bounds));
-    score_prepared(proxy, prepared, batch)
+    let preparer = objective.preparer();
+    let prepared = map_parallel(smiles, |s| prepare_input(&preparer, s, bounds));
+    score_prepared(objective, prepared, batch)
 }
 
-/// One input SMILES ready for the proxy, within `bounds`, or why not.
-pub fn prepare_input(smiles: &str, bounds: &InputBounds) -> Prepared {
+/// One input SMILES ready for the batch step, within `bounds`, or why not.
+pub fn prepare_input(preparer: &Arc<Preparer>, smiles: &str, bounds: &InputBounds) -> Prepared {
     let limits = bounds.limits;
-    let prepare = move |smiles: &str| {
+    let prepare = move |preparer: &Preparer, smiles: &str| {
         let mol = Molecule::from_input_smiles(smiles, &limits).map_err(|e| e.to_string())?;
-        Ok((mol.canonical_smiles(), ProxyGraph::from_molecule(&mol)))
+        Ok(preparer.prepare(&mol, mol.canonical_smiles()))
     };
     let Some(budget) = bounds.budget else {
-        return prepare(smiles);
+        return prepare(preparer, smiles);
     };
     let (tx, rx) = std::sync::mpsc::sync_channel(1);
     let owned = smiles.to_owned();
+    let preparer = Arc::clone(preparer);
     let spawned = std::thread::Builder::new()
         .name("prepare-molecule".into())
         .spawn(move || {
-            let _ = tx.send(prepare(&owned));
+            let _ = tx.send(prepare(&preparer, &owned));
         });
     if let Err(e) = spawned {
         return Err(format!(
@@ -160,33 +186,56 @@ pub fn map_parallel<T: Sync, U: Send>(items: &[T], f: impl Fn(&T) -> U + Sync + 
     }
 }
 
-/// A molecule ready for the proxy: its canonical SMILES and graph, or why there is none.
-pub type Prepared = Result<(String, ProxyGraph), String>;
+/// A molecule ready for the batch step, or why there is none.
+pub type Prepared = Result<PreparedMolecule, String>;
 
-/// Scores molecules already featurised (e.g. built from fragment trees), `batch` per forward pass.
+/// Scores prepared molecules (SMILES read, or trees built), the proxy on `batch` of them per forward
+/// pass.
 pub fn score_prepared(
-    proxy: &SehProxy,
+    objective: &Objective,
     prepared: Vec<Prepared>,
     batch: usize,
 ) -> Vec<Result<Scored, String>> {
-    let valid: Vec<&ProxyGraph> = prepared
-        .iter()
-        .filter_map(|p| p.as_ref().ok().map(|(_, g)| g))
-        .collect();
-    let mut values = Vec::with_capacity(valid.len());
-    for chunk in valid.chunks(batch.max(1)) {
-        values.extend(proxy.predict(chunk));
+    let mut proxy_values = match objective.proxy() {
+        Some(proxy) => {
+            let graphs: Vec<&ProxyGraph> = prepared
+                .iter()
+                .filter_map(|p| p.as_ref().ok().and_then(|m| m.graph.as_ref()))
+                .collect();
+            let mut values = Vec::with_capacity(graphs.len());
+            for chunk in graphs.chunks(batch.max(1)) {
+                values.extend(proxy.predict(chunk));
+            }
+            values
+        }
+        None => Vec::new(),
     }
-    let mut values = values.into_iter();
+    .into_iter();
+    let seh = objective.seh_slots();
+    let names: Vec<String> = objective.component_names().map(str::to_owned).collect();
     prepared
         .into_iter()
         .map(|p| {
-            let (smiles, _) = p?;
-            let proxy_raw = values.next().expect("one value per valid molecule");
+            let PreparedMolecule {
+                smiles,
+                graph,
+                mut raw,
+            } = p?;
+            let proxy_raw = match graph {
+                Some(_) => proxy_values.next().expect("one proxy value per graph"),
+                None => f32::NAN,
+            };
+            for &k in &seh {
+                raw[k] = f64::from(proxy_raw) / 8.0;
+            }
+            let (values, reward) = objective.combine(&raw);
             Ok(Scored {
                 smiles,
                 proxy_raw,
-                reward: flat_reward(proxy_raw),
+                reward,
+                components: objective
+                    .is_explicit()
+                    .then(|| names.iter().cloned().zip(values).collect()),
             })
         })
         .collect()

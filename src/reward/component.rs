@@ -1,0 +1,288 @@
+//! One reward component: what it measures on a molecule (its kind and that kind's keys), its weight
+//! in the objective and its transform. A component's **raw** value is the measurement; its
+//! **value** is the transform of the raw value (the raw value itself without a transform), and is what
+//! the objective combines.
+
+use serde::{Deserialize, Serialize};
+
+use crate::chem::{tanimoto, Descriptors, Fingerprint, Molecule, SmartsPattern};
+
+use super::transform::Transform;
+
+/// What a component measures. The descriptors are RDKit's (see [`Descriptors`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum ComponentKind {
+    /// The sEH proxy's prediction on the task's scale: its output y / 8 (seh-proxy.md).
+    Seh,
+    /// Molecular weight (g/mol).
+    Mw,
+    /// Crippen logP.
+    Logp,
+    /// Topological polar surface area (Å²).
+    Tpsa,
+    /// Hydrogen-bond donors.
+    Hbd,
+    /// Hydrogen-bond acceptors.
+    Hba,
+    RotatableBonds,
+    Rings,
+    /// The largest Tanimoto similarity to the `smiles` given, on the `fingerprint` chosen.
+    Similarity,
+    /// 1 when every `require` SMARTS matches and no `forbid` SMARTS does, else 0.
+    Substructure,
+}
+
+/// The fingerprint a `similarity` component compares on.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum FingerprintKind {
+    /// Morgan, radius 2, 2048 bits (`GetMorganFingerprintAsBitVect(mol, 2, nBits=2048)`).
+    #[default]
+    Morgan,
+    /// RDKit's topological fingerprint with its defaults (`RDKFingerprint`).
+    Rdkit,
+}
+
+/// A component as configured (`[[component]]` of an objective file).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ComponentConfig {
+    /// The user's name for it, unique in the objective; it names the component in every output.
+    pub name: String,
+    pub kind: ComponentKind,
+    #[serde(default = "unit_weight")]
+    pub weight: f64,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub transform: Option<Transform>,
+    /// `similarity`: the molecules to be similar to.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub smiles: Vec<String>,
+    /// `similarity`: the fingerprint (default `morgan`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub fingerprint: Option<FingerprintKind>,
+    /// `substructure`: SMARTS that must all match.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub require: Vec<String>,
+    /// `substructure`: SMARTS of which none may match.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub forbid: Vec<String>,
+}
+
+fn unit_weight() -> f64 {
+    1.0
+}
+
+/// A component ready to measure molecules: its config, checked, with what it needs made once.
+#[derive(Debug, Clone)]
+pub struct Component {
+    pub config: ComponentConfig,
+    /// `similarity`: the fingerprints of its molecules.
+    targets: Vec<Fingerprint>,
+}
+
+impl Component {
+    /// Checks `config`: its weight, transform, and the keys its kind takes (and only those); the
+    /// SMILES and SMARTS it names must parse. The error names the key.
+    pub fn new(config: ComponentConfig) -> Result<Self, String> {
+        if !(config.weight.is_finite() && config.weight > 0.0) {
+            return Err(format!(
+                "`weight` must be a finite number above 0, got {}",
+                config.weight
+            ));
+        }
+        if let Some(transform) = &config.transform {
+            transform.check().map_err(|e| format!("`transform`: {e}"))?;
+        }
+        let kind = config.kind;
+        let given = [
+            ("smiles", !config.smiles.is_empty()),
+            ("fingerprint", config.fingerprint.is_some()),
+            ("require", !config.require.is_empty()),
+            ("forbid", !config.forbid.is_empty()),
+        ];
+        let takes: &[&str] = match kind {
+            ComponentKind::Similarity => &["smiles", "fingerprint"],
+            ComponentKind::Substructure => &["require", "forbid"],
+            _ => &[],
+        };
+        if let Some((key, _)) = given
+            .iter()
+            .find(|(key, given)| *given && !takes.contains(key))
+        {
+            return Err(format!(
+                "`{key}` is not a key of kind `{}`{}",
+                kind_name(kind),
+                if takes.is_empty() {
+                    " (it takes only name, kind, weight and transform)".to_owned()
+                } else {
+                    format!(" (its own keys: {})", takes.join(", "))
+                }
+            ));
+        }
+        let mut targets = Vec::new();
+        match kind {
+            ComponentKind::Similarity => {
+                if config.smiles.is_empty() {
+                    return Err("kind `similarity` needs `smiles`, a list of molecules".into());
+                }
+                let fingerprint = config.fingerprint.unwrap_or_default();
+                for (k, smiles) in config.smiles.iter().enumerate() {
+                    let mol =
+                        Molecule::from_smiles(smiles).map_err(|e| format!("`smiles[{k}]`: {e}"))?;
+                    targets.push(fingerprint_of(&mol, fingerprint));
+                }
+            }
+            ComponentKind::Substructure => {
+                if config.require.is_empty() && config.forbid.is_empty() {
+                    return Err(
+                        "kind `substructure` needs `require`, `forbid` or both: lists of SMARTS"
+                            .into(),
+                    );
+                }
+                for (key, list) in [("require", &config.require), ("forbid", &config.forbid)] {
+                    for (k, smarts) in list.iter().enumerate() {
+                        SmartsPattern::parse(smarts).map_err(|e| format!("`{key}[{k}]`: {e}"))?;
+                    }
+                }
+            }
+            _ => {}
+        }
+        Ok(Component { config, targets })
+    }
+
+    /// Whether the sEH proxy measures it (in a batch, after preparation), rather than RDKit on the
+    /// molecule's own thread.
+    pub fn is_seh(&self) -> bool {
+        self.config.kind == ComponentKind::Seh
+    }
+
+    /// The raw value of every component but `seh` (NaN there: the proxy fills it in later).
+    /// `descriptors` are computed once per molecule, by the caller, when any component reads them.
+    pub fn measure(&self, mol: &Molecule, descriptors: Option<&Descriptors>) -> f64 {
+        let d = || descriptors.copied().unwrap_or_else(|| mol.descriptors());
+        match self.config.kind {
+            ComponentKind::Seh => f64::NAN,
+            ComponentKind::Mw => d().mol_wt,
+            ComponentKind::Logp => d().logp,
+            ComponentKind::Tpsa => d().tpsa,
+            ComponentKind::Hbd => f64::from(d().hbd),
+            ComponentKind::Hba => f64::from(d().hba),
+            ComponentKind::RotatableBonds => f64::from(d().rotatable_bonds),
+            ComponentKind::Rings => f64::from(d().rings),
+            ComponentKind::Similarity => {
+                let fp = fingerprint_of(mol, self.config.fingerprint.unwrap_or_default());
+                self.targets
+                    .iter()
+                    .map(|t| tanimoto(&fp, t))
+                    .fold(0.0, f64::max)
+            }
+            ComponentKind::Substructure => {
+                // Checked to parse in `new`; parsed again here because a pattern cannot cross
+                // threads (an RDKit query molecule).
+                let matches = |smarts: &String| {
+                    SmartsPattern::parse(smarts).is_ok_and(|pattern| pattern.matches(mol))
+                };
+                let ok = self.config.require.iter().all(matches)
+                    && !self.config.forbid.iter().any(matches);
+                if ok {
+                    1.0
+                } else {
+                    0.0
+                }
+            }
+        }
+    }
+
+    /// Whether [`Component::measure`] reads the molecule's descriptors.
+    pub fn reads_descriptors(&self) -> bool {
+        matches!(
+            self.config.kind,
+            ComponentKind::Mw
+                | ComponentKind::Logp
+                | ComponentKind::Tpsa
+                | ComponentKind::Hbd
+                | ComponentKind::Hba
+                | ComponentKind::RotatableBonds
+                | ComponentKind::Rings
+        )
+    }
+
+    /// The component's value: its transform of `raw`, or `raw` without one.
+    pub fn value(&self, raw: f64) -> f64 {
+        self.config.transform.map_or(raw, |t| t.apply(raw))
+    }
+}
+
+fn fingerprint_of(mol: &Molecule, kind: FingerprintKind) -> Fingerprint {
+    match kind {
+        FingerprintKind::Morgan => mol.morgan_fingerprint(2, 2048),
+        FingerprintKind::Rdkit => mol.rdkit_fingerprint(),
+    }
+}
+
+/// A kind's name as written in a config.
+pub fn kind_name(kind: ComponentKind) -> String {
+    serde_json::to_value(kind)
+        .ok()
+        .and_then(|v| v.as_str().map(str::to_owned))
+        .unwrap_or_default()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn config(text: &str) -> ComponentConfig {
+        toml::from_str(text).unwrap()
+    }
+
+    #[test]
+    fn keys_belong_to_their_kind() {
+        let err =
+            Component::new(config("name = \"w\"\nkind = \"mw\"\nsmiles = [\"CCO\"]")).unwrap_err();
+        assert!(err.contains("`smiles`") && err.contains("`mw`"), "{err}");
+        let err = Component::new(config("name = \"s\"\nkind = \"similarity\"")).unwrap_err();
+        assert!(err.contains("needs `smiles`"), "{err}");
+        let err = Component::new(config(
+            "name = \"s\"\nkind = \"similarity\"\nsmiles = [\"CCO\", \"C1CC\"]",
+        ))
+        .unwrap_err();
+        assert!(err.contains("`smiles[1]`"), "{err}");
+        let err = Component::new(config(
+            "name = \"s\"\nkind = \"substructure\"\nforbid = [\"C(=O\"]",
+        ))
+        .unwrap_err();
+        assert!(err.contains("`forbid[0]`"), "{err}");
+        let err = Component::new(config("name = \"m\"\nkind = \"mw\"\nweight = 0")).unwrap_err();
+        assert!(err.contains("`weight`"), "{err}");
+        let unknown = toml::from_str::<ComponentConfig>("name = \"q\"\nkind = \"qedx\"");
+        assert!(unknown.unwrap_err().to_string().contains("qedx"));
+        let extra = toml::from_str::<ComponentConfig>("name = \"m\"\nkind = \"mw\"\nwieght = 2");
+        assert!(extra.unwrap_err().to_string().contains("wieght"));
+    }
+
+    #[test]
+    fn measures_and_values() {
+        let aspirin = Molecule::from_smiles("CC(=O)Oc1ccccc1C(=O)O").unwrap();
+        let mw = Component::new(config(
+            "name = \"mw\"\nkind = \"mw\"\ntransform = { kind = \"step\", high = 500 }",
+        ))
+        .unwrap();
+        let raw = mw.measure(&aspirin, None);
+        assert!((raw - 180.159).abs() < 1e-3);
+        assert_eq!(mw.value(raw), 1.0);
+        let same = Component::new(config(
+            "name = \"s\"\nkind = \"similarity\"\nsmiles = [\"CCO\", \"CC(=O)Oc1ccccc1C(=O)O\"]",
+        ))
+        .unwrap();
+        assert_eq!(same.measure(&aspirin, None), 1.0);
+        let acid = Component::new(config(
+            "name = \"a\"\nkind = \"substructure\"\nrequire = [\"C(=O)[OH]\"]\nforbid = [\"[#7]\"]",
+        ))
+        .unwrap();
+        assert_eq!(acid.measure(&aspirin, None), 1.0);
+        let pyridine = Molecule::from_smiles("OC(=O)c1ccncc1").unwrap();
+        assert_eq!(acid.measure(&pyridine, None), 0.0);
+    }
+}

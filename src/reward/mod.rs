@@ -1,0 +1,28 @@
+//! Rewards: the one place a molecule gets its score. The objective (`objective`: components, each
+//! with a transform, combined into the flat reward), its built-in components (`component`) and
+//! transforms (`transform`), the sEH proxy (`proxy/`), the reward chain from a flat reward to the
+//! log-reward the training objectives learn from (`chain`), and batch scoring (`scoring`): SMILES or
+//! molecules built from fragment trees in, canonical SMILES, component values and rewards out.
+
+mod chain;
+mod component;
+mod objective;
+mod proxy;
+mod scoring;
+mod transform;
+
+pub use chain::{flat_reward, log_reward, ILLEGAL_LOG_REWARD, MAX_FLAT_REWARD, MIN_FLAT_REWARD};
+pub use component::{ComponentConfig, ComponentKind, FingerprintKind};
+pub use objective::{
+    Combine, ComponentValue, Objective, ObjectiveConfig, ObjectiveError, PreparedMolecule, Preparer,
+};
+pub use proxy::{
+    default_cache_path, install_weights, locate_weights, read_array_list, read_weights, NpArray,
+    ProxyError, ProxyGraph, ProxySource, SehProxy, ATOM_FEATURES, BOND_CLASSES, CONVERSION_SHA256,
+    NO_BOND, ORIGINAL_SHA256, ORIGINAL_URL, PARAMETERS,
+};
+pub use scoring::{
+    map_parallel, prepare_input, score_prepared, score_smiles, smiles_of_line, InputBounds,
+    InputLine, Prepared, Scored, DEFAULT_BATCH,
+};
+pub use transform::Transform;
