@@ -162,6 +162,7 @@ fn link_rdkit() {
     for lib in [
         "MolDraw2D",
         "Descriptors",
+        "ChemTransforms",
         "SubstructMatch",
         "Depictor",
         "RDGeometryLib",

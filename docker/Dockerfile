@@ -19,7 +19,7 @@ RUN scripts/bootstrap.sh && cargo build --release --locked \
     && cp target/release/fragflow /out/
 
 FROM debian:bookworm-slim
-RUN apt-get update -qq && apt-get install -y -qq --no-install-recommends librdkit1 libboost-serialization1.74.0 \
+RUN apt-get update -qq && apt-get install -y -qq --no-install-recommends librdkit1 rdkit-data libboost-serialization1.74.0 \
         libfontconfig1 fonts-dejavu-core ca-certificates libgomp1 && rm -rf /var/lib/apt/lists/*
 COPY --from=build /out/lib /opt/fragflow/lib
 COPY --from=build /out/dmc-suite /opt/fragflow/dmc-suite

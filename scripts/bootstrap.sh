@@ -2,9 +2,9 @@
 # Installs what fragflow needs on a Debian 12 machine, idempotently: when everything is present it
 # only checks and returns in well under a second.
 #
-#   System packages: RDKit (librdkit-dev, 2022.09) and the Boost headers its headers include, a C++
-#   compiler for the cxx bridge, the font the plots embed (DejaVu Sans); npm (Debian's, unless one is
-#   installed already). With --tests also Debian's Chromium and chromedriver for the dashboard's
+#   System packages: RDKit (librdkit-dev, 2022.09; rdkit-data for the SA score's fragment table) and
+#   the Boost headers its headers include, a C++ compiler for the cxx bridge, the font the plots embed
+#   (DejaVu Sans); npm (Debian's, unless one is installed already). With --tests also Debian's Chromium and chromedriver for the dashboard's
 #   browser test (tests/dashboard.rs) and PostgreSQL (the service tests' second engine).
 #   The dashboard's front-end libraries (uPlot): `npm ci` from web/package-lock.json into
 #   web/node_modules, which the build embeds into the binary; again only when the lockfile changed.
@@ -17,8 +17,8 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
-APT_PACKAGES=(librdkit-dev libboost-dev libboost-serialization-dev g++ pkg-config python3 python3-venv
-    fonts-dejavu-core)
+APT_PACKAGES=(librdkit-dev rdkit-data libboost-dev libboost-serialization-dev g++ pkg-config python3
+    python3-venv fonts-dejavu-core)
 # What only the tests need (`--tests`, as scripts/test.sh passes): the browser for the dashboard's
 # test, a PostgreSQL server that the service tests start in a temporary directory, and Slurm
 # (slurmctld + slurmd) for the one-node cluster of tests/slurm.rs.

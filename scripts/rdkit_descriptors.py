@@ -2,7 +2,8 @@
 
 Reads a JSONL file of molecules (a `smiles` field per line, e.g. shared/golden/seh_proxy_sample.jsonl)
 and writes one JSON line per molecule with what RDKit's Python API computes for it: the descriptors
-(MolWt, MolLogP, TPSA, NumHDonors, NumHAcceptors, NumRotatableBonds, RingCount), the largest Tanimoto
+(MolWt, MolLogP, TPSA, NumHDonors, NumHAcceptors, NumRotatableBonds, RingCount), QED (QED.qed),
+the synthetic-accessibility score (Contrib/SA_Score/sascorer.calculateScore), the largest Tanimoto
 similarity to the targets below on Morgan radius 2 / 2048 bits and on RDKit's fingerprint, and
 whether each SMARTS below matches. Run by scripts/rdkit-reference.sh in a throwaway environment;
 its output is never committed.
@@ -10,10 +11,14 @@ its output is never committed.
     python rdkit_descriptors.py MOLECULES.jsonl OUT.jsonl
 """
 import json
+import os
 import sys
 
-from rdkit import Chem, DataStructs, rdBase
-from rdkit.Chem import AllChem, Crippen, Descriptors, rdMolDescriptors
+from rdkit import Chem, DataStructs, RDConfig, rdBase
+from rdkit.Chem import QED, AllChem, Crippen, Descriptors, rdMolDescriptors
+
+sys.path.append(os.path.join(RDConfig.RDContribDir, "SA_Score"))
+import sascorer  # noqa: E402  (RDKit ships it as a script directory, not a module)
 
 # The targets and patterns the Rust test configures too (tests/descriptors.rs).
 SIMILARITY_TARGETS = ["c1ccccc1C(=O)NO", "C1COCCN1", "c1ccc2[nH]ccc2c1"]
@@ -47,6 +52,9 @@ def main(molecules, out):
                     DataStructs.TanimotoSimilarity(Chem.RDKFingerprint(mol), t) for t in rdkit_targets
                 ),
                 "matches": [mol.HasSubstructMatch(p) for p in patterns],
+                # Both last: FindMolChiralCenters (inside sascorer) writes stereo flags on the molecule.
+                "qed": QED.qed(mol),
+                "sa": sascorer.calculateScore(mol),
             }
             w.write(json.dumps(record) + "\n")
 

@@ -1,7 +1,8 @@
 //! The built-in reward components against Python RDKit 2022.09 (issue 39): every molecule of
 //! shared/golden/seh_proxy_sample.jsonl scored through an objective with one component per kind,
 //! each raw value compared with what scripts/rdkit_descriptors.py computed with RDKit's own Python
-//! functions (Descriptors.MolWt, Crippen.MolLogP, rdMolDescriptors.CalcTPSA, ...).
+//! functions (Descriptors.MolWt, Crippen.MolLogP, rdMolDescriptors.CalcTPSA, ..., QED.qed and the
+//! Contrib sascorer): within 1e-6 relative, QED and SA within 1e-4.
 
 mod common;
 
@@ -27,6 +28,9 @@ fn objective() -> Objective {
         text += &format!("[[component]]\nname = \"{kind}\"\nkind = \"{kind}\"\n");
     }
     let targets = serde_json::to_string(&SIMILARITY_TARGETS).unwrap();
+    for kind in ["qed", "sa"] {
+        text += &format!("[[component]]\nname = \"{kind}\"\nkind = \"{kind}\"\n");
+    }
     for fingerprint in ["morgan", "rdkit"] {
         text += &format!(
             "[[component]]\nname = \"similarity_{fingerprint}\"\nkind = \"similarity\"\n\
@@ -68,6 +72,7 @@ fn built_in_components_match_python_rdkit_on_the_golden_molecules() {
     let objective = objective();
     let scored = score_smiles(&objective, &smiles, 64, &InputBounds::default());
     let mut worst = 0.0f64;
+    let mut worst_drug_likeness = 0.0f64;
     for (e, s) in expected.iter().zip(scored) {
         let s = s.unwrap_or_else(|err| panic!("{}: {err}", e["smiles"]));
         let components = s
@@ -96,6 +101,16 @@ fn built_in_components_match_python_rdkit_on_the_golden_molecules() {
             );
             worst = worst.max(error);
         }
+        for name in ["qed", "sa"] {
+            let want = e[name].as_f64().unwrap();
+            let got = raw(name);
+            assert!(
+                (got - want).abs() <= 1e-4,
+                "{}: {name} is {got}, Python RDKit says {want}",
+                e["smiles"]
+            );
+            worst_drug_likeness = worst_drug_likeness.max((got - want).abs());
+        }
         for (k, matches) in e["matches"].as_array().unwrap().iter().enumerate() {
             let want = if matches.as_bool().unwrap() { 1.0 } else { 0.0 };
             assert_eq!(
@@ -108,7 +123,8 @@ fn built_in_components_match_python_rdkit_on_the_golden_molecules() {
         }
     }
     eprintln!(
-        "{} molecules: the largest relative difference from Python RDKit is {worst:e}",
+        "{} molecules: the largest relative difference from Python RDKit is {worst:e} (descriptors, \
+         similarity), the largest absolute one {worst_drug_likeness:e} (QED, SA)",
         expected.len()
     );
 }

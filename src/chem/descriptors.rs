@@ -63,13 +63,15 @@ impl SmartsPattern {
         Ok(SmartsPattern { query })
     }
 
+    pub(super) fn query(&self) -> &bridge::SmartsQuery {
+        self.query
+            .as_ref()
+            .expect("a parsed SMARTS pattern is never null")
+    }
+
     /// Whether `mol` contains the pattern (`HasSubstructMatch`, chirality ignored).
     pub fn matches(&self, mol: &Molecule) -> bool {
-        let query = self
-            .query
-            .as_ref()
-            .expect("a parsed SMARTS pattern is never null");
-        bridge::has_substructure(mol.rd(), query)
+        bridge::has_substructure(mol.rd(), self.query())
     }
 }
 

@@ -31,6 +31,11 @@ pub enum ChemError {
     SmilesSyntax { smiles: String },
     #[error("invalid SMILES {smiles:?}: {reason}")]
     Sanitization { smiles: String, reason: String },
+    #[error("the SA score's fragment table {path}: {reason}")]
+    SaScores {
+        path: std::path::PathBuf,
+        reason: String,
+    },
     #[error("invalid SMARTS {smarts:?}: {reason}")]
     Smarts { smarts: String, reason: String },
     #[error("the assembled molecule does not sanitize: {reason}")]

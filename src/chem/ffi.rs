@@ -37,6 +37,22 @@ pub(crate) mod bridge {
         rings: u32,
     }
 
+    /// One element of an unfolded Morgan count fingerprint.
+    #[derive(Debug, Clone, Copy, PartialEq, Eq)]
+    struct MorganCount {
+        id: u32,
+        count: u32,
+    }
+
+    /// What the synthetic-accessibility score penalises (see `stereo_and_rings` in bridge.h).
+    #[derive(Debug, Clone, Copy, PartialEq, Eq)]
+    struct StereoAndRings {
+        stereocentres: u32,
+        spiro_atoms: u32,
+        bridgehead_atoms: u32,
+        macrocycles: u32,
+    }
+
     unsafe extern "C++" {
         include!("fragflow/src/chem/cpp/bridge.h");
 
@@ -61,5 +77,11 @@ pub(crate) mod bridge {
         fn descriptors(mol: &ROMol) -> DescriptorValues;
         fn parse_smarts(smarts: &str) -> Result<UniquePtr<SmartsQuery>>;
         fn has_substructure(mol: &ROMol, query: &SmartsQuery) -> bool;
+        fn count_matches(mol: &ROMol, query: &SmartsQuery) -> u32;
+        fn rings_without(mol: &ROMol, query: &SmartsQuery) -> u32;
+        fn rotatable_bonds_strict(mol: &ROMol) -> u32;
+        fn without_hs(mol: &ROMol) -> SharedPtr<ROMol>;
+        fn morgan_counts(mol: &ROMol, radius: u32) -> Vec<MorganCount>;
+        fn stereo_and_rings(mol: &ROMol) -> StereoAndRings;
     }
 }

@@ -1,5 +1,5 @@
 //! Chemistry over RDKit: parsing and sanitising SMILES, canonical SMILES, per-atom perception, RDKit and
-//! Morgan fingerprints, Tanimoto similarity, descriptors, SMARTS matching, SVG depiction, and assembling
+//! Morgan fingerprints, Tanimoto similarity, descriptors, QED, SA score, SMARTS matching, SVG depiction, and assembling
 //! molecules from fragments.
 //!
 //! This module is the only place that talks to RDKit. Parsing, canonical SMILES and the RDKit fingerprint go
@@ -16,6 +16,8 @@ mod ffi;
 mod fingerprint;
 mod limits;
 mod molecule;
+mod qed;
+mod sa_score;
 mod templates;
 
 pub use descriptors::{Descriptors, SmartsPattern};
@@ -23,6 +25,8 @@ pub use error::ChemError;
 pub use fingerprint::{mean_pairwise_tanimoto, tanimoto, Fingerprint};
 pub use limits::SmilesLimits;
 pub use molecule::{Atom, Bond, BondType, Hybridization, Molecule};
+pub use qed::qed_properties;
+pub use sa_score::{SaScorer, DEBIAN_SA_SCORES};
 pub use templates::FragmentTemplates;
 
 /// RDKit logs parse and sanitisation failures to stderr; fragflow reports them as typed errors instead.

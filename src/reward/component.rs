@@ -5,7 +5,9 @@
 
 use serde::{Deserialize, Serialize};
 
-use crate::chem::{tanimoto, Descriptors, Fingerprint, Molecule, SmartsPattern};
+use std::sync::Arc;
+
+use crate::chem::{tanimoto, Descriptors, Fingerprint, Molecule, SaScorer, SmartsPattern};
 
 use super::transform::Transform;
 
@@ -21,6 +23,12 @@ pub enum ComponentKind {
     Logp,
     /// Topological polar surface area (Å²).
     Tpsa,
+    /// QED, the quantitative estimate of drug-likeness (RDKit's `QED.qed`, mean weights), in (0, 1].
+    Qed,
+    /// Ertl and Schuffenhauer's synthetic-accessibility score, from 1 (easy) to 10 (hard); the
+    /// recursion gflownet maps it to [0, 1] as (10 − x) / 9: `transform = { kind = "linear",
+    /// low = 10, high = 1 }`.
+    Sa,
     /// Hydrogen-bond donors.
     Hbd,
     /// Hydrogen-bond acceptors.
@@ -79,6 +87,8 @@ pub struct Component {
     pub config: ComponentConfig,
     /// `similarity`: the fingerprints of its molecules.
     targets: Vec<Fingerprint>,
+    /// `sa`: the fragment-score table.
+    sa: Option<Arc<SaScorer>>,
 }
 
 impl Component {
@@ -121,7 +131,11 @@ impl Component {
             ));
         }
         let mut targets = Vec::new();
+        let mut sa = None;
         match kind {
+            ComponentKind::Sa => {
+                sa = Some(SaScorer::shared(&SaScorer::default_path()).map_err(|e| e.to_string())?);
+            }
             ComponentKind::Similarity => {
                 if config.smiles.is_empty() {
                     return Err("kind `similarity` needs `smiles`, a list of molecules".into());
@@ -148,7 +162,11 @@ impl Component {
             }
             _ => {}
         }
-        Ok(Component { config, targets })
+        Ok(Component {
+            config,
+            targets,
+            sa,
+        })
     }
 
     /// Whether the sEH proxy measures it (in a batch, after preparation), rather than RDKit on the
@@ -165,6 +183,11 @@ impl Component {
             ComponentKind::Seh => f64::NAN,
             ComponentKind::Mw => d().mol_wt,
             ComponentKind::Logp => d().logp,
+            ComponentKind::Qed => mol.qed(),
+            ComponentKind::Sa => self
+                .sa
+                .as_ref()
+                .map_or(f64::NAN, |scorer| scorer.score(mol)),
             ComponentKind::Tpsa => d().tpsa,
             ComponentKind::Hbd => f64::from(d().hbd),
             ComponentKind::Hba => f64::from(d().hba),

@@ -1,6 +1,7 @@
 #include "fragflow/src/chem/cpp/bridge.h"
 
 #include <DataStructs/ExplicitBitVect.h>
+#include <GraphMol/ChemTransforms/ChemTransforms.h>
 #include <GraphMol/Descriptors/Crippen.h>
 #include <GraphMol/Descriptors/Lipinski.h>
 #include <GraphMol/Descriptors/MolDescriptors.h>
@@ -150,6 +151,59 @@ std::unique_ptr<SmartsQuery> parse_smarts(rust::Str smarts) {
 bool has_substructure(const ROMol &mol, const SmartsQuery &query) {
   RDKit::MatchVectType match;
   return RDKit::SubstructMatch(mol, *query.mol, match);
+}
+
+uint32_t rotatable_bonds_strict(const ROMol &mol) {
+  return RDKit::Descriptors::calcNumRotatableBonds(mol, RDKit::Descriptors::Strict);
+}
+
+std::shared_ptr<ROMol> without_hs(const ROMol &mol) {
+  return std::shared_ptr<ROMol>(RDKit::MolOps::removeHs(mol));
+}
+
+rust::Vec<MorganCount> morgan_counts(const ROMol &mol, uint32_t radius) {
+  std::unique_ptr<RDKit::SparseIntVect<std::uint32_t>> fp(RDKit::MorganFingerprints::getFingerprint(mol, radius));
+  rust::Vec<MorganCount> out;
+  for (const auto &[id, count] : fp->getNonzeroElements()) {
+    MorganCount element;
+    element.id = id;
+    element.count = static_cast<uint32_t>(count);
+    out.push_back(element);
+  }
+  return out;
+}
+
+StereoAndRings stereo_and_rings(const ROMol &mol) {
+  StereoAndRings out;
+  ROMol copy(mol);
+  RDKit::MolOps::assignStereochemistry(copy, false, true, true);
+  out.stereocentres = 0;
+  for (const auto atom : copy.atoms()) {
+    if (atom->hasProp(RDKit::common_properties::_CIPCode) ||
+        atom->hasProp(RDKit::common_properties::_ChiralityPossible)) {
+      ++out.stereocentres;
+    }
+  }
+  out.spiro_atoms = RDKit::Descriptors::calcNumSpiroAtoms(mol);
+  out.bridgehead_atoms = RDKit::Descriptors::calcNumBridgeheadAtoms(mol);
+  out.macrocycles = 0;
+  for (const auto &ring : mol.getRingInfo()->atomRings()) {
+    if (ring.size() > 8) {
+      ++out.macrocycles;
+    }
+  }
+  return out;
+}
+
+uint32_t count_matches(const ROMol &mol, const SmartsQuery &query) {
+  std::vector<RDKit::MatchVectType> matches;
+  return RDKit::SubstructMatch(mol, *query.mol, matches);
+}
+
+uint32_t rings_without(const ROMol &mol, const SmartsQuery &query) {
+  std::unique_ptr<ROMol> rest(RDKit::deleteSubstructs(mol, *query.mol));
+  RDKit::VECT_INT_VECT rings;
+  return static_cast<uint32_t>(RDKit::MolOps::findSSSR(*rest, rings));
 }
 
 }  // namespace fragflow

@@ -18,6 +18,8 @@ using RDKit::ROMol;
 struct AtomInfo;
 struct BondInfo;
 struct DescriptorValues;
+struct MorganCount;
+struct StereoAndRings;
 
 // Silences RDKit's error/warning log on stderr; fragflow reports failures through its own typed errors.
 void disable_rdkit_logging();
@@ -52,7 +54,20 @@ rust::Vec<uint8_t> mol_to_svg(const ROMol &mol, uint32_t width, uint32_t height)
 // (the default definition) and RingCount.
 DescriptorValues descriptors(const ROMol &mol);
 
-// A parsed SMARTS pattern.
+// NumRotatableBonds with the Strict definition (what QED counts).
+uint32_t rotatable_bonds_strict(const ROMol &mol);
+
+// The molecule without explicit hydrogen atoms (MolOps::removeHs with its defaults).
+std::shared_ptr<ROMol> without_hs(const ROMol &mol);
+
+// The unfolded Morgan count fingerprint of the given radius (GetMorganFingerprint's defaults:
+// bond types, no chirality, no features), as (id, count) pairs in increasing id order.
+rust::Vec<MorganCount> morgan_counts(const ROMol &mol, uint32_t radius);
+
+// What the synthetic-accessibility score penalises: stereocentres, assigned or possible
+// (FindMolChiralCenters(includeUnassigned=True), legacy perception, on a copy), spiro and bridgehead
+// atoms, and rings of more than 8 atoms.
+StereoAndRings stereo_and_rings(const ROMol &mol);
 class SmartsQuery {
  public:
   std::unique_ptr<ROMol> mol;
@@ -62,5 +77,10 @@ class SmartsQuery {
 std::unique_ptr<SmartsQuery> parse_smarts(rust::Str smarts);
 // Whether the molecule contains the pattern (HasSubstructMatch with its defaults: chirality ignored).
 bool has_substructure(const ROMol &mol, const SmartsQuery &query);
+// The number of its matches (len(GetSubstructMatches(query)): unique, at most 1000).
+uint32_t count_matches(const ROMol &mol, const SmartsQuery &query);
+// The size of the smallest set of smallest rings once the pattern's matches are deleted
+// (len(GetSSSR(DeleteSubstructs(mol, query)))).
+uint32_t rings_without(const ROMol &mol, const SmartsQuery &query);
 
 }  // namespace fragflow
