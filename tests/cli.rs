@@ -890,3 +890,181 @@ fn metrics_from_samples_are_the_trainers_own() {
         assert!((a - b).abs() < 1e-12, "reward_mean {a} vs {b}");
     }
 }
+
+/// The shipped multi-objective example (issue 39): its path in the checkout.
+fn moo_objective() -> String {
+    concat!(env!("CARGO_MANIFEST_DIR"), "/objectives/seh-qed-sa-mw.toml").to_owned()
+}
+
+/// The flat reward of a molecule's components under the example's weighted geometric mean (all
+/// weights 1): clip(Π v_i^(1/4), 1e-4, 100).
+fn geometric_reward(components: &Value) -> f64 {
+    let values: Vec<f64> = ["seh", "qed", "sa", "mw"]
+        .iter()
+        .map(|name| components[name]["value"].as_f64().unwrap().max(0.0))
+        .collect();
+    values
+        .iter()
+        .map(|v| v.powf(0.25))
+        .product::<f64>()
+        .clamp(1e-4, 100.0)
+}
+
+#[test]
+fn score_with_an_objective_writes_each_components_values() {
+    let Some(proxy) = common::proxy_dir() else {
+        return;
+    };
+    let proxy = proxy.to_str().unwrap();
+    let objective = moo_objective();
+    let input = "CCO\nC1CC(\nCC(=O)Oc1ccccc1C(=O)O\n";
+    let (out, err, ok) = fragflow(
+        &["score", "--proxy", proxy, "--objective", &objective],
+        input,
+    );
+    assert!(ok, "{err}");
+    let out = lines(&out);
+    assert_eq!(out.len(), 3);
+    assert!(out[1]["error"].as_str().unwrap().contains("does not parse"));
+    for record in [&out[0], &out[2]] {
+        let c = &record["components"];
+        // seh's raw value is the proxy's output / 8; sa's value is (10 - sa) / 9.
+        let proxy_raw = record["proxy_raw"].as_f64().unwrap();
+        assert!((c["seh"]["raw"].as_f64().unwrap() - proxy_raw / 8.0).abs() < 1e-6);
+        let sa = c["sa"]["raw"].as_f64().unwrap();
+        assert!((c["sa"]["value"].as_f64().unwrap() - (10.0 - sa) / 9.0).abs() < 1e-12);
+        let reward = record["reward"].as_f64().unwrap();
+        assert!(
+            (reward - geometric_reward(c)).abs() < 1e-6 * reward.max(1e-4),
+            "{record}"
+        );
+    }
+    // Aspirin: MolWt 180.16, RDKit's QED 0.550.
+    let aspirin = &out[2]["components"];
+    assert!((aspirin["mw"]["raw"].as_f64().unwrap() - 180.159).abs() < 1e-3);
+    assert!((aspirin["qed"]["raw"].as_f64().unwrap() - 0.5501).abs() < 1e-3);
+
+    let (csv, err, ok) = fragflow(
+        &[
+            "score",
+            "--proxy",
+            proxy,
+            "--objective",
+            &objective,
+            "--format",
+            "csv",
+        ],
+        input,
+    );
+    assert!(ok, "{err}");
+    let rows = common::csv_rows(&csv);
+    assert_eq!(
+        rows[0],
+        [
+            "line",
+            "smiles",
+            "proxy_raw",
+            "reward",
+            "error",
+            "seh_raw",
+            "seh_value",
+            "qed_raw",
+            "qed_value",
+            "sa_raw",
+            "sa_value",
+            "mw_raw",
+            "mw_value"
+        ]
+    );
+    assert!(rows.iter().all(|r| r.len() == rows[0].len()));
+    assert_eq!(rows[3][7], out[2]["components"]["qed"]["raw"].to_string());
+    // Without --objective, the output is the sEH task's as it always was: no components.
+    let (plain, _, ok) = fragflow(&["score", "--proxy", proxy], "CCO\n");
+    assert!(ok);
+    assert!(lines(&plain)[0].get("components").is_none());
+
+    let dir = tempfile::tempdir().unwrap();
+    let bad = dir.path().join("bad.toml");
+    std::fs::write(
+        &bad,
+        "[[component]]\nname = \"w\"\nkind = \"mw\"\ntransform = { kind = \"sigmoid\", low = 5, high = 1 }\n",
+    )
+    .unwrap();
+    let (_, err, ok) = fragflow(
+        &[
+            "score",
+            "--proxy",
+            proxy,
+            "--objective",
+            bad.to_str().unwrap(),
+        ],
+        "CCO\n",
+    );
+    assert!(!ok);
+    assert!(
+        err.contains("component 0") && err.contains("`transform`") && err.contains("`low`"),
+        "{err}"
+    );
+}
+
+#[test]
+fn a_run_trains_samples_and_resumes_under_its_objective() {
+    let Some(proxy) = common::proxy_dir() else {
+        return;
+    };
+    let proxy = proxy.to_str().unwrap();
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("run");
+    let out = out.to_str().unwrap();
+    let objective = moo_objective();
+    let (_, err, ok) = fragflow(
+        &[
+            "train",
+            "--objective",
+            &objective,
+            "--steps",
+            "2",
+            "--batch-size",
+            "4",
+            "--max-frags",
+            "3",
+            "--out",
+            out,
+            "--proxy",
+            proxy,
+        ],
+        "",
+    );
+    assert!(ok, "{err}");
+    let config = std::fs::read_to_string(dir.path().join("run/config.toml")).unwrap();
+    assert!(
+        config.contains("[[objective.component]]") && config.contains("kind = \"qed\""),
+        "{config}"
+    );
+    let check = |samples: &[Value]| {
+        for s in samples.iter().filter(|s| s["smiles"] != "") {
+            let reward = s["reward"].as_f64().unwrap();
+            let expected = geometric_reward(&s["components"]);
+            assert!((reward - expected).abs() < 1e-6 * reward.max(1e-4), "{s}");
+        }
+        assert!(samples.iter().any(|s| s["smiles"] != ""));
+    };
+    let samples = lines(&std::fs::read_to_string(dir.path().join("run/samples.jsonl")).unwrap());
+    assert_eq!(samples.len(), 8);
+    check(&samples);
+    // Resuming keeps the run's objective (config.toml's), and sampling scores under it too.
+    let (_, err, ok) = fragflow(
+        &["train", "--resume", out, "--steps", "3", "--proxy", proxy],
+        "",
+    );
+    assert!(ok, "{err}");
+    let samples = lines(&std::fs::read_to_string(dir.path().join("run/samples.jsonl")).unwrap());
+    assert_eq!(samples.len(), 12);
+    check(&samples[8..]);
+    let (drawn, err, ok) = fragflow(
+        &["sample", "--checkpoint", out, "-n", "4", "--proxy", proxy],
+        "",
+    );
+    assert!(ok, "{err}");
+    check(&lines(&drawn));
+}

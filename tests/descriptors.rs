@@ -80,10 +80,8 @@ fn built_in_components_match_python_rdkit_on_the_golden_molecules() {
             .expect("a user's objective reports its components");
         let raw = |name: &str| {
             components
-                .iter()
-                .find(|(n, _)| n == name)
+                .get(name)
                 .unwrap_or_else(|| panic!("no component {name}"))
-                .1
                 .raw
         };
         for name in DESCRIPTORS

@@ -16,17 +16,25 @@ pub struct ObjectiveArgs {
 }
 
 impl ObjectiveArgs {
-    /// The objective, with the proxy loaded when a component needs it.
-    pub fn load(&self, proxy: &ProxyArgs) -> anyhow::Result<Objective> {
+    /// The objective file's configuration, checked, if one is given.
+    pub fn config(&self) -> anyhow::Result<Option<ObjectiveConfig>> {
         let Some(path) = &self.objective else {
-            return Ok(Objective::seh(proxy.load()?));
+            return Ok(None);
         };
         let text = std::fs::read_to_string(path)
             .with_context(|| format!("reading the objective {}", path.display()))?;
         let config = ObjectiveConfig::from_toml(&text)
+            .and_then(|config| config.check().map(|()| config))
             .with_context(|| format!("in the objective {}", path.display()))?;
+        Ok(Some(config))
+    }
+
+    /// The objective, with the proxy loaded when a component needs it.
+    pub fn load(&self, proxy: &ProxyArgs) -> anyhow::Result<Objective> {
+        let Some(config) = self.config()? else {
+            return Ok(Objective::seh(proxy.load()?));
+        };
         let proxy = config.uses_seh().then(|| proxy.load()).transpose()?;
-        Objective::new(config, proxy)
-            .with_context(|| format!("in the objective {}", path.display()))
+        Ok(Objective::new(config, proxy)?)
     }
 }

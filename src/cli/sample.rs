@@ -5,7 +5,6 @@ use std::path::PathBuf;
 
 use anyhow::Context;
 use fragflow::models::Precision;
-use fragflow::reward::Objective;
 use fragflow::run_dir::RunDir;
 use fragflow::train::Generator;
 
@@ -43,7 +42,8 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         args.precision,
     )
     .with_context(|| format!("loading the run in {}", args.checkpoint.display()))?;
-    let samples = generator.generate(args.n, args.seed, &Objective::seh(proxy));
+    let objective = generator.objective(proxy)?;
+    let samples = generator.generate(args.n, args.seed, &objective);
     let mut out: Box<dyn Write> = match &args.out {
         Some(path) => Box::new(BufWriter::new(
             std::fs::File::create(path).with_context(|| format!("creating {}", path.display()))?,

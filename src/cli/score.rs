@@ -167,7 +167,7 @@ impl Output {
                             s.reward.to_string(),
                             String::new(),
                         ];
-                        for (_, v) in s.components.iter().flatten() {
+                        for (_, v) in s.components.iter().flat_map(|c| &c.0) {
                             row.push(v.raw.to_string());
                             row.push(v.value.to_string());
                         }

@@ -11,6 +11,7 @@ use fragflow::train::{
 };
 
 use super::lock::lock_file;
+use super::objective::ObjectiveArgs;
 use super::proxy::ProxyArgs;
 use super::stop::StopFlag;
 
@@ -53,11 +54,13 @@ pub struct Args {
     out: PathBuf,
     /// Continue the run in this directory from its last checkpoint (its config.toml; --steps may
     /// raise the total).
-    #[arg(long, conflicts_with_all = ["config", "algo", "decoupled", "alpha", "seed", "batch_size", "max_frags", "pipeline", "precision"])]
+    #[arg(long, conflicts_with_all = ["config", "algo", "decoupled", "alpha", "seed", "batch_size", "max_frags", "pipeline", "precision", "objective"])]
     resume: Option<PathBuf>,
     /// Save a checkpoint every this many steps (and at the end).
     #[arg(long, default_value_t = 100)]
     checkpoint_every: usize,
+    #[command(flatten)]
+    objective: ObjectiveArgs,
     #[command(flatten)]
     proxy: ProxyArgs,
 }
@@ -220,6 +223,7 @@ fn configure(args: &Args) -> anyhow::Result<TrainConfig> {
         max_frags: args.max_frags,
         precision: args.precision,
         threads: Some(args.proxy.threads),
+        objective: args.objective.config()?,
         ..TrainOverrides::default()
     };
     file.then(flags).build().context("invalid configuration")

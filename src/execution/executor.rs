@@ -464,13 +464,14 @@ impl Executor {
         let proxy_path = self.proxy.path()?;
         self.handle
             .block_on(self.store.set_job_status(job.id, JobStatus::Running, None))?;
-        let objective = Objective::seh(SehProxy::load(&proxy_path, self.device)?);
-        let preparer = objective.preparer();
+        let proxy = SehProxy::load(&proxy_path, self.device)?;
         let mut done = self.handle.block_on(self.store.job_done(job.id))? as usize;
         let total = job.total as usize;
         const CHUNK: usize = 64;
         match &job.input {
             JobSpec::Score { smiles } => {
+                let objective = Objective::seh(proxy);
+                let preparer = objective.preparer();
                 while done < total {
                     anyhow::ensure!(!shutting_down(), "shutting down");
                     if self.job_cancelled(job.id)? {
@@ -519,6 +520,8 @@ impl Executor {
                     self.device,
                     None,
                 )?;
+                // The molecules are scored as the run trained: under its objective.
+                let objective = generator.objective(proxy)?;
                 while done < total {
                     anyhow::ensure!(!shutting_down(), "shutting down");
                     if self.job_cancelled(job.id)? {

@@ -14,7 +14,8 @@ mod transform;
 pub use chain::{flat_reward, log_reward, ILLEGAL_LOG_REWARD, MAX_FLAT_REWARD, MIN_FLAT_REWARD};
 pub use component::{ComponentConfig, ComponentKind, FingerprintKind};
 pub use objective::{
-    Combine, ComponentValue, Objective, ObjectiveConfig, ObjectiveError, PreparedMolecule, Preparer,
+    Combine, ComponentValue, ComponentValues, Objective, ObjectiveConfig, ObjectiveError,
+    PreparedMolecule, Preparer,
 };
 pub use proxy::{
     default_cache_path, install_weights, locate_weights, read_array_list, read_weights, NpArray,

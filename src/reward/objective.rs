@@ -65,6 +65,40 @@ impl ObjectiveConfig {
         toml::from_str(text).map_err(|e| ObjectiveError::Syntax(e.message().to_owned()))
     }
 
+    /// Checks every component (names unique and valid, each kind's keys, transforms, SMILES and
+    /// SMARTS) without loading the proxy.
+    pub fn check(&self) -> Result<(), ObjectiveError> {
+        self.components().map(|_| ())
+    }
+
+    /// The components, each checked.
+    fn components(&self) -> Result<Vec<Component>, ObjectiveError> {
+        if self.components.is_empty() {
+            return Err(ObjectiveError::Empty);
+        }
+        let mut components = Vec::with_capacity(self.components.len());
+        for (index, c) in self.components.iter().enumerate() {
+            let fail = |reason: String| ObjectiveError::Component {
+                index,
+                name: names::shown(&c.name),
+                reason,
+            };
+            names::check_file_name("its name", &c.name).map_err(|e| fail(e.to_string()))?;
+            if let Some(first) = self.components[..index]
+                .iter()
+                .position(|d| d.name == c.name)
+            {
+                return Err(ObjectiveError::DuplicateName {
+                    first,
+                    second: index,
+                    name: c.name.clone(),
+                });
+            }
+            components.push(Component::new(c.clone()).map_err(fail)?);
+        }
+        Ok(components)
+    }
+
     /// Whether it needs the sEH proxy.
     pub fn uses_seh(&self) -> bool {
         self.components.iter().any(|c| c.kind == ComponentKind::Seh)
@@ -78,7 +112,7 @@ pub enum ObjectiveError {
     Syntax(String),
     #[error("the objective has no component: give at least one [[component]]")]
     Empty,
-    #[error("component {index} (`{name}`): {reason}")]
+    #[error("component {index} ({name}): {reason}")]
     Component {
         index: usize,
         name: String,
@@ -105,22 +139,59 @@ pub struct Objective {
 }
 
 /// A component's two values for one molecule.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct ComponentValue {
     pub raw: f64,
     pub value: f64,
 }
 
+/// Every component's values for one molecule, by name in the objective's order; in JSON
+/// `{"<name>": {"raw": x, "value": y}, ...}`.
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct ComponentValues(pub Vec<(String, ComponentValue)>);
+
+impl Serialize for ComponentValues {
+    fn serialize<S: serde::Serializer>(&self, serializer: S) -> Result<S::Ok, S::Error> {
+        serializer.collect_map(self.0.iter().map(|(name, v)| (name, v)))
+    }
+}
+
+impl<'de> Deserialize<'de> for ComponentValues {
+    fn deserialize<D: serde::Deserializer<'de>>(deserializer: D) -> Result<Self, D::Error> {
+        let map = serde_json::Map::deserialize(deserializer)?;
+        map.into_iter()
+            .map(|(name, v)| {
+                serde_json::from_value(v)
+                    .map(|v| (name, v))
+                    .map_err(serde::de::Error::custom)
+            })
+            .collect::<Result<_, _>>()
+            .map(ComponentValues)
+    }
+}
+
+impl ComponentValues {
+    /// The values of the component named `name`.
+    pub fn get(&self, name: &str) -> Option<ComponentValue> {
+        self.0.iter().find(|(n, _)| n == name).map(|(_, v)| *v)
+    }
+}
+
 impl Objective {
+    /// The objective `config` describes: the sEH task's ([`Objective::seh`], outputs as they always
+    /// were) when it is that one, else a user's ([`Objective::new`]).
+    pub fn from_config(config: &ObjectiveConfig, proxy: SehProxy) -> Result<Self, ObjectiveError> {
+        if *config == ObjectiveConfig::seh() {
+            Ok(Objective::seh(proxy))
+        } else {
+            Objective::new(config.clone(), Some(proxy))
+        }
+    }
+
     /// The sEH task's objective over `proxy`.
     pub fn seh(proxy: SehProxy) -> Self {
         let config = ObjectiveConfig::seh();
-        let components = config
-            .components
-            .iter()
-            .cloned()
-            .map(|c| Component::new(c).expect("the sEH component is valid"))
-            .collect();
+        let components = config.components().expect("the sEH objective is valid");
         Objective {
             config,
             preparer: Arc::new(Preparer {
@@ -135,29 +206,7 @@ impl Objective {
     /// Checks a user's objective. `proxy` is needed when a component is `seh`
     /// ([`ObjectiveConfig::uses_seh`]), and dropped otherwise.
     pub fn new(config: ObjectiveConfig, proxy: Option<SehProxy>) -> Result<Self, ObjectiveError> {
-        if config.components.is_empty() {
-            return Err(ObjectiveError::Empty);
-        }
-        let mut components = Vec::with_capacity(config.components.len());
-        for (index, c) in config.components.iter().enumerate() {
-            let fail = |reason: String| ObjectiveError::Component {
-                index,
-                name: names::shown(&c.name),
-                reason,
-            };
-            names::check_file_name("its name", &c.name).map_err(|e| fail(e.to_string()))?;
-            if let Some(first) = config.components[..index]
-                .iter()
-                .position(|d| d.name == c.name)
-            {
-                return Err(ObjectiveError::DuplicateName {
-                    first,
-                    second: index,
-                    name: c.name.clone(),
-                });
-            }
-            components.push(Component::new(c.clone()).map_err(fail)?);
-        }
+        let components = config.components()?;
         let proxy = if config.uses_seh() {
             Some(proxy.ok_or(ObjectiveError::NoProxy)?)
         } else {

@@ -13,7 +13,7 @@ use rayon::prelude::*;
 
 use crate::chem::{Molecule, SmilesLimits};
 
-use super::objective::{ComponentValue, Objective, PreparedMolecule, Preparer};
+use super::objective::{ComponentValues, Objective, PreparedMolecule, Preparer};
 use super::ProxyGraph;
 
 /// Default number of molecules per forward pass.
@@ -28,25 +28,16 @@ pub struct Scored {
     pub proxy_raw: f32,
     /// The objective's flat reward (for the sEH task, clip(proxy_raw / 8, 1e-4, 100)).
     pub reward: f32,
-    /// Each component's name and values, in the objective's order, when a user gave the objective.
-    pub components: Option<Vec<(String, ComponentValue)>>,
+    /// Each component's values, when a user gave the objective.
+    pub components: Option<ComponentValues>,
 }
 
 impl Scored {
     /// `{"<name>": {"raw": x, "value": y}, ...}`, when the objective was a user's.
     pub fn components_json(&self) -> Option<serde_json::Value> {
-        self.components.as_ref().map(|components| {
-            components
-                .iter()
-                .map(|(name, v)| {
-                    (
-                        name.clone(),
-                        serde_json::json!({"raw": v.raw, "value": v.value}),
-                    )
-                })
-                .collect::<serde_json::Map<_, _>>()
-                .into()
-        })
+        self.components
+            .as_ref()
+            .map(|c| serde_json::to_value(c).expect("component values serialise"))
     }
 }
 
@@ -235,7 +226,7 @@ pub fn score_prepared(
                 reward,
                 components: objective
                     .is_explicit()
-                    .then(|| names.iter().cloned().zip(values).collect()),
+                    .then(|| ComponentValues(names.iter().cloned().zip(values).collect())),
             })
         })
         .collect()

@@ -15,7 +15,7 @@ use super::export::{paged, PageQuery, PageResponses, Paged};
 use super::state::{located, AppState};
 use crate::models::Precision;
 use crate::names::{check_label, LABEL_PATTERN, MAX_NAME_CHARS, MAX_TAG_CHARS};
-use crate::reward::{Objective, SehProxy};
+use crate::reward::SehProxy;
 use crate::run_dir::RunDir;
 use crate::storage::{RunFilter, RunRow, RunStatus};
 use crate::train::{Algo, Generator, Sample, TrainConfig, TrainOverrides};
@@ -426,8 +426,8 @@ pub async fn sample(
     })?;
     let samples = tokio::task::spawn_blocking(move || -> anyhow::Result<Vec<Sample>> {
         let _permit = permit;
-        let objective = Objective::seh(SehProxy::load(&proxy, device)?);
         let generator = Generator::from_checkpoint(&dir, device, None)?;
+        let objective = generator.objective(SehProxy::load(&proxy, device)?)?;
         Ok(generator.generate(req.n, req.seed, &objective))
     })
     .await

@@ -6,6 +6,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::models::{GraphTransformerConfig, Precision};
 use crate::objectives::{Objective, SqlConfig};
+use crate::reward::ObjectiveConfig;
 use crate::run_dir::{RunConfig, RunKind};
 
 /// Which objective trains the network.
@@ -85,6 +86,9 @@ pub struct TrainConfig {
     /// The policy network's matrix products in float32 or bfloat16 (models::precision); master
     /// weights, optimiser state, log-probabilities and losses are float32 either way.
     pub precision: Precision,
+    /// What a molecule is worth (crate::reward): `[objective]`, a `combine` and `[[objective.component]]`
+    /// tables; the sEH task's (the proxy alone) by default.
+    pub objective: ObjectiveConfig,
 }
 
 impl Default for TrainConfig {
@@ -114,6 +118,7 @@ impl Default for TrainConfig {
             pipeline: false,
             learn_chunk_states: 512,
             precision: Precision::Fp32,
+            objective: ObjectiveConfig::seh(),
         }
     }
 }
@@ -166,6 +171,7 @@ pub struct TrainOverrides {
     pub learn_chunk_states: Option<usize>,
     pub pipeline: Option<bool>,
     pub precision: Option<Precision>,
+    pub objective: Option<ObjectiveConfig>,
 }
 
 /// Expands `$apply!(every key of TrainConfig)`: the one list of keys the overrides go through, so a
@@ -197,7 +203,8 @@ macro_rules! with_every_key {
             threads,
             learn_chunk_states,
             pipeline,
-            precision
+            precision,
+            objective
         )
     };
 }
@@ -371,6 +378,9 @@ impl TrainConfig {
                 return invalid(field, format!("{field} must be a finite number, got {v}"));
             }
         }
+        if let Err(e) = self.objective.check() {
+            return invalid("objective", format!("objective: {e}"));
+        }
         if self.algo == Algo::Tb && self.decoupled {
             return invalid(
                 "decoupled",
@@ -391,8 +401,9 @@ impl TrainConfig {
         }
     }
 
-    /// The objective this config trains with (α is the reward scale of PCL and SQL).
-    pub fn objective(&self) -> Objective {
+    /// The training objective (the loss) this config trains with (α is the reward scale of PCL
+    /// and SQL). What a molecule is worth is `objective`, the reward's.
+    pub fn training_objective(&self) -> Objective {
         match self.algo {
             Algo::Tb => Objective::TrajectoryBalance,
             Algo::Pcl => Objective::PathConsistency { alpha: self.alpha },

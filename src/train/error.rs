@@ -12,6 +12,8 @@ pub enum TrainError {
     #[error("invalid configuration: {0}")]
     Config(#[from] ConfigError),
     #[error(transparent)]
+    Objective(#[from] crate::reward::ObjectiveError),
+    #[error(transparent)]
     RunDir(#[from] RunDirError),
     #[error(transparent)]
     Env(#[from] EnvError),

@@ -9,7 +9,7 @@ use super::score::score_trajectories;
 use super::{sample_trajectories, Algo, Sample, TrainConfig, TrainError};
 use crate::env::{EnvError, FragmentMdp, MoleculeBuilder, Trajectory};
 use crate::models::{GraphTransformerGfn, Precision};
-use crate::reward::Objective;
+use crate::reward::{Objective, ObjectiveError, SehProxy};
 use crate::run_dir::RunDir;
 
 /// A run's sampling model, ready to generate.
@@ -50,6 +50,11 @@ impl Generator {
             net,
             builder,
         })
+    }
+
+    /// The run's objective, over `proxy` (which it drops when no component needs it).
+    pub fn objective(&self, proxy: SehProxy) -> Result<Objective, ObjectiveError> {
+        Objective::from_config(&self.config.objective, proxy)
     }
 
     /// `n` molecules sampled in batches of the run's batch size with libtorch's generator seeded by

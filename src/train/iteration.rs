@@ -6,6 +6,7 @@ use serde::Serialize;
 use super::mechanism::Mechanism;
 use super::modes::NewMode;
 use crate::env::{Trajectory, TreeRecord};
+use crate::reward::ComponentValues;
 
 /// Flat-reward thresholds whose mode counts are reported besides the configured one: raw proxy
 /// ≥ 7 and ≥ 8.
@@ -26,6 +27,11 @@ pub struct Sample {
     /// The terminal tree (`frags`, `edges` in the golden format).
     #[schema(value_type = Object)]
     pub tree: TreeRecord,
+    /// Each component's raw value and value (`{"<name>": {"raw": x, "value": y}}`) when the run
+    /// has its own objective; absent under the sEH task's.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    #[schema(value_type = Option<Object>)]
+    pub components: Option<ComponentValues>,
 }
 
 /// What one iteration measured (metrics.md §1, §3).

@@ -35,9 +35,14 @@ pub fn score_trajectories(
         .zip(scored)
         .zip(fingerprints)
         .map(|((t, scored), fingerprint)| {
-            let (smiles, proxy_raw, reward) = match scored {
-                Ok(s) => (s.smiles, f64::from(s.proxy_raw), f64::from(s.reward)),
-                Err(_) => (String::new(), f64::NAN, 0.0),
+            let (smiles, proxy_raw, reward, components) = match scored {
+                Ok(s) => (
+                    s.smiles,
+                    f64::from(s.proxy_raw),
+                    f64::from(s.reward),
+                    s.components,
+                ),
+                Err(_) => (String::new(), f64::NAN, 0.0, None),
             };
             let sample = Sample {
                 step,
@@ -47,6 +52,7 @@ pub fn score_trajectories(
                 num_frags: t.terminal().num_nodes(),
                 traj_len: t.actions.len(),
                 tree: TreeRecord::from_state(mdp, t.terminal()),
+                components,
             };
             (sample, fingerprint)
         })

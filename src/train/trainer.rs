@@ -38,7 +38,7 @@ pub struct Trainer {
     sampling_vars: nn::VarStore,
     sampling_net: GraphTransformerGfn,
     optimizer: Adam,
-    /// The sEH task's objective (the reward of every sampled molecule).
+    /// The run's objective (the reward of every sampled molecule).
     objective: Objective,
     builder: MoleculeBuilder,
     step: usize,
@@ -53,6 +53,7 @@ impl Trainer {
     pub fn new(config: TrainConfig, proxy: SehProxy, device: Device) -> Result<Self, TrainError> {
         config.validate()?;
         config.precision.warn_if_slow(device);
+        let objective = Objective::from_config(&config.objective, proxy)?;
         let mdp = FragmentMdp::bengio2021().with_max_frags(config.max_frags)?;
         let vars = nn::VarStore::new(device);
         let mut sampling_vars = nn::VarStore::new(device);
@@ -95,7 +96,7 @@ impl Trainer {
             sampling_vars,
             sampling_net,
             optimizer,
-            objective: Objective::seh(proxy),
+            objective,
             builder,
             step: 0,
             seen: HashSet::new(),
@@ -235,7 +236,7 @@ impl Trainer {
         valid: &[bool],
     ) -> Result<(f64, f64, usize), TrainError> {
         let c = &self.config;
-        let objective = c.objective();
+        let objective = c.training_objective();
         let decoupled = self.decoupled();
         let total_states: usize = trajs.iter().map(|t| t.actions.len()).sum();
         // Trajectories with a common prefix share its states; in one chunk, the network computes
