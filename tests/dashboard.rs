@@ -634,3 +634,58 @@ async fn fifty_runs_load_completely_on_two_connections() {
     assert!(errors.is_empty(), "console errors: {errors:?}");
     client.close().await.unwrap();
 }
+
+/// Issue 39: runs launched over REST with the shipped multi-objective objective; the runs table
+/// names their objective, and a mode's panel shows each component's raw value and value.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_molecules_panel_shows_its_objective_components() {
+    let Some(proxy) = common::proxy_dir() else {
+        return;
+    };
+    let Some(driver) = chromedriver() else {
+        return;
+    };
+    let text = std::fs::read_to_string(concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/objectives/seh-qed-sa-mw.toml"
+    ))
+    .unwrap();
+    let objective =
+        serde_json::to_value(fragflow::reward::ObjectiveConfig::from_toml(&text).unwrap()).unwrap();
+    let dir = tempfile::tempdir().unwrap();
+    let server = common::Server::start(dir.path(), &proxy, &[]);
+    for seed in 0..2 {
+        launch(
+            &server,
+            serde_json::json!({"algo": "tb", "steps": 4, "batch_size": 8, "max_frags": 3,
+                "seed": seed, "mode_threshold": 0.05, "objective": objective}),
+        )
+        .await;
+    }
+    let client = browser(&driver).await;
+    client.goto(&server.url("/")).await.unwrap();
+    wait(&client, "const s = [...document.querySelectorAll('#runs .status')]; return s.length == 2 && s.every(td => td.textContent == 'finished')").await;
+    wait(&client, "return [...document.querySelectorAll('#runs .objective')].map(s => s.textContent).join('|') == 'geometric(seh, qed, sa, mw)|geometric(seh, qed, sa, mw)'").await;
+    choose(&client, "threshold", "0.05").await;
+    wait(&client, "const m = document.querySelectorAll('#gallery .mode'); return m.length > 0 && [...m].every(c => c.querySelector('img').complete)").await;
+    script(&client, "window.scrollTo(0, 0); return true").await;
+    click(&client, "#gallery .mode").await;
+    wait(&client, "const d = document.getElementById('detail'); return !d.hidden && d.textContent.includes('Objective components')").await;
+    let rows = script(&client, "return [...document.querySelectorAll('#detail table.components tr')].slice(1).map(tr => [...tr.children].map(td => td.textContent))").await;
+    let rows = rows.as_array().unwrap();
+    let names: Vec<&str> = rows.iter().map(|r| r[0].as_str().unwrap()).collect();
+    assert_eq!(names, ["seh", "qed", "sa", "mw"]);
+    for r in rows {
+        let value: f64 = r[2].as_str().unwrap().parse().unwrap();
+        assert!((0.0..=1.5).contains(&value), "{r}");
+    }
+    screenshot_at(
+        &client,
+        "dashboard-objective.png",
+        "document.getElementById('detail')",
+    )
+    .await;
+    let errors = console_errors(&client, driver.port()).await;
+    assert!(errors.is_empty(), "console errors: {errors:?}");
+    client.close().await.unwrap();
+}

@@ -613,6 +613,10 @@ impl Sink for StoreSink<'_> {
                     proxy_raw: s.proxy_raw.is_finite().then_some(s.proxy_raw),
                     num_frags: s.num_frags as i64,
                     tree: serde_json::to_value(&s.tree).unwrap_or(Value::Null),
+                    components: s
+                        .components
+                        .as_ref()
+                        .and_then(|c| serde_json::to_value(c).ok()),
                 })
                 .collect(),
             modes: it.new_modes.clone(),

@@ -12,7 +12,7 @@ use crate::chem::{tanimoto, Descriptors, Fingerprint, Molecule, SaScorer, Smarts
 use super::transform::Transform;
 
 /// What a component measures. The descriptors are RDKit's (see [`Descriptors`]).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, utoipa::ToSchema)]
 #[serde(rename_all = "snake_case")]
 pub enum ComponentKind {
     /// The sEH proxy's prediction on the task's scale: its output y / 8 (seh-proxy.md).
@@ -42,7 +42,7 @@ pub enum ComponentKind {
 }
 
 /// The fingerprint a `similarity` component compares on.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize, utoipa::ToSchema)]
 #[serde(rename_all = "snake_case")]
 pub enum FingerprintKind {
     /// Morgan, radius 2, 2048 bits (`GetMorganFingerprintAsBitVect(mol, 2, nBits=2048)`).
@@ -53,28 +53,52 @@ pub enum FingerprintKind {
 }
 
 /// A component as configured (`[[component]]` of an objective file).
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
 #[serde(deny_unknown_fields)]
 pub struct ComponentConfig {
-    /// The user's name for it, unique in the objective; it names the component in every output.
+    /// The user's name for it, unique in the objective; it names the component in every output
+    /// (and CSV columns): 1 to 64 letters, digits, `_`, `-` or `.`, not starting with `.` or `-`.
+    #[schema(pattern = "^[A-Za-z0-9_][A-Za-z0-9_.-]{0,63}$")]
     pub name: String,
     pub kind: ComponentKind,
+    /// Its weight in the combination (default 1).
     #[serde(default = "unit_weight")]
+    #[schema(exclusive_minimum = 0.0, default = 1.0)]
     pub weight: f64,
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub transform: Option<Transform>,
     /// `similarity`: the molecules to be similar to.
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    #[schema(max_items = 100)]
     pub smiles: Vec<String>,
     /// `similarity`: the fingerprint (default `morgan`).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub fingerprint: Option<FingerprintKind>,
     /// `substructure`: SMARTS that must all match.
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    #[schema(max_items = 100)]
     pub require: Vec<String>,
     /// `substructure`: SMARTS of which none may match.
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    #[schema(max_items = 100)]
     pub forbid: Vec<String>,
+}
+
+/// Most SMILES or SMARTS in one of a component's lists, and most characters in one of them.
+pub const MAX_LIST: usize = 100;
+pub const MAX_PATTERN_CHARS: usize = 1000;
+
+/// Checks a component's name: 1 to 64 letters, digits, `_`, `-` or `.`, the first not `.` or `-`.
+pub fn check_name(name: &str) -> Result<(), String> {
+    let ok = (1..=64).contains(&name.len())
+        && name
+            .chars()
+            .all(|c| c.is_ascii_alphanumeric() || matches!(c, '_' | '-' | '.'))
+        && !name.starts_with(['.', '-']);
+    ok.then_some(()).ok_or_else(|| {
+        "its name must be 1 to 64 letters, digits, '_', '-' or '.', not starting with '.' or '-'"
+            .to_owned()
+    })
 }
 
 fn unit_weight() -> f64 {
@@ -100,6 +124,24 @@ impl Component {
                 "`weight` must be a finite number above 0, got {}",
                 config.weight
             ));
+        }
+        for (key, list) in [
+            ("smiles", &config.smiles),
+            ("require", &config.require),
+            ("forbid", &config.forbid),
+        ] {
+            if list.len() > MAX_LIST {
+                return Err(format!(
+                    "`{key}` holds {} entries: at most {MAX_LIST} are taken",
+                    list.len()
+                ));
+            }
+            if let Some(k) = list.iter().position(|s| s.len() > MAX_PATTERN_CHARS) {
+                return Err(format!(
+                    "`{key}[{k}]` has {} characters: at most {MAX_PATTERN_CHARS} are taken",
+                    list[k].len()
+                ));
+            }
         }
         if let Some(transform) = &config.transform {
             transform.check().map_err(|e| format!("`transform`: {e}"))?;

@@ -17,11 +17,11 @@ use crate::chem::Molecule;
 use crate::names;
 
 use super::chain::{MAX_FLAT_REWARD, MIN_FLAT_REWARD};
-use super::component::{Component, ComponentConfig, ComponentKind};
+use super::component::{check_name, Component, ComponentConfig, ComponentKind};
 use super::{ProxyGraph, SehProxy};
 
 /// How the components' values are combined.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize, utoipa::ToSchema)]
 #[serde(rename_all = "snake_case")]
 pub enum Combine {
     /// The weighted geometric mean Π_i max(v_i, 0)^(w_i / W): a component at 0 makes the molecule
@@ -33,14 +33,19 @@ pub enum Combine {
 }
 
 /// An objective as configured: an objective file, or `[objective]` of a train or study config.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
 #[serde(deny_unknown_fields)]
 pub struct ObjectiveConfig {
     #[serde(default)]
     pub combine: Combine,
+    /// The components, 1 to [`MAX_COMPONENTS`], names unique.
     #[serde(rename = "component")]
+    #[schema(min_items = 1, max_items = 32)]
     pub components: Vec<ComponentConfig>,
 }
+
+/// Most components of one objective (each is computed for every molecule).
+pub const MAX_COMPONENTS: usize = 32;
 
 impl ObjectiveConfig {
     /// The sEH task's objective: the proxy alone.
@@ -76,6 +81,9 @@ impl ObjectiveConfig {
         if self.components.is_empty() {
             return Err(ObjectiveError::Empty);
         }
+        if self.components.len() > MAX_COMPONENTS {
+            return Err(ObjectiveError::TooMany(self.components.len()));
+        }
         let mut components = Vec::with_capacity(self.components.len());
         for (index, c) in self.components.iter().enumerate() {
             let fail = |reason: String| ObjectiveError::Component {
@@ -83,7 +91,7 @@ impl ObjectiveConfig {
                 name: names::shown(&c.name),
                 reason,
             };
-            names::check_file_name("its name", &c.name).map_err(|e| fail(e.to_string()))?;
+            check_name(&c.name).map_err(fail)?;
             if let Some(first) = self.components[..index]
                 .iter()
                 .position(|d| d.name == c.name)
@@ -99,6 +107,30 @@ impl ObjectiveConfig {
         Ok(components)
     }
 
+    /// A short name: `seh` for the sEH task's, else the combination and its components,
+    /// e.g. `geometric(seh, qed, sa×2)` (weights other than 1 shown).
+    pub fn label(&self) -> String {
+        if *self == ObjectiveConfig::seh() {
+            return "seh".into();
+        }
+        let combine = match self.combine {
+            Combine::Geometric => "geometric",
+            Combine::Sum => "sum",
+        };
+        let parts: Vec<String> = self
+            .components
+            .iter()
+            .map(|c| {
+                if c.weight == 1.0 {
+                    c.name.clone()
+                } else {
+                    format!("{}×{}", c.name, c.weight)
+                }
+            })
+            .collect();
+        format!("{combine}({})", parts.join(", "))
+    }
+
     /// Whether it needs the sEH proxy.
     pub fn uses_seh(&self) -> bool {
         self.components.iter().any(|c| c.kind == ComponentKind::Seh)
@@ -112,6 +144,8 @@ pub enum ObjectiveError {
     Syntax(String),
     #[error("the objective has no component: give at least one [[component]]")]
     Empty,
+    #[error("the objective has {0} components: at most {MAX_COMPONENTS} are taken")]
+    TooMany(usize),
     #[error("component {index} ({name}): {reason}")]
     Component {
         index: usize,

@@ -6,7 +6,7 @@ use serde::{Deserialize, Serialize};
 
 /// One transform; in TOML an inline table with its `kind`, e.g.
 /// `transform = { kind = "sigmoid", low = 200, high = 500 }`.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
 #[serde(tag = "kind", rename_all = "snake_case", deny_unknown_fields)]
 pub enum Transform {
     /// Rising: 1 / (1 + 10^(k · ((high + low) / 2 − x) · 10 / (high − low))). With the default
@@ -35,7 +35,12 @@ pub enum Transform {
         k: f64,
     },
     /// 1 where low ≤ x ≤ high, else 0; either bound may be left out (no bound on that side).
-    Step { low: Option<f64>, high: Option<f64> },
+    Step {
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        low: Option<f64>,
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        high: Option<f64>,
+    },
     /// Linear clamp: clamp((x − low) / (high − low), 0, 1): 0 at `low`, 1 at `high`. With
     /// low > high it falls, e.g. `{ low = 10, high = 1 }` maps an SA score to (10 − x) / 9.
     Linear { low: f64, high: f64 },

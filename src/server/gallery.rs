@@ -248,6 +248,10 @@ pub struct MoleculeDetail {
     pub proxy_raw: Option<f64>,
     #[schema(value_type = Option<Object>)]
     pub tree: Option<serde_json::Value>,
+    /// Each objective component's raw value and value, for a run with its own objective (why the
+    /// molecule scores as it does); null under the sEH task's.
+    #[schema(value_type = Option<Object>)]
+    pub components: Option<serde_json::Value>,
     /// The tree's fragments, in node order.
     pub fragments: Vec<TreeFragment>,
     /// Every run that counts it as a mode, at each threshold.
@@ -273,16 +277,23 @@ pub async fn molecule(
     let found = s.store.modes_with_smiles(&q.smiles).await?;
     // The run's first sample of it; a run imported without its molecules has only its modes.
     let first = s.store.first_molecule(q.run, &q.smiles).await?;
-    let (step, reward, proxy_raw, tree) = match (&first, found.iter().find(|(r, _)| *r == q.run)) {
-        (Some(m), _) => (m.step, m.reward, m.proxy_raw, Some(m.tree.clone())),
-        (None, Some((_, mode))) => (mode.step, mode.reward, None, None),
-        (None, None) => {
-            return Err(ApiError::not_found(format!(
-                "run {} never sampled {:?}",
-                q.run, q.smiles
-            )))
-        }
-    };
+    let (step, reward, proxy_raw, tree, components) =
+        match (&first, found.iter().find(|(r, _)| *r == q.run)) {
+            (Some(m), _) => (
+                m.step,
+                m.reward,
+                m.proxy_raw,
+                Some(m.tree.clone()),
+                m.components.clone(),
+            ),
+            (None, Some((_, mode))) => (mode.step, mode.reward, None, None, None),
+            (None, None) => {
+                return Err(ApiError::not_found(format!(
+                    "run {} never sampled {:?}",
+                    q.run, q.smiles
+                )))
+            }
+        };
     let library = crate::env::FragmentLibrary::bengio2021();
     let fragments = tree
         .as_ref()
@@ -320,6 +331,7 @@ pub async fn molecule(
         reward,
         proxy_raw,
         tree,
+        components,
         fragments,
         found_by,
     }))

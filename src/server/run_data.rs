@@ -12,6 +12,7 @@ use super::error::{ApiError, ApiPath, ApiQuery, ErrorBody, NoQuery};
 use super::export::{self, counted, field, PageQuery, PageResponses, Paged, Window, WindowQuery};
 use super::runs::find;
 use super::state::AppState;
+use crate::reward::ObjectiveConfig;
 use crate::storage::{ModeRow, MoleculeFilter, MoleculeOrder, MoleculeRow, RunRow};
 use crate::train::{IterationMetrics, EXTRA_MODE_THRESHOLDS};
 
@@ -83,8 +84,9 @@ pub async fn molecules(
     Ok(counted(rows, s.store.count_molecules(id, filter).await?))
 }
 
-/// The run's molecules as CSV (step, seq, smiles, reward, proxy_raw, num_frags): all of them unless
-/// `limit` is given, filtered and ordered as `/molecules` is.
+/// The run's molecules as CSV (step, seq, smiles, reward, proxy_raw, num_frags, and for a run with
+/// its own objective `<name>_raw,<name>_value` per component, as `fragflow score` writes them): all
+/// of them unless `limit` is given, filtered and ordered as `/molecules` is.
 #[utoipa::path(get, path = "/api/runs/{id}/molecules.csv", tag = "run data",
     params(("id" = i64, Path, description = "The run's id"), MoleculesQuery, WindowQuery),
     responses(
@@ -98,27 +100,59 @@ pub async fn molecules_csv(
 ) -> Result<Response, ApiError> {
     let window = page.window()?;
     let (filter, order) = q.filter()?;
-    find(&s, id).await?;
+    let run = find(&s, id).await?;
+    let components: std::sync::Arc<[String]> = if run.config.objective == ObjectiveConfig::seh() {
+        Vec::new().into()
+    } else {
+        run.config
+            .objective
+            .components
+            .iter()
+            .map(|c| c.name.clone())
+            .collect()
+    };
+    let names = components.clone();
+    let mut header: Vec<String> = ["step", "seq", "smiles", "reward", "proxy_raw", "num_frags"]
+        .map(str::to_owned)
+        .into();
+    for name in names.iter() {
+        header.push(format!("{name}_raw"));
+        header.push(format!("{name}_value"));
+    }
+    let header: Vec<&str> = header.iter().map(String::as_str).collect();
     let store = s.store.clone();
     Ok(export::csv(
         &format!("run-{id}-molecules.csv"),
-        &["step", "seq", "smiles", "reward", "proxy_raw", "num_frags"],
+        &header,
         window,
         move |offset, limit| {
             let store = store.clone();
+            let components = components.clone();
             async move {
                 let rows = store.molecules(id, filter, order, limit, offset).await?;
                 Ok(rows
                     .into_iter()
                     .map(|m| {
-                        vec![
+                        let mut row = vec![
                             m.step.to_string(),
                             m.seq.to_string(),
                             m.smiles,
                             m.reward.to_string(),
                             m.proxy_raw.map(|p| p.to_string()).unwrap_or_default(),
                             m.num_frags.to_string(),
-                        ]
+                        ];
+                        for name in components.iter() {
+                            let values = m.components.as_ref().and_then(|c| c.get(name));
+                            for key in ["raw", "value"] {
+                                row.push(
+                                    values
+                                        .and_then(|v| v.get(key))
+                                        .map(|x| x.to_string())
+                                        .unwrap_or_default(),
+                                );
+                            }
+                        }
+                        row
                     })
                     .collect())
             }

@@ -15,7 +15,7 @@ use super::export::{paged, PageQuery, PageResponses, Paged};
 use super::state::{located, AppState};
 use crate::models::Precision;
 use crate::names::{check_label, LABEL_PATTERN, MAX_NAME_CHARS, MAX_TAG_CHARS};
-use crate::reward::SehProxy;
+use crate::reward::{ObjectiveConfig, SehProxy};
 use crate::run_dir::RunDir;
 use crate::storage::{RunFilter, RunRow, RunStatus};
 use crate::train::{Algo, Generator, Sample, TrainConfig, TrainOverrides};
@@ -80,6 +80,10 @@ pub struct RunRequest {
     /// The policy network's matrix products: `fp32` (default) or `bf16` (see the training config's
     /// `precision`).
     pub precision: Option<Precision>,
+    /// What a molecule is worth: `combine` and `component` (README "Your own objective"); the sEH
+    /// task's without it. A SMILES or SMARTS that RDKit does not take, a repeated name, or bounds
+    /// out of order are refused with 400.
+    pub objective: Option<ObjectiveConfig>,
 }
 
 /// A label's schema: [`check_label`]'s rule, up to `max` characters.
@@ -143,6 +147,7 @@ impl RunRequest {
             genconv_bias: self.genconv_bias,
             precision: self.precision,
             threads: Some(threads),
+            objective: self.objective.clone(),
             ..TrainOverrides::default()
         }
         .build()

@@ -7,7 +7,7 @@ use sqlx::any::AnyRow;
 use sqlx::{FromRow, Row};
 
 use super::status::RunStatus;
-use super::{json_column, Result, Store};
+use super::{json_column, optional_json_column, Result, Store};
 use crate::train::NewMode;
 use crate::train::{RunSummary, SampledMolecule};
 
@@ -31,6 +31,11 @@ pub struct MoleculeRow {
     pub num_frags: i64,
     #[schema(value_type = Object)]
     pub tree: Value,
+    /// Each objective component's raw value and value (`{"<name>": {"raw": x, "value": y}}`), for
+    /// a run with an objective of its own; absent under the sEH task's.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    #[schema(value_type = Option<Object>)]
+    pub components: Option<Value>,
 }
 
 impl FromRow<'_, AnyRow> for MoleculeRow {
@@ -43,6 +48,7 @@ impl FromRow<'_, AnyRow> for MoleculeRow {
             proxy_raw: row.try_get("proxy_raw")?,
             num_frags: row.try_get("num_frags")?,
             tree: json_column(row, "tree")?,
+            components: optional_json_column(row, "components")?,
         })
     }
 }
@@ -111,8 +117,8 @@ impl Store {
             for chunk in it.molecules.chunks(ROWS_PER_STATEMENT) {
                 let sql = format!(
                     "INSERT INTO molecules (run_id, step, seq, smiles, reward, proxy_raw, \
-                     num_frags, tree) VALUES {} ON CONFLICT DO NOTHING",
-                    placeholders(chunk.len(), 8)
+                     num_frags, tree, components) VALUES {} ON CONFLICT DO NOTHING",
+                    placeholders(chunk.len(), 9)
                 );
                 let mut insert = sqlx::query(&sql);
                 for m in chunk {
@@ -124,7 +130,8 @@ impl Store {
                         .bind(m.reward)
                         .bind(m.proxy_raw)
                         .bind(m.num_frags)
-                        .bind(m.tree.to_string());
+                        .bind(m.tree.to_string())
+                        .bind(m.components.as_ref().map(Value::to_string));
                 }
                 insert.persistent(false).execute(&mut *tx).await?;
                 let events = chunk
@@ -200,7 +207,7 @@ impl Store {
             MoleculeOrder::Reward => "reward DESC, step, seq",
             MoleculeOrder::Step => "step, seq",
         };
-        Ok(sqlx::query_as(&format!("SELECT step, seq, smiles, reward, proxy_raw, num_frags, tree FROM molecules WHERE {MOLECULE_FILTER} ORDER BY {order} LIMIT $5 OFFSET $6"))
+        Ok(sqlx::query_as(&format!("SELECT step, seq, smiles, reward, proxy_raw, num_frags, tree, components FROM molecules WHERE {MOLECULE_FILTER} ORDER BY {order} LIMIT $5 OFFSET $6"))
             .bind(run)
             .bind(filter.min_reward)
             .bind(filter.step_from)
@@ -353,7 +360,7 @@ impl Store {
     /// The first molecule of a run with this SMILES (its tree), if the run sampled it.
     pub async fn first_molecule(&self, run: i64, smiles: &str) -> Result<Option<MoleculeRow>> {
         Ok(sqlx::query_as(
-            "SELECT step, seq, smiles, reward, proxy_raw, num_frags, tree FROM molecules \
+            "SELECT step, seq, smiles, reward, proxy_raw, num_frags, tree, components FROM molecules \
              WHERE run_id = $1 AND smiles = $2 ORDER BY step, seq LIMIT 1",
         )
         .bind(run)

@@ -347,6 +347,21 @@ fn json_column<T: serde::de::DeserializeOwned>(row: &AnyRow, column: &str) -> sq
     })
 }
 
+/// A nullable column of JSON text: None for NULL.
+fn optional_json_column<T: serde::de::DeserializeOwned>(
+    row: &AnyRow,
+    column: &str,
+) -> sqlx::Result<Option<T>> {
+    let text: Option<&str> = row.try_get(column)?;
+    text.map(|text| {
+        serde_json::from_str(text).map_err(|e| sqlx::Error::ColumnDecode {
+            index: column.into(),
+            source: e.into(),
+        })
+    })
+    .transpose()
+}
+
 /// The advisory lock key of the event log (any constant no other code of ours takes).
 const EVENT_LOG_LOCK: i64 = 0x0066_7261_676c_6f67; // "fraglog"
 
@@ -405,6 +420,7 @@ mod tests {
                 proxy_raw: Some(4.0),
                 num_frags: 1,
                 tree: serde_json::json!({"frags": [1], "edges": []}),
+                components: None,
             }],
             modes: vec![NewMode {
                 step: 1,
@@ -647,6 +663,7 @@ mod tests {
                 proxy_raw: (step % 2 == 0).then_some(4.0),
                 num_frags: 1,
                 tree: serde_json::json!({"frags": [1], "edges": []}),
+                components: None,
             };
             let it = IterationRecord {
                 step,

@@ -44,6 +44,8 @@ pub fn group_names(configs: &[&TrainConfig]) -> Vec<String> {
             let mut name = config.method_name();
             for key in &differing {
                 let value = match map.get(*key) {
+                    // An objective by its components, not as a JSON table.
+                    _ if key.as_str() == "objective" => config.objective.label(),
                     Some(Value::String(s)) => s.clone(),
                     Some(v) => v.to_string(),
                     None => "–".into(),
@@ -101,5 +103,18 @@ mod tests {
         long.steps = 2000;
         let names = group_names(&[&small, &long]);
         assert_eq!(names, ["tb max_frags=5", "tb max_frags=9"]);
+    }
+
+    #[test]
+    fn an_objective_is_named_by_its_components() {
+        let seh = config(Algo::Tb, false, 1.0, 0);
+        let mut qed = config(Algo::Tb, false, 1.0, 1);
+        qed.objective = crate::reward::ObjectiveConfig::from_toml(
+            "combine = \"sum\"\n[[component]]\nname = \"seh\"\nkind = \"seh\"\n\
+             [[component]]\nname = \"qed\"\nkind = \"qed\"\nweight = 2\n",
+        )
+        .unwrap();
+        let names = group_names(&[&seh, &qed]);
+        assert_eq!(names, ["tb objective=seh", "tb objective=sum(seh, qed×2)"]);
     }
 }

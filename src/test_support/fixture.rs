@@ -155,6 +155,7 @@ pub async fn store_fixture(
                     proxy_raw: Some(reward * 8.0),
                     num_frags: m.num_frags as i64,
                     tree: m.tree.clone(),
+                    components: None,
                 });
             }
             rewards.sort_by(f64::total_cmp);

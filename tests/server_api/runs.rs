@@ -315,3 +315,96 @@ async fn fifty_parallel_creates_never_pass_the_queue_cap() {
         4
     );
 }
+
+/// Issue 39: a run launched over REST with the shipped multi-objective objective trains under it,
+/// stores it, and its molecules carry each component's values in the JSON listing, the CSV export
+/// and a sample; a bad objective is refused with the component named.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_run_with_its_own_objective_shows_its_component_values() {
+    let Some(proxy) = common::proxy_dir() else {
+        return;
+    };
+    let text = std::fs::read_to_string(concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/objectives/seh-qed-sa-mw.toml"
+    ))
+    .unwrap();
+    let objective =
+        serde_json::to_value(fragflow::reward::ObjectiveConfig::from_toml(&text).unwrap()).unwrap();
+    let dir = tempfile::tempdir().unwrap();
+    let mut command = Server::command(dir.path(), "127.0.0.1:0");
+    command.arg("--proxy").arg(&proxy);
+    let server = Server::spawn(command);
+    let client = reqwest::Client::new();
+    let names = ["seh", "qed", "sa", "mw"];
+
+    let mut bad = tiny_run(1);
+    bad["objective"] =
+        json!({"component": [{"name": "q", "kind": "qed"}, {"name": "q", "kind": "sa"}]});
+    let resp = post_json(&client, server.url("/api/runs"), bad).await;
+    assert_eq!(resp.status(), 400);
+    let error: Value = resp.json().await.unwrap();
+    assert!(
+        error["detail"].as_str().unwrap().contains("both named `q`"),
+        "{error}"
+    );
+
+    let mut body = tiny_run(2);
+    body["objective"] = objective.clone();
+    let run = common::finished_run(&client, &server, body).await;
+    let id = run["id"].as_i64().unwrap();
+    assert_eq!(run["config"]["objective"], objective);
+    let molecules = get_json(&client, server.url(&format!("/api/runs/{id}/molecules"))).await;
+    let molecules = molecules.as_array().unwrap();
+    assert_eq!(molecules.len(), 8);
+    let valid: Vec<&Value> = molecules.iter().filter(|m| m["smiles"] != "").collect();
+    assert!(!valid.is_empty());
+    for m in &valid {
+        for name in names {
+            assert!(m["components"][name]["value"].is_f64(), "{m}");
+        }
+    }
+    let rows = download_csv(
+        &client,
+        server.url(&format!("/api/runs/{id}/molecules.csv?order=step")),
+        Some(&format!("run-{id}-molecules.csv")),
+    )
+    .await;
+    assert_eq!(
+        rows[0][6..],
+        [
+            "seh_raw",
+            "seh_value",
+            "qed_raw",
+            "qed_value",
+            "sa_raw",
+            "sa_value",
+            "mw_raw",
+            "mw_value"
+        ]
+    );
+    assert_eq!(rows.len(), 9);
+    let first = molecules
+        .iter()
+        .find(|m| m["step"] == 1 && m["seq"] == 0)
+        .unwrap();
+    let row = rows.iter().find(|r| r[0] == "1" && r[1] == "0").unwrap();
+    if first["smiles"] != "" {
+        assert_eq!(row[8], first["components"]["qed"]["raw"].to_string());
+    }
+    let sampled: Value = post_json(
+        &client,
+        server.url(&format!("/api/runs/{id}/sample")),
+        json!({"n": 4}),
+    )
+    .await
+    .json()
+    .await
+    .unwrap();
+    let sampled = sampled.as_array().unwrap();
+    assert!(sampled
+        .iter()
+        .filter(|s| s["smiles"] != "")
+        .all(|s| names.iter().all(|n| s["components"][n]["raw"].is_f64())));
+    assert!(server.terminate());
+}

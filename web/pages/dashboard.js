@@ -348,10 +348,15 @@ async function showMolecule(smiles, run) {
     el('td', {}, String(f.threshold)), el('td', {}, String(f.step)), el('td', {}, f.reward.toFixed(3))));
   const close = el('button', {type: 'button'}, 'close');
   close.addEventListener('click', () => { $('detail').hidden = true; });
+  // Why it scores as it does: each component of the run's objective, its raw value and its value.
+  const components = d.components ? [el('h4', {}, 'Objective components'),
+    el('table', {class: 'components'}, el('tr', {}, el('th', {}, 'component'), el('th', {}, 'raw'), el('th', {}, 'value')),
+      ...Object.entries(d.components).map(([name, c]) => el('tr', {}, el('td', {}, name), el('td', {}, fmt(c.raw)), el('td', {}, fmt(c.value)))))] : [];
   $('detail').replaceChildren(
     el('h3', {}, 'Molecule'), close, el('br'), depiction(d.smiles), el('br'),
     el('code', {class: 'smiles'}, d.smiles), el('br'),
     `reward ${d.reward.toFixed(3)}${d.proxy_raw !== null ? ` (proxy ${d.proxy_raw.toFixed(3)})` : ''} · first sampled by run #${d.run} at step ${d.step}`,
+    ...components,
     el('h4', {}, tree), el('ul', {}, ...frags), el('ul', {}, ...edges),
     el('h4', {}, 'Found as a mode by'),
     el('table', {}, el('tr', {}, el('th', {}, 'run'), el('th', {}, 'threshold'), el('th', {}, 'step'), el('th', {}, 'reward')), ...found));
@@ -413,6 +418,15 @@ function drawStudies() {
   $('compare-scope').textContent = chosen ? `(study ${chosen.name})` : '';
 }
 
+/** A run's objective in a few words, as ObjectiveConfig::label writes it (`geometric(seh, qed×2)`),
+ * or nothing for the sEH task's. */
+function objectiveLabel(objective) {
+  const c = objective?.component || [];
+  if (c.length === 1 && c[0].kind === 'seh' && c[0].weight === 1 && !c[0].transform) return '';
+  const parts = c.map(x => x.weight === 1 ? x.name : `${x.name}×${x.weight}`);
+  return el('span', {class: 'objective'}, `${objective.combine}(${parts.join(', ')})`);
+}
+
 function drawRunsTable() {
   const latest = new Map((state.comparison?.runs || []).map(l => [l.run, l]));
   const body = document.querySelector('#runs tbody');
@@ -429,8 +443,9 @@ function drawRunsTable() {
       el('td', {}, include, swatch),
       el('td', {}, String(r.id)),
       el('td', {}, r.name || '', ...r.tags.map(t => el('span', {class: 'tag'}, t))),
-      // The method's one name: the comparison's group where the run is compared, else the service's.
-      el('td', {}, group ? group.name : r.method),
+      // The method's one name: the comparison's group where the run is compared, else the service's;
+      // under it the run's own objective, when it is not the sEH task's.
+      el('td', {}, group ? group.name : r.method, objectiveLabel(r.config.objective)),
       // On a fleet (PostgreSQL), the worker that holds the run: host:pid:tag.
       el('td', {class: 'status'}, r.status, r.worker ? el('span', {class: 'worker'}, r.worker) : ''),
       el('td', {}, `${r.step}/${r.steps}`),
