@@ -2,7 +2,7 @@
 # The published OpenAPI document against the running service: Schemathesis (from PyPI, in a
 # throwaway virtual environment in the user's cache) generates requests from /api/openapi.json and
 # runs every check it has: no server error; every status, content type, header and body as the
-# document describes; schema-valid requests accepted (but for the five semantic refusals that
+# document describes; schema-valid requests accepted (but for the six semantic refusals that
 # scripts/schemathesis.toml names) and invalid ones refused; no use of a deleted resource. Part of
 # the README's test command (scripts/test.sh). FRAGFLOW_SCHEMATHESIS_SEED picks another seed.
 #

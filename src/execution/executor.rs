@@ -469,8 +469,11 @@ impl Executor {
         let total = job.total as usize;
         const CHUNK: usize = 64;
         match &job.input {
-            JobSpec::Score { smiles } => {
-                let objective = Objective::seh(proxy);
+            JobSpec::Score { smiles, objective } => {
+                let objective = match objective {
+                    Some(config) => Objective::new(config.clone(), Some(proxy))?,
+                    None => Objective::seh(proxy),
+                };
                 let preparer = objective.preparer();
                 while done < total {
                     anyhow::ensure!(!shutting_down(), "shutting down");
@@ -496,7 +499,13 @@ impl Executor {
                         .map(|(k, r)| {
                             let i = done + k;
                             let value = match r {
-                                Ok(s) => json!({"input": smiles[i], "smiles": s.smiles, "proxy_raw": s.proxy_raw, "reward": s.reward}),
+                                Ok(s) => {
+                                    let mut value = json!({"input": smiles[i], "smiles": s.smiles, "proxy_raw": s.proxy_raw, "reward": s.reward});
+                                    if let Some(components) = s.components_json() {
+                                        value["components"] = components;
+                                    }
+                                    value
+                                }
                                 Err(e) => json!({"input": smiles[i], "error": e}),
                             };
                             (i as i64, value)

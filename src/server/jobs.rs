@@ -15,6 +15,7 @@ use super::error::{
 };
 use super::export::{self, counted, field, paged, PageQuery, PageResponses, Paged};
 use super::state::{located, AppState};
+use crate::reward::ObjectiveConfig;
 use crate::storage::{JobRow, JobSpec, JobStatus};
 
 /// This resource's routes: `/api/jobs`, `/api/jobs/{id}`, `/api/jobs/{id}/cancel`, `/api/jobs/{id}/results`.
@@ -37,6 +38,9 @@ pub enum JobRequest {
     Score {
         #[schema(min_items = 1, max_items = 10_000)]
         smiles: Vec<String>,
+        /// The objective to score with (README "Your own objective"); the sEH task's without it.
+        /// Its results then carry `components` (JSON) or `<name>_raw,<name>_value` columns (CSV).
+        objective: Option<ObjectiveConfig>,
     },
     Evaluate {
         #[serde(deserialize_with = "whole::required")]
@@ -50,16 +54,22 @@ pub enum JobRequest {
 impl From<JobRequest> for JobSpec {
     fn from(request: JobRequest) -> Self {
         match request {
-            JobRequest::Score { smiles } => JobSpec::Score { smiles },
+            JobRequest::Score { smiles, objective } => JobSpec::Score { smiles, objective },
             JobRequest::Evaluate { run, n } => JobSpec::Evaluate { run, n },
         }
     }
 }
 
-/// The CSV columns of a job's results (the keys of each result object).
-fn columns(spec: &JobSpec) -> &'static [&'static str] {
+/// The CSV columns of a job's results: each a header and the path of its value in a result
+/// object (a key, or `components`, a component's name and `raw` or `value`).
+fn columns(spec: &JobSpec) -> Vec<(String, Vec<String>)> {
+    let plain = |keys: &[&str]| -> Vec<(String, Vec<String>)> {
+        keys.iter()
+            .map(|k| (k.to_string(), vec![k.to_string()]))
+            .collect()
+    };
     match spec {
-        JobSpec::Evaluate { .. } => &[
+        JobSpec::Evaluate { .. } => plain(&[
             "index",
             "step",
             "smiles",
@@ -67,8 +77,19 @@ fn columns(spec: &JobSpec) -> &'static [&'static str] {
             "proxy_raw",
             "num_frags",
             "traj_len",
-        ],
-        JobSpec::Score { .. } => &["index", "input", "smiles", "reward", "proxy_raw", "error"],
+        ]),
+        JobSpec::Score { objective, .. } => {
+            let mut columns = plain(&["index", "input", "smiles", "reward", "proxy_raw", "error"]);
+            for c in objective.iter().flat_map(|o| &o.components) {
+                for part in ["raw", "value"] {
+                    columns.push((
+                        format!("{}_{part}", c.name),
+                        vec!["components".into(), c.name.clone(), part.into()],
+                    ));
+                }
+            }
+            columns
+        }
     }
 }
 
@@ -87,12 +108,17 @@ pub async fn create(
     JsonBody(req): JsonBody<JobRequest>,
 ) -> Result<Response, ApiError> {
     match &req {
-        JobRequest::Score { smiles } => {
+        JobRequest::Score { smiles, objective } => {
             if smiles.is_empty() || smiles.len() > MAX_JOB_ITEMS {
                 return Err(ApiError::bad_request(format!(
                     "a score job takes 1 to {MAX_JOB_ITEMS} SMILES, got {}",
                     smiles.len()
                 )));
+            }
+            if let Some(objective) = objective {
+                objective
+                    .check()
+                    .map_err(|e| ApiError::bad_request(format!("objective: {e}")))?;
             }
         }
         JobRequest::Evaluate { run, n } => {
@@ -176,8 +202,8 @@ pub enum Format {
 
 /// A job's results in input order, each with its `index`. JSON is paginated (`X-Total-Count`: the
 /// results so far); `format=csv` is all of them (or `limit`, at most 1000, of them), with the job kind's
-/// columns: score `index,input,smiles,reward,proxy_raw,error`, evaluate
-/// `index,step,smiles,reward,proxy_raw,num_frags,traj_len`.
+/// columns: score `index,input,smiles,reward,proxy_raw,error` (and `<name>_raw,<name>_value` per
+/// component of its objective), evaluate `index,step,smiles,reward,proxy_raw,num_frags,traj_len`.
 #[utoipa::path(get, path = "/api/jobs/{id}/results", tag = "jobs",
     params(("id" = i64, Path, description = "The job's id"), ResultsQuery, PageQuery),
     responses(
@@ -212,20 +238,30 @@ pub async fn results(
         }
         Format::Csv => {
             let window = page.window()?;
-            let columns = columns(&job.input);
+            let columns: std::sync::Arc<[(String, Vec<String>)]> = columns(&job.input).into();
+            let header: Vec<&str> = columns.iter().map(|(h, _)| h.as_str()).collect();
             let store = s.store.clone();
+            let paths = columns.clone();
             Ok(export::csv(
                 &format!("job-{id}-results.csv"),
-                columns,
+                &header,
                 window,
                 move |offset, limit| {
                     let store = store.clone();
+                    let paths = paths.clone();
                     async move {
                         let rows = store.job_results(id, limit, offset).await?;
                         Ok(rows
                             .into_iter()
                             .map(with_index)
-                            .map(|v| columns.iter().map(|c| field(v.get(*c))).collect())
+                            .map(|v| {
+                                paths
+                                    .iter()
+                                    .map(|(_, path)| {
+                                        field(path.iter().try_fold(&v, |v, key| v.get(key)))
+                                    })
+                                    .collect()
+                            })
                             .collect())
                     }
                 },

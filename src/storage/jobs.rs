@@ -1,5 +1,6 @@
 //! The `jobs` and `job_results` tables: score and evaluate jobs, their progress and results.
 
+use crate::reward::ObjectiveConfig;
 use serde::{Deserialize, Serialize};
 use serde_json::Value;
 use sqlx::any::AnyRow;
@@ -48,8 +49,16 @@ impl JobStatus {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(tag = "kind", rename_all = "lowercase")]
 pub enum JobSpec {
-    Score { smiles: Vec<String> },
-    Evaluate { run: i64, n: usize },
+    Score {
+        smiles: Vec<String>,
+        /// The objective to score with; the sEH task's without one.
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        objective: Option<ObjectiveConfig>,
+    },
+    Evaluate {
+        run: i64,
+        n: usize,
+    },
 }
 
 impl JobSpec {
@@ -63,7 +72,7 @@ impl JobSpec {
     /// How many results the job has when done.
     pub fn total(&self) -> usize {
         match self {
-            JobSpec::Score { smiles } => smiles.len(),
+            JobSpec::Score { smiles, .. } => smiles.len(),
             JobSpec::Evaluate { n, .. } => *n,
         }
     }

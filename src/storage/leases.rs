@@ -294,6 +294,7 @@ mod tests {
             let job = store
                 .create_job(&JobSpec::Score {
                     smiles: vec!["CC".into()],
+                    objective: None,
                 })
                 .await
                 .unwrap();

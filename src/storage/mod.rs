@@ -577,6 +577,7 @@ mod tests {
             .unwrap();
         let spec = JobSpec::Score {
             smiles: vec!["CC".into()],
+            objective: None,
         };
         let job = store.create_job(&spec).await.unwrap();
         sqlx::query("UPDATE runs SET status = 'paused'")

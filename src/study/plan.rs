@@ -11,6 +11,10 @@
 //! alpha = [1.0, 0.3]     # a list is an axis of the grid
 //! ```
 //!
+//! `[base.objective]` (or a method's `objective`) sets the runs' objective (crate::reward); a list
+//! of objectives in a method is an axis like any other, its runs named `-objective1`,
+//! `-objective2`, ... by position.
+//!
 //! Every method expands to the product of its lists and of the seeds. A run is named
 //! `<method>[-<key><value>...]-seed<s>` (axes in alphabetical order of their keys), and runs that differ only in their seed
 //! form one *group*, which the report aggregates.
@@ -243,7 +247,7 @@ fn expand_method<C: RunConfig>(
         let mut group = label.clone();
         for ((key, values), &i) in axes.iter().zip(&combo) {
             table.insert((*key).clone(), values[i].clone());
-            group.push_str(&format!("-{key}{}", value_label(&values[i])));
+            group.push_str(&format!("-{key}{}", value_label(&values[i], i)));
         }
         for &seed in seeds {
             let name = format!("{group}-seed{seed}");
@@ -263,11 +267,13 @@ fn expand_method<C: RunConfig>(
     Ok(runs)
 }
 
-/// How a grid value appears in a run name: `0.3`, `1`, `true`, `tb`.
-fn value_label(value: &toml::Value) -> String {
+/// How a grid value appears in a run name: `0.3`, `1`, `true`, `tb`; a table (an objective of a
+/// list of objectives) by its place in the list, from 1.
+fn value_label(value: &toml::Value, index: usize) -> String {
     match value {
         toml::Value::String(s) => s.clone(),
         toml::Value::Float(f) => format!("{f}"),
+        toml::Value::Table(_) => (index + 1).to_string(),
         other => other.to_string(),
     }
 }
@@ -327,6 +333,49 @@ batch_size = [8, 16]
         assert_eq!(run.group, "pcl-alpha0.3-batch_size8");
         assert_eq!(study.groups().len(), 5);
         assert_eq!(study.checkpoint_every, 25);
+    }
+
+    /// `[base.objective]` gives every run an objective; a list of objectives in a method is an axis
+    /// (e.g. one weight vector each), its runs named by position.
+    #[test]
+    fn objectives_are_set_in_base_or_varied_as_an_axis() {
+        let text = r#"
+            name = "weights"
+            seeds = [0]
+            [base]
+            steps = 3
+            [base.objective]
+            [[base.objective.component]]
+            name = "qed"
+            kind = "qed"
+            [[methods]]
+            name = "tb"
+            algo = "tb"
+            [[methods]]
+            name = "pcl"
+            algo = "pcl"
+            objective = [
+                { component = [{ name = "qed", kind = "qed", weight = 1 }, { name = "mw", kind = "mw", weight = 1, transform = { kind = "step", high = 500 } }] },
+                { combine = "sum", component = [{ name = "qed", kind = "qed", weight = 3 }, { name = "mw", kind = "mw", weight = 1, transform = { kind = "step", high = 500 } }] },
+            ]
+        "#;
+        let study = MoleculeStudy::from_toml(text).unwrap();
+        let names: Vec<&str> = study.runs.iter().map(|r| r.name.as_str()).collect();
+        assert_eq!(
+            names,
+            ["tb-seed0", "pcl-objective1-seed0", "pcl-objective2-seed0"]
+        );
+        assert_eq!(study.runs[0].config.objective.label(), "geometric(qed)");
+        assert_eq!(study.runs[2].config.objective.label(), "sum(qed×3, mw)");
+        let bad = text.replace(
+            "kind = \"mw\", weight = 1, transform",
+            "kind = \"mw\", weight = 0, transform",
+        );
+        let err = MoleculeStudy::from_toml(&bad).unwrap_err().to_string();
+        assert!(
+            err.contains("pcl-objective1-seed0") && err.contains("`weight`"),
+            "{err}"
+        );
     }
 
     #[test]

@@ -406,5 +406,38 @@ async fn a_run_with_its_own_objective_shows_its_component_values() {
         .iter()
         .filter(|s| s["smiles"] != "")
         .all(|s| names.iter().all(|n| s["components"][n]["raw"].is_f64())));
+
+    // A score job under the same objective: the components in JSON and as CSV columns.
+    let job = common::finished_job(
+        &client,
+        &server,
+        json!({"kind": "score", "smiles": ["CC(=O)Oc1ccccc1C(=O)O", "C1CC("], "objective": objective}),
+    )
+    .await;
+    let results = get_json(&client, server.url(&format!("/api/jobs/{job}/results"))).await;
+    let aspirin = &results[0]["components"];
+    assert!(
+        (aspirin["qed"]["raw"].as_f64().unwrap() - 0.5501).abs() < 1e-3,
+        "{results}"
+    );
+    assert!(results[1]["error"].is_string() && results[1].get("components").is_none());
+    let rows = download_csv(
+        &client,
+        server.url(&format!("/api/jobs/{job}/results?format=csv")),
+        None,
+    )
+    .await;
+    assert_eq!(rows[0][6..8], ["seh_raw", "seh_value"]);
+    assert_eq!(rows[1][8], aspirin["qed"]["raw"].to_string());
+    assert!(rows[2][6..].iter().all(String::is_empty));
+    let mut refused = json!({"kind": "score", "smiles": ["C"], "objective": objective});
+    refused["objective"]["component"][1]["kind"] = json!("similarity");
+    let resp = post_json(&client, server.url("/api/jobs"), refused).await;
+    assert_eq!(resp.status(), 400);
+    let error: Value = resp.json().await.unwrap();
+    assert!(
+        error["detail"].as_str().unwrap().contains("needs `smiles`"),
+        "{error}"
+    );
     assert!(server.terminate());
 }
