@@ -297,3 +297,80 @@ fn a_slurm_array_script_trains_one_run_per_task() {
         "{table}"
     );
 }
+
+/// Every study file the checkout ships describes a study (each run's configuration valid).
+#[test]
+fn the_shipped_studies_parse() {
+    let studies = Path::new(env!("CARGO_MANIFEST_DIR")).join("studies");
+    for entry in std::fs::read_dir(&studies).unwrap() {
+        let path = entry.unwrap().path();
+        let text = read(path.clone());
+        let parsed = match fragflow::study::plan::kind_of(&text).unwrap() {
+            fragflow::run_dir::RunKind::Molecule => {
+                fragflow::study::plan::MoleculeStudy::from_toml(&text).map(|s| s.runs.len())
+            }
+            fragflow::run_dir::RunKind::Control => {
+                fragflow::study::plan::ControlStudy::from_toml(&text).map(|s| s.runs.len())
+            }
+        };
+        assert!(parsed.is_ok(), "{}: {:?}", path.display(), parsed.err());
+    }
+    let moo = read(studies.join("seh-moo.toml"));
+    let study = fragflow::study::plan::MoleculeStudy::from_toml(&moo).unwrap();
+    assert_eq!(study.runs.len(), 2 * 5 * 3);
+    assert_eq!(
+        study.runs[3].config.objective.label(),
+        "geometric(seh×4, qed, sa, mw)"
+    );
+}
+
+/// Issue 39: a study whose objective is a grid axis reports each group's Pareto front and
+/// hypervolume, and each method's over its objectives.
+#[test]
+fn a_multi_objective_study_reports_its_fronts() {
+    let Some(proxy) = common::proxy_dir() else {
+        return;
+    };
+    let objective = |weight: u32| {
+        format!(
+            "{{ component = [{{ name = \"qed\", kind = \"qed\", weight = {weight} }}, \
+             {{ name = \"sa\", kind = \"sa\", transform = {{ kind = \"linear\", low = 10, high = 1 }} }}] }}"
+        )
+    };
+    let text = format!(
+        "name = \"moo\"\nseeds = [0, 1]\n[base]\nsteps = 2\nbatch_size = 8\nmax_frags = 3\n\
+         [[methods]]\nname = \"tb\"\nalgo = \"tb\"\nobjective = [{}, {}]\n",
+        objective(1),
+        objective(3)
+    );
+    let dir = tempfile::tempdir().unwrap();
+    let config = dir.path().join("moo.toml");
+    std::fs::write(&config, text).unwrap();
+    let out = dir.path().join("out");
+    let status = study(&config, &out, &proxy).status().unwrap();
+    assert!(status.success());
+    // The report writes each run's summary.json from its samples.
+    let report = common::report(&out, None);
+    let summary: serde_json::Value =
+        serde_json::from_str(&read(out.join("tb-objective2-seed1/summary.json"))).unwrap();
+    assert_eq!(summary["components"], serde_json::json!(["qed", "sa"]));
+    let front = summary["front"].as_array().unwrap();
+    assert!(!front.is_empty());
+    // No molecule of the front beats another on both components.
+    for a in front {
+        for b in front {
+            let (a, b) = (&a["values"], &b["values"]);
+            let beats = a[0].as_f64() >= b[0].as_f64() && a[1].as_f64() >= b[1].as_f64() && a != b;
+            assert!(!beats, "{a} dominates {b}");
+        }
+    }
+    let md = read(out.join("report.md"));
+    assert!(md.contains("## Objective space"), "{report}");
+    for group in [
+        "| tb-objective1 | qed, sa |",
+        "| tb-objective2 | qed, sa |",
+        "| tb | 2 |",
+    ] {
+        assert!(md.contains(group), "{group} not in:\n{md}");
+    }
+}

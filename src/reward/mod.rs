@@ -7,6 +7,7 @@
 mod chain;
 mod component;
 mod objective;
+mod pareto;
 mod proxy;
 mod scoring;
 mod transform;
@@ -17,6 +18,7 @@ pub use objective::{
     Combine, ComponentValue, ComponentValues, Objective, ObjectiveConfig, ObjectiveError,
     PreparedMolecule, Preparer,
 };
+pub use pareto::{hypervolume, pareto_front};
 pub use proxy::{
     default_cache_path, install_weights, locate_weights, read_array_list, read_weights, NpArray,
     ProxyError, ProxyGraph, ProxySource, SehProxy, ATOM_FEATURES, BOND_CLASSES, CONVERSION_SHA256,

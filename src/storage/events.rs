@@ -271,20 +271,23 @@ impl Store {
     /// What a run summary reads of every molecule of a run, up to `step`.
     pub async fn sampled_molecules(&self, run: i64, step: i64) -> Result<Vec<SampledMolecule>> {
         Ok(sqlx::query(
-            "SELECT step, smiles, reward, num_frags FROM molecules WHERE run_id = $1 AND step <= $2",
+            "SELECT step, smiles, reward, num_frags, components FROM molecules WHERE run_id = $1 AND step <= $2",
         )
         .bind(run)
         .bind(step)
         .fetch_all(&self.pool)
         .await?
         .into_iter()
-        .map(|r| SampledMolecule {
-            step: r.get::<i64, _>(0) as usize,
-            smiles: r.get(1),
-            reward: r.get(2),
-            num_frags: r.get::<i64, _>(3) as usize,
+        .map(|r| {
+            Ok(SampledMolecule {
+                step: r.get::<i64, _>(0) as usize,
+                smiles: r.get(1),
+                reward: r.get(2),
+                num_frags: r.get::<i64, _>(3) as usize,
+                components: optional_json_column(&r, "components")?,
+            })
         })
-        .collect())
+        .collect::<sqlx::Result<_>>()?)
     }
 
     /// How many of a run's valid molecules from `from_step` on have a reward in each bin of

@@ -9,6 +9,7 @@
 pub mod batch_metrics;
 pub mod control_report;
 pub mod figures;
+pub mod fronts;
 pub mod grouping;
 pub mod import;
 pub mod mechanism;

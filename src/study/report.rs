@@ -348,6 +348,10 @@ impl Report {
             md.push_str(&self.mechanism_table());
             md.push('\n');
         }
+        if self.has_fronts() {
+            md.push_str(&self.fronts_table());
+            md.push('\n');
+        }
         md.push_str(&self.run_table());
         md.push('\n');
         md.push_str(&self.top_molecules());

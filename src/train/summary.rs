@@ -8,6 +8,7 @@ use std::path::Path;
 use serde::{Deserialize, Serialize};
 
 use crate::env::MAX_FRAGS;
+use crate::reward::ComponentValues;
 
 /// The numbers of a run's samples the report uses.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -28,6 +29,21 @@ pub struct RunSummary {
     /// Molecules per number of fragments (index = fragments, 0 to 9) sampled in the last quarter of
     /// the run: where the policy has settled.
     pub frag_counts_last_quarter: Vec<usize>,
+    /// A run with its own objective: its components' names, and the distinct molecules on the
+    /// Pareto front of their values (none beaten on every component by another the run sampled).
+    /// Empty under the sEH task's.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub components: Vec<String>,
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub front: Vec<FrontMolecule>,
+}
+
+/// A molecule on a run's Pareto front: its SMILES and its components' values, in
+/// [`RunSummary::components`]' order.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct FrontMolecule {
+    pub smiles: String,
+    pub values: Vec<f64>,
 }
 
 /// What the summary reads of a sampled molecule: the fields of a `samples.jsonl` line, or of the
@@ -39,6 +55,9 @@ pub struct SampledMolecule {
     pub smiles: String,
     pub reward: f64,
     pub num_frags: usize,
+    /// The objective's component values, for a run with its own objective.
+    #[serde(default)]
+    pub components: Option<ComponentValues>,
 }
 
 impl RunSummary {
@@ -87,6 +106,7 @@ impl RunSummary {
                 top.iter().map(|(_, r)| r).sum::<f64>() / top.len() as f64
             }
         };
+        let (components, front) = objective_front(lines);
         RunSummary {
             step,
             samples: lines.len(),
@@ -101,6 +121,8 @@ impl RunSummary {
                 .collect(),
             last_quarter_from,
             frag_counts_last_quarter: frag_counts,
+            components,
+            front,
         }
     }
 
@@ -120,6 +142,11 @@ impl RunSummary {
         }
     }
 
+    /// The front's points: each molecule's component values.
+    pub fn front_points(&self) -> Vec<Vec<f64>> {
+        self.front.iter().map(|m| m.values.clone()).collect()
+    }
+
     pub fn read(dir: &Path) -> std::io::Result<RunSummary> {
         let text = std::fs::read_to_string(dir.join(Self::FILE))?;
         serde_json::from_str(&text)
@@ -132,12 +159,47 @@ impl RunSummary {
     }
 }
 
+/// The component names of the molecules' objective, and the distinct molecules (each at its first
+/// sample) on the Pareto front of their component values, sorted by SMILES.
+fn objective_front(lines: &[SampledMolecule]) -> (Vec<String>, Vec<FrontMolecule>) {
+    let Some(names) = lines
+        .iter()
+        .find_map(|s| s.components.as_ref())
+        .map(|c| c.0.iter().map(|(name, _)| name.clone()).collect::<Vec<_>>())
+    else {
+        return (Vec::new(), Vec::new());
+    };
+    let mut seen = std::collections::HashSet::new();
+    let mut molecules: Vec<FrontMolecule> = Vec::new();
+    for s in lines {
+        let Some(c) = &s.components else { continue };
+        if s.smiles.is_empty() || !seen.insert(s.smiles.as_str()) {
+            continue;
+        }
+        let values: Option<Vec<f64>> = names.iter().map(|n| c.get(n).map(|v| v.value)).collect();
+        if let Some(values) = values {
+            molecules.push(FrontMolecule {
+                smiles: s.smiles.clone(),
+                values,
+            });
+        }
+    }
+    let points: Vec<Vec<f64>> = molecules.iter().map(|m| m.values.clone()).collect();
+    let mut front: Vec<FrontMolecule> = crate::reward::pareto_front(&points)
+        .into_iter()
+        .map(|i| molecules[i].clone())
+        .collect();
+    front.sort_by(|a, b| a.smiles.cmp(&b.smiles));
+    (names, front)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
 
     fn line(step: usize, smiles: &str, reward: f64, num_frags: usize) -> SampledMolecule {
         SampledMolecule {
+            components: None,
             step,
             smiles: smiles.into(),
             reward,
