@@ -4,39 +4,18 @@
 use super::ffi::bridge;
 use super::{silence_rdkit, ChemError, Molecule};
 
-/// RDKit's descriptors of a molecule, each the value of the Python function named beside it with its
-/// default arguments (RDKit 2022.09).
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Descriptors {
-    /// `Descriptors.MolWt`: average molecular weight, hydrogens included (g/mol).
-    pub mol_wt: f64,
-    /// `Crippen.MolLogP`: Wildman-Crippen logP, hydrogens included.
-    pub logp: f64,
-    /// `rdMolDescriptors.CalcTPSA`: topological polar surface area from N and O (Å²).
-    pub tpsa: f64,
-    /// `rdMolDescriptors.CalcNumHBD`.
-    pub hbd: u32,
-    /// `rdMolDescriptors.CalcNumHBA`.
-    pub hba: u32,
-    /// `rdMolDescriptors.CalcNumRotatableBonds` (the default, strict, definition).
-    pub rotatable_bonds: u32,
-    /// `rdMolDescriptors.CalcNumRings`: rings of the smallest set of smallest rings.
-    pub rings: u32,
-}
+/// One of RDKit's descriptors, each the value of the Python function with its default arguments
+/// (RDKit 2022.09): `MolWt` (`Descriptors.MolWt`: average molecular weight, hydrogens included,
+/// g/mol), `LogP` (`Crippen.MolLogP`, hydrogens included), `Tpsa` (`rdMolDescriptors.CalcTPSA`: N
+/// and O, Å²), `Hbd` and `Hba` (`CalcNumHBD`, `CalcNumHBA`), `RotatableBonds`
+/// (`CalcNumRotatableBonds`, the default strict definition), `Rings` (`CalcNumRings`: the smallest
+/// set of smallest rings).
+pub use super::ffi::bridge::Descriptor;
 
 impl Molecule {
-    /// The molecule's [`Descriptors`].
-    pub fn descriptors(&self) -> Descriptors {
-        let d = bridge::descriptors(self.rd());
-        Descriptors {
-            mol_wt: d.mol_wt,
-            logp: d.logp,
-            tpsa: d.tpsa,
-            hbd: d.hbd,
-            hba: d.hba,
-            rotatable_bonds: d.rotatable_bonds,
-            rings: d.rings,
-        }
+    /// The molecule's value of one [`Descriptor`] (counts as whole numbers).
+    pub fn descriptor(&self, which: Descriptor) -> f64 {
+        bridge::descriptor(self.rd(), which)
     }
 }
 
@@ -82,13 +61,21 @@ mod tests {
     #[test]
     fn descriptors_of_aspirin() {
         let mol = Molecule::from_smiles("CC(=O)Oc1ccccc1C(=O)O").unwrap();
-        let d = mol.descriptors();
+        let d = |which| mol.descriptor(which);
         // C9H8O4: 9 * 12.011 + 8 * 1.008 + 4 * 15.999.
-        assert!((d.mol_wt - 180.159).abs() < 1e-3, "{}", d.mol_wt);
-        assert_eq!((d.hbd, d.hba, d.rings), (1, 3, 1));
-        assert_eq!(d.rotatable_bonds, 2);
+        assert!((d(Descriptor::MolWt) - 180.159).abs() < 1e-3);
+        assert_eq!(
+            [
+                Descriptor::Hbd,
+                Descriptor::Hba,
+                Descriptor::Rings,
+                Descriptor::RotatableBonds
+            ]
+            .map(d),
+            [1.0, 3.0, 1.0, 2.0]
+        );
         // Two carbonyl O (17.07 each), one ester O (26.30), one OH (20.23).
-        assert!((d.tpsa - 63.6).abs() < 1e-9, "{}", d.tpsa);
+        assert!((d(Descriptor::Tpsa) - 63.6).abs() < 1e-9);
     }
 
     #[test]

@@ -25,16 +25,17 @@ pub(crate) mod bridge {
         order: u8,
     }
 
-    /// RDKit's descriptors of one molecule (see `descriptors` in bridge.h).
-    #[derive(Debug, Clone, Copy, PartialEq)]
-    struct DescriptorValues {
-        mol_wt: f64,
-        logp: f64,
-        tpsa: f64,
-        hbd: u32,
-        hba: u32,
-        rotatable_bonds: u32,
-        rings: u32,
+    /// One of RDKit's descriptors (see `descriptor` in bridge.h).
+    #[derive(Debug, Clone, Copy, PartialEq, Eq)]
+    #[repr(u8)]
+    enum Descriptor {
+        MolWt,
+        LogP,
+        Tpsa,
+        Hbd,
+        Hba,
+        RotatableBonds,
+        Rings,
     }
 
     /// One element of an unfolded Morgan count fingerprint.
@@ -74,7 +75,7 @@ pub(crate) mod bridge {
         ) -> Result<SharedPtr<ROMol>>;
         fn morgan_bits(mol: &ROMol, radius: u32, n_bits: u32) -> Vec<u64>;
         fn mol_to_svg(mol: &ROMol, width: u32, height: u32) -> Vec<u8>;
-        fn descriptors(mol: &ROMol) -> DescriptorValues;
+        fn descriptor(mol: &ROMol, which: Descriptor) -> f64;
         fn parse_smarts(smarts: &str) -> Result<UniquePtr<SmartsQuery>>;
         fn has_substructure(mol: &ROMol, query: &SmartsQuery) -> bool;
         fn count_matches(mol: &ROMol, query: &SmartsQuery) -> u32;

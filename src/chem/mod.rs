@@ -20,7 +20,7 @@ mod qed;
 mod sa_score;
 mod templates;
 
-pub use descriptors::{Descriptors, SmartsPattern};
+pub use descriptors::{Descriptor, SmartsPattern};
 pub use error::ChemError;
 pub use fingerprint::{mean_pairwise_tanimoto, tanimoto, Fingerprint};
 pub use limits::SmilesLimits;

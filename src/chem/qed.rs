@@ -11,7 +11,7 @@
 use std::cell::OnceCell;
 
 use super::ffi::bridge;
-use super::{Molecule, SmartsPattern};
+use super::{Descriptor, Molecule, SmartsPattern};
 
 /// One property's desirability function: (a, b, c, d, e, f, d_max).
 type Ads = [f64; 7];
@@ -164,7 +164,7 @@ fn patterns() -> Patterns {
 pub fn qed_properties(mol: &Molecule) -> [f64; 8] {
     let mol = Molecule::from_ptr(bridge::without_hs(mol.rd()))
         .expect("removing hydrogens keeps a molecule");
-    let d = mol.descriptors();
+    let d = |which| mol.descriptor(which);
     PATTERNS.with(|cell| {
         let p = cell.get_or_init(patterns);
         let acceptors: u32 = p
@@ -174,11 +174,11 @@ pub fn qed_properties(mol: &Molecule) -> [f64; 8] {
             .sum();
         let alerts = p.alerts.iter().filter(|a| a.matches(&mol)).count();
         [
-            d.mol_wt,
-            d.logp,
+            d(Descriptor::MolWt),
+            d(Descriptor::LogP),
             f64::from(acceptors),
-            f64::from(d.hbd),
-            d.tpsa,
+            d(Descriptor::Hbd),
+            d(Descriptor::Tpsa),
             f64::from(bridge::rotatable_bonds_strict(mol.rd())),
             f64::from(bridge::rings_without(mol.rd(), p.aliphatic_rings.query())),
             alerts as f64,

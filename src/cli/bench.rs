@@ -12,6 +12,8 @@ use rayon::prelude::*;
 pub enum Target {
     /// sEH proxy molecules/s in batches, with and without featurisation, and one-molecule latency.
     Proxy(super::bench_proxy::Args),
+    /// Molecules/s of each built-in reward component and of a multi-objective config, one thread.
+    Objective(super::bench_objective::Args),
     /// Seconds per training iteration (sample / reward / learn) and trajectories/s.
     Train(super::bench_train::Args),
     /// The service under load: SSE clients on a streaming run plus molecule requests; latencies.
@@ -36,6 +38,7 @@ pub fn run(target: Target) -> anyhow::Result<()> {
     match target {
         Target::Env { seconds } => bench_env(Duration::from_secs_f64(seconds)),
         Target::Proxy(args) => super::bench_proxy::run(args),
+        Target::Objective(args) => super::bench_objective::run(args),
         Target::Train(args) => super::bench_train::run(args),
         Target::Serve(args) => super::bench_serve::run(args),
         Target::Dashboard(args) => super::bench_dashboard::run(args),

@@ -116,7 +116,12 @@ pub fn run(args: Args) -> anyhow::Result<()> {
 
 /// Molecules/s of `work` over batches of `items`, cycling until `budget` is spent, after one untimed
 /// pass (libtorch's allocator and caches warm up on the first batches).
-fn throughput<T>(budget: Duration, items: &[T], batch: usize, mut work: impl FnMut(&[T])) -> f64 {
+pub(super) fn throughput<T>(
+    budget: Duration,
+    items: &[T],
+    batch: usize,
+    mut work: impl FnMut(&[T]),
+) -> f64 {
     items.chunks(batch).for_each(&mut work);
     let (start, mut done) = (Instant::now(), 0usize);
     while start.elapsed() < budget {
@@ -128,7 +133,7 @@ fn throughput<T>(budget: Duration, items: &[T], batch: usize, mut work: impl FnM
     done as f64 / start.elapsed().as_secs_f64()
 }
 
-fn random_smiles(n: usize) -> anyhow::Result<Vec<String>> {
+pub(super) fn random_smiles(n: usize) -> anyhow::Result<Vec<String>> {
     let mdp = FragmentMdp::bengio2021();
     let builder = MoleculeBuilder::new(mdp.library())?;
     let mut rng = ChaCha8Rng::seed_from_u64(0);

@@ -7,11 +7,11 @@ use serde::{Deserialize, Serialize};
 
 use std::sync::Arc;
 
-use crate::chem::{tanimoto, Descriptors, Fingerprint, Molecule, SaScorer, SmartsPattern};
+use crate::chem::{tanimoto, Descriptor, Fingerprint, Molecule, SaScorer, SmartsPattern};
 
 use super::transform::Transform;
 
-/// What a component measures. The descriptors are RDKit's (see [`Descriptors`]).
+/// What a component measures. The descriptors are RDKit's (see [`Descriptor`]).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, utoipa::ToSchema)]
 #[serde(rename_all = "snake_case")]
 pub enum ComponentKind {
@@ -218,23 +218,21 @@ impl Component {
     }
 
     /// The raw value of every component but `seh` (NaN there: the proxy fills it in later).
-    /// `descriptors` are computed once per molecule, by the caller, when any component reads them.
-    pub fn measure(&self, mol: &Molecule, descriptors: Option<&Descriptors>) -> f64 {
-        let d = || descriptors.copied().unwrap_or_else(|| mol.descriptors());
+    pub fn measure(&self, mol: &Molecule) -> f64 {
         match self.config.kind {
             ComponentKind::Seh => f64::NAN,
-            ComponentKind::Mw => d().mol_wt,
-            ComponentKind::Logp => d().logp,
+            ComponentKind::Mw => mol.descriptor(Descriptor::MolWt),
+            ComponentKind::Logp => mol.descriptor(Descriptor::LogP),
             ComponentKind::Qed => mol.qed(),
             ComponentKind::Sa => self
                 .sa
                 .as_ref()
                 .map_or(f64::NAN, |scorer| scorer.score(mol)),
-            ComponentKind::Tpsa => d().tpsa,
-            ComponentKind::Hbd => f64::from(d().hbd),
-            ComponentKind::Hba => f64::from(d().hba),
-            ComponentKind::RotatableBonds => f64::from(d().rotatable_bonds),
-            ComponentKind::Rings => f64::from(d().rings),
+            ComponentKind::Tpsa => mol.descriptor(Descriptor::Tpsa),
+            ComponentKind::Hbd => mol.descriptor(Descriptor::Hbd),
+            ComponentKind::Hba => mol.descriptor(Descriptor::Hba),
+            ComponentKind::RotatableBonds => mol.descriptor(Descriptor::RotatableBonds),
+            ComponentKind::Rings => mol.descriptor(Descriptor::Rings),
             ComponentKind::Similarity => {
                 let fp = fingerprint_of(mol, self.config.fingerprint.unwrap_or_default());
                 self.targets
@@ -257,20 +255,6 @@ impl Component {
                 }
             }
         }
-    }
-
-    /// Whether [`Component::measure`] reads the molecule's descriptors.
-    pub fn reads_descriptors(&self) -> bool {
-        matches!(
-            self.config.kind,
-            ComponentKind::Mw
-                | ComponentKind::Logp
-                | ComponentKind::Tpsa
-                | ComponentKind::Hbd
-                | ComponentKind::Hba
-                | ComponentKind::RotatableBonds
-                | ComponentKind::Rings
-        )
     }
 
     /// The component's value: its transform of `raw`, or `raw` without one.
@@ -334,20 +318,20 @@ mod tests {
             "name = \"mw\"\nkind = \"mw\"\ntransform = { kind = \"step\", high = 500 }",
         ))
         .unwrap();
-        let raw = mw.measure(&aspirin, None);
+        let raw = mw.measure(&aspirin);
         assert!((raw - 180.159).abs() < 1e-3);
         assert_eq!(mw.value(raw), 1.0);
         let same = Component::new(config(
             "name = \"s\"\nkind = \"similarity\"\nsmiles = [\"CCO\", \"CC(=O)Oc1ccccc1C(=O)O\"]",
         ))
         .unwrap();
-        assert_eq!(same.measure(&aspirin, None), 1.0);
+        assert_eq!(same.measure(&aspirin), 1.0);
         let acid = Component::new(config(
             "name = \"a\"\nkind = \"substructure\"\nrequire = [\"C(=O)[OH]\"]\nforbid = [\"[#7]\"]",
         ))
         .unwrap();
-        assert_eq!(acid.measure(&aspirin, None), 1.0);
+        assert_eq!(acid.measure(&aspirin), 1.0);
         let pyridine = Molecule::from_smiles("OC(=O)c1ccncc1").unwrap();
-        assert_eq!(acid.measure(&pyridine, None), 0.0);
+        assert_eq!(acid.measure(&pyridine), 0.0);
     }
 }

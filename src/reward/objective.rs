@@ -346,16 +346,7 @@ impl Preparer {
     /// and every component's raw value but `seh`'s (NaN until the proxy runs).
     pub fn prepare(&self, mol: &Molecule, smiles: String) -> PreparedMolecule {
         let graph = self.proxy_graph.then(|| ProxyGraph::from_molecule(mol));
-        let descriptors = self
-            .components
-            .iter()
-            .any(Component::reads_descriptors)
-            .then(|| mol.descriptors());
-        let raw = self
-            .components
-            .iter()
-            .map(|c| c.measure(mol, descriptors.as_ref()))
-            .collect();
+        let raw = self.components.iter().map(|c| c.measure(mol)).collect();
         PreparedMolecule { smiles, graph, raw }
     }
 }

@@ -124,19 +124,28 @@ rust::Vec<uint8_t> mol_to_svg(const ROMol &mol, uint32_t width, uint32_t height)
   return bytes;
 }
 
-DescriptorValues descriptors(const ROMol &mol) {
-  DescriptorValues out;
-  out.mol_wt = RDKit::Descriptors::calcAMW(mol);
-  double logp = 0.0;
-  double molar_refractivity = 0.0;
-  RDKit::Descriptors::calcCrippenDescriptors(mol, logp, molar_refractivity);
-  out.logp = logp;
-  out.tpsa = RDKit::Descriptors::calcTPSA(mol);
-  out.hbd = RDKit::Descriptors::calcNumHBD(mol);
-  out.hba = RDKit::Descriptors::calcNumHBA(mol);
-  out.rotatable_bonds = RDKit::Descriptors::calcNumRotatableBonds(mol);
-  out.rings = RDKit::Descriptors::calcNumRings(mol);
-  return out;
+double descriptor(const ROMol &mol, Descriptor which) {
+  switch (which) {
+    case Descriptor::MolWt:
+      return RDKit::Descriptors::calcAMW(mol);
+    case Descriptor::LogP: {
+      double logp = 0.0;
+      double molar_refractivity = 0.0;
+      RDKit::Descriptors::calcCrippenDescriptors(mol, logp, molar_refractivity);
+      return logp;
+    }
+    case Descriptor::Tpsa:
+      return RDKit::Descriptors::calcTPSA(mol);
+    case Descriptor::Hbd:
+      return RDKit::Descriptors::calcNumHBD(mol);
+    case Descriptor::Hba:
+      return RDKit::Descriptors::calcNumHBA(mol);
+    case Descriptor::RotatableBonds:
+      return RDKit::Descriptors::calcNumRotatableBonds(mol);
+    case Descriptor::Rings:
+      return RDKit::Descriptors::calcNumRings(mol);
+  }
+  throw std::invalid_argument("no such descriptor");
 }
 
 std::unique_ptr<SmartsQuery> parse_smarts(rust::Str smarts) {

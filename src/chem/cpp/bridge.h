@@ -17,7 +17,7 @@ using RDKit::ROMol;
 
 struct AtomInfo;
 struct BondInfo;
-struct DescriptorValues;
+enum class Descriptor : uint8_t;
 struct MorganCount;
 struct StereoAndRings;
 
@@ -49,10 +49,10 @@ rust::Vec<uint64_t> morgan_bits(const ROMol &mol, uint32_t radius, uint32_t n_bi
 // An SVG picture of the molecule (2D coordinates computed by RDKit's depictor).
 rust::Vec<uint8_t> mol_to_svg(const ROMol &mol, uint32_t width, uint32_t height);
 
-// RDKit's descriptors as its Python functions compute them by default: MolWt (calcAMW), MolLogP
-// (Crippen, hydrogens included), TPSA (N and O only), NumHDonors, NumHAcceptors, NumRotatableBonds
-// (the default definition) and RingCount.
-DescriptorValues descriptors(const ROMol &mol);
+// One of RDKit's descriptors as its Python function computes it by default: MolWt (calcAMW),
+// MolLogP (Crippen, hydrogens included), TPSA (N and O only), NumHDonors, NumHAcceptors,
+// NumRotatableBonds (the default definition) or RingCount.
+double descriptor(const ROMol &mol, Descriptor which);
 
 // NumRotatableBonds with the Strict definition (what QED counts).
 uint32_t rotatable_bonds_strict(const ROMol &mol);
