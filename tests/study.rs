@@ -366,6 +366,7 @@ fn a_multi_objective_study_reports_its_fronts() {
     }
     let md = read(out.join("report.md"));
     assert!(md.contains("## Objective space"), "{report}");
+    assert!(md.contains("](fronts_1.png)") && out.join("fronts_1.png").is_file());
     for group in [
         "| tb-objective1 | qed, sa |",
         "| tb-objective2 | qed, sa |",

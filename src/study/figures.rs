@@ -47,6 +47,19 @@ const SIMILARITY_FIGURE: (&str, &str) = (
     "Mean pairwise Tanimoto similarity of a batch's molecules against trajectories sampled",
 );
 
+/// The objective-space figures of studies whose runs have objectives of their own: each method's
+/// front on two components at a time.
+const FRONT_FIGURES: [(&str, &str); 2] = [
+    (
+        "fronts_1.png",
+        "Each method's Pareto front (over all its components) seen on the first two",
+    ),
+    (
+        "fronts_2.png",
+        "Each method's Pareto front (over all its components) seen on the next two",
+    ),
+];
+
 /// Writes the figures and report.md into `out` (which must exist); the figures' files and
 /// captions, in the report's order.
 pub fn write_report(
@@ -114,12 +127,56 @@ pub fn write_report(
     if report.has_mechanism() {
         mechanism_figures(out, report, &mut figures)?;
     }
+    if report.has_fronts() {
+        front_figures(out, report, &mut figures)?;
+    }
     let path = out.join("report.md");
     std::fs::write(&path, report.markdown(&figures)).map_err(|source| FiguresError::Io {
         path: path.display().to_string(),
         source,
     })?;
     Ok(figures)
+}
+
+/// Each method's front projected on components (1, 2) and, with three or more, (3, 4) or (2, 3).
+fn front_figures(
+    out: &Path,
+    report: &Report,
+    figures: &mut Vec<(&'static str, &'static str)>,
+) -> Result<(), PlotError> {
+    let methods = report.method_fronts();
+    let Some(components) = methods.first().map(|m| m.components.clone()) else {
+        return Ok(());
+    };
+    let mut pairs = vec![(0, 1)];
+    match components.len() {
+        0 | 1 => return Ok(()),
+        2 => {}
+        3 => pairs.push((1, 2)),
+        _ => pairs.push((2, 3)),
+    }
+    for (figure, (a, b)) in FRONT_FIGURES.iter().zip(pairs) {
+        let groups: Vec<(&str, Vec<(f64, f64)>)> = methods
+            .iter()
+            .filter(|m| m.components == components)
+            .map(|m| {
+                let points = m.points.iter().map(|p| (p[a], p[b])).collect();
+                (m.method.as_str(), points)
+            })
+            .collect();
+        let title = format!(
+            "Pareto front of each method: {} and {} (values)",
+            components[a], components[b]
+        );
+        plots::scatter(
+            &out.join(figure.0),
+            &title,
+            (&components[a], &components[b]),
+            &groups,
+        )?;
+        figures.push(*figure);
+    }
+    Ok(())
 }
 
 /// The mechanism's figures (runs that logged it): ln |A(s)| of visited states and where the policy

@@ -32,7 +32,48 @@ fn union_front(runs: &[&RunData]) -> Vec<Vec<f64>> {
         .collect()
 }
 
+/// A method's front over all its groups and seeds: its name, its components' names, the points.
+pub struct MethodFront {
+    pub method: String,
+    pub components: Vec<String>,
+    /// How many of the study's groups it gathers.
+    pub groups: usize,
+    pub points: Vec<Vec<f64>>,
+}
+
 impl Report {
+    /// Each method's front (the study's groups without their objective axis), over the runs whose
+    /// components are those of the method's first run with a front.
+    pub fn method_fronts(&self) -> Vec<MethodFront> {
+        let mut methods: Vec<(String, Vec<&RunData>)> = Vec::new();
+        for r in self.runs.iter().filter(|r| !r.summary.front.is_empty()) {
+            let method = method_of(&r.run.group);
+            match methods.iter_mut().find(|(m, _)| *m == method) {
+                Some((_, runs)) => runs.push(r),
+                None => methods.push((method, vec![r])),
+            }
+        }
+        methods
+            .into_iter()
+            .map(|(method, runs)| {
+                let components = runs[0].summary.components.clone();
+                let same: Vec<&RunData> = runs
+                    .into_iter()
+                    .filter(|r| r.summary.components == components)
+                    .collect();
+                let mut groups: Vec<&str> = same.iter().map(|r| r.run.group.as_str()).collect();
+                groups.sort_unstable();
+                groups.dedup();
+                MethodFront {
+                    method,
+                    components,
+                    groups: groups.len(),
+                    points: union_front(&same),
+                }
+            })
+            .collect()
+    }
+
     /// Whether any run has a front (an objective of its own).
     pub fn has_fronts(&self) -> bool {
         self.runs.iter().any(|r| !r.summary.front.is_empty())
@@ -79,35 +120,20 @@ impl Report {
                 hypervolume(&together),
             );
         }
-        let mut methods: Vec<(String, Vec<&RunData>)> = Vec::new();
-        for r in self.runs.iter().filter(|r| !r.summary.front.is_empty()) {
-            let method = method_of(&r.run.group);
-            match methods.iter_mut().find(|(m, _)| *m == method) {
-                Some((_, runs)) => runs.push(r),
-                None => methods.push((method, vec![r])),
-            }
-        }
+        let methods = self.method_fronts();
         if methods.len() < self.groups().len() {
             md.push_str(
                 "\nPer method, over all its groups (e.g. its weight vectors) and seeds:\n\n\
                  | method | groups | front size | hypervolume |\n|---|---|---|---|\n",
             );
-            for (method, runs) in &methods {
-                let components = &runs[0].summary.components;
-                let same: Vec<&RunData> = runs
-                    .iter()
-                    .copied()
-                    .filter(|r| &r.summary.components == components)
-                    .collect();
-                let mut groups: Vec<&str> = same.iter().map(|r| r.run.group.as_str()).collect();
-                groups.dedup();
-                let front = union_front(&same);
+            for m in &methods {
                 let _ = writeln!(
                     md,
-                    "| {method} | {} | {} | {:.4} |",
-                    groups.len(),
-                    front.len(),
-                    hypervolume(&front)
+                    "| {} | {} | {} | {:.4} |",
+                    m.method,
+                    m.groups,
+                    m.points.len(),
+                    hypervolume(&m.points)
                 );
             }
         }

@@ -316,6 +316,48 @@ pub fn profiles(
     legend_and_present(&root, &panel, &names, &err)
 }
 
+/// Points without lines, one colour per group; `axes`: the x and y descriptions. Both axes from 0.
+pub fn scatter(
+    path: &Path,
+    title: &str,
+    axes: (&str, &str),
+    groups: &[(&str, Vec<(f64, f64)>)],
+) -> Result<(), PlotError> {
+    let err = plot_error(path);
+    let max = |pick: fn(&(f64, f64)) -> f64| {
+        groups
+            .iter()
+            .flat_map(|(_, p)| p.iter().map(pick))
+            .filter(|v| v.is_finite())
+            .fold(0.05, f64::max)
+            * 1.05
+    };
+    let (x_max, y_max) = (max(|p| p.0), max(|p| p.1));
+    let names: Vec<&str> = groups.iter().map(|(name, _)| *name).collect();
+    let (root, plot, panel) = canvas(path, &names, &err)?;
+    let mut chart = frame(&plot, title)
+        .build_cartesian_2d(0.0..x_max, 0.0..y_max)
+        .map_err(|e| err(&e))?;
+    chart
+        .configure_mesh()
+        .x_desc(axes.0)
+        .y_desc(axes.1)
+        .draw()
+        .map_err(|e| err(&e))?;
+    for (i, (_, points)) in groups.iter().enumerate() {
+        let look = Look::of(i);
+        chart
+            .draw_series(
+                points
+                    .iter()
+                    .filter(|p| p.0.is_finite() && p.1.is_finite())
+                    .map(|&p| Circle::new(p, 4, look.color.filled())),
+            )
+            .map_err(|e| err(&e))?;
+    }
+    legend_and_present(&root, &panel, &names, &err)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
