@@ -1,6 +1,8 @@
 //! `fragflow bench objective`: molecules per second of each built-in reward component, and of a
 //! multi-objective config, on one thread: SMILES in, the objective's reward out (parsing and
-//! canonical SMILES included, as `fragflow score` does them), beside parsing alone.
+//! canonical SMILES included, as `fragflow score` does them), beside parsing alone; with
+//! `--vs-reference`, the same components in Python RDKit on the same molecules
+//! (bench/reference_objective.py) and the ratio.
 
 use std::time::{Duration, Instant};
 
@@ -11,6 +13,7 @@ use fragflow::reward::{score_smiles, InputBounds, Objective, ObjectiveConfig};
 use super::bench_proxy::{random_smiles, throughput};
 use super::objective::ObjectiveArgs;
 use super::proxy::ProxyArgs;
+use super::reference::Reference;
 
 #[derive(Debug, clap::Args)]
 pub struct Args {
@@ -23,12 +26,23 @@ pub struct Args {
     /// The multi-objective config to time (default: objectives/seh-qed-sa-mw.toml, built in).
     #[command(flatten)]
     objective: ObjectiveArgs,
+    /// Also time the components in Python RDKit 2022.09 (bench/reference_objective.py, in the
+    /// environment scripts/rdkit-reference.sh makes) and print the ratios.
+    #[arg(long)]
+    vs_reference: bool,
+    /// The reference script (default: bench/reference_objective.py of this checkout).
+    #[arg(long)]
+    reference_script: Option<std::path::PathBuf>,
     #[command(flatten)]
     proxy: ProxyArgs,
 }
 
 /// The shipped multi-objective example, timed when no --objective is given.
 const EXAMPLE: &str = include_str!("../../objectives/seh-qed-sa-mw.toml");
+
+/// QED, SA and molecular weight together: the example's RDKit part, which the reference also times.
+const RDKIT_PART: &str = "[[component]]\nname = \"qed\"\nkind = \"qed\"\n\
+    [[component]]\nname = \"sa\"\nkind = \"sa\"\n[[component]]\nname = \"mw\"\nkind = \"mw\"\n";
 
 /// One component of each built-in kind, with what its kind needs.
 const COMPONENTS: [(&str, &str); 12] = [
@@ -69,34 +83,53 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         smiles.len(),
         args.seconds
     );
+    let reference = if args.vs_reference {
+        Some(reference_rates(&args, &smiles)?)
+    } else {
+        None
+    };
+    let theirs = |name: &str| {
+        reference
+            .as_ref()
+            .and_then(|r| r.get(name))
+            .and_then(serde_json::Value::as_f64)
+    };
     let parsing = throughput(budget, &smiles, 64, |batch| {
         for s in batch {
             let _ = Molecule::from_smiles(s).map(|m| m.canonical_smiles());
         }
     });
     println!(
-        "{:<28} {:>10.0} molecules/s",
-        "parse + canonical SMILES", parsing
+        "{:<28} {:>11} {:>17} {:>14} {:>7}",
+        "", "molecules/s", "µs/molecule more", "Python RDKit", "ratio"
     );
-    println!(
-        "{:<28} {:>10} {:>16}",
-        "objective", "molecules/s", "µs/molecule more"
-    );
-    let time = |name: &str, objective: &Objective| {
+    let line = |name: &str, rate: f64, extra: Option<f64>, reference: Option<f64>| {
+        let extra = extra.map_or(String::new(), |e| format!("{e:.1}"));
+        let (reference, ratio) = reference.map_or((String::new(), String::new()), |r| {
+            (format!("{r:.0}"), format!("{:.2}", rate / r))
+        });
+        println!("{name:<28} {rate:>11.0} {extra:>17} {reference:>14} {ratio:>7}");
+    };
+    line("parse + canonical SMILES", parsing, None, theirs("parse"));
+    let time = |name: &str, reference: &str, objective: &Objective| {
         let rate = throughput(budget, &smiles, 64, |batch| {
             score_smiles(objective, batch, 64, &bounds);
         });
-        println!(
-            "{name:<28} {rate:>10.0} {:>16.1}",
-            1e6 * (1.0 / rate - 1.0 / parsing)
+        line(
+            name,
+            rate,
+            Some(1e6 * (1.0 / rate - 1.0 / parsing)),
+            theirs(reference),
         );
     };
     for (kind, keys) in COMPONENTS {
         let text = format!("[[component]]\nname = \"{kind}\"\nkind = \"{kind}\"\n{keys}\n");
         let config = ObjectiveConfig::from_toml(&text)?;
         let loaded = config.uses_seh().then(|| proxy.load()).transpose()?;
-        time(kind, &Objective::new(config, loaded)?);
+        time(kind, kind, &Objective::new(config, loaded)?);
     }
+    let rdkit_part = Objective::new(ObjectiveConfig::from_toml(RDKIT_PART)?, None)?;
+    time("qed + sa + mw", "qed+sa+mw", &rdkit_part);
     let (name, config) = match args.objective.config()? {
         Some(config) => ("--objective".to_owned(), config),
         None => (
@@ -104,13 +137,35 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             ObjectiveConfig::from_toml(EXAMPLE)?,
         ),
     };
-    let loaded = config.uses_seh().then(|| proxy.load()).transpose()?;
     let start = Instant::now();
+    let loaded = config.uses_seh().then(|| proxy.load()).transpose()?;
     let objective = Objective::new(config, loaded)?;
-    time(&name, &objective);
+    let built = start.elapsed();
+    time(&name, "", &objective);
     println!(
-        "(building that objective took {:.2} s: the proxy's weights and the SA table, once per process)",
-        start.elapsed().as_secs_f64()
+        "(building that objective took {:.2} s: loading the proxy's weights, the SA table being read \
+         once per process; the seh rows have no Python RDKit figure: `fragflow bench proxy --vs-reference` \
+         times the proxy against the reference's)",
+        built.as_secs_f64()
     );
     Ok(())
+}
+
+/// Python RDKit's molecules/s on the same molecules, one thread.
+fn reference_rates(args: &Args, smiles: &[String]) -> anyhow::Result<serde_json::Value> {
+    let reference = Reference::locate(
+        args.reference_script.as_deref(),
+        "reference_objective.py",
+        "setup_rdkit_reference.sh",
+    )?;
+    let dir = tempfile::tempdir()?;
+    let input = dir.path().join("smiles.txt");
+    std::fs::write(&input, smiles.join("\n"))?;
+    reference.run(|command| {
+        command
+            .arg("--smiles")
+            .arg(&input)
+            .args(["--seconds", &args.seconds.to_string()])
+            .env("OMP_NUM_THREADS", "1")
+    })
 }
