@@ -128,10 +128,14 @@ fn document() -> Value {
             )
         ]);
     }
-    // Each job kind takes its own fields only (serde's deny_unknown_fields on the enum).
-    if let Some(Value::Array(kinds)) = doc.pointer_mut("/components/schemas/JobRequest/oneOf") {
-        for kind in kinds {
-            kind["additionalProperties"] = json!(false);
+    // Each job kind and each transform takes its own fields only (serde's deny_unknown_fields on
+    // the enum, which utoipa states for structs but not for an enum's variants).
+    for tagged in ["JobRequest", "Transform"] {
+        let pointer = format!("/components/schemas/{tagged}/oneOf");
+        if let Some(Value::Array(kinds)) = doc.pointer_mut(&pointer) {
+            for kind in kinds {
+                kind["additionalProperties"] = json!(false);
+            }
         }
     }
     // The metrics a comparison draws, from the one list (compare::METRICS).
@@ -172,9 +176,13 @@ mod tests {
         let doc = document();
         let rules = doc.pointer("/components/schemas/RunRequest/allOf");
         assert_eq!(rules.and_then(Value::as_array).map(Vec::len), Some(2));
-        let kinds = doc.pointer("/components/schemas/JobRequest/oneOf").unwrap();
-        for kind in kinds.as_array().unwrap() {
-            assert_eq!(kind["additionalProperties"], false, "{kind}");
+        for tagged in ["JobRequest", "Transform"] {
+            let kinds = doc
+                .pointer(&format!("/components/schemas/{tagged}/oneOf"))
+                .unwrap();
+            for kind in kinds.as_array().unwrap() {
+                assert_eq!(kind["additionalProperties"], false, "{kind}");
+            }
         }
         let params: Vec<&Value> = doc["paths"]
             .as_object()
