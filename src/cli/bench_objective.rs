@@ -4,7 +4,7 @@
 //! `--vs-reference`, the same components in Python RDKit on the same molecules
 //! (bench/reference_objective.py) and the ratio.
 
-use std::time::{Duration, Instant};
+use std::time::Duration;
 
 use anyhow::Context;
 use fragflow::chem::Molecule;
@@ -137,16 +137,11 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             ObjectiveConfig::from_toml(EXAMPLE)?,
         ),
     };
-    let start = Instant::now();
     let loaded = config.uses_seh().then(|| proxy.load()).transpose()?;
-    let objective = Objective::new(config, loaded)?;
-    let built = start.elapsed();
-    time(&name, "", &objective);
+    time(&name, "", &Objective::new(config, loaded)?);
     println!(
-        "(building that objective took {:.2} s: loading the proxy's weights, the SA table being read \
-         once per process; the seh rows have no Python RDKit figure: `fragflow bench proxy --vs-reference` \
-         times the proxy against the reference's)",
-        built.as_secs_f64()
+        "(the seh rows have no Python RDKit figure: `fragflow bench proxy --vs-reference` times the \
+         proxy against the reference's)"
     );
     Ok(())
 }
