@@ -893,7 +893,7 @@ fn metrics_from_samples_are_the_trainers_own() {
 
 /// The shipped multi-objective example (issue 39): its path in the checkout.
 fn moo_objective() -> String {
-    concat!(env!("CARGO_MANIFEST_DIR"), "/objectives/seh-qed-sa-mw.toml").to_owned()
+    common::example_objective().display().to_string()
 }
 
 /// The flat reward of a molecule's components under the example's weighted geometric mean (all

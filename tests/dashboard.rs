@@ -645,13 +645,7 @@ async fn a_molecules_panel_shows_its_objective_components() {
     let Some(driver) = chromedriver() else {
         return;
     };
-    let text = std::fs::read_to_string(concat!(
-        env!("CARGO_MANIFEST_DIR"),
-        "/objectives/seh-qed-sa-mw.toml"
-    ))
-    .unwrap();
-    let objective =
-        serde_json::to_value(fragflow::reward::ObjectiveConfig::from_toml(&text).unwrap()).unwrap();
+    let objective = common::example_objective_json();
     let dir = tempfile::tempdir().unwrap();
     let server = common::Server::start(dir.path(), &proxy, &[]);
     for seed in 0..2 {

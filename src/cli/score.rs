@@ -54,8 +54,13 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         budget: None,
     };
     let objective = args.objective.load(&args.proxy)?;
-    let components: Vec<String> = if objective.is_explicit() {
-        objective.component_names().map(str::to_owned).collect()
+    let columns: Vec<String> = if objective.is_explicit() {
+        objective
+            .config()
+            .value_columns()
+            .into_iter()
+            .map(|(header, _, _)| header)
+            .collect()
     } else {
         Vec::new()
     };
@@ -64,7 +69,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         Some(bytes) => super::output::progress_bar(bytes, "bytes"),
         None => indicatif::ProgressBar::new_spinner(),
     };
-    let mut out = Output::new(args.format, args.names, &components)?;
+    let mut out = Output::new(args.format, args.names, &columns)?;
     let (mut line_no, mut bytes_read) = (0, 0);
     loop {
         let chunk = super::lines::read_chunk(&mut reader, CHUNK, &mut line_no, &mut bytes_read)?;
@@ -100,12 +105,14 @@ enum Output {
     Csv {
         writer: Box<csv::Writer<Stdout>>,
         names: bool,
-        components: usize,
+        /// How many component-value columns follow the fixed ones.
+        value_columns: usize,
     },
 }
 
 impl Output {
-    fn new(format: Format, names: bool, components: &[String]) -> anyhow::Result<Self> {
+    /// `columns`: the component values' CSV headers (`ObjectiveConfig::value_columns`).
+    fn new(format: Format, names: bool, columns: &[String]) -> anyhow::Result<Self> {
         Ok(match format {
             Format::Jsonl => Output::Jsonl(BufWriter::new(std::io::stdout())),
             Format::Csv => {
@@ -116,15 +123,12 @@ impl Output {
                 if names {
                     header.insert(1, "name".into());
                 }
-                for name in components {
-                    header.push(format!("{name}_raw"));
-                    header.push(format!("{name}_value"));
-                }
+                header.extend(columns.iter().cloned());
                 writer.write_record(header)?;
                 Output::Csv {
                     writer: Box::new(writer),
                     names,
-                    components: components.len(),
+                    value_columns: columns.len(),
                 }
             }
         })
@@ -156,7 +160,7 @@ impl Output {
             Output::Csv {
                 writer,
                 names,
-                components,
+                value_columns,
             } => {
                 let mut row = match result {
                     Ok(s) => {
@@ -181,7 +185,7 @@ impl Output {
                             String::new(),
                             e,
                         ];
-                        row.resize(row.len() + 2 * *components, String::new());
+                        row.resize(row.len() + *value_columns, String::new());
                         row
                     }
                 };

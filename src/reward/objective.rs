@@ -65,6 +65,23 @@ impl ObjectiveConfig {
         }
     }
 
+    /// Whether it is the sEH task's (whose outputs carry no component values).
+    pub fn is_seh(&self) -> bool {
+        *self == ObjectiveConfig::seh()
+    }
+
+    /// The CSV columns of a molecule's component values, two per component in order: the header
+    /// `<name>_raw` or `<name>_value`, the component's name, and which of its values it holds
+    /// (`raw` or `value`, the keys of its JSON `components`). Every CSV export writes these.
+    pub fn value_columns(&self) -> Vec<(String, String, &'static str)> {
+        self.components
+            .iter()
+            .flat_map(|c| {
+                ["raw", "value"].map(|part| (format!("{}_{part}", c.name), c.name.clone(), part))
+            })
+            .collect()
+    }
+
     /// Reads an objective from TOML text; unknown keys are refused, and the error names the key.
     pub fn from_toml(text: &str) -> Result<Self, ObjectiveError> {
         toml::from_str(text).map_err(|e| ObjectiveError::Syntax(e.message().to_owned()))
@@ -110,7 +127,7 @@ impl ObjectiveConfig {
     /// A short name: `seh` for the sEH task's, else the combination and its components,
     /// e.g. `geometric(seh, qed, sa×2)` (weights other than 1 shown).
     pub fn label(&self) -> String {
-        if *self == ObjectiveConfig::seh() {
+        if self.is_seh() {
             return "seh".into();
         }
         let combine = match self.combine {
@@ -215,7 +232,7 @@ impl Objective {
     /// The objective `config` describes: the sEH task's ([`Objective::seh`], outputs as they always
     /// were) when it is that one, else a user's ([`Objective::new`]).
     pub fn from_config(config: &ObjectiveConfig, proxy: SehProxy) -> Result<Self, ObjectiveError> {
-        if *config == ObjectiveConfig::seh() {
+        if config.is_seh() {
             Ok(Objective::seh(proxy))
         } else {
             Objective::new(config.clone(), Some(proxy))

@@ -651,6 +651,7 @@ mod tests {
             study_id: study.map(|(s, _)| s),
             study_group: study.map(|(_, g)| g.to_owned()),
             method: String::new(),
+            objective: String::new(),
             worker: None,
         }
     }

@@ -80,13 +80,8 @@ fn columns(spec: &JobSpec) -> Vec<(String, Vec<String>)> {
         ]),
         JobSpec::Score { objective, .. } => {
             let mut columns = plain(&["index", "input", "smiles", "reward", "proxy_raw", "error"]);
-            for c in objective.iter().flat_map(|o| &o.components) {
-                for part in ["raw", "value"] {
-                    columns.push((
-                        format!("{}_{part}", c.name),
-                        vec!["components".into(), c.name.clone(), part.into()],
-                    ));
-                }
+            for (header, name, part) in objective.iter().flat_map(ObjectiveConfig::value_columns) {
+                columns.push((header, vec!["components".into(), name, part.into()]));
             }
             columns
         }

@@ -12,7 +12,6 @@ use super::error::{ApiError, ApiPath, ApiQuery, ErrorBody, NoQuery};
 use super::export::{self, counted, field, PageQuery, PageResponses, Paged, Window, WindowQuery};
 use super::runs::find;
 use super::state::AppState;
-use crate::reward::ObjectiveConfig;
 use crate::storage::{ModeRow, MoleculeFilter, MoleculeOrder, MoleculeRow, RunRow};
 use crate::train::{IterationMetrics, EXTRA_MODE_THRESHOLDS};
 
@@ -101,33 +100,25 @@ pub async fn molecules_csv(
     let window = page.window()?;
     let (filter, order) = q.filter()?;
     let run = find(&s, id).await?;
-    let components: std::sync::Arc<[String]> = if run.config.objective == ObjectiveConfig::seh() {
+    let objective = &run.config.objective;
+    let components: std::sync::Arc<[(String, String, &str)]> = if objective.is_seh() {
         Vec::new().into()
     } else {
-        run.config
-            .objective
-            .components
-            .iter()
-            .map(|c| c.name.clone())
-            .collect()
+        objective.value_columns().into()
     };
-    let names = components.clone();
-    let mut header: Vec<String> = ["step", "seq", "smiles", "reward", "proxy_raw", "num_frags"]
-        .map(str::to_owned)
-        .into();
-    for name in names.iter() {
-        header.push(format!("{name}_raw"));
-        header.push(format!("{name}_value"));
-    }
-    let header: Vec<&str> = header.iter().map(String::as_str).collect();
+    let header: Vec<&str> = ["step", "seq", "smiles", "reward", "proxy_raw", "num_frags"]
+        .into_iter()
+        .chain(components.iter().map(|(header, _, _)| header.as_str()))
+        .collect();
     let store = s.store.clone();
+    let paths = std::sync::Arc::clone(&components);
     Ok(export::csv(
         &format!("run-{id}-molecules.csv"),
         &header,
         window,
         move |offset, limit| {
             let store = store.clone();
-            let components = components.clone();
+            let components = std::sync::Arc::clone(&paths);
             async move {
                 let rows = store.molecules(id, filter, order, limit, offset).await?;
                 Ok(rows
@@ -141,17 +132,14 @@ pub async fn molecules_csv(
                             m.proxy_raw.map(|p| p.to_string()).unwrap_or_default(),
                             m.num_frags.to_string(),
                         ];
-                        for name in components.iter() {
-                            let values = m.components.as_ref().and_then(|c| c.get(name));
-                            for key in ["raw", "value"] {
-                                row.push(
-                                    values
-                                        .and_then(|v| v.get(key))
-                                        .map(|x| x.to_string())
-                                        .unwrap_or_default(),
-                                );
-                            }
-                        }
+                        row.extend(components.iter().map(|(_, name, part)| {
+                            field(
+                                m.components
+                                    .as_ref()
+                                    .and_then(|c| c.get(name))
+                                    .and_then(|v| v.get(part)),
+                            )
+                        }));
                         row
                     })
                     .collect())

@@ -36,6 +36,9 @@ pub struct RunRow {
     /// The method's one name, as the comparison and the runs table show it: the run's group in its
     /// study, else its settings (`tb`, `pcl decoupled α=10`: `TrainConfig::method_name`).
     pub method: String,
+    /// The run's objective in a few words (`ObjectiveConfig::label`): `seh` for the sEH task's,
+    /// else its combination and components, e.g. `geometric(seh, qed×2)`.
+    pub objective: String,
     /// On PostgreSQL, the worker (host:pid:tag) that holds the run's lease, or last held it if its
     /// lease ran out; none at rest, and none on SQLite (the server executes).
     pub worker: Option<String>,
@@ -62,6 +65,7 @@ impl FromRow<'_, AnyRow> for RunRow {
             name: row.try_get("name")?,
             tags: json_column(row, "tags")?,
             method: study_group.clone().unwrap_or_else(|| config.method_name()),
+            objective: config.objective.label(),
             config,
             status: status_column(row, RunStatus::parse)?,
             step: row.try_get("step")?,

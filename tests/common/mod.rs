@@ -82,6 +82,17 @@ pub fn rdkit_reference() -> Option<PathBuf> {
     Some(path)
 }
 
+/// The shipped multi-objective example, objectives/seh-qed-sa-mw.toml (issue 39).
+pub fn example_objective() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("objectives/seh-qed-sa-mw.toml")
+}
+
+/// The example objective as a REST body's `objective`.
+pub fn example_objective_json() -> Value {
+    let text = std::fs::read_to_string(example_objective()).unwrap();
+    serde_json::to_value(fragflow::reward::ObjectiveConfig::from_toml(&text).unwrap()).unwrap()
+}
+
 /// The lines of a golden JSONL file, parsed.
 pub fn read_jsonl(dir: &std::path::Path, name: &str) -> Vec<serde_json::Value> {
     let text =

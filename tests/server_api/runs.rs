@@ -324,13 +324,7 @@ async fn a_run_with_its_own_objective_shows_its_component_values() {
     let Some(proxy) = common::proxy_dir() else {
         return;
     };
-    let text = std::fs::read_to_string(concat!(
-        env!("CARGO_MANIFEST_DIR"),
-        "/objectives/seh-qed-sa-mw.toml"
-    ))
-    .unwrap();
-    let objective =
-        serde_json::to_value(fragflow::reward::ObjectiveConfig::from_toml(&text).unwrap()).unwrap();
+    let objective = common::example_objective_json();
     let dir = tempfile::tempdir().unwrap();
     let mut command = Server::command(dir.path(), "127.0.0.1:0");
     command.arg("--proxy").arg(&proxy);

@@ -418,15 +418,6 @@ function drawStudies() {
   $('compare-scope').textContent = chosen ? `(study ${chosen.name})` : '';
 }
 
-/** A run's objective in a few words, as ObjectiveConfig::label writes it (`geometric(seh, qed×2)`),
- * or nothing for the sEH task's. */
-function objectiveLabel(objective) {
-  const c = objective?.component || [];
-  if (c.length === 1 && c[0].kind === 'seh' && c[0].weight === 1 && !c[0].transform) return '';
-  const parts = c.map(x => x.weight === 1 ? x.name : `${x.name}×${x.weight}`);
-  return el('span', {class: 'objective'}, `${objective.combine}(${parts.join(', ')})`);
-}
-
 function drawRunsTable() {
   const latest = new Map((state.comparison?.runs || []).map(l => [l.run, l]));
   const body = document.querySelector('#runs tbody');
@@ -445,7 +436,8 @@ function drawRunsTable() {
       el('td', {}, r.name || '', ...r.tags.map(t => el('span', {class: 'tag'}, t))),
       // The method's one name: the comparison's group where the run is compared, else the service's;
       // under it the run's own objective, when it is not the sEH task's.
-      el('td', {}, group ? group.name : r.method, objectiveLabel(r.config.objective)),
+      el('td', {}, group ? group.name : r.method,
+        r.objective === 'seh' ? '' : el('span', {class: 'objective'}, r.objective)),
       // On a fleet (PostgreSQL), the worker that holds the run: host:pid:tag.
       el('td', {class: 'status'}, r.status, r.worker ? el('span', {class: 'worker'}, r.worker) : ''),
       el('td', {}, `${r.step}/${r.steps}`),
