@@ -1066,5 +1066,45 @@ fn a_run_trains_samples_and_resumes_under_its_objective() {
         "",
     );
     assert!(ok, "{err}");
-    check(&lines(&drawn));
+    let drawn = lines(&drawn);
+    check(&drawn);
+    // `sample --objective` draws the same molecules from the run's policy and scores them under
+    // the other objective: here QED alone, so each reward is the molecule's QED.
+    let qed = dir.path().join("qed.toml");
+    std::fs::write(
+        &qed,
+        "combine = \"sum\"\n[[component]]\nname = \"drug-likeness\"\nkind = \"qed\"\nweight = 1.0\n",
+    )
+    .unwrap();
+    let (rescored, err, ok) = fragflow(
+        &[
+            "sample",
+            "--checkpoint",
+            out,
+            "-n",
+            "4",
+            "--proxy",
+            proxy,
+            "--objective",
+            qed.to_str().unwrap(),
+        ],
+        "",
+    );
+    assert!(ok, "{err}");
+    let rescored = lines(&rescored);
+    assert_eq!(rescored.len(), drawn.len());
+    for (a, b) in drawn.iter().zip(&rescored) {
+        assert_eq!(a["smiles"], b["smiles"]);
+        if b["smiles"] == "" {
+            continue;
+        }
+        let components = b["components"].as_object().unwrap();
+        assert_eq!(components.len(), 1, "{b}");
+        let qed = components["drug-likeness"]["raw"].as_f64().unwrap();
+        assert_eq!(qed, a["components"]["qed"]["raw"].as_f64().unwrap());
+        assert!(
+            (b["reward"].as_f64().unwrap() - qed.clamp(1e-4, 100.0)).abs() < 1e-6,
+            "{b}"
+        );
+    }
 }

@@ -636,7 +636,8 @@ async fn fifty_runs_load_completely_on_two_connections() {
 }
 
 /// Issue 39: runs launched over REST with the shipped multi-objective objective; the runs table
-/// names their objective, and a mode's panel shows each component's raw value and value.
+/// names their objective, the gallery's cards each component's value, and a mode's panel each
+/// component's raw value and value.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_molecules_panel_shows_its_objective_components() {
     let Some(proxy) = common::proxy_dir() else {
@@ -662,6 +663,19 @@ async fn a_molecules_panel_shows_its_objective_components() {
     wait(&client, "return [...document.querySelectorAll('#runs .objective')].map(s => s.textContent).join('|') == 'geometric(seh, qed, sa, mw)|geometric(seh, qed, sa, mw)'").await;
     choose(&client, "threshold", "0.05").await;
     wait(&client, "const m = document.querySelectorAll('#gallery .mode'); return m.length > 0 && [...m].every(c => c.querySelector('img').complete)").await;
+    // Each card names its components' values, in the objective's order.
+    let cards = script(&client, "return [...document.querySelectorAll('#gallery .mode')].map(c => c.querySelector('.card-components')?.textContent ?? '')").await;
+    for card in cards.as_array().unwrap() {
+        let parts: Vec<&str> = card.as_str().unwrap().split(" · ").collect();
+        let names: Vec<&str> = parts.iter().map(|p| p.split(' ').next().unwrap()).collect();
+        assert_eq!(names, ["seh", "qed", "sa", "mw"], "{card}");
+    }
+    screenshot_at(
+        &client,
+        "dashboard-objective-gallery.png",
+        "document.getElementById('gallery')",
+    )
+    .await;
     script(&client, "window.scrollTo(0, 0); return true").await;
     click(&client, "#gallery .mode").await;
     wait(&client, "const d = document.getElementById('detail'); return !d.hidden && d.textContent.includes('Objective components')").await;

@@ -1,13 +1,16 @@
-//! `fragflow sample`: molecules from a run's last checkpoint, as JSONL (SMILES, reward, tree).
+//! `fragflow sample`: molecules from a run's last checkpoint, as JSONL (SMILES, reward, tree), scored
+//! under the run's objective or, with `--objective`, under another one.
 
 use std::io::{BufWriter, Write};
 use std::path::PathBuf;
 
 use anyhow::Context;
 use fragflow::models::Precision;
+use fragflow::reward::Objective;
 use fragflow::run_dir::RunDir;
 use fragflow::train::Generator;
 
+use super::objective::ObjectiveArgs;
 use super::proxy::ProxyArgs;
 
 #[derive(Debug, clap::Args)]
@@ -26,6 +29,11 @@ pub struct Args {
     /// The sampling network's matrix products (default: the run's own precision).
     #[arg(long, value_enum)]
     precision: Option<Precision>,
+    /// Score the molecules under this objective instead of the run's (the policy stays the run's:
+    /// e.g. how a run trained for sEH alone fares on drug-likeness). Each sample then carries this
+    /// objective's reward and component values.
+    #[command(flatten)]
+    objective: ObjectiveArgs,
     #[command(flatten)]
     proxy: ProxyArgs,
 }
@@ -42,7 +50,10 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         args.precision,
     )
     .with_context(|| format!("loading the run in {}", args.checkpoint.display()))?;
-    let objective = generator.objective(proxy)?;
+    let objective = match args.objective.config()? {
+        Some(config) => Objective::from_config(&config, proxy)?,
+        None => generator.objective(proxy)?,
+    };
     let samples = generator.generate(args.n, args.seed, &objective);
     let mut out: Box<dyn Write> = match &args.out {
         Some(path) => Box::new(BufWriter::new(

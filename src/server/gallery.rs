@@ -50,6 +50,12 @@ pub struct GalleryMode {
     pub reward: f64,
     pub run: i64,
     pub step: i64,
+    /// Each objective component's value for a run with its own objective (from the run's first
+    /// sample of the molecule), left out under the sEH task's or for a run imported without its
+    /// molecules.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    #[schema(value_type = Option<Object>)]
+    pub components: Option<serde_json::Value>,
 }
 
 /// One group's modes.
@@ -94,6 +100,7 @@ pub async fn modes(
                     reward: m.reward,
                     run: run.id,
                     step: m.step,
+                    components: None,
                 };
                 let entry = best.entry(m.smiles).or_insert_with(|| found.clone());
                 if (found.reward, -found.step) > (entry.reward, -entry.step) {
@@ -109,7 +116,7 @@ pub async fn modes(
         let mut candidates: Vec<GalleryMode> = best.into_values().collect();
         candidates.sort_by(|a, b| b.reward.total_cmp(&a.reward).then(a.smiles.cmp(&b.smiles)));
         // Greedy as the mode tracker is, best first, until `limit` are shown.
-        let chosen = tokio::task::spawn_blocking(move || {
+        let mut chosen = tokio::task::spawn_blocking(move || {
             let mut tracker = ModeTracker::new(f64::NEG_INFINITY, similarity);
             let mut chosen = Vec::new();
             for m in candidates {
@@ -126,6 +133,14 @@ pub async fn modes(
         .await
         .map_err(ApiError::internal)?
         .map_err(ApiError::internal)?;
+        // Only the shown modes are looked up: at most `limit` per group.
+        for m in &mut chosen {
+            m.components = s
+                .store
+                .first_molecule(m.run, &m.smiles)
+                .await?
+                .and_then(|first| first.components);
+        }
         out.push(GroupModes {
             name,
             runs: members.iter().map(|r| r.id).collect(),

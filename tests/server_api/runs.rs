@@ -435,3 +435,55 @@ async fn a_run_with_its_own_objective_shows_its_component_values() {
     );
     assert!(server.terminate());
 }
+
+/// Issue 39: `POST /api/studies` takes objectives as a study file does: `[base.objective]` for every
+/// run, or a list of objectives in a method as a grid axis; each run stores its own.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_study_over_rest_gives_each_run_its_objective() {
+    let Some(proxy) = common::proxy_dir() else {
+        return;
+    };
+    let dir = tempfile::tempdir().unwrap();
+    let server = Server::start(dir.path(), &proxy, &[]);
+    let client = reqwest::Client::new();
+    let qed = |weight: f64| {
+        json!({"combine": "sum", "component": [
+            {"name": "qed", "kind": "qed", "weight": weight},
+            {"name": "sa", "kind": "sa", "weight": 1.0,
+                "transform": {"kind": "linear", "low": 10.0, "high": 1.0}}]})
+    };
+    let study = json!({"study": {
+    "name": "moo", "seeds": [0],
+    "base": {"steps": 1, "batch_size": 4, "max_frags": 3, "objective": qed(1.0)},
+    "methods": [
+        {"name": "tb", "algo": "tb"},
+        {"name": "pcl", "algo": "pcl", "objective": [qed(1.0), qed(3.0)]},
+    ]}});
+    let resp = post_json(&client, server.url("/api/studies"), study).await;
+    assert_eq!(resp.status(), 201, "{}", resp.text().await.unwrap());
+    let created: Value = resp.json().await.unwrap();
+    let runs = created["runs"].as_array().unwrap();
+    let by_name: Vec<(&str, &Value)> = runs
+        .iter()
+        .map(|r| (r["name"].as_str().unwrap(), &r["config"]["objective"]))
+        .collect();
+    assert_eq!(by_name.len(), 3, "{created}");
+    assert_eq!(by_name[0].1, &qed(1.0), "{created}");
+    assert!(
+        by_name[1].0.contains("objective1") && by_name[1].1 == &qed(1.0),
+        "{created}"
+    );
+    assert!(
+        by_name[2].0.contains("objective2") && by_name[2].1 == &qed(3.0),
+        "{created}"
+    );
+    // An objective the grid cannot make is refused whole, with the component named.
+    let bad = json!({"study": {"name": "bad", "seeds": [0],
+        "base": {"steps": 1, "objective": {"component": [{"name": "x", "kind": "tent"}]}},
+        "methods": [{"name": "tb", "algo": "tb"}]}});
+    let resp = post_json(&client, server.url("/api/studies"), bad).await;
+    assert_eq!(resp.status(), 400);
+    let runs = get_json(&client, server.url("/api/runs")).await;
+    assert_eq!(runs.as_array().unwrap().len(), 3);
+    assert!(server.terminate());
+}

@@ -323,8 +323,11 @@ async function refreshGallery() {
       const smiles = el('code', {class: 'smiles'}, m.smiles);
       const copy = el('button', {type: 'button', class: 'copy', title: 'copy the SMILES'}, 'copy');
       copy.addEventListener('click', ev => { ev.stopPropagation(); navigator.clipboard?.writeText(m.smiles); });
+      // Under a run's own objective, each component's value: why the molecule scores as it does.
+      const components = m.components ? [el('br'), el('span', {class: 'card-components'},
+        Object.entries(m.components).map(([name, c]) => `${name} ${fmt(c.value)}`).join(' · '))] : [];
       const card = el('div', {class: 'mode', tabindex: '0'}, depiction(m.smiles), el('br'), smiles, ' ', copy, el('br'),
-        `reward ${m.reward.toFixed(3)} · run #${m.run} · step ${m.step}`);
+        `reward ${m.reward.toFixed(3)} · run #${m.run} · step ${m.step}`, ...components);
       card.addEventListener('click', () => showMolecule(m.smiles, m.run));
       return card;
     });
