@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # Installs what is missing, then runs every check CI runs: formatting, clippy, all tests (the
 # service's on SQLite and on PostgreSQL; the reward components against Python RDKit, whose values
-# scripts/rdkit-reference.sh computes first), and the service against its own OpenAPI document
+# scripts/rdkit-reference.sh computes first, and the example command scorer in its environment), and the service against its own OpenAPI document
 # (scripts/schemathesis.sh).
 # Every check runs even when an earlier one fails (and every test file, with --no-fail-fast), so one
 # report shows everything that failed; the script then exits non-zero and names the failed checks.
@@ -22,6 +22,9 @@ reference_dir="$(mktemp -d)"
 trap 'rm -rf "$reference_dir"' EXIT
 if scripts/rdkit-reference.sh "$reference_dir/rdkit.jsonl"; then
     export FRAGFLOW_RDKIT_REFERENCE="$reference_dir/rdkit.jsonl"
+    # The same environment runs the example command scorer (tests/scorers.rs).
+    FRAGFLOW_RDKIT_PYTHON="$(scripts/rdkit-reference.sh --python)"
+    export FRAGFLOW_RDKIT_PYTHON
 else
     failed+=("scripts/rdkit-reference.sh (tests/descriptors.rs fails without it)")
 fi

@@ -35,7 +35,7 @@ use crate::chem::ChemError;
 use crate::env::{
     num_parents, temperature_divisor, Action, EnvError, FragmentMdp, MoleculeBuilder, State,
 };
-use crate::reward::{log_reward, score_prepared, Objective, Prepared};
+use crate::reward::{log_reward, score_prepared, Objective, Prepared, ScorerError};
 
 /// Every state reachable from the empty tree, with its legal actions and their successors.
 #[derive(Debug, Clone)]
@@ -52,6 +52,15 @@ pub struct StateSpace {
 #[error("the MDP has more than {limit} states; restrict its fragments or size")]
 pub struct TooManyStates {
     pub limit: usize,
+}
+
+/// Why a space's molecules could not be scored.
+#[derive(Debug, thiserror::Error)]
+pub enum ScoreError {
+    #[error(transparent)]
+    Chem(#[from] ChemError),
+    #[error(transparent)]
+    Scorer(#[from] ScorerError),
 }
 
 impl StateSpace {
@@ -314,7 +323,7 @@ impl Molecules {
         space: &StateSpace,
         objective: &Objective,
         beta: f64,
-    ) -> Result<Molecules, ChemError> {
+    ) -> Result<Molecules, ScoreError> {
         let builder = MoleculeBuilder::new(mdp.library())?;
         let terminals: Vec<usize> = (0..space.len()).filter(|&i| space.is_terminal(i)).collect();
         let preparer = objective.preparer();
@@ -330,9 +339,13 @@ impl Molecules {
         let mut scored = vec![None; space.len()];
         for (&i, s) in terminals
             .iter()
-            .zip(score_prepared(objective, prepared, 256))
+            .zip(score_prepared(objective, prepared, 256)?)
         {
-            scored[i] = s.ok().map(|s| (s.smiles, f64::from(s.reward)));
+            // A molecule an external scorer rejected is worth what an invalid tree is.
+            scored[i] = s
+                .ok()
+                .filter(|s| s.failure.is_none())
+                .map(|s| (s.smiles, f64::from(s.reward)));
         }
         Ok(Molecules::new(&scored, beta))
     }

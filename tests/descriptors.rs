@@ -70,7 +70,7 @@ fn built_in_components_match_python_rdkit_on_the_golden_molecules() {
         .map(|e| e["smiles"].as_str().unwrap().to_owned())
         .collect();
     let objective = objective();
-    let scored = score_smiles(&objective, &smiles, 64, &InputBounds::default());
+    let scored = score_smiles(&objective, &smiles, 64, &InputBounds::default()).unwrap();
     let mut worst = 0.0f64;
     let mut worst_drug_likeness = 0.0f64;
     for (e, s) in expected.iter().zip(scored) {

@@ -113,7 +113,8 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     line("parse + canonical SMILES", parsing, None, theirs("parse"));
     let time = |name: &str, reference: &str, objective: &Objective| {
         let rate = throughput(budget, &smiles, 64, |batch| {
-            score_smiles(objective, batch, 64, &bounds);
+            score_smiles(objective, batch, 64, &bounds)
+                .expect("the built-in components run no external scorer");
         });
         line(
             name,

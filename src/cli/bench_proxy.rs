@@ -67,7 +67,8 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     });
     println!("fragflow, featurisation included   {with_features:>10.0} molecules/s");
     let scoring = throughput(budget, &smiles, args.batch, |batch| {
-        score_smiles(&objective, batch, batch.len(), &InputBounds::default());
+        score_smiles(&objective, batch, batch.len(), &InputBounds::default())
+            .expect("the sEH objective runs no external scorer");
     });
     println!("fragflow score (+ canonical SMILES) {scoring:>9.0} molecules/s");
 
@@ -93,7 +94,8 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             std::slice::from_ref(s),
             1,
             &InputBounds::default(),
-        );
+        )
+        .expect("the sEH objective runs no external scorer");
         latencies.push(t.elapsed());
     }
     latencies.sort();
@@ -177,7 +179,7 @@ fn run_reference(
             .arg(&predictions)
     })?;
     let theirs: Vec<f64> = serde_json::from_str(&std::fs::read_to_string(&predictions)?)?;
-    let ours = score_smiles(objective, smiles, args.batch, &InputBounds::default());
+    let ours = score_smiles(objective, smiles, args.batch, &InputBounds::default())?;
     let worst = ours
         .iter()
         .zip(&theirs)

@@ -54,7 +54,9 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         Some(config) => Objective::from_config(&config, proxy)?,
         None => generator.objective(proxy)?,
     };
-    let samples = generator.generate(args.n, args.seed, &objective);
+    let samples = generator
+        .generate(args.n, args.seed, &objective)
+        .context("scoring the samples")?;
     let mut out: Box<dyn Write> = match &args.out {
         Some(path) => Box::new(BufWriter::new(
             std::fs::File::create(path).with_context(|| format!("creating {}", path.display()))?,

@@ -84,7 +84,9 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             .iter()
             .filter_map(|(_, s)| s.as_ref().ok().map(|l| l.smiles.clone()))
             .collect();
-        let mut scored = score_smiles(&objective, &smiles, args.batch, &bounds).into_iter();
+        let mut scored = score_smiles(&objective, &smiles, args.batch, &bounds)
+            .context("scoring the molecules")?
+            .into_iter();
         for (k, input) in inputs {
             let name = input.as_ref().ok().and_then(|l| l.name.clone());
             let result = input.and_then(|_| scored.next().expect("one score per SMILES"));

@@ -21,7 +21,7 @@ use tokio::sync::broadcast;
 use super::slots::{Slots, Ticket};
 use super::weights::ProxyWeights;
 use crate::reward::{
-    map_parallel, prepare_input, score_prepared, InputBounds, Objective, Prepared, SehProxy,
+    map_parallel, prepare_input, score_prepared, InputBounds, Objective, Prepared, Scored, SehProxy,
 };
 use crate::run_dir::RunDir;
 use crate::storage::{
@@ -492,13 +492,18 @@ impl Executor {
                         &objective,
                         prepared.into_iter().flatten().take(ready).collect(),
                         CHUNK,
-                    );
+                    )?;
                     let results: Vec<(i64, Value)> = scored
                         .into_iter()
                         .enumerate()
                         .map(|(k, r)| {
                             let i = done + k;
                             let value = match r {
+                                Ok(Scored {
+                                    smiles: canonical,
+                                    failure: Some(why),
+                                    ..
+                                }) => json!({"input": smiles[i], "smiles": canonical, "error": why}),
                                 Ok(s) => {
                                     let mut value = json!({"input": smiles[i], "smiles": s.smiles, "proxy_raw": s.proxy_raw, "reward": s.reward});
                                     if let Some(components) = s.components_json() {
@@ -538,7 +543,7 @@ impl Executor {
                     }
                     let n = CHUNK.min(total - done);
                     // Each chunk's seed is its position, so a resumed job draws what it would have.
-                    let samples = generator.generate(n, done as i64, &objective);
+                    let samples = generator.generate(n, done as i64, &objective)?;
                     let results: Vec<(i64, Value)> = samples
                         .iter()
                         .enumerate()

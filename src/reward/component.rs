@@ -9,6 +9,7 @@ use std::sync::Arc;
 
 use crate::chem::{tanimoto, Descriptor, Fingerprint, Molecule, SaScorer, SmartsPattern};
 
+use super::command::{CommandSettings, DEFAULT_MAX_FAILURES, DEFAULT_TIMEOUT_S};
 use super::transform::Transform;
 
 /// What a component measures. The descriptors are RDKit's (see [`Descriptor`]).
@@ -39,6 +40,9 @@ pub enum ComponentKind {
     Similarity,
     /// 1 when every `require` SMARTS matches and no `forbid` SMARTS does, else 0.
     Substructure,
+    /// A scorer in another process, speaking JSON lines on its stdin and stdout (`command`: the
+    /// program and its arguments; see [`super::command`]).
+    Command,
 }
 
 /// The fingerprint a `similarity` component compares on.
@@ -82,11 +86,27 @@ pub struct ComponentConfig {
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     #[schema(max_items = 100)]
     pub forbid: Vec<String>,
+    /// `command`: the scorer's program and its arguments, run without a shell (a relative path is
+    /// resolved from the trainer's working directory).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    #[schema(max_items = 100)]
+    pub command: Vec<String>,
+    /// `command`: seconds one batch may take before the scorer is restarted (default 60).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    #[schema(exclusive_minimum = 0.0, maximum = 86400.0)]
+    pub timeout_s: Option<f64>,
+    /// `command`: failed attempts in a row (a crash, a timeout, a reply that is not the protocol's)
+    /// after which scoring fails, and with it the run (default 3).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    #[schema(minimum = 1, maximum = 100)]
+    pub max_failures: Option<u32>,
 }
 
 /// Most SMILES or SMARTS in one of a component's lists, and most characters in one of them.
 pub const MAX_LIST: usize = 100;
 pub const MAX_PATTERN_CHARS: usize = 1000;
+/// Most characters in one argument of a `command`.
+pub const MAX_ARGUMENT_CHARS: usize = 4096;
 
 /// Checks a component's name: 1 to 64 letters, digits, `_`, `-` or `.`, the first not `.` or `-`.
 pub fn check_name(name: &str) -> Result<(), String> {
@@ -113,6 +133,8 @@ pub struct Component {
     targets: Vec<Fingerprint>,
     /// `sa`: the fragment-score table.
     sa: Option<Arc<SaScorer>>,
+    /// `command`: how its scorer runs.
+    command: Option<CommandSettings>,
 }
 
 impl Component {
@@ -125,10 +147,11 @@ impl Component {
                 config.weight
             ));
         }
-        for (key, list) in [
-            ("smiles", &config.smiles),
-            ("require", &config.require),
-            ("forbid", &config.forbid),
+        for (key, list, longest) in [
+            ("smiles", &config.smiles, MAX_PATTERN_CHARS),
+            ("require", &config.require, MAX_PATTERN_CHARS),
+            ("forbid", &config.forbid, MAX_PATTERN_CHARS),
+            ("command", &config.command, MAX_ARGUMENT_CHARS),
         ] {
             if list.len() > MAX_LIST {
                 return Err(format!(
@@ -136,9 +159,9 @@ impl Component {
                     list.len()
                 ));
             }
-            if let Some(k) = list.iter().position(|s| s.len() > MAX_PATTERN_CHARS) {
+            if let Some(k) = list.iter().position(|s| s.len() > longest) {
                 return Err(format!(
-                    "`{key}[{k}]` has {} characters: at most {MAX_PATTERN_CHARS} are taken",
+                    "`{key}[{k}]` has {} characters: at most {longest} are taken",
                     list[k].len()
                 ));
             }
@@ -152,10 +175,14 @@ impl Component {
             ("fingerprint", config.fingerprint.is_some()),
             ("require", !config.require.is_empty()),
             ("forbid", !config.forbid.is_empty()),
+            ("command", !config.command.is_empty()),
+            ("timeout_s", config.timeout_s.is_some()),
+            ("max_failures", config.max_failures.is_some()),
         ];
         let takes: &[&str] = match kind {
             ComponentKind::Similarity => &["smiles", "fingerprint"],
             ComponentKind::Substructure => &["require", "forbid"],
+            ComponentKind::Command => &["command", "timeout_s", "max_failures"],
             _ => &[],
         };
         if let Some((key, _)) = given
@@ -174,7 +201,9 @@ impl Component {
         }
         let mut targets = Vec::new();
         let mut sa = None;
+        let mut command = None;
         match kind {
+            ComponentKind::Command => command = Some(command_settings(&config)?),
             ComponentKind::Sa => {
                 sa = Some(SaScorer::shared(&SaScorer::default_path()).map_err(|e| e.to_string())?);
             }
@@ -208,6 +237,7 @@ impl Component {
             config,
             targets,
             sa,
+            command,
         })
     }
 
@@ -217,10 +247,16 @@ impl Component {
         self.config.kind == ComponentKind::Seh
     }
 
-    /// The raw value of every component but `seh` (NaN there: the proxy fills it in later).
+    /// How its scorer runs, for a `command` component (scored in a batch, after preparation).
+    pub fn command(&self) -> Option<&CommandSettings> {
+        self.command.as_ref()
+    }
+
+    /// The raw value of every component but `seh` and `command` (NaN there: the proxy and the
+    /// scorer fill them in later, on the batch).
     pub fn measure(&self, mol: &Molecule) -> f64 {
         match self.config.kind {
-            ComponentKind::Seh => f64::NAN,
+            ComponentKind::Seh | ComponentKind::Command => f64::NAN,
             ComponentKind::Mw => mol.descriptor(Descriptor::MolWt),
             ComponentKind::Logp => mol.descriptor(Descriptor::LogP),
             ComponentKind::Qed => mol.qed(),
@@ -261,6 +297,34 @@ impl Component {
     pub fn value(&self, raw: f64) -> f64 {
         self.config.transform.map_or(raw, |t| t.apply(raw))
     }
+}
+
+/// A `command` component's settings, its keys checked.
+fn command_settings(config: &ComponentConfig) -> Result<CommandSettings, String> {
+    if config.command.is_empty() {
+        return Err(
+            "kind `command` needs `command`, the scorer's program and its arguments, e.g. \
+             [\"python3\", \"examples/qed_scorer.py\"]"
+                .into(),
+        );
+    }
+    let timeout_s = config.timeout_s.unwrap_or(DEFAULT_TIMEOUT_S);
+    if !(timeout_s.is_finite() && timeout_s > 0.0 && timeout_s <= 86_400.0) {
+        return Err(format!(
+            "`timeout_s` must be a number of seconds above 0 and at most 86400, got {timeout_s}"
+        ));
+    }
+    let max_failures = config.max_failures.unwrap_or(DEFAULT_MAX_FAILURES);
+    if !(1..=100).contains(&max_failures) {
+        return Err(format!(
+            "`max_failures` must be 1 to 100, got {max_failures}"
+        ));
+    }
+    Ok(CommandSettings {
+        argv: config.command.clone(),
+        timeout: std::time::Duration::from_secs_f64(timeout_s),
+        max_failures,
+    })
 }
 
 fn fingerprint_of(mol: &Molecule, kind: FingerprintKind) -> Fingerprint {

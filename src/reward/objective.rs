@@ -8,7 +8,7 @@
 //! default objective is the sEH task's: one component `seh` (the proxy's y / 8), so that
 //! r = clip(y / 8, 1e-4, 100) as fragment-mdp.md §9 defines it.
 
-use std::sync::Arc;
+use std::sync::{Arc, Mutex};
 
 use serde::{Deserialize, Serialize};
 use thiserror::Error;
@@ -17,6 +17,7 @@ use crate::chem::Molecule;
 use crate::names;
 
 use super::chain::{MAX_FLAT_REWARD, MIN_FLAT_REWARD};
+use super::command::CommandScorer;
 use super::component::{check_name, Component, ComponentConfig, ComponentKind};
 use super::{ProxyGraph, SehProxy};
 
@@ -61,6 +62,9 @@ impl ObjectiveConfig {
                 fingerprint: None,
                 require: Vec::new(),
                 forbid: Vec::new(),
+                command: Vec::new(),
+                timeout_s: None,
+                max_failures: None,
             }],
         }
     }
@@ -152,6 +156,14 @@ impl ObjectiveConfig {
     pub fn uses_seh(&self) -> bool {
         self.components.iter().any(|c| c.kind == ComponentKind::Seh)
     }
+
+    /// Whether it runs a program (a `command` component): a service takes such an objective only
+    /// when its operator allows it.
+    pub fn uses_command(&self) -> bool {
+        self.components
+            .iter()
+            .any(|c| c.kind == ComponentKind::Command)
+    }
 }
 
 /// Why an objective could not be made.
@@ -184,6 +196,9 @@ pub struct Objective {
     config: ObjectiveConfig,
     preparer: Arc<Preparer>,
     proxy: Option<SehProxy>,
+    /// The `command` components' scorers, each at its place in a molecule's raw values (a scorer
+    /// serves one batch at a time).
+    scorers: Vec<(usize, Mutex<CommandScorer>)>,
     /// Whether a user gave it: only then do outputs carry the components' values (the sEH task's
     /// outputs stay as they were).
     explicit: bool,
@@ -250,6 +265,7 @@ impl Objective {
                 proxy_graph: true,
             }),
             proxy: Some(proxy),
+            scorers: Vec::new(),
             explicit: false,
         }
     }
@@ -263,6 +279,14 @@ impl Objective {
         } else {
             None
         };
+        let scorers = components
+            .iter()
+            .enumerate()
+            .filter_map(|(k, c)| {
+                let settings = c.command()?.clone();
+                Some((k, Mutex::new(CommandScorer::new(&c.config.name, settings))))
+            })
+            .collect();
         Ok(Objective {
             config,
             preparer: Arc::new(Preparer {
@@ -270,6 +294,7 @@ impl Objective {
                 proxy_graph: proxy.is_some(),
             }),
             proxy,
+            scorers,
             explicit: true,
         })
     }
@@ -294,6 +319,11 @@ impl Objective {
     /// The sEH proxy, when a component uses it.
     pub fn proxy(&self) -> Option<&SehProxy> {
         self.proxy.as_ref()
+    }
+
+    /// The `command` components' scorers, with their places in a molecule's raw values.
+    pub(super) fn scorers(&self) -> &[(usize, Mutex<CommandScorer>)] {
+        &self.scorers
     }
 
     /// What measures a molecule on its own thread (shared with the threads that prepare inputs).
@@ -435,6 +465,7 @@ mod tests {
                 proxy_graph: false,
             }),
             proxy: None,
+            scorers: Vec::new(),
             explicit: false,
         };
         for y in [2.631_1f32, -0.4, 1e6, f32::NAN, 7.999] {

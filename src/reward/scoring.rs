@@ -13,6 +13,7 @@ use rayon::prelude::*;
 
 use crate::chem::{Molecule, SmilesLimits};
 
+use super::command::ScorerError;
 use super::objective::{ComponentValues, Objective, PreparedMolecule, Preparer};
 use super::ProxyGraph;
 
@@ -28,8 +29,11 @@ pub struct Scored {
     pub proxy_raw: f32,
     /// The objective's flat reward (for the sEH task, clip(proxy_raw / 8, 1e-4, 100)).
     pub reward: f32,
-    /// Each component's values, when a user gave the objective.
+    /// Each component's values, when a user gave the objective (none for a failed molecule).
     pub components: Option<ComponentValues>,
+    /// Why an external scorer gave the molecule no score: it is then worth what an invalid
+    /// molecule is (reward 0, the illegal log-reward in training), and reported as failed.
+    pub failure: Option<String>,
 }
 
 impl Scored {
@@ -121,16 +125,25 @@ impl InputBounds {
 
 /// Scores SMILES strings under `objective`, `batch` molecules per forward pass of the proxy; parsing,
 /// featurisation and RDKit's components run in parallel on rayon's threads. One result per input,
-/// in order.
+/// in order: a molecule an external scorer rejected is an error with the scorer's message. An
+/// external scorer that cannot score at all is the error of the whole call.
 pub fn score_smiles(
     objective: &Objective,
     smiles: &[String],
     batch: usize,
     bounds: &InputBounds,
-) -> Vec<Result<Scored, String>> {
+) -> Result<Vec<Result<Scored, String>>, ScorerError> {
     let preparer = objective.preparer();
     let prepared = map_parallel(smiles, |s| prepare_input(&preparer, s, bounds));
-    score_prepared(objective, prepared, batch)
+    Ok(score_prepared(objective, prepared, batch)?
+        .into_iter()
+        .map(|scored| match scored {
+            Ok(Scored {
+                failure: Some(why), ..
+            }) => Err(why),
+            other => other,
+        })
+        .collect())
 }
 
 /// One input SMILES ready for the batch step, within `bounds`, or why not.
@@ -181,12 +194,12 @@ pub fn map_parallel<T: Sync, U: Send>(items: &[T], f: impl Fn(&T) -> U + Sync + 
 pub type Prepared = Result<PreparedMolecule, String>;
 
 /// Scores prepared molecules (SMILES read, or trees built), the proxy on `batch` of them per forward
-/// pass.
+/// pass, then each external scorer on the molecules still standing (one request per scorer).
 pub fn score_prepared(
     objective: &Objective,
-    prepared: Vec<Prepared>,
+    mut prepared: Vec<Prepared>,
     batch: usize,
-) -> Vec<Result<Scored, String>> {
+) -> Result<Vec<Result<Scored, String>>, ScorerError> {
     let mut proxy_values = match objective.proxy() {
         Some(proxy) => {
             let graphs: Vec<&ProxyGraph> = prepared
@@ -204,9 +217,33 @@ pub fn score_prepared(
     .into_iter();
     let seh = objective.seh_slots();
     let names: Vec<String> = objective.component_names().map(str::to_owned).collect();
-    prepared
+    let mut failures: Vec<Option<String>> = vec![None; prepared.len()];
+    for (slot, scorer) in objective.scorers() {
+        let (indices, smiles): (Vec<usize>, Vec<String>) = prepared
+            .iter()
+            .enumerate()
+            .filter_map(|(i, p)| match p {
+                Ok(m) if failures[i].is_none() => Some((i, m.smiles.clone())),
+                _ => None,
+            })
+            .unzip();
+        // A scorer that panicked mid-batch was stopped with it; the next batch restarts it.
+        let scores = scorer
+            .lock()
+            .unwrap_or_else(std::sync::PoisonError::into_inner)
+            .score(&smiles)?;
+        for (i, score) in indices.into_iter().zip(scores) {
+            match (score, &mut prepared[i]) {
+                (Ok(x), Ok(m)) => m.raw[*slot] = x,
+                (Err(why), _) => failures[i] = Some(format!("component `{}`: {why}", names[*slot])),
+                (Ok(_), Err(_)) => {}
+            }
+        }
+    }
+    Ok(prepared
         .into_iter()
-        .map(|p| {
+        .zip(failures)
+        .map(|(p, failure)| {
             let PreparedMolecule {
                 smiles,
                 graph,
@@ -216,6 +253,15 @@ pub fn score_prepared(
                 Some(_) => proxy_values.next().expect("one proxy value per graph"),
                 None => f32::NAN,
             };
+            if let Some(why) = failure {
+                return Ok(Scored {
+                    smiles,
+                    proxy_raw,
+                    reward: 0.0,
+                    components: None,
+                    failure: Some(why),
+                });
+            }
             for &k in &seh {
                 raw[k] = f64::from(proxy_raw) / 8.0;
             }
@@ -227,9 +273,10 @@ pub fn score_prepared(
                 components: objective
                     .is_explicit()
                     .then(|| ComponentValues(names.iter().cloned().zip(values).collect())),
+                failure: None,
             })
         })
-        .collect()
+        .collect())
 }
 
 #[cfg(test)]

@@ -36,6 +36,9 @@ pub struct ServeConfig {
     pub lease: std::time::Duration,
     /// What one input molecule may cost (score jobs, depictions, the molecule view).
     pub input: crate::reward::InputBounds,
+    /// Whether objectives may have `command` components (`serve --allow-command-scorers`): such a
+    /// component runs a program of the requester's choosing on this machine.
+    pub allow_commands: bool,
 }
 
 /// How long a claim on a run or job lasts without a heartbeat, by default: long beside the

@@ -90,6 +90,15 @@ impl ApiError {
         }
     }
 
+    /// 403: the request is understood and allowed to no one on this service.
+    pub fn forbidden(detail: impl Into<String>) -> Self {
+        ApiError {
+            status: StatusCode::FORBIDDEN,
+            error: "forbidden",
+            detail: detail.into(),
+        }
+    }
+
     pub fn unauthorized() -> Self {
         ApiError {
             status: StatusCode::UNAUTHORIZED,

@@ -181,6 +181,7 @@ impl RunRequest {
         (status = 201, body = RunRow, description = "Queued; `Location` is the run",
             headers(("location" = String, description = "/api/runs/{id}"))),
         (status = 400, body = ErrorBody, description = "Malformed JSON or a value no run can use"),
+        (status = 403, body = ErrorBody, description = "The objective has a `command` component, and this service does not run them (`serve --allow-command-scorers`)"),
         (status = 429, body = ErrorBody, description = "Too many runs queued or running"),
         (status = 503, body = ErrorBody, description = "The sEH proxy weights are not installed"),
         JsonBodyRefusals))]
@@ -191,6 +192,7 @@ pub async fn create(
 ) -> Result<Response, ApiError> {
     let config = req.config(s.config.threads)?;
     let (name, tags) = req.labels()?;
+    s.takes_objective(&config.objective)?;
     s.can_execute()?;
     let runs_dir = s.config.data_dir.join("runs");
     let run = s
@@ -433,7 +435,7 @@ pub async fn sample(
         let _permit = permit;
         let generator = Generator::from_checkpoint(&dir, device, None)?;
         let objective = generator.objective(SehProxy::load(&proxy, device)?)?;
-        Ok(generator.generate(req.n, req.seed, &objective))
+        Ok(generator.generate(req.n, req.seed, &objective)?)
     })
     .await
     .map_err(ApiError::internal)?

@@ -41,6 +41,22 @@ impl AppState {
         }
         Ok(())
     }
+
+    /// Whether this service takes `objective`: one that runs a program (a `command` component)
+    /// only when its operator allowed it.
+    pub(super) fn takes_objective(
+        &self,
+        objective: &crate::reward::ObjectiveConfig,
+    ) -> Result<(), ApiError> {
+        if objective.uses_command() && !self.config.allow_commands {
+            return Err(ApiError::forbidden(
+                "objective: this service does not run `command` scorers (they run a program on \
+                 its machine); its operator may allow them with `fragflow serve \
+                 --allow-command-scorers`",
+            ));
+        }
+        Ok(())
+    }
 }
 
 /// The answer to a request that made something: `status` (201 made, 202 queued), `Location` its

@@ -100,7 +100,16 @@ impl Driver {
                 self.trainer.save(&self.dir)?;
                 return Ok(Outcome::Stopped);
             }
-            let iteration = self.trainer.iterate()?;
+            let iteration = match self.trainer.iterate() {
+                Ok(iteration) => iteration,
+                Err(e @ TrainError::Scorer(_)) => {
+                    // The failed iteration counted nothing: checkpoint the last step done, so that
+                    // a resume once the scorer is fixed loses no iteration.
+                    self.trainer.save(&self.dir)?;
+                    return Err(e.into());
+                }
+                Err(e) => return Err(e.into()),
+            };
             sink.record(&iteration)?;
             progress(&iteration.metrics);
             if self.trainer.step().is_multiple_of(self.checkpoint_every) {

@@ -23,4 +23,6 @@ pub enum TrainError {
     Io(String),
     #[error("the pipeline's sampler thread stopped (it panicked; see above)")]
     SamplerStopped,
+    #[error(transparent)]
+    Scorer(#[from] crate::reward::ScorerError),
 }

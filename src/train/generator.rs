@@ -9,7 +9,7 @@ use super::score::score_trajectories;
 use super::{sample_trajectories, Algo, Sample, TrainConfig, TrainError};
 use crate::env::{EnvError, FragmentMdp, MoleculeBuilder, Trajectory};
 use crate::models::{GraphTransformerGfn, Precision};
-use crate::reward::{Objective, ObjectiveError, SehProxy};
+use crate::reward::{Objective, ObjectiveError, ScorerError, SehProxy};
 use crate::run_dir::RunDir;
 
 /// A run's sampling model, ready to generate.
@@ -58,8 +58,14 @@ impl Generator {
     }
 
     /// `n` molecules sampled in batches of the run's batch size with libtorch's generator seeded by
-    /// `seed`, scored under `objective` (reward 0 and empty SMILES for a tree that is not a molecule).
-    pub fn generate(&self, n: usize, seed: i64, objective: &Objective) -> Vec<Sample> {
+    /// `seed`, scored under `objective` (reward 0 and empty SMILES for a tree that is not a molecule);
+    /// an external scorer that cannot score is the error.
+    pub fn generate(
+        &self,
+        n: usize,
+        seed: i64,
+        objective: &Objective,
+    ) -> Result<Vec<Sample>, ScorerError> {
         crate::runtime::flush_denormals();
         let decoupled = self.config.decoupled && self.config.algo != Algo::Tb;
         // All batches are drawn first, in one turn at libtorch's generator; scoring needs none.
@@ -73,12 +79,12 @@ impl Generator {
             }
             batches
         });
-        batches
-            .iter()
-            .flat_map(|trajectories| {
-                score_trajectories(&self.mdp, &self.builder, objective, trajectories, self.step)
-            })
-            .map(|(sample, _)| sample)
-            .collect()
+        let mut samples = Vec::with_capacity(n);
+        for trajectories in &batches {
+            let scored =
+                score_trajectories(&self.mdp, &self.builder, objective, trajectories, self.step)?;
+            samples.extend(scored.into_iter().map(|(sample, _)| sample));
+        }
+        Ok(samples)
     }
 }

@@ -32,6 +32,10 @@ pub struct Sample {
     #[serde(skip_serializing_if = "Option::is_none")]
     #[schema(value_type = Option<Object>)]
     pub components: Option<ComponentValues>,
+    /// Why an external scorer gave the molecule no score (it then counts as invalid: reward 0,
+    /// the illegal log-reward in training); absent when it was scored.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub failure: Option<String>,
 }
 
 /// What one iteration measured (metrics.md §1, §3).

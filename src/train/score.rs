@@ -4,20 +4,22 @@
 
 use crate::chem::Fingerprint;
 use crate::env::{FragmentMdp, MoleculeBuilder, Trajectory, TreeRecord};
-use crate::reward::{score_prepared, Objective, Prepared};
+use crate::reward::{score_prepared, Objective, Prepared, ScorerError};
 
 use super::iteration::Sample;
 
 /// Scores each trajectory's terminal tree: canonical SMILES, raw proxy value and flat reward
-/// (empty SMILES, NaN and reward 0 for a tree that is not a valid molecule), with the molecule's
-/// RDKit fingerprint for the mode trackers. All valid molecules go through the proxy as one batch.
+/// (empty SMILES, NaN and reward 0 for a tree that is not a valid molecule; reward 0 and the
+/// scorer's message in `failure` for one an external scorer rejected), with the molecule's RDKit
+/// fingerprint for the mode trackers. All valid molecules go through the proxy as one batch, and
+/// through each external scorer as one request; a scorer that cannot score at all is the error.
 pub fn score_trajectories(
     mdp: &FragmentMdp,
     builder: &MoleculeBuilder,
     objective: &Objective,
     trajectories: &[Trajectory],
     step: usize,
-) -> Vec<(Sample, Option<Fingerprint>)> {
+) -> Result<Vec<(Sample, Option<Fingerprint>)>, ScorerError> {
     let preparer = objective.preparer();
     let (fingerprints, prepared): (Vec<Option<Fingerprint>>, Vec<Prepared>) = trajectories
         .iter()
@@ -29,20 +31,21 @@ pub fn score_trajectories(
             Err(e) => (None, Err(e.to_string())),
         })
         .unzip();
-    let scored = score_prepared(objective, prepared, usize::MAX);
-    trajectories
+    let scored = score_prepared(objective, prepared, usize::MAX)?;
+    Ok(trajectories
         .iter()
         .zip(scored)
         .zip(fingerprints)
         .map(|((t, scored), fingerprint)| {
-            let (smiles, proxy_raw, reward, components) = match scored {
+            let (smiles, proxy_raw, reward, components, failure) = match scored {
                 Ok(s) => (
                     s.smiles,
                     f64::from(s.proxy_raw),
                     f64::from(s.reward),
                     s.components,
+                    s.failure,
                 ),
-                Err(_) => (String::new(), f64::NAN, 0.0, None),
+                Err(_) => (String::new(), f64::NAN, 0.0, None, None),
             };
             let sample = Sample {
                 step,
@@ -53,8 +56,9 @@ pub fn score_trajectories(
                 traj_len: t.actions.len(),
                 tree: TreeRecord::from_state(mdp, t.terminal()),
                 components,
+                failure,
             };
             (sample, fingerprint)
         })
-        .collect()
+        .collect())
 }

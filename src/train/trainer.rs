@@ -174,12 +174,17 @@ impl Trainer {
             samples,
             new_modes,
             batch_similarity,
-        } = self.score(&trajs);
+        } = self.score(&trajs)?;
+        // A molecule an external scorer rejected learns as an invalid tree does.
+        let valid: Vec<bool> = samples
+            .iter()
+            .map(|s| !s.smiles.is_empty() && s.failure.is_none())
+            .collect();
         let log_rewards: Vec<f32> = samples
             .iter()
-            .map(|s| log_reward((!s.smiles.is_empty()).then_some(s.reward), c.beta))
+            .zip(&valid)
+            .map(|(s, &valid)| log_reward(valid.then_some(s.reward), c.beta))
             .collect();
-        let valid: Vec<bool> = samples.iter().map(|s| !s.smiles.is_empty()).collect();
         let t2 = Instant::now();
         let (loss_value, log_z, states) =
             self.accumulate_gradients(&trajs, &log_rewards, &valid)?;
@@ -290,9 +295,11 @@ impl Trainer {
 
     /// Rewards of the terminal molecules (flat reward 0 for a tree that is not a valid molecule),
     /// the running unique-molecule and mode counts, and the batch's mean pairwise similarity.
-    fn score(&mut self, trajs: &[Trajectory]) -> ScoredBatch {
+    /// A scorer that cannot score fails the iteration before anything is counted, so that a
+    /// resumed run scores the batch again.
+    fn score(&mut self, trajs: &[Trajectory]) -> Result<ScoredBatch, TrainError> {
         let step = self.step + 1;
-        let scored = score_trajectories(&self.mdp, &self.builder, &self.objective, trajs, step);
+        let scored = score_trajectories(&self.mdp, &self.builder, &self.objective, trajs, step)?;
         let mut new_modes = Vec::new();
         let mut samples = Vec::with_capacity(scored.len());
         let mut fingerprints = Vec::with_capacity(scored.len());
@@ -314,11 +321,11 @@ impl Trainer {
             }
             samples.push(sample);
         }
-        ScoredBatch {
+        Ok(ScoredBatch {
             batch_similarity: mean_pairwise_tanimoto(&fingerprints),
             samples,
             new_modes,
-        }
+        })
     }
 
     /// lr_k = lr_0 · 2^(−k / lr_decay) for both groups, k = completed updates.

@@ -4,7 +4,7 @@
 
 pub mod slurm;
 
-use std::io::{BufRead, BufReader};
+use std::io::{BufRead, BufReader, Write};
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
@@ -43,6 +43,29 @@ fn shared_dir(variable: &str, default: &str, marker: &str) -> Option<PathBuf> {
     None
 }
 
+/// Runs the `fragflow` binary with `args` and `stdin`: its stdout, stderr and whether it succeeded.
+pub fn fragflow(args: &[&str], stdin: &str) -> (String, String, bool) {
+    let mut child = Command::new(env!("CARGO_BIN_EXE_fragflow"))
+        .args(args)
+        .stdin(Stdio::piped())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("the fragflow binary runs");
+    child
+        .stdin
+        .take()
+        .unwrap()
+        .write_all(stdin.as_bytes())
+        .unwrap();
+    let out = child.wait_with_output().unwrap();
+    (
+        String::from_utf8(out.stdout).unwrap(),
+        String::from_utf8(out.stderr).unwrap(),
+        out.status.success(),
+    )
+}
+
 /// The golden directory: `FRAGFLOW_GOLDEN_DIR`, else `../shared/golden`.
 pub fn golden_dir() -> Option<PathBuf> {
     shared_dir("FRAGFLOW_GOLDEN_DIR", "golden", "seh_proxy_sample.jsonl")
@@ -77,6 +100,31 @@ pub fn rdkit_reference() -> Option<PathBuf> {
     assert!(
         path.is_file(),
         "FRAGFLOW_RDKIT_REFERENCE names {}, which is not a file",
+        path.display()
+    );
+    Some(path)
+}
+
+/// A Python with RDKit from PyPI, for the example command scorer (`FRAGFLOW_RDKIT_PYTHON`, which
+/// scripts/test.sh sets to `scripts/rdkit-reference.sh --python`). Missing: a failure in CI, else
+/// a loud skip.
+pub fn rdkit_python() -> Option<PathBuf> {
+    let Some(path) = std::env::var_os("FRAGFLOW_RDKIT_PYTHON").map(PathBuf::from) else {
+        if std::env::var_os("CI").is_some() {
+            panic!(
+                "FRAGFLOW_RDKIT_PYTHON is not set: set it to `scripts/rdkit-reference.sh --python` \
+                 (scripts/test.sh does)"
+            );
+        }
+        eprintln!(
+            "\n!!!!!!!! SKIPPED: FRAGFLOW_RDKIT_PYTHON is not set — set it to \
+             `scripts/rdkit-reference.sh --python` to run these tests !!!!!!!!\n"
+        );
+        return None;
+    };
+    assert!(
+        path.is_file(),
+        "FRAGFLOW_RDKIT_PYTHON names {}, which is not a file",
         path.display()
     );
     Some(path)

@@ -1,0 +1,291 @@
+//! External scorers (issue 40): a `command` component's process, with faults injected by
+//! tests/scorers/fault_scorer.py. Each fault ends as the README's "External scorers" says: a
+//! failed attempt restarts the scorer and sends the batch again, nothing is scored twice or lost,
+//! and a crash loop fails the run with the scorer's stderr, which `--resume` continues once fixed.
+
+mod common;
+
+use std::collections::BTreeMap;
+use std::path::Path;
+
+use common::fragflow;
+use serde_json::Value;
+
+const STEPS: usize = 3;
+const BATCH: usize = 8;
+
+fn fault_scorer() -> String {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("tests/scorers/fault_scorer.py")
+        .display()
+        .to_string()
+}
+
+/// An objective of one `command` component running the fault scorer with `args`.
+fn objective(dir: &Path, args: &[&str], timeout_s: f64, max_failures: u32) -> String {
+    let mut command = vec!["python3".to_owned(), fault_scorer()];
+    command.extend(args.iter().map(|a| a.to_string()));
+    let text = format!(
+        "combine = \"geometric\"\n[[component]]\nname = \"ext\"\nkind = \"command\"\n\
+         command = {}\ntimeout_s = {timeout_s}\nmax_failures = {max_failures}\n",
+        serde_json::to_string(&command).unwrap()
+    );
+    let path = dir.join("objective.toml");
+    std::fs::write(&path, text).unwrap();
+    path.display().to_string()
+}
+
+fn train(proxy: &Path, objective: &str, out: &Path) -> (String, bool) {
+    let steps = STEPS.to_string();
+    let batch = BATCH.to_string();
+    let (_, err, ok) = fragflow(
+        &[
+            "train",
+            "--objective",
+            objective,
+            "--steps",
+            &steps,
+            "--batch-size",
+            &batch,
+            "--max-frags",
+            "3",
+            "--checkpoint-every",
+            "1",
+            "--out",
+            out.to_str().unwrap(),
+            "--proxy",
+            proxy.to_str().unwrap(),
+        ],
+        "",
+    );
+    (err, ok)
+}
+
+/// How many times each SMILES occurs.
+fn counts<'a>(smiles: impl Iterator<Item = &'a str>) -> BTreeMap<&'a str, usize> {
+    let mut counts = BTreeMap::new();
+    for s in smiles {
+        *counts.entry(s).or_default() += 1;
+    }
+    counts
+}
+
+#[test]
+fn a_scorer_killed_hung_or_garbled_mid_run_is_restarted_and_nothing_is_lost() {
+    let Some(proxy) = common::proxy_dir() else {
+        return;
+    };
+    for (fault, said) in [
+        ("kill", "closed stdout before replying"),
+        ("hang", "no reply within the batch timeout"),
+        ("garbage", "not the protocol's"),
+    ] {
+        let dir = tempfile::tempdir().unwrap();
+        let log = dir.path().join("scored.txt");
+        let state = dir.path().join("fault-happened");
+        let args = [log.to_str().unwrap(), fault, state.to_str().unwrap()];
+        let objective = objective(dir.path(), &args, 2.0, 3);
+        let out = dir.path().join("run");
+        let (err, ok) = train(&proxy, &objective, &out);
+        assert!(ok, "{fault}: {err}");
+        assert!(state.is_file(), "{fault}: the fault was injected");
+        assert!(
+            err.contains(said) && err.contains("restarting it"),
+            "{fault}: {err}"
+        );
+        let samples = common::read_jsonl(&out, "samples.jsonl");
+        assert_eq!(samples.len(), STEPS * BATCH, "{fault}");
+        let valid: Vec<&Value> = samples.iter().filter(|s| s["smiles"] != "").collect();
+        for s in &valid {
+            let smiles = s["smiles"].as_str().unwrap();
+            let expected = (smiles.len() as f64 / 50.0).min(1.0);
+            assert_eq!(s["components"]["ext"]["raw"], expected, "{fault}: {s}");
+            assert!(s.get("failure").is_none(), "{fault}: {s}");
+        }
+        // Each sampled molecule was scored exactly once: the batch the fault interrupted was
+        // scored by the restarted process only.
+        let scored = std::fs::read_to_string(&log).unwrap();
+        assert_eq!(
+            counts(scored.lines()),
+            counts(valid.iter().map(|s| s["smiles"].as_str().unwrap())),
+            "{fault}"
+        );
+    }
+}
+
+#[test]
+fn a_rejected_molecule_is_recorded_as_failed_with_the_scorers_message() {
+    let Some(proxy) = common::proxy_dir() else {
+        return;
+    };
+    let dir = tempfile::tempdir().unwrap();
+    let log = dir.path().join("scored.txt");
+    let objective = objective(dir.path(), &[log.to_str().unwrap(), "reject"], 30.0, 3);
+    let out = dir.path().join("run");
+    let (err, ok) = train(&proxy, &objective, &out);
+    assert!(ok, "{err}");
+    let samples = common::read_jsonl(&out, "samples.jsonl");
+    let refused: Vec<&Value> = samples
+        .iter()
+        .filter(|s| s["smiles"].as_str().unwrap().contains('N'))
+        .collect();
+    assert!(!refused.is_empty(), "the fragments give some nitrogen");
+    for s in &refused {
+        assert_eq!(s["reward"], 0.0, "{s}");
+        assert!(s.get("components").is_none(), "{s}");
+        let failure = s["failure"].as_str().unwrap();
+        assert!(
+            failure.contains("component `ext`") && failure.contains("nitrogen refused"),
+            "{failure}"
+        );
+    }
+    // `score` reports the same molecule as an error line with the scorer's message.
+    let (out, err, ok) = fragflow(
+        &[
+            "score",
+            "--objective",
+            &objective,
+            "--proxy",
+            proxy.to_str().unwrap(),
+        ],
+        "CCO\nCCN\n",
+    );
+    assert!(ok, "{err}");
+    let lines: Vec<Value> = out
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect();
+    assert_eq!(lines[0]["components"]["ext"]["raw"], 0.06);
+    assert!(
+        lines[1]["error"]
+            .as_str()
+            .unwrap()
+            .contains("nitrogen refused"),
+        "{}",
+        lines[1]
+    );
+}
+
+#[test]
+fn a_crash_loop_fails_the_run_with_the_scorers_stderr_and_resume_continues_after_the_fix() {
+    let Some(proxy) = common::proxy_dir() else {
+        return;
+    };
+    let dir = tempfile::tempdir().unwrap();
+    let log = dir.path().join("scored.txt");
+    let bug = dir.path().join("bug");
+    std::fs::write(&bug, "").unwrap();
+    let args = [log.to_str().unwrap(), "crash", bug.to_str().unwrap()];
+    let objective = objective(dir.path(), &args, 30.0, 2);
+    let out = dir.path().join("run");
+    let (err, ok) = train(&proxy, &objective, &out);
+    assert!(!ok);
+    assert!(
+        err.contains("failed 2 time(s) in a row")
+            && err.contains("fatal: model file missing")
+            && err.contains("resume"),
+        "{err}"
+    );
+    // Step 1 was scored and kept; step 2 counted nothing.
+    assert_eq!(common::read_jsonl(&out, "samples.jsonl").len(), BATCH);
+    // The fix; the run continues where it stopped.
+    std::fs::remove_file(&bug).unwrap();
+    let (_, err, ok) = fragflow(
+        &[
+            "train",
+            "--resume",
+            out.to_str().unwrap(),
+            "--proxy",
+            proxy.to_str().unwrap(),
+        ],
+        "",
+    );
+    assert!(ok, "{err}");
+    let samples = common::read_jsonl(&out, "samples.jsonl");
+    assert_eq!(samples.len(), STEPS * BATCH);
+    let steps: Vec<u64> = samples
+        .iter()
+        .map(|s| s["step"].as_u64().unwrap())
+        .collect();
+    assert_eq!(steps.iter().filter(|&&s| s == 2).count(), BATCH);
+    let scored = std::fs::read_to_string(&log).unwrap();
+    let valid = samples.iter().filter(|s| s["smiles"] != "");
+    assert_eq!(
+        counts(scored.lines()),
+        counts(valid.map(|s| s["smiles"].as_str().unwrap()))
+    );
+}
+
+/// The acceptance flow: the example scorer (QED by Python RDKit from PyPI) as a run's component,
+/// launched over REST on a service that allows command scorers; its molecules carry the scorer's
+/// values in the listing, the CSV and the molecule view the dashboard shows, and they equal the
+/// built-in `qed` (both are RDKit 2022.09's `QED.qed`). A service without the flag refuses it.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn the_example_scorer_trains_a_run_over_rest() {
+    let Some(proxy) = common::proxy_dir() else {
+        return;
+    };
+    let Some(python) = common::rdkit_python() else {
+        return;
+    };
+    let example = Path::new(env!("CARGO_MANIFEST_DIR")).join("examples/qed_scorer.py");
+    let objective = serde_json::json!({"combine": "geometric", "component": [
+        {"name": "qed_py", "kind": "command", "command": [python, example]},
+        {"name": "qed", "kind": "qed"}]});
+    let mut body = common::tiny_run(2);
+    body["objective"] = objective.clone();
+    body["mode_threshold"] = serde_json::json!(0.05);
+    let client = reqwest::Client::new();
+
+    let dir = tempfile::tempdir().unwrap();
+    let refusing = common::Server::start(dir.path(), &proxy, &[]);
+    let resp = common::post_json(&client, refusing.url("/api/runs"), body.clone()).await;
+    assert_eq!(resp.status(), 403);
+    let error: Value = resp.json().await.unwrap();
+    assert!(
+        error["detail"]
+            .as_str()
+            .unwrap()
+            .contains("--allow-command-scorers"),
+        "{error}"
+    );
+    assert!(refusing.terminate());
+
+    let dir = tempfile::tempdir().unwrap();
+    let server = common::Server::start(dir.path(), &proxy, &["--allow-command-scorers"]);
+    let run = common::finished_run(&client, &server, body).await;
+    let id = run["id"].as_i64().unwrap();
+    let molecules =
+        common::get_json(&client, server.url(&format!("/api/runs/{id}/molecules"))).await;
+    let valid: Vec<&Value> = molecules
+        .as_array()
+        .unwrap()
+        .iter()
+        .filter(|m| m["smiles"] != "")
+        .collect();
+    assert!(!valid.is_empty());
+    for m in &valid {
+        let python = m["components"]["qed_py"]["raw"].as_f64().unwrap();
+        let ours = m["components"]["qed"]["raw"].as_f64().unwrap();
+        assert!((python - ours).abs() < 1e-12, "{m}");
+    }
+    let rows = common::download_csv(
+        &client,
+        server.url(&format!("/api/runs/{id}/molecules.csv")),
+        Some(&format!("run-{id}-molecules.csv")),
+    )
+    .await;
+    assert!(rows[0].iter().any(|h| h == "qed_py_value"), "{:?}", rows[0]);
+    let first = valid[0]["smiles"].as_str().unwrap();
+    let detail = common::get_json(
+        &client,
+        reqwest::Url::parse_with_params(
+            &server.url("/api/molecule"),
+            &[("smiles", first), ("run", &id.to_string())],
+        )
+        .unwrap(),
+    )
+    .await;
+    assert!(detail["components"]["qed_py"]["value"].is_f64(), "{detail}");
+    assert!(server.terminate());
+}
