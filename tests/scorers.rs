@@ -289,3 +289,58 @@ async fn the_example_scorer_trains_a_run_over_rest() {
     assert!(detail["components"]["qed_py"]["value"].is_f64(), "{detail}");
     assert!(server.terminate());
 }
+
+/// Over REST: a crash loop fails the run with the scorer's stderr in its error, and resuming it
+/// after the fix finishes it with every step's molecules once.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_crash_loop_fails_a_service_run_and_resume_finishes_it() {
+    let Some(proxy) = common::proxy_dir() else {
+        return;
+    };
+    let dir = tempfile::tempdir().unwrap();
+    let log = dir.path().join("scored.txt");
+    let bug = dir.path().join("bug");
+    std::fs::write(&bug, "").unwrap();
+    let objective = serde_json::json!({"component": [{"name": "ext", "kind": "command",
+        "command": ["python3", fault_scorer(), log, "crash", bug], "max_failures": 2}]});
+    let mut body = common::tiny_run(4);
+    body["objective"] = objective;
+    let server = common::Server::start(dir.path(), &proxy, &["--allow-command-scorers"]);
+    let client = reqwest::Client::new();
+    let run: Value = common::post_json(&client, server.url("/api/runs"), body)
+        .await
+        .json()
+        .await
+        .unwrap();
+    let url = server.url(&format!("/api/runs/{}", run["id"]));
+    common::wait_for(
+        async || common::get_json(&client, &url).await["status"] == "failed",
+        "the run to fail",
+    )
+    .await;
+    let failed = common::get_json(&client, &url).await;
+    let error = failed["error"].as_str().unwrap();
+    assert!(
+        error.contains("fatal: model file missing") && error.contains("2 time(s) in a row"),
+        "{error}"
+    );
+    assert_eq!(failed["step"], 1, "{failed}");
+    std::fs::remove_file(&bug).unwrap();
+    let resp = common::post_json(&client, format!("{url}/resume"), Value::Null).await;
+    assert_eq!(resp.status(), 202);
+    common::wait_for(
+        async || common::get_json(&client, &url).await["status"] == "finished",
+        "the resumed run",
+    )
+    .await;
+    let molecules = common::get_json(&client, format!("{url}/molecules?limit=1000")).await;
+    let molecules = molecules.as_array().unwrap();
+    assert_eq!(molecules.len(), 4 * 4);
+    let scored = std::fs::read_to_string(&log).unwrap();
+    let valid = molecules.iter().filter(|m| m["smiles"] != "");
+    assert_eq!(
+        counts(scored.lines()),
+        counts(valid.map(|m| m["smiles"].as_str().unwrap()))
+    );
+    assert!(server.terminate());
+}

@@ -334,6 +334,7 @@ pub struct ResumeRequest {
         (status = 400, body = ErrorBody, description = "Malformed JSON or id, or steps out of 1 to 100,000"),
         (status = 422, body = ErrorBody, description = "Wrong fields or types"),
         (status = 401, body = ErrorBody, description = "No or wrong bearer token"),
+        (status = 403, body = ErrorBody, description = "Its objective has a `command` component, and this service does not run them (`serve --allow-command-scorers`)"),
         (status = 404, body = ErrorBody, description = "No such run"),
         (status = 409, body = ErrorBody, description = "Already active, or no steps beyond its own"),
         (status = 503, body = ErrorBody, description = "The sEH proxy weights are not installed")))]
@@ -370,6 +371,7 @@ pub async fn resume(
             run.step
         )));
     }
+    s.takes_objective(&run.config.objective)?;
     s.can_execute()?;
     s.store.set_run_steps(id, steps as i64).await?;
     s.store.set_stop_requested(id, false).await?;
