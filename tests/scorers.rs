@@ -246,13 +246,13 @@ async fn the_example_scorer_trains_a_run_over_rest() {
         error["detail"]
             .as_str()
             .unwrap()
-            .contains("--allow-command-scorers"),
+            .contains("--allow-external-scorers"),
         "{error}"
     );
     assert!(refusing.terminate());
 
     let dir = tempfile::tempdir().unwrap();
-    let server = common::Server::start(dir.path(), &proxy, &["--allow-command-scorers"]);
+    let server = common::Server::start(dir.path(), &proxy, &["--allow-external-scorers"]);
     let run = common::finished_run(&client, &server, body).await;
     let id = run["id"].as_i64().unwrap();
     let molecules =
@@ -305,7 +305,7 @@ async fn a_crash_loop_fails_a_service_run_and_resume_finishes_it() {
         "command": ["python3", fault_scorer(), log, "crash", bug], "max_failures": 2}]});
     let mut body = common::tiny_run(4);
     body["objective"] = objective;
-    let server = common::Server::start(dir.path(), &proxy, &["--allow-command-scorers"]);
+    let server = common::Server::start(dir.path(), &proxy, &["--allow-external-scorers"]);
     let client = reqwest::Client::new();
     let run: Value = common::post_json(&client, server.url("/api/runs"), body)
         .await
@@ -343,4 +343,228 @@ async fn a_crash_loop_fails_a_service_run_and_resume_finishes_it() {
         counts(valid.map(|m| m["smiles"].as_str().unwrap()))
     );
     assert!(server.terminate());
+}
+
+/// tests/scorers/http_scorer.py on a free loopback port, killed when dropped.
+struct HttpScorerProcess {
+    child: std::process::Child,
+    url: String,
+}
+
+impl HttpScorerProcess {
+    fn start(log: &Path, args: &[&str]) -> Self {
+        use std::io::BufRead;
+        let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/scorers/http_scorer.py");
+        let mut child = std::process::Command::new("python3")
+            .arg(script)
+            .arg(log)
+            .args(args)
+            .stdout(std::process::Stdio::piped())
+            .spawn()
+            .unwrap();
+        let mut port = String::new();
+        std::io::BufReader::new(child.stdout.take().unwrap())
+            .read_line(&mut port)
+            .unwrap();
+        let url = format!("http://127.0.0.1:{}/score", port.trim());
+        HttpScorerProcess { child, url }
+    }
+}
+
+impl Drop for HttpScorerProcess {
+    fn drop(&mut self) {
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
+}
+
+fn http_objective(dir: &Path, keys: &str) -> String {
+    let path = dir.join("objective.toml");
+    std::fs::write(
+        &path,
+        format!("[[component]]\nname = \"ext\"\nkind = \"http\"\n{keys}\n"),
+    )
+    .unwrap();
+    path.display().to_string()
+}
+
+#[test]
+fn an_endpoint_that_fails_then_succeeds_is_retried_with_backoff_and_nothing_is_lost() {
+    let Some(proxy) = common::proxy_dir() else {
+        return;
+    };
+    let dir = tempfile::tempdir().unwrap();
+    let log = dir.path().join("scored.txt");
+    let scorer = HttpScorerProcess::start(&log, &["--fail-first", "2"]);
+    let objective = http_objective(
+        dir.path(),
+        &format!("url = {:?}\nmax_failures = 4", scorer.url),
+    );
+    let out = dir.path().join("run");
+    let (err, ok) = train(&proxy, &objective, &out);
+    assert!(ok, "{err}");
+    assert_eq!(err.matches("sending the request again").count(), 2, "{err}");
+    assert!(err.contains("HTTP 500"), "{err}");
+    let samples = common::read_jsonl(&out, "samples.jsonl");
+    assert_eq!(samples.len(), STEPS * BATCH);
+    let valid: Vec<&Value> = samples.iter().filter(|s| s["smiles"] != "").collect();
+    let scored = std::fs::read_to_string(&log).unwrap();
+    assert_eq!(
+        counts(scored.lines()),
+        counts(valid.iter().map(|s| s["smiles"].as_str().unwrap()))
+    );
+}
+
+#[test]
+fn an_endpoint_gets_at_most_its_concurrency_and_every_molecule_once() {
+    let Some(proxy) = common::proxy_dir() else {
+        return;
+    };
+    let dir = tempfile::tempdir().unwrap();
+    let log = dir.path().join("scored.txt");
+    let scorer = HttpScorerProcess::start(&log, &["--delay", "0.3"]);
+    let objective = http_objective(
+        dir.path(),
+        &format!("url = {:?}\nconcurrency = 3\nmax_batch = 4", scorer.url),
+    );
+    let input: Vec<String> = (1..=40).map(|n| "C".repeat(n)).collect();
+    let (out, err, ok) = fragflow(
+        &[
+            "score",
+            "--objective",
+            &objective,
+            "--proxy",
+            proxy.to_str().unwrap(),
+        ],
+        &(input.join("\n") + "\n"),
+    );
+    assert!(ok, "{err}");
+    let lines: Vec<Value> = out
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect();
+    assert_eq!(lines.len(), 40);
+    for (n, line) in lines.iter().enumerate() {
+        let expected = ((n + 1) as f64 / 50.0).min(1.0);
+        assert_eq!(line["components"]["ext"]["raw"], expected, "{line}");
+    }
+    let scored = std::fs::read_to_string(&log).unwrap();
+    assert_eq!(
+        counts(scored.lines()),
+        counts(input.iter().map(String::as_str))
+    );
+    // Ten requests of 4, 0.3 s each: three in flight at a time, never more.
+    let most = std::fs::read_to_string(dir.path().join("scored.txt.inflight")).unwrap();
+    assert_eq!(most, "3");
+}
+
+/// The bearer token of an `http` component is read from the server's environment, sent to the
+/// endpoint, and found nowhere else: not in the database, the run's files, the server's log, the
+/// API's responses or the dashboard. A wrong token fails the run at once (HTTP 401 is not retried).
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn an_endpoints_token_is_sent_and_never_stored_or_shown() {
+    let Some(proxy) = common::proxy_dir() else {
+        return;
+    };
+    let token = format!("tok-{}-secret", std::process::id());
+    let dir = tempfile::tempdir().unwrap();
+    let log = dir.path().join("scored.txt");
+    let scorer = HttpScorerProcess::start(&log, &["--token", &token]);
+    let mut command = common::Server::command(dir.path(), "127.0.0.1:0");
+    command
+        .arg("--proxy")
+        .arg(&proxy)
+        .arg("--allow-external-scorers")
+        .env("FRAGFLOW_SCORER_TOKEN", &token)
+        .env("FRAGFLOW_SCORER_WRONG", "not-the-token");
+    let server = common::Server::spawn(command);
+    let client = reqwest::Client::new();
+    let objective = |variable: &str| {
+        serde_json::json!({"component": [{"name": "ext", "kind": "http", "url": scorer.url,
+            "token_env": variable, "max_failures": 5}]})
+    };
+    let mut body = common::tiny_run(3);
+    body["objective"] = objective("FRAGFLOW_SCORER_TOKEN");
+    let run = common::finished_run(&client, &server, body).await;
+    let id = run["id"].as_i64().unwrap();
+    assert!(std::fs::read_to_string(&log).unwrap().lines().count() > 0);
+
+    let mut wrong = common::tiny_run(3);
+    wrong["objective"] = objective("FRAGFLOW_SCORER_WRONG");
+    let failed: Value = common::post_json(&client, server.url("/api/runs"), wrong)
+        .await
+        .json()
+        .await
+        .unwrap();
+    let url = server.url(&format!("/api/runs/{}", failed["id"]));
+    common::wait_for(
+        async || common::get_json(&client, &url).await["status"] == "failed",
+        "the run with the wrong token to fail",
+    )
+    .await;
+    let error = common::get_json(&client, &url).await["error"].to_string();
+    assert!(
+        error.contains("HTTP 401") && error.contains("1 time(s)"),
+        "{error}"
+    );
+    // Another process's secrets are out of an objective's reach.
+    let mut greedy = common::tiny_run(1);
+    greedy["objective"] = objective("FRAGFLOW_TOKEN");
+    let resp = common::post_json(&client, server.url("/api/runs"), greedy).await;
+    assert_eq!(resp.status(), 400);
+
+    let mut shown = String::new();
+    for path in [
+        "/".to_owned(),
+        "/api/runs".to_owned(),
+        format!("/api/runs/{id}"),
+        format!("/api/runs/{id}/molecules"),
+        format!("/api/runs/{id}/metrics"),
+        "/api/openapi.json".to_owned(),
+    ] {
+        shown.push_str(
+            &reqwest::get(server.url(&path))
+                .await
+                .unwrap()
+                .text()
+                .await
+                .unwrap(),
+        );
+    }
+    assert!(
+        shown.contains("FRAGFLOW_SCORER_TOKEN"),
+        "the variable's name is shown"
+    );
+    let server_log = server.stderr();
+    assert!(server.terminate());
+    assert!(!server_log.contains(&token), "{server_log}");
+    let mut stored = Vec::new();
+    for entry in walk(dir.path()) {
+        if entry != log {
+            stored.push((entry.clone(), std::fs::read(&entry).unwrap()));
+        }
+    }
+    let needle = token.as_bytes();
+    for (path, bytes) in &stored {
+        assert!(
+            !bytes.windows(needle.len()).any(|w| w == needle),
+            "the token is in {}",
+            path.display()
+        );
+    }
+    assert!(!shown.contains(&token));
+}
+
+/// Every file under `dir`.
+fn walk(dir: &Path) -> Vec<std::path::PathBuf> {
+    let mut files = Vec::new();
+    for entry in std::fs::read_dir(dir).unwrap() {
+        let path = entry.unwrap().path();
+        if path.is_dir() {
+            files.extend(walk(&path));
+        } else {
+            files.push(path);
+        }
+    }
+    files
 }

@@ -46,7 +46,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         execute: true,
         lease: fragflow::server::DEFAULT_LEASE,
         input: fragflow::reward::InputBounds::SERVICE,
-        allow_commands: false,
+        allow_external: false,
     };
     let runtime = tokio::runtime::Runtime::new()?;
     let base = super::background_server::serve_in_background(&runtime, config)?;

@@ -38,11 +38,12 @@ pub struct Args {
     /// Largest request body in bytes.
     #[arg(long, default_value_t = 1 << 20)]
     max_body_bytes: usize,
-    /// Take objectives with `command` components (README "External scorers"): each runs the
-    /// program its objective names, on this machine, as this process's user. Only for a service
-    /// whose token holders may run programs here.
+    /// Take objectives with external scorers (README "External scorers"): a `command` component
+    /// runs the program it names, on this machine, as this process's user; an `http` one sends
+    /// molecules (and a FRAGFLOW_SCORER_* variable's token) to the host it names. Only for a
+    /// service whose token holders may do that.
     #[arg(long)]
-    allow_command_scorers: bool,
+    allow_external_scorers: bool,
     /// Serve the API and dashboard only: `fragflow worker` processes on the same PostgreSQL
     /// database execute the runs and jobs (needs --db postgres://...).
     #[arg(long)]
@@ -123,7 +124,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         execute: !args.no_execute,
         lease: super::lease::lease_duration(args.lease_seconds)?,
         input: args.input.bounds()?,
-        allow_commands: args.allow_command_scorers,
+        allow_external: args.allow_external_scorers,
     };
     let runtime = tokio::runtime::Runtime::new().context("starting the async runtime")?;
     runtime.block_on(serve(config, |addr| {

@@ -1,14 +1,7 @@
-//! The `command` component: a scorer in a long-lived child process that speaks JSON lines.
-//!
-//! For each batch fragflow writes one request line to the scorer's stdin and reads one reply line
-//! from its stdout:
-//!
-//!   → {"id": 7, "smiles": ["CCO", "c1ccccc1"]}
-//!   ← {"id": 7, "scores": [0.41, null], "errors": [null, "no 3D conformer"]}
-//!
-//! `scores` has one number or null per SMILES, in order; `errors` (optional) one message or null
-//! per SMILES, saying why a score is null. stdout carries replies only: a scorer's logs go to
-//! stderr, whose last lines fragflow keeps for its error messages.
+//! The `command` component: a scorer in a long-lived child process. For each batch fragflow writes
+//! the request ([`super::protocol`]) as one line to the scorer's stdin and reads the reply as one
+//! line from its stdout. stdout carries replies only: a scorer's logs go to stderr, whose last
+//! lines fragflow keeps for its error messages.
 //!
 //! A batch that gets no valid reply (the process exits, its reply is not the protocol's, or none
 //! comes within `timeout_s`) is an attempt failed: the process is killed, a new one started and the
@@ -24,8 +17,7 @@ use std::sync::mpsc::{self, Receiver, RecvTimeoutError};
 use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
-use serde::{Deserialize, Serialize};
-use thiserror::Error;
+use super::protocol::{read_reply, Request, ScorerError, Scores};
 
 /// How many of the scorer's last stderr lines an error shows, and how many characters of each.
 pub const STDERR_TAIL_LINES: usize = 20;
@@ -33,25 +25,6 @@ const STDERR_LINE_CHARS: usize = 2000;
 
 /// The longest reply line read (a longer one is not the protocol's).
 const MAX_REPLY_BYTES: u64 = 64 << 20;
-
-/// Defaults of a `command` component's keys.
-pub const DEFAULT_TIMEOUT_S: f64 = 60.0;
-pub const DEFAULT_MAX_FAILURES: u32 = 3;
-
-/// Why an external scorer could not score a batch at all (a molecule it rejects is not this).
-#[derive(Debug, Clone, Error)]
-pub enum ScorerError {
-    #[error(
-        "the scorer of component `{component}` failed {failures} time(s) in a row; the last: \
-         {last}. Fix the scorer and resume the run. Its last stderr lines:\n{stderr}"
-    )]
-    CrashLoop {
-        component: String,
-        failures: u32,
-        last: String,
-        stderr: String,
-    },
-}
 
 /// How a `command` component runs its scorer.
 #[derive(Debug, Clone, PartialEq)]
@@ -62,20 +35,6 @@ pub struct CommandSettings {
     pub timeout: Duration,
     /// Failed attempts in a row that end scoring.
     pub max_failures: u32,
-}
-
-#[derive(Serialize)]
-struct Request<'a> {
-    id: u64,
-    smiles: &'a [String],
-}
-
-#[derive(Deserialize)]
-struct Reply {
-    id: u64,
-    scores: Vec<Option<f64>>,
-    #[serde(default)]
-    errors: Option<Vec<Option<String>>>,
 }
 
 /// One started scorer process.
@@ -119,7 +78,7 @@ impl CommandScorer {
 
     /// One score or the scorer's reason per SMILES, in order; an error when `max_failures` attempts
     /// in a row got no valid reply.
-    pub fn score(&mut self, smiles: &[String]) -> Result<Vec<Result<f64, String>>, ScorerError> {
+    pub fn score(&mut self, smiles: &[String]) -> Result<Scores, ScorerError> {
         if smiles.is_empty() {
             return Ok(Vec::new());
         }
@@ -150,7 +109,7 @@ impl CommandScorer {
     }
 
     /// One request and its reply, or why there was no valid reply.
-    fn attempt(&mut self, smiles: &[String]) -> Result<Vec<Result<f64, String>>, String> {
+    fn attempt(&mut self, smiles: &[String]) -> Result<Scores, String> {
         let process = match &mut self.process {
             Some(process) => process,
             empty => {
@@ -160,8 +119,7 @@ impl CommandScorer {
         };
         let id = self.next_id;
         self.next_id += 1;
-        let mut line = serde_json::to_string(&Request { id, smiles })
-            .map_err(|e| format!("could not write the request: {e}"))?;
+        let mut line = Request { id, smiles }.to_json();
         line.push('\n');
         process
             .stdin
@@ -184,44 +142,7 @@ impl CommandScorer {
                 ))
             }
         };
-        let reply: Reply = serde_json::from_str(&reply).map_err(|e| {
-            format!(
-                "its reply is not the protocol's ({e}): {:?}",
-                reply.chars().take(200).collect::<String>()
-            )
-        })?;
-        if reply.id != id {
-            return Err(format!(
-                "it replied to request {} while request {id} was waiting",
-                reply.id
-            ));
-        }
-        if reply.scores.len() != smiles.len() {
-            return Err(format!(
-                "it gave {} scores for {} SMILES",
-                reply.scores.len(),
-                smiles.len()
-            ));
-        }
-        let errors = reply.errors.unwrap_or_default();
-        if !errors.is_empty() && errors.len() != smiles.len() {
-            return Err(format!(
-                "it gave {} errors for {} SMILES (give none, or one per SMILES)",
-                errors.len(),
-                smiles.len()
-            ));
-        }
-        Ok(reply
-            .scores
-            .into_iter()
-            .enumerate()
-            .map(|(k, score)| {
-                score.ok_or_else(|| match errors.get(k) {
-                    Some(Some(message)) => format!("the scorer rejected it: {message}"),
-                    _ => "the scorer gave no score (null) and no error".to_owned(),
-                })
-            })
-            .collect())
+        read_reply(&reply, id, smiles.len())
     }
 
     /// Kills the process, if one runs (the next batch starts another).

@@ -9,7 +9,8 @@ use std::sync::Arc;
 
 use crate::chem::{tanimoto, Descriptor, Fingerprint, Molecule, SaScorer, SmartsPattern};
 
-use super::command::{CommandSettings, DEFAULT_MAX_FAILURES, DEFAULT_TIMEOUT_S};
+use super::command::CommandSettings;
+use super::http::{HttpSettings, DEFAULT_CONCURRENCY, DEFAULT_MAX_BATCH};
 use super::transform::Transform;
 
 /// What a component measures. The descriptors are RDKit's (see [`Descriptor`]).
@@ -43,6 +44,8 @@ pub enum ComponentKind {
     /// A scorer in another process, speaking JSON lines on its stdin and stdout (`command`: the
     /// program and its arguments; see [`super::command`]).
     Command,
+    /// A scorer behind an HTTP endpoint (`url`; see [`super::http`]).
+    Http,
 }
 
 /// The fingerprint a `similarity` component compares on.
@@ -91,15 +94,33 @@ pub struct ComponentConfig {
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     #[schema(max_items = 100)]
     pub command: Vec<String>,
-    /// `command`: seconds one batch may take before the scorer is restarted (default 60).
+    /// `http`: the endpoint to POST each request to (http or https).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    #[schema(max_length = 2000)]
+    pub url: Option<String>,
+    /// `command`, `http`: seconds one request may take (for `command`, before the scorer is
+    /// restarted; default 60).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     #[schema(exclusive_minimum = 0.0, maximum = 86400.0)]
     pub timeout_s: Option<f64>,
-    /// `command`: failed attempts in a row (a crash, a timeout, a reply that is not the protocol's)
-    /// after which scoring fails, and with it the run (default 3).
+    /// `command`, `http`: failed attempts in a row (a crash, a timeout, HTTP 5xx, a reply that is
+    /// not the protocol's) after which scoring fails, and with it the run (default 3).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     #[schema(minimum = 1, maximum = 100)]
     pub max_failures: Option<u32>,
+    /// `http`: requests in flight at once (default 4).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    #[schema(minimum = 1, maximum = 256)]
+    pub concurrency: Option<usize>,
+    /// `http`: most SMILES in one request (default 64).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    #[schema(minimum = 1, maximum = 10000)]
+    pub max_batch: Option<usize>,
+    /// `http`: the environment variable that holds the endpoint's bearer token (the token itself
+    /// is never part of a config).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    #[schema(pattern = "^FRAGFLOW_SCORER_[A-Z0-9_]{1,112}$")]
+    pub token_env: Option<String>,
 }
 
 /// Most SMILES or SMARTS in one of a component's lists, and most characters in one of them.
@@ -107,6 +128,12 @@ pub const MAX_LIST: usize = 100;
 pub const MAX_PATTERN_CHARS: usize = 1000;
 /// Most characters in one argument of a `command`.
 pub const MAX_ARGUMENT_CHARS: usize = 4096;
+/// Seconds one request of an external scorer may take, and its failed attempts in a row that end
+/// scoring, by default.
+pub const DEFAULT_TIMEOUT_S: f64 = 60.0;
+pub const DEFAULT_MAX_FAILURES: u32 = 3;
+/// What an `http` component's `token_env` starts with.
+pub const TOKEN_ENV_PREFIX: &str = "FRAGFLOW_SCORER_";
 
 /// Checks a component's name: 1 to 64 letters, digits, `_`, `-` or `.`, the first not `.` or `-`.
 pub fn check_name(name: &str) -> Result<(), String> {
@@ -135,6 +162,8 @@ pub struct Component {
     sa: Option<Arc<SaScorer>>,
     /// `command`: how its scorer runs.
     command: Option<CommandSettings>,
+    /// `http`: how its endpoint is reached.
+    http: Option<HttpSettings>,
 }
 
 impl Component {
@@ -176,13 +205,25 @@ impl Component {
             ("require", !config.require.is_empty()),
             ("forbid", !config.forbid.is_empty()),
             ("command", !config.command.is_empty()),
+            ("url", config.url.is_some()),
             ("timeout_s", config.timeout_s.is_some()),
             ("max_failures", config.max_failures.is_some()),
+            ("concurrency", config.concurrency.is_some()),
+            ("max_batch", config.max_batch.is_some()),
+            ("token_env", config.token_env.is_some()),
         ];
         let takes: &[&str] = match kind {
             ComponentKind::Similarity => &["smiles", "fingerprint"],
             ComponentKind::Substructure => &["require", "forbid"],
             ComponentKind::Command => &["command", "timeout_s", "max_failures"],
+            ComponentKind::Http => &[
+                "url",
+                "timeout_s",
+                "max_failures",
+                "concurrency",
+                "max_batch",
+                "token_env",
+            ],
             _ => &[],
         };
         if let Some((key, _)) = given
@@ -202,8 +243,10 @@ impl Component {
         let mut targets = Vec::new();
         let mut sa = None;
         let mut command = None;
+        let mut http = None;
         match kind {
             ComponentKind::Command => command = Some(command_settings(&config)?),
+            ComponentKind::Http => http = Some(http_settings(&config)?),
             ComponentKind::Sa => {
                 sa = Some(SaScorer::shared(&SaScorer::default_path()).map_err(|e| e.to_string())?);
             }
@@ -238,6 +281,7 @@ impl Component {
             targets,
             sa,
             command,
+            http,
         })
     }
 
@@ -252,11 +296,17 @@ impl Component {
         self.command.as_ref()
     }
 
+    /// How its endpoint is reached, for an `http` component (scored in a batch, after
+    /// preparation).
+    pub fn http(&self) -> Option<&HttpSettings> {
+        self.http.as_ref()
+    }
+
     /// The raw value of every component but `seh` and `command` (NaN there: the proxy and the
     /// scorer fill them in later, on the batch).
     pub fn measure(&self, mol: &Molecule) -> f64 {
         match self.config.kind {
-            ComponentKind::Seh | ComponentKind::Command => f64::NAN,
+            ComponentKind::Seh | ComponentKind::Command | ComponentKind::Http => f64::NAN,
             ComponentKind::Mw => mol.descriptor(Descriptor::MolWt),
             ComponentKind::Logp => mol.descriptor(Descriptor::LogP),
             ComponentKind::Qed => mol.qed(),
@@ -299,15 +349,8 @@ impl Component {
     }
 }
 
-/// A `command` component's settings, its keys checked.
-fn command_settings(config: &ComponentConfig) -> Result<CommandSettings, String> {
-    if config.command.is_empty() {
-        return Err(
-            "kind `command` needs `command`, the scorer's program and its arguments, e.g. \
-             [\"python3\", \"examples/qed_scorer.py\"]"
-                .into(),
-        );
-    }
+/// The keys `command` and `http` share, checked: the timeout and the failures in a row.
+fn attempts(config: &ComponentConfig) -> Result<(std::time::Duration, u32), String> {
     let timeout_s = config.timeout_s.unwrap_or(DEFAULT_TIMEOUT_S);
     if !(timeout_s.is_finite() && timeout_s > 0.0 && timeout_s <= 86_400.0) {
         return Err(format!(
@@ -320,9 +363,75 @@ fn command_settings(config: &ComponentConfig) -> Result<CommandSettings, String>
             "`max_failures` must be 1 to 100, got {max_failures}"
         ));
     }
+    Ok((std::time::Duration::from_secs_f64(timeout_s), max_failures))
+}
+
+/// An `http` component's settings, its keys checked.
+fn http_settings(config: &ComponentConfig) -> Result<HttpSettings, String> {
+    let Some(text) = &config.url else {
+        return Err("kind `http` needs `url`, the endpoint to POST each batch to".into());
+    };
+    if text.len() > 2000 {
+        return Err(format!(
+            "`url` has {} characters: at most 2000 are taken",
+            text.len()
+        ));
+    }
+    let url = url::Url::parse(text).map_err(|e| format!("`url`: {e}"))?;
+    if !matches!(url.scheme(), "http" | "https") || url.host().is_none() {
+        return Err(format!(
+            "`url` must be an http or https URL with a host, got {text:?}"
+        ));
+    }
+    let (timeout, max_failures) = attempts(config)?;
+    let concurrency = config.concurrency.unwrap_or(DEFAULT_CONCURRENCY);
+    if !(1..=256).contains(&concurrency) {
+        return Err(format!("`concurrency` must be 1 to 256, got {concurrency}"));
+    }
+    let max_batch = config.max_batch.unwrap_or(DEFAULT_MAX_BATCH);
+    if !(1..=10_000).contains(&max_batch) {
+        return Err(format!("`max_batch` must be 1 to 10000, got {max_batch}"));
+    }
+    if let Some(variable) = &config.token_env {
+        // Only variables meant for scorers: an objective must not send the process's other
+        // secrets (its database URL, the service's own token) to a host it names.
+        let ok = variable.len() <= 128
+            && variable
+                .strip_prefix(TOKEN_ENV_PREFIX)
+                .is_some_and(|rest| !rest.is_empty())
+            && variable
+                .chars()
+                .all(|c| c.is_ascii_uppercase() || c.is_ascii_digit() || c == '_');
+        if !ok {
+            return Err(format!(
+                "`token_env` must name an environment variable {TOKEN_ENV_PREFIX}<NAME> \
+                 (capitals, digits and '_'), got {variable:?}"
+            ));
+        }
+    }
+    Ok(HttpSettings {
+        url: text.clone(),
+        timeout,
+        max_failures,
+        concurrency,
+        max_batch,
+        token_env: config.token_env.clone(),
+    })
+}
+
+/// A `command` component's settings, its keys checked.
+fn command_settings(config: &ComponentConfig) -> Result<CommandSettings, String> {
+    if config.command.is_empty() {
+        return Err(
+            "kind `command` needs `command`, the scorer's program and its arguments, e.g. \
+             [\"python3\", \"examples/qed_scorer.py\"]"
+                .into(),
+        );
+    }
+    let (timeout, max_failures) = attempts(config)?;
     Ok(CommandSettings {
         argv: config.command.clone(),
-        timeout: std::time::Duration::from_secs_f64(timeout_s),
+        timeout,
         max_failures,
     })
 }

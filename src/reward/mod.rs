@@ -1,27 +1,33 @@
 //! Rewards: the one place a molecule gets its score. The objective (`objective`: components, each
 //! with a transform, combined into the flat reward), its built-in components (`component`) and
 //! transforms (`transform`), the sEH proxy (`proxy/`), the reward chain from a flat reward to the
-//! log-reward the training objectives learn from (`chain`), external scorers in another process
-//! (`command`), and batch scoring (`scoring`): SMILES or molecules built from fragment trees in,
+//! log-reward the training objectives learn from (`chain`), external scorers (`external`: a process,
+//! `command`, or an endpoint, `http`, both speaking `protocol`), and batch scoring (`scoring`): SMILES or molecules built from fragment trees in,
 //! canonical SMILES, component values and rewards out.
 
 mod chain;
 mod command;
 mod component;
+mod external;
+mod http;
 mod objective;
 mod pareto;
+mod protocol;
 mod proxy;
 mod scoring;
 mod transform;
 
 pub use chain::{flat_reward, log_reward, ILLEGAL_LOG_REWARD, MAX_FLAT_REWARD, MIN_FLAT_REWARD};
-pub use command::{CommandScorer, CommandSettings, ScorerError};
+pub use command::{CommandScorer, CommandSettings};
 pub use component::{ComponentConfig, ComponentKind, FingerprintKind};
+pub use external::ExternalScorer;
+pub use http::{HttpScorer, HttpSettings};
 pub use objective::{
     Combine, ComponentValue, ComponentValues, Objective, ObjectiveConfig, ObjectiveError,
     PreparedMolecule, Preparer,
 };
 pub use pareto::{hypervolume, pareto_front};
+pub use protocol::ScorerError;
 pub use proxy::{
     default_cache_path, install_weights, locate_weights, read_array_list, read_weights, NpArray,
     ProxyError, ProxyGraph, ProxySource, SehProxy, ATOM_FEATURES, BOND_CLASSES, CONVERSION_SHA256,

@@ -19,6 +19,8 @@ use crate::names;
 use super::chain::{MAX_FLAT_REWARD, MIN_FLAT_REWARD};
 use super::command::CommandScorer;
 use super::component::{check_name, Component, ComponentConfig, ComponentKind};
+use super::external::ExternalScorer;
+use super::http::HttpScorer;
 use super::{ProxyGraph, SehProxy};
 
 /// How the components' values are combined.
@@ -63,8 +65,12 @@ impl ObjectiveConfig {
                 require: Vec::new(),
                 forbid: Vec::new(),
                 command: Vec::new(),
+                url: None,
                 timeout_s: None,
                 max_failures: None,
+                concurrency: None,
+                max_batch: None,
+                token_env: None,
             }],
         }
     }
@@ -157,12 +163,13 @@ impl ObjectiveConfig {
         self.components.iter().any(|c| c.kind == ComponentKind::Seh)
     }
 
-    /// Whether it runs a program (a `command` component): a service takes such an objective only
-    /// when its operator allows it.
-    pub fn uses_command(&self) -> bool {
+    /// Whether it has an external scorer (a `command` component runs a program, an `http` one
+    /// reaches a host of its choosing): a service takes such an objective only when its operator
+    /// allows it.
+    pub fn uses_external(&self) -> bool {
         self.components
             .iter()
-            .any(|c| c.kind == ComponentKind::Command)
+            .any(|c| matches!(c.kind, ComponentKind::Command | ComponentKind::Http))
     }
 }
 
@@ -196,9 +203,8 @@ pub struct Objective {
     config: ObjectiveConfig,
     preparer: Arc<Preparer>,
     proxy: Option<SehProxy>,
-    /// The `command` components' scorers, each at its place in a molecule's raw values (a scorer
-    /// serves one batch at a time).
-    scorers: Vec<(usize, Mutex<CommandScorer>)>,
+    /// The external components' scorers, each at its place in a molecule's raw values.
+    scorers: Vec<(usize, ExternalScorer)>,
     /// Whether a user gave it: only then do outputs carry the components' values (the sEH task's
     /// outputs stay as they were).
     explicit: bool,
@@ -283,8 +289,18 @@ impl Objective {
             .iter()
             .enumerate()
             .filter_map(|(k, c)| {
-                let settings = c.command()?.clone();
-                Some((k, Mutex::new(CommandScorer::new(&c.config.name, settings))))
+                let name = &c.config.name;
+                let scorer = match (c.command(), c.http()) {
+                    (Some(settings), _) => ExternalScorer::Command(Mutex::new(CommandScorer::new(
+                        name,
+                        settings.clone(),
+                    ))),
+                    (None, Some(settings)) => {
+                        ExternalScorer::Http(HttpScorer::new(name, settings.clone()))
+                    }
+                    (None, None) => return None,
+                };
+                Some((k, scorer))
             })
             .collect();
         Ok(Objective {
@@ -321,8 +337,8 @@ impl Objective {
         self.proxy.as_ref()
     }
 
-    /// The `command` components' scorers, with their places in a molecule's raw values.
-    pub(super) fn scorers(&self) -> &[(usize, Mutex<CommandScorer>)] {
+    /// The external components' scorers, with their places in a molecule's raw values.
+    pub(super) fn scorers(&self) -> &[(usize, ExternalScorer)] {
         &self.scorers
     }
 

@@ -13,8 +13,8 @@ use rayon::prelude::*;
 
 use crate::chem::{Molecule, SmilesLimits};
 
-use super::command::ScorerError;
 use super::objective::{ComponentValues, Objective, PreparedMolecule, Preparer};
+use super::protocol::ScorerError;
 use super::ProxyGraph;
 
 /// Default number of molecules per forward pass.
@@ -227,11 +227,7 @@ pub fn score_prepared(
                 _ => None,
             })
             .unzip();
-        // A scorer that panicked mid-batch was stopped with it; the next batch restarts it.
-        let scores = scorer
-            .lock()
-            .unwrap_or_else(std::sync::PoisonError::into_inner)
-            .score(&smiles)?;
+        let scores = scorer.score(&smiles)?;
         for (i, score) in indices.into_iter().zip(scores) {
             match (score, &mut prepared[i]) {
                 (Ok(x), Ok(m)) => m.raw[*slot] = x,

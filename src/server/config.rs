@@ -36,9 +36,10 @@ pub struct ServeConfig {
     pub lease: std::time::Duration,
     /// What one input molecule may cost (score jobs, depictions, the molecule view).
     pub input: crate::reward::InputBounds,
-    /// Whether objectives may have `command` components (`serve --allow-command-scorers`): such a
-    /// component runs a program of the requester's choosing on this machine.
-    pub allow_commands: bool,
+    /// Whether objectives may have `command` or `http` components (`serve
+    /// --allow-external-scorers`): such a component runs a program of the requester's choosing on
+    /// this machine, or sends requests to a host of their choosing.
+    pub allow_external: bool,
 }
 
 /// How long a claim on a run or job lasts without a heartbeat, by default: long beside the

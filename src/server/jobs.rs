@@ -93,7 +93,7 @@ fn columns(spec: &JobSpec) -> Vec<(String, Vec<String>)> {
         (status = 202, body = JobRow, description = "Queued; `Location` is the job",
             headers(("location" = String, description = "/api/jobs/{id}"))),
         (status = 400, body = ErrorBody, description = "Malformed JSON or too few or many items"),
-        (status = 403, body = ErrorBody, description = "The objective has a `command` component, and this service does not run them (`serve --allow-command-scorers`)"),
+        (status = 403, body = ErrorBody, description = "The objective has a `command` component, and this service does not run them (`serve --allow-external-scorers`)"),
         (status = 404, body = ErrorBody, description = "Evaluate: no such run"),
         (status = 409, body = ErrorBody, description = "Evaluate: the run has no checkpoint yet"),
         (status = 503, body = ErrorBody, description = "The sEH proxy weights are not installed"),

@@ -181,7 +181,7 @@ impl RunRequest {
         (status = 201, body = RunRow, description = "Queued; `Location` is the run",
             headers(("location" = String, description = "/api/runs/{id}"))),
         (status = 400, body = ErrorBody, description = "Malformed JSON or a value no run can use"),
-        (status = 403, body = ErrorBody, description = "The objective has a `command` component, and this service does not run them (`serve --allow-command-scorers`)"),
+        (status = 403, body = ErrorBody, description = "The objective has a `command` component, and this service does not run them (`serve --allow-external-scorers`)"),
         (status = 429, body = ErrorBody, description = "Too many runs queued or running"),
         (status = 503, body = ErrorBody, description = "The sEH proxy weights are not installed"),
         JsonBodyRefusals))]
@@ -334,7 +334,7 @@ pub struct ResumeRequest {
         (status = 400, body = ErrorBody, description = "Malformed JSON or id, or steps out of 1 to 100,000"),
         (status = 422, body = ErrorBody, description = "Wrong fields or types"),
         (status = 401, body = ErrorBody, description = "No or wrong bearer token"),
-        (status = 403, body = ErrorBody, description = "Its objective has a `command` component, and this service does not run them (`serve --allow-command-scorers`)"),
+        (status = 403, body = ErrorBody, description = "Its objective has a `command` component, and this service does not run them (`serve --allow-external-scorers`)"),
         (status = 404, body = ErrorBody, description = "No such run"),
         (status = 409, body = ErrorBody, description = "Already active, or no steps beyond its own"),
         (status = 503, body = ErrorBody, description = "The sEH proxy weights are not installed")))]

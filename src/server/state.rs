@@ -42,17 +42,18 @@ impl AppState {
         Ok(())
     }
 
-    /// Whether this service takes `objective`: one that runs a program (a `command` component)
-    /// only when its operator allowed it.
+    /// Whether this service takes `objective`: one with an external scorer (a `command` component
+    /// runs a program here, an `http` one sends molecules and a token to a host it names) only
+    /// when its operator allowed them.
     pub(super) fn takes_objective(
         &self,
         objective: &crate::reward::ObjectiveConfig,
     ) -> Result<(), ApiError> {
-        if objective.uses_command() && !self.config.allow_commands {
+        if objective.uses_external() && !self.config.allow_external {
             return Err(ApiError::forbidden(
-                "objective: this service does not run `command` scorers (they run a program on \
-                 its machine); its operator may allow them with `fragflow serve \
-                 --allow-command-scorers`",
+                "objective: this service does not run external scorers (`command` runs a \
+                 program on its machine, `http` sends requests to the host it names); its \
+                 operator may allow them with `fragflow serve --allow-external-scorers`",
             ));
         }
         Ok(())

@@ -105,7 +105,7 @@ async fn find(s: &AppState, id: i64) -> Result<StudyRow, ApiError> {
         (status = 201, body = StudyView, description = "Its runs are queued; `Location` is the study",
             headers(("location" = String, description = "/api/studies/{id}"))),
         (status = 400, body = ErrorBody, description = "Not a valid study, or a value no run can use"),
-        (status = 403, body = ErrorBody, description = "The objective has a `command` component, and this service does not run them (`serve --allow-command-scorers`)"),
+        (status = 403, body = ErrorBody, description = "The objective has a `command` component, and this service does not run them (`serve --allow-external-scorers`)"),
         (status = 429, body = ErrorBody, description = "Its runs would exceed the runs that may be queued or running"),
         (status = 503, body = ErrorBody, description = "The sEH proxy weights are not installed"),
         JsonBodyRefusals))]

@@ -177,6 +177,8 @@ pub fn database(dir: &Path) -> std::ffi::OsString {
 pub struct Server {
     child: Child,
     pub base: String,
+    /// What it wrote to stderr so far.
+    log: std::sync::Arc<std::sync::Mutex<String>>,
 }
 
 impl Server {
@@ -234,9 +236,22 @@ impl Server {
                 break format!("http://{}", rest.split('/').next().unwrap());
             }
         };
-        // Keep draining stderr so the server never blocks on a full pipe.
-        std::thread::spawn(move || for _ in lines {});
-        Server { child, base }
+        // Keep draining stderr (and keep it) so the server never blocks on a full pipe.
+        let log = std::sync::Arc::new(std::sync::Mutex::new(String::new()));
+        let kept = std::sync::Arc::clone(&log);
+        std::thread::spawn(move || {
+            for line in lines.map_while(Result::ok) {
+                let mut kept = kept.lock().unwrap();
+                kept.push_str(&line);
+                kept.push('\n');
+            }
+        });
+        Server { child, base, log }
+    }
+
+    /// Its stderr after the address line, so far.
+    pub fn stderr(&self) -> String {
+        self.log.lock().unwrap().clone()
     }
 
     pub fn url(&self, path: &str) -> String {
