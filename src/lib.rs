@@ -23,3 +23,4 @@ pub mod study;
 pub mod tabular;
 pub mod test_support;
 pub mod train;
+pub mod whole;

@@ -105,15 +105,27 @@ pub struct ComponentConfig {
     pub timeout_s: Option<f64>,
     /// `command`, `http`: failed attempts in a row (a crash, a timeout, HTTP 5xx, a reply that is
     /// not the protocol's) after which scoring fails, and with it the run (default 3).
-    #[serde(default, skip_serializing_if = "Option::is_none")]
+    #[serde(
+        default,
+        skip_serializing_if = "Option::is_none",
+        deserialize_with = "crate::whole::optional"
+    )]
     #[schema(minimum = 1, maximum = 100)]
     pub max_failures: Option<u32>,
     /// `http`: requests in flight at once (default 4).
-    #[serde(default, skip_serializing_if = "Option::is_none")]
+    #[serde(
+        default,
+        skip_serializing_if = "Option::is_none",
+        deserialize_with = "crate::whole::optional"
+    )]
     #[schema(minimum = 1, maximum = 256)]
     pub concurrency: Option<usize>,
     /// `http`: most SMILES in one request (default 64).
-    #[serde(default, skip_serializing_if = "Option::is_none")]
+    #[serde(
+        default,
+        skip_serializing_if = "Option::is_none",
+        deserialize_with = "crate::whole::optional"
+    )]
     #[schema(minimum = 1, maximum = 10000)]
     pub max_batch: Option<usize>,
     /// `http`: the environment variable that holds the endpoint's bearer token (the token itself
@@ -482,6 +494,48 @@ mod tests {
         assert!(unknown.unwrap_err().to_string().contains("qedx"));
         let extra = toml::from_str::<ComponentConfig>("name = \"m\"\nkind = \"mw\"\nwieght = 2");
         assert!(extra.unwrap_err().to_string().contains("wieght"));
+    }
+
+    #[test]
+    fn integer_keys_take_whole_numbers_however_written() {
+        let json = r#"{"name": "e", "kind": "http", "url": "http://127.0.0.1:1/", "concurrency": 8.0,
+            "max_batch": 16, "max_failures": 2.0}"#;
+        let http = Component::new(serde_json::from_str(json).unwrap()).unwrap();
+        let settings = http.http().unwrap();
+        assert_eq!(
+            (
+                settings.concurrency,
+                settings.max_batch,
+                settings.max_failures
+            ),
+            (8, 16, 2)
+        );
+        let half = r#"{"name": "e", "kind": "http", "url": "http://h/", "concurrency": 8.5}"#;
+        assert!(serde_json::from_str::<ComponentConfig>(half).is_err());
+        let toml = config("name = \"c\"\nkind = \"command\"\ncommand = [\"x\"]\nmax_failures = 4");
+        assert_eq!(
+            Component::new(toml)
+                .unwrap()
+                .command()
+                .unwrap()
+                .max_failures,
+            4
+        );
+        let err = Component::new(config("name = \"c\"\nkind = \"command\"")).unwrap_err();
+        assert!(err.contains("needs `command`"), "{err}");
+        let err = Component::new(config("name = \"h\"\nkind = \"http\"\nurl = \"ftp://h/\""))
+            .unwrap_err();
+        assert!(err.contains("http or https"), "{err}");
+        let err = Component::new(config(
+            "name = \"h\"\nkind = \"http\"\nurl = \"http://h/\"\ntoken_env = \"HOME\"",
+        ))
+        .unwrap_err();
+        assert!(err.contains("FRAGFLOW_SCORER_"), "{err}");
+        let err = Component::new(config("name = \"m\"\nkind = \"mw\"\ntimeout_s = 3")).unwrap_err();
+        assert!(
+            err.contains("`timeout_s` is not a key of kind `mw`"),
+            "{err}"
+        );
     }
 
     #[test]

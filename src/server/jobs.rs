@@ -10,13 +10,12 @@ use axum::Json;
 use axum::Router;
 use serde::{Deserialize, Serialize};
 
-use super::error::{
-    whole, ApiError, ApiPath, ApiQuery, ErrorBody, JsonBody, JsonBodyRefusals, NoQuery,
-};
+use super::error::{ApiError, ApiPath, ApiQuery, ErrorBody, JsonBody, JsonBodyRefusals, NoQuery};
 use super::export::{self, counted, field, paged, PageQuery, PageResponses, Paged};
 use super::state::{located, AppState};
 use crate::reward::ObjectiveConfig;
 use crate::storage::{JobRow, JobSpec, JobStatus};
+use crate::whole;
 
 /// This resource's routes: `/api/jobs`, `/api/jobs/{id}`, `/api/jobs/{id}/cancel`, `/api/jobs/{id}/results`.
 pub fn router() -> Router<AppState> {

@@ -9,7 +9,7 @@ use axum::Router;
 use serde::Deserialize;
 
 use super::error::{
-    whole, ApiError, ApiPath, ApiQuery, ErrorBody, JsonBody, JsonBodyRefusals, NoQuery, RawBody,
+    ApiError, ApiPath, ApiQuery, ErrorBody, JsonBody, JsonBodyRefusals, NoQuery, RawBody,
 };
 use super::export::{paged, PageQuery, PageResponses, Paged};
 use super::state::{located, AppState};
@@ -19,6 +19,7 @@ use crate::reward::{ObjectiveConfig, SehProxy};
 use crate::run_dir::RunDir;
 use crate::storage::{RunFilter, RunRow, RunStatus};
 use crate::train::{Algo, Generator, Sample, TrainConfig, TrainOverrides};
+use crate::whole;
 
 /// This resource's routes: `/api/runs`, `/api/runs/{id}`, `/api/runs/{id}/stop`, `/api/runs/{id}/resume`, `/api/runs/{id}/sample`.
 pub fn router() -> Router<AppState> {
