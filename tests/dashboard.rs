@@ -697,3 +697,63 @@ async fn a_molecules_panel_shows_its_objective_components() {
     assert!(errors.is_empty(), "console errors: {errors:?}");
     client.close().await.unwrap();
 }
+
+/// Issue 40: a run whose objective is the example command scorer (QED by Python RDKit, on a
+/// service that allows external scorers); the gallery's cards and the molecule's panel show the
+/// scorer's values.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_command_scorers_values_show_in_the_gallery_and_the_panel() {
+    let Some(proxy) = common::proxy_dir() else {
+        return;
+    };
+    let Some(python) = common::rdkit_python() else {
+        return;
+    };
+    let Some(driver) = chromedriver() else {
+        return;
+    };
+    let example = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("examples/qed_scorer.py");
+    let dir = tempfile::tempdir().unwrap();
+    let server = common::Server::start(dir.path(), &proxy, &["--allow-external-scorers"]);
+    launch(
+        &server,
+        serde_json::json!({"algo": "tb", "steps": 4, "batch_size": 8, "max_frags": 3,
+            "mode_threshold": 0.05, "objective": {"component": [
+                {"name": "qed_py", "kind": "command", "command": [python, example]}]}}),
+    )
+    .await;
+    let client = browser(&driver).await;
+    client.goto(&server.url("/")).await.unwrap();
+    wait(&client, "const s = [...document.querySelectorAll('#runs .status')]; return s.length == 1 && s[0].textContent == 'finished'").await;
+    wait(
+        &client,
+        "return document.querySelector('#runs .objective')?.textContent == 'geometric(qed_py)'",
+    )
+    .await;
+    choose(&client, "threshold", "0.05").await;
+    wait(&client, "const m = document.querySelectorAll('#gallery .mode'); return m.length > 0 && [...m].every(c => c.querySelector('img').complete && c.querySelector('.card-components'))").await;
+    let card = script(
+        &client,
+        "return document.querySelector('#gallery .mode .card-components').textContent",
+    )
+    .await;
+    assert!(card.as_str().unwrap().starts_with("qed_py "), "{card}");
+    script(&client, "window.scrollTo(0, 0); return true").await;
+    click(&client, "#gallery .mode").await;
+    wait(&client, "const d = document.getElementById('detail'); return !d.hidden && d.textContent.includes('Objective components')").await;
+    let rows = script(&client, "return [...document.querySelectorAll('#detail table.components tr')].slice(1).map(tr => [...tr.children].map(td => td.textContent))").await;
+    let rows = rows.as_array().unwrap();
+    assert_eq!(rows.len(), 1, "{rows:?}");
+    assert_eq!(rows[0][0], "qed_py");
+    let qed: f64 = rows[0][1].as_str().unwrap().parse().unwrap();
+    assert!((0.0..=1.0).contains(&qed), "{rows:?}");
+    screenshot_at(
+        &client,
+        "dashboard-command-scorer.png",
+        "document.getElementById('detail')",
+    )
+    .await;
+    let errors = console_errors(&client, driver.port()).await;
+    assert!(errors.is_empty(), "console errors: {errors:?}");
+    client.close().await.unwrap();
+}
