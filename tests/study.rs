@@ -325,7 +325,8 @@ fn the_shipped_studies_parse() {
 }
 
 /// Issue 39: a study whose objective is a grid axis reports each group's Pareto front and
-/// hypervolume, and each method's over its objectives.
+/// hypervolume, each method's over its objectives, and a test between the methods' per-run
+/// hypervolumes.
 #[test]
 fn a_multi_objective_study_reports_its_fronts() {
     let Some(proxy) = common::proxy_dir() else {
@@ -339,7 +340,10 @@ fn a_multi_objective_study_reports_its_fronts() {
     };
     let text = format!(
         "name = \"moo\"\nseeds = [0, 1]\n[base]\nsteps = 2\nbatch_size = 8\nmax_frags = 3\n\
-         [[methods]]\nname = \"tb\"\nalgo = \"tb\"\nobjective = [{}, {}]\n",
+         [[methods]]\nname = \"tb\"\nalgo = \"tb\"\nobjective = [{}, {}]\n\
+         [[methods]]\nname = \"pcl\"\nalgo = \"pcl\"\ndecoupled = true\nobjective = [{}, {}]\n",
+        objective(1),
+        objective(3),
         objective(1),
         objective(3)
     );
@@ -370,7 +374,10 @@ fn a_multi_objective_study_reports_its_fronts() {
     for group in [
         "| tb-objective1 | qed, sa |",
         "| tb-objective2 | qed, sa |",
-        "| tb | 2 |",
+        "| tb | 2 | 4 |",
+        "| pcl | 2 | 4 |",
+        "* tb against pcl: U = ",
+        " of 16, two-sided p = ",
     ] {
         assert!(md.contains(group), "{group} not in:\n{md}");
     }

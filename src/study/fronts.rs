@@ -5,6 +5,7 @@
 
 use std::fmt::Write as _;
 
+use super::mann_whitney::mann_whitney;
 use super::report::{spread, Report, RunData};
 use crate::reward::{hypervolume, pareto_front};
 
@@ -39,6 +40,8 @@ pub struct MethodFront {
     /// How many of the study's groups it gathers.
     pub groups: usize,
     pub points: Vec<Vec<f64>>,
+    /// Each of its runs' own hypervolume (the values a test between methods compares).
+    pub run_volumes: Vec<f64>,
 }
 
 impl Report {
@@ -69,6 +72,10 @@ impl Report {
                     components,
                     groups: groups.len(),
                     points: union_front(&same),
+                    run_volumes: same
+                        .iter()
+                        .map(|r| hypervolume(&r.summary.front_points()))
+                        .collect(),
                 }
             })
             .collect()
@@ -123,18 +130,55 @@ impl Report {
         let methods = self.method_fronts();
         if methods.len() < self.groups().len() {
             md.push_str(
-                "\nPer method, over all its groups (e.g. its weight vectors) and seeds:\n\n\
-                 | method | groups | front size | hypervolume |\n|---|---|---|---|\n",
+                "\nPer method, over all its groups (e.g. its weight vectors) and seeds: the front \
+                 of all its runs' fronts, and each run's own hypervolume (IQM [min, max]).\n\n\
+                 | method | groups | runs | front size | hypervolume | hypervolume per run |\n\
+                 |---|---|---|---|---|---|\n",
             );
             for m in &methods {
                 let _ = writeln!(
                     md,
-                    "| {} | {} | {} | {:.4} |",
+                    "| {} | {} | {} | {} | {:.4} | {} |",
                     m.method,
                     m.groups,
+                    m.run_volumes.len(),
                     m.points.len(),
-                    hypervolume(&m.points)
+                    hypervolume(&m.points),
+                    spread(&m.run_volumes, 4),
                 );
+            }
+            let mut tests = String::new();
+            for (k, a) in methods.iter().enumerate() {
+                for b in methods[k + 1..]
+                    .iter()
+                    .filter(|b| b.components == a.components)
+                {
+                    let Some(t) = mann_whitney(&a.run_volumes, &b.run_volumes) else {
+                        continue;
+                    };
+                    let _ = writeln!(
+                        tests,
+                        "* {} against {}: U = {:.1} of {}, two-sided p = {:.3} ({})",
+                        a.method,
+                        b.method,
+                        t.u,
+                        a.run_volumes.len() * b.run_volumes.len(),
+                        t.p,
+                        if t.exact {
+                            "exact"
+                        } else {
+                            "normal approximation with tie and continuity corrections"
+                        }
+                    );
+                }
+            }
+            if !tests.is_empty() {
+                md.push_str(
+                    "\nWhether one method's runs reach a larger hypervolume than the other's \
+                     (Mann–Whitney U on the per-run hypervolumes, every weight vector and seed \
+                     pooled):\n\n",
+                );
+                md.push_str(&tests);
             }
         }
         md

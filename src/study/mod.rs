@@ -12,6 +12,7 @@ pub mod figures;
 pub mod fronts;
 pub mod grouping;
 pub mod import;
+pub mod mann_whitney;
 pub mod mechanism;
 pub mod plan;
 pub mod plots;
