@@ -100,7 +100,7 @@ pub async fn modes(
                     reward: m.reward,
                     run: run.id,
                     step: m.step,
-                    components: None,
+                    components: m.components,
                 };
                 let entry = best.entry(m.smiles).or_insert_with(|| found.clone());
                 if (found.reward, -found.step) > (entry.reward, -entry.step) {
@@ -116,7 +116,7 @@ pub async fn modes(
         let mut candidates: Vec<GalleryMode> = best.into_values().collect();
         candidates.sort_by(|a, b| b.reward.total_cmp(&a.reward).then(a.smiles.cmp(&b.smiles)));
         // Greedy as the mode tracker is, best first, until `limit` are shown.
-        let mut chosen = tokio::task::spawn_blocking(move || {
+        let chosen = tokio::task::spawn_blocking(move || {
             let mut tracker = ModeTracker::new(f64::NEG_INFINITY, similarity);
             let mut chosen = Vec::new();
             for m in candidates {
@@ -133,14 +133,6 @@ pub async fn modes(
         .await
         .map_err(ApiError::internal)?
         .map_err(ApiError::internal)?;
-        // Only the shown modes are looked up: at most `limit` per group.
-        for m in &mut chosen {
-            m.components = s
-                .store
-                .first_molecule(m.run, &m.smiles)
-                .await?
-                .and_then(|first| first.components);
-        }
         out.push(GroupModes {
             name,
             runs: members.iter().map(|r| r.id).collect(),

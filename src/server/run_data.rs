@@ -100,12 +100,7 @@ pub async fn molecules_csv(
     let window = page.window()?;
     let (filter, order) = q.filter()?;
     let run = find(&s, id).await?;
-    let objective = &run.config.objective;
-    let components: std::sync::Arc<[(String, String, &str)]> = if objective.is_seh() {
-        Vec::new().into()
-    } else {
-        objective.value_columns().into()
-    };
+    let components: std::sync::Arc<[(String, String, &str)]> = value_columns(&run).into();
     let header: Vec<&str> = ["step", "seq", "smiles", "reward", "proxy_raw", "num_frags"]
         .into_iter()
         .chain(components.iter().map(|(header, _, _)| header.as_str()))
@@ -132,14 +127,7 @@ pub async fn molecules_csv(
                             m.proxy_raw.map(|p| p.to_string()).unwrap_or_default(),
                             m.num_frags.to_string(),
                         ];
-                        row.extend(components.iter().map(|(_, name, part)| {
-                            field(
-                                m.components
-                                    .as_ref()
-                                    .and_then(|c| c.get(name))
-                                    .and_then(|v| v.get(part)),
-                            )
-                        }));
+                        row.extend(component_cells(&components, m.components.as_ref()));
                         row
                     })
                     .collect())
@@ -155,6 +143,33 @@ pub struct ModesQuery {
     /// Only the modes counted at this flat-reward threshold: the run's `mode_threshold` or 0.875
     /// or 1 (every run counts these three).
     pub threshold: Option<f64>,
+}
+
+/// A run's component-value CSV columns (none under the sEH task's): (header, name, part).
+fn value_columns(run: &RunRow) -> Vec<(String, String, &'static str)> {
+    let objective = &run.config.objective;
+    if objective.is_seh() {
+        Vec::new()
+    } else {
+        objective.value_columns()
+    }
+}
+
+/// A molecule's or mode's cells in those columns (empty where it has no value).
+fn component_cells(
+    columns: &[(String, String, &'static str)],
+    components: Option<&serde_json::Value>,
+) -> Vec<String> {
+    columns
+        .iter()
+        .map(|(_, name, part)| {
+            field(
+                components
+                    .and_then(|c| c.get(name))
+                    .and_then(|v| v.get(part)),
+            )
+        })
+        .collect()
 }
 
 /// The mode thresholds a run counts.
@@ -195,7 +210,7 @@ pub async fn modes(
 #[utoipa::path(get, path = "/api/runs/{id}/modes.csv", tag = "run data",
     params(("id" = i64, Path, description = "The run's id"), ModesQuery),
     responses(
-        (status = 200, content_type = "text/csv", body = String, description = "threshold, smiles, reward, step"),
+        (status = 200, content_type = "text/csv", body = String, description = "threshold, smiles, reward, step (and `<name>_raw,<name>_value` per component of a run's own objective)"),
         (status = 400, body = ErrorBody, description = "Unknown parameter, or a threshold the run does not count"),
         (status = 404, body = ErrorBody, description = "No such run")))]
 pub async fn modes_csv(
@@ -203,23 +218,27 @@ pub async fn modes_csv(
     ApiPath(id): ApiPath<i64>,
     ApiQuery(q): ApiQuery<ModesQuery>,
 ) -> Result<Response, ApiError> {
+    let run = find(&s, id).await?;
+    let components = value_columns(&run);
     let rows: Vec<Vec<String>> = modes_of(&s, id, &q)
         .await?
         .into_iter()
         .map(|m| {
-            vec![
+            let mut row = vec![
                 m.threshold.to_string(),
                 m.smiles,
                 m.reward.to_string(),
                 m.step.to_string(),
-            ]
+            ];
+            row.extend(component_cells(&components, m.components.as_ref()));
+            row
         })
         .collect();
-    Ok(in_memory_csv(
-        &format!("run-{id}-modes.csv"),
-        &["threshold", "smiles", "reward", "step"],
-        rows,
-    ))
+    let header: Vec<&str> = ["threshold", "smiles", "reward", "step"]
+        .into_iter()
+        .chain(components.iter().map(|(header, _, _)| header.as_str()))
+        .collect();
+    Ok(in_memory_csv(&format!("run-{id}-modes.csv"), &header, rows))
 }
 
 /// The run's metrics, one object per step (the lines of `metrics.jsonl`).

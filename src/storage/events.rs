@@ -54,12 +54,29 @@ impl FromRow<'_, AnyRow> for MoleculeRow {
 }
 
 /// A mode found by a run.
-#[derive(Debug, Clone, Serialize, sqlx::FromRow, utoipa::ToSchema)]
+#[derive(Debug, Clone, Serialize, utoipa::ToSchema)]
 pub struct ModeRow {
     pub threshold: f64,
     pub smiles: String,
     pub reward: f64,
     pub step: i64,
+    /// Each objective component's raw value and value, from the run's first sample of the
+    /// molecule, for a run with an objective of its own; absent under the sEH task's.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    #[schema(value_type = Option<Object>)]
+    pub components: Option<Value>,
+}
+
+impl FromRow<'_, AnyRow> for ModeRow {
+    fn from_row(row: &AnyRow) -> sqlx::Result<Self> {
+        Ok(ModeRow {
+            threshold: row.try_get("threshold")?,
+            smiles: row.try_get("smiles")?,
+            reward: row.try_get("reward")?,
+            step: row.try_get("step")?,
+            components: optional_json_column(row, "components")?,
+        })
+    }
 }
 
 /// What an iteration adds to the database.
@@ -248,7 +265,13 @@ impl Store {
 
     /// A run's modes, of every threshold it counts or of one, by threshold and reward descending.
     pub async fn modes(&self, run: i64, threshold: Option<f64>) -> Result<Vec<ModeRow>> {
-        Ok(sqlx::query_as("SELECT threshold, smiles, reward, step FROM modes WHERE run_id = $1 AND ($2 IS NULL OR threshold = $2) ORDER BY threshold, reward DESC, smiles")
+        Ok(sqlx::query_as(
+            "SELECT m.threshold, m.smiles, m.reward, m.step, \
+             (SELECT c.components FROM molecules c WHERE c.run_id = m.run_id AND c.smiles = m.smiles \
+              ORDER BY c.step, c.seq LIMIT 1) AS components \
+             FROM modes m WHERE m.run_id = $1 AND ($2 IS NULL OR m.threshold = $2) \
+             ORDER BY m.threshold, m.reward DESC, m.smiles",
+        )
             .bind(run)
             .bind(threshold)
             .persistent(false)
@@ -354,6 +377,7 @@ impl Store {
                 smiles: r.get(2),
                 reward: r.get(3),
                 step: r.get(4),
+                components: None,
             };
             (r.get(0), mode)
         })

@@ -345,9 +345,33 @@ async fn a_run_with_its_own_objective_shows_its_component_values() {
 
     let mut body = tiny_run(2);
     body["objective"] = objective.clone();
+    body["mode_threshold"] = json!(0.05);
     let run = common::finished_run(&client, &server, body).await;
     let id = run["id"].as_i64().unwrap();
     assert_eq!(run["config"]["objective"], objective);
+    // Its modes carry the values of their first sample, in JSON and in the CSV.
+    let modes = get_json(
+        &client,
+        server.url(&format!("/api/runs/{id}/modes?threshold=0.05")),
+    )
+    .await;
+    let modes = modes.as_array().unwrap();
+    assert!(!modes.is_empty());
+    assert!(modes
+        .iter()
+        .all(|m| names.iter().all(|n| m["components"][n]["value"].is_f64())));
+    let rows = download_csv(
+        &client,
+        server.url(&format!("/api/runs/{id}/modes.csv?threshold=0.05")),
+        Some(&format!("run-{id}-modes.csv")),
+    )
+    .await;
+    assert_eq!(rows[0][4..6], ["seh_raw", "seh_value"]);
+    assert_eq!(rows.len(), modes.len() + 1);
+    assert_eq!(
+        rows[1][7],
+        modes[0]["components"]["qed"]["value"].to_string()
+    );
     let molecules = get_json(&client, server.url(&format!("/api/runs/{id}/molecules"))).await;
     let molecules = molecules.as_array().unwrap();
     assert_eq!(molecules.len(), 8);
