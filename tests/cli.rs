@@ -1088,3 +1088,44 @@ fn a_run_trains_samples_and_resumes_under_its_objective() {
         );
     }
 }
+
+/// Issue 39: a mode in modes.jsonl carries its components' values, as its sample does.
+#[test]
+fn a_runs_modes_carry_their_component_values() {
+    let Some(proxy) = common::proxy_dir() else {
+        return;
+    };
+    let dir = tempfile::tempdir().unwrap();
+    let config = dir.path().join("config.toml");
+    std::fs::write(&config, "mode_threshold = 0.05\n").unwrap();
+    let out = dir.path().join("run");
+    let objective = moo_objective();
+    let (_, err, ok) = fragflow(
+        &[
+            "train",
+            "--config",
+            config.to_str().unwrap(),
+            "--objective",
+            &objective,
+            "--steps",
+            "2",
+            "--batch-size",
+            "4",
+            "--max-frags",
+            "3",
+            "--out",
+            out.to_str().unwrap(),
+            "--proxy",
+            proxy.to_str().unwrap(),
+        ],
+        "",
+    );
+    assert!(ok, "{err}");
+    let samples = common::read_jsonl(&out, "samples.jsonl");
+    let modes = common::read_jsonl(&out, "modes.jsonl");
+    assert!(!modes.is_empty());
+    for m in &modes {
+        let sample = samples.iter().find(|s| s["smiles"] == m["smiles"]).unwrap();
+        assert_eq!(m["components"], sample["components"], "{m}");
+    }
+}

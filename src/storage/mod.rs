@@ -427,6 +427,7 @@ mod tests {
                 threshold: 0.4,
                 smiles: "CC".into(),
                 reward: 0.5,
+                components: None,
             }],
         };
         store.insert_iteration(run.id, &it).await.unwrap();
@@ -547,6 +548,7 @@ mod tests {
                 threshold: 0.4,
                 smiles: "CC".into(),
                 reward: 0.5,
+                components: None,
             }],
         };
         store.insert_iteration(a.id, &it).await.unwrap();
@@ -675,6 +677,7 @@ mod tests {
                     threshold: 0.4,
                     smiles: format!("C{step}"),
                     reward: 0.5,
+                    components: None,
                 }],
             };
             store.insert_iteration(run.id, &it).await.unwrap();

@@ -136,6 +136,7 @@ pub async fn store_fixture(
                         threshold: 0.875,
                         smiles: m.smiles.clone(),
                         reward,
+                        components: None,
                     });
                     if reward >= config.mode_threshold {
                         modes += 1;
@@ -144,6 +145,7 @@ pub async fn store_fixture(
                             threshold: config.mode_threshold,
                             smiles: m.smiles.clone(),
                             reward,
+                            components: None,
                         });
                     }
                 }

@@ -55,6 +55,9 @@ pub struct NewMode {
     pub threshold: f64,
     pub smiles: String,
     pub reward: f64,
+    /// Each objective component's raw value and value, for a run with an objective of its own.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub components: Option<crate::reward::ComponentValues>,
 }
 
 /// One accepted mode.

@@ -314,6 +314,7 @@ impl Trainer {
                             threshold: m.threshold,
                             smiles: sample.smiles.clone(),
                             reward: sample.reward,
+                            components: sample.components.clone(),
                         });
                     }
                 }
