@@ -327,13 +327,18 @@ impl Report {
             .filter(|run| run.status == RunStatus::Finished)
             .count();
         let _ = writeln!(md, "- runs finished: {finished} of {}\n", r.runs.len());
+        // The thresholds are flat rewards; only under the sEH task are they the proxy's 7 and 7.5.
+        let thresholds = if self.has_fronts() {
+            "reward ≥ 0.875 and ≥ 0.9375 (rewards of the runs' own objectives)"
+        } else {
+            "reward ≥ 0.875 (raw proxy 7) and ≥ 0.9375 (raw 7.5)"
+        };
         let _ = writeln!(
             md,
             "Curves are the interquartile mean across seeds with the interquartile range shaded \
              (the mean when there are fewer than four seeds); the median reward is the batch \
              median smoothed over 10 iterations. Modes: distinct molecules (RDKit fingerprint \
-             Tanimoto < 0.7 to every earlier mode) with reward ≥ 0.875 (raw proxy 7) and \
-             ≥ 0.9375 (raw 7.5), in sampling order.\n"
+             Tanimoto < 0.7 to every earlier mode) with {thresholds}, in sampling order.\n"
         );
         for (file, caption) in figures {
             let _ = writeln!(md, "![{caption}]({file})\n");
