@@ -422,7 +422,7 @@ fn an_endpoint_gets_at_most_its_concurrency_and_every_molecule_once() {
     };
     let dir = tempfile::tempdir().unwrap();
     let log = dir.path().join("scored.txt");
-    let scorer = HttpScorerProcess::start(&log, &["--delay", "0.3"]);
+    let scorer = HttpScorerProcess::start(&log, &["--delay", "0.5"]);
     let objective = http_objective(
         dir.path(),
         &format!("url = {:?}\nconcurrency = 3\nmax_batch = 4", scorer.url),
@@ -453,7 +453,7 @@ fn an_endpoint_gets_at_most_its_concurrency_and_every_molecule_once() {
         counts(scored.lines()),
         counts(input.iter().map(String::as_str))
     );
-    // Ten requests of 4, 0.3 s each: three in flight at a time, never more.
+    // Ten requests of 4, 0.5 s each: three in flight at a time, never more.
     let most = std::fs::read_to_string(dir.path().join("scored.txt.inflight")).unwrap();
     assert_eq!(most, "3");
 }

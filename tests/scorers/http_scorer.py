@@ -43,22 +43,29 @@ class Handler(BaseHTTPRequestHandler):
             state["inflight"] += 1
             state["most"] = max(state["most"], state["inflight"])
         try:
-            request = json.loads(self.rfile.read(int(self.headers["Content-Length"])))
-            if args.token and self.headers.get("Authorization") != "Bearer " + args.token:
-                return self.answer(401, {"error": "wrong or missing token"})
-            if number <= args.fail_first:
-                return self.answer(500, {"error": "warming up"})
-            time.sleep(args.delay)
-            scores = [min(1.0, len(s) / 50) for s in request["smiles"]]
-            self.answer(200, {"id": request["id"], "scores": scores})
-            with lock:
-                with open(args.log, "a") as f:
-                    f.write("".join(s + "\n" for s in request["smiles"]))
-                with open(args.log + ".inflight", "w") as f:
-                    f.write(str(state["most"]))
+            code, body = self.score(number)
         finally:
+            # A request is in flight until its reply goes out: the client may send its next one
+            # as soon as it has this reply.
             with lock:
                 state["inflight"] -= 1
+        self.answer(code, body)
+        if code == 200:
+            with lock:
+                with open(args.log, "a") as f:
+                    f.write("".join(s + "\n" for s in self.smiles))
+                with open(args.log + ".inflight", "w") as f:
+                    f.write(str(state["most"]))
+
+    def score(self, number):
+        request = json.loads(self.rfile.read(int(self.headers["Content-Length"])))
+        self.smiles = request["smiles"]
+        if args.token and self.headers.get("Authorization") != "Bearer " + args.token:
+            return 401, {"error": "wrong or missing token"}
+        if number <= args.fail_first:
+            return 500, {"error": "warming up"}
+        time.sleep(args.delay)
+        return 200, {"id": request["id"], "scores": [min(1.0, len(s) / 50) for s in self.smiles]}
 
 
 server = ThreadingHTTPServer(("127.0.0.1", 0), Handler)
