@@ -335,26 +335,37 @@ impl Store {
 
     /// Raises a run's target number of steps (resume to more steps), in its stored configuration
     /// too: `steps` and `config.steps` never disagree.
+    ///
+    /// The read and the write are separate statements, the write conditional on the configuration
+    /// read (compare and swap, retried if another writer changed it): a read-then-write transaction
+    /// on SQLite fails at once with "database is locked" when another connection commits between
+    /// its read and its write (the busy timeout does not apply to that upgrade).
     pub async fn set_run_steps(&self, id: i64, steps: i64) -> Result<()> {
-        let mut tx = self.pool.begin().await?;
-        let stored: Option<String> = sqlx::query("SELECT config FROM runs WHERE id = $1")
-            .bind(id)
-            .fetch_optional(&mut *tx)
-            .await?
-            .map(|r| r.get(0));
-        let Some(stored) = stored else {
-            return Ok(());
-        };
-        let mut config: serde_json::Value = serde_json::from_str(&stored)?;
-        config["steps"] = steps.into();
-        sqlx::query("UPDATE runs SET steps = $1, config = $2 WHERE id = $3")
+        loop {
+            let stored: Option<String> = sqlx::query("SELECT config FROM runs WHERE id = $1")
+                .bind(id)
+                .fetch_optional(&self.pool)
+                .await?
+                .map(|r| r.get(0));
+            let Some(stored) = stored else {
+                return Ok(());
+            };
+            let mut config: serde_json::Value = serde_json::from_str(&stored)?;
+            config["steps"] = steps.into();
+            let swapped = sqlx::query(
+                "UPDATE runs SET steps = $1, config = $2 WHERE id = $3 AND config = $4",
+            )
             .bind(steps)
             .bind(config.to_string())
             .bind(id)
-            .execute(&mut *tx)
-            .await?;
-        tx.commit().await?;
-        Ok(())
+            .bind(&stored)
+            .execute(&self.pool)
+            .await?
+            .rows_affected();
+            if swapped == 1 {
+                return Ok(());
+            }
+        }
     }
 }
 
