@@ -307,18 +307,8 @@ async fn a_crash_loop_fails_a_service_run_and_resume_finishes_it() {
     body["objective"] = objective;
     let server = common::Server::start(dir.path(), &proxy, &["--allow-external-scorers"]);
     let client = reqwest::Client::new();
-    let run: Value = common::post_json(&client, server.url("/api/runs"), body)
-        .await
-        .json()
-        .await
-        .unwrap();
-    let url = server.url(&format!("/api/runs/{}", run["id"]));
-    common::wait_for(
-        async || common::get_json(&client, &url).await["status"] == "failed",
-        "the run to fail",
-    )
-    .await;
-    let failed = common::get_json(&client, &url).await;
+    let failed = common::failed_run(&client, &server, body).await;
+    let url = server.url(&format!("/api/runs/{}", failed["id"]));
     let error = failed["error"].as_str().unwrap();
     assert!(
         error.contains("fatal: model file missing") && error.contains("2 time(s) in a row"),
@@ -491,18 +481,7 @@ async fn an_endpoints_token_is_sent_and_never_stored_or_shown() {
 
     let mut wrong = common::tiny_run(3);
     wrong["objective"] = objective("FRAGFLOW_SCORER_WRONG");
-    let failed: Value = common::post_json(&client, server.url("/api/runs"), wrong)
-        .await
-        .json()
-        .await
-        .unwrap();
-    let url = server.url(&format!("/api/runs/{}", failed["id"]));
-    common::wait_for(
-        async || common::get_json(&client, &url).await["status"] == "failed",
-        "the run with the wrong token to fail",
-    )
-    .await;
-    let error = common::get_json(&client, &url).await["error"].to_string();
+    let error = common::failed_run(&client, &server, wrong).await["error"].to_string();
     assert!(
         error.contains("HTTP 401") && error.contains("1 time(s)"),
         "{error}"

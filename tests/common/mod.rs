@@ -395,6 +395,16 @@ pub fn tiny_run(steps: u64) -> Value {
 
 /// Launches a run and waits for it to finish; its JSON.
 pub async fn finished_run(client: &reqwest::Client, server: &Server, body: Value) -> Value {
+    run_ending(client, server, body, "finished").await
+}
+
+/// Launches a run and waits for it to fail; its JSON (with its `error`).
+pub async fn failed_run(client: &reqwest::Client, server: &Server, body: Value) -> Value {
+    run_ending(client, server, body, "failed").await
+}
+
+/// Launches a run and waits until its status is `status`; its JSON then.
+async fn run_ending(client: &reqwest::Client, server: &Server, body: Value, status: &str) -> Value {
     let run: Value = post_json(client, server.url("/api/runs"), body)
         .await
         .json()
@@ -402,8 +412,8 @@ pub async fn finished_run(client: &reqwest::Client, server: &Server, body: Value
         .unwrap();
     let url = server.url(&format!("/api/runs/{}", run["id"]));
     wait_for(
-        async || get_json(client, &url).await["status"] == "finished",
-        "the run",
+        async || get_json(client, &url).await["status"] == status,
+        &format!("the run to be {status}"),
     )
     .await;
     get_json(client, &url).await
