@@ -339,7 +339,7 @@ impl Molecules {
         let mut scored = vec![None; space.len()];
         for (&i, s) in terminals
             .iter()
-            .zip(score_prepared(objective, prepared, 256)?)
+            .zip(score_prepared(objective, prepared, 256)?.0)
         {
             // A molecule an external scorer rejected is worth what an invalid tree is.
             scored[i] = s

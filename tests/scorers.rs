@@ -70,6 +70,35 @@ fn counts<'a>(smiles: impl Iterator<Item = &'a str>) -> BTreeMap<&'a str, usize>
     counts
 }
 
+/// The scorer's log (what it replied for) holds each distinct molecule of `valid` exactly once:
+/// a repeat is a cache hit, never a second call.
+fn assert_each_scored_once<'a>(log: &Path, valid: impl Iterator<Item = &'a str>) {
+    let scored = std::fs::read_to_string(log).unwrap();
+    let once: BTreeMap<&str, usize> = counts(valid).into_keys().map(|s| (s, 1)).collect();
+    assert_eq!(counts(scored.lines()), once);
+}
+
+/// A CLI run's metrics count its external verdicts: fresh ones are the distinct molecules (each
+/// one call), fresh and cached together every valid molecule sampled.
+fn assert_counted(run: &Path) {
+    let samples = common::read_jsonl(run, "samples.jsonl");
+    let metrics = common::read_jsonl(run, "metrics.jsonl");
+    let valid: Vec<&str> = samples
+        .iter()
+        .map(|s| s["smiles"].as_str().unwrap())
+        .filter(|s| !s.is_empty())
+        .collect();
+    let sum = |key: &str| -> u64 { metrics.iter().map(|m| m[key].as_u64().unwrap()).sum() };
+    assert_eq!(
+        sum("oracle_fresh") as usize,
+        counts(valid.iter().copied()).len()
+    );
+    assert_eq!(
+        (sum("oracle_fresh") + sum("oracle_cached")) as usize,
+        valid.len()
+    );
+}
+
 #[test]
 fn a_scorer_killed_hung_or_garbled_mid_run_is_restarted_and_nothing_is_lost() {
     let Some(proxy) = common::proxy_dir() else {
@@ -103,13 +132,9 @@ fn a_scorer_killed_hung_or_garbled_mid_run_is_restarted_and_nothing_is_lost() {
             assert!(s.get("failure").is_none(), "{fault}: {s}");
         }
         // Each sampled molecule was scored exactly once: the batch the fault interrupted was
-        // scored by the restarted process only.
-        let scored = std::fs::read_to_string(&log).unwrap();
-        assert_eq!(
-            counts(scored.lines()),
-            counts(valid.iter().map(|s| s["smiles"].as_str().unwrap())),
-            "{fault}"
-        );
+        // scored by the restarted process only, and a molecule sampled again was a cache hit.
+        assert_each_scored_once(&log, valid.iter().map(|s| s["smiles"].as_str().unwrap()));
+        assert_counted(&out);
     }
 }
 
@@ -208,12 +233,8 @@ fn a_crash_loop_fails_the_run_with_the_scorers_stderr_and_resume_continues_after
         .map(|s| s["step"].as_u64().unwrap())
         .collect();
     assert_eq!(steps.iter().filter(|&&s| s == 2).count(), BATCH);
-    let scored = std::fs::read_to_string(&log).unwrap();
     let valid = samples.iter().filter(|s| s["smiles"] != "");
-    assert_eq!(
-        counts(scored.lines()),
-        counts(valid.map(|s| s["smiles"].as_str().unwrap()))
-    );
+    assert_each_scored_once(&log, valid.map(|s| s["smiles"].as_str().unwrap()));
 }
 
 /// The acceptance flow: the example scorer (QED by Python RDKit from PyPI) as a run's component,
@@ -326,12 +347,8 @@ async fn a_crash_loop_fails_a_service_run_and_resume_finishes_it() {
     let molecules = common::get_json(&client, format!("{url}/molecules?limit=1000")).await;
     let molecules = molecules.as_array().unwrap();
     assert_eq!(molecules.len(), 4 * 4);
-    let scored = std::fs::read_to_string(&log).unwrap();
     let valid = molecules.iter().filter(|m| m["smiles"] != "");
-    assert_eq!(
-        counts(scored.lines()),
-        counts(valid.map(|m| m["smiles"].as_str().unwrap()))
-    );
+    assert_each_scored_once(&log, valid.map(|m| m["smiles"].as_str().unwrap()));
     assert!(server.terminate());
 }
 
@@ -397,12 +414,9 @@ fn an_endpoint_that_fails_then_succeeds_is_retried_with_backoff_and_nothing_is_l
     assert!(err.contains("HTTP 500"), "{err}");
     let samples = common::read_jsonl(&out, "samples.jsonl");
     assert_eq!(samples.len(), STEPS * BATCH);
-    let valid: Vec<&Value> = samples.iter().filter(|s| s["smiles"] != "").collect();
-    let scored = std::fs::read_to_string(&log).unwrap();
-    assert_eq!(
-        counts(scored.lines()),
-        counts(valid.iter().map(|s| s["smiles"].as_str().unwrap()))
-    );
+    let valid = samples.iter().filter(|s| s["smiles"] != "");
+    assert_each_scored_once(&log, valid.map(|s| s["smiles"].as_str().unwrap()));
+    assert_counted(&out);
 }
 
 #[test]
@@ -438,11 +452,7 @@ fn an_endpoint_gets_at_most_its_concurrency_and_every_molecule_once() {
         let expected = ((n + 1) as f64 / 50.0).min(1.0);
         assert_eq!(line["components"]["ext"]["raw"], expected, "{line}");
     }
-    let scored = std::fs::read_to_string(&log).unwrap();
-    assert_eq!(
-        counts(scored.lines()),
-        counts(input.iter().map(String::as_str))
-    );
+    assert_each_scored_once(&log, input.iter().map(String::as_str));
     // Ten requests of 4, 0.5 s each: three in flight at a time, never more.
     let most = std::fs::read_to_string(dir.path().join("scored.txt.inflight")).unwrap();
     assert_eq!(most, "3");
@@ -481,6 +491,8 @@ async fn an_endpoints_token_is_sent_and_never_stored_or_shown() {
 
     let mut wrong = common::tiny_run(3);
     wrong["objective"] = objective("FRAGFLOW_SCORER_WRONG");
+    // Another version: the first run's verdicts, cached, would spare it the endpoint.
+    wrong["objective"]["component"][0]["version"] = "2".into();
     let error = common::failed_run(&client, &server, wrong).await["error"].to_string();
     assert!(
         error.contains("HTTP 401") && error.contains("1 time(s)"),
@@ -546,4 +558,65 @@ fn walk(dir: &Path) -> Vec<std::path::PathBuf> {
         }
     }
     files
+}
+
+/// The score cache (`--score-cache`, the service's database): a second run that samples the same
+/// molecules (the same seed) calls the scorer for none of them and counts them all as cached;
+/// changing the component's `version` makes it a new scorer, asked afresh.
+#[test]
+fn the_score_cache_serves_later_runs_until_the_version_changes() {
+    let Some(proxy) = common::proxy_dir() else {
+        return;
+    };
+    let dir = tempfile::tempdir().unwrap();
+    let log = dir.path().join("scored.txt");
+    let objective = objective(dir.path(), &[log.to_str().unwrap()], 30.0, 3);
+    let db = dir.path().join("scores.sqlite");
+    let run = |name: &str, objective: &str| {
+        let out = dir.path().join(name);
+        let (_, err, ok) = fragflow(
+            &[
+                "train",
+                "--objective",
+                objective,
+                "--score-cache",
+                db.to_str().unwrap(),
+                "--steps",
+                &STEPS.to_string(),
+                "--batch-size",
+                &BATCH.to_string(),
+                "--max-frags",
+                "3",
+                "--out",
+                out.to_str().unwrap(),
+                "--proxy",
+                proxy.to_str().unwrap(),
+            ],
+            "",
+        );
+        assert!(ok, "{name}: {err}");
+        out
+    };
+    let first = run("first", &objective);
+    let lines = || std::fs::read_to_string(&log).unwrap().lines().count();
+    let called = lines();
+    assert!(called > 0);
+    assert_counted(&first);
+    let second = run("second", &objective);
+    assert_eq!(lines(), called, "the second run called the scorer");
+    let metrics = common::read_jsonl(&second, "metrics.jsonl");
+    assert!(
+        metrics.iter().all(|m| m["oracle_fresh"] == 0),
+        "{metrics:?}"
+    );
+    assert_eq!(
+        common::read_jsonl(&first, "samples.jsonl"),
+        common::read_jsonl(&second, "samples.jsonl"),
+        "cached scores are the scorer's"
+    );
+    let text = std::fs::read_to_string(&objective).unwrap() + "version = \"2\"\n";
+    let versioned = dir.path().join("objective-v2.toml");
+    std::fs::write(&versioned, text).unwrap();
+    run("third", versioned.to_str().unwrap());
+    assert_eq!(lines(), 2 * called, "a new version is a new scorer");
 }

@@ -1,9 +1,12 @@
-//! `--objective FILE`: the objective a command scores with, the sEH task's without it.
+//! `--objective FILE`: the objective a command scores with, the sEH task's without it; and
+//! `--score-cache DB`, where its external scorers' verdicts are kept.
 
 use std::path::PathBuf;
+use std::sync::Arc;
 
 use anyhow::Context;
 use fragflow::reward::{Objective, ObjectiveConfig};
+use fragflow::storage::{Database, DatabaseScores, Store};
 
 use super::proxy::ProxyArgs;
 
@@ -13,6 +16,17 @@ pub struct ObjectiveArgs {
     /// objective"). Without it molecules are scored with the sEH proxy, as the task defines.
     #[arg(long)]
     pub objective: Option<PathBuf>,
+    /// Keep the external scorers' verdicts in this database (a SQLite file, or a postgres:// URL;
+    /// the service's own, to share them with its runs and jobs): a molecule is then scored once
+    /// per scorer across runs. Without it they are kept for this command only.
+    #[arg(long, value_name = "DB")]
+    pub score_cache: Option<Database>,
+}
+
+/// An open `--score-cache`: the runtime its queries run on, and the store.
+pub struct ScoreCacheDb {
+    _runtime: tokio::runtime::Runtime,
+    pub store: Arc<DatabaseScores>,
 }
 
 impl ObjectiveArgs {
@@ -27,6 +41,26 @@ impl ObjectiveArgs {
             .and_then(|config| config.check().map(|()| config))
             .with_context(|| format!("in the objective {}", path.display()))?;
         Ok(Some(config))
+    }
+
+    /// The `--score-cache` database, opened (and migrated), if one is given.
+    pub fn score_cache(&self) -> anyhow::Result<Option<ScoreCacheDb>> {
+        let Some(database) = &self.score_cache else {
+            return Ok(None);
+        };
+        let runtime = tokio::runtime::Builder::new_multi_thread()
+            .worker_threads(1)
+            .enable_all()
+            .build()
+            .context("starting the score cache's runtime")?;
+        let store = runtime
+            .block_on(Store::connect(database))
+            .with_context(|| format!("opening the score cache {database}"))?;
+        let store = DatabaseScores::new(store, runtime.handle().clone());
+        Ok(Some(ScoreCacheDb {
+            _runtime: runtime,
+            store,
+        }))
     }
 
     /// The objective, with the proxy loaded when a component needs it.

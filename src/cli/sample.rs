@@ -50,10 +50,14 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         args.precision,
     )
     .with_context(|| format!("loading the run in {}", args.checkpoint.display()))?;
-    let objective = match args.objective.config()? {
+    let mut objective = match args.objective.config()? {
         Some(config) => Objective::from_config(&config, proxy)?,
         None => generator.objective(proxy)?,
     };
+    let cache = args.objective.score_cache()?;
+    if let Some(cache) = &cache {
+        objective.set_score_store(cache.store.clone());
+    }
     let samples = generator
         .generate(args.n, args.seed, &objective)
         .context("scoring the samples")?;

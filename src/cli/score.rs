@@ -53,7 +53,11 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         limits: args.limits.limits()?,
         budget: None,
     };
-    let objective = args.objective.load(&args.proxy)?;
+    let mut objective = args.objective.load(&args.proxy)?;
+    let cache = args.objective.score_cache()?;
+    if let Some(cache) = &cache {
+        objective.set_score_store(cache.store.clone());
+    }
     let columns: Vec<String> = if objective.is_explicit() {
         objective
             .config()

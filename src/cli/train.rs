@@ -35,6 +35,10 @@ pub struct Args {
     /// Seed of the sampler and the initial weights [default: 0].
     #[arg(long)]
     seed: Option<u64>,
+    /// The oracle budget: stop at exactly this many oracle calls (distinct valid molecules
+    /// scored). With --resume it may raise a finished run's budget.
+    #[arg(long)]
+    max_oracle_calls: Option<usize>,
     /// Trajectories per iteration [default: 64].
     #[arg(long)]
     batch_size: Option<usize>,
@@ -52,8 +56,8 @@ pub struct Args {
     /// Run directory: config.toml, metrics.jsonl, samples.jsonl, modes.jsonl, checkpoints.
     #[arg(long, default_value = "runs/train")]
     out: PathBuf,
-    /// Continue the run in this directory from its last checkpoint (its config.toml; --steps may
-    /// raise the total).
+    /// Continue the run in this directory from its last checkpoint (its config.toml; --steps and
+    /// --max-oracle-calls may raise its limits).
     #[arg(long, conflicts_with_all = ["config", "algo", "decoupled", "alpha", "seed", "batch_size", "max_frags", "pipeline", "precision", "objective"])]
     resume: Option<PathBuf>,
     /// Save a checkpoint every this many steps (and at the end).
@@ -75,6 +79,9 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             let dir = RunDir::new(path);
             let mut config: TrainConfig = dir.read_config()?;
             config.steps = args.steps.unwrap_or(config.steps);
+            if args.max_oracle_calls.is_some() {
+                config.max_oracle_calls = args.max_oracle_calls;
+            }
             config.validate().context("invalid configuration")?;
             (config, dir)
         }
@@ -111,6 +118,10 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         args.checkpoint_every,
         &mut sink,
     )?;
+    let cache = args.objective.score_cache()?;
+    if let Some(cache) = &cache {
+        driver.set_score_store(cache.store.clone());
+    }
     let bar = super::output::progress_bar(steps as u64, "steps");
     bar.set_position(driver.step() as u64);
     // Without a terminal (a log file, a pipe, a batch job) the bar is hidden: a line every 1 % of
@@ -218,6 +229,7 @@ fn configure(args: &Args) -> anyhow::Result<TrainConfig> {
         pipeline: args.pipeline.then_some(true),
         alpha: args.alpha,
         steps: args.steps,
+        max_oracle_calls: args.max_oracle_calls.map(Some),
         seed: args.seed,
         batch_size: args.batch_size,
         max_frags: args.max_frags,

@@ -25,7 +25,8 @@ use crate::reward::{
 };
 use crate::run_dir::RunDir;
 use crate::storage::{
-    IterationRecord, JobRow, JobSpec, JobStatus, MoleculeRow, RunRow, RunStatus, Store,
+    DatabaseScores, IterationRecord, JobRow, JobSpec, JobStatus, MoleculeRow, RunRow, RunStatus,
+    Store,
 };
 use crate::train::{Driver, DriverError, Generator, Iteration, Outcome, Sink};
 
@@ -340,6 +341,11 @@ impl Executor {
         }
     }
 
+    /// The database's score cache, shared by every run and job of the service and its workers.
+    fn score_store(&self) -> Arc<DatabaseScores> {
+        DatabaseScores::new(self.store.clone(), self.handle.clone())
+    }
+
     fn run_thread(
         &self,
         run: RunRow,
@@ -375,6 +381,7 @@ impl Executor {
             self.checkpoint_every,
             &mut sink,
         )?;
+        driver.set_score_store(self.score_store());
         // A lost lease is not a stop: the driver would checkpoint, over the new holder's files.
         let asked = || matches!(stop.reason(), Some(Stop::User | Stop::Shutdown));
         let outcome = driver.run(&mut sink, &asked, &mut |_| {})?;
@@ -470,10 +477,11 @@ impl Executor {
         const CHUNK: usize = 64;
         match &job.input {
             JobSpec::Score { smiles, objective } => {
-                let objective = match objective {
+                let mut objective = match objective {
                     Some(config) => Objective::new(config.clone(), Some(proxy))?,
                     None => Objective::seh(proxy),
                 };
+                objective.set_score_store(self.score_store());
                 let preparer = objective.preparer();
                 while done < total {
                     anyhow::ensure!(!shutting_down(), "shutting down");
@@ -488,7 +496,7 @@ impl Executor {
                     });
                     let ready = prepared.iter().take_while(|p| p.is_some()).count();
                     let end = done + ready;
-                    let scored = score_prepared(
+                    let (scored, _) = score_prepared(
                         &objective,
                         prepared.into_iter().flatten().take(ready).collect(),
                         CHUNK,
@@ -535,7 +543,8 @@ impl Executor {
                     None,
                 )?;
                 // The molecules are scored as the run trained: under its objective.
-                let objective = generator.objective(proxy)?;
+                let mut objective = generator.objective(proxy)?;
+                objective.set_score_store(self.score_store());
                 while done < total {
                     anyhow::ensure!(!shutting_down(), "shutting down");
                     if self.job_cancelled(job.id)? {

@@ -133,6 +133,12 @@ pub struct ComponentConfig {
     #[serde(default, skip_serializing_if = "Option::is_none")]
     #[schema(pattern = "^FRAGFLOW_SCORER_[A-Z0-9_]{1,112}$")]
     pub token_env: Option<String>,
+    /// `command`, `http`: the scorer's version, part of its identity in the score cache (with its
+    /// kind and its `command` or `url`): change it when the scorer's scores change, and no score
+    /// of the old one is reused.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    #[schema(max_length = 200)]
+    pub version: Option<String>,
 }
 
 /// Most SMILES or SMARTS in one of a component's lists, and most characters in one of them.
@@ -207,6 +213,12 @@ impl Component {
                 ));
             }
         }
+        if let Some(version) = config.version.as_ref().filter(|v| v.len() > 200) {
+            return Err(format!(
+                "`version` has {} characters: at most 200 are taken",
+                version.len()
+            ));
+        }
         if let Some(transform) = &config.transform {
             transform.check().map_err(|e| format!("`transform`: {e}"))?;
         }
@@ -223,13 +235,15 @@ impl Component {
             ("concurrency", config.concurrency.is_some()),
             ("max_batch", config.max_batch.is_some()),
             ("token_env", config.token_env.is_some()),
+            ("version", config.version.is_some()),
         ];
         let takes: &[&str] = match kind {
             ComponentKind::Similarity => &["smiles", "fingerprint"],
             ComponentKind::Substructure => &["require", "forbid"],
-            ComponentKind::Command => &["command", "timeout_s", "max_failures"],
+            ComponentKind::Command => &["command", "timeout_s", "max_failures", "version"],
             ComponentKind::Http => &[
                 "url",
+                "version",
                 "timeout_s",
                 "max_failures",
                 "concurrency",
@@ -306,6 +320,25 @@ impl Component {
     /// How its scorer runs, for a `command` component (scored in a batch, after preparation).
     pub fn command(&self) -> Option<&CommandSettings> {
         self.command.as_ref()
+    }
+
+    /// The scorer's identity in the score cache, for an external component: the SHA-256 (hex) of
+    /// its kind, `command` or `url`, and `version`, i.e. what decides its scores. Its name, weight,
+    /// transform, timeouts and concurrency do not: two components that differ only there share
+    /// their scores.
+    pub fn scorer_identity(&self) -> Option<String> {
+        use sha2::{Digest, Sha256};
+        if self.command.is_none() && self.http.is_none() {
+            return None;
+        }
+        let c = &self.config;
+        let what = serde_json::json!({
+            "kind": c.kind,
+            "command": c.command,
+            "url": c.url,
+            "version": c.version,
+        });
+        Some(format!("{:x}", Sha256::digest(what.to_string().as_bytes())))
     }
 
     /// How its endpoint is reached, for an `http` component (scored in a batch, after

@@ -1,10 +1,12 @@
 //! Rewards: the one place a molecule gets its score. The objective (`objective`: components, each
 //! with a transform, combined into the flat reward), its built-in components (`component`) and
 //! transforms (`transform`), the sEH proxy (`proxy/`), the reward chain from a flat reward to the
-//! log-reward the training objectives learn from (`chain`), external scorers (`external`: a process,
-//! `command`, or an endpoint, `http`, both speaking `protocol`), and batch scoring (`scoring`): SMILES or molecules built from fragment trees in,
-//! canonical SMILES, component values and rewards out.
+//! log-reward the training objectives learn from (`chain`), external scorers (`external`: a
+//! process, `command`, or an endpoint, `http`, both speaking `protocol`) and the cache of their
+//! verdicts (`cache`), and batch scoring (`scoring`): SMILES or molecules built from fragment trees
+//! in, canonical SMILES, component values and rewards out.
 
+mod cache;
 mod chain;
 mod command;
 mod component;
@@ -17,6 +19,7 @@ mod proxy;
 mod scoring;
 mod transform;
 
+pub use cache::{OracleCounts, ScoreCache, ScoreStore, Verdict};
 pub use chain::{flat_reward, log_reward, ILLEGAL_LOG_REWARD, MAX_FLAT_REWARD, MIN_FLAT_REWARD};
 pub use command::{CommandScorer, CommandSettings};
 pub use component::{ComponentConfig, ComponentKind, FingerprintKind};

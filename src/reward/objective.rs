@@ -16,6 +16,7 @@ use thiserror::Error;
 use crate::chem::Molecule;
 use crate::names;
 
+use super::cache::{ScoreCache, ScoreStore};
 use super::chain::{MAX_FLAT_REWARD, MIN_FLAT_REWARD};
 use super::command::CommandScorer;
 use super::component::{check_name, Component, ComponentConfig, ComponentKind};
@@ -71,6 +72,7 @@ impl ObjectiveConfig {
                 concurrency: None,
                 max_batch: None,
                 token_env: None,
+                version: None,
             }],
         }
     }
@@ -203,11 +205,22 @@ pub struct Objective {
     config: ObjectiveConfig,
     preparer: Arc<Preparer>,
     proxy: Option<SehProxy>,
-    /// The external components' scorers, each at its place in a molecule's raw values.
-    scorers: Vec<(usize, ExternalScorer)>,
+    /// The external components' scorers, each at its place in a molecule's raw values, with its
+    /// identity in the score cache.
+    scorers: Vec<ExternalSlot>,
+    /// The external scorers' verdicts already had.
+    cache: ScoreCache,
     /// Whether a user gave it: only then do outputs carry the components' values (the sEH task's
     /// outputs stay as they were).
     explicit: bool,
+}
+
+/// An external component: where its value goes in a molecule's raw values, its identity in the
+/// score cache, and its scorer.
+pub(super) struct ExternalSlot {
+    pub slot: usize,
+    pub identity: String,
+    pub scorer: ExternalScorer,
 }
 
 /// A component's two values for one molecule.
@@ -272,6 +285,7 @@ impl Objective {
             }),
             proxy: Some(proxy),
             scorers: Vec::new(),
+            cache: ScoreCache::default(),
             explicit: false,
         }
     }
@@ -300,7 +314,11 @@ impl Objective {
                     }
                     (None, None) => return None,
                 };
-                Some((k, scorer))
+                Some(ExternalSlot {
+                    slot: k,
+                    identity: c.scorer_identity().expect("an external component"),
+                    scorer,
+                })
             })
             .collect();
         Ok(Objective {
@@ -311,6 +329,7 @@ impl Objective {
             }),
             proxy,
             scorers,
+            cache: ScoreCache::default(),
             explicit: true,
         })
     }
@@ -338,8 +357,24 @@ impl Objective {
     }
 
     /// The external components' scorers, with their places in a molecule's raw values.
-    pub(super) fn scorers(&self) -> &[(usize, ExternalScorer)] {
+    pub(super) fn scorers(&self) -> &[ExternalSlot] {
         &self.scorers
+    }
+
+    /// The verdicts of the external scorers already had.
+    pub(super) fn cache(&self) -> &ScoreCache {
+        &self.cache
+    }
+
+    /// Whether a component is scored outside fragflow (its calls are then an oracle budget's).
+    pub fn has_external_scorers(&self) -> bool {
+        !self.scorers.is_empty()
+    }
+
+    /// Shares the external scorers' verdicts through `store` (the service's database), so that a
+    /// molecule is scored once per scorer across runs, jobs and workers.
+    pub fn set_score_store(&mut self, store: Arc<dyn ScoreStore>) {
+        self.cache.set_store(store);
     }
 
     /// What measures a molecule on its own thread (shared with the threads that prepare inputs).
@@ -482,6 +517,7 @@ mod tests {
             }),
             proxy: None,
             scorers: Vec::new(),
+            cache: ScoreCache::default(),
             explicit: false,
         };
         for y in [2.631_1f32, -0.4, 1e6, f32::NAN, 7.999] {

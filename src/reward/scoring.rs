@@ -13,7 +13,8 @@ use rayon::prelude::*;
 
 use crate::chem::{Molecule, SmilesLimits};
 
-use super::objective::{ComponentValues, Objective, PreparedMolecule, Preparer};
+use super::cache::OracleCounts;
+use super::objective::{ComponentValues, ExternalSlot, Objective, PreparedMolecule, Preparer};
 use super::protocol::ScorerError;
 use super::ProxyGraph;
 
@@ -136,6 +137,7 @@ pub fn score_smiles(
     let preparer = objective.preparer();
     let prepared = map_parallel(smiles, |s| prepare_input(&preparer, s, bounds));
     Ok(score_prepared(objective, prepared, batch)?
+        .0
         .into_iter()
         .map(|scored| match scored {
             Ok(Scored {
@@ -194,12 +196,14 @@ pub fn map_parallel<T: Sync, U: Send>(items: &[T], f: impl Fn(&T) -> U + Sync + 
 pub type Prepared = Result<PreparedMolecule, String>;
 
 /// Scores prepared molecules (SMILES read, or trees built), the proxy on `batch` of them per forward
-/// pass, then each external scorer on the molecules still standing (one request per scorer).
+/// pass, then each external scorer on the molecules still standing, through the objective's score
+/// cache (one request per scorer for the distinct SMILES it has no verdict on). Also returns how the
+/// external verdicts were had.
 pub fn score_prepared(
     objective: &Objective,
     mut prepared: Vec<Prepared>,
     batch: usize,
-) -> Result<Vec<Result<Scored, String>>, ScorerError> {
+) -> Result<(Vec<Result<Scored, String>>, OracleCounts), ScorerError> {
     let mut proxy_values = match objective.proxy() {
         Some(proxy) => {
             let graphs: Vec<&ProxyGraph> = prepared
@@ -218,7 +222,13 @@ pub fn score_prepared(
     let seh = objective.seh_slots();
     let names: Vec<String> = objective.component_names().map(str::to_owned).collect();
     let mut failures: Vec<Option<String>> = vec![None; prepared.len()];
-    for (slot, scorer) in objective.scorers() {
+    let mut counts = OracleCounts::default();
+    for ExternalSlot {
+        slot,
+        identity,
+        scorer,
+    } in objective.scorers()
+    {
         let (indices, smiles): (Vec<usize>, Vec<String>) = prepared
             .iter()
             .enumerate()
@@ -227,7 +237,10 @@ pub fn score_prepared(
                 _ => None,
             })
             .unzip();
-        let scores = scorer.score(&smiles)?;
+        let (scores, had) = objective
+            .cache()
+            .score(identity, &smiles, |s| scorer.score(s))?;
+        counts.add(had);
         for (i, score) in indices.into_iter().zip(scores) {
             match (score, &mut prepared[i]) {
                 (Ok(x), Ok(m)) => m.raw[*slot] = x,
@@ -236,7 +249,7 @@ pub fn score_prepared(
             }
         }
     }
-    Ok(prepared
+    let scored = prepared
         .into_iter()
         .zip(failures)
         .map(|(p, failure)| {
@@ -272,7 +285,8 @@ pub fn score_prepared(
                 failure: None,
             })
         })
-        .collect())
+        .collect();
+    Ok((scored, counts))
 }
 
 #[cfg(test)]

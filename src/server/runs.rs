@@ -61,6 +61,11 @@ pub struct RunRequest {
     #[serde(deserialize_with = "whole::required")]
     #[schema(minimum = 1, maximum = 100_000)]
     pub steps: usize,
+    /// The oracle budget: the run stops at exactly this many oracle calls (distinct valid
+    /// molecules scored), 1 to 100,000,000; none by default.
+    #[serde(default, deserialize_with = "whole::optional")]
+    #[schema(minimum = 1, maximum = 100_000_000)]
+    pub max_oracle_calls: Option<usize>,
     #[serde(default, deserialize_with = "whole::required")]
     #[schema(minimum = 0, maximum = 9_223_372_036_854_775_807_i64)]
     pub seed: u64,
@@ -123,6 +128,7 @@ impl RunRequest {
                 self.steps
             )));
         }
+        check_budget(self.max_oracle_calls)?;
         if self.batch_size.is_some_and(|b| b > MAX_BATCH) {
             return Err(ApiError::bad_request(format!(
                 "batch_size must be at most {MAX_BATCH}, got {}",
@@ -141,6 +147,7 @@ impl RunRequest {
             decoupled: Some(self.decoupled),
             alpha: self.alpha,
             steps: Some(self.steps),
+            max_oracle_calls: self.max_oracle_calls.map(Some),
             seed: Some(self.seed),
             batch_size: self.batch_size,
             mode_threshold: self.mode_threshold,
@@ -324,12 +331,28 @@ pub struct ResumeRequest {
     #[serde(default, deserialize_with = "whole::optional")]
     #[schema(minimum = 1, maximum = 100_000)]
     pub steps: Option<usize>,
+    /// A new oracle budget (default: the run's), 1 to 100,000,000.
+    #[serde(default, deserialize_with = "whole::optional")]
+    #[schema(minimum = 1, maximum = 100_000_000)]
+    pub max_oracle_calls: Option<usize>,
 }
 
-/// Continues a stopped, interrupted or failed run (or a finished one to more steps) from its last
-/// checkpoint. The body is optional.
+/// The most oracle calls a run's budget may name.
+pub const MAX_ORACLE_CALLS: usize = 100_000_000;
+
+fn check_budget(budget: Option<usize>) -> Result<(), ApiError> {
+    match budget {
+        Some(b) if !(1..=MAX_ORACLE_CALLS).contains(&b) => Err(ApiError::bad_request(format!(
+            "max_oracle_calls must be 1 to {MAX_ORACLE_CALLS}, got {b}"
+        ))),
+        _ => Ok(()),
+    }
+}
+
+/// Continues a stopped, interrupted or failed run (or a finished one to more steps or a larger
+/// oracle budget) from its last checkpoint. The body is optional.
 #[utoipa::path(post, path = "/api/runs/{id}/resume", tag = "runs", params(("id" = i64, Path, description = "The run's id")),
-    request_body(content = Option<ResumeRequest>, description = "Optional: a new total number of steps"),
+    request_body(content = Option<ResumeRequest>, description = "Optional: a new total number of steps, a new oracle budget"),
     responses(
         (status = 202, body = RunRow, description = "Queued again"),
         (status = 400, body = ErrorBody, description = "Malformed JSON or id, or steps out of 1 to 100,000"),
@@ -360,6 +383,7 @@ pub async fn resume(
             run.status.as_str()
         )));
     }
+    check_budget(req.max_oracle_calls)?;
     let steps = req.steps.unwrap_or(run.steps as usize);
     if !(1..=MAX_STEPS).contains(&steps) {
         return Err(ApiError::bad_request(format!(
@@ -374,7 +398,9 @@ pub async fn resume(
     }
     s.takes_objective(&run.config.objective)?;
     s.can_execute()?;
-    s.store.set_run_steps(id, steps as i64).await?;
+    s.store
+        .set_run_limits(id, steps as i64, req.max_oracle_calls.map(|b| b as i64))
+        .await?;
     s.store.set_stop_requested(id, false).await?;
     s.store.set_run_status(id, RunStatus::Queued, None).await?;
     let run = find(&s, id).await?;

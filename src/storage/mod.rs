@@ -1,5 +1,5 @@
 //! The service's database: runs, their event log, metrics, molecules and modes, jobs and their
-//! results, studies. SQLite (embedded, the default) or PostgreSQL (shared by several API servers and
+//! results, studies, and the external scorers' verdicts (the score cache). SQLite (embedded, the default) or PostgreSQL (shared by several API servers and
 //! workers), through sqlx's `Any` driver: one set of queries in the SQL both accept (`$N`
 //! placeholders, `ON CONFLICT`, `RETURNING`), with the few differences in [`Dialect`], and one
 //! migration set per engine (migrations/sqlite, migrations/postgres) with the same tables and keys.
@@ -21,12 +21,14 @@ mod events;
 mod jobs;
 mod leases;
 mod runs;
+mod scores;
 mod status;
 
 pub use events::{EventRow, IterationRecord, ModeRow, MoleculeFilter, MoleculeOrder, MoleculeRow};
 pub use jobs::{JobRow, JobSpec, JobStatus};
 pub use leases::HeldRun;
 pub use runs::{NewRun, RunFilter, RunRow, StudyRow};
+pub use scores::DatabaseScores;
 pub use status::RunStatus;
 
 #[derive(Debug, thiserror::Error)]
@@ -160,7 +162,7 @@ impl Dialect {
 }
 
 /// The database handle (cheap to clone). Its methods are grouped by table: runs.rs, events.rs
-/// (what iterations write), jobs.rs.
+/// (what iterations write), jobs.rs, scores.rs.
 #[derive(Clone)]
 pub struct Store {
     pool: AnyPool,
@@ -535,7 +537,7 @@ mod tests {
         let second = store.runs_page(&RunFilter::default(), 1, 1).await.unwrap();
         assert_eq!((ids(second.rows), second.total), (vec![b.id], 2));
 
-        store.set_run_steps(a.id, 7).await.unwrap();
+        store.set_run_limits(a.id, 7, None).await.unwrap();
         let a = store.run(a.id).await.unwrap().unwrap();
         assert_eq!((a.steps, a.config.steps), (7, 7));
 

@@ -333,14 +333,20 @@ impl Store {
         Ok(())
     }
 
-    /// Raises a run's target number of steps (resume to more steps), in its stored configuration
-    /// too: `steps` and `config.steps` never disagree.
+    /// Sets a run's target number of steps (resume to more steps), in its stored configuration
+    /// too: `steps` and `config.steps` never disagree; and with `max_oracle_calls`, its oracle
+    /// budget (resume to a larger one).
     ///
     /// The read and the write are separate statements, the write conditional on the configuration
     /// read (compare and swap, retried if another writer changed it): a read-then-write transaction
     /// on SQLite fails at once with "database is locked" when another connection commits between
     /// its read and its write (the busy timeout does not apply to that upgrade).
-    pub async fn set_run_steps(&self, id: i64, steps: i64) -> Result<()> {
+    pub async fn set_run_limits(
+        &self,
+        id: i64,
+        steps: i64,
+        max_oracle_calls: Option<i64>,
+    ) -> Result<()> {
         loop {
             let stored: Option<String> = sqlx::query("SELECT config FROM runs WHERE id = $1")
                 .bind(id)
@@ -352,6 +358,9 @@ impl Store {
             };
             let mut config: serde_json::Value = serde_json::from_str(&stored)?;
             config["steps"] = steps.into();
+            if let Some(budget) = max_oracle_calls {
+                config["max_oracle_calls"] = budget.into();
+            }
             let swapped = sqlx::query(
                 "UPDATE runs SET steps = $1, config = $2 WHERE id = $3 AND config = $4",
             )

@@ -7,11 +7,13 @@ use serde_json::{Map, Value};
 
 use crate::train::TrainConfig;
 
-/// Keys that do not make a different method: the seed, how long, thread count and memory
-/// chunking (the same update), and the threshold modes are counted at (a measurement).
-const NOT_A_METHOD: [&str; 5] = [
+/// Keys that do not make a different method: the seed, how long (steps, oracle budget), thread
+/// count and memory chunking (the same update), and the threshold modes are counted at (a
+/// measurement).
+const NOT_A_METHOD: [&str; 6] = [
     "seed",
     "steps",
+    "max_oracle_calls",
     "threads",
     "learn_chunk_states",
     "mode_threshold",

@@ -48,6 +48,12 @@ pub struct TrainConfig {
     /// configs keep the default here, unused, so that every config has every key.
     pub alpha: f64,
     pub steps: usize,
+    /// The oracle budget: the run stops once it has this many distinct valid molecules scored (its
+    /// oracle calls, `unique_molecules`), at exactly that many: the batch that reaches it is learned
+    /// on its trajectories up to the budget (invalid trees and molecules already scored cost
+    /// nothing) and the rest are dropped. None: no budget, only `steps`.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub max_oracle_calls: Option<usize>,
     pub seed: u64,
     pub batch_size: usize,
     /// Reward exponent: ℓ = β ln r.
@@ -98,6 +104,7 @@ impl Default for TrainConfig {
             decoupled: false,
             alpha: 0.01,
             steps: 1000,
+            max_oracle_calls: None,
             seed: 0,
             batch_size: 64,
             beta: 32.0,
@@ -151,6 +158,7 @@ pub struct TrainOverrides {
     pub decoupled: Option<bool>,
     pub alpha: Option<f64>,
     pub steps: Option<usize>,
+    pub max_oracle_calls: Option<Option<usize>>,
     pub seed: Option<u64>,
     pub batch_size: Option<usize>,
     pub beta: Option<f64>,
@@ -184,6 +192,7 @@ macro_rules! with_every_key {
             decoupled,
             alpha,
             steps,
+            max_oracle_calls,
             seed,
             batch_size,
             beta,
@@ -217,7 +226,12 @@ impl From<&TrainConfig> for TrainOverrides {
                 TrainOverrides { $($field: Some(c.$field.clone())),* }
             };
         }
-        with_every_key!(every)
+        let mut overrides = with_every_key!(every);
+        // No budget is written as no key (TOML has no null): the overrides say it the same way.
+        if c.max_oracle_calls.is_none() {
+            overrides.max_oracle_calls = None;
+        }
+        overrides
     }
 }
 
@@ -331,6 +345,12 @@ impl TrainConfig {
         }
         if self.batch_size == 0 {
             return invalid("batch_size", "batch_size must be at least 1".into());
+        }
+        if self.max_oracle_calls == Some(0) {
+            return invalid(
+                "max_oracle_calls",
+                "max_oracle_calls must be at least 1 (or absent: no budget)".into(),
+            );
         }
         if self.learn_chunk_states == 0 {
             return invalid(

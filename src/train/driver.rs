@@ -36,7 +36,7 @@ pub enum DriverError {
 /// How [`Driver::run`] ended.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Outcome {
-    /// All steps done; the last checkpoint is the last step.
+    /// All steps done, or the oracle budget spent; the last checkpoint is the last step.
     Finished,
     /// Asked to stop; checkpointed at the step reached.
     Stopped,
@@ -85,7 +85,12 @@ impl Driver {
         &self.trainer.config
     }
 
-    /// Trains until the config's steps are done or `stop` says so (asked before each iteration),
+    /// Shares the external scorers' verdicts through `store` (the service's database).
+    pub fn set_score_store(&mut self, store: std::sync::Arc<dyn crate::reward::ScoreStore>) {
+        self.trainer.set_score_store(store);
+    }
+
+    /// Trains until the config's steps are done, its oracle budget is spent, or `stop` says so (asked before each iteration),
     /// reporting each recorded iteration's metrics to `progress`.
     pub fn run(
         &mut self,
@@ -95,7 +100,7 @@ impl Driver {
     ) -> Result<Outcome, DriverError> {
         let steps = self.trainer.config.steps;
         let mut saved_at = None;
-        while self.trainer.step() < steps {
+        while self.trainer.step() < steps && !self.trainer.budget_spent() {
             if stop() {
                 self.trainer.save(&self.dir)?;
                 return Ok(Outcome::Stopped);

@@ -81,9 +81,15 @@ impl Generator {
         });
         let mut samples = Vec::with_capacity(n);
         for trajectories in &batches {
-            let scored =
-                score_trajectories(&self.mdp, &self.builder, objective, trajectories, self.step)?;
-            samples.extend(scored.into_iter().map(|(sample, _)| sample));
+            let scored = score_trajectories(
+                &self.mdp,
+                &self.builder,
+                objective,
+                trajectories,
+                self.step,
+                &mut |_| true,
+            )?;
+            samples.extend(scored.samples.into_iter().map(|(sample, _)| sample));
         }
         Ok(samples)
     }

@@ -5,6 +5,7 @@ use serde::Serialize;
 
 use super::mechanism::Mechanism;
 use super::modes::NewMode;
+use super::sample_efficiency::Auc;
 use crate::env::{Trajectory, TreeRecord};
 use crate::reward::ComponentValues;
 
@@ -53,6 +54,8 @@ pub struct IterationMetrics {
     pub mean_frags: f64,
     pub sample_len: f64,
     pub trajectories: usize,
+    /// Distinct valid molecules so far: the run's oracle calls, which `max_oracle_calls` bounds
+    /// (each is scored once, whether its verdict came from a scorer or the score cache).
     pub unique_molecules: usize,
     pub modes: usize,
     pub modes_0875: usize,
@@ -66,6 +69,19 @@ pub struct IterationMetrics {
     pub sample_s: f64,
     pub reward_s: f64,
     pub learn_s: f64,
+    /// With external scorers, this batch's verdicts had from the score cache, from the scorers,
+    /// and the rejections among them, summed over the external components (reward::OracleCounts);
+    /// absent otherwise.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub oracle_cached: Option<usize>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub oracle_fresh: Option<usize>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub oracle_failed: Option<usize>,
+    /// PMO's AUC of the top-1, top-10 and top-100 mean reward over the oracle calls so far, as if
+    /// the run ended here (train::sample_efficiency); absent before the first valid molecule.
+    #[serde(flatten)]
+    pub auc: Option<Auc>,
     /// Where the sampler went and how it chose (absent from runs made before they existed).
     #[serde(flatten)]
     pub mechanism: Mechanism,
@@ -92,6 +108,12 @@ impl IterationMetrics {
         "sample_s",
         "reward_s",
         "learn_s",
+        "oracle_cached",
+        "oracle_fresh",
+        "oracle_failed",
+        "auc_top1",
+        "auc_top10",
+        "auc_top100",
         "ln_actions",
         "ln_actions_stop",
         "ln_actions_add_node",

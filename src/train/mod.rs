@@ -1,5 +1,5 @@
 //! Training the generator (objectives.md §5): per iteration, sample a batch of trajectories with the
-//! EMA sampling model, score them with the sEH proxy, take one Adam step of TB, PCL or SQL on the
+//! EMA sampling model, score them under the run's objective, take one Adam step of TB, PCL or SQL on the
 //! online model, and update the sampling model.
 
 mod config;
@@ -11,6 +11,7 @@ mod mechanism;
 mod modes;
 mod pipeline;
 pub mod rng;
+mod sample_efficiency;
 mod sampler;
 mod score;
 mod summary;
@@ -23,6 +24,7 @@ pub use generator::Generator;
 pub use iteration::{Iteration, IterationMetrics, Sample, EXTRA_MODE_THRESHOLDS};
 pub use mechanism::{Mechanism, LN_ACTION_BINS};
 pub use modes::{diverse_modes, Mode, ModeTracker, ModesReport, NewMode};
+pub use sample_efficiency::{Auc, SampleEfficiency, FREQ_LOG, TOP_K};
 pub use sampler::{sample_batch, sample_trajectories, SampledBatch, StepPolicy};
 pub use summary::{RunSummary, SampledMolecule};
 pub use trainer::Trainer;

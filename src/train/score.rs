@@ -4,7 +4,7 @@
 
 use crate::chem::Fingerprint;
 use crate::env::{FragmentMdp, MoleculeBuilder, Trajectory, TreeRecord};
-use crate::reward::{score_prepared, Objective, Prepared, ScorerError};
+use crate::reward::{score_prepared, Objective, OracleCounts, Prepared, ScorerError};
 
 use super::iteration::Sample;
 
@@ -12,28 +12,44 @@ use super::iteration::Sample;
 /// (empty SMILES, NaN and reward 0 for a tree that is not a valid molecule; reward 0 and the
 /// scorer's message in `failure` for one an external scorer rejected), with the molecule's RDKit
 /// fingerprint for the mode trackers. All valid molecules go through the proxy as one batch, and
-/// through each external scorer as one request; a scorer that cannot score at all is the error.
+/// through each external scorer as one request (of the SMILES its cache has no verdict on), whose
+/// counts come back too; a scorer that cannot score at all is the error.
+///
+/// `admit` is asked, in batch order, about each valid molecule's canonical SMILES: a trajectory
+/// whose molecule it refuses (one beyond an oracle budget) is dropped, neither scored nor returned.
+/// The result's samples are those of the trajectories kept, whose indices come with them.
 pub fn score_trajectories(
     mdp: &FragmentMdp,
     builder: &MoleculeBuilder,
     objective: &Objective,
     trajectories: &[Trajectory],
     step: usize,
-) -> Result<Vec<(Sample, Option<Fingerprint>)>, ScorerError> {
+    admit: &mut dyn FnMut(&str) -> bool,
+) -> Result<ScoredTrajectories, ScorerError> {
     let preparer = objective.preparer();
-    let (fingerprints, prepared): (Vec<Option<Fingerprint>>, Vec<Prepared>) = trajectories
+    let mut kept = Vec::with_capacity(trajectories.len());
+    let mut fingerprints = Vec::with_capacity(trajectories.len());
+    let mut prepared: Vec<Prepared> = Vec::with_capacity(trajectories.len());
+    for (k, t) in trajectories.iter().enumerate() {
+        match builder.canonical_smiles(t.terminal()) {
+            Ok((mol, smiles)) => {
+                if !admit(&smiles) {
+                    continue;
+                }
+                fingerprints.push(Some(mol.rdkit_fingerprint()));
+                prepared.push(Ok(preparer.prepare(&mol, smiles)));
+            }
+            Err(e) => {
+                fingerprints.push(None);
+                prepared.push(Err(e.to_string()));
+            }
+        }
+        kept.push(k);
+    }
+    let (scored, counts) = score_prepared(objective, prepared, usize::MAX)?;
+    let samples = kept
         .iter()
-        .map(|t| match builder.canonical_smiles(t.terminal()) {
-            Ok((mol, smiles)) => (
-                Some(mol.rdkit_fingerprint()),
-                Ok(preparer.prepare(&mol, smiles)),
-            ),
-            Err(e) => (None, Err(e.to_string())),
-        })
-        .unzip();
-    let scored = score_prepared(objective, prepared, usize::MAX)?;
-    Ok(trajectories
-        .iter()
+        .map(|&k| &trajectories[k])
         .zip(scored)
         .zip(fingerprints)
         .map(|((t, scored), fingerprint)| {
@@ -60,5 +76,19 @@ pub fn score_trajectories(
             };
             (sample, fingerprint)
         })
-        .collect())
+        .collect();
+    Ok(ScoredTrajectories {
+        samples,
+        kept,
+        counts,
+    })
+}
+
+/// What [`score_trajectories`] returns: each kept trajectory's sample (with its molecule's
+/// fingerprint, None for an invalid tree), the kept trajectories' indices in the batch, and how the
+/// external scorers' verdicts were had.
+pub struct ScoredTrajectories {
+    pub samples: Vec<(Sample, Option<Fingerprint>)>,
+    pub kept: Vec<usize>,
+    pub counts: OracleCounts,
 }

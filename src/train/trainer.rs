@@ -3,6 +3,7 @@
 
 use std::collections::HashSet;
 use std::path::Path;
+use std::sync::Arc;
 use std::time::Instant;
 
 use tch::nn;
@@ -11,22 +12,27 @@ use tch::Device;
 use super::error::TrainError;
 use super::iteration::{Iteration, IterationMetrics, Sample, EXTRA_MODE_THRESHOLDS};
 use super::pipeline::BackgroundSampler;
-use super::score::score_trajectories;
-use super::{sample_batch, Mechanism, ModeTracker, NewMode, SampledBatch, TrainConfig};
+use super::score::{score_trajectories, ScoredTrajectories};
+use super::{
+    sample_batch, Mechanism, ModeTracker, NewMode, SampleEfficiency, SampledBatch, TrainConfig,
+};
 use crate::chem::mean_pairwise_tanimoto;
 use crate::env::{EnvError, FragmentMdp, MoleculeBuilder, PolicyBatch, Trajectory};
 use crate::models::{ActionCategorical, GraphTransformerGfn, LOG_Z_GROUP};
 use crate::objectives::TrajectoryBatch;
 use crate::optim::{Adam, GroupConfig};
-use crate::reward::{log_reward, Objective, SehProxy};
+use crate::reward::{log_reward, Objective, OracleCounts, ScoreStore, SehProxy};
 use crate::run_dir::RunDir;
 
-/// A batch's molecules, scored: the samples, the new modes among them and the batch's mean
-/// pairwise similarity.
+/// A batch's molecules, scored: the samples, the new modes among them, the batch's mean pairwise
+/// similarity, the trajectories kept (all but those beyond the oracle budget) and how the external
+/// verdicts were had.
 struct ScoredBatch {
     samples: Vec<Sample>,
     new_modes: Vec<NewMode>,
     batch_similarity: Option<f64>,
+    kept: Vec<usize>,
+    counts: OracleCounts,
 }
 
 /// The online network, its EMA sampling copy, the optimiser and the running metrics.
@@ -45,6 +51,8 @@ pub struct Trainer {
     seen: HashSet<String>,
     trajectories: usize,
     modes: [ModeTracker; 3],
+    /// The top-k curves over the run's oracle calls (its distinct valid molecules, `seen`).
+    efficiency: SampleEfficiency,
     /// With `pipeline`, the thread sampling the next batch.
     pipeline: Option<BackgroundSampler>,
 }
@@ -102,6 +110,7 @@ impl Trainer {
             seen: HashSet::new(),
             trajectories: 0,
             modes,
+            efficiency: SampleEfficiency::default(),
             pipeline: None,
         })
     }
@@ -109,6 +118,18 @@ impl Trainer {
     /// Completed iterations.
     pub fn step(&self) -> usize {
         self.step
+    }
+
+    /// Whether the run has made its `max_oracle_calls` (never without a budget).
+    pub fn budget_spent(&self) -> bool {
+        self.config
+            .max_oracle_calls
+            .is_some_and(|budget| self.seen.len() >= budget)
+    }
+
+    /// Shares the external scorers' verdicts through `store` (the service's database).
+    pub fn set_score_store(&mut self, store: Arc<dyn ScoreStore>) {
+        self.objective.set_score_store(store);
     }
 
     /// The seed of libtorch's generator for sampling the batch of step `step + 1`: each iteration's
@@ -168,13 +189,22 @@ impl Trainer {
         let t0 = Instant::now();
         let batch = self.next_batch()?;
         let mechanism = Mechanism::measure(&self.mdp, &batch);
-        let trajs = batch.trajectories;
         let t1 = Instant::now();
         let ScoredBatch {
             samples,
             new_modes,
             batch_similarity,
-        } = self.score(&trajs)?;
+            kept,
+            counts,
+        } = self.score(&batch.trajectories)?;
+        let mut trajs = batch.trajectories;
+        if kept.len() < trajs.len() {
+            let mut k = 0;
+            trajs.retain(|_| {
+                k += 1;
+                kept.binary_search(&(k - 1)).is_ok()
+            });
+        }
         // A molecule an external scorer rejected learns as an invalid tree does.
         let valid: Vec<bool> = samples
             .iter()
@@ -200,6 +230,7 @@ impl Trainer {
         let mut rewards: Vec<f64> = samples.iter().map(|s| s.reward).collect();
         rewards.sort_by(f64::total_cmp);
         let n = rewards.len();
+        let external = self.objective.has_external_scorers();
         let metrics = IterationMetrics {
             step: self.step,
             loss: loss_value,
@@ -219,6 +250,10 @@ impl Trainer {
             sample_s: (t1 - t0).as_secs_f64(),
             reward_s: (t2 - t1).as_secs_f64(),
             learn_s: (t3 - t2).as_secs_f64(),
+            oracle_cached: external.then_some(counts.cached),
+            oracle_fresh: external.then_some(counts.fresh),
+            oracle_failed: external.then_some(counts.failed),
+            auc: self.efficiency.auc(c.max_oracle_calls),
             mechanism,
         };
         Ok(Iteration {
@@ -297,16 +332,46 @@ impl Trainer {
     /// the running unique-molecule and mode counts, and the batch's mean pairwise similarity.
     /// A scorer that cannot score fails the iteration before anything is counted, so that a
     /// resumed run scores the batch again.
+    ///
+    /// Under an oracle budget, the molecules new to the run beyond what is left of it are dropped
+    /// with their trajectories (in batch order: the first ones new are kept).
     fn score(&mut self, trajs: &[Trajectory]) -> Result<ScoredBatch, TrainError> {
         let step = self.step + 1;
-        let scored = score_trajectories(&self.mdp, &self.builder, &self.objective, trajs, step)?;
+        let left = self
+            .config
+            .max_oracle_calls
+            .map(|budget| budget.saturating_sub(self.seen.len()));
+        let seen = &self.seen;
+        let mut new: HashSet<String> = HashSet::new();
+        let mut admit = |smiles: &str| match left {
+            None => true,
+            Some(left) => {
+                seen.contains(smiles)
+                    || new.contains(smiles)
+                    || (new.len() < left && new.insert(smiles.to_owned()))
+            }
+        };
+        let ScoredTrajectories {
+            samples: scored,
+            kept,
+            counts,
+        } = score_trajectories(
+            &self.mdp,
+            &self.builder,
+            &self.objective,
+            trajs,
+            step,
+            &mut admit,
+        )?;
         let mut new_modes = Vec::new();
         let mut samples = Vec::with_capacity(scored.len());
         let mut fingerprints = Vec::with_capacity(scored.len());
         for (sample, fingerprint) in scored {
             self.trajectories += 1;
             if let Some(fp) = fingerprint {
-                self.seen.insert(sample.smiles.clone());
+                if self.seen.insert(sample.smiles.clone()) {
+                    self.efficiency.call(sample.reward);
+                }
                 for m in &mut self.modes {
                     if m.offer(sample.reward, &fp) {
                         new_modes.push(NewMode {
@@ -326,6 +391,8 @@ impl Trainer {
             batch_similarity: mean_pairwise_tanimoto(&fingerprints),
             samples,
             new_modes,
+            kept,
+            counts,
         })
     }
 
@@ -396,7 +463,9 @@ impl Trainer {
         self.set_learning_rates();
         self.trajectories = samples.len();
         for (smiles, reward) in samples.iter().filter(|(s, _)| !s.is_empty()) {
-            self.seen.insert(smiles.clone());
+            if self.seen.insert(smiles.clone()) {
+                self.efficiency.call(*reward);
+            }
             let fp = crate::chem::Molecule::from_smiles(smiles)
                 .map_err(EnvError::from)?
                 .rdkit_fingerprint();
@@ -442,6 +511,14 @@ mod tests {
             sample_s: 0.0,
             reward_s: 0.0,
             learn_s: 0.0,
+            oracle_cached: Some(0),
+            oracle_fresh: Some(0),
+            oracle_failed: Some(0),
+            auc: Some(crate::train::Auc {
+                auc_top1: 0.0,
+                auc_top10: 0.0,
+                auc_top100: 0.0,
+            }),
             mechanism: Mechanism::default(),
         };
         let value = serde_json::to_value(&m).unwrap();
