@@ -36,28 +36,37 @@ fn objective(dir: &Path, args: &[&str], timeout_s: f64, max_failures: u32) -> St
 }
 
 fn train(proxy: &Path, objective: &str, out: &Path) -> (String, bool) {
-    let steps = STEPS.to_string();
+    train_with(proxy, objective, out, STEPS, &[])
+}
+
+fn train_with(
+    proxy: &Path,
+    objective: &str,
+    out: &Path,
+    steps: usize,
+    extra: &[&str],
+) -> (String, bool) {
+    let steps = steps.to_string();
     let batch = BATCH.to_string();
-    let (_, err, ok) = fragflow(
-        &[
-            "train",
-            "--objective",
-            objective,
-            "--steps",
-            &steps,
-            "--batch-size",
-            &batch,
-            "--max-frags",
-            "3",
-            "--checkpoint-every",
-            "1",
-            "--out",
-            out.to_str().unwrap(),
-            "--proxy",
-            proxy.to_str().unwrap(),
-        ],
-        "",
-    );
+    let mut args = vec![
+        "train",
+        "--objective",
+        objective,
+        "--steps",
+        &steps,
+        "--batch-size",
+        &batch,
+        "--max-frags",
+        "3",
+        "--checkpoint-every",
+        "1",
+        "--out",
+        out.to_str().unwrap(),
+        "--proxy",
+        proxy.to_str().unwrap(),
+    ];
+    args.extend_from_slice(extra);
+    let (_, err, ok) = fragflow(&args, "");
     (err, ok)
 }
 
@@ -619,4 +628,45 @@ fn the_score_cache_serves_later_runs_until_the_version_changes() {
     std::fs::write(&versioned, text).unwrap();
     run("third", versioned.to_str().unwrap());
     assert_eq!(lines(), 2 * called, "a new version is a new scorer");
+}
+
+/// `--pipeline` with an external scorer: a scoring thread scores batch k + 1 while k is learned
+/// (each batch's `policy_lag` says how stale its sampler was: 0, 1, then 2), and nothing changes
+/// in what is scored: every molecule once, every verdict counted, the budget exact.
+#[test]
+fn a_pipelined_run_scores_ahead_and_keeps_the_budget() {
+    let Some(proxy) = common::proxy_dir() else {
+        return;
+    };
+    let dir = tempfile::tempdir().unwrap();
+    let log = dir.path().join("scored.txt");
+    let objective = objective(dir.path(), &[log.to_str().unwrap()], 30.0, 3);
+    let out = dir.path().join("run");
+    let (err, ok) = train_with(&proxy, &objective, &out, 5, &["--pipeline"]);
+    assert!(ok, "{err}");
+    let metrics = common::read_jsonl(&out, "metrics.jsonl");
+    let lags: Vec<u64> = metrics
+        .iter()
+        .map(|m| m["policy_lag"].as_u64().unwrap())
+        .collect();
+    assert_eq!(lags, [0, 1, 2, 2, 2]);
+    let samples = common::read_jsonl(&out, "samples.jsonl");
+    assert_eq!(samples.len(), 5 * BATCH);
+    let valid = samples.iter().filter(|s| s["smiles"] != "");
+    assert_each_scored_once(&log, valid.map(|s| s["smiles"].as_str().unwrap()));
+    assert_counted(&out);
+
+    let budgeted = dir.path().join("budgeted");
+    let (err, ok) = train_with(
+        &proxy,
+        &objective,
+        &budgeted,
+        50,
+        &["--pipeline", "--max-oracle-calls", "20"],
+    );
+    assert!(ok, "{err}");
+    let last = common::read_jsonl(&budgeted, "metrics.jsonl")
+        .pop()
+        .unwrap();
+    assert_eq!(last["unique_molecules"], 20, "{last}");
 }

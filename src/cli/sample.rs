@@ -50,7 +50,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         args.precision,
     )
     .with_context(|| format!("loading the run in {}", args.checkpoint.display()))?;
-    let mut objective = match args.objective.config()? {
+    let objective = match args.objective.config()? {
         Some(config) => Objective::from_config(&config, proxy)?,
         None => generator.objective(proxy)?,
     };

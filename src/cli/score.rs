@@ -53,7 +53,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         limits: args.limits.limits()?,
         budget: None,
     };
-    let mut objective = args.objective.load(&args.proxy)?;
+    let objective = args.objective.load(&args.proxy)?;
     let cache = args.objective.score_cache()?;
     if let Some(cache) = &cache {
         objective.set_score_store(cache.store.clone());

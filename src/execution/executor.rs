@@ -477,7 +477,7 @@ impl Executor {
         const CHUNK: usize = 64;
         match &job.input {
             JobSpec::Score { smiles, objective } => {
-                let mut objective = match objective {
+                let objective = match objective {
                     Some(config) => Objective::new(config.clone(), Some(proxy))?,
                     None => Objective::seh(proxy),
                 };
@@ -543,7 +543,7 @@ impl Executor {
                     None,
                 )?;
                 // The molecules are scored as the run trained: under its objective.
-                let mut objective = generator.objective(proxy)?;
+                let objective = generator.objective(proxy)?;
                 objective.set_score_store(self.score_store());
                 while done < total {
                     anyhow::ensure!(!shutting_down(), "shutting down");

@@ -6,7 +6,7 @@
 //! again until its `version` changes. A scorer that could not answer at all leaves nothing here.
 
 use std::collections::HashMap;
-use std::sync::{Arc, Mutex};
+use std::sync::{Arc, Mutex, OnceLock};
 
 use serde::Serialize;
 
@@ -46,12 +46,14 @@ impl OracleCounts {
 #[derive(Default)]
 pub struct ScoreCache {
     memory: Mutex<HashMap<(String, String), Verdict>>,
-    store: Option<Arc<dyn ScoreStore>>,
+    /// Set once, before scoring starts (scoring may then be on another thread).
+    store: OnceLock<Arc<dyn ScoreStore>>,
 }
 
 impl ScoreCache {
-    pub fn set_store(&mut self, store: Arc<dyn ScoreStore>) {
-        self.store = Some(store);
+    /// Puts `store` behind this cache; a cache that has one keeps it.
+    pub fn set_store(&self, store: Arc<dyn ScoreStore>) {
+        let _ = self.store.set(store);
     }
 
     /// The verdicts of scorer `identity` on `smiles`, in order: each distinct SMILES not cached is
@@ -78,7 +80,7 @@ impl ScoreCache {
                 }
             }
         }
-        if let (Some(store), false) = (&self.store, missing.is_empty()) {
+        if let (Some(store), false) = (self.store.get(), missing.is_empty()) {
             let stored = store.get(identity, &missing).map_err(ScorerError::Cache)?;
             let mut still = Vec::new();
             for (s, verdict) in missing.into_iter().zip(stored) {
@@ -94,7 +96,7 @@ impl ScoreCache {
         if !missing.is_empty() {
             let fresh: Vec<(String, Verdict)> =
                 missing.iter().cloned().zip(score(&missing)?).collect();
-            if let Some(store) = &self.store {
+            if let Some(store) = self.store.get() {
                 store.put(identity, &fresh).map_err(ScorerError::Cache)?;
             }
             known.extend(fresh);
@@ -220,12 +222,12 @@ mod tests {
     fn a_shared_store_serves_another_process() {
         let shared: Arc<dyn ScoreStore> = Arc::new(Shared::default());
         let sent = Mutex::new(Vec::new());
-        let mut first = ScoreCache::default();
+        let first = ScoreCache::default();
         first.set_store(shared.clone());
         first
             .score("a", &strings(&["CC", "X"]), scorer(&sent))
             .unwrap();
-        let mut second = ScoreCache::default();
+        let second = ScoreCache::default();
         second.set_store(shared);
         let (v, counts) = second
             .score("a", &strings(&["X", "CC", "N"]), scorer(&sent))

@@ -373,7 +373,7 @@ impl Objective {
 
     /// Shares the external scorers' verdicts through `store` (the service's database), so that a
     /// molecule is scored once per scorer across runs, jobs and workers.
-    pub fn set_score_store(&mut self, store: Arc<dyn ScoreStore>) {
+    pub fn set_score_store(&self, store: Arc<dyn ScoreStore>) {
         self.cache.set_store(store);
     }
 

@@ -65,10 +65,15 @@ pub struct IterationMetrics {
     pub batch_similarity: Option<f64>,
     /// (state, action) pairs learned from: the batch's total trajectory length.
     pub states: usize,
-    /// Seconds sampling (with `pipeline`, waiting for the sampler thread), scoring, learning.
+    /// Seconds sampling (with `pipeline`, waiting for the pipeline's batch), scoring (in the
+    /// learner's thread; with external scorers and `pipeline`, only counting the batch), learning.
     pub sample_s: f64,
     pub reward_s: f64,
     pub learn_s: f64,
+    /// Updates the learning model is ahead of the weights that sampled this batch: 0 without
+    /// `pipeline`, 1 with it, 2 when external scorers score ahead too (train::pipeline); absent
+    /// from runs made before it was recorded.
+    pub policy_lag: usize,
     /// With external scorers, this batch's verdicts had from the score cache, from the scorers,
     /// and the rejections among them, summed over the external components (reward::OracleCounts);
     /// absent otherwise.
@@ -108,6 +113,7 @@ impl IterationMetrics {
         "sample_s",
         "reward_s",
         "learn_s",
+        "policy_lag",
         "oracle_cached",
         "oracle_fresh",
         "oracle_failed",

@@ -2,6 +2,8 @@
 //! generator: the trees' molecules go through the same scoring as SMILES do
 //! ([`crate::reward::score_prepared`]), all in one forward pass.
 
+use std::collections::HashSet;
+
 use crate::chem::Fingerprint;
 use crate::env::{FragmentMdp, MoleculeBuilder, Trajectory, TreeRecord};
 use crate::reward::{score_prepared, Objective, OracleCounts, Prepared, ScorerError};
@@ -82,6 +84,43 @@ pub fn score_trajectories(
         kept,
         counts,
     })
+}
+
+/// The oracle budget's admission of one batch's molecules, in batch order: a molecule already
+/// called (`called`) costs nothing, and of the new ones only the first `budget − |called|` are
+/// admitted (all without a budget). The rule both the learner's thread and the pipeline's scoring
+/// thread apply.
+pub struct Admission<'a> {
+    called: &'a HashSet<String>,
+    left: Option<usize>,
+    new: HashSet<String>,
+}
+
+impl<'a> Admission<'a> {
+    pub fn new(called: &'a HashSet<String>, budget: Option<usize>) -> Self {
+        Admission {
+            called,
+            left: budget.map(|b| b.saturating_sub(called.len())),
+            new: HashSet::new(),
+        }
+    }
+
+    /// Whether the molecule `smiles` may be scored (its first admission makes it a call).
+    pub fn admit(&mut self, smiles: &str) -> bool {
+        if self.called.contains(smiles) || self.new.contains(smiles) {
+            return true;
+        }
+        if self.left.is_some_and(|left| self.new.len() >= left) {
+            return false;
+        }
+        self.new.insert(smiles.to_owned());
+        true
+    }
+
+    /// The molecules this batch called for the first time.
+    pub fn into_new(self) -> HashSet<String> {
+        self.new
+    }
 }
 
 /// What [`score_trajectories`] returns: each kept trajectory's sample (with its molecule's

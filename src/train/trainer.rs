@@ -11,11 +11,9 @@ use tch::Device;
 
 use super::error::TrainError;
 use super::iteration::{Iteration, IterationMetrics, Sample, EXTRA_MODE_THRESHOLDS};
-use super::pipeline::BackgroundSampler;
-use super::score::{score_trajectories, ScoredTrajectories};
-use super::{
-    sample_batch, Mechanism, ModeTracker, NewMode, SampleEfficiency, SampledBatch, TrainConfig,
-};
+use super::pipeline::{Ahead, Pipeline, Scoring};
+use super::score::{score_trajectories, Admission, ScoredTrajectories};
+use super::{sample_batch, Mechanism, ModeTracker, NewMode, SampleEfficiency, TrainConfig};
 use crate::chem::mean_pairwise_tanimoto;
 use crate::env::{EnvError, FragmentMdp, MoleculeBuilder, PolicyBatch, Trajectory};
 use crate::models::{ActionCategorical, GraphTransformerGfn, LOG_Z_GROUP};
@@ -44,8 +42,11 @@ pub struct Trainer {
     sampling_vars: nn::VarStore,
     sampling_net: GraphTransformerGfn,
     optimizer: Adam,
-    /// The run's objective (the reward of every sampled molecule).
-    objective: Objective,
+    /// The run's objective (the reward of every sampled molecule). With `pipeline` and external
+    /// scorers it moves to the pipeline's scoring thread, which then scores every batch.
+    objective: Option<Objective>,
+    /// Whether the objective has external scorers (whose verdicts the metrics count).
+    external: bool,
     builder: MoleculeBuilder,
     step: usize,
     seen: HashSet<String>,
@@ -53,8 +54,8 @@ pub struct Trainer {
     modes: [ModeTracker; 3],
     /// The top-k curves over the run's oracle calls (its distinct valid molecules, `seen`).
     efficiency: SampleEfficiency,
-    /// With `pipeline`, the thread sampling the next batch.
-    pipeline: Option<BackgroundSampler>,
+    /// With `pipeline`, the threads making the batches ahead.
+    pipeline: Option<Pipeline>,
 }
 
 impl Trainer {
@@ -62,6 +63,7 @@ impl Trainer {
         config.validate()?;
         config.precision.warn_if_slow(device);
         let objective = Objective::from_config(&config.objective, proxy)?;
+        let external = objective.has_external_scorers();
         let mdp = FragmentMdp::bengio2021().with_max_frags(config.max_frags)?;
         let vars = nn::VarStore::new(device);
         let mut sampling_vars = nn::VarStore::new(device);
@@ -104,7 +106,8 @@ impl Trainer {
             sampling_vars,
             sampling_net,
             optimizer,
-            objective,
+            objective: Some(objective),
+            external,
             builder,
             step: 0,
             seen: HashSet::new(),
@@ -129,7 +132,9 @@ impl Trainer {
 
     /// Shares the external scorers' verdicts through `store` (the service's database).
     pub fn set_score_store(&mut self, store: Arc<dyn ScoreStore>) {
-        self.objective.set_score_store(store);
+        if let Some(objective) = &self.objective {
+            objective.set_score_store(store);
+        }
     }
 
     /// The seed of libtorch's generator for sampling the batch of step `step + 1`: each iteration's
@@ -148,37 +153,55 @@ impl Trainer {
     }
 
     /// The batch of this iteration: sampled now with the EMA model, or, with `pipeline`, the one the
-    /// sampler thread made while the previous batch was learned (and the next is requested).
-    fn next_batch(&mut self) -> Result<SampledBatch, TrainError> {
-        let (n, decoupled) = (self.config.batch_size, self.decoupled());
+    /// pipeline made while earlier batches were learned (scored too, with external scorers); the
+    /// pipeline is then topped up to its depth of requests ahead.
+    fn next_batch(&mut self) -> Result<Ahead, TrainError> {
+        let shape = (self.config.batch_size, self.decoupled());
         if !self.config.pipeline {
-            return Ok(super::rng::with_seed(self.sampling_seed(self.step), || {
-                sample_batch(&self.sampling_net, &self.mdp, n, decoupled)
-            }));
+            let batch = super::rng::with_seed(self.sampling_seed(self.step), || {
+                sample_batch(&self.sampling_net, &self.mdp, shape.0, shape.1)
+            });
+            return Ok(Ahead {
+                batch,
+                after: self.step,
+                scored: None,
+            });
         }
-        if self.pipeline.is_none() {
-            let sampler = BackgroundSampler::start(
-                self.mdp.clone(),
-                self.config.network(),
-                self.vars.device(),
-            );
-            sampler.request(
-                &self.sampling_vars,
-                self.sampling_seed(self.step),
-                n,
-                decoupled,
-            )?;
-            self.pipeline = Some(sampler);
+        let mut pipeline = match self.pipeline.take() {
+            Some(pipeline) => pipeline,
+            None => {
+                let scoring = match self.external {
+                    true => self.objective.take().map(|objective| Scoring {
+                        objective,
+                        budget: self.config.max_oracle_calls,
+                        called: self.seen.clone(),
+                    }),
+                    false => None,
+                };
+                Pipeline::start(
+                    self.mdp.clone(),
+                    self.config.network(),
+                    self.vars.device(),
+                    scoring,
+                )
+            }
+        };
+        if pipeline.in_flight() == 0 {
+            let step = self.step + 1;
+            let seed = self.sampling_seed(step - 1);
+            pipeline.request(&self.sampling_vars, seed, shape, step, self.step)?;
         }
-        let sampler = self.pipeline.as_ref().expect("started above");
-        let (batch, _) = sampler.receive()?;
-        sampler.request(
-            &self.sampling_vars,
-            self.sampling_seed(self.step + 1),
-            n,
-            decoupled,
-        )?;
-        Ok(batch)
+        let ahead = pipeline.receive()?;
+        // Never a batch beyond the run's steps: its molecules would be scored for nothing.
+        while pipeline.in_flight() < pipeline.depth()
+            && self.step + 2 + pipeline.in_flight() <= self.config.steps
+        {
+            let step = self.step + 2 + pipeline.in_flight();
+            let seed = self.sampling_seed(step - 1);
+            pipeline.request(&self.sampling_vars, seed, shape, step, self.step)?;
+        }
+        self.pipeline = Some(pipeline);
+        Ok(ahead)
     }
 
     /// One iteration: sample with the EMA model, score, learn on the online model, update the EMA.
@@ -187,16 +210,24 @@ impl Trainer {
         crate::runtime::flush_denormals();
         let c = self.config.clone();
         let t0 = Instant::now();
-        let batch = self.next_batch()?;
+        let Ahead {
+            batch,
+            after,
+            scored,
+        } = self.next_batch()?;
         let mechanism = Mechanism::measure(&self.mdp, &batch);
         let t1 = Instant::now();
+        let scored = match scored {
+            Some(scored) => scored,
+            None => self.score_now(&batch.trajectories)?,
+        };
         let ScoredBatch {
             samples,
             new_modes,
             batch_similarity,
             kept,
             counts,
-        } = self.score(&batch.trajectories)?;
+        } = self.record(scored);
         let mut trajs = batch.trajectories;
         if kept.len() < trajs.len() {
             let mut k = 0;
@@ -230,7 +261,7 @@ impl Trainer {
         let mut rewards: Vec<f64> = samples.iter().map(|s| s.reward).collect();
         rewards.sort_by(f64::total_cmp);
         let n = rewards.len();
-        let external = self.objective.has_external_scorers();
+        let external = self.external;
         let metrics = IterationMetrics {
             step: self.step,
             loss: loss_value,
@@ -250,6 +281,7 @@ impl Trainer {
             sample_s: (t1 - t0).as_secs_f64(),
             reward_s: (t2 - t1).as_secs_f64(),
             learn_s: (t3 - t2).as_secs_f64(),
+            policy_lag: self.step - 1 - after,
             oracle_cached: external.then_some(counts.cached),
             oracle_fresh: external.then_some(counts.fresh),
             oracle_failed: external.then_some(counts.failed),
@@ -328,41 +360,35 @@ impl Trainer {
         Ok((loss_value, log_z, total_states))
     }
 
-    /// Rewards of the terminal molecules (flat reward 0 for a tree that is not a valid molecule),
-    /// the running unique-molecule and mode counts, and the batch's mean pairwise similarity.
-    /// A scorer that cannot score fails the iteration before anything is counted, so that a
-    /// resumed run scores the batch again.
-    ///
-    /// Under an oracle budget, the molecules new to the run beyond what is left of it are dropped
-    /// with their trajectories (in batch order: the first ones new are kept).
-    fn score(&mut self, trajs: &[Trajectory]) -> Result<ScoredBatch, TrainError> {
+    /// Scores the batch in this thread, under the oracle budget: the molecules new to the run beyond
+    /// what is left of it are dropped with their trajectories (in batch order: the first ones new
+    /// are kept). A scorer that cannot score fails the iteration before anything is counted, so
+    /// that a resumed run scores the batch again.
+    fn score_now(&self, trajs: &[Trajectory]) -> Result<ScoredTrajectories, TrainError> {
+        let objective = self
+            .objective
+            .as_ref()
+            .expect("the objective is here unless the pipeline scores every batch");
+        let mut admission = Admission::new(&self.seen, self.config.max_oracle_calls);
+        Ok(score_trajectories(
+            &self.mdp,
+            &self.builder,
+            objective,
+            trajs,
+            self.step + 1,
+            &mut |s| admission.admit(s),
+        )?)
+    }
+
+    /// Counts a scored batch into the run: the unique molecules (its oracle calls) and their top-k
+    /// curves, the mode trackers; and the batch's mean pairwise similarity.
+    fn record(&mut self, scored: ScoredTrajectories) -> ScoredBatch {
         let step = self.step + 1;
-        let left = self
-            .config
-            .max_oracle_calls
-            .map(|budget| budget.saturating_sub(self.seen.len()));
-        let seen = &self.seen;
-        let mut new: HashSet<String> = HashSet::new();
-        let mut admit = |smiles: &str| match left {
-            None => true,
-            Some(left) => {
-                seen.contains(smiles)
-                    || new.contains(smiles)
-                    || (new.len() < left && new.insert(smiles.to_owned()))
-            }
-        };
         let ScoredTrajectories {
             samples: scored,
             kept,
             counts,
-        } = score_trajectories(
-            &self.mdp,
-            &self.builder,
-            &self.objective,
-            trajs,
-            step,
-            &mut admit,
-        )?;
+        } = scored;
         let mut new_modes = Vec::new();
         let mut samples = Vec::with_capacity(scored.len());
         let mut fingerprints = Vec::with_capacity(scored.len());
@@ -387,13 +413,13 @@ impl Trainer {
             }
             samples.push(sample);
         }
-        Ok(ScoredBatch {
+        ScoredBatch {
             batch_similarity: mean_pairwise_tanimoto(&fingerprints),
             samples,
             new_modes,
             kept,
             counts,
-        })
+        }
     }
 
     /// lr_k = lr_0 · 2^(−k / lr_decay) for both groups, k = completed updates.
@@ -511,6 +537,7 @@ mod tests {
             sample_s: 0.0,
             reward_s: 0.0,
             learn_s: 0.0,
+            policy_lag: 0,
             oracle_cached: Some(0),
             oracle_fresh: Some(0),
             oracle_failed: Some(0),
