@@ -62,3 +62,25 @@ fn each_objective_trains_a_few_iterations() {
     let proxy = SehProxy::load(&dir.join("bengio2021flow_proxy.safetensors"), Device::Cpu).unwrap();
     assert!(Trainer::new(bad, proxy, Device::Cpu).is_err());
 }
+
+/// `pipeline` samples each next batch while the current one is learned: the first batch is the
+/// current weights' (lag 0), each later one one update staler (lag 1); the same sampler otherwise.
+#[test]
+fn a_pipelined_run_learns_on_batches_one_update_stale() {
+    let Some(dir) = common::proxy_dir() else {
+        return;
+    };
+    let config = TrainConfig {
+        batch_size: 4,
+        max_frags: 4,
+        steps: 4,
+        pipeline: true,
+        ..TrainConfig::default()
+    };
+    let proxy = SehProxy::load(&dir.join("bengio2021flow_proxy.safetensors"), Device::Cpu).unwrap();
+    let mut trainer = Trainer::new(config, proxy, Device::Cpu).unwrap();
+    let lags: Vec<usize> = (0..4)
+        .map(|_| trainer.iterate().unwrap().metrics.policy_lag)
+        .collect();
+    assert_eq!(lags, [0, 1, 1, 1]);
+}

@@ -16,6 +16,9 @@ pub enum Target {
     Objective(super::bench_objective::Args),
     /// Seconds per training iteration (sample / reward / learn) and trajectories/s.
     Train(super::bench_train::Args),
+    /// Training against a fake external scorer of fixed latency: iterations/s and the scorer's
+    /// utilisation, with and without overlap (pipeline) and cache.
+    Oracle(super::bench_oracle::Args),
     /// The service under load: SSE clients on a streaming run plus molecule requests; latencies.
     Serve(super::bench_serve::Args),
     /// The dashboard with 50 runs: bytes and time to its first meaningful paint.
@@ -40,6 +43,7 @@ pub fn run(target: Target) -> anyhow::Result<()> {
         Target::Proxy(args) => super::bench_proxy::run(args),
         Target::Objective(args) => super::bench_objective::run(args),
         Target::Train(args) => super::bench_train::run(args),
+        Target::Oracle(args) => super::bench_oracle::run(args),
         Target::Serve(args) => super::bench_serve::run(args),
         Target::Dashboard(args) => super::bench_dashboard::run(args),
         Target::Fleet(args) => super::bench_fleet::run(args),

@@ -7,6 +7,7 @@ mod bench_control;
 mod bench_dashboard;
 mod bench_fleet;
 mod bench_objective;
+mod bench_oracle;
 mod bench_proxy;
 mod bench_serve;
 mod bench_train;
