@@ -124,3 +124,50 @@ fn a_budget_stops_the_run_at_exactly_its_calls_and_resume_raises_it() {
     let ours = last["auc_top10"].as_f64().unwrap();
     assert!((ours - top_auc(&made, 10, made.len())).abs() < 1e-12);
 }
+
+/// Over REST: `max_oracle_calls` in the run's body stops it there, finished, and a resume with a
+/// larger budget continues to exactly that one; a budget out of range is refused whole.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_service_run_keeps_its_budget_and_resumes_to_a_larger_one() {
+    let Some(proxy) = common::proxy_dir() else {
+        return;
+    };
+    let dir = tempfile::tempdir().unwrap();
+    let server = common::Server::start(dir.path(), &proxy, &[]);
+    let client = reqwest::Client::new();
+    let mut body = common::tiny_run(200);
+    body["max_oracle_calls"] = 30.into();
+    let run = common::finished_run(&client, &server, body.clone()).await;
+    let id = run["id"].as_i64().unwrap();
+    let url = server.url(&format!("/api/runs/{id}"));
+    let metrics = common::get_json(&client, format!("{url}/metrics")).await;
+    assert_eq!(
+        metrics.as_array().unwrap().last().unwrap()["unique_molecules"],
+        30
+    );
+    let resumed = common::post_json(
+        &client,
+        format!("{url}/resume"),
+        serde_json::json!({"max_oracle_calls": 45}),
+    )
+    .await;
+    assert_eq!(resumed.status(), 202);
+    common::wait_for(
+        async || common::get_json(&client, &url).await["status"] == "finished",
+        "the resumed run",
+    )
+    .await;
+    let metrics = common::get_json(&client, format!("{url}/metrics")).await;
+    assert_eq!(
+        metrics.as_array().unwrap().last().unwrap()["unique_molecules"],
+        45
+    );
+    assert_eq!(
+        common::get_json(&client, &url).await["config"]["max_oracle_calls"],
+        45
+    );
+    body["max_oracle_calls"] = 0.into();
+    let refused = common::post_json(&client, server.url("/api/runs"), body).await;
+    assert_eq!(refused.status(), 400);
+    assert!(server.terminate());
+}

@@ -33,7 +33,7 @@ const DEFAULT_THRESHOLD: f64 = 0.875;
 
 /// The metrics a curve can show: name, title, and the value of a step (None where the run did
 /// not log it). `modes` is counted at the comparison's threshold.
-const METRICS: [(&str, &str); 12] = [
+const METRICS: [(&str, &str); 13] = [
     ("reward_median", "median reward of the batch"),
     ("modes", "modes found"),
     ("reward_max", "max reward of the batch"),
@@ -46,11 +46,12 @@ const METRICS: [(&str, &str); 12] = [
     ("ln_actions", "mean ln |A(s)| of visited states"),
     ("entropy", "policy entropy per state (nats)"),
     ("entropy_ratio", "entropy / ln |A(s)|"),
+    ("auc_top10", "PMO AUC top-10 over oracle calls"),
 ];
 
-/// Counts so far, drawn unsmoothed as the report draws them (a moving average of a cumulative
-/// count only lags it).
-const CUMULATIVE: [&str; 2] = ["modes", "unique_molecules"];
+/// Counts (and the AUC) so far, drawn unsmoothed as the report draws them (a moving average of a
+/// cumulative quantity only lags it).
+const CUMULATIVE: [&str; 3] = ["modes", "unique_molecules", "auc_top10"];
 
 /// Which of a run's mode counts is the one at the comparison's threshold.
 #[derive(Debug, Clone, Copy)]
@@ -98,6 +99,7 @@ fn value(metric: &str, modes: Option<ModesAt>, m: &MetricsRow) -> Option<f64> {
         "ln_actions" => mech.and_then(|x| x.ln_actions),
         "entropy" => mech.and_then(|x| x.entropy),
         "entropy_ratio" => mech.and_then(|x| x.entropy_ratio),
+        "auc_top10" => m.auc_top10,
         _ => None,
     }
 }
@@ -216,7 +218,8 @@ pub struct CompareQuery {
     pub runs: Option<String>,
     /// Comma-separated metrics, one chart each (default `reward_median,modes`): reward_median,
     /// modes, reward_max, reward_mean, unique_molecules, mean_frags, loss, log_z,
-    /// batch_similarity, ln_actions, entropy, entropy_ratio. (Its pattern, from the list: `openapi`.)
+    /// batch_similarity, ln_actions, entropy, entropy_ratio, auc_top10. (Its pattern, from the
+    /// list: `openapi`.)
     pub metrics: Option<String>,
     /// The flat-reward threshold of `modes` (default 0.875): 0.875 and 1 are counted by every run,
     /// any other by the runs launched with it as their `mode_threshold`.

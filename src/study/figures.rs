@@ -5,7 +5,7 @@ use std::path::Path;
 
 use super::mechanism::late_profile;
 use super::plots::{self, PlotError};
-use super::report::{band, MetricsRow};
+use super::report::{band, band_against, MetricsRow, XAxis};
 use super::Report;
 use crate::train::Mechanism;
 
@@ -45,6 +45,12 @@ const FIGURES: [(&str, &str); 4] = [
 const SIMILARITY_FIGURE: (&str, &str) = (
     "batch_similarity.png",
     "Mean pairwise Tanimoto similarity of a batch's molecules against trajectories sampled",
+);
+
+/// The figure of studies whose runs logged PMO's AUC.
+const AUC_FIGURE: (&str, &str) = (
+    "auc_top10.png",
+    "PMO's AUC of the top-10 mean reward against oracle calls (distinct molecules)",
 );
 
 /// The objective-space figures of studies whose runs have objectives of their own: each method's
@@ -123,6 +129,23 @@ pub fn write_report(
             10,
         )?;
         figures.push(SIMILARITY_FIGURE);
+    }
+    if report.efficiency_table().is_some() {
+        let bands: Vec<(&str, _)> = groups
+            .iter()
+            .map(|g| {
+                let auc = |m: &MetricsRow| m.auc_top10.unwrap_or(f64::NAN);
+                (g.name, band_against(g, auc, XAxis::Calls, 1))
+            })
+            .collect();
+        plots::curves(
+            &out.join(AUC_FIGURE.0),
+            "Sample efficiency: AUC top-10 so far (IQM across seeds, IQR shaded)",
+            "oracle calls (distinct molecules, mean across seeds)",
+            "AUC top-10",
+            &bands,
+        )?;
+        figures.push(AUC_FIGURE);
     }
     if report.has_mechanism() {
         mechanism_figures(out, report, &mut figures)?;

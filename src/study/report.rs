@@ -68,6 +68,14 @@ pub struct MetricsRow {
     pub reward_max: Option<f64>,
     #[serde(default)]
     pub modes_1: Option<usize>,
+    /// PMO's AUCs over the oracle calls so far (train::sample_efficiency); absent from runs made
+    /// before they existed.
+    #[serde(default)]
+    pub auc_top1: Option<f64>,
+    #[serde(default)]
+    pub auc_top10: Option<f64>,
+    #[serde(default)]
+    pub auc_top100: Option<f64>,
     /// The mechanism metrics; None in runs made before they existed (their report leaves the
     /// mechanism's figures and table out).
     #[serde(flatten)]
@@ -149,6 +157,11 @@ pub struct GroupFinals {
     /// Seconds in iterations (sampling, scoring, learning).
     pub train_seconds: Column,
     pub trajectories_per_s: Column,
+    /// PMO's AUC of the top-1, top-10 and top-100 mean reward over the oracle calls, at the last
+    /// step (each run over its own budget, or its calls without one); null when a run lacks them.
+    pub auc_top1: Option<Column>,
+    pub auc_top10: Option<Column>,
+    pub auc_top100: Option<Column>,
 }
 
 /// One column of a group's final numbers across its seeds.
@@ -194,6 +207,9 @@ pub enum XAxis {
     Step,
     /// Seconds in iterations so far (sampling, scoring, learning), the mean across seeds.
     Seconds,
+    /// Oracle calls so far: the distinct valid molecules scored (`unique_molecules`), the mean
+    /// across seeds; PMO's x axis.
+    Calls,
 }
 
 impl XAxis {
@@ -202,6 +218,7 @@ impl XAxis {
         match self {
             XAxis::Trajectories => metrics.iter().map(|m| m.trajectories as f64).collect(),
             XAxis::Step => metrics.iter().map(|m| m.step as f64).collect(),
+            XAxis::Calls => metrics.iter().map(|m| m.unique_molecules as f64).collect(),
             XAxis::Seconds => metrics
                 .iter()
                 .scan(0.0, |t, m| {
@@ -345,6 +362,10 @@ impl Report {
         }
         md.push_str(&self.group_table());
         md.push('\n');
+        if let Some(table) = self.efficiency_table() {
+            md.push_str(&table);
+            md.push('\n');
+        }
         if self.has_batch_similarity() {
             md.push_str(&self.similarity_table());
             md.push('\n');
@@ -372,6 +393,14 @@ impl Report {
                 let col = |f: &dyn Fn(&RunData) -> f64| {
                     Column::new(g.runs.iter().map(|r| f(r)).collect())
                 };
+                let auc = |f: fn(&MetricsRow) -> Option<f64>| {
+                    let values: Option<Vec<f64>> = g
+                        .runs
+                        .iter()
+                        .map(|r| r.metrics.last().and_then(f))
+                        .collect();
+                    values.map(Column::new)
+                };
                 GroupFinals {
                     method: g.name.to_owned(),
                     seeds: g.runs.len(),
@@ -387,6 +416,9 @@ impl Report {
                     trajectories_per_s: col(&|r| {
                         r.trajectories() as f64 / r.train_seconds().max(1e-9)
                     }),
+                    auc_top1: auc(|m| m.auc_top1),
+                    auc_top10: auc(|m| m.auc_top10),
+                    auc_top100: auc(|m| m.auc_top100),
                 }
             })
             .collect()
@@ -420,6 +452,37 @@ impl Report {
             );
         }
         md
+    }
+
+    /// Sample efficiency per group, when every run logged it: oracle calls and PMO's AUCs at the
+    /// last step (IQM across seeds [min, max]).
+    pub fn efficiency_table(&self) -> Option<String> {
+        let finals = self.group_finals();
+        if finals.is_empty() || finals.iter().any(|g| g.auc_top10.is_none()) {
+            return None;
+        }
+        let mut md = String::from(
+            "## Sample efficiency (PMO: AUC of the top-k mean reward over the oracle calls, IQM \
+             across seeds [min, max])\n\n\
+             Each run's curve over its distinct valid molecules in the order first scored, a point \
+             every 100 calls, extended flat to its `max_oracle_calls` when it stopped short, over \
+             that budget (over its calls without one).\n\n\
+             | method | oracle calls | AUC top-1 | AUC top-10 | AUC top-100 |\n|---|---|---|---|---|\n",
+        );
+        for g in finals {
+            let cell =
+                |c: &Option<Column>| c.as_ref().map_or("–".into(), |c| spread(&c.values, 3));
+            let _ = writeln!(
+                md,
+                "| {} | {} | {} | {} | {} |",
+                g.method,
+                spread(&g.unique_molecules.values, 0),
+                cell(&g.auc_top1),
+                cell(&g.auc_top10),
+                cell(&g.auc_top100),
+            );
+        }
+        Some(md)
     }
 
     /// Whether every run logged the batch similarity (runs made since the metric exists).
@@ -518,6 +581,16 @@ impl Report {
 /// across its seeds, after a trailing moving average over `smooth` steps per seed. Steps beyond
 /// the shortest seed are left out.
 pub fn band(group: &Group, value: impl Fn(&MetricsRow) -> f64, smooth: usize) -> Band {
+    band_against(group, value, XAxis::Trajectories, smooth)
+}
+
+/// [`band`] against another x axis.
+pub fn band_against(
+    group: &Group,
+    value: impl Fn(&MetricsRow) -> f64,
+    x: XAxis,
+    smooth: usize,
+) -> Band {
     let seeds: Vec<Seed> = group
         .runs
         .iter()
@@ -526,7 +599,7 @@ pub fn band(group: &Group, value: impl Fn(&MetricsRow) -> f64, smooth: usize) ->
             value: &value,
         })
         .collect();
-    band_of(&seeds, XAxis::Trajectories, smooth)
+    band_of(&seeds, x, smooth)
 }
 
 /// One seed of a curve: its metrics and what is drawn of a step (NaN where it has no value).
@@ -536,8 +609,8 @@ pub struct Seed<'a> {
     pub value: &'a dyn Fn(&MetricsRow) -> f64,
 }
 
-/// [`band`] over any seeds, against any x axis. On [`XAxis::Seconds`] a step's x is the seeds'
-/// mean; on the others every seed has the same x.
+/// [`band`] over any seeds, against any x axis. On [`XAxis::Seconds`] and [`XAxis::Calls`] a
+/// step's x is the seeds' mean; on the others every seed has the same x.
 pub fn band_of(seeds: &[Seed], x: XAxis, smooth: usize) -> Band {
     let len = seeds.iter().map(|s| s.metrics.len()).min().unwrap_or(0);
     let series: Vec<Vec<f64>> = seeds
@@ -545,7 +618,9 @@ pub fn band_of(seeds: &[Seed], x: XAxis, smooth: usize) -> Band {
         .map(|s| smoothed(&s.metrics[..len], s.value, smooth))
         .collect();
     let xs: Vec<Vec<f64>> = match x {
-        XAxis::Seconds => seeds.iter().map(|s| x.values(&s.metrics[..len])).collect(),
+        XAxis::Seconds | XAxis::Calls => {
+            seeds.iter().map(|s| x.values(&s.metrics[..len])).collect()
+        }
         _ => seeds
             .first()
             .map(|s| x.values(&s.metrics[..len]))
@@ -720,6 +795,9 @@ mod tests {
             reward_mean: None,
             reward_max: None,
             modes_1: None,
+            auc_top1: None,
+            auc_top10: None,
+            auc_top100: None,
             mechanism: None,
         }
     }
@@ -727,7 +805,10 @@ mod tests {
     #[test]
     fn bands_go_against_any_x_and_stop_at_the_shortest_seed() {
         let a = [row(1, 1.0, 0.1), row(2, 1.0, 0.3), row(3, 1.0, 0.5)];
-        let b = [row(1, 3.0, 0.3), row(2, 3.0, 0.5)];
+        let mut b = [row(1, 3.0, 0.3), row(2, 3.0, 0.5)];
+        for r in &mut b {
+            r.unique_molecules *= 3;
+        }
         let value = |m: &MetricsRow| m.reward_median;
         let seeds = [
             Seed {
@@ -752,6 +833,8 @@ mod tests {
         // Seconds so far, the seeds' mean: (2 + 6) / 2 at step 2.
         let by_seconds = band_of(&seeds, XAxis::Seconds, 1);
         assert_eq!(by_seconds[1].0, 4.0);
+        // Oracle calls so far, the seeds' mean: (2 + 6) / 2 at step 2.
+        assert_eq!(band_of(&seeds, XAxis::Calls, 1)[1].0, 4.0);
         // Smoothed per seed first: step 2 is the mean of steps 1 and 2.
         let smooth = band_of(&seeds, XAxis::Step, 2);
         assert!((smooth[1].1 - 0.3).abs() < 1e-12);

@@ -27,8 +27,10 @@ const METRICS = [
   ['ln_actions', 'mean ln |A(s)| of visited states'],
   ['entropy', 'policy entropy per state (nats)'],
   ['entropy_ratio', 'entropy / ln |A(s)|'],
+  ['auc_top10', 'PMO AUC top-10 over oracle calls'],
 ];
-const X_LABELS = {trajectories: 'trajectories sampled', step: 'training steps', seconds: 'training time (s)'};
+const X_LABELS = {trajectories: 'trajectories sampled', step: 'training steps', seconds: 'training time (s)',
+  calls: 'oracle calls (distinct molecules)'};
 const CHART_W = 350, CHART_H = 260;
 
 const $ = id => document.getElementById(id);
@@ -298,8 +300,9 @@ async function refreshFinals() {
   const cols = [['modes_0875', 'modes ≥ 0.875', 0], ['modes', 'modes at own threshold', 0],
     ['median_reward', 'median reward (last 10%)', 3], ['top10_mean', 'top-10 mean', 3],
     ['top100_mean', 'top-100 mean', 3], ['fragments', 'fragments (last 25%)', 2],
-    ['unique_molecules', 'unique molecules', 0], ['trajectories_per_s', 'trajectories/s', 1]];
-  const cell = (c, d) => c.values.length > 1 ? `${c.iqm.toFixed(Math.max(1, d))} [${c.min.toFixed(d)}, ${c.max.toFixed(d)}]` : c.values[0].toFixed(d);
+    ['unique_molecules', 'unique molecules', 0], ['trajectories_per_s', 'trajectories/s', 1],
+    ['auc_top1', 'AUC top-1', 3], ['auc_top10', 'AUC top-10', 3], ['auc_top100', 'AUC top-100', 3]];
+  const cell = (c, d) => !c ? '–' : c.values.length > 1 ? `${c.iqm.toFixed(Math.max(1, d))} [${c.min.toFixed(d)}, ${c.max.toFixed(d)}]` : c.values[0].toFixed(d);
   $('finals').replaceChildren(
     el('tr', {}, el('th', {}, 'method'), el('th', {}, 'seeds'), el('th', {}, 'steps'), ...cols.map(([, t]) => el('th', {}, t))),
     ...finals.map(g => el('tr', {class: 'final'}, el('td', {}, g.method), el('td', {}, String(g.seeds)), el('td', {}, String(g.steps)),
