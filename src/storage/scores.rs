@@ -103,39 +103,53 @@ impl ScoreStore for DatabaseScores {
 
 #[cfg(test)]
 mod tests {
-    use super::*;
+    use super::super::tests::test_stores;
 
+    /// A verdict is stored once (a later writer's is not taken), a rejection with its reason, and
+    /// only under its scorer; on each engine.
     #[tokio::test]
     async fn verdicts_are_kept_once() {
         let dir = tempfile::tempdir().unwrap();
-        let store = Store::open(&dir.path().join("db.sqlite")).await.unwrap();
-        let smiles = vec!["CCO".to_owned(), "C".to_owned(), "N".to_owned()];
-        assert_eq!(
-            store.cached_scores("a", &smiles).await.unwrap(),
-            vec![None, None, None]
-        );
-        store
-            .store_scores(
-                "a",
-                &[
-                    ("CCO".into(), Ok(0.25)),
-                    ("C".into(), Err("no conformer".into())),
-                ],
-            )
-            .await
-            .unwrap();
-        // A second writer's verdict on a stored molecule is not taken.
-        store
-            .store_scores("a", &[("CCO".into(), Ok(0.5))])
-            .await
-            .unwrap();
-        assert_eq!(
-            store.cached_scores("a", &smiles).await.unwrap(),
-            vec![Some(Ok(0.25)), Some(Err("no conformer".into())), None]
-        );
-        assert_eq!(
-            store.cached_scores("b", &smiles[..1]).await.unwrap(),
-            vec![None]
-        );
+        for store in test_stores(dir.path()).await {
+            let smiles = vec!["CCO".to_owned(), "C".to_owned(), "N".to_owned()];
+            assert_eq!(
+                store.cached_scores("a", &smiles).await.unwrap(),
+                vec![None, None, None]
+            );
+            store
+                .store_scores(
+                    "a",
+                    &[
+                        ("CCO".into(), Ok(0.25)),
+                        ("C".into(), Err("no conformer".into())),
+                    ],
+                )
+                .await
+                .unwrap();
+            store
+                .store_scores("a", &[("CCO".into(), Ok(0.5))])
+                .await
+                .unwrap();
+            assert_eq!(
+                store.cached_scores("a", &smiles).await.unwrap(),
+                vec![Some(Ok(0.25)), Some(Err("no conformer".into())), None]
+            );
+            assert_eq!(
+                store.cached_scores("b", &smiles[..1]).await.unwrap(),
+                vec![None]
+            );
+            // More SMILES than one query takes.
+            let many: Vec<String> = (0..1200).map(|n| "C".repeat(n + 1)).collect();
+            let verdicts: Vec<(String, super::Verdict)> = many
+                .iter()
+                .map(|s| (s.clone(), Ok(s.len() as f64)))
+                .collect();
+            store.store_scores("c", &verdicts).await.unwrap();
+            let read = store.cached_scores("c", &many).await.unwrap();
+            assert!(read
+                .iter()
+                .zip(&many)
+                .all(|(v, s)| *v == Some(Ok(s.len() as f64))));
+        }
     }
 }
