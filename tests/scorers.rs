@@ -670,3 +670,30 @@ fn a_pipelined_run_scores_ahead_and_keeps_the_budget() {
         .unwrap();
     assert_eq!(last["unique_molecules"], 20, "{last}");
 }
+
+/// A pipelined run over an endpoint: two batches' requests may be out at once (the next batch's
+/// start while this one's last are answered), yet the component's concurrency holds across them,
+/// and every molecule is still sent once.
+#[test]
+fn a_pipelined_run_keeps_an_endpoints_concurrency_across_batches() {
+    let Some(proxy) = common::proxy_dir() else {
+        return;
+    };
+    let dir = tempfile::tempdir().unwrap();
+    let log = dir.path().join("scored.txt");
+    let scorer = HttpScorerProcess::start(&log, &["--delay", "0.2"]);
+    let objective = http_objective(
+        dir.path(),
+        &format!("url = {:?}\nconcurrency = 3\nmax_batch = 1", scorer.url),
+    );
+    let out = dir.path().join("run");
+    let (err, ok) = train_with(&proxy, &objective, &out, 6, &["--pipeline"]);
+    assert!(ok, "{err}");
+    let samples = common::read_jsonl(&out, "samples.jsonl");
+    assert_eq!(samples.len(), 6 * BATCH);
+    let valid = samples.iter().filter(|s| s["smiles"] != "");
+    assert_each_scored_once(&log, valid.map(|s| s["smiles"].as_str().unwrap()));
+    assert_counted(&out);
+    let most = std::fs::read_to_string(dir.path().join("scored.txt.inflight")).unwrap();
+    assert_eq!(most, "3");
+}

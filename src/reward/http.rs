@@ -1,5 +1,6 @@
 //! The `http` component: a scorer behind an HTTP endpoint. A batch is split into requests of at
-//! most `max_batch` SMILES, at most `concurrency` of them in flight; each is a POST of the request
+//! most `max_batch` SMILES, at most `concurrency` of them in flight (across the batches being
+//! scored at once: the limit is the component's); each is a POST of the request
 //! ([`super::protocol`]) whose 2xx response body is the reply.
 //!
 //! A request that fails for a reason that may pass (no connection, a timeout, HTTP 429 or 5xx, a
@@ -10,7 +11,7 @@
 //! in the `Authorization` header only: it is in no config, log line or error.
 
 use std::sync::atomic::{AtomicBool, AtomicU64, AtomicUsize, Ordering};
-use std::sync::Mutex;
+use std::sync::{Condvar, Mutex};
 use std::time::Duration;
 
 use rand::Rng;
@@ -49,6 +50,9 @@ pub struct HttpScorer {
     settings: HttpSettings,
     agent: ureq::Agent,
     next_id: AtomicU64,
+    /// Requests in flight, over every call scoring at once (at most `concurrency`).
+    in_flight: Mutex<usize>,
+    freed: Condvar,
 }
 
 impl HttpScorer {
@@ -62,7 +66,25 @@ impl HttpScorer {
             settings,
             agent,
             next_id: AtomicU64::new(1),
+            in_flight: Mutex::new(0),
+            freed: Condvar::new(),
         }
+    }
+
+    /// Waits for a request's place under the concurrency limit, and holds it until `send` returns.
+    fn within_limit<T>(&self, send: impl FnOnce() -> T) -> T {
+        let limit = self.settings.concurrency.max(1);
+        {
+            let mut n = self.in_flight.lock().unwrap_or_else(|e| e.into_inner());
+            while *n >= limit {
+                n = self.freed.wait(n).unwrap_or_else(|e| e.into_inner());
+            }
+            *n += 1;
+        }
+        let result = send();
+        *self.in_flight.lock().unwrap_or_else(|e| e.into_inner()) -= 1;
+        self.freed.notify_one();
+        result
     }
 
     /// One score or the endpoint's reason per SMILES, in order.
@@ -89,7 +111,7 @@ impl HttpScorer {
                     if k >= chunks.len() || failed.load(Ordering::SeqCst) {
                         return;
                     }
-                    let result = self.request(chunks[k], token.as_deref());
+                    let result = self.within_limit(|| self.request(chunks[k], token.as_deref()));
                     if result.is_err() {
                         failed.store(true, Ordering::SeqCst);
                     }

@@ -23,7 +23,7 @@ pub use cache::{OracleCounts, ScoreCache, ScoreStore, Verdict};
 pub use chain::{flat_reward, log_reward, ILLEGAL_LOG_REWARD, MAX_FLAT_REWARD, MIN_FLAT_REWARD};
 pub use command::{CommandScorer, CommandSettings};
 pub use component::{ComponentConfig, ComponentKind, FingerprintKind};
-pub use external::ExternalScorer;
+pub use external::{External, ExternalScorer, Verdicts};
 pub use http::{HttpScorer, HttpSettings};
 pub use objective::{
     Combine, ComponentValue, ComponentValues, Objective, ObjectiveConfig, ObjectiveError,
@@ -37,7 +37,7 @@ pub use proxy::{
     NO_BOND, ORIGINAL_SHA256, ORIGINAL_URL, PARAMETERS,
 };
 pub use scoring::{
-    map_parallel, prepare_input, score_prepared, score_smiles, smiles_of_line, InputBounds,
-    InputLine, Prepared, Scored, DEFAULT_BATCH,
+    combine, map_parallel, prepare_input, proxy_pass, score_prepared, score_smiles, smiles_of_line,
+    InputBounds, InputLine, Prepared, Proxied, Scored, DEFAULT_BATCH,
 };
 pub use transform::Transform;

@@ -20,7 +20,7 @@ use super::cache::{ScoreCache, ScoreStore};
 use super::chain::{MAX_FLAT_REWARD, MIN_FLAT_REWARD};
 use super::command::CommandScorer;
 use super::component::{check_name, Component, ComponentConfig, ComponentKind};
-use super::external::ExternalScorer;
+use super::external::{External, ExternalScorer, ExternalSlot};
 use super::http::HttpScorer;
 use super::{ProxyGraph, SehProxy};
 
@@ -205,22 +205,13 @@ pub struct Objective {
     config: ObjectiveConfig,
     preparer: Arc<Preparer>,
     proxy: Option<SehProxy>,
-    /// The external components' scorers, each at its place in a molecule's raw values, with its
-    /// identity in the score cache.
-    scorers: Vec<ExternalSlot>,
-    /// The external scorers' verdicts already had.
-    cache: ScoreCache,
+    /// The external components' scorers, each at its place in a molecule's raw values, and the
+    /// cache of their verdicts; shared with a thread that scores one batch while the next is
+    /// prepared.
+    external: Arc<External>,
     /// Whether a user gave it: only then do outputs carry the components' values (the sEH task's
     /// outputs stay as they were).
     explicit: bool,
-}
-
-/// An external component: where its value goes in a molecule's raw values, its identity in the
-/// score cache, and its scorer.
-pub(super) struct ExternalSlot {
-    pub slot: usize,
-    pub identity: String,
-    pub scorer: ExternalScorer,
 }
 
 /// A component's two values for one molecule.
@@ -284,8 +275,7 @@ impl Objective {
                 proxy_graph: true,
             }),
             proxy: Some(proxy),
-            scorers: Vec::new(),
-            cache: ScoreCache::default(),
+            external: Arc::default(),
             explicit: false,
         }
     }
@@ -299,7 +289,7 @@ impl Objective {
         } else {
             None
         };
-        let scorers = components
+        let slots = components
             .iter()
             .enumerate()
             .filter_map(|(k, c)| {
@@ -328,8 +318,10 @@ impl Objective {
                 proxy_graph: proxy.is_some(),
             }),
             proxy,
-            scorers,
-            cache: ScoreCache::default(),
+            external: Arc::new(External {
+                slots,
+                cache: ScoreCache::default(),
+            }),
             explicit: true,
         })
     }
@@ -356,25 +348,21 @@ impl Objective {
         self.proxy.as_ref()
     }
 
-    /// The external components' scorers, with their places in a molecule's raw values.
-    pub(super) fn scorers(&self) -> &[ExternalSlot] {
-        &self.scorers
+    /// The external components (scorers and the cache of their verdicts), to share with a
+    /// thread that scores a batch's.
+    pub fn external(&self) -> Arc<External> {
+        Arc::clone(&self.external)
     }
 
-    /// The verdicts of the external scorers already had.
-    pub(super) fn cache(&self) -> &ScoreCache {
-        &self.cache
-    }
-
-    /// Whether a component is scored outside fragflow (its calls are then an oracle budget's).
+    /// Whether a component is scored outside fragflow.
     pub fn has_external_scorers(&self) -> bool {
-        !self.scorers.is_empty()
+        !self.external.is_empty()
     }
 
     /// Shares the external scorers' verdicts through `store` (the service's database), so that a
     /// molecule is scored once per scorer across runs, jobs and workers.
     pub fn set_score_store(&self, store: Arc<dyn ScoreStore>) {
-        self.cache.set_store(store);
+        self.external.cache.set_store(store);
     }
 
     /// What measures a molecule on its own thread (shared with the threads that prepare inputs).
@@ -516,8 +504,7 @@ mod tests {
                 proxy_graph: false,
             }),
             proxy: None,
-            scorers: Vec::new(),
-            cache: ScoreCache::default(),
+            external: Arc::default(),
             explicit: false,
         };
         for y in [2.631_1f32, -0.4, 1e6, f32::NAN, 7.999] {

@@ -39,6 +39,9 @@ pub enum ScorerError {
          which is not set (or not UTF-8) in the process that scores"
     )]
     NoToken { component: String, variable: String },
+    /// The thread scoring a batch's external components panicked.
+    #[error("the thread scoring a batch's external components panicked (see the log)")]
+    Panicked,
     /// The shared score cache (the database) could not be read or written.
     #[error("the score cache: {0}")]
     Cache(String),

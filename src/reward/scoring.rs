@@ -6,6 +6,7 @@
 //! Input SMILES are bounded ([`InputBounds`]): their size before RDKit's work starts, and in the
 //! service the time their preparation may take, so that no one input holds a worker.
 
+use std::collections::HashSet;
 use std::sync::Arc;
 use std::time::Duration;
 
@@ -14,7 +15,8 @@ use rayon::prelude::*;
 use crate::chem::{Molecule, SmilesLimits};
 
 use super::cache::OracleCounts;
-use super::objective::{ComponentValues, ExternalSlot, Objective, PreparedMolecule, Preparer};
+use super::external::{ExternalSlot, Verdicts};
+use super::objective::{ComponentValues, Objective, PreparedMolecule, Preparer};
 use super::protocol::ScorerError;
 use super::ProxyGraph;
 
@@ -198,13 +200,42 @@ pub type Prepared = Result<PreparedMolecule, String>;
 /// Scores prepared molecules (SMILES read, or trees built), the proxy on `batch` of them per forward
 /// pass, then each external scorer on the molecules still standing, through the objective's score
 /// cache (one request per scorer for the distinct SMILES it has no verdict on). Also returns how the
-/// external verdicts were had.
+/// external verdicts were had. The three steps, [`proxy_pass`], [`crate::reward::External::verdicts`] and
+/// [`combine`], may also be taken apart (train::pipeline).
 pub fn score_prepared(
     objective: &Objective,
-    mut prepared: Vec<Prepared>,
+    prepared: Vec<Prepared>,
     batch: usize,
 ) -> Result<(Vec<Result<Scored, String>>, OracleCounts), ScorerError> {
-    let mut proxy_values = match objective.proxy() {
+    let proxied = proxy_pass(objective, prepared, batch);
+    let verdicts = objective
+        .external()
+        .verdicts(&proxied.smiles(), &HashSet::new())?;
+    Ok(combine(objective, proxied, verdicts))
+}
+
+/// Prepared molecules after the proxy's forward passes: its value for each molecule with a graph,
+/// in order.
+pub struct Proxied {
+    prepared: Vec<Prepared>,
+    proxy_values: Vec<f32>,
+}
+
+impl Proxied {
+    /// Each molecule's canonical SMILES (None where there is no molecule): what the external
+    /// scorers are asked about.
+    pub fn smiles(&self) -> Vec<Option<String>> {
+        self.prepared
+            .iter()
+            .map(|p| p.as_ref().ok().map(|m| m.smiles.clone()))
+            .collect()
+    }
+}
+
+/// The proxy on the molecules' graphs, `batch` per forward pass (nothing without an `seh`
+/// component).
+pub fn proxy_pass(objective: &Objective, prepared: Vec<Prepared>, batch: usize) -> Proxied {
+    let proxy_values = match objective.proxy() {
         Some(proxy) => {
             let graphs: Vec<&ProxyGraph> = prepared
                 .iter()
@@ -217,35 +248,37 @@ pub fn score_prepared(
             values
         }
         None => Vec::new(),
+    };
+    Proxied {
+        prepared,
+        proxy_values,
     }
-    .into_iter();
+}
+
+/// The molecules' component values and rewards from the proxy's values and the external verdicts
+/// (none deferred): a molecule an external scorer rejected is a [`Scored`] with its `failure`.
+pub fn combine(
+    objective: &Objective,
+    proxied: Proxied,
+    verdicts: Verdicts,
+) -> (Vec<Result<Scored, String>>, OracleCounts) {
+    let Proxied {
+        mut prepared,
+        proxy_values,
+    } = proxied;
+    let mut proxy_values = proxy_values.into_iter();
     let seh = objective.seh_slots();
     let names: Vec<String> = objective.component_names().map(str::to_owned).collect();
     let mut failures: Vec<Option<String>> = vec![None; prepared.len()];
-    let mut counts = OracleCounts::default();
-    for ExternalSlot {
-        slot,
-        identity,
-        scorer,
-    } in objective.scorers()
-    {
-        let (indices, smiles): (Vec<usize>, Vec<String>) = prepared
-            .iter()
-            .enumerate()
-            .filter_map(|(i, p)| match p {
-                Ok(m) if failures[i].is_none() => Some((i, m.smiles.clone())),
-                _ => None,
-            })
-            .unzip();
-        let (scores, had) = objective
-            .cache()
-            .score(identity, &smiles, |s| scorer.score(s))?;
-        counts.add(had);
-        for (i, score) in indices.into_iter().zip(scores) {
-            match (score, &mut prepared[i]) {
-                (Ok(x), Ok(m)) => m.raw[*slot] = x,
-                (Err(why), _) => failures[i] = Some(format!("component `{}`: {why}", names[*slot])),
-                (Ok(_), Err(_)) => {}
+    let external = objective.external();
+    for (ExternalSlot { slot, .. }, entries) in external.slots.iter().zip(verdicts.per_slot) {
+        for (i, verdict) in entries {
+            match (verdict, &mut prepared[i]) {
+                (Some(Ok(x)), Ok(m)) => m.raw[*slot] = x,
+                (Some(Err(why)), _) => {
+                    failures[i].get_or_insert(format!("component `{}`: {why}", names[*slot]));
+                }
+                (None, _) | (Some(Ok(_)), Err(_)) => {}
             }
         }
     }
@@ -286,7 +319,7 @@ pub fn score_prepared(
             })
         })
         .collect();
-    Ok((scored, counts))
+    (scored, verdicts.counts)
 }
 
 #[cfg(test)]

@@ -16,18 +16,20 @@
 //! keeps a pipelined run reproducible for a given thread count.
 
 use std::collections::HashSet;
-use std::sync::mpsc::{channel, Receiver, Sender};
+use std::sync::mpsc::{channel, Receiver, RecvTimeoutError, Sender};
 use std::thread::JoinHandle;
+use std::time::Duration;
 
 use tch::nn::VarStore;
 use tch::{Device, Tensor};
 
 use super::error::TrainError;
 use super::sampler::{sample_batch, SampledBatch};
-use super::score::{score_trajectories, Admission, ScoredTrajectories};
+use super::score::{build_molecules, samples_of, Admission, ScoredTrajectories};
+use crate::chem::Fingerprint;
 use crate::env::{FragmentMdp, MoleculeBuilder};
 use crate::models::{GraphTransformerConfig, GraphTransformerGfn};
-use crate::reward::{Objective, ScorerError};
+use crate::reward::{combine, proxy_pass, Objective, Proxied, ScorerError, Verdicts};
 
 /// What the sampler thread is asked for: `n` trajectories from these weights (those after `after`
 /// updates) with this seed, for step `step`.
@@ -191,8 +193,24 @@ impl Pipeline {
     }
 }
 
-/// The scoring thread: each sampled batch, in order, scored under the objective and the budget.
-/// A scorer that cannot score ends it, after sending the error.
+/// A batch whose external verdicts are being had on a thread of their own, with what the rest of
+/// its scoring needs.
+struct InFlight {
+    ahead: Ahead,
+    step: usize,
+    kept: Vec<usize>,
+    fingerprints: Vec<Option<Fingerprint>>,
+    proxied: Proxied,
+    smiles: Vec<Option<String>>,
+    verdicts: JoinHandle<Result<Verdicts, ScorerError>>,
+}
+
+/// The scoring thread: each sampled batch, in order, built into molecules under the budget and
+/// through the proxy here, then its external verdicts on a thread of their own, so that the next
+/// batch's requests start while this one's last are still out: a slow scorer is kept busy across
+/// batch boundaries (the components' concurrency limits hold across both). A batch's SMILES that
+/// the batch before it is sending are deferred, and read from the cache once that one is done:
+/// nothing is sent twice. A scorer that cannot score ends the thread, after sending the error.
 fn score_ahead(
     mdp: &FragmentMdp,
     mut scoring: Scoring,
@@ -206,29 +224,93 @@ fn score_ahead(
             return;
         }
     };
-    for (mut ahead, step) in inbox {
-        let mut admission = Admission::new(&scoring.called, scoring.budget);
-        let scored = score_trajectories(
-            mdp,
-            &builder,
-            &scoring.objective,
-            &ahead.batch.trajectories,
-            step,
-            &mut |s| admission.admit(s),
-        );
-        let new = admission.into_new();
-        let scored = match scored {
-            Ok(scored) => scored,
+    let objective = &scoring.objective;
+    let external = objective.external();
+    let finish = |f: InFlight| -> bool {
+        let verdicts = f
+            .verdicts
+            .join()
+            .unwrap_or(Err(ScorerError::Panicked))
+            .and_then(|mut verdicts| {
+                external.resolve(&f.smiles, &mut verdicts)?;
+                Ok(verdicts)
+            });
+        let verdicts = match verdicts {
+            Ok(verdicts) => verdicts,
             Err(e) => {
                 let _ = outbox.send(Err(e));
-                break;
+                return false;
             }
         };
+        let (scored, counts) = combine(objective, f.proxied, verdicts);
+        let mut ahead = f.ahead;
+        ahead.scored = Some(samples_of(
+            mdp,
+            &ahead.batch.trajectories,
+            f.step,
+            f.kept,
+            f.fingerprints,
+            scored,
+            counts,
+        ));
+        outbox.send(Ok(ahead)).is_ok()
+    };
+    let mut flying: Option<InFlight> = None;
+    loop {
+        // The next batch; while one is in flight, its end first if it comes first.
+        let next = match &flying {
+            None => match inbox.recv() {
+                Ok(next) => Some(next),
+                Err(_) => return,
+            },
+            Some(f) => match inbox.recv_timeout(Duration::from_millis(5)) {
+                Ok(next) => Some(next),
+                Err(RecvTimeoutError::Timeout) if !f.verdicts.is_finished() => continue,
+                Err(RecvTimeoutError::Timeout) => None,
+                Err(RecvTimeoutError::Disconnected) => {
+                    if let Some(f) = flying.take() {
+                        finish(f);
+                    }
+                    return;
+                }
+            },
+        };
+        let Some((ahead, step)) = next else {
+            if let Some(f) = flying.take() {
+                if !finish(f) {
+                    return;
+                }
+            }
+            continue;
+        };
+        let mut admission = Admission::new(&scoring.called, scoring.budget);
+        let built = build_molecules(&builder, objective, &ahead.batch.trajectories, &mut |s| {
+            admission.admit(s)
+        });
+        let new = admission.into_new();
         scoring.called.extend(new);
-        ahead.scored = Some(scored);
-        if outbox.send(Ok(ahead)).is_err() {
-            break;
+        let proxied = proxy_pass(objective, built.prepared, usize::MAX);
+        let smiles = proxied.smiles();
+        let defer: HashSet<String> = flying
+            .as_ref()
+            .map(|f| f.smiles.iter().flatten().cloned().collect())
+            .unwrap_or_default();
+        let (asked, scorers) = (smiles.clone(), objective.external());
+        let verdicts = std::thread::spawn(move || scorers.verdicts(&asked, &defer));
+        if let Some(f) = flying.take() {
+            if !finish(f) {
+                return;
+            }
         }
+        flying = Some(InFlight {
+            ahead,
+            step,
+            kept: built.kept,
+            fingerprints: built.fingerprints,
+            proxied,
+            smiles,
+            verdicts,
+        });
     }
 }
 

@@ -6,7 +6,7 @@ use std::collections::HashSet;
 
 use crate::chem::Fingerprint;
 use crate::env::{FragmentMdp, MoleculeBuilder, Trajectory, TreeRecord};
-use crate::reward::{score_prepared, Objective, OracleCounts, Prepared, ScorerError};
+use crate::reward::{score_prepared, Objective, OracleCounts, Prepared, Scored, ScorerError};
 
 use super::iteration::Sample;
 
@@ -28,27 +28,70 @@ pub fn score_trajectories(
     step: usize,
     admit: &mut dyn FnMut(&str) -> bool,
 ) -> Result<ScoredTrajectories, ScorerError> {
+    let built = build_molecules(builder, objective, trajectories, admit);
+    let (scored, counts) = score_prepared(objective, built.prepared, usize::MAX)?;
+    Ok(samples_of(
+        mdp,
+        trajectories,
+        step,
+        built.kept,
+        built.fingerprints,
+        scored,
+        counts,
+    ))
+}
+
+/// A batch's terminal trees as molecules ready to score, those the budget admits: the kept
+/// trajectories' indices, and for each its molecule's fingerprint (None for an invalid tree) and
+/// what scoring needs of it.
+pub struct Built {
+    pub kept: Vec<usize>,
+    pub fingerprints: Vec<Option<Fingerprint>>,
+    pub prepared: Vec<Prepared>,
+}
+
+/// The first step of [`score_trajectories`]: trees into molecules, `admit` asked in batch order.
+pub fn build_molecules(
+    builder: &MoleculeBuilder,
+    objective: &Objective,
+    trajectories: &[Trajectory],
+    admit: &mut dyn FnMut(&str) -> bool,
+) -> Built {
     let preparer = objective.preparer();
-    let mut kept = Vec::with_capacity(trajectories.len());
-    let mut fingerprints = Vec::with_capacity(trajectories.len());
-    let mut prepared: Vec<Prepared> = Vec::with_capacity(trajectories.len());
+    let mut built = Built {
+        kept: Vec::with_capacity(trajectories.len()),
+        fingerprints: Vec::with_capacity(trajectories.len()),
+        prepared: Vec::with_capacity(trajectories.len()),
+    };
     for (k, t) in trajectories.iter().enumerate() {
         match builder.canonical_smiles(t.terminal()) {
             Ok((mol, smiles)) => {
                 if !admit(&smiles) {
                     continue;
                 }
-                fingerprints.push(Some(mol.rdkit_fingerprint()));
-                prepared.push(Ok(preparer.prepare(&mol, smiles)));
+                built.fingerprints.push(Some(mol.rdkit_fingerprint()));
+                built.prepared.push(Ok(preparer.prepare(&mol, smiles)));
             }
             Err(e) => {
-                fingerprints.push(None);
-                prepared.push(Err(e.to_string()));
+                built.fingerprints.push(None);
+                built.prepared.push(Err(e.to_string()));
             }
         }
-        kept.push(k);
+        built.kept.push(k);
     }
-    let (scored, counts) = score_prepared(objective, prepared, usize::MAX)?;
+    built
+}
+
+/// The last step of [`score_trajectories`]: the kept trajectories' samples from their scores.
+pub fn samples_of(
+    mdp: &FragmentMdp,
+    trajectories: &[Trajectory],
+    step: usize,
+    kept: Vec<usize>,
+    fingerprints: Vec<Option<Fingerprint>>,
+    scored: Vec<Result<Scored, String>>,
+    counts: OracleCounts,
+) -> ScoredTrajectories {
     let samples = kept
         .iter()
         .map(|&k| &trajectories[k])
@@ -79,11 +122,11 @@ pub fn score_trajectories(
             (sample, fingerprint)
         })
         .collect();
-    Ok(ScoredTrajectories {
+    ScoredTrajectories {
         samples,
         kept,
         counts,
-    })
+    }
 }
 
 /// The oracle budget's admission of one batch's molecules, in batch order: a molecule already
