@@ -10,7 +10,9 @@
 //! (`policy_lag`).
 //!
 //! The scoring thread keeps the oracle budget itself, over the molecules called so far, in batch
-//! order: the same admission as scoring in the learner's thread.
+//! order: the same admission as scoring in the learner's thread. It hands each batch's external
+//! requests to a thread of their own and goes on to the next batch, so that the scorer is not idle
+//! while a batch's last requests are answered (see `score_ahead`).
 //!
 //! Random numbers: the learner draws none, so the sampler reseeding libtorch's generator per step
 //! keeps a pipelined run reproducible for a given thread count.
