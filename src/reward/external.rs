@@ -45,6 +45,9 @@ pub struct ExternalSlot {
     pub scorer: ExternalScorer,
 }
 
+/// A molecule still standing for a component: its index in the batch and its SMILES.
+type Standing<'a> = (usize, &'a String);
+
 /// An objective's external components and the cache of their verdicts.
 #[derive(Default)]
 pub struct External {
@@ -81,7 +84,7 @@ impl External {
             identity, scorer, ..
         } in &self.slots
         {
-            let (now, later): (Vec<(usize, &String)>, Vec<(usize, &String)>) = smiles
+            let (now, later): (Vec<Standing>, Vec<Standing>) = smiles
                 .iter()
                 .enumerate()
                 .filter_map(|(i, s)| s.as_ref().filter(|_| !rejected[i]).map(|s| (i, s)))
