@@ -5,7 +5,7 @@
 
 use std::fmt::Write as _;
 
-use super::mann_whitney::mann_whitney;
+use super::mann_whitney::report_line;
 use super::report::{spread, Report, RunData};
 use crate::reward::{hypervolume, pareto_front};
 
@@ -153,23 +153,11 @@ impl Report {
                     .iter()
                     .filter(|b| b.components == a.components)
                 {
-                    let Some(t) = mann_whitney(&a.run_volumes, &b.run_volumes) else {
-                        continue;
-                    };
-                    let _ = writeln!(
-                        tests,
-                        "* {} against {}: U = {:.1} of {}, two-sided p = {:.3} ({})",
-                        a.method,
-                        b.method,
-                        t.u,
-                        a.run_volumes.len() * b.run_volumes.len(),
-                        t.p,
-                        if t.exact {
-                            "exact"
-                        } else {
-                            "normal approximation with tie and continuity corrections"
-                        }
-                    );
+                    if let Some(line) =
+                        report_line((&a.method, &a.run_volumes), (&b.method, &b.run_volumes))
+                    {
+                        let _ = writeln!(tests, "{line}");
+                    }
                 }
             }
             if !tests.is_empty() {

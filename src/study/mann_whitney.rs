@@ -18,6 +18,25 @@ pub struct MannWhitney {
     pub exact: bool,
 }
 
+/// The report's line for the test of `a`'s values against `b`'s (None when there is no test):
+/// `* A against B: U = u of n₁n₂, two-sided p = p (how)`.
+pub fn report_line(a: (&str, &[f64]), b: (&str, &[f64])) -> Option<String> {
+    let t = mann_whitney(a.1, b.1)?;
+    Some(format!(
+        "* {} against {}: U = {:.1} of {}, two-sided p = {:.3} ({})",
+        a.0,
+        b.0,
+        t.u,
+        a.1.len() * b.1.len(),
+        t.p,
+        if t.exact {
+            "exact"
+        } else {
+            "normal approximation with tie and continuity corrections"
+        }
+    ))
+}
+
 /// The test of `x` against `y`; `None` when either is empty or a value is not finite.
 pub fn mann_whitney(x: &[f64], y: &[f64]) -> Option<MannWhitney> {
     let (n1, n2) = (x.len(), y.len());

@@ -11,6 +11,7 @@ use std::path::{Path, PathBuf};
 
 use serde::{Deserialize, Serialize};
 
+use super::mann_whitney::report_line;
 use super::{RunStatus, StudyRecord, StudyRun};
 use crate::run_dir::{RunDir, RunDirError};
 use crate::train::RunSummary;
@@ -469,6 +470,17 @@ impl Report {
              that budget (over its calls without one).\n\n\
              | method | oracle calls | AUC top-1 | AUC top-10 | AUC top-100 |\n|---|---|---|---|---|\n",
         );
+        let mut tests = String::new();
+        for (k, a) in finals.iter().enumerate() {
+            for b in &finals[k + 1..] {
+                let (Some(x), Some(y)) = (&a.auc_top10, &b.auc_top10) else {
+                    continue;
+                };
+                if let Some(line) = report_line((&a.method, &x.values), (&b.method, &y.values)) {
+                    let _ = writeln!(tests, "{line}");
+                }
+            }
+        }
         for g in finals {
             let cell =
                 |c: &Option<Column>| c.as_ref().map_or("–".into(), |c| spread(&c.values, 3));
@@ -481,6 +493,13 @@ impl Report {
                 cell(&g.auc_top10),
                 cell(&g.auc_top100),
             );
+        }
+        if !tests.is_empty() {
+            md.push_str(
+                "\nWhether one method's runs reach a larger AUC top-10 than the other's \
+                 (Mann–Whitney U on the per-run values):\n\n",
+            );
+            md.push_str(&tests);
         }
         Some(md)
     }
