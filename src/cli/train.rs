@@ -109,6 +109,9 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let stop = StopFlag::install()?;
     let device = proxy.device();
     let steps = config.steps;
+    let budget = config
+        .max_oracle_calls
+        .map_or(String::new(), |b| format!(" of {b} oracle calls"));
     let mut sink = JsonlSink::new(dir.clone());
     let mut driver = Driver::open(
         config,
@@ -130,7 +133,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         (!std::io::IsTerminal::is_terminal(&std::io::stderr())).then(|| steps.div_ceil(100).max(1));
     let outcome = driver.run(&mut sink, &|| stop.is_set(), &mut |m| {
         let progress = format!(
-            "loss {:.3}  median reward {:.3}  modes {}  unique {}",
+            "loss {:.3}  median reward {:.3}  modes {}  unique {}{budget}",
             m.loss, m.reward_median, m.modes, m.unique_molecules
         );
         if log_every.is_some_and(|every| m.step % every == 0 || m.step == steps) {
