@@ -7,7 +7,7 @@ mod common;
 use std::path::Path;
 use std::process::Command;
 
-use fragflow::study::report::{band, MetricsRow};
+use fragflow::study::report::{band, band_against, MetricsRow, XAxis};
 use fragflow::study::Report;
 
 const STUDY: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/docs/results/paper-sEH");
@@ -115,6 +115,14 @@ async fn an_imported_study_shows_the_reports_numbers() {
                 );
             }
         }
+    }
+
+    // Against oracle calls: a step's x is the seeds' mean of their distinct molecules so far.
+    let by_calls = get(&server, "/api/compare?metrics=modes&x=calls").await;
+    for (gi, study) in study_groups.iter().enumerate() {
+        let expected = band_against(study, modes, XAxis::Calls, 1);
+        let x = floats(&by_calls["charts"][0]["curves"][gi]["band"]["x"]);
+        assert_eq!(*x.last().unwrap(), expected.last().unwrap().0);
     }
 
     // The fragment counts of the last quarter: the report's figure's shares.
