@@ -396,6 +396,20 @@ async fn methods_are_compared_with_seed_bands_and_mode_galleries() {
         "document.getElementById('comparison')",
     )
     .await;
+    // Sample efficiency: the AUC chart, every chart against oracle calls.
+    choose(&client, "xaxis", "calls").await;
+    choose(&client, "metric", "auc_top10").await;
+    // (The axes' labels are drawn on the canvas: the screenshot shows them.)
+    wait(&client, "return document.querySelector('#chart-2 .chart-title').textContent == 'PMO AUC top-10 over oracle calls' && performance.getEntriesByType('resource').some(e => e.name.includes('x=calls') && e.name.includes('auc_top10'))").await;
+    screenshot_at(
+        &client,
+        "dashboard-calls.png",
+        "document.getElementById('comparison')",
+    )
+    .await;
+    choose(&client, "xaxis", "trajectories").await;
+    choose(&client, "metric", "unique_molecules").await;
+    wait(&client, "return document.querySelector('#chart-2 .chart-title').textContent == 'unique molecules so far'").await;
     screenshot_at(
         &client,
         "dashboard-gallery.png",
