@@ -583,26 +583,8 @@ fn the_score_cache_serves_later_runs_until_the_version_changes() {
     let db = dir.path().join("scores.sqlite");
     let run = |name: &str, objective: &str| {
         let out = dir.path().join(name);
-        let (_, err, ok) = fragflow(
-            &[
-                "train",
-                "--objective",
-                objective,
-                "--score-cache",
-                db.to_str().unwrap(),
-                "--steps",
-                &STEPS.to_string(),
-                "--batch-size",
-                &BATCH.to_string(),
-                "--max-frags",
-                "3",
-                "--out",
-                out.to_str().unwrap(),
-                "--proxy",
-                proxy.to_str().unwrap(),
-            ],
-            "",
-        );
+        let cache = ["--score-cache", db.to_str().unwrap()];
+        let (err, ok) = train_with(&proxy, objective, &out, STEPS, &cache);
         assert!(ok, "{name}: {err}");
         out
     };

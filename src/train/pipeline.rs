@@ -53,7 +53,7 @@ pub struct Ahead {
 }
 
 /// What the scoring thread needs: the run's objective (moved there: it then scores every batch),
-/// and its oracle budget with the molecules called so far.
+/// and its oracle budget with the molecules called so far (only kept under a budget).
 pub struct Scoring {
     pub objective: Objective,
     pub budget: Option<usize>,

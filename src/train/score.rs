@@ -150,17 +150,21 @@ impl<'a> Admission<'a> {
 
     /// Whether the molecule `smiles` may be scored (its first admission makes it a call).
     pub fn admit(&mut self, smiles: &str) -> bool {
+        // Without a budget every molecule is admitted, and nothing needs counting.
+        let Some(left) = self.left else {
+            return true;
+        };
         if self.called.contains(smiles) || self.new.contains(smiles) {
             return true;
         }
-        if self.left.is_some_and(|left| self.new.len() >= left) {
+        if self.new.len() >= left {
             return false;
         }
         self.new.insert(smiles.to_owned());
         true
     }
 
-    /// The molecules this batch called for the first time.
+    /// The molecules this batch called for the first time (counted under a budget only).
     pub fn into_new(self) -> HashSet<String> {
         self.new
     }

@@ -174,7 +174,10 @@ impl Trainer {
                     true => self.objective.take().map(|objective| Scoring {
                         objective,
                         budget: self.config.max_oracle_calls,
-                        called: self.seen.clone(),
+                        called: match self.config.max_oracle_calls {
+                            Some(_) => self.seen.clone(),
+                            None => HashSet::new(),
+                        },
                     }),
                     false => None,
                 };
@@ -228,14 +231,13 @@ impl Trainer {
             kept,
             counts,
         } = self.record(scored);
-        let mut trajs = batch.trajectories;
-        if kept.len() < trajs.len() {
-            let mut k = 0;
-            trajs.retain(|_| {
-                k += 1;
-                kept.binary_search(&(k - 1)).is_ok()
-            });
-        }
+        let trajs: Vec<Trajectory> = batch
+            .trajectories
+            .into_iter()
+            .enumerate()
+            .filter(|(k, _)| kept.binary_search(k).is_ok())
+            .map(|(_, t)| t)
+            .collect();
         // A molecule an external scorer rejected learns as an invalid tree does.
         let valid: Vec<bool> = samples
             .iter()
