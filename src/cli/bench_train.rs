@@ -6,7 +6,7 @@ use std::path::{Path, PathBuf};
 
 use anyhow::Context;
 use fragflow::device::to_host;
-use fragflow::env::{FragmentMdp, PolicyBatch, State, Trajectory};
+use fragflow::env::{FragmentMdp, PolicyBatch, Trajectory};
 use fragflow::models::{ActionCategorical, GraphTransformerConfig, GraphTransformerGfn, Precision};
 use fragflow::objectives::TrajectoryBatch;
 use fragflow::reward::log_reward;
@@ -16,7 +16,7 @@ use serde_json::{json, Value};
 use tch::nn::VarStore;
 
 use super::proxy::ProxyArgs;
-use super::reference::{original_pickle, Reference};
+use super::reference::{original_pickle, trajectory_json, Reference};
 
 #[derive(Debug, clap::Args)]
 pub struct Args {
@@ -254,33 +254,6 @@ fn peak_memory_mib() -> Option<f64> {
     let line = status.lines().find(|l| l.starts_with("VmHWM:"))?;
     let kib: f64 = line.split_whitespace().nth(1)?.parse().ok()?;
     Some(kib / 1024.0)
-}
-
-/// One state as the reference script builds its `Data`: fragments, edges (u, v, stem of u, stem of
-/// v; −1 unset) and the masks.
-fn state_json(mdp: &FragmentMdp, s: &State) -> Value {
-    let masks = mdp.masks(s);
-    let bits = |rows: &[bool]| rows.iter().map(|&b| u8::from(b)).collect::<Vec<u8>>();
-    let stem = |a: Option<u8>| a.map_or(-1, i32::from);
-    json!({
-        "frags": s.frags(),
-        "edges": s.edges().iter().map(|e| [i32::from(e.u), i32::from(e.v), stem(e.u_attach), stem(e.v_attach)]).collect::<Vec<_>>(),
-        "stop": u8::from(masks.stop),
-        "add_node": bits(&masks.add_node.concat()),
-        "set_edge_attr": bits(&masks.set_edge_attr.concat()),
-        "num_actions": masks.count(),
-    })
-}
-
-fn trajectory_json(mdp: &FragmentMdp, t: &Trajectory, smiles: &str, log_reward: f32) -> Value {
-    let batch = TrajectoryBatch::new(std::slice::from_ref(t), vec![log_reward]);
-    json!({
-        "states": t.states.iter().map(|s| state_json(mdp, s)).collect::<Vec<_>>(),
-        "actions": t.actions.iter().map(|a| { let i = a.index(); [i.kind as usize, i.row, i.col] }).collect::<Vec<_>>(),
-        "log_pb": batch.log_pb,
-        "smiles": smiles,
-        "log_reward": log_reward,
-    })
 }
 
 /// Log-probabilities of the first timed batch's actions under the initial weights, for the

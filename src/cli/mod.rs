@@ -25,6 +25,9 @@ mod metrics;
 mod modes;
 mod objective;
 mod output;
+mod parity;
+mod parity_lockstep;
+mod parity_sampler;
 mod proxy;
 mod proxy_install;
 mod random;
@@ -97,6 +100,9 @@ enum Command {
     /// Continuous control (SAC on DeepMind Control tasks with MuJoCo): the tasks' parity check.
     #[command(subcommand)]
     Control(control::Command),
+    /// fragflow against the paper's own code: checks run in its environment (issue 36).
+    #[command(subcommand)]
+    Parity(parity::Check),
     /// The sEH proxy weights: install a copy into the cache (for machines without the download).
     #[command(subcommand)]
     Proxy(proxy_install::Command),
@@ -122,6 +128,7 @@ impl Cli {
             Command::Hypergrid(args) => hypergrid::run(args),
             Command::Fragments(args) => fragments::run(args),
             Command::Control(command) => control::run(command),
+            Command::Parity(check) => parity::run(check),
             Command::Proxy(command) => proxy_install::run(command),
         }
     }

@@ -18,6 +18,7 @@ pub mod plan;
 pub mod plots;
 pub mod record;
 pub mod report;
+pub mod two_sample;
 
 pub use plan::{kind_of, ControlStudy, MoleculeStudy, PlanError, PlannedRun, Study};
 pub use record::{Invocation, RunStatus, StudyRecord, StudyRun};

@@ -208,7 +208,14 @@ pub fn curves(
         .configure_mesh()
         .x_desc(x_desc)
         .y_desc(y_desc)
-        .x_label_formatter(&|x| format!("{x:.0}"))
+        // Steps and trajectories read as counts; a reward axis keeps two decimals.
+        .x_label_formatter(&|x| {
+            if x_max > 10.0 {
+                format!("{x:.0}")
+            } else {
+                format!("{x:.2}")
+            }
+        })
         .y_label_formatter(&|y| {
             // Counts read as counts; rewards keep two decimals.
             if y_max - y_min > 5.0 {

@@ -66,26 +66,39 @@ impl Generator {
         seed: i64,
         objective: &Objective,
     ) -> Result<Vec<Sample>, ScorerError> {
+        self.score(&self.trajectories(n, seed), objective)
+    }
+
+    /// `n` trajectories sampled in batches of the run's batch size with libtorch's generator
+    /// seeded by `seed`.
+    pub fn trajectories(&self, n: usize, seed: i64) -> Vec<Trajectory> {
         crate::runtime::flush_denormals();
         let decoupled = self.config.decoupled && self.config.algo != Algo::Tb;
         // All batches are drawn first, in one turn at libtorch's generator; scoring needs none.
-        let batches: Vec<Vec<Trajectory>> = super::rng::with_seed(seed, || {
-            let mut batches = Vec::new();
-            let mut drawn = 0;
-            while drawn < n {
-                let batch = (n - drawn).min(self.config.batch_size.max(1));
-                batches.push(sample_trajectories(&self.net, &self.mdp, batch, decoupled));
-                drawn += batch;
+        super::rng::with_seed(seed, || {
+            let mut trajectories = Vec::with_capacity(n);
+            while trajectories.len() < n {
+                let batch = (n - trajectories.len()).min(self.config.batch_size.max(1));
+                trajectories.extend(sample_trajectories(&self.net, &self.mdp, batch, decoupled));
             }
-            batches
-        });
-        let mut samples = Vec::with_capacity(n);
-        for trajectories in &batches {
+            trajectories
+        })
+    }
+
+    /// The molecules of `trajectories`, scored under `objective` in batches of the run's batch
+    /// size.
+    pub fn score(
+        &self,
+        trajectories: &[Trajectory],
+        objective: &Objective,
+    ) -> Result<Vec<Sample>, ScorerError> {
+        let mut samples = Vec::with_capacity(trajectories.len());
+        for batch in trajectories.chunks(self.config.batch_size.max(1)) {
             let scored = score_trajectories(
                 &self.mdp,
                 &self.builder,
                 objective,
-                trajectories,
+                batch,
                 self.step,
                 &mut |_| true,
             )?;

@@ -1,0 +1,261 @@
+"""The paper code's learner in lockstep with fragflow's, for `fragflow parity lockstep` (issue 36, item 4).
+
+    python lockstep_reference.py DIR [--threads 1]
+
+DIR is what `fragflow parity lockstep` wrote: lockstep.json (algo, decoupled, alpha, genconv_bias,
+steps), step-0/ (fragflow's initial weights), and per update k = 1..steps batch-k.json (the trajectories
+fragflow sampled and learned on, with their log-rewards and fragflow's loss and log Z) and step-k/
+(fragflow's model, EMA sampling model and Adam state after update k).
+
+The paper code's SEHFragTrainer is built as ../shared/reference/train_paper_code.py builds it, its
+model and sampling model get fragflow's initial weights, and each batch goes through its own
+`construct_batch` and `train_batch` (loss, backward, per-tensor clipping, its two Adams, both learning
+rate schedules, the EMA), unchanged: it learns on fragflow's trajectories instead of sampling its own.
+After each update every parameter, Adam's two moments and step count, and the sampling model are
+compared with fragflow's (`compare`: relative L2 differences over all tensors together, of the
+weights' changes since the initial weights, and of the moments; and the tensor that differs most).
+Then each update is done again from fragflow's state before it (weights, EMA model, both Adams'
+moments and step counts, both learning-rate schedules: `start_from`), so that what one update
+does differently is seen apart from the drift the updates before it left (float32 rounding makes
+the two learners drift apart: a weight whose gradient is at rounding level moves by +-lr either way).
+Per-element maxima would say little: Adam's first steps move every element by about lr whatever the
+size of its gradient, so elements whose gradient is at float32 rounding (TransformerConv's key bias,
+whose gradient is 0 in exact arithmetic since a softmax ignores a shift common to its inputs) move
+by +-lr on each side with signs that rounding picks.
+
+Prints one JSON object on stdout: {"torch", "pyg", "rows": [...]}.
+"""
+import argparse
+import contextlib
+import json
+import os
+import shutil
+import sys
+import tempfile
+
+ap = argparse.ArgumentParser()
+ap.add_argument("dir")
+ap.add_argument("--threads", type=int, default=1)
+args = ap.parse_args()
+for k in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS"):
+    os.environ[k] = str(args.threads)
+
+import torch
+torch.set_num_threads(args.threads)
+import torch_geometric
+from safetensors.torch import load_file, save_file
+from gflownet.tasks.seh_frag import SEHFragTrainer
+
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+from paper_code_bridge import NAMES, give_genconv_bias, load_weights, to_trajectory
+
+setting = json.load(open(os.path.join(args.dir, "lockstep.json")))
+paper_algo = {"tb": "TB", "pcl": "TSQL"}.get(setting["algo"])
+if paper_algo is None:
+    sys.exit(f"lockstep_reference.py: the paper code has no counterpart of fragflow's {setting['algo']}")
+hps = {"log_dir": tempfile.mkdtemp(prefix="lockstep-log-"), "num_training_steps": setting["steps"],
+       "validate_every": 0, "num_data_loader_workers": 0, "global_batch_size": 64, "algo": paper_algo,
+       "seed": 1}
+if paper_algo == "TSQL":
+    hps.update({"sql_alpha": setting["alpha"], "decoupled_entropy": setting["decoupled"], "nstep": 1})
+# The trainer prints its hyperparameters: stdout carries only the report.
+with contextlib.redirect_stdout(sys.stderr):
+    trainer = SEHFragTrainer(hps, torch.device("cpu"))
+if setting["genconv_bias"]:
+    give_genconv_bias(trainer.model)
+    give_genconv_bias(trainer.sampling_model)
+    trainer.setup_optim()  # over the replaced Linear's parameters
+initial = os.path.join(args.dir, "step-0")
+load_weights(trainer.model, os.path.join(initial, "model.safetensors"))
+load_weights(trainer.sampling_model, os.path.join(initial, "sampling_model.safetensors"))
+
+params = dict(trainer.model.named_parameters())
+optimizer_of = {id(p): opt for opt in (trainer.opt, trainer.opt_Z) for g in opt.param_groups for p in g["params"]}
+
+
+def compare(pairs, origin=None):
+    """How far the paper code's tensors are from fragflow's, over (name, fragflow, paper code) triples.
+
+    "rel": ||ref - ff|| / ||ff|| over all tensors together (L2); with `origin` (name -> tensor) the
+    differences of the changes since it, ||(ref - o) - (ff - o)|| / ||ff - o||, since weights are
+    dominated by their initialisation and a difference in what was learned would hide under it.
+    "worst": the tensor with the largest such ratio on its own, and that ratio (tensors whose
+    fragflow value or change is 0 are skipped there); "largest_shares": the three tensors that make
+    most of the squared difference, with their shares. "elements": how many elements differ by
+    more than `tolerance`, if given."""
+    num = den = 0.0
+    worst = (0.0, None)
+    shares = []
+    for name, ours, theirs in pairs:
+        base = origin[name] if origin is not None else torch.zeros_like(ours)
+        d = float((theirs - ours).double().norm()) ** 2
+        n = float((ours - base).double().norm()) ** 2
+        num, den = num + d, den + n
+        shares.append((d, name))
+        if n > 0 and (d / n) ** 0.5 > worst[0]:
+            worst = ((d / n) ** 0.5, name)
+    top = [{"tensor": name, "share": d / num} for d, name in sorted(shares, reverse=True)[:3]] if num > 0 else []
+    return {"rel": (num / den) ** 0.5 if den > 0 else num ** 0.5, "worst": worst[0], "worst_tensor": worst[1],
+            "largest_shares": top}
+
+
+def elements_apart(pairs, tolerance):
+    """Elements (of all tensors) where |ref - ff| > tolerance, and the total."""
+    apart = total = 0
+    for _, ours, theirs in pairs:
+        apart += int(((theirs - ours).abs() > tolerance).sum())
+        total += ours.numel()
+    return {"apart": apart, "of": total, "tolerance": tolerance}
+
+
+def scalar(info, *keys):
+    for k in keys:
+        if k in info:
+            return float(info[k])
+    return None
+
+
+def checkpoint(step):
+    """fragflow's model, sampling model and Adam state after `step` updates."""
+    saved = os.path.join(args.dir, f"step-{step}")
+    return tuple(load_file(os.path.join(saved, f)) for f in
+                 ("model.safetensors", "sampling_model.safetensors", "optimizer.safetensors"))
+
+
+def start_from(step):
+    """Puts fragflow's state after `step` updates into the paper code's trainer: both models, both
+    Adams' moments and step counts, and both learning-rate schedules."""
+    model, sampling, adam = checkpoint(step)
+    trainer.model.load_state_dict({NAMES[k]: v for k, v in model.items()}, strict=True)
+    trainer.sampling_model.load_state_dict({NAMES[k]: v for k, v in sampling.items()}, strict=True)
+    t = int(adam["step"].reshape(-1)[0])
+    for name in model:
+        p = params[NAMES[name]]
+        opt = optimizer_of[id(p)]
+        m, v = adam[f"m.{name}"], adam[f"v.{name}"]
+        if t == 0 or (not m.any() and not v.any()):
+            opt.state.pop(p, None)  # never updated: torch keeps no state for it
+        else:
+            opt.state[p] = {"step": torch.tensor(float(t)), "exp_avg": m.clone(), "exp_avg_sq": v.clone()}
+    for opt, sched in ((trainer.opt, trainer.lr_sched), (trainer.opt_Z, trainer.lr_sched_Z)):
+        sched.last_epoch = t
+        for group, base, factor in zip(opt.param_groups, sched.base_lrs, sched.lr_lambdas):
+            group["lr"] = base * factor(t)
+
+
+def update(step):
+    """The paper code's update `step` on fragflow's batch; its info dict, the batch, conversion mismatches."""
+    dump = json.load(open(os.path.join(args.dir, f"batch-{step}.json")))
+    converted = [to_trajectory(trainer.ctx, trainer.env, t) for t in dump["trajectories"]]
+    trajs = [t for t, _ in converted]
+    log_rewards = torch.tensor([t["log_reward"] for t in dump["trajectories"]], dtype=torch.float32)
+    batch = trainer.algo.construct_batch(trajs, torch.zeros((len(trajs), trainer.hps["num_thermometer_dim"])),
+                                         log_rewards)
+    batch.num_offline, batch.num_online = 0, len(trajs)
+    trainer.set_rp(step)
+    info = trainer.train_batch(batch, step, step)
+    return dump, info, batch, sum(m for _, m in converted)
+
+
+def snapshot():
+    """The paper code's state in the layout of fragflow's checkpoint (fragflow's names; Adam's
+    moments as m.NAME and v.NAME, 0 where torch keeps no state; the largest step count)."""
+    ref_model, ref_sampling = trainer.model.state_dict(), trainer.sampling_model.state_dict()
+    names = [k for k in NAMES if NAMES[k] in ref_model]
+    adam, steps = {}, [0]
+    for name in names:
+        p = params[NAMES[name]]
+        state = optimizer_of[id(p)].state.get(p, {})
+        adam[f"m.{name}"] = state.get("exp_avg", torch.zeros_like(p)).clone()
+        adam[f"v.{name}"] = state.get("exp_avg_sq", torch.zeros_like(p)).clone()
+        steps.append(int(state["step"]) if "step" in state else 0)
+    adam["step"] = torch.tensor([max(steps)])
+    return ({n: ref_model[NAMES[n]].clone() for n in names}, {n: ref_sampling[NAMES[n]].clone() for n in names},
+            adam)
+
+
+# TransformerConv's key bias adds q_i . b to every score of query i: the softmax ignores it, so its
+# gradient is 0 in exact arithmetic and what Adam does with its rounding noise says nothing.
+def key_bias(name):
+    return name.startswith("layers.") and name.endswith(".k.bias")
+
+
+def measure(target, origin_model, origin_sampling):
+    """The paper code's state now against `target` (a checkpoint's model, sampling model and Adam
+    state, in fragflow's names); weight changes from the origins."""
+    model, sampling, adam = target
+    ref_model, ref_sampling = trainer.model.state_dict(), trainer.sampling_model.state_dict()
+    moments = {"m": [], "v": []}
+    adam_steps = []
+    for name in model:
+        p = params[NAMES[name]]
+        state = optimizer_of[id(p)].state.get(p, {})
+        for key, theirs in (("m", "exp_avg"), ("v", "exp_avg_sq")):
+            moments[key].append((name, adam[f"{key}.{name}"], state.get(theirs, torch.zeros_like(p))))
+        adam_steps.append(int(state["step"]) if "step" in state else 0)
+    thetas = [(n, t, ref_model[NAMES[n]]) for n, t in model.items()]
+    return {
+        "theta": compare(thetas, origin_model),
+        "theta_without_key_bias": compare([x for x in thetas if not key_bias(x[0])], origin_model),
+        "theta_elements": elements_apart(thetas, 0.1 * trainer.hps["learning_rate"]),
+        "log_z_params": compare([x for x in thetas if x[0].startswith("log_z")], origin_model),
+        "adam_m": compare(moments["m"]),
+        "adam_v": compare(moments["v"]),
+        "sampling": compare([(n, t, ref_sampling[NAMES[n]]) for n, t in sampling.items()], origin_sampling),
+        "adam_step": {"fragflow": int(adam["step"].reshape(-1)[0]), "paper_code_min": min(adam_steps),
+                      "paper_code_max": max(adam_steps)},
+        "lr": {"paper_code": trainer.opt.param_groups[0]["lr"],
+               "paper_code_log_z": trainer.opt_Z.param_groups[0]["lr"]},
+    }
+
+
+# Free-running: the paper code's learner on its own from the initial weights, fed fragflow's batches.
+rows = []
+initial_model, initial_sampling, _ = checkpoint(0)
+own = tempfile.mkdtemp(prefix="lockstep-paper-code-")
+for step in range(1, setting["steps"] + 1):
+    dump, info, batch, mismatches = update(step)
+    rows.append({
+        "step": step,
+        "states": int(batch.traj_lens.sum()),
+        "conversion_mismatches": mismatches,
+        "loss": {"fragflow": dump["loss"], "paper_code": scalar(info, "loss", "mean_loss")},
+        "log_z": {"fragflow": dump["log_z"], "paper_code": scalar(info, "logZ", "mean_target")},
+        "free": measure(checkpoint(step), initial_model, initial_sampling),
+    })
+    for part, tensors in zip(("model", "sampling", "adam"), snapshot()):
+        save_file(tensors, os.path.join(own, f"{part}-{step}.safetensors"))
+    sys.stderr.write(f"lockstep_reference.py: free-running update {step}: "
+                     f"theta's change {rows[-1]['free']['theta']['rel']:.2e} apart\n")
+
+# Re-synchronised: each update from fragflow's state before it, so that what one update does
+# differently is seen without the drift of the updates before.
+for row in rows:
+    step = row["step"]
+    start_from(step - 1)
+    before_model, before_sampling, _ = checkpoint(step - 1)
+    _, info, _, _ = update(step)
+    row["resynced"] = measure(checkpoint(step), before_model, before_sampling)
+    row["resynced"]["loss"] = scalar(info, "loss", "mean_loss")
+    sys.stderr.write(f"lockstep_reference.py: re-synchronised update {step}: "
+                     f"its change {row['resynced']['theta']['rel']:.2e} apart\n")
+
+# The rounding control: the paper code against itself, its initial weights moved by one float32
+# ulp (each element times 1 + 2^-23 or 1 - 2^-23, at random): how far float32 rounding alone takes
+# two runs of one code apart over the same batches.
+start_from(0)
+generator = torch.Generator().manual_seed(0)
+with torch.no_grad():
+    for p in list(trainer.model.parameters()) + list(trainer.sampling_model.parameters()):
+        sign = torch.randint(0, 2, p.shape, generator=generator).float() * 2 - 1
+        p.mul_(1 + sign * 2.0 ** -23)
+for row in rows:
+    step = row["step"]
+    update(step)
+    target = tuple(load_file(os.path.join(own, f"{part}-{step}.safetensors")) for part in ("model", "sampling", "adam"))
+    row["control"] = measure(target, initial_model, initial_sampling)
+    sys.stderr.write(f"lockstep_reference.py: rounding control, update {step}: "
+                     f"theta's change {row['control']['theta']['rel']:.2e} apart\n")
+shutil.rmtree(own)
+
+print(json.dumps({"torch": torch.__version__, "pyg": torch_geometric.__version__, "rows": rows}))
