@@ -148,6 +148,8 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         command
             .arg(dir.path())
             .args(["--threads", &args.proxy.threads.max(1).to_string()])
+            // Its progress, as it goes.
+            .stderr(std::process::Stdio::inherit())
     })?;
     let report: Report =
         serde_json::from_value(raw).context("reading the reference's trajectories")?;

@@ -83,7 +83,9 @@ impl Reference {
         })
     }
 
-    /// Runs the script with the arguments `args` adds; the JSON report it prints.
+    /// Runs the script with the arguments `args` adds; the JSON report it prints. Its stderr comes
+    /// with the error if it fails, unless `args` sends it elsewhere (a long check lets it through,
+    /// as its progress).
     pub fn run(
         &self,
         args: impl FnOnce(&mut Command) -> &mut Command,
@@ -94,10 +96,14 @@ impl Reference {
             .output()
             .with_context(|| format!("running {} {}", self.python, self.script.display()))?;
         if !out.status.success() {
-            bail!(
-                "the reference script failed:\n{}",
-                String::from_utf8_lossy(&out.stderr)
-            );
+            let stderr = String::from_utf8_lossy(&out.stderr);
+            if stderr.trim().is_empty() {
+                bail!(
+                    "the reference script failed ({}); its messages are above",
+                    out.status
+                );
+            }
+            bail!("the reference script failed:\n{stderr}");
         }
         serde_json::from_slice(&out.stdout).context("reading the reference's report")
     }
