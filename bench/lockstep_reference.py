@@ -25,46 +25,22 @@ by +-lr on each side with signs that rounding picks.
 
 Prints one JSON object on stdout: {"torch", "pyg", "rows": [...]}.
 """
-import argparse
-import contextlib
 import json
 import os
 import shutil
 import sys
 import tempfile
 
-ap = argparse.ArgumentParser()
-ap.add_argument("dir")
-ap.add_argument("--threads", type=int, default=1)
-args = ap.parse_args()
-for k in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS"):
-    os.environ[k] = str(args.threads)
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+from paper_code_bridge import arguments, NAMES, load_weights, paper_code_trainer, to_trajectory
 
+args = arguments()
 import torch
-torch.set_num_threads(args.threads)
 import torch_geometric
 from safetensors.torch import load_file, save_file
-from gflownet.tasks.seh_frag import SEHFragTrainer
-
-sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-from paper_code_bridge import NAMES, give_genconv_bias, load_weights, to_trajectory
 
 setting = json.load(open(os.path.join(args.dir, "lockstep.json")))
-paper_algo = {"tb": "TB", "pcl": "TSQL"}.get(setting["algo"])
-if paper_algo is None:
-    sys.exit(f"lockstep_reference.py: the paper code has no counterpart of fragflow's {setting['algo']}")
-hps = {"log_dir": tempfile.mkdtemp(prefix="lockstep-log-"), "num_training_steps": setting["steps"],
-       "validate_every": 0, "num_data_loader_workers": 0, "global_batch_size": 64, "algo": paper_algo,
-       "seed": 1}
-if paper_algo == "TSQL":
-    hps.update({"sql_alpha": setting["alpha"], "decoupled_entropy": setting["decoupled"], "nstep": 1})
-# The trainer prints its hyperparameters: stdout carries only the report.
-with contextlib.redirect_stdout(sys.stderr):
-    trainer = SEHFragTrainer(hps, torch.device("cpu"))
-if setting["genconv_bias"]:
-    give_genconv_bias(trainer.model)
-    give_genconv_bias(trainer.sampling_model)
-    trainer.setup_optim()  # over the replaced Linear's parameters
+trainer = paper_code_trainer(setting, "lockstep_reference.py")
 initial = os.path.join(args.dir, "step-0")
 load_weights(trainer.model, os.path.join(initial, "model.safetensors"))
 load_weights(trainer.sampling_model, os.path.join(initial, "sampling_model.safetensors"))

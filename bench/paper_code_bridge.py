@@ -8,10 +8,14 @@ is a flat list of 7 modules per layer), and the trajectory conversion follows th
 sampler (gflownet/algo/graph_sampling.py): P_B(s_t | s_t+1) = 1 / max(#backward transitions, 1)
 after a node or edge action, 1 after Stop.
 """
+import argparse
+import contextlib
 import math
+import os
+import sys
+import tempfile
 
-import torch
-from safetensors.torch import load_file
+# torch is imported by the functions, after `arguments` has set its thread count.
 
 NUM_EMB = 128
 
@@ -47,6 +51,43 @@ def parameter_names():
 NAMES = parameter_names()
 
 
+def arguments():
+    """The scripts' command line, DIR [--threads 1], with torch's threads set before it is loaded."""
+    ap = argparse.ArgumentParser()
+    ap.add_argument("dir")
+    ap.add_argument("--threads", type=int, default=1)
+    args = ap.parse_args()
+    for k in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS"):
+        os.environ[k] = str(args.threads)
+    import torch
+    torch.set_num_threads(args.threads)
+    return args
+
+
+def paper_code_trainer(setting, script, seed=1):
+    """The paper code's SEHFragTrainer as ../shared/reference/train_paper_code.py builds it (0
+    data-loader workers, batches of 64) for fragflow's `setting` (its lockstep.json or sampler.json:
+    algo tb or pcl, decoupled, alpha, genconv_bias), with GENConv's bias put back when fragflow's
+    network has it. `script` names the caller in errors; stdout is kept for the caller's report."""
+    import torch
+    from gflownet.tasks.seh_frag import SEHFragTrainer
+    paper_algo = {"tb": "TB", "pcl": "TSQL"}.get(setting["algo"])
+    if paper_algo is None:
+        sys.exit(f"{script}: the paper code has no counterpart of fragflow's {setting['algo']}")
+    hps = {"log_dir": tempfile.mkdtemp(prefix="paper-code-log-"), "validate_every": 0,
+           "num_data_loader_workers": 0, "global_batch_size": 64, "algo": paper_algo, "seed": seed}
+    if paper_algo == "TSQL":
+        hps.update({"sql_alpha": setting["alpha"], "decoupled_entropy": setting["decoupled"], "nstep": 1})
+    # The trainer prints its hyperparameters.
+    with contextlib.redirect_stdout(sys.stderr):
+        trainer = SEHFragTrainer(hps, torch.device("cpu"))
+    if setting["genconv_bias"]:
+        give_genconv_bias(trainer.model)
+        give_genconv_bias(trainer.sampling_model)
+        trainer.setup_optim()  # over the replaced Linear's parameters
+    return trainer
+
+
 def give_genconv_bias(model):
     """PyG 2.3.1's GENConv MLP has no bias; fragflow's `genconv_bias = true` network (PyG 2.0.3's) has
     one. This puts a biased Linear in its place (the forward code is unchanged)."""
@@ -62,6 +103,7 @@ def mapped(weights):
 
 def load_weights(model, path):
     """Loads a fragflow safetensors file into the paper code's model, every tensor or none."""
+    from safetensors.torch import load_file
     model.load_state_dict(mapped(load_file(path)), strict=True)
 
 
@@ -92,6 +134,7 @@ def to_trajectory(ctx, env, t):
     """One of fragflow's trajectories as the paper code's sampler returns it ("traj", "bck_logprobs",
     "is_valid", "result"), and the number of steps whose transition the paper code's environment
     does not take to fragflow's next state (0 unless the two environments differ)."""
+    import torch
     from gflownet.envs.graph_building_env import GraphActionType
     graphs = [to_graph(s) for s in t["states"]]
     steps, bck, mismatches, result = [], [], 0, None

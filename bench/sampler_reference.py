@@ -14,44 +14,22 @@ Prints one JSON object on stdout: {"torch", "pyg", "trajectories": [{"len", "fra
 (kind, row, column of the first action), "stop" (the last action is Stop), "smiles" ("" if
 invalid)}]}. The molecules are scored by fragflow, so both sides' rewards come from one proxy code.
 """
-import argparse
-import contextlib
 import json
 import os
 import sys
-import tempfile
 
-ap = argparse.ArgumentParser()
-ap.add_argument("dir")
-ap.add_argument("--threads", type=int, default=1)
-args = ap.parse_args()
-for k in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS"):
-    os.environ[k] = str(args.threads)
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+from paper_code_bridge import arguments, load_weights, paper_code_trainer
 
+args = arguments()
 import torch
-torch.set_num_threads(args.threads)
 import torch_geometric
 from rdkit import Chem
 from gflownet.envs.graph_building_env import GraphActionType
-from gflownet.tasks.seh_frag import SEHFragTrainer
-
-sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-from paper_code_bridge import give_genconv_bias, load_weights
 
 setting = json.load(open(os.path.join(args.dir, "sampler.json")))
-paper_algo = {"tb": "TB", "pcl": "TSQL"}.get(setting["algo"])
-if paper_algo is None:
-    sys.exit(f"sampler_reference.py: the paper code has no counterpart of fragflow's {setting['algo']}")
-hps = {"log_dir": tempfile.mkdtemp(prefix="sampler-log-"), "validate_every": 0, "num_data_loader_workers": 0,
-       "global_batch_size": 64, "algo": paper_algo, "seed": max(1, setting["seed"])}
-if paper_algo == "TSQL":
-    hps.update({"sql_alpha": setting["alpha"], "decoupled_entropy": setting["decoupled"], "nstep": 1})
-# The trainer prints its hyperparameters: stdout carries only the report.
-with contextlib.redirect_stdout(sys.stderr):
-    trainer = SEHFragTrainer(hps, torch.device("cpu"))
+trainer = paper_code_trainer(setting, "sampler_reference.py", seed=max(1, setting["seed"]))
 model = trainer.sampling_model
-if setting["genconv_bias"]:
-    give_genconv_bias(model)
 load_weights(model, os.path.join(args.dir, "sampling_model.safetensors"))
 model.eval()
 

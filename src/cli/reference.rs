@@ -24,14 +24,7 @@ impl Reference {
     /// The script `given`, else bench/`default` of this checkout; sets up its environment on first
     /// use (the script `setup` beside it, e.g. bench/setup_reference.sh, prints its python).
     pub fn locate(given: Option<&Path>, default: &str, setup: &str) -> anyhow::Result<Reference> {
-        let script = given.map_or_else(
-            || {
-                Path::new(env!("CARGO_MANIFEST_DIR"))
-                    .join("bench")
-                    .join(default)
-            },
-            Path::to_owned,
-        );
+        let script = script_path(given, default);
         let setup = script.with_file_name(setup);
         let out = Command::new(&setup)
             .output()
@@ -69,14 +62,7 @@ impl Reference {
                 python.display()
             );
         }
-        let script = given.map_or_else(
-            || {
-                Path::new(env!("CARGO_MANIFEST_DIR"))
-                    .join("bench")
-                    .join(default)
-            },
-            Path::to_owned,
-        );
+        let script = script_path(given, default);
         Ok(Reference {
             script,
             python: python.to_string_lossy().into_owned(),
@@ -107,6 +93,18 @@ impl Reference {
         }
         serde_json::from_slice(&out.stdout).context("reading the reference's report")
     }
+}
+
+/// The script `given`, else bench/`default` of this checkout.
+fn script_path(given: Option<&Path>, default: &str) -> PathBuf {
+    given.map_or_else(
+        || {
+            Path::new(env!("CARGO_MANIFEST_DIR"))
+                .join("bench")
+                .join(default)
+        },
+        Path::to_owned,
+    )
 }
 
 /// The original pickle for the reference (which loads it as the paper's code does): beside the given
