@@ -100,7 +100,7 @@ enum Command {
     /// Continuous control (SAC on DeepMind Control tasks with MuJoCo): the tasks' parity check.
     #[command(subcommand)]
     Control(control::Command),
-    /// fragflow against the paper's own code: checks run in its environment (issue 36).
+    /// fragflow against the paper's own code (its learner and its sampler), run in that code's environment.
     #[command(subcommand)]
     Parity(parity::Check),
     /// The sEH proxy weights: install a copy into the cache (for machines without the download).
