@@ -32,7 +32,7 @@ import sys
 import tempfile
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-from paper_code_bridge import arguments, NAMES, load_weights, paper_code_trainer, to_trajectory
+from paper_code_bridge import arguments, NAMES, load_weights, mapped, paper_code_trainer, to_trajectory
 
 args = arguments()
 import torch
@@ -102,8 +102,8 @@ def start_from(step):
     """Puts fragflow's state after `step` updates into the paper code's trainer: both models, both
     Adams' moments and step counts, and both learning-rate schedules."""
     model, sampling, adam = checkpoint(step)
-    trainer.model.load_state_dict({NAMES[k]: v for k, v in model.items()}, strict=True)
-    trainer.sampling_model.load_state_dict({NAMES[k]: v for k, v in sampling.items()}, strict=True)
+    trainer.model.load_state_dict(mapped(model), strict=True)
+    trainer.sampling_model.load_state_dict(mapped(sampling), strict=True)
     t = int(adam["step"].reshape(-1)[0])
     for name in model:
         p = params[NAMES[name]]
@@ -135,19 +135,20 @@ def update(step):
 
 def snapshot():
     """The paper code's state in the layout of fragflow's checkpoint (fragflow's names; Adam's
-    moments as m.NAME and v.NAME, 0 where torch keeps no state; the largest step count)."""
+    moments as m.NAME and v.NAME, 0 where torch keeps no state; "step" the largest step count),
+    and each tensor's Adam step count (0 without state)."""
     ref_model, ref_sampling = trainer.model.state_dict(), trainer.sampling_model.state_dict()
     names = [k for k in NAMES if NAMES[k] in ref_model]
-    adam, steps = {}, [0]
+    adam, steps = {}, []
     for name in names:
         p = params[NAMES[name]]
         state = optimizer_of[id(p)].state.get(p, {})
         adam[f"m.{name}"] = state.get("exp_avg", torch.zeros_like(p)).clone()
         adam[f"v.{name}"] = state.get("exp_avg_sq", torch.zeros_like(p)).clone()
         steps.append(int(state["step"]) if "step" in state else 0)
-    adam["step"] = torch.tensor([max(steps)])
+    adam["step"] = torch.tensor([max(steps, default=0)])
     return ({n: ref_model[NAMES[n]].clone() for n in names}, {n: ref_sampling[NAMES[n]].clone() for n in names},
-            adam)
+            adam, steps)
 
 
 # TransformerConv's key bias adds q_i . b to every score of query i: the softmax ignores it, so its
@@ -160,16 +161,9 @@ def measure(target, origin_model, origin_sampling):
     """The paper code's state now against `target` (a checkpoint's model, sampling model and Adam
     state, in fragflow's names); weight changes from the origins."""
     model, sampling, adam = target
-    ref_model, ref_sampling = trainer.model.state_dict(), trainer.sampling_model.state_dict()
-    moments = {"m": [], "v": []}
-    adam_steps = []
-    for name in model:
-        p = params[NAMES[name]]
-        state = optimizer_of[id(p)].state.get(p, {})
-        for key, theirs in (("m", "exp_avg"), ("v", "exp_avg_sq")):
-            moments[key].append((name, adam[f"{key}.{name}"], state.get(theirs, torch.zeros_like(p))))
-        adam_steps.append(int(state["step"]) if "step" in state else 0)
-    thetas = [(n, t, ref_model[NAMES[n]]) for n, t in model.items()]
+    ref_model, ref_sampling, ref_adam, adam_steps = snapshot()
+    moments = {key: [(n, adam[f"{key}.{n}"], ref_adam[f"{key}.{n}"]) for n in model] for key in ("m", "v")}
+    thetas = [(n, t, ref_model[n]) for n, t in model.items()]
     return {
         "theta": compare(thetas, origin_model),
         "theta_without_key_bias": compare([x for x in thetas if not key_bias(x[0])], origin_model),
@@ -177,7 +171,7 @@ def measure(target, origin_model, origin_sampling):
         "log_z_params": compare([x for x in thetas if x[0].startswith("log_z")], origin_model),
         "adam_m": compare(moments["m"]),
         "adam_v": compare(moments["v"]),
-        "sampling": compare([(n, t, ref_sampling[NAMES[n]]) for n, t in sampling.items()], origin_sampling),
+        "sampling": compare([(n, t, ref_sampling[n]) for n, t in sampling.items()], origin_sampling),
         "adam_step": {"fragflow": int(adam["step"].reshape(-1)[0]), "paper_code_min": min(adam_steps),
                       "paper_code_max": max(adam_steps)},
         "lr": {"paper_code": trainer.opt.param_groups[0]["lr"],
@@ -199,7 +193,7 @@ for step in range(1, setting["steps"] + 1):
         "log_z": {"fragflow": dump["log_z"], "paper_code": scalar(info, "logZ", "mean_target")},
         "free": measure(checkpoint(step), initial_model, initial_sampling),
     })
-    for part, tensors in zip(("model", "sampling", "adam"), snapshot()):
+    for part, tensors in zip(("model", "sampling", "adam"), snapshot()[:3]):
         save_file(tensors, os.path.join(own, f"{part}-{step}.safetensors"))
     sys.stderr.write(f"lockstep_reference.py: free-running update {step}: "
                      f"theta's change {rows[-1]['free']['theta']['rel']:.2e} apart\n")

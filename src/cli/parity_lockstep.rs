@@ -410,7 +410,6 @@ fn plot(path: &Path, rows: &[Row]) -> anyhow::Result<()> {
         ("Adam m, control", line(&|r| r.control.adam_m.rel)),
         ("loss, free", line(&|r| relative(&r.loss))),
     ];
-    let groups: Vec<(&str, _)> = groups.iter().map(|(n, b)| (*n, b.clone())).collect();
     curves(
         path,
         "fragflow against the paper code, updates in lockstep",

@@ -14,6 +14,7 @@ use fragflow::env::Action;
 use fragflow::reward::{score_smiles, InputBounds};
 use fragflow::run_dir::RunDir;
 use fragflow::study::plots::{curves, fragment_counts};
+use fragflow::study::report::quantile;
 use fragflow::study::two_sample::{chi_square_homogeneity, kolmogorov_smirnov};
 use fragflow::train::{Algo, Generator};
 use serde::Deserialize;
@@ -247,16 +248,6 @@ fn mean(draws: &[Draw], f: impl Fn(&Draw) -> f64) -> f64 {
     draws.iter().map(f).sum::<f64>() / draws.len().max(1) as f64
 }
 
-/// The q-quantile (linear between order statistics) of sorted values.
-fn quantile(sorted: &[f64], q: f64) -> f64 {
-    if sorted.is_empty() {
-        return f64::NAN;
-    }
-    let at = q * (sorted.len() - 1) as f64;
-    let (lo, hi) = (at.floor() as usize, at.ceil() as usize);
-    sorted[lo] + (sorted[hi] - sorted[lo]) * (at - lo as f64)
-}
-
 fn rewards(draws: &[Draw]) -> Vec<f64> {
     let mut r: Vec<f64> = draws.iter().filter_map(|d| d.reward).collect();
     r.sort_by(f64::total_cmp);
@@ -334,7 +325,11 @@ fn markdown(title: &str, ours: &[Draw], theirs: &[Draw]) -> String {
     let quantiles = |r: &[f64]| {
         [0.1, 0.25, 0.5, 0.75, 0.9]
             .iter()
-            .map(|&q| format!("{:.3}", quantile(r, q)))
+            // NaN without valid molecules, where the shared quantile would say 0.
+            .map(|&q| match r.is_empty() {
+                true => format!("{:.3}", f64::NAN),
+                false => format!("{:.3}", quantile(r, q)),
+            })
             .collect::<Vec<_>>()
             .join(" / ")
     };
