@@ -84,3 +84,53 @@ fn a_pipelined_run_learns_on_batches_one_update_stale() {
         .collect();
     assert_eq!(lags, [0, 1, 1, 1]);
 }
+
+/// `pipeline_depth = 16` against the paper code's measured staleness with its 8 data-loader
+/// workers (docs/results/paper-code-parity/staleness, bench/paper_code_staleness.py): for each
+/// learned batch, the window [lo, hi] of updates old its sampling model was while it was sampled
+/// (hi: when its sampling began). fragflow's lag min(k − 1, 16) is the paper code's full prefetch
+/// queue (2 batches ahead on each of 8 workers): it is the top of the window at 55 of the 60
+/// updates, and staler only where that run's learner had waited for its workers, so that the queue
+/// was short (updates 12 and 17 to 20).
+#[test]
+fn pipeline_depth_16_reproduces_the_paper_codes_eight_workers() {
+    let Some(dir) = common::proxy_dir() else {
+        return;
+    };
+    let measured = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("docs/results/paper-code-parity/staleness/dpcl-w8-seed1/staleness.jsonl");
+    let windows: Vec<(usize, usize)> = std::fs::read_to_string(&measured)
+        .unwrap()
+        .lines()
+        .map(|line| {
+            let v: serde_json::Value = serde_json::from_str(line).unwrap();
+            let at = |k: &str| v[k].as_u64().unwrap() as usize;
+            (at("staleness_min"), at("staleness_max"))
+        })
+        .collect();
+    assert_eq!(windows.len(), 60);
+    let config = TrainConfig {
+        batch_size: 2,
+        max_frags: 2,
+        steps: windows.len(),
+        pipeline: true,
+        pipeline_depth: Some(16),
+        ..TrainConfig::default()
+    };
+    let proxy = SehProxy::load(&dir.join("bengio2021flow_proxy.safetensors"), Device::Cpu).unwrap();
+    let mut trainer = Trainer::new(config, proxy, Device::Cpu).unwrap();
+    let lags: Vec<usize> = windows
+        .iter()
+        .map(|_| trainer.iterate().unwrap().metrics.policy_lag)
+        .collect();
+    let schedule: Vec<usize> = (0..windows.len()).map(|k| k.min(16)).collect();
+    assert_eq!(lags, schedule);
+    let mut short_queue = Vec::new();
+    for (k, (&lag, &(_, hi))) in lags.iter().zip(&windows).enumerate() {
+        assert!(lag >= hi, "update {}: lag {lag} fresher than {hi}", k + 1);
+        if lag > hi {
+            short_queue.push(k + 1);
+        }
+    }
+    assert_eq!(short_queue, [12, 17, 18, 19, 20]);
+}

@@ -49,6 +49,11 @@ pub struct Args {
     /// staler; off by default).
     #[arg(long)]
     pipeline: bool,
+    /// With the pipeline (this flag turns it on), this many batches requested ahead: each batch
+    /// learned this many updates after the weights that sampled it [default: 1, or 2 with external
+    /// scorers]. 16 is the paper code's launch setting (8 data-loader workers).
+    #[arg(long)]
+    pipeline_depth: Option<usize>,
     /// The policy network's matrix products: fp32, or bf16 (bfloat16 on AMX or tensor cores; float32
     /// master weights, optimiser, log-probabilities and losses).
     #[arg(long, value_enum)]
@@ -58,7 +63,7 @@ pub struct Args {
     out: PathBuf,
     /// Continue the run in this directory from its last checkpoint (its config.toml; --steps and
     /// --max-oracle-calls may raise its limits).
-    #[arg(long, conflicts_with_all = ["config", "algo", "decoupled", "alpha", "seed", "batch_size", "max_frags", "pipeline", "precision", "objective"])]
+    #[arg(long, conflicts_with_all = ["config", "algo", "decoupled", "alpha", "seed", "batch_size", "max_frags", "pipeline", "pipeline_depth", "precision", "objective"])]
     resume: Option<PathBuf>,
     /// Save a checkpoint every this many steps (and at the end).
     #[arg(long, default_value_t = 100)]
@@ -229,7 +234,8 @@ fn configure(args: &Args) -> anyhow::Result<TrainConfig> {
     let flags = TrainOverrides {
         algo: args.algo,
         decoupled: args.decoupled.then_some(true),
-        pipeline: args.pipeline.then_some(true),
+        pipeline: (args.pipeline || args.pipeline_depth.is_some()).then_some(true),
+        pipeline_depth: args.pipeline_depth.map(Some),
         alpha: args.alpha,
         steps: args.steps,
         max_oracle_calls: args.max_oracle_calls.map(Some),

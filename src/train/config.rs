@@ -86,9 +86,18 @@ pub struct TrainConfig {
     /// Learning runs forward and backward on chunks of at most this many states (whole
     /// trajectories), accumulating the gradient: the same update with bounded memory.
     pub learn_chunk_states: usize,
-    /// Sample the next batch on a second thread while the current one is learned (samples one
-    /// update staler). Resuming such a run is not bit-identical to running it through.
+    /// Sample the batches to come on other threads while the current one is learned (samples
+    /// `pipeline_depth` updates staler). Resuming such a run is not bit-identical to running it
+    /// through: the batches requested ahead at the checkpoint are made again, from the resumed
+    /// weights.
     pub pipeline: bool,
+    /// With `pipeline`, how many batches are requested ahead of the learner, L: the batch learned
+    /// as update k is sampled with the EMA weights after max(0, k − 1 − L) updates (its
+    /// `policy_lag` is min(k − 1, L)). None: 1, or 2 with external scorers (a scoring thread
+    /// follows the sampler). 16 is the paper code's launch setting: 8 data-loader workers, each 2
+    /// batches ahead (docs/results/paper-code-parity/staleness).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub pipeline_depth: Option<usize>,
     /// The policy network's matrix products in float32 or bfloat16 (models::precision); master
     /// weights, optimiser state, log-probabilities and losses are float32 either way.
     pub precision: Precision,
@@ -123,6 +132,7 @@ impl Default for TrainConfig {
             mode_similarity: 0.7,
             threads: 1,
             pipeline: false,
+            pipeline_depth: None,
             learn_chunk_states: 512,
             precision: Precision::Fp32,
             objective: ObjectiveConfig::seh(),
@@ -178,6 +188,7 @@ pub struct TrainOverrides {
     pub threads: Option<usize>,
     pub learn_chunk_states: Option<usize>,
     pub pipeline: Option<bool>,
+    pub pipeline_depth: Option<Option<usize>>,
     pub precision: Option<Precision>,
     pub objective: Option<ObjectiveConfig>,
 }
@@ -212,6 +223,7 @@ macro_rules! with_every_key {
             threads,
             learn_chunk_states,
             pipeline,
+            pipeline_depth,
             precision,
             objective
         )
@@ -230,6 +242,9 @@ impl From<&TrainConfig> for TrainOverrides {
         // No budget is written as no key (TOML has no null): the overrides say it the same way.
         if c.max_oracle_calls.is_none() {
             overrides.max_oracle_calls = None;
+        }
+        if c.pipeline_depth.is_none() {
+            overrides.pipeline_depth = None;
         }
         overrides
     }
@@ -351,6 +366,22 @@ impl TrainConfig {
                 "max_oracle_calls",
                 "max_oracle_calls must be at least 1 (or absent: no budget)".into(),
             );
+        }
+        match self.pipeline_depth {
+            Some(0) => {
+                return invalid(
+                    "pipeline_depth",
+                    "pipeline_depth must be at least 1 (or absent: 1, or 2 with external scorers)"
+                        .into(),
+                )
+            }
+            Some(_) if !self.pipeline => {
+                return invalid(
+                    "pipeline_depth",
+                    "pipeline_depth is the pipeline's: set pipeline = true with it".into(),
+                )
+            }
+            _ => {}
         }
         if self.learn_chunk_states == 0 {
             return invalid(
@@ -538,6 +569,10 @@ mod tests {
         assert!(TrainConfig::from_toml("alhpa = 1").is_err());
         assert!(TrainConfig::from_toml("algo = \"ppo\"").is_err());
         assert!(TrainConfig::default().validate().is_ok());
+        let stale = TrainConfig::from_toml("pipeline = true\npipeline_depth = 16\n").unwrap();
+        assert_eq!(stale.pipeline_depth, Some(16));
+        assert!(stale.validate().is_ok());
+        assert_eq!(TrainConfig::from_toml(&stale.to_toml()).unwrap(), stale);
         for (bad, field) in [
             (
                 TrainConfig {
@@ -580,6 +615,21 @@ mod tests {
                     ..TrainConfig::default()
                 },
                 "seed",
+            ),
+            (
+                TrainConfig {
+                    pipeline: true,
+                    pipeline_depth: Some(0),
+                    ..TrainConfig::default()
+                },
+                "pipeline_depth must be at least 1",
+            ),
+            (
+                TrainConfig {
+                    pipeline_depth: Some(16),
+                    ..TrainConfig::default()
+                },
+                "set pipeline = true",
             ),
         ] {
             let err = bad.validate().unwrap_err().to_string();

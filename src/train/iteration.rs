@@ -71,8 +71,8 @@ pub struct IterationMetrics {
     pub reward_s: f64,
     pub learn_s: f64,
     /// Updates the learning model is ahead of the weights that sampled this batch: 0 without
-    /// `pipeline`, 1 with it, 2 when external scorers score ahead too (train::pipeline); absent
-    /// from runs made before it was recorded.
+    /// `pipeline`, at most `pipeline_depth` with it (1 by default, 2 when external scorers score
+    /// ahead too; train::pipeline); absent from runs made before it was recorded.
     pub policy_lag: usize,
     /// With external scorers, this batch's verdicts had from the score cache, from the scorers,
     /// and the rejections among them, summed over the external components (reward::OracleCounts);

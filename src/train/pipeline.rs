@@ -6,8 +6,10 @@
 //! without the pipeline (the reference's sampling workers are stale in the same way). With external
 //! scorers a scoring thread follows the sampler, so that a slow scorer works on batch k + 1 while
 //! the sampler draws k + 2 and the learner learns k: two requests are ahead, and the batch learned
-//! at step k was sampled with the weights of step k − 3. Each batch's lag is recorded
-//! (`policy_lag`).
+//! at step k was sampled with the weights of step k − 3. `pipeline_depth` = L keeps L requests
+//! ahead instead: once the first L + 1 batches (all sampled by the initial weights) are learned,
+//! every batch is L updates stale, as the paper code's 8 data-loader workers make them with
+//! L = 16 (each worker 2 batches ahead). Each batch's lag is recorded (`policy_lag`).
 //!
 //! The scoring thread keeps the oracle budget itself, over the molecules called so far, in batch
 //! order: the same admission as scoring in the learner's thread. It hands each batch's external
@@ -74,7 +76,8 @@ pub struct Pipeline {
     threads: Vec<JoinHandle<()>>,
     /// Requests sent and not yet received.
     in_flight: usize,
-    /// Requests kept ahead of the learner: 1, or 2 with a scoring thread.
+    /// Requests kept ahead of the learner: `pipeline_depth`, by default 1, or 2 with a scoring
+    /// thread.
     depth: usize,
 }
 
@@ -84,10 +87,11 @@ impl Pipeline {
         network: GraphTransformerConfig,
         device: Device,
         scoring: Option<Scoring>,
+        depth: Option<usize>,
     ) -> Self {
         let (requests, inbox) = channel::<Request>();
         let (outbox, results) = channel::<Result<Ahead, ScorerError>>();
-        let depth = if scoring.is_some() { 2 } else { 1 };
+        let depth = depth.unwrap_or(if scoring.is_some() { 2 } else { 1 });
         let mut threads = Vec::new();
         let sampled_to = match scoring {
             None => Destination::Learner(outbox),

@@ -186,6 +186,7 @@ impl Trainer {
                     self.config.network(),
                     self.vars.device(),
                     scoring,
+                    self.config.pipeline_depth,
                 )
             }
         };
