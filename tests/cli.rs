@@ -1129,3 +1129,63 @@ fn a_runs_modes_carry_their_component_values() {
         assert_eq!(m["components"], sample["components"], "{m}");
     }
 }
+
+/// `fragflow parity runs` on the paper code's committed runs against themselves: every value is
+/// the same on both sides, U is half of n², p is 1, runs that stopped short of a horizon give no
+/// value there, and the figures are written.
+#[test]
+fn parity_runs_of_the_paper_codes_runs_against_themselves() {
+    let runs = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("docs/results/paper-code-parity/paper-code");
+    let dir = tempfile::tempdir().unwrap();
+    let runs = runs.to_str().unwrap();
+    let (table, err, ok) = fragflow(
+        &[
+            "parity",
+            "runs",
+            "--paper",
+            runs,
+            "--fragflow",
+            runs,
+            "--method",
+            "dpcl=dpcl",
+            "--at",
+            "10,200",
+            "--out",
+            dir.path().to_str().unwrap(),
+        ],
+        "",
+    );
+    assert!(ok, "{err}");
+    assert!(table.contains("| modes ≥ 0.875 at H | 200 |"), "{table}");
+    let text = std::fs::read_to_string(dir.path().join("runs.json")).unwrap();
+    let comparisons: Vec<Value> = serde_json::from_str(&text).unwrap();
+    assert_eq!(comparisons.len(), 2 * 6);
+    for c in &comparisons {
+        let (ours, theirs) = (&c["fragflow"], &c["paper_code"]);
+        assert_eq!(ours, theirs, "{c}");
+        let n = theirs["values"].as_array().unwrap().len() as f64;
+        assert_eq!(c["u"].as_f64(), Some(n * n / 2.0), "{c}");
+        assert_eq!(c["p"].as_f64(), Some(1.0), "{c}");
+    }
+    // Seeds 4 and 5 stopped before iteration 200: three seeds there, five at 10.
+    let seeds = |at: u64| {
+        comparisons
+            .iter()
+            .find(|c| c["at"] == at && c["metric"] == "modes_0875")
+            .map(|c| c["paper_code"]["seeds"].clone())
+    };
+    assert_eq!(seeds(10), Some(json!([1, 2, 3, 4, 5])));
+    assert_eq!(seeds(200), Some(json!([1, 2, 3])));
+    for key in [
+        "modes_0875",
+        "batch_similarity",
+        "reward_median",
+        "mean_frags",
+    ] {
+        assert!(
+            dir.path().join(format!("dpcl-{key}.png")).is_file(),
+            "{key}"
+        );
+    }
+}

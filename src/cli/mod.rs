@@ -27,6 +27,7 @@ mod objective;
 mod output;
 mod parity;
 mod parity_lockstep;
+mod parity_runs;
 mod parity_sampler;
 mod proxy;
 mod proxy_install;

@@ -12,11 +12,16 @@ pub enum Check {
     /// fragments, first action, Stop, validity and reward, with chi-square and
     /// Kolmogorov-Smirnov p-values.
     Sampler(super::parity_sampler::Args),
+    /// Training runs of both sides over seeds (each measured by `fragflow metrics`' code): modes,
+    /// unique molecules, batch similarity, median reward and fragments at each horizon, with IQM
+    /// [min, max] and Mann–Whitney p-values, and both sides' curves.
+    Runs(super::parity_runs::Args),
 }
 
 pub fn run(check: Check) -> anyhow::Result<()> {
     match check {
         Check::Lockstep(args) => super::parity_lockstep::run(args),
         Check::Sampler(args) => super::parity_sampler::run(args),
+        Check::Runs(args) => super::parity_runs::run(args),
     }
 }

@@ -22,7 +22,7 @@
 
 use std::collections::HashSet;
 
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 use serde_json::Value;
 
 use crate::chem::{mean_pairwise_tanimoto, ChemError, Molecule};
@@ -50,7 +50,7 @@ pub struct Batch {
 }
 
 /// What one iteration measured.
-#[derive(Debug, Clone, PartialEq, Serialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct BatchMetrics {
     pub step: usize,
     pub molecules: usize,

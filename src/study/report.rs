@@ -666,7 +666,7 @@ pub fn smoothed(
 
 /// The trailing mean over `window` values, as a running sum; NaN values (a metric a batch did not
 /// have) are left out of the window, and a window of NaN only is NaN.
-fn moving_average(values: &[f64], window: usize) -> Vec<f64> {
+pub fn moving_average(values: &[f64], window: usize) -> Vec<f64> {
     let window = window.max(1);
     let (mut sum, mut count) = (0.0, 0usize);
     values
