@@ -23,6 +23,9 @@ size of its gradient, so elements whose gradient is at float32 rounding (Transfo
 whose gradient is 0 in exact arithmetic since a softmax ignores a shift common to its inputs) move
 by +-lr on each side with signs that rounding picks.
 
+A fourth pass starts the paper code from fragflow's state after update 1 and compares it with the
+free pass (the first update's difference carried forward by the paper code's own updates).
+
 Prints one JSON object on stdout: {"torch", "pyg", "rows": [...]}.
 """
 import json
@@ -226,6 +229,22 @@ for row in rows:
     row["control"] = measure(target, initial_model, initial_sampling)
     sys.stderr.write(f"lockstep_reference.py: rounding control, update {step}: "
                      f"theta's change {row['control']['theta']['rel']:.2e} apart\n")
+
+# The first update's kick carried forward: the paper code from fragflow's state after update 1,
+# against the paper code's free pass. From update 2 on both are the paper code on the same batches,
+# apart at first by what update 1 did differently (Adam's first step is the sign of each gradient,
+# so elements whose gradient is at rounding level move by +-lr either way): if this pass ends as far
+# from the free pass as fragflow does, the free drift is that kick amplified by the paper code's own
+# updates, not anything fragflow's later updates do differently.
+start_from(1)
+for row in rows:
+    step = row["step"]
+    if step > 1:
+        update(step)
+    target = tuple(load_file(os.path.join(own, f"{part}-{step}.safetensors")) for part in ("model", "sampling", "adam"))
+    row["kick"] = measure(target, initial_model, initial_sampling)
+    sys.stderr.write(f"lockstep_reference.py: first-kick control, update {step}: "
+                     f"theta's change {row['kick']['theta']['rel']:.2e} apart\n")
 shutil.rmtree(own)
 
 print(json.dumps({"torch": torch.__version__, "pyg": torch_geometric.__version__, "rows": rows}))

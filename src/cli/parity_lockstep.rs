@@ -111,10 +111,12 @@ struct Resynced {
 }
 
 /// What the reference script reports for one update: the batch, both learners' loss and log Z,
-/// and three comparisons. `free`: the paper code's learner on its own from the initial weights,
+/// and four comparisons. `free`: the paper code's learner on its own from the initial weights,
 /// against fragflow's. `resynced`: the update from fragflow's state before it, against fragflow's
 /// (what one update does differently, without the drift of those before). `control`: the paper
 /// code against itself from initial weights one float32 ulp away (the drift rounding alone makes).
+/// `kick`: the paper code from fragflow's state after update 1 against its own free pass (what
+/// the first update did differently, carried forward by the paper code's updates alone).
 #[derive(Debug, Deserialize)]
 struct Row {
     step: usize,
@@ -125,6 +127,7 @@ struct Row {
     free: Measured,
     resynced: Resynced,
     control: Measured,
+    kick: Measured,
 }
 
 #[derive(Debug, Deserialize)]
@@ -178,7 +181,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         setting
     };
     eprintln!(
-        "fragflow parity lockstep: the paper code learns the {} batches now (three passes)",
+        "fragflow parity lockstep: the paper code learns the {} batches now (four passes)",
         setting.steps
     );
     let raw = reference.run(|command| {
@@ -316,9 +319,10 @@ fn markdown(title: &str, rows: &[Row]) -> String {
          Adam's moments, and of the loss and log Z the update computed. Free: the paper code's learner on its own from \
          the initial weights, against fragflow's. Re-synced: the update done from fragflow's state before it \
          (weights, EMA model, moments, step counts, learning rates), against fragflow's. Control: the paper code \
-         against itself, from initial weights one float32 ulp away.\n\n\
-         | update | states | loss, free | loss, re-synced | log Z, free | θ change: free | re-synced | control | Adam m: free | re-synced | control | Adam v, re-synced | EMA change, re-synced | log Z head, re-synced | Adam steps (fragflow; paper code) | conversion mismatches |\n\
-         | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | --- | ---: |\n"
+         against itself, from initial weights one float32 ulp away. Kick: the paper code from fragflow's state after \
+         update 1, against the free pass (the first update's difference carried forward by the paper code alone).\n\n\
+         | update | states | loss, free | loss, re-synced | log Z, free | θ change: free | re-synced | control | kick | Adam m: free | re-synced | control | kick | Adam v, re-synced | EMA change, re-synced | log Z head, re-synced | Adam steps (fragflow; paper code) | conversion mismatches |\n\
+         | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | --- | ---: |\n"
     );
     for r in rows {
         let resynced_loss = Pair {
@@ -328,7 +332,7 @@ fn markdown(title: &str, rows: &[Row]) -> String {
         let re = &r.resynced.measured;
         let _ = writeln!(
             s,
-            "| {} | {} | {:.1e} | {:.1e} | {:.1e} | {:.1e} | {:.1e} | {:.1e} | {:.1e} | {:.1e} | {:.1e} | {:.1e} | {:.1e} | {:.1e} | {}; {}-{} | {} |",
+            "| {} | {} | {:.1e} | {:.1e} | {:.1e} | {:.1e} | {:.1e} | {:.1e} | {:.1e} | {:.1e} | {:.1e} | {:.1e} | {:.1e} | {:.1e} | {:.1e} | {:.1e} | {}; {}-{} | {} |",
             r.step,
             r.states,
             relative(&r.loss),
@@ -337,9 +341,11 @@ fn markdown(title: &str, rows: &[Row]) -> String {
             r.free.theta_without_key_bias.rel,
             re.theta_without_key_bias.rel,
             r.control.theta_without_key_bias.rel,
+            r.kick.theta_without_key_bias.rel,
             r.free.adam_m.rel,
             re.adam_m.rel,
             r.control.adam_m.rel,
+            r.kick.adam_m.rel,
             re.adam_v.rel,
             re.sampling.rel,
             re.log_z_params.rel,
@@ -366,7 +372,7 @@ fn markdown(title: &str, rows: &[Row]) -> String {
     let _ = writeln!(
         s,
         "\nLargest over the updates, re-synced: θ change {}; Adam m {}; Adam v {}; EMA change {}. \
-         Free: θ change {}; Adam m {}. Control: θ change {}; Adam m {}.",
+         Free: θ change {}; Adam m {}. Control: θ change {}; Adam m {}. Kick: θ change {}; Adam m {}.",
         worst(&|r| &r.resynced.measured.theta_without_key_bias),
         worst(&|r| &r.resynced.measured.adam_m),
         worst(&|r| &r.resynced.measured.adam_v),
@@ -375,6 +381,8 @@ fn markdown(title: &str, rows: &[Row]) -> String {
         worst(&|r| &r.free.adam_m),
         worst(&|r| &r.control.theta_without_key_bias),
         worst(&|r| &r.control.adam_m),
+        worst(&|r| &r.kick.theta_without_key_bias),
+        worst(&|r| &r.kick.adam_m),
     );
     s
 }
@@ -408,6 +416,10 @@ fn plot(path: &Path, rows: &[Row]) -> anyhow::Result<()> {
             line(&|r| r.resynced.measured.adam_m.rel),
         ),
         ("Adam m, control", line(&|r| r.control.adam_m.rel)),
+        (
+            "θ change, kick control",
+            line(&|r| r.kick.theta_without_key_bias.rel),
+        ),
         ("loss, free", line(&|r| relative(&r.loss))),
     ];
     curves(
