@@ -334,7 +334,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     Ok(())
 }
 
-/// `k seeds, to a-b iterations` (or `to a` when all ended at a).
+/// `k seeds, to a-b iterations` (or `to a` when all ended at a; `1 seed`).
 fn lengths(runs: &[Run]) -> String {
     let min = runs.iter().map(|r| r.metrics.len()).min().unwrap_or(0);
     let max = runs.iter().map(|r| r.metrics.len()).max().unwrap_or(0);
@@ -343,7 +343,8 @@ fn lengths(runs: &[Run]) -> String {
     } else {
         format!("{min}-{max}")
     };
-    format!("{} seeds, to {span} iterations", runs.len())
+    let seeds = if runs.len() == 1 { "seed" } else { "seeds" };
+    format!("{} {seeds}, to {span} iterations", runs.len())
 }
 
 /// The runs `<method>-seed<k>` under `dir`, by seed: each one's batch_metrics.jsonl, else its
