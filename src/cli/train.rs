@@ -49,9 +49,9 @@ pub struct Args {
     /// staler; off by default).
     #[arg(long)]
     pipeline: bool,
-    /// With the pipeline (this flag turns it on), this many batches requested ahead: each batch
-    /// learned this many updates after the weights that sampled it [default: 1, or 2 with external
-    /// scorers]. 16 is the paper code's launch setting (8 data-loader workers).
+    /// With the pipeline (this flag turns it on), this many batches requested ahead, 1 to 64: each
+    /// batch learned this many updates after the weights that sampled it [default: 1, or 2 with
+    /// external scorers]. 16 is the paper code's launch setting (8 data-loader workers).
     #[arg(long)]
     pipeline_depth: Option<usize>,
     /// The policy network's matrix products: fp32, or bf16 (bfloat16 on AMX or tensor cores; float32

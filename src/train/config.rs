@@ -140,15 +140,19 @@ impl Default for TrainConfig {
     }
 }
 
-/// The α a run gets when none is given, per objective: the best of the α sweep
-/// (docs/results/alpha-sweep, the values studies/paper-sEH.toml uses): PCL 1 and decoupled PCL 10
-/// (decoupling divides α by ln |A(s)| ≈ 4.3-5, so the two are the same order per state). One-step
-/// SQL shares PCL's reward scale ℓ / α, so it takes PCL's values. Trajectory balance has no α.
 /// The α a run may have. The losses compute in float32 with the log-rewards (up to β ln 100 ≈ 147)
 /// divided by α and soft values multiplied by it: below 1e-6 the quotients leave float32's range
 /// (1e-320 becomes 0 and the loss infinite), above 1e6 the rewards vanish beside the entropy.
 pub const ALPHA_RANGE: (f64, f64) = (1e-6, 1e6);
 
+/// The most batches `pipeline_depth` may keep requested ahead: each request holds a copy of the
+/// sampling weights (9 MB for the paper's network), and the paper code's setting is 16.
+pub const MAX_PIPELINE_DEPTH: usize = 64;
+
+/// The α a run gets when none is given, per objective: the best of the α sweep
+/// (docs/results/alpha-sweep, the values studies/paper-sEH.toml uses): PCL 1 and decoupled PCL 10
+/// (decoupling divides α by ln |A(s)| ≈ 4.3-5, so the two are the same order per state). One-step
+/// SQL shares PCL's reward scale ℓ / α, so it takes PCL's values. Trajectory balance has no α.
 pub fn default_alpha(algo: Algo, decoupled: bool) -> f64 {
     match (algo, decoupled) {
         (Algo::Tb, _) => TrainConfig::default().alpha,
@@ -368,11 +372,13 @@ impl TrainConfig {
             );
         }
         match self.pipeline_depth {
-            Some(0) => {
+            Some(depth) if !(1..=MAX_PIPELINE_DEPTH).contains(&depth) => {
                 return invalid(
                     "pipeline_depth",
-                    "pipeline_depth must be at least 1 (or absent: 1, or 2 with external scorers)"
-                        .into(),
+                    format!(
+                        "pipeline_depth must be 1 to {MAX_PIPELINE_DEPTH} (or absent: 1, or 2 with \
+                         external scorers), got {depth}"
+                    ),
                 )
             }
             Some(_) if !self.pipeline => {
@@ -622,7 +628,15 @@ mod tests {
                     pipeline_depth: Some(0),
                     ..TrainConfig::default()
                 },
-                "pipeline_depth must be at least 1",
+                "pipeline_depth must be 1 to 64",
+            ),
+            (
+                TrainConfig {
+                    pipeline: true,
+                    pipeline_depth: Some(MAX_PIPELINE_DEPTH + 1),
+                    ..TrainConfig::default()
+                },
+                "got 65",
             ),
             (
                 TrainConfig {
