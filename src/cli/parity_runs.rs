@@ -117,35 +117,50 @@ fn window_mean(
     (!values.is_empty()).then(|| values.iter().sum::<f64>() / values.len() as f64)
 }
 
-/// The curves drawn: per-batch metrics smoothed over 10 iterations, cumulative ones as they are.
-const CURVES: [(&str, &str, usize); 4] = [
-    ("modes_0875", "modes ≥ 0.875", 1),
-    (
-        "batch_similarity",
-        "batch similarity (10-iteration mean)",
-        10,
-    ),
-    ("reward_median", "median reward (10-iteration mean)", 10),
-    ("mean_frags", "fragments (10-iteration mean)", 10),
-];
-
-fn curve_value(key: &str, b: &BatchMetrics) -> f64 {
-    match key {
-        "modes_0875" => b.modes_0875 as f64,
-        "batch_similarity" => b.batch_similarity.unwrap_or(f64::NAN),
-        "reward_median" => b.reward_median,
-        _ => b.mean_frags.unwrap_or(f64::NAN),
-    }
+/// A curve drawn: its file name's key, its label, its trailing moving average (per-batch metrics
+/// over 10 iterations, cumulative ones as they are) and its value of an iteration (NaN: none).
+struct Curve {
+    key: &'static str,
+    label: &'static str,
+    smooth: usize,
+    value: fn(&BatchMetrics) -> f64,
 }
+
+const CURVES: [Curve; 4] = [
+    Curve {
+        key: "modes_0875",
+        label: "modes ≥ 0.875",
+        smooth: 1,
+        value: |b| b.modes_0875 as f64,
+    },
+    Curve {
+        key: "batch_similarity",
+        label: "batch similarity (10-iteration mean)",
+        smooth: 10,
+        value: |b| b.batch_similarity.unwrap_or(f64::NAN),
+    },
+    Curve {
+        key: "reward_median",
+        label: "median reward (10-iteration mean)",
+        smooth: 10,
+        value: |b| b.reward_median,
+    },
+    Curve {
+        key: "mean_frags",
+        label: "fragments (10-iteration mean)",
+        smooth: 10,
+        value: |b| b.mean_frags.unwrap_or(f64::NAN),
+    },
+];
 
 /// Per iteration, the IQM and quartiles over the runs that reached it, after each run's trailing
 /// moving average over `smooth` iterations; iterations with no finite value are left out.
-fn band(runs: &[Run], key: &str, smooth: usize) -> Band {
+fn band(runs: &[Run], curve: &Curve) -> Band {
     let series: Vec<Vec<f64>> = runs
         .iter()
         .map(|r| {
-            let values: Vec<f64> = r.metrics.iter().map(|b| curve_value(key, b)).collect();
-            moving_average(&values, smooth)
+            let values: Vec<f64> = r.metrics.iter().map(curve.value).collect();
+            moving_average(&values, curve.smooth)
         })
         .collect();
     let len = series.iter().map(Vec::len).max().unwrap_or(0);
@@ -296,31 +311,24 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             }
         }
         md.push_str("\nFigures (IQM over the runs that reached each iteration, interquartile range shaded):");
-        for (key, label, smooth) in CURVES {
-            let file = format!("{fragflow_name}-{key}.png");
-            let path = args.out.join(&file);
-            let groups = [
-                (
-                    format!("paper code ({})", lengths(&paper)),
-                    band(&paper, key, smooth),
-                ),
-                (
-                    format!("fragflow ({})", lengths(&ours)),
-                    band(&ours, key, smooth),
-                ),
+        for curve in &CURVES {
+            let file = format!("{fragflow_name}-{}.png", curve.key);
+            let names = [
+                format!("paper code ({})", lengths(&paper)),
+                format!("fragflow ({})", lengths(&ours)),
             ];
-            let groups: Vec<(&str, Band)> = groups
-                .iter()
-                .map(|(name, b)| (name.as_str(), b.clone()))
-                .collect();
+            let groups = [
+                (names[0].as_str(), band(&paper, curve)),
+                (names[1].as_str(), band(&ours, curve)),
+            ];
             curves(
-                &path,
-                &format!("{fragflow_name}: {label}"),
+                &args.out.join(&file),
+                &format!("{fragflow_name}: {}", curve.label),
                 "iteration",
-                label,
+                curve.label,
                 &groups,
             )?;
-            let _ = write!(md, " [{key}]({file})");
+            let _ = write!(md, " [{}]({file})", curve.key);
         }
         md.push('\n');
     }
@@ -451,11 +459,12 @@ mod tests {
                 metrics: (1..=2).map(|i| batch(i, 10 * i, None, 0.3)).collect(),
             },
         ];
-        let b = band(&runs, "modes_0875", 1);
+        let curve = |key: &str| CURVES.iter().find(|c| c.key == key).unwrap();
+        let b = band(&runs, curve("modes_0875"));
         assert_eq!(b.len(), 3);
         assert_eq!(b[0], (1.0, 5.5, 3.25, 7.75));
         assert_eq!(b[2], (3.0, 3.0, 3.0, 3.0));
-        assert!(band(&runs, "batch_similarity", 1).is_empty());
+        assert!(band(&runs, curve("batch_similarity")).is_empty());
         assert_eq!(
             parse_pair("dpcl=decoupled-pcl"),
             Ok(("dpcl".into(), "decoupled-pcl".into()))
