@@ -552,7 +552,9 @@ async fn methods_are_compared_with_seed_bands_and_mode_galleries() {
     client.close().await.unwrap();
 }
 
-/// The server's established connections on `port` (its side of each, from /proc/net/tcp{,6}).
+/// The server's established connections on `port` (its side of each, from /proc/net/tcp{,6}),
+/// counted by peer address: the kernel writes these files a page per read, so a socket can appear
+/// twice in one read while the table changes.
 fn connections(port: u16) -> usize {
     ["/proc/net/tcp", "/proc/net/tcp6"]
         .iter()
@@ -560,18 +562,21 @@ fn connections(port: u16) -> usize {
         .flat_map(|text| {
             text.lines()
                 .skip(1)
-                .filter(|l| {
+                .filter_map(|l| {
                     let fields: Vec<&str> = l.split_whitespace().collect();
                     let local_port = fields
                         .get(1)
                         .and_then(|a| a.rsplit(':').next())
                         .and_then(|p| u16::from_str_radix(p, 16).ok());
-                    local_port == Some(port) && fields.get(3) == Some(&"01")
+                    if local_port != Some(port) || fields.get(3) != Some(&"01") {
+                        return None;
+                    }
+                    fields.get(2).map(|peer| peer.to_string())
                 })
-                .map(|_| ())
                 .collect::<Vec<_>>()
         })
-        .count()
+        .collect::<std::collections::HashSet<_>>()
+        .len()
 }
 
 /// 50 runs stored directly (3 of 1500 steps × 64 molecules): the first chart is drawn on less than

@@ -24,9 +24,10 @@ pub fn router() -> Router<AppState> {
 
 /// The pages' policy: scripts, styles, images and requests from this server only (`blob:`: the
 /// dashboard fetches depictions itself, one at a time on its own connection, and shows them from
-/// memory; an image runs no script).
+/// memory; `data:`: the icon is written in the page, so the browser's own fetch of it cannot open
+/// a connection beside the page's queue; an image runs no script).
 const PAGE_POLICY: &str = "default-src 'none'; script-src 'self'; style-src 'self'; \
-    img-src 'self' blob:; connect-src 'self'; base-uri 'none'; form-action 'none'; \
+    img-src 'self' blob: data:; connect-src 'self'; base-uri 'none'; form-action 'none'; \
     frame-ancestors 'none'";
 /// A depiction's policy: RDKit's inline styles, nothing else.
 const SVG_POLICY: &str = "default-src 'none'; style-src 'unsafe-inline'; sandbox";
@@ -71,7 +72,6 @@ pub async fn asset(Path(file): Path<String>) -> Result<Response, ApiError> {
                 include_str!("../../web/pages/dashboard.css")
             ),
         ),
-        "icon.svg" => ("image/svg+xml", include_str!("../../web/pages/icon.svg")),
         "docs.js" => (
             "text/javascript; charset=utf-8",
             include_str!("../../web/pages/docs.js"),
