@@ -574,12 +574,30 @@ fn bench_train_starts_from_a_checkpoint() {
 /// Killing a run after a checkpoint and resuming it gives the same iterations as a straight run.
 #[test]
 fn resume_continues_exactly() {
-    let Some(proxy) = common::proxy_dir() else {
-        return;
-    };
+    resumes_exactly("");
+}
+
+/// A pipelined run too, resumed to more steps than it was started with: the batches of steps 3 to
+/// 5 are sampled after 0, 0 and 1 updates as in the straight run (lags 2, 3, 3), from the weights
+/// its checkpoint kept.
+#[test]
+fn a_pipelined_run_resumes_exactly() {
+    if let Some(lags) = resumes_exactly("pipeline = true\npipeline_depth = 3\n") {
+        assert_eq!(lags, [0, 1, 2, 3, 3]);
+    }
+}
+
+/// A tiny decoupled PCL run (with `extra` config lines) run straight to 5 steps, and run to 2,
+/// killed while writing step 3 and resumed to 5: the same metrics and samples. Returns the
+/// straight run's `policy_lag`s (None without the proxy weights).
+fn resumes_exactly(extra: &str) -> Option<Vec<u64>> {
+    let proxy = common::proxy_dir()?;
     let proxy = proxy.to_str().unwrap();
     let dir = tempfile::tempdir().unwrap();
     let config = tiny_decoupled_pcl(dir.path(), 1.0, 3, 5);
+    let mut text = std::fs::read_to_string(&config).unwrap();
+    text.push_str(extra);
+    std::fs::write(&config, text).unwrap();
     let train = |extra: &[&str]| {
         let mut args = vec!["train", "--proxy", proxy, "--checkpoint-every", "2"];
         args.extend_from_slice(extra);
@@ -648,6 +666,11 @@ fn resume_continues_exactly() {
         strip(split.join("samples.jsonl")),
         strip(straight.join("samples.jsonl"))
     );
+    let lags = strip(straight.join("metrics.jsonl"))
+        .iter()
+        .map(|m| m["policy_lag"].as_u64().unwrap())
+        .collect();
+    Some(lags)
 }
 
 /// `fragflow proxy install`: a known file lands in the cache that every command reads; any other

@@ -63,6 +63,8 @@ impl RunDir {
     pub const MODEL: &'static str = "model.safetensors";
     pub const SAMPLING_MODEL: &'static str = "sampling_model.safetensors";
     pub const OPTIMIZER: &'static str = "optimizer.safetensors";
+    /// A pipelined run's sampling weights of its batches ahead (train::lagged_weights).
+    pub const LAGGED_WEIGHTS: &'static str = "lagged_weights.safetensors";
     pub const CHECKPOINT: &'static str = "checkpoint.json";
     pub const LOCK: &'static str = "lock";
     /// A molecule run's JSONL logs, trimmed together on resume.

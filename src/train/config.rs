@@ -87,9 +87,8 @@ pub struct TrainConfig {
     /// trajectories), accumulating the gradient: the same update with bounded memory.
     pub learn_chunk_states: usize,
     /// Sample the batches to come on other threads while the current one is learned (samples
-    /// `pipeline_depth` updates staler). Resuming such a run is not bit-identical to running it
-    /// through: the batches requested ahead at the checkpoint are made again, from the resumed
-    /// weights.
+    /// `pipeline_depth` updates staler). The checkpoint keeps the sampling weights of the batches
+    /// requested ahead, so that a resumed run makes the same batches (train::lagged_weights).
     pub pipeline: bool,
     /// With `pipeline`, how many batches are requested ahead of the learner, L: the batch learned
     /// as update k is sampled with the EMA weights after max(0, k − 1 − L) updates (its

@@ -7,6 +7,7 @@ mod driver;
 mod error;
 mod generator;
 mod iteration;
+mod lagged_weights;
 mod mechanism;
 mod modes;
 mod pipeline;

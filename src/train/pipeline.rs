@@ -9,7 +9,9 @@
 //! at step k was sampled with the weights of step k − 3. `pipeline_depth` = L keeps L requests
 //! ahead instead: once the first L + 1 batches (all sampled by the initial weights) are learned,
 //! every batch is L updates stale, as the paper code's 8 data-loader workers make them with
-//! L = 16 (each worker 2 batches ahead). Each batch's lag is recorded (`policy_lag`).
+//! L = 16 (each worker 2 batches ahead). Each batch's lag is recorded (`policy_lag`). The trainer
+//! keeps the weights of the requests ahead (train::lagged_weights) and its checkpoint holds them,
+//! so that a resumed pipelined run sends the requests of the uninterrupted run.
 //!
 //! The scoring thread keeps the oracle budget itself, over the molecules called so far, in batch
 //! order: the same admission as scoring in the learner's thread. It hands each batch's external
@@ -25,9 +27,10 @@ use std::thread::JoinHandle;
 use std::time::Duration;
 
 use tch::nn::VarStore;
-use tch::{Device, Tensor};
+use tch::Device;
 
 use super::error::TrainError;
+use super::lagged_weights::Weights;
 use super::sampler::{sample_batch, SampledBatch};
 use super::score::{build_molecules, samples_of, Admission, ScoredTrajectories};
 use crate::chem::Fingerprint;
@@ -38,7 +41,7 @@ use crate::reward::{combine, proxy_pass, Objective, Proxied, ScorerError, Verdic
 /// What the sampler thread is asked for: `n` trajectories from these weights (those after `after`
 /// updates) with this seed, for step `step`.
 struct Request {
-    weights: Vec<(String, Tensor)>,
+    weights: Weights,
     seed: i64,
     n: usize,
     decoupled: bool,
@@ -76,9 +79,13 @@ pub struct Pipeline {
     threads: Vec<JoinHandle<()>>,
     /// Requests sent and not yet received.
     in_flight: usize,
-    /// Requests kept ahead of the learner: `pipeline_depth`, by default 1, or 2 with a scoring
-    /// thread.
+    /// Requests kept ahead of the learner ([`depth`]).
     depth: usize,
+}
+
+/// Requests kept ahead of the learner: `pipeline_depth`, by default 1, or 2 with a scoring thread.
+pub fn depth(configured: Option<usize>, scoring: bool) -> usize {
+    configured.unwrap_or(if scoring { 2 } else { 1 })
 }
 
 impl Pipeline {
@@ -87,11 +94,10 @@ impl Pipeline {
         network: GraphTransformerConfig,
         device: Device,
         scoring: Option<Scoring>,
-        depth: Option<usize>,
+        depth: usize,
     ) -> Self {
         let (requests, inbox) = channel::<Request>();
         let (outbox, results) = channel::<Result<Ahead, ScorerError>>();
-        let depth = depth.unwrap_or(if scoring.is_some() { 2 } else { 1 });
         let mut threads = Vec::new();
         let sampled_to = match scoring {
             None => Destination::Learner(outbox),
@@ -144,23 +150,16 @@ impl Pipeline {
         }
     }
 
-    /// Asks for the batch of step `step`, sampled with a copy of `weights` (those after `after`
-    /// updates).
+    /// Asks for the batch of step `step`, sampled with `weights` (those after `after` updates; the
+    /// sampler thread only reads them).
     pub fn request(
         &mut self,
-        weights: &VarStore,
+        weights: Weights,
         seed: i64,
         (n, decoupled): (usize, bool),
         step: usize,
         after: usize,
     ) -> Result<(), TrainError> {
-        let weights = tch::no_grad(|| {
-            weights
-                .variables()
-                .into_iter()
-                .map(|(name, t)| (name, t.copy()))
-                .collect()
-        });
         let request = Request {
             weights,
             seed,

@@ -11,7 +11,8 @@ use tch::Device;
 
 use super::error::TrainError;
 use super::iteration::{Iteration, IterationMetrics, Sample, EXTRA_MODE_THRESHOLDS};
-use super::pipeline::{Ahead, Pipeline, Scoring};
+use super::lagged_weights::LaggedWeights;
+use super::pipeline::{self, Ahead, Pipeline, Scoring};
 use super::score::{score_trajectories, Admission, ScoredTrajectories};
 use super::{sample_batch, Mechanism, ModeTracker, NewMode, SampleEfficiency, TrainConfig};
 use crate::chem::mean_pairwise_tanimoto;
@@ -56,6 +57,8 @@ pub struct Trainer {
     efficiency: SampleEfficiency,
     /// With `pipeline`, the threads making the batches ahead.
     pipeline: Option<Pipeline>,
+    /// With `pipeline`, the sampling weights its requests ahead were made with (checkpointed).
+    lagged: LaggedWeights,
 }
 
 impl Trainer {
@@ -98,6 +101,7 @@ impl Trainer {
             ModeTracker::new(EXTRA_MODE_THRESHOLDS[0], config.mode_similarity),
             ModeTracker::new(EXTRA_MODE_THRESHOLDS[1], config.mode_similarity),
         ];
+        let lagged = LaggedWeights::new(pipeline::depth(config.pipeline_depth, external));
         Ok(Trainer {
             config,
             mdp,
@@ -115,6 +119,7 @@ impl Trainer {
             modes,
             efficiency: SampleEfficiency::default(),
             pipeline: None,
+            lagged,
         })
     }
 
@@ -181,19 +186,43 @@ impl Trainer {
                     }),
                     false => None,
                 };
+                let depth = pipeline::depth(self.config.pipeline_depth, scoring.is_some());
                 Pipeline::start(
                     self.mdp.clone(),
                     self.config.network(),
                     self.vars.device(),
                     scoring,
-                    self.config.pipeline_depth,
+                    depth,
                 )
             }
         };
+        // Kept even when nothing is requested: a checkpoint here holds it for a longer resumed run.
+        self.lagged.keep(self.step, &self.sampling_vars);
         if pipeline.in_flight() == 0 {
-            let step = self.step + 1;
-            let seed = self.sampling_seed(step - 1);
-            pipeline.request(&self.sampling_vars, seed, shape, step, self.step)?;
+            // A start or a resume: the requests an uninterrupted run has in flight now, each with
+            // the weights it was sent with (train::lagged_weights).
+            let last = (self.step + pipeline.depth()).min(self.config.steps);
+            let mut unkept = 0;
+            for step in self.step + 1..=last {
+                let wanted = self.lagged.sampled_after(step);
+                let (weights, after) = match self.lagged.get(wanted) {
+                    Some(weights) => (weights, wanted),
+                    None => {
+                        unkept += 1;
+                        let current = self.lagged.keep(self.step, &self.sampling_vars);
+                        (current, self.step)
+                    }
+                };
+                pipeline.request(weights, self.sampling_seed(step - 1), shape, step, after)?;
+            }
+            if unkept > 0 {
+                tracing::warn!(
+                    "the checkpoint keeps no sampling weights for {unkept} of the batches ahead \
+                     (written before they were kept, or with another pipeline_depth): they are \
+                     sampled with the resumed weights, so the run is not the uninterrupted one \
+                     (policy_lag records it)"
+                );
+            }
         }
         let ahead = pipeline.receive()?;
         // Never a batch beyond the run's steps: its molecules would be scored for nothing.
@@ -201,9 +230,16 @@ impl Trainer {
             && self.step + 2 + pipeline.in_flight() <= self.config.steps
         {
             let step = self.step + 2 + pipeline.in_flight();
-            let seed = self.sampling_seed(step - 1);
-            pipeline.request(&self.sampling_vars, seed, shape, step, self.step)?;
+            let current = self.lagged.keep(self.step, &self.sampling_vars);
+            pipeline.request(
+                current,
+                self.sampling_seed(step - 1),
+                shape,
+                step,
+                self.step,
+            )?;
         }
+        self.lagged.forget_once_sent(self.step);
         self.pipeline = Some(pipeline);
         Ok(ahead)
     }
@@ -457,7 +493,8 @@ impl Trainer {
         });
     }
 
-    /// Writes a checkpoint into `dir`: the online and sampling weights, the optimiser state, then
+    /// Writes a checkpoint into `dir`: the online and sampling weights, the optimiser state, with
+    /// `pipeline` the sampling weights of the batches ahead (train::lagged_weights), then
     /// `checkpoint.json` with the step (`RunDir::write_checkpoint`). Each file is written beside and
     /// renamed into place, and `checkpoint.json` last, so a run killed while saving keeps its previous checkpoint whole.
     pub fn save(&self, dir: &RunDir) -> Result<(), TrainError> {
@@ -475,7 +512,14 @@ impl Trainer {
             Ok(self.sampling_vars.save(p)?)
         })?;
         put(RunDir::OPTIMIZER, &|p| Ok(self.optimizer.save(p)?))?;
-        Ok(dir.write_checkpoint(&serde_json::json!({"step": self.step}))?)
+        if !self.config.pipeline {
+            return Ok(dir.write_checkpoint(&serde_json::json!({"step": self.step}))?);
+        }
+        put(RunDir::LAGGED_WEIGHTS, &|p| self.lagged.save(p))?;
+        Ok(dir.write_checkpoint(&serde_json::json!({
+            "step": self.step,
+            "lagged_weights": self.lagged.afters(),
+        }))?)
     }
 
     /// Loads the checkpoint in `dir` and the molecules sampled up to it (SMILES and reward, in
@@ -488,6 +532,16 @@ impl Trainer {
         self.vars.load(dir.file(RunDir::MODEL))?;
         self.sampling_vars.load(dir.file(RunDir::SAMPLING_MODEL))?;
         self.optimizer.load(&dir.file(RunDir::OPTIMIZER))?;
+        let record: Option<serde_json::Value> = dir.read_checkpoint()?;
+        let lagged: Option<Vec<usize>> =
+            record.and_then(|r| serde_json::from_value(r["lagged_weights"].clone()).ok());
+        if let (true, Some(afters)) = (self.config.pipeline, lagged) {
+            self.lagged.load(
+                &dir.file(RunDir::LAGGED_WEIGHTS),
+                &afters,
+                &self.sampling_vars,
+            )?;
+        }
         self.step = step;
         self.set_learning_rates();
         self.trajectories = samples.len();
