@@ -428,6 +428,35 @@ fn an_endpoint_that_fails_then_succeeds_is_retried_with_backoff_and_nothing_is_l
     assert_counted(&out);
 }
 
+/// A request backing off holds no place under the component's concurrency limit: with concurrency
+/// 1 and the endpoint's first reply a 500, a second call scoring at once (as the pipeline's next
+/// batch does) is answered during the first's backoff (at least 0.125 s), before the retry.
+#[test]
+fn a_request_backing_off_leaves_its_place_to_another() {
+    let dir = tempfile::tempdir().unwrap();
+    let log = dir.path().join("scored.txt");
+    let scorer = HttpScorerProcess::start(&log, &["--fail-first", "1"]);
+    let http = fragflow::reward::HttpScorer::new(
+        "ext",
+        fragflow::reward::HttpSettings {
+            url: scorer.url.clone(),
+            timeout: std::time::Duration::from_secs(30),
+            max_failures: 3,
+            concurrency: 1,
+            max_batch: 1,
+            token_env: None,
+        },
+    );
+    std::thread::scope(|scope| {
+        let first = scope.spawn(|| http.score(&["C".to_owned()]));
+        std::thread::sleep(std::time::Duration::from_millis(100));
+        let second = scope.spawn(|| http.score(&["CC".to_owned()]));
+        assert!(first.join().unwrap().is_ok());
+        assert!(second.join().unwrap().is_ok());
+    });
+    assert_eq!(std::fs::read_to_string(&log).unwrap(), "CC\nC\n");
+}
+
 #[test]
 fn an_endpoint_gets_at_most_its_concurrency_and_every_molecule_once() {
     let Some(proxy) = common::proxy_dir() else {

@@ -111,7 +111,7 @@ impl HttpScorer {
                     if k >= chunks.len() || failed.load(Ordering::SeqCst) {
                         return;
                     }
-                    let result = self.within_limit(|| self.request(chunks[k], token.as_deref()));
+                    let result = self.request(chunks[k], token.as_deref());
                     if result.is_err() {
                         failed.store(true, Ordering::SeqCst);
                     }
@@ -139,12 +139,13 @@ impl HttpScorer {
         }
     }
 
-    /// One request's attempts, with backoff between them.
+    /// One request's attempts, with backoff between them. Each attempt holds a place under the
+    /// concurrency limit; the backoff does not, so that other requests go out meanwhile.
     fn request(&self, smiles: &[String], token: Option<&str>) -> Result<Scores, ScorerError> {
         let mut failures = 0;
         loop {
             let id = self.next_id.fetch_add(1, Ordering::SeqCst);
-            let why = match self.attempt(id, smiles, token) {
+            let why = match self.within_limit(|| self.attempt(id, smiles, token)) {
                 Ok(scores) => return Ok(scores),
                 Err(Failure::Fatal(why)) => {
                     return Err(self.failed(failures + 1, why));
