@@ -124,8 +124,12 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         );
     }
     persist(&record, &out, args.task)?;
+    let what = match args.task {
+        Some(task) => format!("run {task} only"),
+        None => format!("{jobs} at a time"),
+    };
     eprintln!(
-        "study {}: {} runs ({} finished), {jobs} at a time, in {}",
+        "study {}: {} runs ({} finished), {what}, in {}",
         study.name(),
         record.runs.len(),
         finished(&record),
