@@ -1158,10 +1158,31 @@ fn a_runs_modes_carry_their_component_values() {
 /// value there, and the figures are written.
 #[test]
 fn parity_runs_of_the_paper_codes_runs_against_themselves() {
-    let runs = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+    let committed = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
         .join("docs/results/paper-code-parity/paper-code");
     let dir = tempfile::tempdir().unwrap();
+    // The committed runs cut to 200 iterations (seeds 1 to 3) and 80 (seeds 4 and 5): what the test
+    // expects stays true as the runs grow.
+    let runs = dir.path().join("paper-code");
+    for (seed, keep) in [(1, 200), (2, 200), (3, 200), (4, 80), (5, 80)] {
+        let run = format!("dpcl-seed{seed}");
+        let text =
+            std::fs::read_to_string(committed.join(&run).join("batch_metrics.jsonl")).unwrap();
+        let lines: Vec<&str> = text.lines().take(keep).collect();
+        assert_eq!(
+            lines.len(),
+            keep,
+            "{run} is committed to {keep} iterations at least"
+        );
+        std::fs::create_dir_all(runs.join(&run)).unwrap();
+        std::fs::write(
+            runs.join(&run).join("batch_metrics.jsonl"),
+            lines.join("\n") + "\n",
+        )
+        .unwrap();
+    }
     let runs = runs.to_str().unwrap();
+    let out = dir.path().join("out");
     let (table, err, ok) = fragflow(
         &[
             "parity",
@@ -1175,13 +1196,13 @@ fn parity_runs_of_the_paper_codes_runs_against_themselves() {
             "--at",
             "10,200",
             "--out",
-            dir.path().to_str().unwrap(),
+            out.to_str().unwrap(),
         ],
         "",
     );
     assert!(ok, "{err}");
     assert!(table.contains("| modes ≥ 0.875 at H | 200 |"), "{table}");
-    let text = std::fs::read_to_string(dir.path().join("runs.json")).unwrap();
+    let text = std::fs::read_to_string(out.join("runs.json")).unwrap();
     let comparisons: Vec<Value> = serde_json::from_str(&text).unwrap();
     assert_eq!(comparisons.len(), 2 * 6);
     for c in &comparisons {
@@ -1191,7 +1212,7 @@ fn parity_runs_of_the_paper_codes_runs_against_themselves() {
         assert_eq!(c["u"].as_f64(), Some(n * n / 2.0), "{c}");
         assert_eq!(c["p"].as_f64(), Some(1.0), "{c}");
     }
-    // Seeds 4 and 5 stopped before iteration 200: three seeds there, five at 10.
+    // Seeds 4 and 5 stop before iteration 200: three seeds there, five at 10.
     let seeds = |at: u64| {
         comparisons
             .iter()
@@ -1206,9 +1227,6 @@ fn parity_runs_of_the_paper_codes_runs_against_themselves() {
         "reward_median",
         "mean_frags",
     ] {
-        assert!(
-            dir.path().join(format!("dpcl-{key}.png")).is_file(),
-            "{key}"
-        );
+        assert!(out.join(format!("dpcl-{key}.png")).is_file(), "{key}");
     }
 }
