@@ -140,7 +140,7 @@ impl HttpScorer {
     }
 
     /// One request's attempts, with backoff between them. Each attempt holds a place under the
-    /// concurrency limit; the backoff does not, so that other requests go out meanwhile.
+    /// concurrency limit; the backoff does not, so that another call scoring at once can use it.
     fn request(&self, smiles: &[String], token: Option<&str>) -> Result<Scores, ScorerError> {
         let mut failures = 0;
         loop {

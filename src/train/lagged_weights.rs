@@ -33,6 +33,11 @@ impl LaggedWeights {
         }
     }
 
+    /// Requests kept ahead of the learner, L.
+    pub fn depth(&self) -> usize {
+        self.depth
+    }
+
     /// The update after which the batch learned as update `step` is sampled, a(step).
     pub fn sampled_after(&self, step: usize) -> usize {
         step.saturating_sub(1 + self.depth)

@@ -101,6 +101,7 @@ impl Trainer {
             ModeTracker::new(EXTRA_MODE_THRESHOLDS[0], config.mode_similarity),
             ModeTracker::new(EXTRA_MODE_THRESHOLDS[1], config.mode_similarity),
         ];
+        // The pipeline's depth, resolved once: with external scorers it has a scoring thread.
         let lagged = LaggedWeights::new(pipeline::depth(config.pipeline_depth, external));
         Ok(Trainer {
             config,
@@ -186,13 +187,12 @@ impl Trainer {
                     }),
                     false => None,
                 };
-                let depth = pipeline::depth(self.config.pipeline_depth, scoring.is_some());
                 Pipeline::start(
                     self.mdp.clone(),
                     self.config.network(),
                     self.vars.device(),
                     scoring,
-                    depth,
+                    self.lagged.depth(),
                 )
             }
         };
@@ -512,14 +512,12 @@ impl Trainer {
             Ok(self.sampling_vars.save(p)?)
         })?;
         put(RunDir::OPTIMIZER, &|p| Ok(self.optimizer.save(p)?))?;
-        if !self.config.pipeline {
-            return Ok(dir.write_checkpoint(&serde_json::json!({"step": self.step}))?);
+        let mut record = serde_json::json!({"step": self.step});
+        if self.config.pipeline {
+            put(RunDir::LAGGED_WEIGHTS, &|p| self.lagged.save(p))?;
+            record["lagged_weights"] = self.lagged.afters().into();
         }
-        put(RunDir::LAGGED_WEIGHTS, &|p| self.lagged.save(p))?;
-        Ok(dir.write_checkpoint(&serde_json::json!({
-            "step": self.step,
-            "lagged_weights": self.lagged.afters(),
-        }))?)
+        Ok(dir.write_checkpoint(&record)?)
     }
 
     /// Loads the checkpoint in `dir` and the molecules sampled up to it (SMILES and reward, in
