@@ -5,7 +5,8 @@
 //! settings, each timed over the same number of iterations:
 //!
 //! * `sequential`: score, then learn (no overlap), the score cache cold;
-//! * `overlap`: `pipeline`, the batch ahead scored while the current one is learned, cache cold;
+//! * `overlap`: `pipeline`, the batches ahead (`--pipeline-depth`, by default the trainer's 2 with
+//!   an external scorer) scored while the current one is learned, cache cold;
 //! * `overlap, cached`: the same run again over the database cache the previous one filled (every
 //!   molecule a cache hit: the scorer is not called).
 
@@ -18,7 +19,7 @@ use axum::extract::State;
 use axum::Json;
 use fragflow::reward::{ComponentConfig, ComponentKind, ObjectiveConfig};
 use fragflow::storage::{DatabaseScores, Store};
-use fragflow::train::{TrainConfig, TrainOverrides, Trainer};
+use fragflow::train::{pipeline_depth, TrainConfig, TrainOverrides, Trainer};
 use serde_json::{json, Value};
 
 use super::proxy::ProxyArgs;
@@ -41,6 +42,10 @@ pub struct Args {
     iterations: usize,
     #[arg(long, default_value_t = 2)]
     warmup: usize,
+    /// Batches requested ahead of the learner in the overlapped settings (`pipeline_depth`; by
+    /// default the trainer's own with an external scorer).
+    #[arg(long)]
+    pipeline_depth: Option<usize>,
     #[arg(long, default_value_t = 0)]
     seed: u64,
     #[command(flatten)]
@@ -109,14 +114,16 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let max_batch = args.batch_size.div_ceil(args.concurrency.max(1));
     println!(
         "fragflow bench oracle: TB, batch {}, max_frags {}, {} thread(s); fake scorer on loopback, \
-         concurrency {}, {} molecules per request; {} warm-up + {} timed iterations per setting",
+         concurrency {}, {} molecules per request; {} warm-up + {} timed iterations per setting; \
+         overlap {} batch(es) ahead",
         args.batch_size,
         args.max_frags,
         args.proxy.threads,
         args.concurrency,
         max_batch,
         args.warmup,
-        args.iterations
+        args.iterations,
+        pipeline_depth(args.pipeline_depth, true)
     );
     println!(
         "{:>10}  {:<16} {:>12} {:>12} {:>8} {:>8}",
@@ -186,8 +193,10 @@ fn config(
         seed: Some(args.seed),
         threads: Some(args.proxy.threads),
         pipeline: Some(pipeline),
-        // Two steps beyond the timed ones, so that the pipeline keeps its batches ahead to the end.
-        steps: Some(args.warmup + args.iterations + 2),
+        pipeline_depth: pipeline.then_some(args.pipeline_depth),
+        // As many steps beyond the timed ones as the pipeline keeps ahead, so that it keeps its
+        // batches ahead to the end.
+        steps: Some(args.warmup + args.iterations + pipeline_depth(args.pipeline_depth, true)),
         objective: Some(ObjectiveConfig {
             components: vec![component],
             ..ObjectiveConfig::seh()

@@ -25,6 +25,7 @@ pub use generator::Generator;
 pub use iteration::{Iteration, IterationMetrics, Sample, EXTRA_MODE_THRESHOLDS};
 pub use mechanism::{Mechanism, LN_ACTION_BINS};
 pub use modes::{diverse_modes, Mode, ModeTracker, ModesReport, NewMode};
+pub use pipeline::depth as pipeline_depth;
 pub use sample_efficiency::{Auc, SampleEfficiency, FREQ_LOG, TOP_K};
 pub use sampler::{sample_batch, sample_trajectories, SampledBatch, StepPolicy};
 pub use summary::{RunSummary, SampledMolecule};
