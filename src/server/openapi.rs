@@ -104,8 +104,10 @@ pub fn router() -> Router<AppState> {
 )]
 struct ApiDoc;
 
-async fn openapi(ApiQuery(_no_query): ApiQuery<NoQuery>) -> Json<Value> {
-    Json(document())
+async fn openapi(ApiQuery(_no_query): ApiQuery<NoQuery>) -> Json<&'static Value> {
+    // The document depends on nothing but the code: built on the first request, then served.
+    static DOCUMENT: std::sync::OnceLock<Value> = std::sync::OnceLock::new();
+    Json(DOCUMENT.get_or_init(document))
 }
 
 /// The document: what utoipa derives, then the rules the server applies that its attributes
