@@ -112,6 +112,8 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         .block_on(Store::open(&cache_dir.path().join("scores.sqlite")))
         .context("opening the benchmark's score cache")?;
     let max_batch = args.batch_size.div_ceil(args.concurrency.max(1));
+    // Resolved once, as the trainer resolves it: the fake is an external scorer.
+    let ahead = pipeline_depth(args.pipeline_depth, true);
     println!(
         "fragflow bench oracle: TB, batch {}, max_frags {}, {} thread(s); fake scorer on loopback, \
          concurrency {}, {} molecules per request; {} warm-up + {} timed iterations per setting; \
@@ -123,7 +125,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         max_batch,
         args.warmup,
         args.iterations,
-        pipeline_depth(args.pipeline_depth, true)
+        ahead
     );
     println!(
         "{:>10}  {:<16} {:>12} {:>12} {:>8} {:>8}",
@@ -149,7 +151,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             ("overlap", true, true),
             ("overlap, cached", true, true),
         ] {
-            let config = config(&args, &url, latency, setting, pipeline)?;
+            let config = config(&args, &url, latency, setting, pipeline, ahead)?;
             let figures = time(&args, config, &fake, shared.then(|| scores.clone()))?;
             println!(
                 "{latency:>10}  {setting:<16} {:>12.3} {:>11.1}% {:>8} {:>8}",
@@ -166,12 +168,14 @@ pub fn run(args: Args) -> anyhow::Result<()> {
 
 /// TB with one `http` component, the fake at `url`. Its `version` names the latency and, for the
 /// sequential setting, the setting, so that only the cached setting finds verdicts in the store.
+/// `ahead`: the batches the pipeline keeps requested ahead (the run has as many steps to spare).
 fn config(
     args: &Args,
     url: &str,
     latency: f64,
     setting: &str,
     pipeline: bool,
+    ahead: usize,
 ) -> anyhow::Result<TrainConfig> {
     let version = match setting {
         "sequential" => format!("{latency} sequential"),
@@ -196,7 +200,7 @@ fn config(
         pipeline_depth: pipeline.then_some(args.pipeline_depth),
         // As many steps beyond the timed ones as the pipeline keeps ahead, so that it keeps its
         // batches ahead to the end.
-        steps: Some(args.warmup + args.iterations + pipeline_depth(args.pipeline_depth, true)),
+        steps: Some(args.warmup + args.iterations + ahead),
         objective: Some(ObjectiveConfig {
             components: vec![component],
             ..ObjectiveConfig::seh()
