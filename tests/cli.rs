@@ -1155,7 +1155,7 @@ fn a_runs_modes_carry_their_component_values() {
 
 /// `fragflow parity runs` on the paper code's committed runs against themselves: every value is
 /// the same on both sides, U is half of n², p is 1, runs that stopped short of a horizon give no
-/// value there, and the figures are written.
+/// value there, the sides go by the names given, and the figures are written.
 #[test]
 fn parity_runs_of_the_paper_codes_runs_against_themselves() {
     let committed = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
@@ -1197,11 +1197,17 @@ fn parity_runs_of_the_paper_codes_runs_against_themselves() {
             "10,200",
             "--out",
             out.to_str().unwrap(),
+            "--names",
+            "first side,second side",
         ],
         "",
     );
     assert!(ok, "{err}");
     assert!(table.contains("| modes ≥ 0.875 at H | 200 |"), "{table}");
+    assert!(
+        table.contains("| metric | H | first side | second side | U | p |"),
+        "{table}"
+    );
     let text = std::fs::read_to_string(out.join("runs.json")).unwrap();
     let comparisons: Vec<Value> = serde_json::from_str(&text).unwrap();
     assert_eq!(comparisons.len(), 2 * 6);

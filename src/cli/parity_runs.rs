@@ -9,6 +9,10 @@
 //! similarity over iterations H − 9 to H, and the means of the batch median reward and of the
 //! mean fragments over the last 10 % (iterations 0.9 H + 1 to H). Each side's values, their IQM
 //! [min, max], and the two-sided Mann–Whitney U test of one side against the other.
+//!
+//! The same code compares any two sets of runs laid out alike, `--names` saying what the sides
+//! are: fragflow's runs at two settings (with and without the paper code's stale samples), or
+//! two methods of one study (`--paper DIR --fragflow DIR --method decoupled-pcl=tb`).
 
 use std::collections::BTreeMap;
 use std::fmt::Write as _;
@@ -39,6 +43,21 @@ pub struct Args {
     /// Where runs.md (the tables), runs.json (every value) and the figures go.
     #[arg(long)]
     out: PathBuf,
+    /// What the two sides are called in runs.md and the figures: FIRST,SECOND for --paper's and
+    /// --fragflow's runs (runs.json keeps the keys `paper_code` and `fragflow` for them).
+    #[arg(long, value_parser = parse_names, default_value = "paper code,fragflow")]
+    names: (String, String),
+}
+
+fn parse_names(s: &str) -> Result<(String, String), String> {
+    match s.split_once(',') {
+        Some((a, b)) if !a.trim().is_empty() && !b.trim().is_empty() && !b.contains(',') => {
+            Ok((a.trim().to_owned(), b.trim().to_owned()))
+        }
+        _ => Err(format!(
+            "expected two names, FIRST,SECOND (e.g. \"pipeline_depth 0,pipeline_depth 16\"), got {s:?}"
+        )),
+    }
 }
 
 fn parse_pair(s: &str) -> Result<(String, String), String> {
@@ -251,13 +270,14 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     );
     std::fs::create_dir_all(&args.out)
         .with_context(|| format!("creating {}", args.out.display()))?;
-    let mut md = String::from(
-        "# The paper code's runs and fragflow's, in distribution\n\n\
+    let (first, second) = (&args.names.0, &args.names.1);
+    let mut md = format!(
+        "# {first} and {second}: training runs in distribution\n\n\
          Made by `fragflow parity runs`; every value by `fragflow metrics`' code on both sides. \
          Per run that reached H: modes at H, unique molecules at H, the mean batch similarity \
          over iterations H − 9 to H, and the means of the batch median reward and of the mean \
          fragments over the last 10 % of H. IQM [min, max] over seeds; p: two-sided \
-         Mann–Whitney U, the paper code's values against fragflow's.\n",
+         Mann–Whitney U, the values of {first} against those of {second}.\n",
     );
     let mut all = Vec::new();
     for (paper_name, fragflow_name) in &args.methods {
@@ -271,9 +291,9 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         );
         let _ = write!(
             md,
-            "\n## {paper_name} (paper code) and {fragflow_name} (fragflow)\n\n\
-             paper code: {}; fragflow: {}.\n\n\
-             | metric | H | paper code | fragflow | U | p |\n|---|---:|---|---|---:|---:|\n",
+            "\n## {paper_name} ({first}) and {fragflow_name} ({second})\n\n\
+             {first}: {}; {second}: {}.\n\n\
+             | metric | H | {first} | {second} | U | p |\n|---|---:|---|---|---:|---:|\n",
             lengths(&paper),
             lengths(&ours)
         );
@@ -314,8 +334,8 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         for curve in &CURVES {
             let file = format!("{fragflow_name}-{}.png", curve.key);
             let names = [
-                format!("paper code ({})", lengths(&paper)),
-                format!("fragflow ({})", lengths(&ours)),
+                format!("{first} ({})", lengths(&paper)),
+                format!("{second} ({})", lengths(&ours)),
             ];
             let groups = [
                 (names[0].as_str(), band(&paper, curve)),
@@ -470,5 +490,12 @@ mod tests {
             Ok(("dpcl".into(), "decoupled-pcl".into()))
         );
         assert!(parse_pair("dpcl").is_err());
+        assert_eq!(
+            parse_names("depth 0, depth 16"),
+            Ok(("depth 0".into(), "depth 16".into()))
+        );
+        assert!(parse_names("depth 0").is_err());
+        assert!(parse_names("a,b,c").is_err());
+        assert!(parse_names(",b").is_err());
     }
 }
