@@ -430,7 +430,9 @@ fn an_endpoint_that_fails_then_succeeds_is_retried_with_backoff_and_nothing_is_l
 
 /// A request backing off holds no place under the component's concurrency limit: with concurrency
 /// 1 and the endpoint's first reply a 500, a second call scoring at once (as the pipeline's next
-/// batch does) is answered during the first's backoff (at least 0.125 s), before the retry.
+/// batch does) is answered during the first's backoff (at least 0.125 s), before the retry. The
+/// second call starts once the endpoint has answered the first request, so that the whole backoff
+/// is its margin.
 #[test]
 fn a_request_backing_off_leaves_its_place_to_another() {
     let dir = tempfile::tempdir().unwrap();
@@ -449,7 +451,15 @@ fn a_request_backing_off_leaves_its_place_to_another() {
     );
     std::thread::scope(|scope| {
         let first = scope.spawn(|| http.score(&["C".to_owned()]));
-        std::thread::sleep(std::time::Duration::from_millis(100));
+        let answered = log.with_extension("txt.requests");
+        let start = std::time::Instant::now();
+        while !answered.exists() {
+            assert!(
+                start.elapsed().as_secs() < 30,
+                "the endpoint never answered"
+            );
+            std::thread::sleep(std::time::Duration::from_millis(1));
+        }
         let second = scope.spawn(|| http.score(&["CC".to_owned()]));
         assert!(first.join().unwrap().is_ok());
         assert!(second.join().unwrap().is_ok());

@@ -3,9 +3,9 @@
 
     fault_scorer.py LOG [FAULT STATE]
 
-Every SMILES it replies for is appended to LOG (after the reply is written), so that a test can
-count what was scored. FAULT happens once, on the second request, and STATE (a file it creates)
-remembers that it happened, across restarts:
+Every SMILES it replies for is appended to LOG before the reply is written, so that a test holding
+the reply can count what was scored. FAULT happens once, on the second request, and STATE (a file
+it creates) remembers that it happened, across restarts:
   kill     the process kills itself mid-batch (SIGKILL, no reply)
   hang     it sleeps instead of replying
   garbage  it writes a line that is not the protocol's
@@ -42,6 +42,6 @@ for line in sys.stdin:
     refused = [fault == "reject" and "N" in s for s in smiles]
     scores = [None if r else min(1.0, len(s) / 50) for s, r in zip(smiles, refused)]
     errors = ["nitrogen refused" if r else None for r in refused]
-    print(json.dumps({"id": request["id"], "scores": scores, "errors": errors}), flush=True)
     with open(log, "a") as f:
         f.write("".join(s + "\n" for s, r in zip(smiles, refused) if not r))
+    print(json.dumps({"id": request["id"], "scores": scores, "errors": errors}), flush=True)

@@ -6,7 +6,8 @@
 Listens on a free port of 127.0.0.1 and prints the port as its first stdout line. The first N
 requests get HTTP 500; each request waits S seconds before its reply; with --token, a request
 without `Authorization: Bearer T` gets HTTP 401. Every SMILES it replies for is appended to LOG
-(after the reply is written), and LOG.inflight holds the most requests it served at once.
+(before the reply is written), LOG.inflight holds the most requests it served at once, and
+LOG.requests how many requests it has answered, whatever their code (also before the reply).
 """
 import argparse
 import json
@@ -49,13 +50,16 @@ class Handler(BaseHTTPRequestHandler):
             # as soon as it has this reply.
             with lock:
                 state["inflight"] -= 1
-        self.answer(code, body)
-        if code == 200:
-            with lock:
+        # Logged before the reply goes out: a client holding its reply finds its SMILES here.
+        with lock:
+            if code == 200:
                 with open(args.log, "a") as f:
                     f.write("".join(s + "\n" for s in self.smiles))
                 with open(args.log + ".inflight", "w") as f:
                     f.write(str(state["most"]))
+            with open(args.log + ".requests", "w") as f:
+                f.write(str(number))
+        self.answer(code, body)
 
     def score(self, number):
         request = json.loads(self.rfile.read(int(self.headers["Content-Length"])))
