@@ -288,6 +288,17 @@ fn a_slurm_array_script_trains_one_run_per_task() {
     for run in 0..2 {
         assert_eq!(record["runs"][run]["status"], "finished", "{record}");
     }
+    // Both tasks ran at once and each wrote its own invocation, with its time, beside the
+    // submission's.
+    let mut tasks: Vec<_> = record["invocations"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .filter(|i| i["elapsed_s"].as_f64().unwrap() > 0.0)
+        .map(|i| i["task"].as_u64().unwrap())
+        .collect();
+    tasks.sort();
+    assert_eq!(tasks, [0, 1], "{record}");
     for dir in ["tb-seed0", "pcl-seed0"] {
         assert_eq!(steps(&read(out.join(dir).join("metrics.jsonl"))), [1, 2, 3]);
     }
@@ -296,6 +307,8 @@ fn a_slurm_array_script_trains_one_run_per_task() {
         table.contains("| tb |") && table.contains("| pcl |"),
         "{table}"
     );
+    let md = read(out.join("report.md"));
+    assert!(md.contains("over 3 invocation(s)"), "{md}");
 }
 
 /// Every study file the checkout ships describes a study (each run's configuration valid).

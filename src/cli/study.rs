@@ -209,6 +209,11 @@ fn plan_record(
         commit: env!("FRAGFLOW_BUILD_COMMIT").into(),
         machine: machine(),
         elapsed_s: 0.0,
+        started_unix_ms: std::time::SystemTime::now()
+            .duration_since(std::time::UNIX_EPOCH)
+            .ok()
+            .map(|d| d.as_millis() as u64),
+        task,
     });
     record.runs = runs;
     Ok((record, queue))
@@ -443,8 +448,8 @@ impl Supervisor<'_> {
     }
 }
 
-/// Writes study.json: the whole record, or for `--task K` only run K's entry, merged under a lock
-/// into what the array's other tasks wrote.
+/// Writes study.json: the whole record, or for `--task K` only run K's entry and this invocation,
+/// merged under a lock into what the array's other tasks wrote.
 fn persist(record: &StudyRecord, out: &Path, task: Option<usize>) -> anyhow::Result<()> {
     let Some(task) = task else {
         return record.write(out).context("writing study.json");
@@ -459,6 +464,9 @@ fn persist(record: &StudyRecord, out: &Path, task: Option<usize>) -> anyhow::Res
         on_disk.runs = record.runs.clone();
     }
     on_disk.runs[task] = record.runs[task].clone();
+    if let Some(now) = record.invocations.last() {
+        on_disk.record_invocation(now);
+    }
     on_disk.write(out).context("writing study.json")
 }
 
