@@ -331,6 +331,13 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             }
         }
         md.push_str("\nFigures (IQM over the runs that reached each iteration, interquartile range shaded):");
+        // Both sides from one directory are two of its methods (`--method decoupled-pcl=tb`): the
+        // title names both.
+        let title = if args.paper == args.fragflow {
+            format!("{paper_name} and {fragflow_name}")
+        } else {
+            fragflow_name.clone()
+        };
         for curve in &CURVES {
             let file = format!("{fragflow_name}-{}.png", curve.key);
             let names = [
@@ -343,7 +350,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             ];
             curves(
                 &args.out.join(&file),
-                &format!("{fragflow_name}: {}", curve.label),
+                &format!("{title}: {}", curve.label),
                 "iteration",
                 curve.label,
                 &groups,
