@@ -452,14 +452,12 @@ fn a_request_backing_off_leaves_its_place_to_another() {
     std::thread::scope(|scope| {
         let first = scope.spawn(|| http.score(&["C".to_owned()]));
         let answered = log.with_extension("txt.requests");
-        let start = std::time::Instant::now();
-        while !answered.exists() {
-            assert!(
-                start.elapsed().as_secs() < 30,
-                "the endpoint never answered"
-            );
-            std::thread::sleep(std::time::Duration::from_millis(1));
-        }
+        common::wait_until(
+            "the endpoint's first answer",
+            std::time::Duration::from_secs(30),
+            std::time::Duration::from_millis(1),
+            || answered.exists(),
+        );
         let second = scope.spawn(|| http.score(&["CC".to_owned()]));
         assert!(first.join().unwrap().is_ok());
         assert!(second.join().unwrap().is_ok());

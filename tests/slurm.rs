@@ -6,7 +6,7 @@
 mod common;
 
 use std::process::Command;
-use std::time::{Duration, Instant};
+use std::time::Duration;
 
 use common::slurm::Slurm;
 
@@ -40,16 +40,17 @@ fn steps(dir: &std::path::Path) -> Vec<u64> {
         .collect()
 }
 
-fn wait(what: &str, slurm: &Slurm, mut done: impl FnMut() -> bool) {
-    let start = Instant::now();
-    while !done() {
-        assert!(
-            start.elapsed() < Duration::from_secs(300),
-            "hang guard: still waiting after 300 s for {what}; the cluster's logs are in {}",
-            slurm.dir().display()
-        );
-        std::thread::sleep(Duration::from_millis(100));
-    }
+fn wait(what: &str, slurm: &Slurm, done: impl FnMut() -> bool) {
+    let what = format!(
+        "{what} (the cluster's logs are in {})",
+        slurm.dir().display()
+    );
+    common::wait_until(
+        &what,
+        Duration::from_secs(300),
+        Duration::from_millis(100),
+        done,
+    );
 }
 
 #[test]

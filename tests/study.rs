@@ -6,7 +6,7 @@ mod common;
 
 use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
-use std::time::{Duration, Instant};
+use std::time::Duration;
 
 const TINY: &str = r#"
 name = "tiny"
@@ -61,17 +61,6 @@ fn steps(metrics: &str) -> Vec<u64> {
         .collect()
 }
 
-fn wait_for(what: &str, timeout: Duration, mut done: impl FnMut() -> bool) {
-    let start = Instant::now();
-    while !done() {
-        assert!(
-            start.elapsed() < timeout,
-            "hang guard: still waiting after {timeout:?} for {what}"
-        );
-        std::thread::sleep(Duration::from_millis(50));
-    }
-}
-
 #[test]
 fn a_killed_study_continues_where_it_stopped_and_its_report_regenerates() {
     let Some(proxy) = common::proxy_dir() else {
@@ -88,13 +77,14 @@ fn a_killed_study_continues_where_it_stopped_and_its_report_regenerates() {
     let metric_lines = |dir: &Path| {
         std::fs::read_to_string(dir.join("metrics.jsonl")).map_or(0, |t| t.lines().count())
     };
-    wait_for("pcl's second step", Duration::from_secs(300), || {
+    let every = Duration::from_millis(50);
+    common::wait_until("pcl's second step", Duration::from_secs(300), every, || {
         metric_lines(&pcl) >= 2
     });
     first.kill().unwrap();
     first.wait().unwrap();
     // The kernel sends the orphaned run SIGTERM; it completes its iteration and checkpoints.
-    wait_for("pcl to stop", Duration::from_secs(120), || {
+    common::wait_until("pcl to stop", Duration::from_secs(120), every, || {
         std::fs::read_to_string(pcl.join("train.log"))
             .is_ok_and(|t| t.contains("stopped by a signal"))
     });

@@ -272,8 +272,8 @@ impl ControlReport {
                 self.record.invocations.len(),
             );
         } else {
-            // Runs started one at a time (`--task K`, as a Slurm array does) record their own
-            // time only.
+            // A record from before `--task K` invocations were kept (every run started one at a
+            // time, as a Slurm array does) has only each run's own time.
             let _ = writeln!(
                 md,
                 "\nThe runs were started one by one (`--task K`), so the study's wall time is not \

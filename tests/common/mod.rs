@@ -455,6 +455,18 @@ pub async fn long_run(client: &reqwest::Client, server: &Server, min_step: i64) 
     url
 }
 
+/// Polls `done` every `every` until it holds; fails the test after `timeout` (a hang guard).
+pub fn wait_until(what: &str, timeout: Duration, every: Duration, mut done: impl FnMut() -> bool) {
+    let start = Instant::now();
+    while !done() {
+        assert!(
+            start.elapsed() < timeout,
+            "hang guard: still waiting after {timeout:?} for {what}"
+        );
+        std::thread::sleep(every);
+    }
+}
+
 pub async fn wait_for(mut done: impl AsyncFnMut() -> bool, what: &str) {
     let start = Instant::now();
     while !done().await {
