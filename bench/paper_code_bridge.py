@@ -64,6 +64,19 @@ def arguments():
     return args
 
 
+def paper_code_hps(algo, alpha, decoupled, seed, workers, log_dir, steps=None):
+    """SEHFragTrainer's hyperparameters as ../shared/reference/train_paper_code.py sets them: batches
+    of 64, no validation, `workers` data-loader workers, and for TSQL (the paper's soft Q-learning)
+    alpha, the decoupled entropy and one-step targets; everything else is the trainer's default."""
+    hps = {"log_dir": log_dir, "validate_every": 0, "num_data_loader_workers": workers,
+           "global_batch_size": 64, "algo": algo, "seed": seed}
+    if steps is not None:
+        hps["num_training_steps"] = steps
+    if algo == "TSQL":
+        hps.update({"sql_alpha": alpha, "decoupled_entropy": decoupled, "nstep": 1})
+    return hps
+
+
 def paper_code_trainer(setting, script, seed=1):
     """The paper code's SEHFragTrainer as ../shared/reference/train_paper_code.py builds it (0
     data-loader workers, batches of 64) for fragflow's `setting` (its lockstep.json or sampler.json:
@@ -74,10 +87,8 @@ def paper_code_trainer(setting, script, seed=1):
     paper_algo = {"tb": "TB", "pcl": "TSQL"}.get(setting["algo"])
     if paper_algo is None:
         sys.exit(f"{script}: the paper code has no counterpart of fragflow's {setting['algo']}")
-    hps = {"log_dir": tempfile.mkdtemp(prefix="paper-code-log-"), "validate_every": 0,
-           "num_data_loader_workers": 0, "global_batch_size": 64, "algo": paper_algo, "seed": seed}
-    if paper_algo == "TSQL":
-        hps.update({"sql_alpha": setting["alpha"], "decoupled_entropy": setting["decoupled"], "nstep": 1})
+    hps = paper_code_hps(paper_algo, setting["alpha"], setting["decoupled"], seed, workers=0,
+                         log_dir=tempfile.mkdtemp(prefix="paper-code-log-"))
     # The trainer prints its hyperparameters.
     with contextlib.redirect_stdout(sys.stderr):
         trainer = SEHFragTrainer(hps, torch.device("cpu"))

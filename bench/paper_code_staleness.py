@@ -39,12 +39,11 @@ import torch
 torch.set_num_threads(args.threads)
 from gflownet.tasks.seh_frag import SEHFragTrainer
 from gflownet.train import cycle
+from paper_code_bridge import paper_code_hps
 
 os.makedirs(args.out, exist_ok=True)
-hps = {"log_dir": os.path.join(args.out, "log"), "num_training_steps": args.steps, "validate_every": 0,
-       "num_data_loader_workers": args.workers, "global_batch_size": 64, "algo": args.algo, "seed": args.seed}
-if args.algo == "TSQL":
-    hps.update({"sql_alpha": args.alpha, "decoupled_entropy": args.decoupled, "nstep": 1})
+hps = paper_code_hps(args.algo, args.alpha, args.decoupled, args.seed, args.workers,
+                     os.path.join(args.out, "log"), args.steps)
 trainer = SEHFragTrainer(hps, torch.device("cpu"))
 
 updates = [0]
