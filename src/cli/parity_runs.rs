@@ -250,6 +250,20 @@ fn short(v: f64) -> String {
     }
 }
 
+/// A method pair's figure file stem and title. Two methods of one directory (`--method
+/// decoupled-pcl=tb`) are both named, in the files as in the title, so that two pairs of one
+/// directory do not write the same files; one method on both sides goes by fragflow's name.
+fn figure_names(one_directory: bool, paper: &str, fragflow: &str) -> (String, String) {
+    if one_directory && paper != fragflow {
+        (
+            format!("{paper}-and-{fragflow}"),
+            format!("{paper} and {fragflow}"),
+        )
+    } else {
+        (fragflow.to_string(), fragflow.to_string())
+    }
+}
+
 #[derive(Debug, Serialize)]
 struct Comparison {
     method: String,
@@ -331,15 +345,9 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             }
         }
         md.push_str("\nFigures (IQM over the runs that reached each iteration, interquartile range shaded):");
-        // Both sides from one directory are two of its methods (`--method decoupled-pcl=tb`): the
-        // title names both.
-        let title = if args.paper == args.fragflow {
-            format!("{paper_name} and {fragflow_name}")
-        } else {
-            fragflow_name.clone()
-        };
+        let (stem, title) = figure_names(args.paper == args.fragflow, paper_name, fragflow_name);
         for curve in &CURVES {
-            let file = format!("{fragflow_name}-{}.png", curve.key);
+            let file = format!("{stem}-{}.png", curve.key);
             let names = [
                 format!("{first} ({})", lengths(&paper)),
                 format!("{second} ({})", lengths(&ours)),
@@ -471,6 +479,20 @@ mod tests {
         assert!((at("reward_median", 20).unwrap() - 0.195).abs() < 1e-12);
         assert_eq!(at("mean_frags", 20), Some(19.5));
         assert_eq!(at("mean_frags", 10), Some(10.0));
+    }
+
+    /// Two methods of one directory name their figures after both; one method, after fragflow's.
+    #[test]
+    fn figures_of_two_methods_name_both() {
+        assert_eq!(
+            figure_names(true, "decoupled-pcl", "tb"),
+            ("decoupled-pcl-and-tb".into(), "decoupled-pcl and tb".into())
+        );
+        assert_eq!(figure_names(true, "tb", "tb"), ("tb".into(), "tb".into()));
+        assert_eq!(
+            figure_names(false, "dpcl", "decoupled-pcl"),
+            ("decoupled-pcl".into(), "decoupled-pcl".into())
+        );
     }
 
     /// The band goes as far as the longest run, over the runs that reached each iteration.
