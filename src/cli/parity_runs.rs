@@ -291,7 +291,8 @@ pub fn run(args: Args) -> anyhow::Result<()> {
          Per run that reached H: modes at H, unique molecules at H, the mean batch similarity \
          over iterations H − 9 to H, and the means of the batch median reward and of the mean \
          fragments over the last 10 % of H. IQM [min, max] over seeds; p: two-sided \
-         Mann–Whitney U, the values of {first} against those of {second}.\n",
+         Mann–Whitney U, the values of {first} against those of {second}: exact, over every \
+         split of the pooled values (ties included), unless marked (normal).\n",
     );
     let mut all = Vec::new();
     for (paper_name, fragflow_name) in &args.methods {
