@@ -51,7 +51,7 @@ pub fn report_line(a: (&str, &[f64]), b: (&str, &[f64])) -> Option<String> {
 
 /// One run of equal values in the sorted pooled sample.
 struct TieGroup {
-    /// Twice the group's mean rank (an integer: the ranks i ..= j sum to an integer or a half).
+    /// Twice the group's mean rank, an integer where the mean itself may end in a half.
     doubled_rank: u64,
     /// How many values it holds.
     size: usize,
@@ -131,10 +131,8 @@ fn tie_groups(x: &[f64], y: &[f64]) -> Vec<TieGroup> {
 /// values, by counting how many splits give each rank sum of the first sample: a knapsack over the
 /// tie groups, where taking k of a group's t values adds k times its mean rank in C(t, k) ways.
 fn exact_p(groups: &[TieGroup], n1: usize, n2: usize, doubled_u1: u64) -> f64 {
-    let max_sum: usize = groups
-        .iter()
-        .map(|g| g.doubled_rank as usize * g.size)
-        .sum();
+    // Every value's doubled rank: 2 · n(n + 1)/2.
+    let max_sum = (n1 + n2) * (n1 + n2 + 1);
     // ways[c][s]: the splits of the groups so far that put c values, of doubled rank sum s, in x.
     let mut ways = vec![vec![0u128; max_sum + 1]; n1 + 1];
     ways[0][0] = 1;
@@ -179,6 +177,7 @@ fn binomials(t: usize) -> Vec<u128> {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use proptest::prelude::*;
 
     /// The two-sided p by listing every split of the pooled values (2ⁿ subsets, the right-sized
     /// ones kept), to check the count against.
@@ -282,28 +281,17 @@ mod tests {
         assert_eq!(mann_whitney(&[1.0; 4], &[1.0; 5]).unwrap().p, 1.0);
     }
 
-    #[test]
-    fn the_count_agrees_with_listing_every_split() {
-        // Small integer-valued samples, many ties, uneven sizes, either order.
-        let mut state = 12345u64;
-        let mut next = |m: u64| {
-            state = state
-                .wrapping_mul(6364136223846793005)
-                .wrapping_add(1442695040888963407);
-            (state >> 33) % m
-        };
-        for _ in 0..200 {
-            let (n1, n2) = (1 + next(6) as usize, 1 + next(8) as usize);
-            let levels = 1 + next(6);
-            let x: Vec<f64> = (0..n1).map(|_| next(levels) as f64).collect();
-            let y: Vec<f64> = (0..n2).map(|_| next(levels) as f64).collect();
-            let t = mann_whitney(&x, &y).unwrap();
-            let listed = p_by_listing(&x, &y);
-            assert!(
-                (t.p - listed).abs() < 1e-12,
-                "{x:?} {y:?}: {} against {listed}",
-                t.p
-            );
+    proptest! {
+        /// Small integer-valued samples (many ties, uneven sizes) against listing every split.
+        #[test]
+        fn the_count_agrees_with_listing_every_split(
+            x in prop::collection::vec(0u8..6, 1..7),
+            y in prop::collection::vec(0u8..6, 1..9),
+        ) {
+            let (x, y): (Vec<f64>, Vec<f64>) =
+                (x.into_iter().map(f64::from).collect(), y.into_iter().map(f64::from).collect());
+            let (p, listed) = (mann_whitney(&x, &y).unwrap().p, p_by_listing(&x, &y));
+            prop_assert!((p - listed).abs() < 1e-12, "{x:?} {y:?}: {p} against {listed}");
         }
     }
 
