@@ -202,6 +202,19 @@ fn a_rejected_molecule_is_recorded_as_failed_with_the_scorers_message() {
 
 #[test]
 fn a_crash_loop_fails_the_run_with_the_scorers_stderr_and_resume_continues_after_the_fix() {
+    crash_loop_then_fix(&[]);
+}
+
+/// The same with `--pipeline`: the scoring thread's error reaches the learner, which fails the run
+/// at the batch that could not be scored (it neither hangs nor learns on it).
+#[test]
+fn a_pipelined_crash_loop_fails_the_run_and_resume_continues_after_the_fix() {
+    crash_loop_then_fix(&["--pipeline"]);
+}
+
+/// A crash-looping scorer fails a run of `extra` arguments at step 2 with the scorer's stderr; once
+/// the fault is fixed, `--resume` ends the run with every molecule scored once.
+fn crash_loop_then_fix(extra: &[&str]) {
     let Some(proxy) = common::proxy_dir() else {
         return;
     };
@@ -212,7 +225,7 @@ fn a_crash_loop_fails_the_run_with_the_scorers_stderr_and_resume_continues_after
     let args = [log.to_str().unwrap(), "crash", bug.to_str().unwrap()];
     let objective = objective(dir.path(), &args, 30.0, 2);
     let out = dir.path().join("run");
-    let (err, ok) = train(&proxy, &objective, &out);
+    let (err, ok) = train_with(&proxy, &objective, &out, STEPS, extra);
     assert!(!ok);
     assert!(
         err.contains("failed 2 time(s) in a row")

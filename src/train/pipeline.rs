@@ -22,10 +22,9 @@
 //! keeps a pipelined run reproducible for a given thread count.
 
 use std::collections::HashSet;
-use std::sync::mpsc::{channel, Receiver, RecvTimeoutError, Sender};
 use std::thread::JoinHandle;
-use std::time::Duration;
 
+use crossbeam_channel::{bounded, never, select, unbounded, Receiver, RecvError, Sender};
 use tch::nn::VarStore;
 use tch::Device;
 
@@ -96,13 +95,13 @@ impl Pipeline {
         scoring: Option<Scoring>,
         depth: usize,
     ) -> Self {
-        let (requests, inbox) = channel::<Request>();
-        let (outbox, results) = channel::<Result<Ahead, ScorerError>>();
+        let (requests, inbox) = unbounded::<Request>();
+        let (outbox, results) = unbounded::<Result<Ahead, ScorerError>>();
         let mut threads = Vec::new();
         let sampled_to = match scoring {
             None => Destination::Learner(outbox),
             Some(scoring) => {
-                let (to_scorer, scorer_inbox) = channel();
+                let (to_scorer, scorer_inbox) = unbounded();
                 let scorer_mdp = mdp.clone();
                 threads.push(std::thread::spawn(move || {
                     score_ahead(&scorer_mdp, scoring, scorer_inbox, outbox)
@@ -207,7 +206,18 @@ struct InFlight {
     fingerprints: Vec<Option<Fingerprint>>,
     proxied: Proxied,
     smiles: Vec<Option<String>>,
-    verdicts: JoinHandle<Result<Verdicts, ScorerError>>,
+    /// Where its verdicts thread sends them; closed without a message if that thread panicked.
+    verdicts: Receiver<Outcome>,
+}
+
+/// A batch's external verdicts, or why the scorers could not give them.
+type Outcome = Result<Verdicts, ScorerError>;
+
+/// What the scoring thread waits for: the next sampled batch (an error once the sampler is gone), or
+/// the verdicts of the batch in flight.
+enum Event {
+    Sampled(Result<(Ahead, usize), RecvError>),
+    Verdicts(Result<Outcome, RecvError>),
 }
 
 /// The scoring thread: each sampled batch, in order, built into molecules under the budget and
@@ -231,10 +241,8 @@ fn score_ahead(
     };
     let objective = &scoring.objective;
     let external = objective.external();
-    let finish = |f: InFlight| -> bool {
-        let verdicts = f
-            .verdicts
-            .join()
+    let finish = |f: InFlight, verdicts: Result<Outcome, RecvError>| -> bool {
+        let verdicts = verdicts
             .unwrap_or(Err(ScorerError::Panicked))
             .and_then(|mut verdicts| {
                 external.resolve(&f.smiles, &mut verdicts)?;
@@ -260,33 +268,35 @@ fn score_ahead(
         ));
         outbox.send(Ok(ahead)).is_ok()
     };
+    // Stands for the verdicts while none are out: a channel that never delivers.
+    let idle = never();
     let mut flying: Option<InFlight> = None;
     loop {
-        // The next batch; while one is in flight, its end first if it comes first.
-        let next = match &flying {
-            None => match inbox.recv() {
-                Ok(next) => Some(next),
-                Err(_) => return,
-            },
-            Some(f) => match inbox.recv_timeout(Duration::from_millis(5)) {
-                Ok(next) => Some(next),
-                Err(RecvTimeoutError::Timeout) if !f.verdicts.is_finished() => continue,
-                Err(RecvTimeoutError::Timeout) => None,
-                Err(RecvTimeoutError::Disconnected) => {
-                    if let Some(f) = flying.take() {
-                        finish(f);
-                    }
-                    return;
-                }
-            },
-        };
-        let Some((ahead, step)) = next else {
-            if let Some(f) = flying.take() {
-                if !finish(f) {
-                    return;
-                }
+        // The next batch, or the verdicts in flight if they come first.
+        let event = {
+            let verdicts = flying.as_ref().map_or(&idle, |f| &f.verdicts);
+            select! {
+                recv(inbox) -> sampled => Event::Sampled(sampled),
+                recv(verdicts) -> verdicts => Event::Verdicts(verdicts),
             }
-            continue;
+        };
+        let (ahead, step) = match event {
+            Event::Verdicts(verdicts) => {
+                if let Some(f) = flying.take() {
+                    if !finish(f, verdicts) {
+                        return;
+                    }
+                }
+                continue;
+            }
+            Event::Sampled(Err(RecvError)) => {
+                if let Some(f) = flying.take() {
+                    let verdicts = f.verdicts.recv();
+                    finish(f, verdicts);
+                }
+                return;
+            }
+            Event::Sampled(Ok(next)) => next,
         };
         let mut admission = Admission::new(&scoring.called, scoring.budget);
         let built = build_molecules(&builder, objective, &ahead.batch.trajectories, &mut |s| {
@@ -301,9 +311,13 @@ fn score_ahead(
             .map(|f| f.smiles.iter().flatten().cloned().collect())
             .unwrap_or_default();
         let (asked, scorers) = (smiles.clone(), objective.external());
-        let verdicts = std::thread::spawn(move || scorers.verdicts(&asked, &defer));
+        let (verdicts_to, verdicts) = bounded(1);
+        std::thread::spawn(move || {
+            let _ = verdicts_to.send(scorers.verdicts(&asked, &defer));
+        });
         if let Some(f) = flying.take() {
-            if !finish(f) {
+            let earlier = f.verdicts.recv();
+            if !finish(f, earlier) {
                 return;
             }
         }
