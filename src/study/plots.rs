@@ -97,8 +97,7 @@ fn canvas<'b>(
     err: &dyn Fn(&dyn std::fmt::Display) -> PlotError,
 ) -> Result<(Area<'b>, Area<'b>, Area<'b>), PlotError> {
     register_font(path)?;
-    let longest = names.iter().map(|n| n.chars().count()).max().unwrap_or(0);
-    let legend_width = 60 + 8 * longest as u32;
+    let legend_width = legend_width(names).map_err(|e| err(&e))?;
     let root =
         BitMapBackend::new(path, (PLOT_SIZE.0 + legend_width, PLOT_SIZE.1)).into_drawing_area();
     root.fill(&WHITE).map_err(|e| err(&e))?;
@@ -136,6 +135,23 @@ fn draw_line<'a, 'b: 'a>(
     Ok(())
 }
 
+/// The legend's text: its font, and where an entry's label starts (after its line sample).
+const LEGEND_FONT: (&str, u32) = ("sans-serif", 14);
+const LEGEND_TEXT_X: i32 = 34;
+/// Blank kept right of the longest label.
+const LEGEND_RIGHT_MARGIN: u32 = 16;
+
+/// The legend panel's width: the longest label as the font draws it, after its line sample, and a
+/// margin, so that the panel is as wide as its text and no wider.
+fn legend_width(names: &[&str]) -> Result<u32, plotters::style::FontError> {
+    let font = LEGEND_FONT.into_font();
+    let mut widest = 0;
+    for name in names {
+        widest = widest.max(font.box_size(name)?.0);
+    }
+    Ok(LEGEND_TEXT_X as u32 + widest + LEGEND_RIGHT_MARGIN)
+}
+
 /// The legend in `panel`, one entry per group in order, then the PNG written.
 fn legend_and_present(
     root: &Area<'_>,
@@ -159,8 +175,8 @@ fn legend_and_present(
         panel
             .draw(&Text::new(
                 name.to_string(),
-                (34, y - 7),
-                ("sans-serif", 14).into_font(),
+                (LEGEND_TEXT_X, y - 7),
+                LEGEND_FONT.into_font(),
             ))
             .map_err(|e| err(&e))?;
     }
@@ -400,8 +416,26 @@ mod tests {
         )
         .unwrap();
         let (w, h) = image_size(&path);
-        // The plot, plus the panel sized for "decoupled-pcl".
-        assert_eq!((w, h), (PLOT_SIZE.0 + 60 + 8 * 13, PLOT_SIZE.1));
+        assert_eq!(h, PLOT_SIZE.1);
+        // The plot, plus a panel just wide enough for "decoupled-pcl" after its line sample.
+        let panel = w - PLOT_SIZE.0;
+        let text = panel - LEGEND_TEXT_X as u32 - LEGEND_RIGHT_MARGIN;
+        assert!(
+            (70..=110).contains(&text),
+            "{text} px for 13 characters at 14 px"
+        );
+        assert_eq!(panel, legend_width(&["tb", "decoupled-pcl"]).unwrap());
+    }
+
+    /// The panel follows the widest label as drawn, not the character count: 13 i's are narrower
+    /// than 13 m's.
+    #[test]
+    fn the_legend_is_as_wide_as_its_widest_label() {
+        register_font(Path::new("legend")).unwrap();
+        let narrow = legend_width(&["iiiiiiiiiiiii"]).unwrap();
+        let wide = legend_width(&["mmmmmmmmmmmmm"]).unwrap();
+        assert!(narrow + 60 < wide, "{narrow} against {wide}");
+        assert_eq!(legend_width(&["tb", "mmmmmmmmmmmmm"]).unwrap(), wide);
     }
 
     /// Width and height from the PNG's IHDR chunk.
