@@ -323,12 +323,12 @@ impl Report {
         let r = &self.record;
         let mut md = String::new();
         let _ = writeln!(md, "# Study `{}`\n", r.name);
-        let _ = writeln!(
-            md,
-            "- wall time of the study: {} over {} invocation(s):",
-            format_duration(r.elapsed_s()),
-            r.invocations.len()
-        );
+        let longest_run = self
+            .runs
+            .iter()
+            .map(RunData::train_seconds)
+            .fold(0.0, f64::max);
+        let _ = writeln!(md, "{}", wall_time_line(r, longest_run));
         for i in &r.invocations {
             let _ = writeln!(
                 md,
@@ -736,6 +736,28 @@ pub(super) fn spread(values: &[f64], digits: usize) -> String {
     }
 }
 
+/// The report's first line: the study's wall time over its recorded invocations. A study whose
+/// runs were trained by `--task K` invocations from before those were recorded holds fewer
+/// invocations than trained it; then the recorded time is less than its longest run's own
+/// training time (`longest_run_s`), which no invocation that trained that run could be, and the
+/// line says so instead of giving a wall time that is too short.
+fn wall_time_line(record: &StudyRecord, longest_run_s: f64) -> String {
+    let elapsed = record.elapsed_s();
+    let n = record.invocations.len();
+    if elapsed < longest_run_s {
+        format!(
+            "- wall time of the study: not recorded: its runs were trained by invocations this \
+             record does not hold (`study --task K` before those were kept), and each run's own \
+             time is in the per-run table; the {n} invocation(s) recorded:"
+        )
+    } else {
+        format!(
+            "- wall time of the study: {} over {n} invocation(s):",
+            format_duration(elapsed)
+        )
+    }
+}
+
 fn format_duration(seconds: f64) -> String {
     let s = seconds.round() as u64;
     format!("{}h{:02}m{:02}s", s / 3600, s / 60 % 60, s % 60)
@@ -857,6 +879,32 @@ mod tests {
         // Smoothed per seed first: step 2 is the mean of steps 1 and 2.
         let smooth = band_of(&seeds, XAxis::Step, 2);
         assert!((smooth[1].1 - 0.3).abs() < 1e-12);
+    }
+
+    #[test]
+    fn a_record_shorter_than_its_longest_run_gives_no_wall_time() {
+        let record = |elapsed_s: f64| StudyRecord {
+            name: "s".into(),
+            kind: Default::default(),
+            invocations: vec![super::super::Invocation {
+                command: "fragflow study".into(),
+                commit: "x".into(),
+                machine: "m".into(),
+                elapsed_s,
+                started_unix_ms: Some(0),
+                task: None,
+            }],
+            runs: Vec::new(),
+        };
+        assert_eq!(
+            wall_time_line(&record(3725.0), 3600.0),
+            "- wall time of the study: 1h02m05s over 1 invocation(s):"
+        );
+        let short = wall_time_line(&record(70.0), 2000.0);
+        assert!(
+            short.contains("not recorded") && short.contains("the 1 invocation(s) recorded"),
+            "{short}"
+        );
     }
 
     #[test]
