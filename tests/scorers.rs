@@ -703,6 +703,79 @@ fn a_pipelined_run_scores_ahead_and_keeps_the_budget() {
     assert_eq!(last["unique_molecules"], 20, "{last}");
 }
 
+/// A pipelined run stopped (SIGTERM) after step k has a batch ahead being scored, or scored (the
+/// scorer is slow: one always is); it finishes those verdicts, asks for no more, and keeps them in
+/// its own directory (scores.sqlite, without `--score-cache`), so that `--resume`, which samples
+/// those batches again, asks the scorer for none of them: over both processes every molecule is
+/// scored once.
+#[test]
+fn a_stopped_pipelined_run_keeps_what_it_scored_ahead() {
+    let Some(proxy) = common::proxy_dir() else {
+        return;
+    };
+    let dir = tempfile::tempdir().unwrap();
+    let log = dir.path().join("scored.txt");
+    let objective = objective(dir.path(), &[log.to_str().unwrap(), "slow"], 30.0, 3);
+    let out = dir.path().join("run");
+    let steps = 40;
+    let (steps_text, batch) = (steps.to_string(), BATCH.to_string());
+    let mut child = std::process::Command::new(env!("CARGO_BIN_EXE_fragflow"))
+        .args(["train", "--objective", &objective, "--steps", &steps_text])
+        .args(["--batch-size", &batch, "--max-frags", "3", "--pipeline"])
+        .args([
+            "--out",
+            out.to_str().unwrap(),
+            "--proxy",
+            proxy.to_str().unwrap(),
+        ])
+        .stderr(std::process::Stdio::null())
+        .spawn()
+        .unwrap();
+    let metrics = out.join("metrics.jsonl");
+    let learned = || std::fs::read_to_string(&metrics).map_or(0, |m| m.lines().count());
+    common::wait_until(
+        "two steps learned",
+        std::time::Duration::from_secs(120),
+        std::time::Duration::from_millis(20),
+        || learned() >= 2,
+    );
+    let sent = std::process::Command::new("kill")
+        .args(["-TERM", &child.id().to_string()])
+        .status()
+        .unwrap();
+    assert!(sent.success());
+    // A stopped run exits 1 ("stopped by a signal ..., continue with --resume"), checkpointed.
+    assert_eq!(child.wait().unwrap().code(), Some(1));
+    let stopped_at = common::read_jsonl(&out, "samples.jsonl");
+    assert!(
+        stopped_at.len() < steps * BATCH,
+        "the run ended before the stop"
+    );
+    let kept: std::collections::BTreeSet<&str> = stopped_at
+        .iter()
+        .map(|s| s["smiles"].as_str().unwrap())
+        .collect();
+    let scored = std::fs::read_to_string(&log).unwrap();
+    assert!(
+        scored.lines().any(|s| !kept.contains(s)),
+        "no molecule was scored ahead of the stop"
+    );
+    assert!(out.join("scores.sqlite").is_file());
+    let resume = [
+        "train",
+        "--resume",
+        out.to_str().unwrap(),
+        "--proxy",
+        proxy.to_str().unwrap(),
+    ];
+    let (_, err, ok) = fragflow(&resume, "");
+    assert!(ok, "{err}");
+    let samples = common::read_jsonl(&out, "samples.jsonl");
+    assert_eq!(samples.len(), steps * BATCH);
+    let valid = samples.iter().filter(|s| s["smiles"] != "");
+    assert_each_scored_once(&log, valid.map(|s| s["smiles"].as_str().unwrap()));
+}
+
 /// A pipelined run over an endpoint: two batches' requests may be out at once (the next batch's
 /// start while this one's last are answered), yet the component's concurrency holds across them,
 /// and every molecule is still sent once.

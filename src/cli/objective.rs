@@ -18,7 +18,8 @@ pub struct ObjectiveArgs {
     pub objective: Option<PathBuf>,
     /// Keep the external scorers' verdicts in this database (a SQLite file, or a postgres:// URL;
     /// the service's own, to share them with its runs and jobs): a molecule is then scored once
-    /// per scorer across runs. Without it they are kept for this command only.
+    /// per scorer across runs. Without it `train` keeps them in the run directory (scores.sqlite,
+    /// read again on --resume), and `score` and `sample` for the command only.
     #[arg(long, value_name = "DB")]
     pub score_cache: Option<Database>,
 }
@@ -43,11 +44,15 @@ impl ObjectiveArgs {
         Ok(Some(config))
     }
 
-    /// The `--score-cache` database, opened (and migrated), if one is given.
-    pub fn score_cache(&self) -> anyhow::Result<Option<ScoreCacheDb>> {
-        let Some(database) = &self.score_cache else {
+    /// The `--score-cache` database, or else `default`, opened (and migrated), if there is one.
+    pub fn score_cache_or(
+        &self,
+        default: Option<Database>,
+    ) -> anyhow::Result<Option<ScoreCacheDb>> {
+        let Some(database) = self.score_cache.clone().or(default) else {
             return Ok(None);
         };
+        let database = &database;
         let runtime = tokio::runtime::Builder::new_multi_thread()
             .worker_threads(1)
             .enable_all()

@@ -54,7 +54,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         Some(config) => Objective::from_config(&config, proxy)?,
         None => generator.objective(proxy)?,
     };
-    let cache = args.objective.score_cache()?;
+    let cache = args.objective.score_cache_or(None)?;
     if let Some(cache) = &cache {
         objective.set_score_store(cache.store.clone());
     }

@@ -6,6 +6,7 @@ use std::path::PathBuf;
 use anyhow::Context;
 use fragflow::models::Precision;
 use fragflow::run_dir::RunDir;
+use fragflow::storage::Database;
 use fragflow::train::{
     Algo, Driver, DriverError, Iteration, Outcome, Sink, TrainConfig, TrainOverrides,
 };
@@ -117,6 +118,15 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let budget = config
         .max_oracle_calls
         .map_or(String::new(), |b| format!(" of {b} oracle calls"));
+    // Without --score-cache a run with external scorers keeps their verdicts in its own directory:
+    // what a stopped or killed run had scored (a pipelined run's batches scored ahead of its
+    // checkpoint too) is read back on resume instead of being paid for again. Opened before the
+    // driver, so that it outlives the pipeline's last verdicts when the driver is dropped.
+    let own = config
+        .objective
+        .uses_external()
+        .then(|| Database::Sqlite(dir.file(RunDir::SCORES)));
+    let cache = args.objective.score_cache_or(own)?;
     let mut sink = JsonlSink::new(dir.clone());
     let mut driver = Driver::open(
         config,
@@ -126,7 +136,6 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         args.checkpoint_every,
         &mut sink,
     )?;
-    let cache = args.objective.score_cache()?;
     if let Some(cache) = &cache {
         driver.set_score_store(cache.store.clone());
     }

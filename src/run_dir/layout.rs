@@ -67,6 +67,8 @@ impl RunDir {
     pub const LAGGED_WEIGHTS: &'static str = "lagged_weights.safetensors";
     pub const CHECKPOINT: &'static str = "checkpoint.json";
     pub const LOCK: &'static str = "lock";
+    /// A CLI run's external verdicts when no `--score-cache` is given (a SQLite database).
+    pub const SCORES: &'static str = "scores.sqlite";
     /// A molecule run's JSONL logs, trimmed together on resume.
     pub const LOGS: [&'static str; 3] = [Self::METRICS, Self::SAMPLES, Self::MODES];
     pub const REPLAY: &'static str = "replay.bin";

@@ -16,12 +16,17 @@
 //! The scoring thread keeps the oracle budget itself, over the molecules called so far, in batch
 //! order: the same admission as scoring in the learner's thread. It hands each batch's external
 //! requests to a thread of their own and goes on to the next batch, so that the scorer is not idle
-//! while a batch's last requests are answered (see `score_ahead`).
+//! while a batch's last requests are answered (see `score_ahead`). When the learner is done with the
+//! pipeline (a stop, an error, the run's end) the threads take no new batch, and the scoring thread
+//! ends only once the verdicts it asked for are had: they reach the score cache, where a resumed
+//! run finds them, and no scorer is left working for a process that has gone.
 //!
 //! Random numbers: the learner draws none, so the sampler reseeding libtorch's generator per step
 //! keeps a pipelined run reproducible for a given thread count.
 
 use std::collections::HashSet;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
 use std::thread::JoinHandle;
 
 use crossbeam_channel::{bounded, never, select, unbounded, Receiver, RecvError, Sender};
@@ -80,6 +85,9 @@ pub struct Pipeline {
     in_flight: usize,
     /// Requests kept ahead of the learner ([`depth`]).
     depth: usize,
+    /// Set when the learner is done (a stop, an error, the run's end): the threads take no new
+    /// batch, and finish only the verdicts already asked for.
+    cancelled: Arc<AtomicBool>,
 }
 
 /// Requests kept ahead of the learner: `pipeline_depth`, by default 1, or 2 with a scoring thread.
@@ -97,18 +105,21 @@ impl Pipeline {
     ) -> Self {
         let (requests, inbox) = unbounded::<Request>();
         let (outbox, results) = unbounded::<Result<Ahead, ScorerError>>();
+        let cancelled = Arc::new(AtomicBool::new(false));
         let mut threads = Vec::new();
         let sampled_to = match scoring {
             None => Destination::Learner(outbox),
             Some(scoring) => {
                 let (to_scorer, scorer_inbox) = unbounded();
                 let scorer_mdp = mdp.clone();
+                let cancelled = Arc::clone(&cancelled);
                 threads.push(std::thread::spawn(move || {
-                    score_ahead(&scorer_mdp, scoring, scorer_inbox, outbox)
+                    score_ahead(&scorer_mdp, scoring, scorer_inbox, outbox, &cancelled)
                 }));
                 Destination::Scorer(to_scorer)
             }
         };
+        let sampler_cancelled = Arc::clone(&cancelled);
         threads.push(std::thread::spawn(move || {
             crate::runtime::flush_denormals();
             let vars = VarStore::new(device);
@@ -116,6 +127,9 @@ impl Pipeline {
             // Shallow handles on the network's own storage.
             let mut own = vars.variables();
             for request in inbox {
+                if sampler_cancelled.load(Ordering::Relaxed) {
+                    break;
+                }
                 tch::no_grad(|| {
                     for (name, value) in &request.weights {
                         if let Some(t) = own.get_mut(name) {
@@ -146,6 +160,7 @@ impl Pipeline {
             threads,
             in_flight: 0,
             depth,
+            cancelled,
         }
     }
 
@@ -226,11 +241,14 @@ enum Event {
 /// batch boundaries (the components' concurrency limits hold across both). A batch's SMILES that
 /// the batch before it is sending are deferred, and read from the cache once that one is done:
 /// nothing is sent twice. A scorer that cannot score ends the thread, after sending the error.
+/// The thread never ends with verdicts still being had: those asked for are awaited, so that they
+/// reach the cache (and its store) and the scorer is not left working for a process that is gone.
 fn score_ahead(
     mdp: &FragmentMdp,
     mut scoring: Scoring,
     inbox: Receiver<(Ahead, usize)>,
     outbox: Sender<Result<Ahead, ScorerError>>,
+    cancelled: &AtomicBool,
 ) {
     let builder = match MoleculeBuilder::new(mdp.library()) {
         Ok(builder) => builder,
@@ -289,14 +307,15 @@ fn score_ahead(
                 }
                 continue;
             }
-            Event::Sampled(Err(RecvError)) => {
+            Event::Sampled(Ok(next)) if !cancelled.load(Ordering::Relaxed) => next,
+            // The sampler is gone, or the learner: only the verdicts in flight are awaited.
+            Event::Sampled(_) => {
                 if let Some(f) = flying.take() {
                     let verdicts = f.verdicts.recv();
                     finish(f, verdicts);
                 }
                 return;
             }
-            Event::Sampled(Ok(next)) => next,
         };
         let mut admission = Admission::new(&scoring.called, scoring.budget);
         let built = build_molecules(&builder, objective, &ahead.batch.trajectories, &mut |s| {
@@ -318,6 +337,7 @@ fn score_ahead(
         if let Some(f) = flying.take() {
             let earlier = f.verdicts.recv();
             if !finish(f, earlier) {
+                let _ = verdicts.recv();
                 return;
             }
         }
@@ -335,7 +355,9 @@ fn score_ahead(
 
 impl Drop for Pipeline {
     fn drop(&mut self) {
-        // Closing the request channel ends the threads' loops after their current batch.
+        // The requests not yet taken are dropped; the batch being sampled and the verdicts being
+        // had are finished (the verdicts reach the cache, for a resumed run), then the threads end.
+        self.cancelled.store(true, Ordering::Relaxed);
         self.requests.take();
         for thread in self.threads.drain(..) {
             let _ = thread.join();

@@ -10,6 +10,7 @@ it creates) remembers that it happened, across restarts:
   hang     it sleeps instead of replying
   garbage  it writes a line that is not the protocol's
   reject   (every request) a SMILES with a nitrogen gets null and the error "nitrogen refused"
+  slow     (every request) it takes 0.2 s before replying, so that a batch is always being scored
   crash    once LOG exists (a first batch was scored, by this process or an earlier one) and
            while STATE exists (the test's "bug"; removing it is the fix), it writes
            "fatal: model file missing" to stderr and exits 2
@@ -38,6 +39,8 @@ for line in sys.stdin:
             time.sleep(3600)
         print("not a reply", flush=True)
         continue
+    if fault == "slow":
+        time.sleep(0.2)
     smiles = request["smiles"]
     refused = [fault == "reject" and "N" in s for s in smiles]
     scores = [None if r else min(1.0, len(s) / 50) for s, r in zip(smiles, refused)]
