@@ -21,6 +21,7 @@ mod input_bounds;
 mod lease;
 mod lines;
 mod lock;
+mod machine;
 mod metrics;
 mod modes;
 mod objective;

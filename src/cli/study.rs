@@ -207,7 +207,7 @@ fn plan_record(
     record.invocations.push(Invocation {
         command: std::env::args().collect::<Vec<_>>().join(" "),
         commit: env!("FRAGFLOW_BUILD_COMMIT").into(),
-        machine: machine(),
+        machine: super::machine::describe(),
         elapsed_s: 0.0,
         started_unix_ms: std::time::SystemTime::now()
             .duration_since(std::time::UNIX_EPOCH)
@@ -700,28 +700,4 @@ fn last_metrics(dir: &Path) -> Option<serde_json::Value> {
     text.lines()
         .rev()
         .find_map(|l| serde_json::from_str::<serde_json::Value>(l).ok())
-}
-
-/// "CPU model, N cores, M GiB": from /proc (Linux), what is known elsewhere.
-fn machine() -> String {
-    let cpu = std::fs::read_to_string("/proc/cpuinfo")
-        .ok()
-        .and_then(|t| {
-            t.lines()
-                .find(|l| l.starts_with("model name"))
-                .and_then(|l| l.split_once(':'))
-                .map(|(_, v)| v.trim().to_owned())
-        })
-        .unwrap_or_else(|| "unknown CPU".into());
-    let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
-    let memory = std::fs::read_to_string("/proc/meminfo")
-        .ok()
-        .and_then(|t| {
-            t.lines()
-                .find(|l| l.starts_with("MemTotal"))
-                .and_then(|l| l.split_whitespace().nth(1))
-                .and_then(|kb| kb.parse::<f64>().ok())
-        })
-        .map_or(String::new(), |kb| format!(", {:.0} GiB", kb / 1048576.0));
-    format!("{cpu}, {cores} cores{memory}")
 }
