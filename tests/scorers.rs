@@ -739,13 +739,8 @@ fn a_stopped_pipelined_run_keeps_what_it_scored_ahead() {
         std::time::Duration::from_millis(20),
         || learned() >= 2,
     );
-    let sent = std::process::Command::new("kill")
-        .args(["-TERM", &child.id().to_string()])
-        .status()
-        .unwrap();
-    assert!(sent.success());
     // A stopped run exits 1 ("stopped by a signal ..., continue with --resume"), checkpointed.
-    assert_eq!(child.wait().unwrap().code(), Some(1));
+    assert_eq!(common::terminate(&mut child).code(), Some(1));
     let stopped_at = common::read_jsonl(&out, "samples.jsonl");
     assert!(
         stopped_at.len() < steps * BATCH,

@@ -49,10 +49,9 @@ impl ObjectiveArgs {
         &self,
         default: Option<Database>,
     ) -> anyhow::Result<Option<ScoreCacheDb>> {
-        let Some(database) = self.score_cache.clone().or(default) else {
+        let Some(database) = self.score_cache.as_ref().or(default.as_ref()) else {
             return Ok(None);
         };
-        let database = &database;
         let runtime = tokio::runtime::Builder::new_multi_thread()
             .worker_threads(1)
             .enable_all()

@@ -260,20 +260,7 @@ impl Server {
 
     /// SIGTERM, then waits for the process to exit by itself; true if it exited successfully.
     pub fn terminate(mut self) -> bool {
-        let pid = self.child.id().to_string();
-        let sent = Command::new("kill").args(["-TERM", &pid]).status().unwrap();
-        assert!(sent.success());
-        let start = std::time::Instant::now();
-        loop {
-            if let Some(status) = self.child.try_wait().unwrap() {
-                return status.success();
-            }
-            assert!(
-                start.elapsed() < std::time::Duration::from_secs(60),
-                "hang guard: no exit 60 s after SIGTERM"
-            );
-            std::thread::sleep(std::time::Duration::from_millis(100));
-        }
+        terminate(&mut self.child).success()
     }
 
     pub fn kill(mut self) {
@@ -504,3 +491,21 @@ pub const NOT_ONE_WHOLE_SMILES: [&str; 5] = [
     "CCO c1ccccc1",
     "CCO\tjunk",
 ];
+
+/// Sends `child` SIGTERM and waits for it to exit by itself (a hang guard of 60 s).
+pub fn terminate(child: &mut Child) -> std::process::ExitStatus {
+    let pid = child.id().to_string();
+    let sent = Command::new("kill").args(["-TERM", &pid]).status().unwrap();
+    assert!(sent.success());
+    let start = Instant::now();
+    loop {
+        if let Some(status) = child.try_wait().unwrap() {
+            return status;
+        }
+        assert!(
+            start.elapsed() < Duration::from_secs(60),
+            "hang guard: no exit 60 s after SIGTERM"
+        );
+        std::thread::sleep(Duration::from_millis(100));
+    }
+}
