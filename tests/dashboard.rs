@@ -552,36 +552,54 @@ async fn methods_are_compared_with_seed_bands_and_mode_galleries() {
     client.close().await.unwrap();
 }
 
-/// The server's established connections on `port` (its side of each, from /proc/net/tcp{,6}),
-/// counted by peer address: the kernel writes these files a page per read, so a socket can appear
-/// twice in one read while the table changes.
-fn connections(port: u16) -> usize {
-    ["/proc/net/tcp", "/proc/net/tcp6"]
-        .iter()
-        .filter_map(|f| std::fs::read_to_string(f).ok())
-        .flat_map(|text| {
-            text.lines()
-                .skip(1)
-                .filter_map(|l| {
-                    let fields: Vec<&str> = l.split_whitespace().collect();
-                    let local_port = fields
-                        .get(1)
-                        .and_then(|a| a.rsplit(':').next())
-                        .and_then(|p| u16::from_str_radix(p, 16).ok());
-                    if local_port != Some(port) || fields.get(3) != Some(&"01") {
-                        return None;
-                    }
-                    fields.get(2).map(|peer| peer.to_string())
-                })
-                .collect::<Vec<_>>()
-        })
-        .collect::<std::collections::HashSet<_>>()
-        .len()
+/// The server's side of its established connections on `port`, as `ss` (iproute2) lists them.
+struct Sockets {
+    /// Every established connection, counted by peer address (a dump can list a socket twice
+    /// while the table changes).
+    established: usize,
+    /// Those on which the server has received bytes: the connections that carried a request.
+    /// The others are the browser's own: Chromium's pool may finish connecting a socket that the
+    /// request it was opened for no longer needs (a used socket came free first) and park it idle,
+    /// unused, until it closes it.
+    carrying: usize,
+    /// The listing itself, for a failure's message.
+    listing: String,
+}
+
+fn sockets(port: u16) -> Sockets {
+    let out = std::process::Command::new("ss")
+        .args(["-Htin", "state", "established"])
+        .arg(format!("( sport = :{port} )"))
+        .output()
+        .expect("ss (iproute2, scripts/bootstrap.sh installs it) lists the sockets");
+    let listing = String::from_utf8_lossy(&out.stdout).into_owned();
+    // A socket is a line "Recv-Q Send-Q local peer", then its indented TCP details, where
+    // `bytes_received:` appears once the server has received any.
+    let mut peers = std::collections::HashMap::<String, bool>::new();
+    let mut current: Option<String> = None;
+    for line in listing.lines() {
+        if line.starts_with(char::is_whitespace) {
+            if let Some(peer) = &current {
+                if line.contains("bytes_received:") {
+                    peers.insert(peer.clone(), true);
+                }
+            }
+        } else if let Some(peer) = line.split_whitespace().nth(3) {
+            peers.entry(peer.to_owned()).or_insert(false);
+            current = Some(peer.to_owned());
+        }
+    }
+    Sockets {
+        established: peers.len(),
+        carrying: peers.values().filter(|&&c| c).count(),
+        listing,
+    }
 }
 
 /// 50 runs stored directly (3 of 1500 steps × 64 molecules): the first chart is drawn on less than
 /// 1 MB, the page completes (final table, 50 rows, galleries, live stream) and never holds more than
-/// two connections. The time to the first chart is `fragflow bench dashboard`'s figure.
+/// two connections that carry its requests (one the browser opened and left unused is not the
+/// page's: `Sockets`). The time to the first chart is `fragflow bench dashboard`'s figure.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn fifty_runs_load_completely_on_two_connections() {
     let Some(driver) = chromedriver() else {
@@ -605,10 +623,13 @@ async fn fifty_runs_load_completely_on_two_connections() {
     let sampler = {
         let stop = stop.clone();
         std::thread::spawn(move || {
-            let mut most = 0;
+            let mut most = sockets(server_port);
             while !stop.load(std::sync::atomic::Ordering::Relaxed) {
-                most = most.max(connections(server_port));
-                std::thread::sleep(Duration::from_millis(5));
+                let now = sockets(server_port);
+                if (now.carrying, now.established) > (most.carrying, most.established) {
+                    most = now;
+                }
+                std::thread::sleep(Duration::from_millis(10));
             }
             most
         })
@@ -644,8 +665,11 @@ async fn fifty_runs_load_completely_on_two_connections() {
     stop.store(true, std::sync::atomic::Ordering::Relaxed);
     let most = sampler.join().unwrap();
     assert!(
-        (1..=2).contains(&most),
-        "the page held {most} connections to the server"
+        (1..=2).contains(&most.carrying),
+        "the page held {} connections to the server ({} established):\n{}",
+        most.carrying,
+        most.established,
+        most.listing
     );
     screenshot(&client, "dashboard-50-runs.png").await;
     let errors = console_errors(&client, driver.port()).await;
