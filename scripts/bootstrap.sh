@@ -20,8 +20,9 @@ cd "$(dirname "$0")/.."
 APT_PACKAGES=(librdkit-dev rdkit-data libboost-dev libboost-serialization-dev g++ pkg-config python3
     python3-venv fonts-dejavu-core)
 # What only the tests need (`--tests`, as scripts/test.sh passes): the browser for the dashboard's
-# test and `ss` (iproute2) to count its connections, a PostgreSQL server that the service tests start in a temporary directory, and Slurm
-# (slurmctld + slurmd) for the one-node cluster of tests/slurm.rs.
+# test and `ss` (iproute2) to count its connections, a PostgreSQL server that the service tests
+# start in a temporary directory, and Slurm (slurmctld + slurmd) for the one-node cluster of
+# tests/slurm.rs.
 TEST_PACKAGES=(chromium chromium-driver iproute2 postgresql slurm-wlm)
 if [[ "${1:-}" == "--tests" ]]; then
     APT_PACKAGES+=("${TEST_PACKAGES[@]}")

@@ -572,6 +572,11 @@ fn sockets(port: u16) -> Sockets {
         .arg(format!("( sport = :{port} )"))
         .output()
         .expect("ss (iproute2, scripts/bootstrap.sh installs it) lists the sockets");
+    assert!(
+        out.status.success(),
+        "ss failed: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     let listing = String::from_utf8_lossy(&out.stdout).into_owned();
     // A socket is a line "Recv-Q Send-Q local peer", then its indented TCP details, where
     // `bytes_received:` appears once the server has received any.
